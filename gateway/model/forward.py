@@ -1,0 +1,101 @@
+"""Forward kinematics: pose from measured cable lengths.
+
+Levenberg–Marquardt on the (over-determined) length equations f(q) = l(q) − l_meas,
+step (JᵀJ + λ·diag(JᵀJ)) δ = −Jᵀf with J = ∂l/∂q (Marquardt 1963; Pott 2018, §5.3).
+Warm-started from the last pose. Convergence is declared only when the step is below
+``step_tol`` *and* the rms residual is below ``residual_tol_m`` *and* JᵀJ is well
+conditioned, so a local minimum, a singular pose or a wrong branch is never returned as a
+good pose without the flag saying so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
+
+_LAMBDA_MIN = 1e-9
+_LAMBDA_MAX = 1e12
+
+
+@dataclass(frozen=True, slots=True)
+class ForwardResult:
+    """pose: (dof,); residuals_m: (N,) l(pose) − l_meas; reason is '' when converged."""
+
+    pose: np.ndarray
+    residuals_m: np.ndarray
+    iterations: int
+    converged: bool
+    reason: str
+
+    @property
+    def rms_residual_m(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals_m**2)))
+
+
+def forward_kinematics(
+    geometry: Geometry,
+    lengths_m: np.ndarray,
+    initial_pose: np.ndarray,
+    *,
+    residual_tol_m: float = 1e-3,
+    step_tol: float = 1e-10,
+    max_iterations: int = 50,
+    max_condition: float = 1e12,
+) -> ForwardResult:
+    """Solve l(q) = lengths_m (N,) for q (dof,), starting at ``initial_pose`` (dof,)."""
+    if lengths_m.shape != (geometry.n_cables,):
+        raise ValueError(
+            f"lengths_m: expected {geometry.n_cables} values, got {lengths_m.shape[0]}"
+        )
+    if geometry.n_cables < geometry.dof:
+        raise ValueError(
+            f"forward kinematics needs at least {geometry.dof} cables, have {geometry.n_cables}"
+        )
+    pose = np.array(initial_pose, dtype=float)
+    state = inverse_kinematics(geometry, pose)
+    f = state.lengths_m - lengths_m
+    cost = float(f @ f)
+    lam = 1e-3
+    eye = np.eye(geometry.dof)
+    reason = f"no convergence in {max_iterations} iterations"
+    iteration = 0
+    for iteration in range(1, max_iterations + 1):  # noqa: B007 - reported below
+        jac = length_jacobian(geometry, pose, state)
+        jtj = jac.T @ jac
+        grad = jac.T @ f
+        damping = np.diag(np.diag(jtj)) + 1e-15 * eye
+        accepted = False
+        while lam <= _LAMBDA_MAX:
+            try:
+                step = np.linalg.solve(jtj + lam * damping, -grad)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            trial = pose + step
+            trial_state = inverse_kinematics(geometry, trial)
+            trial_f = trial_state.lengths_m - lengths_m
+            trial_cost = float(trial_f @ trial_f)
+            if trial_cost <= cost:
+                accepted = True
+                lam = max(lam * 0.1, _LAMBDA_MIN)
+                break
+            lam *= 10.0
+        if not accepted:
+            reason = "stalled: no descent step (local minimum or singular pose)"
+            break
+        decrease = cost - trial_cost
+        pose, state, f, cost_before, cost = trial, trial_state, trial_f, cost, trial_cost
+        if np.max(np.abs(step)) < step_tol or decrease <= 1e-12 * cost_before or cost < 1e-28:
+            reason = ""
+            break
+    rms = float(np.sqrt(cost / geometry.n_cables))
+    if reason == "" and rms > residual_tol_m:
+        reason = f"rms residual {rms:.3e} m above {residual_tol_m:.1e} m (wrong branch or bad data)"
+    if reason == "":
+        eig = np.linalg.eigvalsh(jtj)
+        if eig[0] <= eig[-1] / max_condition:
+            reason = f"singular pose: cond(JᵀJ) = {eig[-1] / max(eig[0], 1e-300):.2e}"
+    return ForwardResult(pose, f, iteration, reason == "", reason)

@@ -1,0 +1,108 @@
+"""Motion patterns and the pose convention of DESIGN §2.
+
+Pose vectors: ``3R3T`` ``[x, y, z, a, b, c]``, ``3T`` ``[x, y, z]``, ``1R2T`` ``[x, y, c]``,
+``2T`` ``[x, y]``. Orientation is XYZ Euler, R = Rx(a)·Ry(b)·Rz(c) (intrinsic, scipy
+``from_euler('XYZ')``), radians. Planar patterns live in the x–y plane.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+
+class MotionPattern(StrEnum):
+    """Degrees of freedom of the platform (names as in WireX / CASPR)."""
+
+    P2T = "2T"
+    P3T = "3T"
+    P1R2T = "1R2T"
+    P3R3T = "3R3T"
+
+    @property
+    def dim(self) -> int:
+        """Dimension of the space the anchors live in (2 planar, 3 spatial)."""
+        return 2 if self in (MotionPattern.P2T, MotionPattern.P1R2T) else 3
+
+    @property
+    def dof(self) -> int:
+        """Number of pose coordinates = rows of the structure matrix A^T."""
+        return {"2T": 2, "3T": 3, "1R2T": 3, "3R3T": 6}[self.value]
+
+    @property
+    def rotates(self) -> bool:
+        """True for rigid bodies (1R2T, 3R3T), False for point masses."""
+        return self in (MotionPattern.P1R2T, MotionPattern.P3R3T)
+
+    @property
+    def pose_names(self) -> tuple[str, ...]:
+        return {
+            "2T": ("x", "y"),
+            "3T": ("x", "y", "z"),
+            "1R2T": ("x", "y", "c"),
+            "3R3T": ("x", "y", "z", "a", "b", "c"),
+        }[self.value]
+
+    @property
+    def wrench_names(self) -> tuple[str, ...]:
+        return {
+            "2T": ("fx", "fy"),
+            "3T": ("fx", "fy", "fz"),
+            "1R2T": ("fx", "fy", "mz"),
+            "3R3T": ("fx", "fy", "fz", "mx", "my", "mz"),
+        }[self.value]
+
+
+def rotation_xyz(a: float, b: float, c: float) -> np.ndarray:
+    """R = Rx(a)·Ry(b)·Rz(c), shape (3, 3)."""
+    ca, sa = math.cos(a), math.sin(a)
+    cb, sb = math.cos(b), math.sin(b)
+    cc, sc = math.cos(c), math.sin(c)
+    return np.array(
+        [
+            [cb * cc, -cb * sc, sb],
+            [ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb],
+            [sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb],
+        ]
+    )
+
+
+def rotation_z(c: float) -> np.ndarray:
+    """Planar rotation by c about z, shape (2, 2)."""
+    cc, sc = math.cos(c), math.sin(c)
+    return np.array([[cc, -sc], [sc, cc]])
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """Platform position r (dim,) and orientation R (dim, dim) in world axes."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+
+
+def pose_frame(pattern: MotionPattern, pose: np.ndarray) -> Frame:
+    """Split a pose vector (dof,) into position and rotation matrix."""
+    if pattern is MotionPattern.P3R3T:
+        return Frame(pose[:3], rotation_xyz(pose[3], pose[4], pose[5]))
+    if pattern is MotionPattern.P1R2T:
+        return Frame(pose[:2], rotation_z(pose[2]))
+    return Frame(pose[: pattern.dim], np.eye(pattern.dim))
+
+
+def euler_rate_matrix(pattern: MotionPattern, pose: np.ndarray) -> np.ndarray:
+    """Map E from pose-coordinate rates to the twist [v; ω]: twist = E·q̇, shape (dof, dof).
+
+    For XYZ Euler angles ω = ȧ·e_x + ḃ·Rx(a)e_y + ċ·Rx(a)Ry(b)e_z; translations map to
+    themselves, and a planar angle is its own rate.
+    """
+    if pattern is not MotionPattern.P3R3T:
+        return np.eye(pattern.dof)
+    a, b = pose[3], pose[4]
+    ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+    E = np.eye(6)
+    E[3:, 3:] = [[1.0, 0.0, sb], [0.0, ca, -sa * cb], [0.0, sa, ca * cb]]
+    return E

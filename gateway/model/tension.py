@@ -1,0 +1,191 @@
+"""Tension distribution: find t (N,) with A^T t + w = 0 and t_min ≤ t ≤ t_max.
+
+Two methods over the same contract (a :class:`TensionResult`):
+
+* :class:`QPDistributor` — min ‖t − t_ref‖² subject to the balance and the box, solved by
+  OSQP (Stellato et al. 2020) set up once per robot and updated in place each call (warm start,
+  solution polishing). t_ref = 0 gives the min-2-norm distribution.
+* :func:`closed_form_distribution` — Pott's improved closed form (Pott, "An improved force
+  distribution algorithm for over-constrained cable-driven parallel robots", 2014): the
+  minimum-norm correction around the box middle t_m, t = t_m − A^{T+}(w + A^T t_m); a cable
+  outside its box is fixed at the violated bound and the rest re-solved, until all fit or
+  fewer than dof cables remain. It minimises ‖t − t_m‖ only while no bound is active, so it is
+  not the QP optimum in general and may miss feasible poses; it needs no iterative solver.
+
+Infeasible means the wrench is outside the wrench-feasible set at this pose: the result says
+so with the tensions as NaN, it never clips.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+#: Tolerance on the balance residual ‖A^T t + w‖∞ (N) and on box violation (N).
+FEASIBILITY_TOL_N = 1e-6
+
+
+@dataclass(frozen=True, slots=True)
+class TensionResult:
+    """tensions_N: (N,), NaN when infeasible; excluded cables carry 0.
+
+    margin_N: min over active cables of min(t − t_min, t_max − t); NaN when infeasible.
+    """
+
+    tensions_N: np.ndarray
+    feasible: bool
+    margin_N: float
+    method: str
+    iterations: int
+    reason: str
+
+
+def box_margin(
+    tensions_N: np.ndarray, t_min_N: np.ndarray, t_max_N: np.ndarray, active: np.ndarray
+) -> float:
+    """Distance (N) of the active tensions to the nearest bound of their box (< 0 outside)."""
+    t = tensions_N[active]
+    return float(np.min(np.minimum(t - t_min_N[active], t_max_N[active] - t)))
+
+
+def _infeasible(n: int, method: str, iterations: int, reason: str) -> TensionResult:
+    return TensionResult(np.full(n, np.nan), False, float("nan"), method, iterations, reason)
+
+
+def _as_active(active: np.ndarray | None, n: int) -> np.ndarray:
+    return np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+
+
+class QPDistributor:
+    """OSQP tension distribution for one robot, set up once, updated and solved per call.
+
+    Problem: min ½‖t‖² − t_refᵀt  s.t.  −w ≤ A^T t ≤ −w,  t_min ≤ t ≤ t_max (excluded
+    cables: 0 ≤ t ≤ 0). The constraint matrix [A^T; I], shape (dof + N, N), keeps a dense
+    sparsity pattern so that only its values change between calls.
+    """
+
+    def __init__(
+        self,
+        dof: int,
+        t_min_N: np.ndarray,
+        t_max_N: np.ndarray,
+        *,
+        eps: float = 1e-7,
+        max_iter: int = 4000,
+    ) -> None:
+        n = t_min_N.shape[0]
+        self.dof, self.n = dof, n
+        self.t_min_N = np.asarray(t_min_N, dtype=float)
+        self.t_max_N = np.asarray(t_max_N, dtype=float)
+        self._mid = 0.5 * (self.t_min_N + self.t_max_N)
+        rows = dof + 1
+        indices = np.empty((n, rows), dtype=np.int64)
+        indices[:, :dof] = np.arange(dof)
+        indices[:, dof] = dof + np.arange(n)
+        self._ax = np.ones((n, rows))
+        A = sp.csc_matrix(
+            (self._ax.ravel().copy(), indices.ravel(), np.arange(0, n * rows + 1, rows)),
+            shape=(dof + n, n),
+        )
+        self._lower = np.concatenate((np.zeros(dof), self.t_min_N))
+        self._upper = np.concatenate((np.zeros(dof), self.t_max_N))
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            sp.identity(n, format="csc"),
+            -self._mid,
+            A,
+            self._lower,
+            self._upper,
+            eps_abs=eps,
+            eps_rel=eps,
+            max_iter=max_iter,
+            polishing=True,
+            polish_refine_iter=5,
+            warm_starting=True,
+            verbose=False,
+        )
+
+    def solve(
+        self,
+        structure_matrix: np.ndarray,
+        wrench: np.ndarray,
+        t_ref_N: np.ndarray | None = None,
+        active: np.ndarray | None = None,
+    ) -> TensionResult:
+        """Distribute for A^T (dof, N) and w_ext (dof,); t_ref (N,) default 0 (min norm)."""
+        act = _as_active(active, self.n)
+        self._ax[:, : self.dof] = structure_matrix.T
+        self._lower[: self.dof] = -wrench
+        self._upper[: self.dof] = -wrench
+        self._lower[self.dof :] = np.where(act, self.t_min_N, 0.0)
+        self._upper[self.dof :] = np.where(act, self.t_max_N, 0.0)
+        q = np.zeros(self.n) if t_ref_N is None else -np.where(act, t_ref_N, 0.0)
+        self._solver.update(q=q, l=self._lower, u=self._upper, Ax=self._ax.ravel())
+        res = self._solver.solve(raise_error=False)
+        status = osqp.SolverStatus(res.info.status_val)
+        iters = int(res.info.iter)
+        if status == osqp.SolverStatus.OSQP_SOLVED:
+            t = np.where(act, res.x, 0.0)
+            balance = np.max(np.abs(structure_matrix @ t + wrench))
+            margin = box_margin(t, self.t_min_N, self.t_max_N, act)
+            if balance <= FEASIBILITY_TOL_N * max(1.0, np.max(np.abs(wrench))) and (
+                margin >= -FEASIBILITY_TOL_N
+            ):
+                return TensionResult(t, True, margin, "osqp", iters, "")
+        self._solver.warm_start(x=np.where(act, self._mid, 0.0), y=np.zeros(self.dof + self.n))
+        if status in (
+            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+        ):
+            return _infeasible(self.n, "osqp", iters, "wrench not feasible within the box")
+        fallback = closed_form_distribution(
+            structure_matrix, wrench, self.t_min_N, self.t_max_N, act
+        )
+        reason = f"osqp {status.name}; closed form: {fallback.reason or 'feasible'}"
+        return TensionResult(
+            fallback.tensions_N, fallback.feasible, fallback.margin_N, "closed_form", iters, reason
+        )
+
+
+def closed_form_distribution(
+    structure_matrix: np.ndarray,
+    wrench: np.ndarray,
+    t_min_N: np.ndarray,
+    t_max_N: np.ndarray,
+    active: np.ndarray | None = None,
+) -> TensionResult:
+    """Pott's improved closed form for A^T (dof, N), w (dof,), boxes (N,)."""
+    dof, n = structure_matrix.shape
+    free = _as_active(active, n).copy()
+    t = np.zeros(n)
+    lo, hi = np.asarray(t_min_N, dtype=float), np.asarray(t_max_N, dtype=float)
+    fixed_wrench = np.asarray(wrench, dtype=float).copy()
+    iterations = 0
+    while True:
+        iterations += 1
+        if np.count_nonzero(free) < dof:
+            return _infeasible(
+                n, "closed_form", iterations, f"fewer than {dof} cables left unsaturated"
+            )
+        M = structure_matrix[:, free]
+        mid = 0.5 * (lo[free] + hi[free])
+        gram = M @ M.T
+        try:
+            correction = M.T @ np.linalg.solve(gram, -(fixed_wrench + M @ mid))
+        except np.linalg.LinAlgError:
+            return _infeasible(n, "closed_form", iterations, "structure matrix rank-deficient")
+        t_free = mid + correction
+        violation = np.maximum(lo[free] - t_free, t_free - hi[free])
+        worst = int(np.argmax(violation))
+        if violation[worst] <= FEASIBILITY_TOL_N:
+            t[free] = t_free
+            active_mask = _as_active(active, n)
+            margin = box_margin(t, lo, hi, active_mask)
+            return TensionResult(t, True, margin, "closed_form", iterations, "")
+        cable = int(np.flatnonzero(free)[worst])
+        t[cable] = lo[cable] if t_free[worst] < lo[cable] else hi[cable]
+        fixed_wrench += structure_matrix[:, cable] * t[cable]
+        free[cable] = False

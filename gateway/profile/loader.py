@@ -1,0 +1,285 @@
+"""YAML → validated, fully resolved :class:`~gateway.profile.schema.Robot`.
+
+Every error names the YAML path (and line), the offending value and the rule, e.g.
+``cables[3].platform_anchor_m (line 42): expected 3 numbers, got 2``. Defaults that depend on
+the motion pattern (gravity, COM, home pose, CAN node ids) are filled in here, so the rest of
+the gateway never sees a ``None`` in them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import ValidationError
+
+from gateway.model.pose import MotionPattern
+from gateway.profile.schema import Robot
+
+
+@dataclass(frozen=True, slots=True)
+class Issue:
+    """One finding about a profile: ``path`` in YAML notation, the rule and the value."""
+
+    path: str
+    rule: str
+    value: Any = None
+    severity: str = "error"
+    line: int | None = None
+
+    def __str__(self) -> str:
+        where = self.path or "<root>"
+        if self.line is not None:
+            where += f" (line {self.line})"
+        value = "" if self.value is None else f" [value: {_short(self.value)}]"
+        return f"{self.severity}: {where}: {self.rule}{value}"
+
+
+class ProfileError(ValueError):
+    """A profile that must not be used; ``issues`` lists every error found."""
+
+    def __init__(self, source: str, issues: list[Issue]) -> None:
+        self.source = source
+        self.issues = issues
+        lines = "\n".join(f"  {issue}" for issue in issues)
+        super().__init__(f"{source}: {len(issues)} error(s)\n{lines}")
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def format_path(loc: tuple[Any, ...]) -> str:
+    """('cables', 3, 'winch', 'drum_radius_m') → 'cables[3].winch.drum_radius_m'."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _line_index(text: str) -> dict[str, int]:
+    """YAML path → 1-based line of its key or item, from the composed node tree."""
+    index: dict[str, int] = {}
+
+    def walk(node: yaml.Node, path: str) -> None:
+        index.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                child = f"{path}.{key.value}" if path else str(key.value)
+                index[child] = key.start_mark.line + 1
+                walk(value, child)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                walk(item, f"{path}[{i}]")
+
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return index
+    if root is not None:
+        walk(root, "")
+    return index
+
+
+def _pydantic_issues(error: ValidationError) -> list[Issue]:
+    issues = []
+    for item in error.errors(include_url=False):
+        loc = tuple(p for p in item["loc"] if not (isinstance(p, str) and p.startswith("function")))
+        kind = item["type"]
+        if kind == "extra_forbidden":
+            rule = "unknown key (not part of the profile schema)"
+        elif kind == "missing":
+            rule = "required field missing"
+        else:
+            rule = item["msg"]
+        value = None if kind == "missing" else item.get("input")
+        issues.append(Issue(format_path(loc), rule, value))
+    return issues
+
+
+def _expect_len(issues: list[Issue], path: str, value: list[Any] | None, n: int) -> None:
+    if value is not None and len(value) != n:
+        issues.append(
+            Issue(path, f"expected {n} numbers, got {len(value)}", value)
+        )
+
+
+def _check_limits(issues: list[Issue], path: str, limits: list[float] | None) -> None:
+    if limits is None:
+        return
+    if len(limits) != 2:
+        issues.append(Issue(path, f"expected 2 numbers [min, max], got {len(limits)}", limits))
+    elif not 0.0 <= limits[0] < limits[1]:
+        issues.append(Issue(path, "expected 0 ≤ t_min < t_max", limits))
+
+
+def structural_issues(robot: Robot) -> list[Issue]:
+    """Rules that pydantic field types cannot express: sizes by motion pattern, uniqueness,
+    bus references."""
+    pattern = robot.platform.motion_pattern
+    dim, dof = pattern.dim, pattern.dof
+    issues: list[Issue] = []
+    _expect_len(issues, "platform.com_m", robot.platform.com_m, dim)
+    _expect_len(issues, "gravity_m_s2", robot.gravity_m_s2, dim)
+    inertia = robot.platform.inertia_kg_m2
+    if inertia is not None:
+        shape = np.shape(inertia)
+        allowed = {MotionPattern.P3R3T: [(3,), (3, 3)], MotionPattern.P1R2T: [()]}
+        if shape not in allowed.get(pattern, []):
+            rule = {
+                MotionPattern.P3R3T: "expected [Ixx, Iyy, Izz] or a 3×3 matrix",
+                MotionPattern.P1R2T: "expected one number (Izz)",
+            }.get(pattern, f"a {pattern.value} point mass has no inertia")
+            issues.append(Issue("platform.inertia_kg_m2", rule, inertia))
+    _check_limits(issues, "tension_limits_N", robot.tension_limits_N)
+    if len(robot.cables) < dof:
+        issues.append(
+            Issue("cables", f"a {pattern.value} platform needs at least {dof} cables, "
+                  f"got {len(robot.cables)}")
+        )
+    bus_names = [bus.name for bus in robot.can.buses]
+    for i, bus in enumerate(robot.can.buses):
+        if bus_names.index(bus.name) != i:
+            issues.append(Issue(f"can.buses[{i}].name", "duplicate bus name", bus.name))
+    seen_names: dict[str, int] = {}
+    seen_nodes: dict[tuple[str, int], str] = {}
+    n = len(robot.cables)
+    for i, cable in enumerate(robot.cables):
+        path = f"cables[{i}]"
+        if cable.name in seen_names:
+            issues.append(Issue(f"{path}.name", f"duplicate of cables[{seen_names[cable.name]}]",
+                                cable.name))
+        seen_names.setdefault(cable.name, i)
+        _expect_len(issues, f"{path}.base_anchor_m", cable.base_anchor_m, dim)
+        _expect_len(issues, f"{path}.platform_anchor_m", cable.platform_anchor_m, dim)
+        _check_limits(issues, f"{path}.tension_limits_N", cable.tension_limits_N)
+        bus = cable.can.bus or bus_names[0]
+        if cable.can.bus is not None and cable.can.bus not in bus_names:
+            issues.append(Issue(f"{path}.can.bus", f"no such bus (have {bus_names})",
+                                cable.can.bus))
+        for key, node in (
+            ("node_id", cable.can.node_id or i + 1),
+            ("level_wind_node_id", cable.can.level_wind_node_id or i + 1 + n),
+        ):
+            if not 1 <= node <= 127:
+                issues.append(Issue(f"{path}.can.{key}", "node id must be 1..127", node))
+            owner = seen_nodes.setdefault((bus, node), f"{path}.can.{key}")
+            if owner != f"{path}.can.{key}":
+                issues.append(Issue(f"{path}.can.{key}", f"node {node} on bus {bus} already "
+                                    f"used by {owner}", node))
+    ws = robot.workspace
+    _expect_len(issues, "workspace.home_pose", ws.home_pose, dof)
+    _expect_len(issues, "workspace.force_range_N", ws.force_range_N, dim)
+    n_moments = {MotionPattern.P3R3T: 3, MotionPattern.P1R2T: 1}.get(pattern, 0)
+    if ws.moment_range_Nm is not None and n_moments == 0:
+        issues.append(Issue("workspace.moment_range_Nm",
+                            f"a {pattern.value} point mass takes no moments", ws.moment_range_Nm))
+    else:
+        _expect_len(issues, "workspace.moment_range_Nm", ws.moment_range_Nm, n_moments)
+    if ws.bounds_m is not None:
+        if len(ws.bounds_m) != dim:
+            issues.append(Issue("workspace.bounds_m", f"expected {dim} [min, max] pairs, "
+                                f"got {len(ws.bounds_m)}", ws.bounds_m))
+        for k, pair in enumerate(ws.bounds_m):
+            if len(pair) != 2 or pair[0] >= pair[1]:
+                issues.append(Issue(f"workspace.bounds_m[{k}]", "expected [min, max], min < max",
+                                    pair))
+    return issues
+
+
+def _resolve(robot: Robot) -> Robot:
+    """Fill the pattern-dependent defaults."""
+    pattern = robot.platform.motion_pattern
+    dim, n = pattern.dim, len(robot.cables)
+    gravity = robot.gravity_m_s2 or ([0.0, 0.0, -9.81] if dim == 3 else [0.0, -9.81])
+    platform = robot.platform.model_copy(update={"com_m": robot.platform.com_m or [0.0] * dim})
+    first_bus = robot.can.buses[0].name
+    cables = [
+        cable.model_copy(
+            update={
+                "tension_limits_N": cable.tension_limits_N or robot.tension_limits_N,
+                "can": cable.can.model_copy(
+                    update={
+                        "bus": cable.can.bus or first_bus,
+                        "node_id": cable.can.node_id or i + 1,
+                        "level_wind_node_id": cable.can.level_wind_node_id or i + 1 + n,
+                    }
+                ),
+            }
+        )
+        for i, cable in enumerate(robot.cables)
+    ]
+    anchors = np.array([c.base_anchor_m for c in robot.cables])
+    ws = robot.workspace
+    home = ws.home_pose
+    if home is None:
+        centroid = anchors.mean(axis=0).tolist()
+        home = centroid + [0.0] * (pattern.dof - dim)
+    bounds = ws.bounds_m or [[float(lo), float(hi)] for lo, hi in zip(anchors.min(0),
+                                                                       anchors.max(0), strict=True)]
+    n_moments = {MotionPattern.P3R3T: 3, MotionPattern.P1R2T: 1}.get(pattern, 0)
+    workspace = ws.model_copy(
+        update={
+            "home_pose": home,
+            "force_range_N": ws.force_range_N or [0.0] * dim,
+            "moment_range_Nm": ws.moment_range_Nm or [0.0] * n_moments,
+            "bounds_m": bounds,
+        }
+    )
+    return robot.model_copy(
+        update={"gravity_m_s2": gravity, "platform": platform, "cables": cables,
+                "workspace": workspace}
+    )
+
+
+def parse_profile(data: Any, source: str = "<profile>", text: str | None = None) -> Robot:
+    """Validate a profile mapping; raise :class:`ProfileError` listing every error."""
+    lines = _line_index(text) if text is not None else {}
+    if not isinstance(data, dict):
+        raise ProfileError(source, [Issue("", "expected a mapping at the top level", data)])
+    try:
+        robot = Robot.model_validate(data)
+    except ValidationError as error:
+        issues = _pydantic_issues(error)
+    else:
+        issues = structural_issues(robot)
+    if issues:
+        located = [
+            Issue(i.path, i.rule, i.value, i.severity, _nearest_line(lines, i.path))
+            for i in issues
+        ]
+        raise ProfileError(source, located)
+    return _resolve(robot)
+
+
+def _nearest_line(lines: dict[str, int], path: str) -> int | None:
+    while path:
+        if path in lines:
+            return lines[path]
+        cut = max(path.rfind("."), path.rfind("["))
+        path = path[:cut] if cut > 0 else ""
+    return None
+
+
+def load_profile(path: str | Path) -> Robot:
+    """Read and validate a YAML profile file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ProfileError(str(path), [Issue("", f"cannot read file: {error.strerror}")]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        problem = getattr(error, "problem", None) or str(error)
+        raise ProfileError(str(path), [Issue("", f"invalid YAML: {problem}", line=line)]) from None
+    return parse_profile(data, str(path), text)

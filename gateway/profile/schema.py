@@ -1,0 +1,182 @@
+"""Robot profile schema (DESIGN §2): pydantic v2 models, unknown keys are errors.
+
+Per-winch data lives in ``winch_defaults`` and may be overridden per cable under
+``cables[i].winch`` (deep merge, cable wins). Dimension rules that depend on the motion
+pattern (anchors, COM, gravity, poses) are checked in :mod:`gateway.profile.loader`, which is
+the one entry point that turns YAML into a :class:`Robot`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from gateway.model.pose import MotionPattern
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Platform(Strict):
+    motion_pattern: MotionPattern
+    mass_kg: Positive
+    com_m: list[float] | None = None
+    """Centre of mass in the platform frame; default the origin."""
+    inertia_kg_m2: list[float] | list[list[float]] | float | None = None
+    """3R3T: principal moments [Ixx, Iyy, Izz] or a 3×3 matrix; 1R2T: Izz; point mass: none."""
+
+
+class CableMaterial(Strict):
+    kind: Literal["hmpe", "steel", "aramid", "polyester", "other"] = "hmpe"
+    youngs_modulus_Pa: Positive = 60e9
+    diameter_m: Positive = 0.004
+    density_kg_m3: Positive = 975.0
+    breaking_load_N: Positive = 15000.0
+    reference_temperature_C: float = 20.0
+    dE_dT_Pa_per_K: float = -0.3e9
+    """HMPE loses stiffness as it warms (about −0.5 %/K); steel about −0.03 %/K."""
+
+
+class GuideWrap(Strict):
+    wrap_angle_rad: NonNegative
+    friction_coefficient: NonNegative
+
+
+class MotionLimits(Strict):
+    """Cable-space limits for pretension and jog (per cable)."""
+
+    velocity_m_s: Positive = 0.5
+    acceleration_m_s2: Positive = 2.0
+    jerk_m_s3: Positive = 20.0
+
+
+class MonitorThresholds(Strict):
+    """Per-cable thresholds of the redundancy monitors (DESIGN §4)."""
+
+    tension_margin_N: NonNegative = 2.0
+    snag_margin_N: NonNegative = 50.0
+    slip_m: Positive = 0.003
+    creep_warn_m_per_h: Positive = 0.002
+    loadcell_torque_disagreement_N: Positive = 30.0
+    encoder_disagreement_rad: Positive = 0.01
+    fk_residual_m: Positive = 0.005
+    layering_fraction_of_pitch: Positive = 0.5
+
+
+class Winch(Strict):
+    """Drum, gearbox, sensors and cable of one winch. Defaults: a small lab winch."""
+
+    drum_radius_m: Positive = 0.05
+    groove_pitch_m: Positive = 0.005
+    gear_ratio: Positive = 10.0
+    """Motor turns per drum turn."""
+    motor_encoder_bits: Annotated[int, Field(ge=8, le=32)] = 17
+    drum_encoder_bits: Annotated[int, Field(ge=8, le=32)] = 20
+    level_wind_pitch_m: Positive = 0.005
+    """Level-wind carriage travel per drum turn."""
+    load_cell_range_N: Positive = 3000.0
+    material: CableMaterial = CableMaterial()
+    routing: list[GuideWrap] = []
+    limits: MotionLimits = MotionLimits()
+    monitors: MonitorThresholds = MonitorThresholds()
+
+
+class CableCan(Strict):
+    bus: str | None = None
+    """Name of a bus in ``can.buses``; default the first bus."""
+    node_id: Annotated[int, Field(ge=1, le=127)] | None = None
+    """Winch drive node; default cable index + 1."""
+    level_wind_node_id: Annotated[int, Field(ge=1, le=127)] | None = None
+    """Level-wind drive node; default cable index + 1 + number of cables."""
+
+
+class Cable(Strict):
+    name: str = Field(min_length=1)
+    base_anchor_m: list[float]
+    platform_anchor_m: list[float]
+    tension_limits_N: list[float] | None = None
+    winch: Winch = Winch()
+    can: CableCan = CableCan()
+
+
+class CanBus(Strict):
+    name: str = Field(min_length=1)
+    url: str = Field(min_length=1)
+    bitrate: Annotated[int, Field(ge=10_000, le=1_000_000)] = 1_000_000
+    data_bitrate: Annotated[int, Field(ge=10_000, le=12_000_000)] | None = None
+    """CAN FD data-phase bit rate; set it to use FD on this bus."""
+
+
+class CanTopology(Strict):
+    protocol: Literal["cia402", "odrive"] = "cia402"
+    cycle_rate_hz: Annotated[float, Field(gt=0, le=10_000)] = 250.0
+    max_bus_share: Annotated[float, Field(gt=0, le=1)] = 0.7
+    """Largest share of the cycle period the worst-case frames of a bus may take."""
+    buses: list[CanBus] = Field(default=[CanBus(name="can0", url="virtual:can0")], min_length=1)
+
+
+class Workspace(Strict):
+    """Pose and wrench set for the wrench-feasible workspace (WFW) checks."""
+
+    home_pose: list[float] | None = None
+    """Default: the centroid of the base anchors (point masses, zero angles)."""
+    payload_kg: NonNegative = 0.0
+    """Payload at the COM that may be present or not (gravity wrench ranges over both)."""
+    force_range_N: list[NonNegative] | None = None
+    """± half-widths of an external force box, one per force axis."""
+    moment_range_Nm: list[NonNegative] | None = None
+    """± half-widths of an external moment box (3R3T: 3, 1R2T: 1)."""
+    bounds_m: list[list[float]] | None = None
+    """[[min, max], ...] per position axis for workspace maps; default the anchor box."""
+
+
+class Robot(Strict):
+    name: str = Field(min_length=1)
+    description: str = ""
+    platform: Platform
+    gravity_m_s2: list[float] | None = None
+    tension_limits_N: list[float]
+    winch_defaults: Winch = Winch()
+    cables: list[Cable] = Field(min_length=1)
+    can: CanTopology = CanTopology()
+    workspace: Workspace = Workspace()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _merge_winch_defaults(cls, data: Any) -> Any:
+        """Deep-merge ``winch_defaults`` under each ``cables[i].winch`` (cable keys win).
+
+        Skipped when the defaults are themselves invalid, so that their errors are reported
+        once, at ``winch_defaults``.
+        """
+        if not isinstance(data, dict) or not isinstance(data.get("cables"), list):
+            return data
+        defaults = data.get("winch_defaults") or {}
+        if not isinstance(defaults, dict):
+            return data
+        try:
+            Winch.model_validate(defaults)
+        except ValueError:
+            return data
+        cables = []
+        for cable in data["cables"]:
+            if isinstance(cable, dict) and isinstance(cable.get("winch", {}), dict):
+                cable = {**cable, "winch": deep_merge(defaults, cable.get("winch", {}))}
+            cables.append(cable)
+        return {**data, "cables": cables}
+
+
+def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """Recursive dict merge; values of ``override`` win, nested dicts merge."""
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged

@@ -1,0 +1,100 @@
+"""The numeric model of one robot, built once from its validated profile.
+
+Holds the arrays the math works on (anchors, tension boxes, axial stiffness, mass) and the
+solvers that are set up once per robot (the OSQP distributor), so that the cycle, the CLI and
+the emulator all read the profile the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gateway.model.cable import cross_section_m2
+from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.model.pose import MotionPattern
+from gateway.model.statics import gravity_wrench
+from gateway.model.tension import QPDistributor
+from gateway.model.workspace import FeasibilityResult, WrenchSet, wrench_feasible
+from gateway.profile.schema import Robot
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """Arrays of one robot; N cables, dof pose coordinates, dim anchor coordinates."""
+
+    profile: Robot
+    geometry: Geometry
+    cable_names: tuple[str, ...]
+    t_min_N: np.ndarray
+    """(N,) lower tension limits."""
+    t_max_N: np.ndarray
+    """(N,) upper tension limits."""
+    axial_stiffness_N: np.ndarray
+    """(N,) E·A of each cable at its reference temperature."""
+    mass_kg: float
+    com_m: np.ndarray
+    """(dim,) COM in the platform frame."""
+    gravity_m_s2: np.ndarray
+    """(dim,)."""
+    home_pose: np.ndarray
+    """(dof,)."""
+    distributor: QPDistributor = field(repr=False)
+
+    @classmethod
+    def from_profile(cls, robot: Robot) -> RobotModel:
+        pattern = robot.platform.motion_pattern
+        limits = np.array([c.tension_limits_N for c in robot.cables], dtype=float)
+        materials = [c.winch.material for c in robot.cables]
+        ea = np.array([m.youngs_modulus_Pa * cross_section_m2(m.diameter_m) for m in materials])
+        return cls(
+            profile=robot,
+            geometry=Geometry(
+                pattern,
+                np.array([c.base_anchor_m for c in robot.cables], dtype=float),
+                np.array([c.platform_anchor_m for c in robot.cables], dtype=float),
+            ),
+            cable_names=tuple(c.name for c in robot.cables),
+            t_min_N=limits[:, 0],
+            t_max_N=limits[:, 1],
+            axial_stiffness_N=ea,
+            mass_kg=robot.platform.mass_kg,
+            com_m=np.array(robot.platform.com_m, dtype=float),
+            gravity_m_s2=np.array(robot.gravity_m_s2, dtype=float),
+            home_pose=np.array(robot.workspace.home_pose, dtype=float),
+            distributor=QPDistributor(pattern.dof, limits[:, 0], limits[:, 1]),
+        )
+
+    @property
+    def pattern(self) -> MotionPattern:
+        return self.geometry.pattern
+
+    @property
+    def n_cables(self) -> int:
+        return self.geometry.n_cables
+
+    def external_wrench(
+        self, pose: np.ndarray, applied: np.ndarray | None = None, gravity: bool = True
+    ) -> np.ndarray:
+        """w_ext (dof,) = gravity of the platform at the COM + an applied wrench (dof,)."""
+        w = np.zeros(self.pattern.dof) if applied is None else np.asarray(applied, dtype=float)
+        if gravity:
+            w = w + gravity_wrench(self.pattern, pose, self.mass_kg, self.com_m, self.gravity_m_s2)
+        return w
+
+    def wrench_set(self, pose: np.ndarray) -> WrenchSet:
+        """The profile's wrench set at ``pose``: gravity, ± payload, ± external box."""
+        ws = self.profile.workspace
+        payload = gravity_wrench(self.pattern, pose, ws.payload_kg, self.com_m, self.gravity_m_s2)
+        half = np.array(list(ws.force_range_N) + list(ws.moment_range_Nm), dtype=float)
+        return WrenchSet(self.external_wrench(pose), payload, half)
+
+    def pose_feasible(
+        self, pose: np.ndarray, active: np.ndarray | None = None
+    ) -> FeasibilityResult:
+        """WFW membership of ``pose`` for the profile's wrench set."""
+        state = inverse_kinematics(self.geometry, pose)
+        return wrench_feasible(
+            self.distributor, state.structure_matrix, self.wrench_set(pose).vertices(), active
+        )

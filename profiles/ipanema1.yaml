@@ -1,0 +1,49 @@
+# IPAnema 1-class robot (Fraunhofer IPA, Pott et al. 2013): eight cables in a cuboid
+# layout spanning a frame of about 4 × 3 × 2 m, a 0.24 × 0.36 × 0.2 m platform, 25 kg class
+# (15 kg platform + 10 kg payload). Geometry rounded from the published dimensions; the
+# platform's aspect differs from the frame's so that the platform has torque about z.
+# CAN: two CAN FD buses (1 / 5 Mbit/s), four winches and their level-winds each, at 1 kHz.
+name: ipanema1
+description: IPAnema 1-class 8-cable 6-DOF robot, 4x3x2 m frame, 25 kg class.
+platform:
+  motion_pattern: 3R3T
+  mass_kg: 15.0
+  com_m: [0.0, 0.0, -0.02]
+  inertia_kg_m2: [0.25, 0.18, 0.3]
+tension_limits_N: [30.0, 1500.0]
+winch_defaults:
+  drum_radius_m: 0.05
+  groove_pitch_m: 0.005
+  gear_ratio: 10.0
+  motor_encoder_bits: 20
+  drum_encoder_bits: 21
+  level_wind_pitch_m: 0.005
+  load_cell_range_N: 3000.0
+  material: {kind: hmpe, diameter_m: 0.004, youngs_modulus_Pa: 45.0e9, density_kg_m3: 720.0,
+             breaking_load_N: 15700.0, reference_temperature_C: 20.0, dE_dT_Pa_per_K: -0.2e9}
+  routing: [{wrap_angle_rad: 1.57, friction_coefficient: 0.02}]
+  limits: {velocity_m_s: 2.0, acceleration_m_s2: 10.0, jerk_m_s3: 200.0}
+cables:
+  - {name: w1, base_anchor_m: [-2.0, -1.5, 2.0], platform_anchor_m: [-0.12, -0.18, 0.1]}
+  - {name: w2, base_anchor_m: [2.0, -1.5, 2.0], platform_anchor_m: [0.12, -0.18, 0.1]}
+  - {name: w3, base_anchor_m: [2.0, 1.5, 2.0], platform_anchor_m: [0.12, 0.18, 0.1]}
+  - {name: w4, base_anchor_m: [-2.0, 1.5, 2.0], platform_anchor_m: [-0.12, 0.18, 0.1]}
+  - {name: w5, base_anchor_m: [-2.0, -1.5, 0.0], platform_anchor_m: [-0.12, -0.18, -0.1],
+     can: {bus: fd1}}
+  - {name: w6, base_anchor_m: [2.0, -1.5, 0.0], platform_anchor_m: [0.12, -0.18, -0.1],
+     can: {bus: fd1}}
+  - {name: w7, base_anchor_m: [2.0, 1.5, 0.0], platform_anchor_m: [0.12, 0.18, -0.1],
+     can: {bus: fd1}}
+  - {name: w8, base_anchor_m: [-2.0, 1.5, 0.0], platform_anchor_m: [-0.12, 0.18, -0.1],
+     can: {bus: fd1}}
+can:
+  cycle_rate_hz: 1000
+  buses:
+    - {name: fd0, url: "virtual:ipanema-fd0", bitrate: 1000000, data_bitrate: 5000000}
+    - {name: fd1, url: "virtual:ipanema-fd1", bitrate: 1000000, data_bitrate: 5000000}
+workspace:
+  home_pose: [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+  payload_kg: 10.0
+  force_range_N: [20.0, 20.0, 20.0]
+  moment_range_Nm: [2.0, 2.0, 2.0]
+  bounds_m: [[-1.8, 1.8], [-1.3, 1.3], [0.2, 1.8]]
