@@ -13,10 +13,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dposv, dsyevd
 
 from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
 
-_LAMBDA_MIN = 1e-9
+_LAMBDA_START = 1e-6
+_LAMBDA_MIN = 1e-12
 _LAMBDA_MAX = 1e12
 
 
@@ -41,7 +43,7 @@ def forward_kinematics(
     initial_pose: np.ndarray,
     *,
     residual_tol_m: float = 1e-3,
-    step_tol: float = 1e-10,
+    step_tol: float = 1e-8,
     max_iterations: int = 50,
     max_condition: float = 1e12,
 ) -> ForwardResult:
@@ -58,44 +60,41 @@ def forward_kinematics(
     state = inverse_kinematics(geometry, pose)
     f = state.lengths_m - lengths_m
     cost = float(f @ f)
-    lam = 1e-3
-    eye = np.eye(geometry.dof)
+    lam = _LAMBDA_START
     reason = f"no convergence in {max_iterations} iterations"
     iteration = 0
+    jtj = np.eye(geometry.dof)
     for iteration in range(1, max_iterations + 1):  # noqa: B007 - reported below
         jac = length_jacobian(geometry, pose, state)
         jtj = jac.T @ jac
-        grad = jac.T @ f
-        damping = np.diag(np.diag(jtj)) + 1e-15 * eye
+        neg_grad = -(jac.T @ f)
+        damping = jtj.diagonal() + 1e-15
         accepted = False
         while lam <= _LAMBDA_MAX:
-            try:
-                step = np.linalg.solve(jtj + lam * damping, -grad)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            trial = pose + step
-            trial_state = inverse_kinematics(geometry, trial)
-            trial_f = trial_state.lengths_m - lengths_m
-            trial_cost = float(trial_f @ trial_f)
-            if trial_cost <= cost:
-                accepted = True
-                lam = max(lam * 0.1, _LAMBDA_MIN)
-                break
+            _, step, info = dposv(jtj + np.diag(lam * damping), neg_grad)
+            if info == 0:
+                trial = pose + step
+                trial_state = inverse_kinematics(geometry, trial)
+                trial_f = trial_state.lengths_m - lengths_m
+                trial_cost = float(trial_f @ trial_f)
+                if trial_cost <= cost:
+                    accepted = True
+                    lam = max(lam * 0.1, _LAMBDA_MIN)
+                    break
             lam *= 10.0
         if not accepted:
             reason = "stalled: no descent step (local minimum or singular pose)"
             break
         decrease = cost - trial_cost
         pose, state, f, cost_before, cost = trial, trial_state, trial_f, cost, trial_cost
-        if np.max(np.abs(step)) < step_tol or decrease <= 1e-12 * cost_before or cost < 1e-28:
+        if np.abs(step).max() < step_tol or decrease <= 1e-12 * cost_before or cost < 1e-28:
             reason = ""
             break
     rms = float(np.sqrt(cost / geometry.n_cables))
     if reason == "" and rms > residual_tol_m:
         reason = f"rms residual {rms:.3e} m above {residual_tol_m:.1e} m (wrong branch or bad data)"
     if reason == "":
-        eig = np.linalg.eigvalsh(jtj)
+        eig = dsyevd(jtj, compute_v=0)[0]
         if eig[0] <= eig[-1] / max_condition:
             reason = f"singular pose: cond(JᵀJ) = {eig[-1] / max(eig[0], 1e-300):.2e}"
     return ForwardResult(pose, f, iteration, reason == "", reason)

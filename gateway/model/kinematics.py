@@ -59,19 +59,22 @@ def inverse_kinematics(geometry: Geometry, pose: np.ndarray) -> CableState:
     frame = pose_frame(geometry.pattern, pose)
     lever = geometry.platform_anchors_m @ frame.rotation.T
     vec = geometry.base_anchors_m - frame.position - lever
-    lengths = np.sqrt(np.einsum("ij,ij->i", vec, vec))
+    lengths = np.sqrt((vec * vec).sum(axis=1))
     unit = vec / lengths[:, None]
     pattern = geometry.pattern
+    ut, lt = unit.T, lever.T
     if pattern is MotionPattern.P3R3T:
         at = np.empty((6, lengths.shape[0]))
-        at[:3] = unit.T
-        at[3:] = np.cross(lever, unit).T
+        at[:3] = ut
+        at[3] = lt[1] * ut[2] - lt[2] * ut[1]
+        at[4] = lt[2] * ut[0] - lt[0] * ut[2]
+        at[5] = lt[0] * ut[1] - lt[1] * ut[0]
     elif pattern is MotionPattern.P1R2T:
         at = np.empty((3, lengths.shape[0]))
-        at[:2] = unit.T
-        at[2] = lever[:, 0] * unit[:, 1] - lever[:, 1] * unit[:, 0]
+        at[:2] = ut
+        at[2] = lt[0] * ut[1] - lt[1] * ut[0]
     else:
-        at = np.ascontiguousarray(unit.T)
+        at = ut.copy()
     return CableState(lengths, unit, lever, at)
 
 
@@ -79,5 +82,5 @@ def length_jacobian(geometry: Geometry, pose: np.ndarray, state: CableState) -> 
     """∂l/∂q, shape (N, dof): −A·E(q), with E the Euler-rate map of the pose coordinates."""
     jac = -state.structure_matrix.T
     if geometry.pattern is MotionPattern.P3R3T:
-        jac = jac @ euler_rate_matrix(geometry.pattern, pose)
+        jac[:, 3:] = jac[:, 3:] @ euler_rate_matrix(geometry.pattern, pose)[3:, 3:]
     return jac

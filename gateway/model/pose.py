@@ -87,9 +87,10 @@ class Frame:
 def pose_frame(pattern: MotionPattern, pose: np.ndarray) -> Frame:
     """Split a pose vector (dof,) into position and rotation matrix."""
     if pattern is MotionPattern.P3R3T:
-        return Frame(pose[:3], rotation_xyz(pose[3], pose[4], pose[5]))
+        a, b, c = pose[3:6].tolist()
+        return Frame(pose[:3], rotation_xyz(a, b, c))
     if pattern is MotionPattern.P1R2T:
-        return Frame(pose[:2], rotation_z(pose[2]))
+        return Frame(pose[:2], rotation_z(float(pose[2])))
     return Frame(pose[: pattern.dim], np.eye(pattern.dim))
 
 
@@ -101,7 +102,7 @@ def euler_rate_matrix(pattern: MotionPattern, pose: np.ndarray) -> np.ndarray:
     """
     if pattern is not MotionPattern.P3R3T:
         return np.eye(pattern.dof)
-    a, b = pose[3], pose[4]
+    a, b = pose[3:5].tolist()
     ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
     E = np.eye(6)
     E[3:, 3:] = [[1.0, 0.0, sb], [0.0, ca, -sa * cb], [0.0, sa, ca * cb]]

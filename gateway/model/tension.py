@@ -5,6 +5,13 @@ Two methods over the same contract (a :class:`TensionResult`):
 * :class:`QPDistributor` — min ‖t − t_ref‖² subject to the balance and the box, solved by
   OSQP (Stellato et al. 2020) set up once per robot and updated in place each call (warm start,
   solution polishing). t_ref = 0 gives the min-2-norm distribution.
+* :func:`dual_newton_distribution` — the same QP solved exactly by a semismooth Newton method
+  on its dual: with A = (A^T)ᵀ, t(λ) = clip(t_ref + A λ, t_min, t_max) minimises the
+  Lagrangian over the box, and the dual gradient is −(A^T t(λ) + w); Newton steps with the
+  generalised Hessian A^T D A (D = free cables) and an Armijo line search on the concave dual
+  find the λ where the balance holds, and t(λ) is then the exact optimum (Qi & Sun 1993;
+  the projection onto box ∩ affine set). The distributor falls back on it when OSQP stops
+  without a certified answer.
 * :func:`closed_form_distribution` — Pott's improved closed form (Pott, "An improved force
   distribution algorithm for over-constrained cable-driven parallel robots", 2014): the
   minimum-norm correction around the box middle t_m, t = t_m − A^{T+}(w + A^T t_m); a cable
@@ -47,8 +54,8 @@ def box_margin(
     tensions_N: np.ndarray, t_min_N: np.ndarray, t_max_N: np.ndarray, active: np.ndarray
 ) -> float:
     """Distance (N) of the active tensions to the nearest bound of their box (< 0 outside)."""
-    t = tensions_N[active]
-    return float(np.min(np.minimum(t - t_min_N[active], t_max_N[active] - t)))
+    gap = np.minimum(tensions_N - t_min_N, t_max_N - tensions_N)
+    return float(gap[active].min())
 
 
 def _infeasible(n: int, method: str, iterations: int, reason: str) -> TensionResult:
@@ -92,10 +99,14 @@ class QPDistributor:
         )
         self._lower = np.concatenate((np.zeros(dof), self.t_min_N))
         self._upper = np.concatenate((np.zeros(dof), self.t_max_N))
+        self._zeros = np.zeros(n)
+        self._q = self._zeros
+        self._all_active = np.ones(n, dtype=bool)
+        self._active = self._all_active
         self._solver = osqp.OSQP()
         self._solver.setup(
             sp.identity(n, format="csc"),
-            -self._mid,
+            self._zeros,
             A,
             self._lower,
             self._upper,
@@ -116,37 +127,48 @@ class QPDistributor:
         active: np.ndarray | None = None,
     ) -> TensionResult:
         """Distribute for A^T (dof, N) and w_ext (dof,); t_ref (N,) default 0 (min norm)."""
-        act = _as_active(active, self.n)
-        self._ax[:, : self.dof] = structure_matrix.T
-        self._lower[: self.dof] = -wrench
-        self._upper[: self.dof] = -wrench
-        self._lower[self.dof :] = np.where(act, self.t_min_N, 0.0)
-        self._upper[self.dof :] = np.where(act, self.t_max_N, 0.0)
-        q = np.zeros(self.n) if t_ref_N is None else -np.where(act, t_ref_N, 0.0)
-        self._solver.update(q=q, l=self._lower, u=self._upper, Ax=self._ax.ravel())
+        dof = self.dof
+        act = self._all_active if active is None else np.asarray(active, dtype=bool)
+        self._ax[:, :dof] = structure_matrix.T
+        self._lower[:dof] = -wrench
+        self._upper[:dof] = -wrench
+        changes: dict[str, np.ndarray] = {"Ax": self._ax.ravel(), "l": self._lower,
+                                          "u": self._upper}
+        if act is not self._active and not np.array_equal(act, self._active):
+            self._active = self._all_active if act.all() else act.copy()
+            self._lower[dof:] = np.where(act, self.t_min_N, 0.0)
+            self._upper[dof:] = np.where(act, self.t_max_N, 0.0)
+        act = self._active
+        q = self._zeros if t_ref_N is None else -np.where(act, t_ref_N, 0.0)
+        if q is not self._q and not np.array_equal(q, self._q):
+            self._q = q
+            changes["q"] = q
+        self._solver.update(**changes)
         res = self._solver.solve(raise_error=False)
         status = osqp.SolverStatus(res.info.status_val)
         iters = int(res.info.iter)
         if status == osqp.SolverStatus.OSQP_SOLVED:
-            t = np.where(act, res.x, 0.0)
-            balance = np.max(np.abs(structure_matrix @ t + wrench))
+            t = res.x.copy()
+            t[~act] = 0.0
+            balance = np.abs(structure_matrix @ t + wrench).max()
             margin = box_margin(t, self.t_min_N, self.t_max_N, act)
-            if balance <= FEASIBILITY_TOL_N * max(1.0, np.max(np.abs(wrench))) and (
+            if balance <= FEASIBILITY_TOL_N * max(1.0, np.abs(wrench).max()) and (
                 margin >= -FEASIBILITY_TOL_N
             ):
                 return TensionResult(t, True, margin, "osqp", iters, "")
-        self._solver.warm_start(x=np.where(act, self._mid, 0.0), y=np.zeros(self.dof + self.n))
+        self._solver.warm_start(x=np.where(act, self._mid, 0.0), y=np.zeros(dof + self.n))
         if status in (
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
         ):
             return _infeasible(self.n, "osqp", iters, "wrench not feasible within the box")
-        fallback = closed_form_distribution(
-            structure_matrix, wrench, self.t_min_N, self.t_max_N, act
+        fallback = dual_newton_distribution(
+            structure_matrix, wrench, self.t_min_N, self.t_max_N, t_ref_N, act
         )
-        reason = f"osqp {status.name}; closed form: {fallback.reason or 'feasible'}"
+        reason = f"osqp {status.name}; dual Newton: {fallback.reason or 'solved'}"
         return TensionResult(
-            fallback.tensions_N, fallback.feasible, fallback.margin_N, "closed_form", iters, reason
+            fallback.tensions_N, fallback.feasible, fallback.margin_N, fallback.method,
+            iters + fallback.iterations, reason,
         )
 
 
@@ -189,3 +211,64 @@ def closed_form_distribution(
         t[cable] = lo[cable] if t_free[worst] < lo[cable] else hi[cable]
         fixed_wrench += structure_matrix[:, cable] * t[cable]
         free[cable] = False
+
+
+def dual_newton_distribution(
+    structure_matrix: np.ndarray,
+    wrench: np.ndarray,
+    t_min_N: np.ndarray,
+    t_max_N: np.ndarray,
+    t_ref_N: np.ndarray | None = None,
+    active: np.ndarray | None = None,
+    *,
+    max_iterations: int = 100,
+) -> TensionResult:
+    """Exact min ½‖t − t_ref‖² s.t. A^T t + w = 0, box; A^T (dof, N), w (dof,), boxes (N,)."""
+    dof, n = structure_matrix.shape
+    act = _as_active(active, n)
+    lo = np.where(act, t_min_N, 0.0)
+    hi = np.where(act, t_max_N, 0.0)
+    ref = np.zeros(n) if t_ref_N is None else np.where(act, t_ref_N, 0.0)
+    A = structure_matrix.T
+    scale = max(1.0, float(np.abs(wrench).max()))
+    lam = np.zeros(dof)
+
+    def dual(lam_: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        z = ref + A @ lam_
+        t_ = np.clip(z, lo, hi)
+        residual_ = structure_matrix @ t_ + wrench
+        value = 0.5 * float((t_ - ref) @ (t_ - ref)) - float(lam_ @ residual_)
+        return value, t_, residual_
+
+    value, t, residual = dual(lam)
+    for iteration in range(1, max_iterations + 1):
+        if np.abs(residual).max() <= 1e-12 * scale:
+            margin = box_margin(t, lo, hi, act)
+            return TensionResult(t, True, margin, "dual_newton", iteration, "")
+        z = ref + A @ lam
+        free = (z > lo) & (z < hi)
+        hessian = structure_matrix[:, free] @ A[free]
+        hessian += (1e-12 * max(1.0, float(np.trace(hessian)))) * np.eye(dof)
+        direction = -np.linalg.solve(hessian, residual)
+        slope = float(residual @ -direction)  # ∇g·δ with ∇g = −residual
+        if slope <= 0.0:
+            direction, slope = -residual, float(residual @ residual)
+        step = 1.0
+        while step > 1e-14:
+            trial_value, trial_t, trial_residual = dual(lam + step * direction)
+            # Armijo on the concave dual, with slack for rounding where the dual is flat
+            if trial_value >= value + 1e-4 * step * slope - 1e-13 * abs(value):
+                break
+            step *= 0.5
+        else:
+            # the dual is flat to rounding: accept a balance good to the verification tolerance
+            if np.abs(residual).max() <= FEASIBILITY_TOL_N * scale:
+                return TensionResult(t, True, box_margin(t, lo, hi, act), "dual_newton",
+                                     iteration, "")
+            break
+        lam = lam + step * direction
+        value, t, residual = trial_value, trial_t, trial_residual
+        if np.abs(lam).max() > 1e12:
+            break
+    return _infeasible(n, "dual_newton", max_iterations, "no balancing tensions in the box "
+                       f"(balance residual {np.abs(residual).max():.2e})")

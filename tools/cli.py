@@ -1,0 +1,211 @@
+"""The `cdpr-gateway` command line (typer: typed options, nested subcommands, help for free).
+
+Exit codes: 0 success, 1 the answer is "no" (invalid profile, FK not converged),
+2 bad usage (a flag value that does not fit the profile).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from gateway.profile.loader import ProfileError, load_profile
+from gateway.robot import RobotModel
+from tools import kin as kin_cmd
+from tools import profile_cmd
+from tools.bench import bench_model
+
+app = typer.Typer(no_args_is_help=True, add_completion=False,
+                  help="Hardware-in-the-loop winch gateway for cable-driven parallel robots.")
+profile_app = typer.Typer(no_args_is_help=True, help="Validate robot profiles.")
+kin_app = typer.Typer(no_args_is_help=True, help="Kinematics and statics of a profile.")
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks (median/p99/max µs).")
+app.add_typer(profile_app, name="profile")
+app.add_typer(kin_app, name="kin")
+app.add_typer(bench_app, name="bench")
+
+ProfileOpt = Annotated[Path, typer.Option("--profile", "-p", help="Robot profile YAML.")]
+PoseOpt = Annotated[str | None, typer.Option(help="Pose x,y,z,a,b,c (as many as the DOF); "
+                                             "default the home pose.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+
+
+def _fail(message: str, code: int) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _model(path: Path) -> RobotModel:
+    try:
+        return RobotModel.from_profile(load_profile(path))
+    except ProfileError as error:
+        _fail(str(error), 1)
+        raise  # unreachable, for the type checker
+
+
+def _pose(model: RobotModel, text: str | None, flag: str = "--pose") -> np.ndarray:
+    if text is None:
+        return model.home_pose.copy()
+    return kin_cmd.parse_vector(flag, text, model.pattern.pose_names)
+
+
+def _emit(data: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        typer.echo(json.dumps(data))
+        return
+    for key, value in data.items():
+        if isinstance(value, list) and value and isinstance(value[0], float | None):
+            value = "[" + ", ".join("null" if v is None else f"{v:.6g}" for v in value) + "]"
+        typer.echo(f"{key}: {value}")
+
+
+@profile_app.command("check")
+def profile_check(file: Path, as_json: JsonOpt = False) -> None:
+    """Validate FILE (schema and physics) and print a summary; exit 1 if invalid."""
+    summary, issues = profile_cmd.check(str(file))
+    errors = [i for i in issues if i.severity == "error"]
+    if as_json:
+        typer.echo(json.dumps({
+            "valid": not errors,
+            "summary": summary,
+            "issues": [{"severity": i.severity, "path": i.path, "line": i.line, "rule": i.rule,
+                        "value": i.value} for i in issues],
+        }, default=str))
+    else:
+        typer.echo(profile_cmd.render(summary, issues))
+    if errors:
+        raise typer.Exit(1)
+
+
+def _guard(run: Any) -> None:
+    try:
+        run()
+    except kin_cmd.UsageError as error:
+        _fail(str(error), 2)
+
+
+@kin_app.command("ik")
+def kin_ik(profile: ProfileOpt, pose: PoseOpt = None, as_json: JsonOpt = False) -> None:
+    """Cable lengths and structure matrix at a pose."""
+    model = _model(profile)
+    _guard(lambda: _emit(kin_cmd.ik(model, _pose(model, pose)), as_json))
+
+
+@kin_app.command("fk")
+def kin_fk(
+    profile: ProfileOpt,
+    lengths: Annotated[str, typer.Option(help="Measured cable lengths l1,...,lN in m.")],
+    pose: Annotated[str | None, typer.Option(help="Initial guess; default home.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Pose from cable lengths (Levenberg–Marquardt); exit 1 if it does not converge."""
+    model = _model(profile)
+    out: dict[str, Any] = {}
+
+    def run() -> None:
+        values = kin_cmd.parse_vector("--lengths", lengths, count=model.n_cables)
+        out.update(kin_cmd.fk(model, values, _pose(model, pose)))
+        _emit(out, as_json)
+
+    _guard(run)
+    if not out.get("converged"):
+        raise typer.Exit(1)
+
+
+@kin_app.command("td")
+def kin_td(
+    profile: ProfileOpt,
+    pose: PoseOpt = None,
+    wrench: Annotated[str | None, typer.Option(help="Applied wrench (fx,fy,fz,mx,my,mz; "
+                                               "as many as the DOF).")] = None,
+    no_gravity: Annotated[bool, typer.Option("--no-gravity")] = False,
+    method: Annotated[str, typer.Option(help="osqp | closed-form")] = "osqp",
+    target: Annotated[str, typer.Option(help="min-norm | middle (OSQP objective)")] = "min-norm",
+    exclude: Annotated[list[str] | None, typer.Option(help="Cable to leave out (repeat).")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Tension distribution at a pose: min ‖t‖² s.t. A^T t + w = 0, t in the box."""
+    model = _model(profile)
+
+    def run() -> None:
+        if method not in ("osqp", "closed-form"):
+            raise kin_cmd.UsageError(f"--method: expected osqp or closed-form, got {method!r}")
+        if target not in ("min-norm", "middle"):
+            raise kin_cmd.UsageError(f"--target: expected min-norm or middle, got {target!r}")
+        w = None if wrench is None else kin_cmd.parse_vector(
+            "--wrench", wrench, model.pattern.wrench_names)
+        _emit(kin_cmd.td(model, _pose(model, pose), w, not no_gravity, method, target,
+                         exclude or []), as_json)
+
+    _guard(run)
+
+
+@kin_app.command("wfw")
+def kin_wfw(
+    profile: ProfileOpt,
+    pose: PoseOpt = None,
+    grid: Annotated[str | None, typer.Option(help="Map axes, e.g. x=-1:1:21,y=-1:1:21; the "
+                                             "other coordinates from --pose.")] = None,
+    png: Annotated[Path | None, typer.Option(help="Plot a 2-axis slice to this PNG.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Wrench-feasible workspace: membership of a pose, or a map over a grid."""
+    from tools import workspace
+
+    model = _model(profile)
+
+    def run() -> None:
+        base = _pose(model, pose)
+        if grid is None:
+            if png is not None:
+                raise kin_cmd.UsageError("--png: needs --grid")
+            _emit(kin_cmd.wfw_point(model, base), as_json)
+            return
+        axes = workspace.parse_grid(grid, model.pattern.pose_names)
+        if png is not None and len(axes) != 2:
+            raise kin_cmd.UsageError("--png: needs a grid of exactly 2 axes")
+        feasible, margin = workspace.feasibility_map(model, base, axes)
+        if png is not None:
+            workspace.plot_slice(model, axes, margin, base, png)
+        _emit({
+            "pose": base.tolist(),
+            "grid": {a.name: [float(a.values[0]), float(a.values[-1]), int(a.values.size)]
+                     for a in axes},
+            "points": int(feasible.size),
+            "feasible_points": int(feasible.sum()),
+            "feasible_fraction": float(feasible.mean()),
+            "min_margin_N": float(np.nanmin(margin)) if feasible.any() else None,
+            "png": None if png is None else str(png),
+        }, as_json)
+
+    _guard(run)
+
+
+@bench_app.command("model")
+def bench_model_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    samples: Annotated[int, typer.Option(min=100, max=1_000_000)] = 3000,
+    seed: int = 1,
+    as_json: JsonOpt = False,
+) -> None:
+    """Median/p99/max µs of IK+A, FK warm start, TD with OSQP and TD closed form."""
+    results = bench_model(_model(profile), samples, seed)
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    for name, s in results.items():
+        typer.echo(f"{name:16s} median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   "
+                   f"max {s['max_us']:8.1f} µs")
+
+
+def main() -> None:
+    app(prog_name="cdpr-gateway")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
