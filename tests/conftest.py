@@ -13,7 +13,10 @@ from gateway.robot import RobotModel
 PROFILES = Path(__file__).resolve().parent.parent / "profiles"
 
 settings.register_profile(
-    "ci", max_examples=150, deadline=None, derandomize=True,
+    "ci",
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("ci")

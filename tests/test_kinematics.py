@@ -29,11 +29,17 @@ def test_room_home_lengths_by_hand(room) -> None:
     # c1: base (-2, -2, 3), platform corner (-0.15, -0.1, 0.1) at home (0, 0, 1.5).
     state = inverse_kinematics(room.geometry, room.home_pose)
     assert state.lengths_m[0] == pytest.approx(math.sqrt(1.85**2 + 1.9**2 + 1.4**2), abs=1e-12)
-    np.testing.assert_allclose(state.unit_vectors[0], np.array([-1.85, -1.9, 1.4]) /
-                               math.sqrt(1.85**2 + 1.9**2 + 1.4**2), atol=1e-12)
+    np.testing.assert_allclose(
+        state.unit_vectors[0],
+        np.array([-1.85, -1.9, 1.4]) / math.sqrt(1.85**2 + 1.9**2 + 1.4**2),
+        atol=1e-12,
+    )
     # moment column = (R b) x u with R = I
-    np.testing.assert_allclose(state.structure_matrix[3:, 0],
-                               np.cross([-0.15, -0.1, 0.1], state.unit_vectors[0]), atol=1e-12)
+    np.testing.assert_allclose(
+        state.structure_matrix[3:, 0],
+        np.cross([-0.15, -0.1, 0.1], state.unit_vectors[0]),
+        atol=1e-12,
+    )
 
 
 def _random_geometry(pattern: MotionPattern, seed: int, n: int = 8) -> Geometry:
@@ -99,8 +105,9 @@ def test_fk_converges_from_5cm_5deg_off(name: str) -> None:
         pose[:3] += rng.uniform(-0.2, 0.2, size=3)
         pose[3:] += rng.uniform(-0.05, 0.05, size=3)
         lengths = inverse_kinematics(model.geometry, pose).lengths_m
-        offset = np.concatenate((rng.choice([-1, 1], 3) * 0.05, rng.choice([-1, 1], 3) *
-                                 math.radians(5)))
+        offset = np.concatenate(
+            (rng.choice([-1, 1], 3) * 0.05, rng.choice([-1, 1], 3) * math.radians(5))
+        )
         result = forward_kinematics(model.geometry, lengths, pose + offset)
         assert result.converged, result.reason
         np.testing.assert_allclose(result.pose, pose, atol=1e-9)

@@ -47,7 +47,7 @@ def test_example_a_offset(planar, x: float, y: float) -> None:
 
 def test_example_a_slack_is_detected(planar) -> None:
     # At (0.9, 0) the left cable would need t1 = 1.05 N, below the 5 N floor: outside the WFW.
-    t1, t2 = hand_tensions(0.9, 0.0)
+    t1, _ = hand_tensions(0.9, 0.0)
     assert t1 == pytest.approx(1.053, abs=1e-3) and t1 < 5.0
     pose = np.array([0.9, 0.0])
     state = inverse_kinematics(planar.geometry, pose)

@@ -19,8 +19,9 @@ from gateway.model.tension import (
 from tests.conftest import model_of
 
 
-def quadprog_tensions(at: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                      t_ref: np.ndarray) -> np.ndarray | None:
+def quadprog_tensions(
+    at: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, t_ref: np.ndarray
+) -> np.ndarray | None:
     """min ½‖t − t_ref‖² s.t. A^T t = −w, lo ≤ t ≤ hi (Goldfarb–Idnani)."""
     n = at.shape[1]
     C = np.hstack((at.T, np.eye(n), -np.eye(n)))
@@ -32,8 +33,13 @@ def quadprog_tensions(at: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndar
 
 
 def lp_feasible(at: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
-    res = linprog(np.zeros(at.shape[1]), A_eq=at, b_eq=-w, bounds=list(zip(lo, hi, strict=True)),
-                  method="highs")
+    res = linprog(
+        np.zeros(at.shape[1]),
+        A_eq=at,
+        b_eq=-w,
+        bounds=list(zip(lo, hi, strict=True)),
+        method="highs",
+    )
     return res.status == 0
 
 
@@ -64,7 +70,8 @@ def test_osqp_agrees_with_quadprog_and_lp(name: str, seed: int) -> None:
         assert np.max(np.abs(at @ result.tensions_N + w)) < 1e-6
         assert np.all(result.tensions_N >= lo - 1e-6) and np.all(result.tensions_N <= hi + 1e-6)
         assert result.margin_N == pytest.approx(
-            np.min(np.minimum(result.tensions_N - lo, hi - result.tensions_N)), abs=1e-9)
+            np.min(np.minimum(result.tensions_N - lo, hi - result.tensions_N)), abs=1e-9
+        )
     else:
         assert np.all(np.isnan(result.tensions_N))
 
@@ -123,7 +130,10 @@ def test_kkt_conditions_of_the_min_norm_solution(ipanema) -> None:
 
 @pytest.mark.parametrize(
     "name, pose, broken",
-    [("ipanema1", [1.5, 0.9, 1.3, 0.0, 0.0, 0.0], 4), ("cogiro", [1.5, 1.2, 2.7, 0.0, 0.0, 0.0], 0)],
+    [
+        ("ipanema1", [1.5, 0.9, 1.3, 0.0, 0.0, 0.0], 4),
+        ("cogiro", [1.5, 1.2, 2.7, 0.0, 0.0, 0.0], 0),
+    ],
 )
 def test_excluding_a_broken_cable(name: str, pose: list[float], broken: int) -> None:
     """8 → 7 where the LP oracle says the seven can hold the platform: the broken cable
@@ -138,8 +148,7 @@ def test_excluding_a_broken_cable(name: str, pose: list[float], broken: int) -> 
     assert lp_feasible(state.structure_matrix, w, lo, hi)
     for result in (
         model.distributor.solve(state.structure_matrix, w, active=active),
-        closed_form_distribution(state.structure_matrix, w, model.t_min_N, model.t_max_N,
-                                 active),
+        closed_form_distribution(state.structure_matrix, w, model.t_min_N, model.t_max_N, active),
     ):
         assert result.feasible, result.reason
         assert result.tensions_N[broken] == 0.0
@@ -159,8 +168,9 @@ def test_excluding_too_many_cables_is_infeasible(ipanema) -> None:
     w = ipanema.external_wrench(ipanema.home_pose)
     active = np.array([True, True, True, True, False, False, False, True])
     qp = ipanema.distributor.solve(state.structure_matrix, w, active=active)
-    cf = closed_form_distribution(state.structure_matrix, w, ipanema.t_min_N, ipanema.t_max_N,
-                                  active)
+    cf = closed_form_distribution(
+        state.structure_matrix, w, ipanema.t_min_N, ipanema.t_max_N, active
+    )
     assert not qp.feasible and not cf.feasible
     assert "fewer than 6" in cf.reason
 
@@ -175,8 +185,9 @@ def test_osqp_iteration_limit_falls_back_to_the_exact_dual_newton(ipanema) -> No
     assert result.method == "dual_newton"
     assert "OSQP_MAX_ITER_REACHED" in result.reason
     assert result.feasible
-    oracle = quadprog_tensions(state.structure_matrix, w, ipanema.t_min_N, ipanema.t_max_N,
-                               np.zeros(8))
+    oracle = quadprog_tensions(
+        state.structure_matrix, w, ipanema.t_min_N, ipanema.t_max_N, np.zeros(8)
+    )
     np.testing.assert_allclose(result.tensions_N, oracle, atol=1e-6)
 
 
@@ -190,8 +201,9 @@ def test_dual_newton_agrees_with_quadprog_and_lp(name: str, seed: int) -> None:
         result = dual_newton_distribution(at, w, lo, hi, t_ref)
         assert result.feasible == lp_feasible(at, w, lo, hi)
         if result.feasible:
-            np.testing.assert_allclose(result.tensions_N, quadprog_tensions(at, w, lo, hi, t_ref),
-                                       atol=1e-6)
+            np.testing.assert_allclose(
+                result.tensions_N, quadprog_tensions(at, w, lo, hi, t_ref), atol=1e-6
+            )
 
 
 def test_warm_start_survives_an_infeasible_call(planar) -> None:

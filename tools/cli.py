@@ -20,8 +20,11 @@ from tools import kin as kin_cmd
 from tools import profile_cmd
 from tools.bench import bench_model
 
-app = typer.Typer(no_args_is_help=True, add_completion=False,
-                  help="Hardware-in-the-loop winch gateway for cable-driven parallel robots.")
+app = typer.Typer(
+    no_args_is_help=True,
+    add_completion=False,
+    help="Hardware-in-the-loop winch gateway for cable-driven parallel robots.",
+)
 profile_app = typer.Typer(no_args_is_help=True, help="Validate robot profiles.")
 kin_app = typer.Typer(no_args_is_help=True, help="Kinematics and statics of a profile.")
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks (median/p99/max µs).")
@@ -30,8 +33,9 @@ app.add_typer(kin_app, name="kin")
 app.add_typer(bench_app, name="bench")
 
 ProfileOpt = Annotated[Path, typer.Option("--profile", "-p", help="Robot profile YAML.")]
-PoseOpt = Annotated[str | None, typer.Option(help="Pose x,y,z,a,b,c (as many as the DOF); "
-                                             "default the home pose.")]
+PoseOpt = Annotated[
+    str | None, typer.Option(help="Pose x,y,z,a,b,c (as many as the DOF); default the home pose.")
+]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
@@ -70,12 +74,25 @@ def profile_check(file: Path, as_json: JsonOpt = False) -> None:
     summary, issues = profile_cmd.check(str(file))
     errors = [i for i in issues if i.severity == "error"]
     if as_json:
-        typer.echo(json.dumps({
-            "valid": not errors,
-            "summary": summary,
-            "issues": [{"severity": i.severity, "path": i.path, "line": i.line, "rule": i.rule,
-                        "value": i.value} for i in issues],
-        }, default=str))
+        typer.echo(
+            json.dumps(
+                {
+                    "valid": not errors,
+                    "summary": summary,
+                    "issues": [
+                        {
+                            "severity": i.severity,
+                            "path": i.path,
+                            "line": i.line,
+                            "rule": i.rule,
+                            "value": i.value,
+                        }
+                        for i in issues
+                    ],
+                },
+                default=str,
+            )
+        )
     else:
         typer.echo(profile_cmd.render(summary, issues))
     if errors:
@@ -121,8 +138,9 @@ def kin_fk(
 def kin_td(
     profile: ProfileOpt,
     pose: PoseOpt = None,
-    wrench: Annotated[str | None, typer.Option(help="Applied wrench (fx,fy,fz,mx,my,mz; "
-                                               "as many as the DOF).")] = None,
+    wrench: Annotated[
+        str | None, typer.Option(help="Applied wrench (fx,fy,fz,mx,my,mz; as many as the DOF).")
+    ] = None,
     no_gravity: Annotated[bool, typer.Option("--no-gravity")] = False,
     method: Annotated[str, typer.Option(help="osqp | closed-form")] = "osqp",
     target: Annotated[str, typer.Option(help="min-norm | middle (OSQP objective)")] = "min-norm",
@@ -137,10 +155,15 @@ def kin_td(
             raise kin_cmd.UsageError(f"--method: expected osqp or closed-form, got {method!r}")
         if target not in ("min-norm", "middle"):
             raise kin_cmd.UsageError(f"--target: expected min-norm or middle, got {target!r}")
-        w = None if wrench is None else kin_cmd.parse_vector(
-            "--wrench", wrench, model.pattern.wrench_names)
-        _emit(kin_cmd.td(model, _pose(model, pose), w, not no_gravity, method, target,
-                         exclude or []), as_json)
+        w = (
+            None
+            if wrench is None
+            else kin_cmd.parse_vector("--wrench", wrench, model.pattern.wrench_names)
+        )
+        _emit(
+            kin_cmd.td(model, _pose(model, pose), w, not no_gravity, method, target, exclude or []),
+            as_json,
+        )
 
     _guard(run)
 
@@ -149,8 +172,10 @@ def kin_td(
 def kin_wfw(
     profile: ProfileOpt,
     pose: PoseOpt = None,
-    grid: Annotated[str | None, typer.Option(help="Map axes, e.g. x=-1:1:21,y=-1:1:21; the "
-                                             "other coordinates from --pose.")] = None,
+    grid: Annotated[
+        str | None,
+        typer.Option(help="Map axes, e.g. x=-1:1:21,y=-1:1:21; the other coordinates from --pose."),
+    ] = None,
     png: Annotated[Path | None, typer.Option(help="Plot a 2-axis slice to this PNG.")] = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -172,16 +197,21 @@ def kin_wfw(
         feasible, margin = workspace.feasibility_map(model, base, axes)
         if png is not None:
             workspace.plot_slice(model, axes, margin, base, png)
-        _emit({
-            "pose": base.tolist(),
-            "grid": {a.name: [float(a.values[0]), float(a.values[-1]), int(a.values.size)]
-                     for a in axes},
-            "points": int(feasible.size),
-            "feasible_points": int(feasible.sum()),
-            "feasible_fraction": float(feasible.mean()),
-            "min_margin_N": float(np.nanmin(margin)) if feasible.any() else None,
-            "png": None if png is None else str(png),
-        }, as_json)
+        _emit(
+            {
+                "pose": base.tolist(),
+                "grid": {
+                    a.name: [float(a.values[0]), float(a.values[-1]), int(a.values.size)]
+                    for a in axes
+                },
+                "points": int(feasible.size),
+                "feasible_points": int(feasible.sum()),
+                "feasible_fraction": float(feasible.mean()),
+                "min_margin_N": float(np.nanmin(margin)) if feasible.any() else None,
+                "png": None if png is None else str(png),
+            },
+            as_json,
+        )
 
     _guard(run)
 
@@ -199,8 +229,10 @@ def bench_model_cmd(
         typer.echo(json.dumps(results))
         return
     for name, s in results.items():
-        typer.echo(f"{name:16s} median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   "
-                   f"max {s['max_us']:8.1f} µs")
+        typer.echo(
+            f"{name:16s} median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   "
+            f"max {s['max_us']:8.1f} µs"
+        )
 
 
 def main() -> None:

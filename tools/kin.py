@@ -16,8 +16,9 @@ class UsageError(ValueError):
     """A command-line value that does not fit the profile; the message names the flag."""
 
 
-def parse_vector(flag: str, text: str, names: tuple[str, ...] | None = None,
-                 count: int | None = None) -> np.ndarray:
+def parse_vector(
+    flag: str, text: str, names: tuple[str, ...] | None = None, count: int | None = None
+) -> np.ndarray:
     """'1,2,3' → array; the count must match ``names`` (or ``count``)."""
     try:
         values = [float(v) for v in text.replace(" ", "").split(",") if v != ""]

@@ -58,7 +58,10 @@ def feasibility_map(
 
 
 def plot_slice(
-    model: RobotModel, axes: list[GridAxis], margin: np.ndarray, base_pose: np.ndarray,
+    model: RobotModel,
+    axes: list[GridAxis],
+    margin: np.ndarray,
+    base_pose: np.ndarray,
     path: Path,
 ) -> None:
     """PNG of the margin over a two-axis slice; infeasible cells blank."""
@@ -70,17 +73,23 @@ def plot_slice(
     if len(axes) != 2:
         raise UsageError("--png: needs a grid of exactly 2 axes")
     fig, ax = plt.subplots(figsize=(7, 5.5), dpi=110)
-    mesh = ax.pcolormesh(axes[0].values, axes[1].values, margin.T, shading="nearest",
-                         cmap="viridis")
+    mesh = ax.pcolormesh(
+        axes[0].values, axes[1].values, margin.T, shading="nearest", cmap="viridis"
+    )
     fig.colorbar(mesh, ax=ax, label="tension margin to the box, N (blank: infeasible)")
     base = model.geometry.base_anchors_m
     if all(a.index < base.shape[1] for a in axes):
-        ax.scatter(base[:, axes[0].index], base[:, axes[1].index], marker="^", color="k",
-                   label="base anchors")
+        ax.scatter(
+            base[:, axes[0].index],
+            base[:, axes[1].index],
+            marker="^",
+            color="k",
+            label="base anchors",
+        )
         ax.legend(loc="upper right")
     fixed = ", ".join(
-        f"{n}={v:g}" for k, (n, v) in enumerate(zip(model.pattern.pose_names, base_pose,
-                                                   strict=True))
+        f"{n}={v:g}"
+        for k, (n, v) in enumerate(zip(model.pattern.pose_names, base_pose, strict=True))
         if k not in {a.index for a in axes}
     )
     ax.set_title(f"{model.profile.name}: wrench-feasible workspace ({fixed})")

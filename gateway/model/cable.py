@@ -100,9 +100,7 @@ def platform_side_tension_N(
     return winch_tension_N * np.exp(np.sign(payout_rate_m_s) * mu_theta)
 
 
-def catenary_sag_m(
-    tension_N: float, span_m: np.ndarray, linear_weight_N_per_m: float
-) -> float:
+def catenary_sag_m(tension_N: float, span_m: np.ndarray, linear_weight_N_per_m: float) -> float:
     """Mid-span sag (m) of a cable under tension (N) over ``span_m`` (dim,), vertical last.
 
     Uses the horizontal component H = t·cos(elevation) and the exact catenary

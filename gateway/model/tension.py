@@ -132,8 +132,11 @@ class QPDistributor:
         self._ax[:, :dof] = structure_matrix.T
         self._lower[:dof] = -wrench
         self._upper[:dof] = -wrench
-        changes: dict[str, np.ndarray] = {"Ax": self._ax.ravel(), "l": self._lower,
-                                          "u": self._upper}
+        changes: dict[str, np.ndarray] = {
+            "Ax": self._ax.ravel(),
+            "l": self._lower,
+            "u": self._upper,
+        }
         if act is not self._active and not np.array_equal(act, self._active):
             self._active = self._all_active if act.all() else act.copy()
             self._lower[dof:] = np.where(act, self.t_min_N, 0.0)
@@ -167,8 +170,12 @@ class QPDistributor:
         )
         reason = f"osqp {status.name}; dual Newton: {fallback.reason or 'solved'}"
         return TensionResult(
-            fallback.tensions_N, fallback.feasible, fallback.margin_N, fallback.method,
-            iters + fallback.iterations, reason,
+            fallback.tensions_N,
+            fallback.feasible,
+            fallback.margin_N,
+            fallback.method,
+            iters + fallback.iterations,
+            reason,
         )
 
 
@@ -263,12 +270,17 @@ def dual_newton_distribution(
         else:
             # the dual is flat to rounding: accept a balance good to the verification tolerance
             if np.abs(residual).max() <= FEASIBILITY_TOL_N * scale:
-                return TensionResult(t, True, box_margin(t, lo, hi, act), "dual_newton",
-                                     iteration, "")
+                return TensionResult(
+                    t, True, box_margin(t, lo, hi, act), "dual_newton", iteration, ""
+                )
             break
         lam = lam + step * direction
         value, t, residual = trial_value, trial_t, trial_residual
         if np.abs(lam).max() > 1e12:
             break
-    return _infeasible(n, "dual_newton", max_iterations, "no balancing tensions in the box "
-                       f"(balance residual {np.abs(residual).max():.2e})")
+    return _infeasible(
+        n,
+        "dual_newton",
+        max_iterations,
+        f"no balancing tensions in the box (balance residual {np.abs(residual).max():.2e})",
+    )

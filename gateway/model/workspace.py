@@ -29,9 +29,11 @@ class WrenchSet:
     def vertices(self) -> np.ndarray:
         """Distinct vertices of the set, shape (K, dof)."""
         axes = np.flatnonzero(self.half_widths > 0)
-        payloads = [self.nominal] if not np.any(self.payload) else [
-            self.nominal, self.nominal + self.payload
-        ]
+        payloads = (
+            [self.nominal]
+            if not np.any(self.payload)
+            else [self.nominal, self.nominal + self.payload]
+        )
         out = []
         for base in payloads:
             for signs in itertools.product((-1.0, 1.0), repeat=axes.size):

@@ -106,9 +106,7 @@ def _pydantic_issues(error: ValidationError) -> list[Issue]:
 
 def _expect_len(issues: list[Issue], path: str, value: list[Any] | None, n: int) -> None:
     if value is not None and len(value) != n:
-        issues.append(
-            Issue(path, f"expected {n} numbers, got {len(value)}", value)
-        )
+        issues.append(Issue(path, f"expected {n} numbers, got {len(value)}", value))
 
 
 def _check_limits(issues: list[Issue], path: str, limits: list[float] | None) -> None:
@@ -141,8 +139,10 @@ def structural_issues(robot: Robot) -> list[Issue]:
     _check_limits(issues, "tension_limits_N", robot.tension_limits_N)
     if len(robot.cables) < dof:
         issues.append(
-            Issue("cables", f"a {pattern.value} platform needs at least {dof} cables, "
-                  f"got {len(robot.cables)}")
+            Issue(
+                "cables",
+                f"a {pattern.value} platform needs at least {dof} cables, got {len(robot.cables)}",
+            )
         )
     bus_names = [bus.name for bus in robot.can.buses]
     for i, bus in enumerate(robot.can.buses):
@@ -154,16 +154,18 @@ def structural_issues(robot: Robot) -> list[Issue]:
     for i, cable in enumerate(robot.cables):
         path = f"cables[{i}]"
         if cable.name in seen_names:
-            issues.append(Issue(f"{path}.name", f"duplicate of cables[{seen_names[cable.name]}]",
-                                cable.name))
+            issues.append(
+                Issue(f"{path}.name", f"duplicate of cables[{seen_names[cable.name]}]", cable.name)
+            )
         seen_names.setdefault(cable.name, i)
         _expect_len(issues, f"{path}.base_anchor_m", cable.base_anchor_m, dim)
         _expect_len(issues, f"{path}.platform_anchor_m", cable.platform_anchor_m, dim)
         _check_limits(issues, f"{path}.tension_limits_N", cable.tension_limits_N)
         bus = cable.can.bus or bus_names[0]
         if cable.can.bus is not None and cable.can.bus not in bus_names:
-            issues.append(Issue(f"{path}.can.bus", f"no such bus (have {bus_names})",
-                                cable.can.bus))
+            issues.append(
+                Issue(f"{path}.can.bus", f"no such bus (have {bus_names})", cable.can.bus)
+            )
         for key, node in (
             ("node_id", cable.can.node_id or i + 1),
             ("level_wind_node_id", cable.can.level_wind_node_id or i + 1 + n),
@@ -172,25 +174,41 @@ def structural_issues(robot: Robot) -> list[Issue]:
                 issues.append(Issue(f"{path}.can.{key}", "node id must be 1..127", node))
             owner = seen_nodes.setdefault((bus, node), f"{path}.can.{key}")
             if owner != f"{path}.can.{key}":
-                issues.append(Issue(f"{path}.can.{key}", f"node {node} on bus {bus} already "
-                                    f"used by {owner}", node))
+                issues.append(
+                    Issue(
+                        f"{path}.can.{key}",
+                        f"node {node} on bus {bus} already used by {owner}",
+                        node,
+                    )
+                )
     ws = robot.workspace
     _expect_len(issues, "workspace.home_pose", ws.home_pose, dof)
     _expect_len(issues, "workspace.force_range_N", ws.force_range_N, dim)
     n_moments = {MotionPattern.P3R3T: 3, MotionPattern.P1R2T: 1}.get(pattern, 0)
     if ws.moment_range_Nm is not None and n_moments == 0:
-        issues.append(Issue("workspace.moment_range_Nm",
-                            f"a {pattern.value} point mass takes no moments", ws.moment_range_Nm))
+        issues.append(
+            Issue(
+                "workspace.moment_range_Nm",
+                f"a {pattern.value} point mass takes no moments",
+                ws.moment_range_Nm,
+            )
+        )
     else:
         _expect_len(issues, "workspace.moment_range_Nm", ws.moment_range_Nm, n_moments)
     if ws.bounds_m is not None:
         if len(ws.bounds_m) != dim:
-            issues.append(Issue("workspace.bounds_m", f"expected {dim} [min, max] pairs, "
-                                f"got {len(ws.bounds_m)}", ws.bounds_m))
+            issues.append(
+                Issue(
+                    "workspace.bounds_m",
+                    f"expected {dim} [min, max] pairs, got {len(ws.bounds_m)}",
+                    ws.bounds_m,
+                )
+            )
         for k, pair in enumerate(ws.bounds_m):
             if len(pair) != 2 or pair[0] >= pair[1]:
-                issues.append(Issue(f"workspace.bounds_m[{k}]", "expected [min, max], min < max",
-                                    pair))
+                issues.append(
+                    Issue(f"workspace.bounds_m[{k}]", "expected [min, max], min < max", pair)
+                )
     return issues
 
 
@@ -222,8 +240,9 @@ def _resolve(robot: Robot) -> Robot:
     if home is None:
         centroid = anchors.mean(axis=0).tolist()
         home = centroid + [0.0] * (pattern.dof - dim)
-    bounds = ws.bounds_m or [[float(lo), float(hi)] for lo, hi in zip(anchors.min(0),
-                                                                       anchors.max(0), strict=True)]
+    bounds = ws.bounds_m or [
+        [float(lo), float(hi)] for lo, hi in zip(anchors.min(0), anchors.max(0), strict=True)
+    ]
     n_moments = {MotionPattern.P3R3T: 3, MotionPattern.P1R2T: 1}.get(pattern, 0)
     workspace = ws.model_copy(
         update={
@@ -234,8 +253,12 @@ def _resolve(robot: Robot) -> Robot:
         }
     )
     return robot.model_copy(
-        update={"gravity_m_s2": gravity, "platform": platform, "cables": cables,
-                "workspace": workspace}
+        update={
+            "gravity_m_s2": gravity,
+            "platform": platform,
+            "cables": cables,
+            "workspace": workspace,
+        }
     )
 
 
@@ -252,8 +275,7 @@ def parse_profile(data: Any, source: str = "<profile>", text: str | None = None)
         issues = structural_issues(robot)
     if issues:
         located = [
-            Issue(i.path, i.rule, i.value, i.severity, _nearest_line(lines, i.path))
-            for i in issues
+            Issue(i.path, i.rule, i.value, i.severity, _nearest_line(lines, i.path)) for i in issues
         ]
         raise ProfileError(source, located)
     return _resolve(robot)

@@ -36,47 +36,86 @@ def physical_issues(model: RobotModel) -> list[Issue]:
     distance = np.linalg.norm(base[:, None, :] - base[None, :, :], axis=-1)
     for i, j in zip(*np.nonzero(np.triu(distance < MIN_ANCHOR_DISTANCE_M, k=1)), strict=True):
         issues.append(
-            Issue(f"cables[{j}].base_anchor_m", f"coincides with cables[{i}].base_anchor_m "
-                  f"(closer than {MIN_ANCHOR_DISTANCE_M * 1e3:g} mm)", base[j].tolist())
+            Issue(
+                f"cables[{j}].base_anchor_m",
+                f"coincides with cables[{i}].base_anchor_m "
+                f"(closer than {MIN_ANCHOR_DISTANCE_M * 1e3:g} mm)",
+                base[j].tolist(),
+            )
         )
     state = inverse_kinematics(model.geometry, model.home_pose)
     for i in np.flatnonzero(~(state.lengths_m >= MIN_ANCHOR_DISTANCE_M)):
-        issues.append(Issue(f"cables[{i}]", "zero cable length at the home pose",
-                            robot.workspace.home_pose))
+        issues.append(
+            Issue(f"cables[{i}]", "zero cable length at the home pose", robot.workspace.home_pose)
+        )
     for i, cable in enumerate(robot.cables):
         path = f"cables[{i}]"
         winch, material = cable.winch, cable.winch.material
         t_max = model.t_max_N[i]
         if t_max >= material.breaking_load_N:
-            issues.append(Issue(f"{path}.tension_limits_N", f"t_max {t_max:g} N is not below the "
-                                f"breaking load {material.breaking_load_N:g} N", t_max))
+            issues.append(
+                Issue(
+                    f"{path}.tension_limits_N",
+                    f"t_max {t_max:g} N is not below the "
+                    f"breaking load {material.breaking_load_N:g} N",
+                    t_max,
+                )
+            )
         elif t_max * MIN_SAFETY_FACTOR > material.breaking_load_N:
-            issues.append(Issue(f"{path}.tension_limits_N", f"safety factor "
-                                f"{material.breaking_load_N / t_max:.2f} below "
-                                f"{MIN_SAFETY_FACTOR:g} (breaking load "
-                                f"{material.breaking_load_N:g} N)", t_max, "warning"))
+            issues.append(
+                Issue(
+                    f"{path}.tension_limits_N",
+                    f"safety factor "
+                    f"{material.breaking_load_N / t_max:.2f} below "
+                    f"{MIN_SAFETY_FACTOR:g} (breaking load "
+                    f"{material.breaking_load_N:g} N)",
+                    t_max,
+                    "warning",
+                )
+            )
         if winch.load_cell_range_N < t_max:
-            issues.append(Issue(f"{path}.winch.load_cell_range_N", f"below t_max {t_max:g} N: "
-                                "the load cell saturates inside the tension box",
-                                winch.load_cell_range_N, "warning"))
+            issues.append(
+                Issue(
+                    f"{path}.winch.load_cell_range_N",
+                    f"below t_max {t_max:g} N: the load cell saturates inside the tension box",
+                    winch.load_cell_range_N,
+                    "warning",
+                )
+            )
         ratio = 2.0 * winch.drum_radius_m / material.diameter_m
         need = MIN_BEND_RATIO[material.kind]
         if ratio < need:
-            issues.append(Issue(f"{path}.winch.drum_radius_m", f"D/d = {ratio:.1f} below "
-                                f"{need:g} for {material.kind} cable (bending fatigue)",
-                                winch.drum_radius_m, "warning"))
+            issues.append(
+                Issue(
+                    f"{path}.winch.drum_radius_m",
+                    f"D/d = {ratio:.1f} below {need:g} for {material.kind} cable (bending fatigue)",
+                    winch.drum_radius_m,
+                    "warning",
+                )
+            )
         area = cross_section_m2(material.diameter_m)
         cable_mass = material.density_kg_m3 * area * state.lengths_m[i]
         if cable_mass > SAG_MASS_SHARE * model.mass_kg:
-            issues.append(Issue(path, f"cable mass {cable_mass:.3g} kg at home is "
-                                f"{100 * cable_mass / model.mass_kg:.0f} % of the platform mass "
-                                f"(> {100 * SAG_MASS_SHARE:g} %): sag matters", cable.name,
-                                "warning"))
+            issues.append(
+                Issue(
+                    path,
+                    f"cable mass {cable_mass:.3g} kg at home is "
+                    f"{100 * cable_mass / model.mass_kg:.0f} % of the platform mass "
+                    f"(> {100 * SAG_MASS_SHARE:g} %): sag matters",
+                    cable.name,
+                    "warning",
+                )
+            )
     feasible = model.pose_feasible(model.home_pose)
     if not feasible.feasible:
-        issues.append(Issue("workspace.home_pose", "not wrench-feasible: no tensions within "
-                            f"the limits balance the wrench {np.round(feasible.worst_vertex, 3)}",
-                            robot.workspace.home_pose))
+        issues.append(
+            Issue(
+                "workspace.home_pose",
+                "not wrench-feasible: no tensions within "
+                f"the limits balance the wrench {np.round(feasible.worst_vertex, 3)}",
+                robot.workspace.home_pose,
+            )
+        )
     return issues
 
 
