@@ -63,9 +63,18 @@ def _emit(data: dict[str, Any], as_json: bool) -> None:
         typer.echo(json.dumps(data))
         return
     for key, value in data.items():
-        if isinstance(value, list) and value and isinstance(value[0], float | None):
-            value = "[" + ", ".join("null" if v is None else f"{v:.6g}" for v in value) + "]"
-        typer.echo(f"{key}: {value}")
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            typer.echo(f"{key}:")
+            for row in value:
+                typer.echo(f"  {_row(row)}")
+        elif isinstance(value, list) and value and isinstance(value[0], float | None):
+            typer.echo(f"{key}: {_row(value)}")
+        else:
+            typer.echo(f"{key}: {value}")
+
+
+def _row(values: list[float | None]) -> str:
+    return "[" + ", ".join("null" if v is None else f"{v:.6g}" for v in values) + "]"
 
 
 @profile_app.command("check")

@@ -105,7 +105,9 @@ def wfw_point(model: RobotModel, pose: np.ndarray) -> dict[str, Any]:
     result = model.pose_feasible(pose)
     vertices = model.wrench_set(pose).vertices()
     return {
+        "cables": list(model.cable_names),
         "pose": _floats(pose),
+        "lengths": _floats(inverse_kinematics(model.geometry, pose).lengths_m),
         "feasible": result.feasible,
         "margin_N": _number(result.margin_N),
         "wrench_vertices": len(vertices),

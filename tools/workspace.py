@@ -86,7 +86,7 @@ def plot_slice(
             color="k",
             label="base anchors",
         )
-        ax.legend(loc="upper right")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), frameon=False)
     fixed = ", ".join(
         f"{n}={v:g}"
         for k, (n, v) in enumerate(zip(model.pattern.pose_names, base_pose, strict=True))

@@ -238,7 +238,12 @@ def dual_newton_distribution(
     ref = np.zeros(n) if t_ref_N is None else np.where(act, t_ref_N, 0.0)
     A = structure_matrix.T
     scale = max(1.0, float(np.abs(wrench).max()))
-    lam = np.zeros(dof)
+    width = max(float((hi - lo).max()), 1.0)
+    # start at the unconstrained optimum: A^T (t_ref + A λ) = −w
+    try:
+        lam = np.linalg.solve(structure_matrix @ A, -(wrench + structure_matrix @ ref))
+    except np.linalg.LinAlgError:
+        lam = np.zeros(dof)
 
     def dual(lam_: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         z = ref + A @ lam_
@@ -260,7 +265,8 @@ def dual_newton_distribution(
         slope = float(residual @ -direction)  # ∇g·δ with ∇g = −residual
         if slope <= 0.0:
             direction, slope = -residual, float(residual @ residual)
-        step = 1.0
+        # no cable's unclipped tension needs to move by more than the widest box in one step
+        step = min(1.0, width / max(float(np.abs(A @ direction).max()), 1e-300))
         while step > 1e-14:
             trial_value, trial_t, trial_residual = dual(lam + step * direction)
             # Armijo on the concave dual, with slack for rounding where the dual is flat
