@@ -2,8 +2,9 @@
 
 Levenberg–Marquardt on the (over-determined) length equations f(q) = l(q) − l_meas,
 step (JᵀJ + λ·diag(JᵀJ)) δ = −Jᵀf with J = ∂l/∂q (Marquardt 1963; Pott 2018, §5.3).
-Warm-started from the last pose. Convergence is declared only when the step is below
-``step_tol`` *and* the rms residual is below ``residual_tol_m`` *and* JᵀJ is well
+Warm-started from the last pose. Convergence is declared only when the last step is below
+``step_tol`` (Gauss–Newton converges quadratically on consistent data, so the error left is
+of order step²) *and* the rms residual is below ``residual_tol_m`` *and* JᵀJ is well
 conditioned, so a local minimum, a singular pose or a wrong branch is never returned as a
 good pose without the flag saying so.
 """
@@ -43,7 +44,7 @@ def forward_kinematics(
     initial_pose: np.ndarray,
     *,
     residual_tol_m: float = 1e-3,
-    step_tol: float = 1e-8,
+    step_tol: float = 1e-6,
     max_iterations: int = 50,
     max_condition: float = 1e12,
 ) -> ForwardResult:
