@@ -38,7 +38,7 @@ cables:
   - {name: c8, base_anchor_m: [7.163, -5.228, 5.453], platform_anchor_m: [-0.5, -0.5, 0.5],
      can: {bus: can1}}
 can:
-  cycle_rate_hz: 250
+  cycle_rate_hz: 200
   buses:
     - {name: can0, url: "virtual:cogiro0"}
     - {name: can1, url: "virtual:cogiro1"}

@@ -2,7 +2,8 @@
 # layout spanning a frame of about 4 × 3 × 2 m, a 0.24 × 0.36 × 0.2 m platform, 25 kg class
 # (15 kg platform + 10 kg payload). Geometry rounded from the published dimensions; the
 # platform's aspect differs from the frame's so that the platform has torque about z.
-# CAN: two CAN FD buses (1 / 5 Mbit/s), four winches and their level-winds each, at 1 kHz.
+# CAN: four CAN FD buses (1 / 5 Mbit/s with bit-rate switch), two winches and their
+# level-winds each, at 1 kHz: 12 frames take at most 655 µs of the 1000 µs period.
 name: ipanema1
 description: IPAnema 1-class 8-cable 6-DOF robot, 4x3x2 m frame, 25 kg class.
 platform:
@@ -24,23 +25,29 @@ winch_defaults:
   routing: [{wrap_angle_rad: 1.57, friction_coefficient: 0.02}]
   limits: {velocity_m_s: 2.0, acceleration_m_s2: 10.0, jerk_m_s3: 200.0}
 cables:
-  - {name: w1, base_anchor_m: [-2.0, -1.5, 2.0], platform_anchor_m: [-0.12, -0.18, 0.1]}
-  - {name: w2, base_anchor_m: [2.0, -1.5, 2.0], platform_anchor_m: [0.12, -0.18, 0.1]}
-  - {name: w3, base_anchor_m: [2.0, 1.5, 2.0], platform_anchor_m: [0.12, 0.18, 0.1]}
-  - {name: w4, base_anchor_m: [-2.0, 1.5, 2.0], platform_anchor_m: [-0.12, 0.18, 0.1]}
+  - {name: w1, base_anchor_m: [-2.0, -1.5, 2.0], platform_anchor_m: [-0.12, -0.18, 0.1],
+     can: {bus: fd0}}
+  - {name: w2, base_anchor_m: [2.0, -1.5, 2.0], platform_anchor_m: [0.12, -0.18, 0.1],
+     can: {bus: fd0}}
+  - {name: w3, base_anchor_m: [2.0, 1.5, 2.0], platform_anchor_m: [0.12, 0.18, 0.1],
+     can: {bus: fd1}}
+  - {name: w4, base_anchor_m: [-2.0, 1.5, 2.0], platform_anchor_m: [-0.12, 0.18, 0.1],
+     can: {bus: fd1}}
   - {name: w5, base_anchor_m: [-2.0, -1.5, 0.0], platform_anchor_m: [-0.12, -0.18, -0.1],
-     can: {bus: fd1}}
+     can: {bus: fd2}}
   - {name: w6, base_anchor_m: [2.0, -1.5, 0.0], platform_anchor_m: [0.12, -0.18, -0.1],
-     can: {bus: fd1}}
+     can: {bus: fd2}}
   - {name: w7, base_anchor_m: [2.0, 1.5, 0.0], platform_anchor_m: [0.12, 0.18, -0.1],
-     can: {bus: fd1}}
+     can: {bus: fd3}}
   - {name: w8, base_anchor_m: [-2.0, 1.5, 0.0], platform_anchor_m: [-0.12, 0.18, -0.1],
-     can: {bus: fd1}}
+     can: {bus: fd3}}
 can:
   cycle_rate_hz: 1000
   buses:
     - {name: fd0, url: "virtual:ipanema-fd0", bitrate: 1000000, data_bitrate: 5000000}
     - {name: fd1, url: "virtual:ipanema-fd1", bitrate: 1000000, data_bitrate: 5000000}
+    - {name: fd2, url: "virtual:ipanema-fd2", bitrate: 1000000, data_bitrate: 5000000}
+    - {name: fd3, url: "virtual:ipanema-fd3", bitrate: 1000000, data_bitrate: 5000000}
 workspace:
   home_pose: [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
   payload_kg: 10.0

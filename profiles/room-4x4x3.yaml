@@ -31,7 +31,7 @@ cables:
   - {name: c7, base_anchor_m: [2.0, 2.0, 0.0], platform_anchor_m: [0.15, 0.1, -0.1], can: {bus: can1}}
   - {name: c8, base_anchor_m: [-2.0, 2.0, 0.0], platform_anchor_m: [-0.15, 0.1, -0.1], can: {bus: can1}}
 can:
-  cycle_rate_hz: 250
+  cycle_rate_hz: 200
   buses:
     - {name: can0, url: "virtual:room0"}
     - {name: can1, url: "virtual:room1"}

@@ -289,3 +289,18 @@ def test_sag_warning_on_the_skycam(tmp_path: Path) -> None:
 def test_load_cell_range_warning(tmp_path: Path) -> None:
     issues = _physical(tmp_path, MINIMAL + "winch_defaults: {load_cell_range_N: 500}\n")
     assert any("load_cell_range_N: below t_max 1000 N" in i for i in issues)
+
+
+def test_a_rate_the_bus_cannot_carry_is_an_error(tmp_path: Path) -> None:
+    # 8 winches + 8 level-winds on one classical 1 Mbit/s bus: SYNC 65 + 8·3·135 + 8·(115 +
+    # 135) + 2 slow 125 = 5555 µs worst case.
+    issues = _physical(tmp_path, MINIMAL + "can: {cycle_rate_hz: 250}\n")
+    assert any(
+        i.startswith(
+            "error: can.buses[0]: bus can0 does not fit: 43 frames take 5555 µs worst "
+            "case of the 4000 µs period at 250 Hz (139 % load, limit 70 %); max rate "
+            "126 Hz"
+        )
+        for i in issues
+    ), issues
+    assert not any("can.buses" in i for i in _physical(tmp_path, MINIMAL))  # 100 Hz default fits

@@ -30,7 +30,9 @@ kin_app = typer.Typer(no_args_is_help=True, help="Kinematics and statics of a pr
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks (median/p99/max µs).")
 app.add_typer(profile_app, name="profile")
 app.add_typer(kin_app, name="kin")
+busload_app = typer.Typer(help="CAN bus load: frame lengths, per-bus budget of a profile.")
 app.add_typer(bench_app, name="bench")
+app.add_typer(busload_app, name="busload")
 
 ProfileOpt = Annotated[Path, typer.Option("--profile", "-p", help="Robot profile YAML.")]
 PoseOpt = Annotated[
@@ -221,6 +223,63 @@ def kin_wfw(
             },
             as_json,
         )
+
+    _guard(run)
+
+
+@busload_app.callback(invoke_without_command=True)
+def busload_profile(
+    ctx: typer.Context,
+    profile: Annotated[Path | None, typer.Option("--profile", "-p", help="Robot profile.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Frames per cycle, µs per cycle, load and max rate of every bus of a profile."""
+    from tools import busload_cmd
+
+    if ctx.invoked_subcommand is not None:
+        return
+    if profile is None:
+        _fail("busload: give --profile P, or use `busload frame`", 2)
+    report = busload_cmd.profile_report(_model(profile).profile)
+    if as_json:
+        typer.echo(json.dumps(report))
+    else:
+        typer.echo(busload_cmd.render_profile(report))
+    if not report["fits"]:
+        raise typer.Exit(1)
+
+
+@busload_app.command("frame")
+def busload_frame(
+    arbitration_id: Annotated[str, typer.Option("--id", help="Identifier, e.g. 0x181.")],
+    data: Annotated[str, typer.Option(help="Payload as hex, e.g. 0011223344556677.")] = "",
+    ext: Annotated[bool, typer.Option("--ext", help="29-bit identifier.")] = False,
+    fd: Annotated[bool, typer.Option("--fd", help="CAN FD frame.")] = False,
+    brs: Annotated[bool, typer.Option("--brs", help="FD bit-rate switch.")] = False,
+    rtr: Annotated[bool, typer.Option("--rtr", help="Remote frame (classical).")] = False,
+    dlc: Annotated[int | None, typer.Option(help="Payload length if not from --data.")] = None,
+    bitrate: Annotated[int, typer.Option(help="Nominal bit rate, bit/s.")] = 1_000_000,
+    data_bitrate: Annotated[int | None, typer.Option(help="FD data-phase bit rate.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Exact stuffed length (incl. 3-bit IFS), worst case and time of one frame."""
+    from tools import busload_cmd
+
+    def run() -> None:
+        if brs and data_bitrate is None:
+            raise kin_cmd.UsageError("--brs: needs --data-bitrate")
+        report = busload_cmd.frame_report(
+            busload_cmd.parse_id(arbitration_id),
+            busload_cmd.parse_data(data),
+            ext,
+            fd,
+            brs,
+            rtr,
+            dlc,
+            bitrate,
+            data_bitrate,
+        )
+        _emit(report, as_json)
 
     _guard(run)
 

@@ -170,8 +170,15 @@ def structural_issues(robot: Robot) -> list[Issue]:
             ("node_id", cable.can.node_id or i + 1),
             ("level_wind_node_id", cable.can.level_wind_node_id or i + 1 + n),
         ):
-            if not 1 <= node <= 127:
-                issues.append(Issue(f"{path}.can.{key}", "node id must be 1..127", node))
+            top = 63 if robot.can.protocol == "odrive" else 127
+            if not 1 <= node <= top:
+                issues.append(
+                    Issue(
+                        f"{path}.can.{key}",
+                        f"node id must be 1..{top} for {robot.can.protocol}",
+                        node,
+                    )
+                )
             owner = seen_nodes.setdefault((bus, node), f"{path}.can.{key}")
             if owner != f"{path}.can.{key}":
                 issues.append(

@@ -10,7 +10,9 @@ Errors make the profile unusable (no motion starts); warnings are printed by
 * bending: D/d ≥ 10 for HMPE/aramid/polyester fibre, ≥ 25 for steel (warning; D the drum
   diameter, d the cable diameter — fibre-rope and wire-rope practice, cf. ISO 4308 / DNV);
 * sag: cable mass at the home pose > 5 % of the platform mass (warning: straight-line
-  kinematics under-estimates lengths, see :func:`gateway.model.cable.catenary_sag_m`).
+  kinematics under-estimates lengths, see :func:`gateway.model.cable.catenary_sag_m`);
+* bus load: the worst-case frames of one cycle must fit ``can.max_bus_share`` of the period
+  on every bus (error, with the numbers; :mod:`drivers.busload`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from gateway.model.cable import catenary_sag_m, cross_section_m2
 from gateway.model.kinematics import inverse_kinematics
+from gateway.profile.canplan import bus_budgets
 from gateway.profile.loader import Issue
 from gateway.robot import RobotModel
 
@@ -104,6 +107,15 @@ def physical_issues(model: RobotModel) -> list[Issue]:
                     f"(> {100 * SAG_MASS_SHARE:g} %): sag matters",
                     cable.name,
                     "warning",
+                )
+            )
+    for k, budget in enumerate(bus_budgets(robot)):
+        if not budget.fits:
+            issues.append(
+                Issue(
+                    f"can.buses[{k}]",
+                    f"bus {budget.bus} {budget.verdict()}",
+                    robot.can.cycle_rate_hz,
                 )
             )
     feasible = model.pose_feasible(model.home_pose)

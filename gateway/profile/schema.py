@@ -114,9 +114,11 @@ class CanBus(Strict):
 
 class CanTopology(Strict):
     protocol: Literal["cia402", "odrive"] = "cia402"
-    cycle_rate_hz: Annotated[float, Field(gt=0, le=10_000)] = 250.0
+    cycle_rate_hz: Annotated[float, Field(gt=0, le=10_000)] = 100.0
     max_bus_share: Annotated[float, Field(gt=0, le=1)] = 0.7
     """Largest share of the cycle period the worst-case frames of a bus may take."""
+    slow_status_every: Annotated[int, Field(ge=1, le=1000)] = 10
+    """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
     buses: list[CanBus] = Field(default=[CanBus(name="can0", url="virtual:can0")], min_length=1)
 
 

@@ -1,0 +1,38 @@
+"""The CAN frames a profile puts on each bus per cycle, and their bus-load budget."""
+
+from __future__ import annotations
+
+from drivers.busload import BusBudget, bus_budget
+from drivers.protocol import cia402, odrive
+from gateway.profile.schema import Robot
+
+#: ODrive heartbeats are sent every 100 ms by default.
+ODRIVE_HEARTBEAT_PERIOD_S = 0.1
+
+
+def bus_budgets(robot: Robot) -> list[BusBudget]:
+    """One budget per bus of a resolved profile (node ids and buses filled in)."""
+    can = robot.can
+    budgets = []
+    for bus in can.buses:
+        cables = [c for c in robot.cables if c.can.bus == bus.name]
+        fd = bus.data_bitrate is not None
+        if can.protocol == "cia402":
+            nodes = [cia402.NodePlan(c.can.node_id, True) for c in cables]
+            nodes += [cia402.NodePlan(c.can.level_wind_node_id, False) for c in cables]
+            frames = cia402.cycle_frames(nodes, fd, can.slow_status_every)
+        else:
+            ids = [c.can.node_id for c in cables] + [c.can.level_wind_node_id for c in cables]
+            every = max(1, round(ODRIVE_HEARTBEAT_PERIOD_S * can.cycle_rate_hz))
+            frames = odrive.cycle_frames(ids, every)
+        budgets.append(
+            bus_budget(
+                bus.name,
+                frames,
+                can.cycle_rate_hz,
+                can.max_bus_share,
+                bus.bitrate,
+                bus.data_bitrate,
+            )
+        )
+    return budgets
