@@ -114,6 +114,8 @@ class PowerState(IntEnum):
     QUICK_STOP_ACTIVE = 5
     FAULT_REACTION_ACTIVE = 6
     FAULT = 7
+    UNKNOWN = 8
+    """A statusword that matches no state of the standard (a drive bug or a bad frame)."""
 
 
 _STATE_MASKS = (
@@ -142,11 +144,11 @@ STATUSWORD_OF = {
 
 
 def power_state(statusword: int) -> PowerState:
-    """Decode the power state from a statusword (bits 0–3, 5, 6)."""
+    """Decode the power state from a statusword (bits 0–3, 5, 6); UNKNOWN if none fits."""
     for mask, value, state in _STATE_MASKS:
         if statusword & mask == value:
             return state
-    raise ValueError(f"statusword 0x{statusword:04X} matches no CiA 402 state")
+    return PowerState.UNKNOWN
 
 
 class NmtCommand(IntEnum):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from drivers.busload import BusBudget, bus_budget
+from drivers.driver import DriveSpec
 from drivers.protocol import cia402, odrive
 from gateway.profile.schema import Robot
 
@@ -36,3 +37,31 @@ def bus_budgets(robot: Robot) -> list[BusBudget]:
             )
         )
     return budgets
+
+
+def drive_specs(robot: Robot) -> list[DriveSpec]:
+    """Winch axes in cable order, then level-wind axes in cable order (resolved profile)."""
+    winches = [
+        DriveSpec.for_winch(
+            c.name,
+            c.can.bus,
+            c.can.node_id,
+            c.winch.motor_encoder_bits,
+            c.winch.gear_ratio,
+            c.winch.drum_encoder_bits,
+            c.winch.rated_torque_Nm,
+        )
+        for c in robot.cables
+    ]
+    level_winds = [
+        DriveSpec.for_level_wind(
+            f"{c.name}.lw",
+            c.can.bus,
+            c.can.level_wind_node_id,
+            c.winch.level_wind_encoder_bits,
+            c.winch.level_wind_lead_m,
+            c.winch.level_wind_rated_torque_Nm,
+        )
+        for c in robot.cables
+    ]
+    return winches + level_winds

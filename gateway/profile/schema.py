@@ -79,6 +79,12 @@ class Winch(Strict):
     drum_encoder_bits: Annotated[int, Field(ge=8, le=32)] = 20
     level_wind_pitch_m: Positive = 0.005
     """Level-wind carriage travel per drum turn."""
+    level_wind_lead_m: Positive = 0.005
+    """Level-wind carriage travel per level-wind motor turn (lead screw)."""
+    level_wind_encoder_bits: Annotated[int, Field(ge=8, le=32)] = 17
+    rated_torque_Nm: Positive = 3.0
+    """Winch motor rated torque: the unit (‰) of CiA 402 torque objects."""
+    level_wind_rated_torque_Nm: Positive = 0.5
     load_cell_range_N: Positive = 3000.0
     material: CableMaterial = CableMaterial()
     routing: list[GuideWrap] = []

@@ -1,0 +1,240 @@
+"""Bus URLs → python-can buses, and one asyncio reader per bus with its counters.
+
+URLs (DESIGN §5): ``virtual:NAME`` (python-can virtual bus, in-process), ``socketcan:IFACE``
+(Linux SocketCAN, classical or FD), ``remote:ws://127.0.0.1:PORT/`` (python-can-remote, to a
+bus served by another process on this machine). A bus that cannot be opened raises
+:class:`BusOpenError` saying which URL, why, and what to do.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ipaddress
+import logging
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from urllib.parse import urlparse
+
+import can
+
+log = logging.getLogger(__name__)
+
+SCHEMES = ("virtual", "socketcan", "remote")
+USAGE = "expected virtual:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/"
+
+
+class BusOpenError(RuntimeError):
+    """A bus URL that is malformed or whose bus cannot be opened."""
+
+
+@dataclass(frozen=True, slots=True)
+class BusUrl:
+    scheme: str
+    channel: str
+
+    @classmethod
+    def parse(cls, url: str) -> BusUrl:
+        scheme, sep, channel = url.partition(":")
+        if not sep or scheme not in SCHEMES or not channel:
+            raise BusOpenError(f"bus URL {url!r}: {USAGE}")
+        if scheme == "remote":
+            parsed = urlparse(channel)
+            if parsed.scheme not in ("ws", "wss") or parsed.hostname is None or parsed.port is None:
+                raise BusOpenError(f"bus URL {url!r}: remote needs ws://HOST:PORT/")
+            if not _is_loopback(parsed.hostname):
+                raise BusOpenError(
+                    f"bus URL {url!r}: remote buses are served on loopback only "
+                    "(127.0.0.1 or localhost); use a zenoh router to join machines"
+                )
+        if scheme == "virtual" and any(c.isspace() for c in channel):
+            raise BusOpenError(f"bus URL {url!r}: a virtual bus name has no spaces")
+        return cls(scheme, channel)
+
+    def __str__(self) -> str:
+        return f"{self.scheme}:{self.channel}"
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def kernel_has_can() -> bool:
+    """True if this kernel offers AF_CAN raw sockets (SocketCAN)."""
+    try:
+        sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except (AttributeError, OSError):
+        return False
+    sock.close()
+    return True
+
+
+def open_bus(url: str, *, fd: bool = False) -> can.BusABC:
+    """Open the bus of ``url``; ``fd`` asks for CAN FD frames (virtual and socketcan)."""
+    parsed = BusUrl.parse(url)
+    if parsed.scheme == "virtual":
+        protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        return can.Bus(
+            interface="virtual", channel=parsed.channel, preserve_timestamps=True, protocol=protocol
+        )
+    if parsed.scheme == "socketcan":
+        return _open_socketcan(url, parsed.channel, fd)
+    try:
+        return can.Bus(interface="remote", channel=parsed.channel)
+    except (OSError, can.CanError) as error:
+        raise BusOpenError(
+            f"bus URL {url!r}: cannot connect ({error}). Is the bus served? Start "
+            "`cdpr-gateway can serve NAME` and use the URL it prints"
+        ) from None
+
+
+def _open_socketcan(url: str, iface: str, fd: bool) -> can.BusABC:
+    if not kernel_has_can():
+        raise BusOpenError(
+            f"bus URL {url!r}: this kernel has no SocketCAN (AF_CAN sockets are not "
+            "available). Use virtual:NAME in-process or remote:ws://127.0.0.1:PORT/ across "
+            "processes"
+        )
+    try:
+        return can.Bus(interface="socketcan", channel=iface, fd=fd)
+    except (OSError, can.CanError) as error:
+        mtu = " mtu 72" if fd else ""
+        raise BusOpenError(
+            f"bus URL {url!r}: cannot open {iface} ({error}). Create it with `ip link add dev "
+            f"{iface} type vcan && ip link set {iface}{mtu} up` (virtual) or bring the "
+            f"adapter up with `ip link set {iface} type can bitrate 1000000 up`"
+        ) from None
+
+
+@dataclass(slots=True)
+class BusCounters:
+    """Everything that went wrong or through on one bus since it was opened."""
+
+    rx_frames: int = 0
+    tx_frames: int = 0
+    error_frames: int = 0
+    send_failures: int = 0
+    bus_off: int = 0
+    reader_errors: int = 0
+    unexpected_frames: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class BusEvent:
+    """A bus-level event: ``kind`` in {error_frame, bus_off, send_failure, reader_error}."""
+
+    bus: str
+    kind: str
+    detail: str
+    time_s: float
+
+
+FrameHandler = Callable[[can.Message], None]
+
+#: python-can error-frame class bit in the error-frame id (Linux can/error.h CAN_ERR_BUSOFF).
+_CAN_ERR_BUSOFF = 0x40
+
+
+@dataclass
+class BusPort:
+    """One open bus: sends, dispatches received frames by id in the event loop, counts.
+
+    Handlers are looked up in a 2048-entry table by 11-bit arbitration id (a dict for
+    29-bit ids); frames nobody subscribed to are counted. Events go to a bounded queue; when
+    it is full the new event is dropped and counted in ``dropped_events``, the reader never
+    blocks.
+    """
+
+    name: str
+    url: str
+    bus: can.BusABC
+    fd: bool = False
+    counters: BusCounters = field(default_factory=BusCounters)
+    events: asyncio.Queue[BusEvent] = field(default_factory=lambda: asyncio.Queue(256))
+    dropped_events: int = 0
+    _handlers: list[FrameHandler | None] = field(default_factory=lambda: [None] * 2048)
+    _ext_handlers: dict[int, FrameHandler] = field(default_factory=dict)
+    _notifier: can.Notifier | None = None
+    _monitor: FrameHandler | None = None
+
+    def subscribe(self, arbitration_id: int, handler: FrameHandler, extended: bool = False) -> None:
+        if extended:
+            self._ext_handlers[arbitration_id] = handler
+        else:
+            self._handlers[arbitration_id] = handler
+
+    def unsubscribe(self, arbitration_id: int, extended: bool = False) -> None:
+        if extended:
+            self._ext_handlers.pop(arbitration_id, None)
+        else:
+            self._handlers[arbitration_id] = None
+
+    def monitor(self, handler: FrameHandler | None) -> None:
+        """Also pass every received frame to ``handler`` (e.g. canopen during start-up)."""
+        self._monitor = handler
+
+    def start(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Start the reader; handlers then run in ``loop``'s thread."""
+        self._notifier = can.Notifier(self.bus, [self], timeout=0.1, loop=loop)
+
+    def __call__(self, msg: can.Message) -> None:
+        """python-can listener entry point (runs in the event loop)."""
+        counters = self.counters
+        counters.rx_frames += 1
+        if msg.is_error_frame:
+            counters.error_frames += 1
+            bus_off = bool(msg.arbitration_id & _CAN_ERR_BUSOFF)
+            if bus_off:
+                counters.bus_off += 1
+            self._event(
+                "bus_off" if bus_off else "error_frame",
+                f"id=0x{msg.arbitration_id:X} data={bytes(msg.data).hex()}",
+            )
+            return
+        if self._monitor is not None:
+            self._monitor(msg)
+        handler = (
+            self._ext_handlers.get(msg.arbitration_id)
+            if msg.is_extended_id
+            else self._handlers[msg.arbitration_id]
+        )
+        if handler is None:
+            counters.unexpected_frames += 1
+            return
+        handler(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        """python-can reports a reader failure here (the reader thread then stops)."""
+        self.counters.reader_errors += 1
+        self._event("reader_error", repr(exc))
+
+    def send(self, msg: can.Message) -> bool:
+        """Send without blocking; a failure is counted and reported, never raised."""
+        try:
+            self.bus.send(msg, timeout=0.0)
+        except (can.CanError, OSError, ValueError) as error:
+            self.counters.send_failures += 1
+            self._event("send_failure", f"id=0x{msg.arbitration_id:X}: {error}")
+            return False
+        self.counters.tx_frames += 1
+        return True
+
+    def _event(self, kind: str, detail: str) -> None:
+        event = BusEvent(self.name, kind, detail, time.monotonic())
+        log.warning("bus %s: %s %s", self.name, kind, detail)
+        try:
+            self.events.put_nowait(event)
+        except asyncio.QueueFull:
+            self.dropped_events += 1
+
+    def close(self) -> None:
+        if self._notifier is not None:
+            self._notifier.stop(timeout=1.0)
+            self._notifier = None
+        self.bus.shutdown()

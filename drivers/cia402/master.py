@@ -1,0 +1,553 @@
+"""CiA 402 master: SDO start-up of every drive, then one cyclic exchange per tick.
+
+Start-up (per node, canopen's SDO client, never in the hot path): pre-operational, device
+type and identity against the EDS, mode 8 (CSP), interpolation period 0x60C2, cycle period
+0x1006, SYNC counter overflow 0x1019, heartbeat producer 0x1017 and consumer 0x1016, the PDO
+mappings of :mod:`drivers.protocol.cia402`, NMT start, and a heartbeat saying OPERATIONAL.
+
+Cyclic exchange (``await exchange(setpoints, deadline)``): every RPDO and then SYNC on every
+bus, then TPDOs are decoded into preallocated arrays as they arrive (handlers indexed by
+COB-ID, precompiled struct codecs) until all expected frames of the tick are in or the
+deadline passes. What did not arrive is counted and flagged stale, never waited for.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import canopen
+import numpy as np
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+from drivers.bus import BusPort
+from drivers.cia402.power import REACHED, next_controlword
+from drivers.driver import DriveEvent, DriveSpec, Feedback, PowerTarget, Setpoints, StartupError
+from drivers.protocol import cia402 as proto
+from drivers.protocol.cia402 import Obj, PowerState
+
+U8, I8, U16, U32 = (
+    struct.Struct("<B"),
+    struct.Struct("<b"),
+    struct.Struct("<H"),
+    struct.Struct("<I"),
+)
+_I16_MAX = 32767
+_I32_MAX = 2**31 - 1
+#: Seconds a drive may stay in one power state on the way to its target.
+STATE_TIMEOUT_S = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class MasterSettings:
+    heartbeat_period_s: float = 0.1
+    """Producer heartbeat of every drive; a drive silent for 1.5× this is reported lost."""
+    master_node_id: int = 0x7F
+    """Node id of the gateway's own heartbeat, which the drives consume."""
+    slow_status_every: int = 10
+    sdo_timeout_s: float = 0.3
+
+
+def interpolation_period(period_s: float) -> tuple[int, int]:
+    """0x60C2 encoding: period = value·10^index, value u8, the coarsest exact index."""
+    for index in range(0, -7, -1):
+        value = period_s / 10.0**index
+        if abs(value - round(value)) < 1e-9 and 1 <= round(value) <= 255:
+            return round(value), index
+    raise ValueError(f"cycle period {period_s} s has no exact 0x60C2 encoding (u8 · 10^n)")
+
+
+class _Axis:
+    """Mutable per-axis state of the master (the hot path writes here)."""
+
+    __slots__ = (
+        "last_hb",
+        "last_main",
+        "nmt",
+        "reset_faults",
+        "since",
+        "spec",
+        "state",
+        "target",
+        "timed_out",
+    )
+
+    def __init__(self, spec: DriveSpec) -> None:
+        self.spec = spec
+        self.target = PowerTarget.DISABLED
+        self.reset_faults = False
+        self.state = PowerState.NOT_READY_TO_SWITCH_ON
+        self.since = 0.0
+        self.timed_out = False
+        self.last_hb = -math.inf
+        self.last_main = -math.inf
+        self.nmt = "UNKNOWN"
+
+
+class Cia402Master:
+    """The gateway side of CiA 402 over any number of buses."""
+
+    def __init__(
+        self,
+        ports: dict[str, BusPort],
+        specs: list[DriveSpec],
+        eds: str | Path,
+        settings: MasterSettings | None = None,
+    ) -> None:
+        self.ports = ports
+        self.specs = specs
+        self.eds = str(eds)
+        self.settings = settings or MasterSettings()
+        for spec in specs:
+            if spec.bus not in ports:
+                raise ValueError(f"axis {spec.name}: no bus {spec.bus!r} (have {list(ports)})")
+        m = len(specs)
+        self._axes = [_Axis(s) for s in specs]
+        self._events: list[DriveEvent] = []
+        self.dropped_events = 0
+        self.missing_total = 0
+        self._sync_counter = 0
+        self._tick = 0
+        self._last_master_hb = -math.inf
+        # feedback buffers (M,)
+        self._status = np.zeros(m, dtype=np.uint16)
+        self._state = np.zeros(m, dtype=np.int8)
+        self._position = np.full(m, np.nan)
+        self._torque = np.full(m, np.nan)
+        self._drum = np.full(m, np.nan)
+        self._tension = np.full(m, np.nan)
+        self._velocity = np.full(m, np.nan)
+        self._error = np.zeros(m, dtype=np.uint16)
+        self._fresh = np.zeros(m, dtype=bool)
+        self._fresh_aux = np.zeros(m, dtype=bool)
+        self._expected = sum(2 if s.winch else 1 for s in specs)
+        self._received = 0
+        self._waiter: asyncio.Future[None] | None = None
+        # precomputed scaling
+        self._per_unit = np.array([s.counts_per_unit for s in specs])
+        self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
+        # one reusable RPDO message per axis, grouped by bus
+        self._rpdo: list[tuple[BusPort, can.Message, struct.Struct, bool]] = []
+        for spec in specs:
+            codec = proto.RPDO1 if spec.winch else proto.RPDO1_LEVEL_WIND
+            msg = can.Message(
+                arbitration_id=0x200 + spec.node_id,
+                data=bytearray(codec.size),
+                is_extended_id=False,
+                is_fd=ports[spec.bus].fd,
+                bitrate_switch=ports[spec.bus].fd,
+            )
+            self._rpdo.append((ports[spec.bus], msg, codec, spec.winch))
+        self._sync = {
+            name: can.Message(
+                arbitration_id=proto.SYNC_ID,
+                data=bytearray(1),
+                is_extended_id=False,
+                is_fd=port.fd,
+                bitrate_switch=port.fd,
+            )
+            for name, port in ports.items()
+            if any(s.bus == name for s in specs)
+        }
+        self._subscribe()
+
+    # ---- receive side -------------------------------------------------------------------
+
+    def _subscribe(self) -> None:
+        for k, spec in enumerate(self.specs):
+            port = self.ports[spec.bus]
+            n = spec.node_id
+            port.subscribe(0x180 + n, self._on_tpdo1(k))
+            if spec.winch:
+                port.subscribe(0x280 + n, self._on_tpdo2(k))
+            port.subscribe(0x380 + n, self._on_tpdo3(k))
+            port.subscribe(0x700 + n, self._on_heartbeat(k))
+            port.subscribe(0x080 + n, self._on_emcy(k))
+
+    def _arrived(self) -> None:
+        self._received += 1
+        waiter = self._waiter
+        if self._received == self._expected and waiter is not None and not waiter.done():
+            waiter.set_result(None)
+
+    def _on_tpdo1(self, k: int) -> Callable[[can.Message], None]:
+        unpack = proto.TPDO1.unpack_from
+        scale = 1.0 / self.specs[k].counts_per_unit
+        torque = self.specs[k].rated_torque_Nm / 1000.0
+        axis = self._axes[k]
+
+        def handle(msg: can.Message) -> None:
+            status, position, torque_pm = unpack(msg.data)
+            self._status[k] = status
+            self._position[k] = position * scale
+            self._torque[k] = torque_pm * torque
+            axis.last_main = time.monotonic()
+            if not self._fresh[k]:
+                self._fresh[k] = True
+                self._arrived()
+
+        return handle
+
+    def _on_tpdo2(self, k: int) -> Callable[[can.Message], None]:
+        unpack = proto.TPDO2.unpack_from
+        scale = 1.0 / self.specs[k].drum_counts_per_rad
+
+        def handle(msg: can.Message) -> None:
+            drum, load_mN = unpack(msg.data)
+            self._drum[k] = drum * scale
+            self._tension[k] = load_mN * 1e-3
+            if not self._fresh_aux[k]:
+                self._fresh_aux[k] = True
+                self._arrived()
+
+        return handle
+
+    def _on_tpdo3(self, k: int) -> Callable[[can.Message], None]:
+        unpack = proto.TPDO3.unpack_from
+        scale = 1.0 / self.specs[k].counts_per_unit
+
+        def handle(msg: can.Message) -> None:
+            velocity, _mode, error = unpack(msg.data)
+            self._velocity[k] = velocity * scale
+            self._error[k] = error
+
+        return handle
+
+    def _on_heartbeat(self, k: int) -> Callable[[can.Message], None]:
+        axis = self._axes[k]
+
+        def handle(msg: can.Message) -> None:
+            axis.last_hb = time.monotonic()
+            state = proto.HEARTBEAT_STATES.get(msg.data[0] & 0x7F, f"0x{msg.data[0]:02X}")
+            if state != axis.nmt:
+                if axis.nmt not in ("UNKNOWN", "LOST"):
+                    self._event(k, "nmt_state", f"{axis.nmt} → {state}")
+                axis.nmt = state
+
+        return handle
+
+    def _on_emcy(self, k: int) -> Callable[[can.Message], None]:
+        def handle(msg: can.Message) -> None:
+            self._event(k, "emcy", str(proto.decode_emcy(self.specs[k].node_id, msg.data)))
+
+        return handle
+
+    def _event(self, k: int, kind: str, detail: str) -> None:
+        if len(self._events) >= 1024:
+            self.dropped_events += 1
+            return
+        spec = self.specs[k]
+        self._events.append(DriveEvent(spec.name, spec.node_id, kind, detail, time.monotonic()))
+
+    def drain_events(self) -> list[DriveEvent]:
+        events, self._events = self._events, []
+        return events
+
+    # ---- power state machine ----------------------------------------------------------
+
+    def request(
+        self, target: PowerTarget, axes: list[int] | None = None, reset_faults: bool = False
+    ) -> None:
+        """Drive the given axes (default all) toward ``target`` from the next tick on."""
+        now = time.monotonic()
+        for k in range(len(self.specs)) if axes is None else axes:
+            axis = self._axes[k]
+            axis.target, axis.reset_faults = target, reset_faults
+            axis.since, axis.timed_out = now, False
+
+    def reached(self, target: PowerTarget, axes: list[int] | None = None) -> bool:
+        want = REACHED[target]
+        ks = range(len(self.specs)) if axes is None else axes
+        return all(self._axes[k].state is want for k in ks)
+
+    def _update_states(self, now: float) -> None:
+        """Decode every statusword; report a drive stuck on the way to its target."""
+        for k, axis in enumerate(self._axes):
+            state = proto.power_state(int(self._status[k]))
+            if state is not axis.state:
+                if state is PowerState.UNKNOWN:
+                    self._event(
+                        k,
+                        "bad_statusword",
+                        f"0x{int(self._status[k]):04X} matches no CiA 402 state",
+                    )
+                axis.state, axis.since, axis.timed_out = state, now, False
+            self._state[k] = state
+            if (
+                state is not REACHED[axis.target]
+                and not axis.timed_out
+                and now - axis.since > STATE_TIMEOUT_S
+            ):
+                axis.timed_out = True
+                self._event(
+                    k,
+                    "state_timeout",
+                    f"stuck in {state.name} for "
+                    f"{now - axis.since:.2f} s on the way to {REACHED[axis.target].name}",
+                )
+
+    # ---- cyclic exchange ---------------------------------------------------------------
+
+    async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback:
+        """Send RPDOs + SYNC on all buses, gather TPDOs until all are in or ``deadline``
+        (event-loop time), and return this tick's feedback."""
+        loop = asyncio.get_running_loop()
+        now = time.monotonic()
+        self._tick += 1
+        self._fresh[:] = False
+        self._fresh_aux[:] = False
+        self._received = 0
+        counts = np.rint(setpoints.position * self._per_unit)
+        torques = np.rint(setpoints.torque_ff_Nm * self._torque_scale)
+        self._check_range(counts, torques)
+        for k, (port, msg, codec, winch) in enumerate(self._rpdo):
+            axis = self._axes[k]
+            cw = next_controlword(axis.state, axis.target, axis.reset_faults, self._tick)
+            if winch:
+                codec.pack_into(msg.data, 0, cw, int(counts[k]), int(torques[k]))
+            else:
+                codec.pack_into(msg.data, 0, cw, int(counts[k]))
+            port.send(msg)
+        self._sync_counter = self._sync_counter % 240 + 1
+        for name, msg in self._sync.items():
+            msg.data[0] = self._sync_counter
+            self.ports[name].send(msg)
+        self._master_heartbeat(now)
+        waiter = loop.create_future()
+        self._waiter = waiter
+        timer = loop.call_at(deadline, _expire, waiter)
+        try:
+            await waiter
+        finally:
+            timer.cancel()
+            self._waiter = None
+        self._watch_heartbeats(time.monotonic())
+        self._update_states(now)
+        missing = self._expected - self._received
+        if missing:
+            self.missing_total += missing
+        ages = now - np.array([a.last_main for a in self._axes])
+        return Feedback(
+            time_s=now,
+            sync_counter=self._sync_counter,
+            statusword=self._status.copy(),
+            state=self._state.copy(),
+            position=self._position.copy(),
+            torque_Nm=self._torque.copy(),
+            drum_angle_rad=self._drum.copy(),
+            tension_N=self._tension.copy(),
+            velocity=self._velocity.copy(),
+            error_code=self._error.copy(),
+            fresh=self._fresh.copy(),
+            fresh_aux=self._fresh_aux.copy(),
+            age_s=np.maximum(ages, 0.0),
+            missing_frames=missing,
+        )
+
+    def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
+        over_p = np.abs(counts) > _I32_MAX
+        over_t = np.abs(torques) > _I16_MAX
+        if over_p.any() or over_t.any():
+            for k in np.flatnonzero(over_p | over_t):
+                self._event(
+                    int(k),
+                    "setpoint_saturated",
+                    f"position {counts[k]:.0f} counts, "
+                    f"torque {torques[k]:.0f} ‰ outside i32/i16: clamped",
+                )
+            np.clip(counts, -_I32_MAX, _I32_MAX, out=counts)
+            np.clip(torques, -_I16_MAX, _I16_MAX, out=torques)
+
+    def _master_heartbeat(self, now: float) -> None:
+        if now - self._last_master_hb < self.settings.heartbeat_period_s:
+            return
+        self._last_master_hb = now
+        msg = can.Message(
+            arbitration_id=0x700 + self.settings.master_node_id, data=b"\x05", is_extended_id=False
+        )
+        for name in self._sync:
+            self.ports[name].send(msg)
+
+    def _watch_heartbeats(self, now: float) -> None:
+        limit = 1.5 * self.settings.heartbeat_period_s
+        for k, axis in enumerate(self._axes):
+            if axis.nmt not in ("UNKNOWN", "LOST") and now - axis.last_hb > limit:
+                self._event(
+                    k,
+                    "heartbeat_lost",
+                    f"no heartbeat for {now - axis.last_hb:.3f} s (limit {limit:.3f} s)",
+                )
+                axis.nmt = "LOST"
+
+    # ---- start-up and shutdown ---------------------------------------------------------
+
+    async def start_up(self, period_s: float, timeout_s: float = 5.0) -> None:
+        """Configure every drive over SDO, start them, and wait for OPERATIONAL heartbeats."""
+        value, index = interpolation_period(period_s)
+        networks = {}
+        for name in self._sync:
+            network = canopen.Network(self.ports[name].bus)
+            networks[name] = network
+            self.ports[name].monitor(
+                lambda msg, net=network: net.notify(
+                    msg.arbitration_id, bytes(msg.data), msg.timestamp
+                )
+            )
+        try:
+            for k, spec in enumerate(self.specs):
+                node = canopen.RemoteNode(spec.node_id, self.eds)
+                networks[spec.bus].add_node(node)
+                node.sdo.RESPONSE_TIMEOUT = self.settings.sdo_timeout_s
+                await asyncio.to_thread(self._configure, node, spec, period_s, value, index)
+                self._axes[k].nmt = "UNKNOWN"
+            for network in networks.values():
+                network.send_message(proto.NMT_ID, bytes([proto.NmtCommand.START, 0]))
+            await self._await_operational(timeout_s)
+        finally:
+            for name in networks:
+                self.ports[name].monitor(None)
+
+    async def _await_operational(self, timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if all(a.nmt == "OPERATIONAL" for a in self._axes):
+                return
+            await asyncio.sleep(0.005)
+        late = [
+            f"node {a.spec.node_id} ({a.spec.name}): {a.nmt}"
+            for a in self._axes
+            if a.nmt != "OPERATIONAL"
+        ]
+        raise StartupError(
+            f"no OPERATIONAL heartbeat within {timeout_s:g} s from " + ", ".join(late)
+        )
+
+    def _configure(
+        self,
+        node: canopen.RemoteNode,
+        spec: DriveSpec,
+        period_s: float,
+        ip_value: int,
+        ip_index: int,
+    ) -> None:
+        """The blocking SDO sequence for one drive (runs in a worker thread)."""
+        s = self.settings
+        od = node.object_dictionary
+        node.nmt.send_command(proto.NmtCommand.PRE_OPERATIONAL)
+
+        def read(index: int, sub: int, codec: struct.Struct) -> int:
+            return codec.unpack(self._sdo(node, spec, "read", index, sub))[0]
+
+        def write(index: int, sub: int, codec: struct.Struct, value: int) -> None:
+            self._sdo(node, spec, "write", index, sub, codec.pack(value))
+
+        device_type = read(Obj.DEVICE_TYPE, 0, U32)
+        if device_type & 0xFFFF != proto.DEVICE_TYPE_402:
+            raise StartupError(
+                f"node {spec.node_id} ({spec.name}): device type 0x"
+                f"{device_type:08X} is not a CiA 402 drive (0x…0192)"
+            )
+        info = od.device_information
+        for sub, name, want in (
+            (1, "vendor id", info.vendor_number),
+            (2, "product code", info.product_number),
+            (3, "revision", info.revision_number),
+        ):
+            got = read(Obj.IDENTITY, sub, U32)
+            if want is not None and got != want:
+                raise StartupError(
+                    f"node {spec.node_id} ({spec.name}): identity 0x1018:"
+                    f"{sub:02X} {name} is 0x{got:08X}, the EDS {self.eds} says "
+                    f"0x{want:08X}"
+                )
+        write(Obj.MODES_OF_OPERATION, 0, I8, proto.MODE_CSP)
+        write(Obj.INTERPOLATION_PERIOD, 1, U8, ip_value)
+        write(Obj.INTERPOLATION_PERIOD, 2, I8, ip_index)
+        write(Obj.COMM_CYCLE_PERIOD, 0, U32, round(period_s * 1e6))
+        write(Obj.SYNC_OVERFLOW, 0, U8, 240)
+        write(Obj.PRODUCER_HEARTBEAT, 0, U16, round(s.heartbeat_period_s * 1e3))
+        consumer_ms = round(3 * s.heartbeat_period_s * 1e3)
+        write(Obj.CONSUMER_HEARTBEAT, 1, U32, (s.master_node_id << 16) | consumer_ms)
+        n = spec.node_id
+        k_slow = s.slow_status_every
+        rpdo_map = proto.RPDO1_WINCH_MAP if spec.winch else proto.RPDO1_LEVEL_WIND_MAP
+        pdos = [
+            (Obj.RPDO1_COMM, Obj.RPDO1_MAP, 0x200 + n, rpdo_map, 1, None),
+            (Obj.TPDO1_COMM, Obj.TPDO1_MAP, 0x180 + n, proto.TPDO1_MAP, 1, None),
+            (Obj.TPDO3_COMM, Obj.TPDO3_MAP, 0x380 + n, proto.TPDO3_MAP, k_slow, n % k_slow + 1),
+        ]
+        if spec.winch:
+            pdos.insert(2, (Obj.TPDO2_COMM, Obj.TPDO2_MAP, 0x280 + n, proto.TPDO2_MAP, 1, None))
+        else:
+            write(Obj.TPDO2_COMM, 1, U32, 0x80000000 | (0x280 + n))  # disabled
+        for comm, mapping, cob, entries, ttype, start in pdos:
+            write(comm, 1, U32, 0x80000000 | cob)
+            write(mapping, 0, U8, 0)
+            for j, (index, sub, bits) in enumerate(entries, start=1):
+                write(mapping, j, U32, proto.mapping_entry(index, sub, bits))
+            write(mapping, 0, U8, len(entries))
+            write(comm, 2, U8, ttype)
+            if start is not None:
+                write(comm, 6, U8, start)
+            write(comm, 1, U32, cob)
+
+    @staticmethod
+    def _sdo(
+        node: canopen.RemoteNode, spec: DriveSpec, op: str, index: int, sub: int, data: bytes = b""
+    ) -> bytes:
+        try:
+            if op == "read":
+                return node.sdo.upload(index, sub)
+            node.sdo.download(index, sub, data)
+            return b""
+        except SdoAbortedError as error:
+            text = SdoAbortedError.CODES.get(error.code, "unknown abort code")
+            raise StartupError(
+                f"node {spec.node_id} ({spec.name}): SDO {op} 0x{index:04X}:"
+                f"{sub:02X} aborted with 0x{error.code:08X} ({text})"
+            ) from None
+        except SdoCommunicationError as error:
+            raise StartupError(
+                f"node {spec.node_id} ({spec.name}): SDO {op} 0x{index:04X}:"
+                f"{sub:02X} got no answer ({error})"
+            ) from None
+
+    async def shutdown(self, timeout_s: float = 1.0) -> None:
+        """Quick stop, then disable voltage, then NMT pre-operational; bounded in time."""
+        loop = asyncio.get_running_loop()
+        hold = Setpoints(
+            np.where(np.isnan(self._position), 0.0, self._position), np.zeros(len(self.specs))
+        )
+        period = 0.01
+        for target in (PowerTarget.QUICK_STOP, PowerTarget.DISABLED):
+            self.request(target)
+            end = time.monotonic() + timeout_s / 2
+            while time.monotonic() < end:
+                await self.exchange(hold, loop.time() + period)
+                if self.reached(PowerTarget.DISABLED) or (
+                    target is PowerTarget.QUICK_STOP
+                    and all(
+                        a.state in (PowerState.QUICK_STOP_ACTIVE, PowerState.SWITCH_ON_DISABLED)
+                        for a in self._axes
+                    )
+                ):
+                    break
+        for name in self._sync:
+            self.ports[name].send(
+                can.Message(
+                    arbitration_id=proto.NMT_ID,
+                    data=bytes([proto.NmtCommand.PRE_OPERATIONAL, 0]),
+                    is_extended_id=False,
+                )
+            )
+
+
+def _expire(waiter: asyncio.Future[None]) -> None:
+    if not waiter.done():
+        waiter.set_result(None)

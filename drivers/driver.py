@@ -1,0 +1,142 @@
+"""The seam between the control cycle and the drives (one interface, several protocols).
+
+Axes are numbered in one order for the whole robot: the winch axes in cable order, then the
+level-wind axes in cable order. Positions are SI at the axis: drum angle (rad) for a winch,
+carriage travel (m) for a level-wind. Drivers convert to and from counts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class DriveSpec:
+    """What a driver needs to know about one axis: where it is and how to scale it."""
+
+    name: str
+    bus: str
+    node_id: int
+    winch: bool
+    counts_per_unit: float
+    """Motor encoder counts per drum radian (winch) or per metre of carriage (level-wind)."""
+    drum_counts_per_rad: float
+    """Drum absolute encoder counts per drum radian (winch only, else 0)."""
+    rated_torque_Nm: float
+
+    @classmethod
+    def for_winch(
+        cls,
+        name: str,
+        bus: str,
+        node_id: int,
+        motor_bits: int,
+        gear_ratio: float,
+        drum_bits: int,
+        rated_torque_Nm: float,
+    ) -> DriveSpec:
+        return cls(
+            name,
+            bus,
+            node_id,
+            True,
+            (1 << motor_bits) * gear_ratio / (2 * math.pi),
+            (1 << drum_bits) / (2 * math.pi),
+            rated_torque_Nm,
+        )
+
+    @classmethod
+    def for_level_wind(
+        cls,
+        name: str,
+        bus: str,
+        node_id: int,
+        motor_bits: int,
+        lead_m: float,
+        rated_torque_Nm: float,
+    ) -> DriveSpec:
+        return cls(name, bus, node_id, False, (1 << motor_bits) / lead_m, 0.0, rated_torque_Nm)
+
+
+class PowerTarget(StrEnum):
+    """What the power state machine should reach (CiA 402 names)."""
+
+    DISABLED = "switch_on_disabled"
+    SWITCHED_ON = "switched_on"
+    ENABLED = "operation_enabled"
+    QUICK_STOP = "quick_stop_active"
+
+
+@dataclass(slots=True)
+class Setpoints:
+    """Per axis (M,): position (rad or m) and torque feed-forward (N·m at the motor)."""
+
+    position: np.ndarray
+    torque_ff_Nm: np.ndarray
+
+    @classmethod
+    def zeros(cls, n_axes: int) -> Setpoints:
+        return cls(np.zeros(n_axes), np.zeros(n_axes))
+
+
+@dataclass(frozen=True, slots=True)
+class Feedback:
+    """One tick's view of every axis, arrays (M,). NaN where an axis has no such sensor.
+
+    fresh: the main feedback frame arrived this tick; fresh_aux: the drum-encoder/load-cell
+    frame (winches) arrived this tick; age_s: time since the main frame last arrived.
+    """
+
+    time_s: float
+    sync_counter: int
+    statusword: np.ndarray
+    state: np.ndarray
+    position: np.ndarray
+    torque_Nm: np.ndarray
+    drum_angle_rad: np.ndarray
+    tension_N: np.ndarray
+    velocity: np.ndarray
+    error_code: np.ndarray
+    fresh: np.ndarray
+    fresh_aux: np.ndarray
+    age_s: np.ndarray
+    missing_frames: int
+
+
+@dataclass(frozen=True, slots=True)
+class DriveEvent:
+    """Something a drive or the link to it did: ``kind`` e.g. heartbeat_lost, emcy,
+    state_timeout, nmt_state, missing_frames, setpoint_saturated."""
+
+    axis: str
+    node_id: int
+    kind: str
+    detail: str
+    time_s: float
+
+
+class StartupError(RuntimeError):
+    """A drive could not be configured; the message names node, object and reason."""
+
+
+class WinchDriver(Protocol):
+    """What the cycle uses, whatever the protocol on the wire."""
+
+    specs: list[DriveSpec]
+
+    async def start_up(self, period_s: float, timeout_s: float) -> None: ...
+
+    def request(
+        self, target: PowerTarget, axes: list[int] | None = None, reset_faults: bool = False
+    ) -> None: ...
+
+    async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback: ...
+
+    def drain_events(self) -> list[DriveEvent]: ...
+
+    async def shutdown(self, timeout_s: float) -> None: ...
