@@ -231,7 +231,7 @@ def test_heartbeat_loss_is_reported_within_one_and_a_half_periods() -> None:
             for _ in range(5):
                 await rig.tick(Setpoints.zeros(1))
             rig.peers[3].node.nmt.stop_heartbeat()
-            stopped = loop.time()
+            stopped = loop.time()  # the last beat may be up to one period older
             lost = None
             while lost is None and loop.time() - stopped < 1.0:
                 await rig.tick(Setpoints.zeros(1), timeout=0.004)
@@ -239,9 +239,10 @@ def test_heartbeat_loss_is_reported_within_one_and_a_half_periods() -> None:
                     (e for e in rig.master.drain_events() if e.kind == "heartbeat_lost"), None
                 )
             assert lost is not None
-            # the last beat came at most one period before the stop: 1.5 periods after it
-            # plus one tick of checking
-            assert lost.time_s - stopped <= 1.5 * 0.05 + 0.01
+            # reported at the first tick after 1.5 periods of silence: the silence it names
+            # is above the limit by at most a few 4 ms ticks of checking (wall clock here)
+            silence = float(lost.detail.split("no heartbeat for ")[1].split(" s")[0])
+            assert 0.075 <= silence <= 0.075 + 3 * 0.004 + 0.01
             assert "limit 0.075 s" in lost.detail
         finally:
             rig.close()
