@@ -23,11 +23,17 @@ class DriveSpec:
     bus: str
     node_id: int
     winch: bool
-    counts_per_unit: float
-    """Motor encoder counts per drum radian (winch) or per metre of carriage (level-wind)."""
+    motor_turns_per_unit: float
+    """Motor turns per drum radian (gear ratio / 2π) or per metre of carriage (1 / lead)."""
+    motor_counts_per_turn: int
     drum_counts_per_rad: float
     """Drum absolute encoder counts per drum radian (winch only, else 0)."""
     rated_torque_Nm: float
+
+    @property
+    def counts_per_unit(self) -> float:
+        """Motor encoder counts per drum radian or per metre of carriage."""
+        return self.motor_turns_per_unit * self.motor_counts_per_turn
 
     @classmethod
     def for_winch(
@@ -45,7 +51,8 @@ class DriveSpec:
             bus,
             node_id,
             True,
-            (1 << motor_bits) * gear_ratio / (2 * math.pi),
+            gear_ratio / (2 * math.pi),
+            1 << motor_bits,
             (1 << drum_bits) / (2 * math.pi),
             rated_torque_Nm,
         )
@@ -60,7 +67,7 @@ class DriveSpec:
         lead_m: float,
         rated_torque_Nm: float,
     ) -> DriveSpec:
-        return cls(name, bus, node_id, False, (1 << motor_bits) / lead_m, 0.0, rated_torque_Nm)
+        return cls(name, bus, node_id, False, 1.0 / lead_m, 1 << motor_bits, 0.0, rated_torque_Nm)
 
 
 class PowerTarget(StrEnum):

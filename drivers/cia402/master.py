@@ -29,6 +29,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from drivers.bus import BusPort
 from drivers.cia402.power import REACHED, next_controlword
 from drivers.driver import DriveEvent, DriveSpec, Feedback, PowerTarget, Setpoints, StartupError
+from drivers.feedback import EventLog, FeedbackBuffers
 from drivers.protocol import cia402 as proto
 from drivers.protocol.cia402 import Obj, PowerState
 
@@ -86,7 +87,6 @@ class _Axis:
         self.since = 0.0
         self.timed_out = False
         self.last_hb = -math.inf
-        self.last_main = -math.inf
         self.nmt = "UNKNOWN"
 
 
@@ -107,25 +107,13 @@ class Cia402Master:
         for spec in specs:
             if spec.bus not in ports:
                 raise ValueError(f"axis {spec.name}: no bus {spec.bus!r} (have {list(ports)})")
-        m = len(specs)
         self._axes = [_Axis(s) for s in specs]
-        self._events: list[DriveEvent] = []
-        self.dropped_events = 0
+        self.events = EventLog(specs)
         self.missing_total = 0
         self._sync_counter = 0
         self._tick = 0
         self._last_master_hb = -math.inf
-        # feedback buffers (M,)
-        self._status = np.zeros(m, dtype=np.uint16)
-        self._state = np.zeros(m, dtype=np.int8)
-        self._position = np.full(m, np.nan)
-        self._torque = np.full(m, np.nan)
-        self._drum = np.full(m, np.nan)
-        self._tension = np.full(m, np.nan)
-        self._velocity = np.full(m, np.nan)
-        self._error = np.zeros(m, dtype=np.uint16)
-        self._fresh = np.zeros(m, dtype=bool)
-        self._fresh_aux = np.zeros(m, dtype=bool)
+        self._fb = FeedbackBuffers(len(specs))
         self._expected = sum(2 if s.winch else 1 for s in specs)
         self._received = 0
         self._waiter: asyncio.Future[None] | None = None
@@ -180,16 +168,16 @@ class Cia402Master:
         unpack = proto.TPDO1.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
         torque = self.specs[k].rated_torque_Nm / 1000.0
-        axis = self._axes[k]
+        fb = self._fb
 
         def handle(msg: can.Message) -> None:
             status, position, torque_pm = unpack(msg.data)
-            self._status[k] = status
-            self._position[k] = position * scale
-            self._torque[k] = torque_pm * torque
-            axis.last_main = time.monotonic()
-            if not self._fresh[k]:
-                self._fresh[k] = True
+            fb.statusword[k] = status
+            fb.position[k] = position * scale
+            fb.torque[k] = torque_pm * torque
+            fb.last_main[k] = time.monotonic()
+            if not fb.fresh[k]:
+                fb.fresh[k] = True
                 self._arrived()
 
         return handle
@@ -198,12 +186,14 @@ class Cia402Master:
         unpack = proto.TPDO2.unpack_from
         scale = 1.0 / self.specs[k].drum_counts_per_rad
 
+        fb = self._fb
+
         def handle(msg: can.Message) -> None:
             drum, load_mN = unpack(msg.data)
-            self._drum[k] = drum * scale
-            self._tension[k] = load_mN * 1e-3
-            if not self._fresh_aux[k]:
-                self._fresh_aux[k] = True
+            fb.drum[k] = drum * scale
+            fb.tension[k] = load_mN * 1e-3
+            if not fb.fresh_aux[k]:
+                fb.fresh_aux[k] = True
                 self._arrived()
 
         return handle
@@ -212,10 +202,12 @@ class Cia402Master:
         unpack = proto.TPDO3.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
 
+        fb = self._fb
+
         def handle(msg: can.Message) -> None:
             velocity, _mode, error = unpack(msg.data)
-            self._velocity[k] = velocity * scale
-            self._error[k] = error
+            fb.velocity[k] = velocity * scale
+            fb.error[k] = error
 
         return handle
 
@@ -239,15 +231,10 @@ class Cia402Master:
         return handle
 
     def _event(self, k: int, kind: str, detail: str) -> None:
-        if len(self._events) >= 1024:
-            self.dropped_events += 1
-            return
-        spec = self.specs[k]
-        self._events.append(DriveEvent(spec.name, spec.node_id, kind, detail, time.monotonic()))
+        self.events.add(k, kind, detail)
 
     def drain_events(self) -> list[DriveEvent]:
-        events, self._events = self._events, []
-        return events
+        return self.events.drain()
 
     # ---- power state machine ----------------------------------------------------------
 
@@ -269,16 +256,13 @@ class Cia402Master:
     def _update_states(self, now: float) -> None:
         """Decode every statusword; report a drive stuck on the way to its target."""
         for k, axis in enumerate(self._axes):
-            state = proto.power_state(int(self._status[k]))
+            status = int(self._fb.statusword[k])
+            state = proto.power_state(status)
             if state is not axis.state:
                 if state is PowerState.UNKNOWN:
-                    self._event(
-                        k,
-                        "bad_statusword",
-                        f"0x{int(self._status[k]):04X} matches no CiA 402 state",
-                    )
+                    self._event(k, "bad_statusword", f"0x{status:04X} matches no CiA 402 state")
                 axis.state, axis.since, axis.timed_out = state, now, False
-            self._state[k] = state
+            self._fb.state[k] = state
             if (
                 state is not REACHED[axis.target]
                 and not axis.timed_out
@@ -300,8 +284,7 @@ class Cia402Master:
         loop = asyncio.get_running_loop()
         now = time.monotonic()
         self._tick += 1
-        self._fresh[:] = False
-        self._fresh_aux[:] = False
+        self._fb.begin_tick()
         self._received = 0
         counts = np.rint(setpoints.position * self._per_unit)
         torques = np.rint(setpoints.torque_ff_Nm * self._torque_scale)
@@ -332,23 +315,7 @@ class Cia402Master:
         missing = self._expected - self._received
         if missing:
             self.missing_total += missing
-        ages = now - np.array([a.last_main for a in self._axes])
-        return Feedback(
-            time_s=now,
-            sync_counter=self._sync_counter,
-            statusword=self._status.copy(),
-            state=self._state.copy(),
-            position=self._position.copy(),
-            torque_Nm=self._torque.copy(),
-            drum_angle_rad=self._drum.copy(),
-            tension_N=self._tension.copy(),
-            velocity=self._velocity.copy(),
-            error_code=self._error.copy(),
-            fresh=self._fresh.copy(),
-            fresh_aux=self._fresh_aux.copy(),
-            age_s=np.maximum(ages, 0.0),
-            missing_frames=missing,
-        )
+        return self._fb.snapshot(now, self._sync_counter, missing)
 
     def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
         over_p = np.abs(counts) > _I32_MAX
@@ -521,9 +488,8 @@ class Cia402Master:
     async def shutdown(self, timeout_s: float = 1.0) -> None:
         """Quick stop, then disable voltage, then NMT pre-operational; bounded in time."""
         loop = asyncio.get_running_loop()
-        hold = Setpoints(
-            np.where(np.isnan(self._position), 0.0, self._position), np.zeros(len(self.specs))
-        )
+        position = self._fb.position
+        hold = Setpoints(np.where(np.isnan(position), 0.0, position), np.zeros(len(self.specs)))
         period = 0.01
         for target in (PowerTarget.QUICK_STOP, PowerTarget.DISABLED):
             self.request(target)

@@ -1,0 +1,69 @@
+"""Buffers the drivers' receive handlers write into, and the bounded event log they share."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from drivers.driver import DriveEvent, DriveSpec, Feedback
+
+
+class FeedbackBuffers:
+    """Preallocated (M,) arrays for one tick; :meth:`snapshot` copies them into a record."""
+
+    def __init__(self, n_axes: int) -> None:
+        self.statusword = np.zeros(n_axes, dtype=np.uint16)
+        self.state = np.zeros(n_axes, dtype=np.int8)
+        self.position = np.full(n_axes, np.nan)
+        self.torque = np.full(n_axes, np.nan)
+        self.drum = np.full(n_axes, np.nan)
+        self.tension = np.full(n_axes, np.nan)
+        self.velocity = np.full(n_axes, np.nan)
+        self.error = np.zeros(n_axes, dtype=np.uint32)
+        self.fresh = np.zeros(n_axes, dtype=bool)
+        self.fresh_aux = np.zeros(n_axes, dtype=bool)
+        self.last_main = np.full(n_axes, -np.inf)
+
+    def begin_tick(self) -> None:
+        self.fresh[:] = False
+        self.fresh_aux[:] = False
+
+    def snapshot(self, now: float, sync_counter: int, missing: int) -> Feedback:
+        return Feedback(
+            time_s=now,
+            sync_counter=sync_counter,
+            statusword=self.statusword.copy(),
+            state=self.state.copy(),
+            position=self.position.copy(),
+            torque_Nm=self.torque.copy(),
+            drum_angle_rad=self.drum.copy(),
+            tension_N=self.tension.copy(),
+            velocity=self.velocity.copy(),
+            error_code=self.error.copy(),
+            fresh=self.fresh.copy(),
+            fresh_aux=self.fresh_aux.copy(),
+            age_s=np.maximum(now - self.last_main, 0.0),
+            missing_frames=missing,
+        )
+
+
+class EventLog:
+    """Bounded list of drive events between two drains; overflow is counted, not kept."""
+
+    def __init__(self, specs: list[DriveSpec], capacity: int = 1024) -> None:
+        self._specs = specs
+        self._events: list[DriveEvent] = []
+        self.capacity = capacity
+        self.dropped = 0
+
+    def add(self, k: int, kind: str, detail: str) -> None:
+        if len(self._events) >= self.capacity:
+            self.dropped += 1
+            return
+        spec = self._specs[k]
+        self._events.append(DriveEvent(spec.name, spec.node_id, kind, detail, time.monotonic()))
+
+    def drain(self) -> list[DriveEvent]:
+        events, self._events = self._events, []
+        return events

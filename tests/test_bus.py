@@ -1,0 +1,119 @@
+"""Bus URLs, the per-bus reader and its counters, and serving a virtual bus to another
+process over python-can-remote (real buses, no mocks)."""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+import textwrap
+
+import can
+import pytest
+
+from drivers.bus import BusOpenError, BusPort, BusUrl, kernel_has_can, open_bus
+from drivers.serve import ServedBus
+
+
+@pytest.mark.parametrize(
+    "url, message",
+    [
+        ("can0", "expected virtual:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/"),
+        ("udp_multicast:239.0.0.1", "expected virtual:NAME"),
+        ("virtual:", "expected virtual:NAME"),
+        ("remote:127.0.0.1:5000", "remote needs ws://HOST:PORT/"),
+        ("remote:ws://10.0.0.5:54701/", "remote buses are served on loopback only"),
+        ("remote:ws://example.com:54701/", "remote buses are served on loopback only"),
+    ],
+)
+def test_bad_urls_are_refused_with_the_rule(url: str, message: str) -> None:
+    with pytest.raises(BusOpenError, match=message):
+        BusUrl.parse(url)
+
+
+def test_loopback_remote_urls_parse() -> None:
+    for url in ("remote:ws://127.0.0.1:54701/", "remote:ws://localhost:1/", "remote:ws://[::1]:9/"):
+        assert BusUrl.parse(url).scheme == "remote"
+
+
+@pytest.mark.skipif(kernel_has_can(), reason="this kernel has SocketCAN; the no-CAN message "
+                    "cannot be shown")
+def test_socketcan_without_kernel_support_says_so() -> None:
+    with pytest.raises(BusOpenError, match="this kernel has no SocketCAN"):
+        open_bus("socketcan:vcan0")
+
+
+@pytest.mark.skipif(not kernel_has_can(), reason="the kernel has no CAN support (AF_CAN), so "
+                    "no vcan interface can exist here")
+def test_socketcan_missing_interface_explains_ip_link() -> None:
+    with pytest.raises(BusOpenError, match="ip link add dev vcan-missing type vcan"):
+        open_bus("socketcan:vcan-missing", fd=True)
+
+
+def test_remote_without_a_server_says_how_to_start_one() -> None:
+    with ServedBus("probe") as served:
+        port = served.port
+    with pytest.raises(BusOpenError, match="Is the bus served"):
+        open_bus(f"remote:ws://127.0.0.1:{port}/")
+
+
+def test_port_dispatches_counts_and_reports_errors() -> None:
+    async def scenario() -> None:
+        port = BusPort("can0", "virtual:port-test", open_bus("virtual:port-test"))
+        port.start(asyncio.get_running_loop())
+        peer = can.Bus(interface="virtual", channel="port-test")
+        got: list[bytes] = []
+        port.subscribe(0x181, lambda msg: got.append(bytes(msg.data)))
+        try:
+            peer.send(can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False))
+            peer.send(can.Message(arbitration_id=0x555, data=b"", is_extended_id=False))
+            peer.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8)))
+            peer.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)))
+            for _ in range(100):
+                if port.counters.rx_frames == 4:
+                    break
+                await asyncio.sleep(0.005)
+            assert got == [b"\x01\x02"]
+            c = port.counters
+            assert (c.rx_frames, c.unexpected_frames, c.error_frames, c.bus_off) == (4, 1, 2, 1)
+            kinds = [port.events.get_nowait().kind for _ in range(port.events.qsize())]
+            assert kinds == ["error_frame", "bus_off"]
+            assert port.send(can.Message(arbitration_id=0x201, data=b"\0", is_extended_id=False))
+            port.bus.shutdown()  # a send on a dead bus fails: counted and reported, not raised
+            assert not port.send(can.Message(arbitration_id=0x201, data=b"\0",
+                                             is_extended_id=False))
+            assert port.counters.send_failures == 1 and port.counters.tx_frames == 1
+            assert port.events.get_nowait().kind == "send_failure"
+        finally:
+            peer.shutdown()
+            port.close()
+
+    asyncio.run(scenario())
+
+
+CLIENT = textwrap.dedent("""
+    import sys
+    from drivers.bus import open_bus
+    import can
+    bus = open_bus(sys.argv[1])
+    bus.send(can.Message(arbitration_id=0x123, data=b"ping", is_extended_id=False))
+    reply = bus.recv(10.0)
+    print(hex(reply.arbitration_id), bytes(reply.data).decode())
+    bus.shutdown()
+""")
+
+
+def test_a_served_virtual_bus_exchanges_frames_with_another_process() -> None:
+    with ServedBus("smoke") as served:
+        assert served.url.startswith("remote:ws://127.0.0.1:")
+        local = can.Bus(interface="virtual", channel="smoke")
+        try:
+            child = subprocess.Popen([sys.executable, "-c", CLIENT, served.url],
+                                     stdout=subprocess.PIPE, text=True)
+            ping = local.recv(20.0)
+            assert ping is not None and bytes(ping.data) == b"ping"
+            local.send(can.Message(arbitration_id=0x124, data=b"pong", is_extended_id=False))
+            out, _ = child.communicate(timeout=20)
+            assert out.strip() == "0x124 pong"
+        finally:
+            local.shutdown()
