@@ -36,15 +36,18 @@ def test_loopback_remote_urls_parse() -> None:
         assert BusUrl.parse(url).scheme == "remote"
 
 
-@pytest.mark.skipif(kernel_has_can(), reason="this kernel has SocketCAN; the no-CAN message "
-                    "cannot be shown")
+@pytest.mark.skipif(
+    kernel_has_can(), reason="this kernel has SocketCAN; the no-CAN message cannot be shown"
+)
 def test_socketcan_without_kernel_support_says_so() -> None:
     with pytest.raises(BusOpenError, match="this kernel has no SocketCAN"):
         open_bus("socketcan:vcan0")
 
 
-@pytest.mark.skipif(not kernel_has_can(), reason="the kernel has no CAN support (AF_CAN), so "
-                    "no vcan interface can exist here")
+@pytest.mark.skipif(
+    not kernel_has_can(),
+    reason="the kernel has no CAN support (AF_CAN), so no vcan interface can exist here",
+)
 def test_socketcan_missing_interface_explains_ip_link() -> None:
     with pytest.raises(BusOpenError, match="ip link add dev vcan-missing type vcan"):
         open_bus("socketcan:vcan-missing", fd=True)
@@ -80,8 +83,9 @@ def test_port_dispatches_counts_and_reports_errors() -> None:
             assert kinds == ["error_frame", "bus_off"]
             assert port.send(can.Message(arbitration_id=0x201, data=b"\0", is_extended_id=False))
             port.bus.shutdown()  # a send on a dead bus fails: counted and reported, not raised
-            assert not port.send(can.Message(arbitration_id=0x201, data=b"\0",
-                                             is_extended_id=False))
+            assert not port.send(
+                can.Message(arbitration_id=0x201, data=b"\0", is_extended_id=False)
+            )
             assert port.counters.send_failures == 1 and port.counters.tx_frames == 1
             assert port.events.get_nowait().kind == "send_failure"
         finally:
@@ -108,8 +112,9 @@ def test_a_served_virtual_bus_exchanges_frames_with_another_process() -> None:
         assert served.url.startswith("remote:ws://127.0.0.1:")
         local = can.Bus(interface="virtual", channel="smoke")
         try:
-            child = subprocess.Popen([sys.executable, "-c", CLIENT, served.url],
-                                     stdout=subprocess.PIPE, text=True)
+            child = subprocess.Popen(
+                [sys.executable, "-c", CLIENT, served.url], stdout=subprocess.PIPE, text=True
+            )
             ping = local.recv(20.0)
             assert ping is not None and bytes(ping.data) == b"ping"
             local.send(can.Message(arbitration_id=0x124, data=b"pong", is_extended_id=False))

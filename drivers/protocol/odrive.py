@@ -1,4 +1,4 @@
-"""ODrive CANSimple on the wire (ODrive firmware 0.5/0.6 "CAN Protocol").
+"""ODrive CANSimple on the wire (ODrive firmware 0.6 "CAN Protocol", DBC 0.6.10).
 
 Arbitration id = node_id << 5 | cmd_id (11-bit, classical CAN, 8-byte little-endian
 payloads). Cyclic messages are sent by the axis at configured rates (heartbeat, encoder
@@ -17,7 +17,6 @@ class Cmd(IntEnum):
     HEARTBEAT = 0x001
     ESTOP = 0x002
     GET_ERROR = 0x003
-    SET_AXIS_NODE_ID = 0x006
     SET_AXIS_STATE = 0x007
     GET_ENCODER_ESTIMATES = 0x009
     SET_CONTROLLER_MODE = 0x00B
