@@ -1,6 +1,7 @@
 """Bus URLs → python-can buses, and one asyncio reader per bus with its counters.
 
-URLs (DESIGN §5): ``virtual:NAME`` (python-can virtual bus, in-process), ``socketcan:IFACE``
+URLs (DESIGN §5): ``virtual:NAME`` (python-can virtual bus, in-process), ``inproc:NAME``
+(this project's lean in-process bus, :mod:`drivers.inproc`), ``socketcan:IFACE``
 (Linux SocketCAN, classical or FD), ``remote:ws://127.0.0.1:PORT/`` (python-can-remote, to a
 bus served by another process on this machine). A bus that cannot be opened raises
 :class:`BusOpenError` saying which URL, why, and what to do.
@@ -19,10 +20,12 @@ from urllib.parse import urlparse
 
 import can
 
+from drivers.inproc import InProcessBus
+
 log = logging.getLogger(__name__)
 
-SCHEMES = ("virtual", "socketcan", "remote")
-USAGE = "expected virtual:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/"
+SCHEMES = ("virtual", "inproc", "socketcan", "remote")
+USAGE = "expected virtual:NAME, inproc:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/"
 
 
 class BusOpenError(RuntimeError):
@@ -48,8 +51,8 @@ class BusUrl:
                     f"bus URL {url!r}: remote buses are served on loopback only "
                     "(127.0.0.1 or localhost); use a zenoh router to join machines"
                 )
-        if scheme == "virtual" and any(c.isspace() for c in channel):
-            raise BusOpenError(f"bus URL {url!r}: a virtual bus name has no spaces")
+        if scheme in ("virtual", "inproc") and any(c.isspace() for c in channel):
+            raise BusOpenError(f"bus URL {url!r}: an in-process bus name has no spaces")
         return cls(scheme, channel)
 
     def __str__(self) -> str:
@@ -83,6 +86,8 @@ def open_bus(url: str, *, fd: bool = False) -> can.BusABC:
         return can.Bus(
             interface="virtual", channel=parsed.channel, preserve_timestamps=True, protocol=protocol
         )
+    if parsed.scheme == "inproc":
+        return can.Bus(interface="cdpr_inproc", channel=parsed.channel, fd=fd)
     if parsed.scheme == "socketcan":
         return _open_socketcan(url, parsed.channel, fd)
     try:
@@ -180,8 +185,11 @@ class BusPort:
         self._monitor = handler
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
-        """Start the reader; handlers then run in ``loop``'s thread."""
-        self._notifier = can.Notifier(self.bus, [self], timeout=0.1, loop=loop)
+        """Start the reader; handlers then run in ``loop``'s thread (call it from there)."""
+        if isinstance(self.bus, InProcessBus):
+            self.bus.set_callback(self, loop)
+        else:
+            self._notifier = can.Notifier(self.bus, [self], timeout=0.1, loop=loop)
 
     def __call__(self, msg: can.Message) -> None:
         """python-can listener entry point (runs in the event loop)."""

@@ -7,9 +7,9 @@ and answers each SYNC with the TPDOs that the master mapped into it.
 
 from __future__ import annotations
 
-import can
 import canopen
 
+from drivers.bus import open_bus
 from tests.conftest import PROFILES
 
 EDS = str(PROFILES / "eds" / "winch-drive.eds")
@@ -49,11 +49,10 @@ def next_state(state: str, cw: int) -> str:
 
 
 class Peer:
-    """A LocalNode on virtual channel ``channel`` that behaves like a drive."""
+    """A LocalNode on the bus of ``url`` that behaves like a drive."""
 
-    def __init__(self, channel: str, node_id: int, fd: bool = False) -> None:
-        protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
-        self.bus = can.Bus(interface="virtual", channel=channel, protocol=protocol)
+    def __init__(self, url: str, node_id: int) -> None:
+        self.bus = open_bus(url)
         self.network = canopen.Network(self.bus)
         self.network.connect()
         self.node = canopen.LocalNode(node_id, EDS)

@@ -18,7 +18,10 @@ from drivers.serve import ServedBus
 @pytest.mark.parametrize(
     "url, message",
     [
-        ("can0", "expected virtual:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/"),
+        (
+            "can0",
+            "expected virtual:NAME, inproc:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/",
+        ),
         ("udp_multicast:239.0.0.1", "expected virtual:NAME"),
         ("virtual:", "expected virtual:NAME"),
         ("remote:127.0.0.1:5000", "remote needs ws://HOST:PORT/"),

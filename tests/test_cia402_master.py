@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -28,11 +29,13 @@ SETTINGS = MasterSettings(heartbeat_period_s=0.05, slow_status_every=4)
 class Rig:
     """One virtual bus with the master's port and one peer per axis."""
 
-    def __init__(self, specs: list[DriveSpec], settings: MasterSettings = SETTINGS) -> None:
-        self.channel = f"cia402-test-{next(_channels)}"
-        self.port = BusPort("can0", f"virtual:{self.channel}", open_bus(f"virtual:{self.channel}"))
+    def __init__(
+        self, specs: list[DriveSpec], settings: MasterSettings = SETTINGS, scheme: str = "virtual"
+    ) -> None:
+        url = f"{scheme}:cia402-test-{next(_channels)}"
+        self.port = BusPort("can0", url, open_bus(url))
         self.port.start(asyncio.get_running_loop())
-        self.peers = {s.node_id: Peer(self.channel, s.node_id) for s in specs}
+        self.peers = {s.node_id: Peer(url, s.node_id) for s in specs}
         self.master = Cia402Master({"can0": self.port}, specs, EDS, settings)
 
     async def tick(self, setpoints: Setpoints, timeout: float = 0.05):
@@ -223,6 +226,10 @@ def test_fault_emcy_and_fault_reset() -> None:
 
 
 def test_heartbeat_loss_is_reported_within_one_and_a_half_periods() -> None:
+    """Reported at the first check after 1.5 producer periods of silence: the check before
+    the report still saw a silence within the limit (wall clock, so no absolute latency is
+    asserted beyond that; the benchmark of the cycle reports tick lateness)."""
+
     async def scenario() -> None:
         rig = Rig([WINCH])
         loop = asyncio.get_running_loop()
@@ -231,19 +238,41 @@ def test_heartbeat_loss_is_reported_within_one_and_a_half_periods() -> None:
             for _ in range(5):
                 await rig.tick(Setpoints.zeros(1))
             rig.peers[3].node.nmt.stop_heartbeat()
-            stopped = loop.time()  # the last beat may be up to one period older
-            lost = None
+            stopped = loop.time()
+            lost, previous_check = None, loop.time()
             while lost is None and loop.time() - stopped < 1.0:
                 await rig.tick(Setpoints.zeros(1), timeout=0.004)
                 lost = next(
                     (e for e in rig.master.drain_events() if e.kind == "heartbeat_lost"), None
                 )
-            assert lost is not None
-            # reported at the first tick after 1.5 periods of silence: the silence it names
-            # is above the limit by at most a few 4 ms ticks of checking (wall clock here)
+                if lost is None:
+                    previous_check = time.monotonic()
+            assert lost is not None and "limit 0.075 s" in lost.detail
             silence = float(lost.detail.split("no heartbeat for ")[1].split(" s")[0])
-            assert 0.075 <= silence <= 0.075 + 3 * 0.004 + 0.01
-            assert "limit 0.075 s" in lost.detail
+            last_beat = lost.time_s - silence
+            assert silence >= 0.075 - 0.0005
+            assert previous_check - last_beat <= 0.075 + 0.002
+        finally:
+            rig.close()
+
+    run(scenario())
+
+
+def test_start_up_enable_and_guarded_shutdown_over_the_in_process_bus() -> None:
+    async def scenario() -> None:
+        rig = Rig([WINCH, LEVEL], scheme="inproc")
+        try:
+            await rig.master.start_up(period_s=0.004, timeout_s=2.0)
+            rig.master.request(PowerTarget.ENABLED)
+            for _ in range(6):
+                fb = await rig.tick(Setpoints.zeros(2))
+            assert rig.master.reached(PowerTarget.ENABLED) and fb.missing_frames == 0
+            await rig.master.shutdown(timeout_s=1.0)
+            assert rig.master.reached(PowerTarget.DISABLED)
+            states = [rig.peers[n].state for n in (3, 11)]
+            assert states == ["SOD", "SOD"]  # switch-on disabled after the quick stop
+            await asyncio.sleep(0.05)
+            assert rig.peers[3].node.nmt.state == "PRE-OPERATIONAL"
         finally:
             rig.close()
 

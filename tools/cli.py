@@ -303,6 +303,59 @@ def bench_model_cmd(
         )
 
 
+@bench_app.command("can")
+def bench_can_cmd(
+    winches: Annotated[int, typer.Option(min=1, max=63)] = 8,
+    ticks: Annotated[int, typer.Option(min=100)] = 2000,
+    remote_frames: Annotated[int, typer.Option(min=100)] = 5000,
+    as_json: JsonOpt = False,
+) -> None:
+    """µs per CiA 402 exchange (8 winches, responding peer) and remote frames/s."""
+    from tools.bench_can import bench_can
+
+    results = bench_can(winches, ticks, remote_frames)
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    for bus in ("virtual", "inproc"):
+        s = results[f"exchange_{bus}"]
+        typer.echo(
+            f"exchange, {winches} winches, {bus:8s} median {s['median_us']:8.1f} µs   p99 "
+            f"{s['p99_us']:8.1f} µs   max {s['max_us']:8.1f} µs   missing frames "
+            f"{results['missing_frames'][bus]}"
+        )
+    typer.echo(f"remote client → served bus  {results['remote']['frames_per_s']:.0f} frames/s")
+
+
+can_app = typer.Typer(no_args_is_help=True, help="CAN helpers.")
+app.add_typer(can_app, name="can")
+
+
+@can_app.command("serve")
+def can_serve(
+    channel: Annotated[str, typer.Argument(help="Virtual channel name to serve.")],
+    port: Annotated[int, typer.Option(help="TCP port on 127.0.0.1 (0: a free one).")] = 0,
+) -> None:
+    """Serve virtual:CHANNEL to other processes on 127.0.0.1 until interrupted."""
+    import signal
+    import threading
+
+    from drivers.serve import ServedBus
+
+    try:
+        served = ServedBus(channel, port)
+    except OSError as error:
+        _fail(str(error), 1)
+        return
+    typer.echo(f"serving virtual:{channel} at {served.url}", err=False)
+    sys.stdout.flush()
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    stop.wait()
+    served.close()
+
+
 def main() -> None:
     app(prog_name="cdpr-gateway")
 

@@ -1,0 +1,109 @@
+"""A lean in-process CAN bus, registered as the python-can interface ``cdpr_inproc``.
+
+Every endpoint opened on one channel sees the frames the others send, as on one wire. An
+endpoint either hands frames to a callback scheduled in an asyncio loop (``loop.call_soon``,
+FIFO, no threads: deterministic), or queues them for :meth:`recv` like any python-can bus.
+The sender's message is snapshotted on send (data copied), so a sender may reuse and mutate
+its message objects, as the CiA 402 master does. Measured here against python-can's
+``virtual`` interface, which deep-copies every frame and needs a reader thread per bus:
+see ``cdpr-gateway bench can``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+_channels: dict[str, list[InProcessBus]] = {}
+_lock = threading.Lock()
+
+
+def _snapshot(msg: can.Message, channel: str) -> can.Message:
+    copy = can.Message.__new__(can.Message)
+    copy.timestamp = time.monotonic()
+    copy.arbitration_id = msg.arbitration_id
+    copy.is_extended_id = msg.is_extended_id
+    copy.is_remote_frame = msg.is_remote_frame
+    copy.is_error_frame = msg.is_error_frame
+    copy.channel = channel
+    copy.dlc = msg.dlc
+    copy.data = bytearray(msg.data)
+    copy.is_fd = msg.is_fd
+    copy.is_rx = True
+    copy.bitrate_switch = msg.bitrate_switch
+    copy.error_state_indicator = msg.error_state_indicator
+    return copy
+
+
+class InProcessBus(can.BusABC):
+    """One endpoint on an in-process channel (python-can ``interface="cdpr_inproc"``)."""
+
+    def __init__(
+        self,
+        channel: Any = "default",
+        receive_own_messages: bool = False,
+        fd: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        self.channel = str(channel)
+        self.channel_info = f"in-process channel {self.channel}"
+        self._receive_own = receive_own_messages
+        self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._callback: Callable[[can.Message], None] | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread: int | None = None
+        self._open = True
+        self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        with _lock:
+            _channels.setdefault(self.channel, []).append(self)
+        super().__init__(channel=channel, **kwargs)
+
+    def set_callback(
+        self,
+        callback: Callable[[can.Message], None] | None,
+        loop: asyncio.AbstractEventLoop | None = None,
+    ) -> None:
+        """Deliver received frames to ``callback`` in ``loop`` instead of queueing them."""
+        self._callback, self._loop = callback, loop
+        self._loop_thread = threading.get_ident() if loop is not None else None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self._open:
+            raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
+        if msg.is_fd and self._can_protocol is can.CanProtocol.CAN_20:
+            raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
+        here = threading.get_ident()
+        for peer in _channels.get(self.channel, ()):
+            if peer is self and not self._receive_own:
+                continue
+            frame = _snapshot(msg, self.channel)
+            callback, loop = peer._callback, peer._loop
+            if callback is None:
+                peer._queue.put(frame)
+            elif here == peer._loop_thread:
+                loop.call_soon(callback, frame)
+            else:
+                loop.call_soon_threadsafe(callback, frame)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        try:
+            return self._queue.get(
+                timeout=timeout
+            ) if timeout != 0 else self._queue.get_nowait(), False
+        except queue.Empty:
+            return None, False
+
+    def shutdown(self) -> None:
+        if self._open:
+            self._open = False
+            with _lock:
+                peers = _channels.get(self.channel, [])
+                if self in peers:
+                    peers.remove(self)
+        super().shutdown()
