@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 import numpy as np
@@ -10,9 +11,17 @@ from drivers.driver import DriveEvent, DriveSpec, Feedback
 
 
 class FeedbackBuffers:
-    """Preallocated (M,) arrays for one tick; :meth:`snapshot` copies them into a record."""
+    """Preallocated (M,) arrays for one tick; :meth:`snapshot` copies them into a record.
 
-    def __init__(self, n_axes: int) -> None:
+    Receive handlers call :meth:`mark_main` / :meth:`mark_aux` when an axis' main or
+    auxiliary frame arrives; :meth:`gather` returns when all ``expected`` frames of the tick
+    are in or at the deadline, whichever is first.
+    """
+
+    def __init__(self, n_axes: int, expected: int = 0) -> None:
+        self.expected = expected
+        self.received = 0
+        self._waiter: asyncio.Future[None] | None = None
         self.statusword = np.zeros(n_axes, dtype=np.uint16)
         self.state = np.zeros(n_axes, dtype=np.int8)
         self.position = np.full(n_axes, np.nan)
@@ -28,6 +37,41 @@ class FeedbackBuffers:
     def begin_tick(self) -> None:
         self.fresh[:] = False
         self.fresh_aux[:] = False
+        self.received = 0
+
+    def _count(self) -> None:
+        self.received += 1
+        waiter = self._waiter
+        if self.received == self.expected and waiter is not None and not waiter.done():
+            waiter.set_result(None)
+
+    def mark_main(self, k: int) -> None:
+        self.last_main[k] = time.monotonic()
+        if not self.fresh[k]:
+            self.fresh[k] = True
+            self._count()
+
+    def mark_aux(self, k: int) -> None:
+        if not self.fresh_aux[k]:
+            self.fresh_aux[k] = True
+            self._count()
+
+    @property
+    def missing(self) -> int:
+        return self.expected - self.received
+
+    async def gather(self, loop: asyncio.AbstractEventLoop, deadline: float) -> None:
+        """Wait until every expected frame arrived or ``deadline`` (loop time) passed."""
+        if self.received >= self.expected:
+            return
+        waiter = loop.create_future()
+        self._waiter = waiter
+        timer = loop.call_at(deadline, _expire, waiter)
+        try:
+            await waiter
+        finally:
+            timer.cancel()
+            self._waiter = None
 
     def snapshot(self, now: float, sync_counter: int, missing: int) -> Feedback:
         return Feedback(
@@ -67,3 +111,8 @@ class EventLog:
     def drain(self) -> list[DriveEvent]:
         events, self._events = self._events, []
         return events
+
+
+def _expire(waiter: asyncio.Future[None]) -> None:
+    if not waiter.done():
+        waiter.set_result(None)

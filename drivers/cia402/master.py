@@ -113,10 +113,7 @@ class Cia402Master:
         self._sync_counter = 0
         self._tick = 0
         self._last_master_hb = -math.inf
-        self._fb = FeedbackBuffers(len(specs))
-        self._expected = sum(2 if s.winch else 1 for s in specs)
-        self._received = 0
-        self._waiter: asyncio.Future[None] | None = None
+        self._fb = FeedbackBuffers(len(specs), expected=sum(2 if s.winch else 1 for s in specs))
         # precomputed scaling
         self._per_unit = np.array([s.counts_per_unit for s in specs])
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
@@ -158,12 +155,6 @@ class Cia402Master:
             port.subscribe(0x700 + n, self._on_heartbeat(k))
             port.subscribe(0x080 + n, self._on_emcy(k))
 
-    def _arrived(self) -> None:
-        self._received += 1
-        waiter = self._waiter
-        if self._received == self._expected and waiter is not None and not waiter.done():
-            waiter.set_result(None)
-
     def _on_tpdo1(self, k: int) -> Callable[[can.Message], None]:
         unpack = proto.TPDO1.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
@@ -175,10 +166,7 @@ class Cia402Master:
             fb.statusword[k] = status
             fb.position[k] = position * scale
             fb.torque[k] = torque_pm * torque
-            fb.last_main[k] = time.monotonic()
-            if not fb.fresh[k]:
-                fb.fresh[k] = True
-                self._arrived()
+            fb.mark_main(k)
 
         return handle
 
@@ -192,9 +180,7 @@ class Cia402Master:
             drum, load_mN = unpack(msg.data)
             fb.drum[k] = drum * scale
             fb.tension[k] = load_mN * 1e-3
-            if not fb.fresh_aux[k]:
-                fb.fresh_aux[k] = True
-                self._arrived()
+            fb.mark_aux(k)
 
         return handle
 
@@ -285,7 +271,6 @@ class Cia402Master:
         now = time.monotonic()
         self._tick += 1
         self._fb.begin_tick()
-        self._received = 0
         counts = np.rint(setpoints.position * self._per_unit)
         torques = np.rint(setpoints.torque_ff_Nm * self._torque_scale)
         self._check_range(counts, torques)
@@ -302,19 +287,11 @@ class Cia402Master:
             msg.data[0] = self._sync_counter
             self.ports[name].send(msg)
         self._master_heartbeat(now)
-        waiter = loop.create_future()
-        self._waiter = waiter
-        timer = loop.call_at(deadline, _expire, waiter)
-        try:
-            await waiter
-        finally:
-            timer.cancel()
-            self._waiter = None
+        await self._fb.gather(loop, deadline)
         self._watch_heartbeats(time.monotonic())
         self._update_states(now)
-        missing = self._expected - self._received
-        if missing:
-            self.missing_total += missing
+        missing = self._fb.missing
+        self.missing_total += missing
         return self._fb.snapshot(now, self._sync_counter, missing)
 
     def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
@@ -512,8 +489,3 @@ class Cia402Master:
                     is_extended_id=False,
                 )
             )
-
-
-def _expire(waiter: asyncio.Future[None]) -> None:
-    if not waiter.done():
-        waiter.set_result(None)

@@ -91,7 +91,7 @@ class OdriveDriver:
         self.heartbeat_period_s = heartbeat_period_s
         self.limits = (velocity_limit_turns_s, current_limit_A)
         m = len(specs)
-        self._fb = FeedbackBuffers(m)
+        self._fb = FeedbackBuffers(m, expected=2 * m)
         self.events = EventLog(specs)
         self.missing_total = 0
         self._axis_state = np.zeros(m, dtype=np.int64)
@@ -104,8 +104,6 @@ class OdriveDriver:
         self.temperature_C = np.full(m, np.nan)
         self._poll_next = 0
         self._tick = 0
-        self._waiter: asyncio.Future[None] | None = None
-        self._received = 0
         self._turns = np.array([s.motor_turns_per_unit for s in specs])
         self._input_pos = [
             can.Message(
@@ -124,12 +122,6 @@ class OdriveDriver:
             port.subscribe(can_id(spec.node_id, Cmd.GET_TEMPERATURE), self._on_temperature(k))
 
     # ---- receive ----------------------------------------------------------------------
-
-    def _arrived(self) -> None:
-        self._received += 1
-        waiter = self._waiter
-        if self._received == 2 * len(self.specs) and waiter is not None and not waiter.done():
-            waiter.set_result(None)
 
     def _on_heartbeat(self, k: int) -> Callable[[can.Message], None]:
         def handle(msg: can.Message) -> None:
@@ -153,10 +145,7 @@ class OdriveDriver:
             position, velocity = proto.ENCODER_ESTIMATES.unpack_from(msg.data)
             fb.position[k] = position * scale
             fb.velocity[k] = velocity * scale
-            fb.last_main[k] = time.monotonic()
-            if not fb.fresh[k]:
-                fb.fresh[k] = True
-                self._arrived()
+            fb.mark_main(k)
 
         return handle
 
@@ -166,9 +155,7 @@ class OdriveDriver:
         def handle(msg: can.Message) -> None:
             _target, estimate = proto.TORQUES.unpack_from(msg.data)
             fb.torque[k] = estimate
-            if not fb.fresh_aux[k]:
-                fb.fresh_aux[k] = True
-                self._arrived()
+            fb.mark_aux(k)
 
         return handle
 
@@ -249,7 +236,6 @@ class OdriveDriver:
         now = time.monotonic()
         self._tick += 1
         self._fb.begin_tick()
-        self._received = 0
         self._apply_targets()
         turns = setpoints.position * self._turns
         torque = np.rint(setpoints.torque_ff_Nm / proto.TORQUE_FF_SCALE)
@@ -268,18 +254,11 @@ class OdriveDriver:
             k = self._poll_next
             self._send(k, Cmd.GET_ERROR if self._tick % 2 else Cmd.GET_TEMPERATURE, remote=True)
             self._poll_next = (k + 1) % len(self.specs)
-        waiter = loop.create_future()
-        self._waiter = waiter
-        timer = loop.call_at(deadline, lambda: waiter.done() or waiter.set_result(None))
-        try:
-            await waiter
-        finally:
-            timer.cancel()
-            self._waiter = None
+        await self._fb.gather(loop, deadline)
         self._watch_heartbeats(time.monotonic())
         for k in range(len(self.specs)):
             self._fb.state[k] = as_power_state(int(self._axis_state[k]), int(self._axis_error[k]))
-        missing = 2 * len(self.specs) - self._received
+        missing = self._fb.missing
         self.missing_total += missing
         return self._fb.snapshot(now, 0, missing)
 
