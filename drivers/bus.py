@@ -246,3 +246,20 @@ class BusPort:
             self._notifier.stop(timeout=1.0)
             self._notifier = None
         self.bus.shutdown()
+
+
+def open_ports(buses: list[tuple[str, str, bool]]) -> dict[str, BusPort]:
+    """Open every (name, url, fd) bus; on a failure close those already open and raise the
+    :class:`BusOpenError` of the one that failed (with its bus name)."""
+    ports: dict[str, BusPort] = {}
+    try:
+        for name, url, fd in buses:
+            try:
+                ports[name] = BusPort(name, url, open_bus(url, fd=fd), fd=fd)
+            except BusOpenError as error:
+                raise BusOpenError(f"bus {name}: {error}") from None
+    except BusOpenError:
+        for port in ports.values():
+            port.close()
+        raise
+    return ports

@@ -125,3 +125,14 @@ def test_a_served_virtual_bus_exchanges_frames_with_another_process() -> None:
             assert out.strip() == "0x124 pong"
         finally:
             local.shutdown()
+
+
+def test_open_ports_opens_all_or_none() -> None:
+    from drivers.bus import open_ports
+
+    ports = open_ports([("a", "inproc:ports-a", False), ("b", "virtual:ports-b", True)])
+    assert set(ports) == {"a", "b"} and ports["b"].fd
+    for port in ports.values():
+        port.close()
+    with pytest.raises(BusOpenError, match=r"bus b: bus URL 'remote:ws://10.1.1.1:1/'"):
+        open_ports([("a", "inproc:ports-c", False), ("b", "remote:ws://10.1.1.1:1/", False)])

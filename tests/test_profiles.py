@@ -304,3 +304,48 @@ def test_a_rate_the_bus_cannot_carry_is_an_error(tmp_path: Path) -> None:
         for i in issues
     ), issues
     assert not any("can.buses" in i for i in _physical(tmp_path, MINIMAL))  # 100 Hz default fits
+
+
+def test_profile_builds_its_driver_and_the_eds_is_checked(tmp_path: Path) -> None:
+    import asyncio
+
+    from drivers.bus import open_ports
+    from drivers.cia402.master import Cia402Master
+    from drivers.odrive.driver import OdriveDriver
+    from gateway.profile.canplan import bus_list, drive_specs, make_driver
+
+    robot = load_profile(PROFILES / "ipanema1.yaml")
+    assert Path(robot.can.eds).is_file() and robot.can.eds.endswith("winch-drive.eds")
+    specs = drive_specs(robot)
+    assert [s.name for s in specs[:2]] == ["w1", "w2"] and specs[8].name == "w1.lw"
+    assert specs[0].counts_per_unit == pytest.approx((1 << 20) * 10.0 / (2 * np.pi))
+
+    async def build() -> tuple[type, type]:
+        ports = open_ports(bus_list(robot))
+        cia = type(make_driver(robot, ports))
+        for port in ports.values():
+            port.close()
+        odrive = robot.model_copy(
+            update={
+                "can": robot.can.model_copy(
+                    update={"protocol": "odrive", "buses": [robot.can.buses[0]]}
+                )
+            }
+        )
+        odrive = odrive.model_copy(
+            update={
+                "cables": [
+                    c.model_copy(update={"can": c.can.model_copy(update={"bus": "fd0"})})
+                    for c in robot.cables
+                ]
+            }
+        )
+        ports = open_ports(bus_list(odrive))
+        od = type(make_driver(odrive, ports))
+        for port in ports.values():
+            port.close()
+        return cia, od
+
+    assert asyncio.run(build()) == (Cia402Master, OdriveDriver)
+    with pytest.raises(ProfileError, match=r"can.eds .*no EDS file at .*missing.eds"):
+        load_profile(write(tmp_path, MINIMAL + "can: {eds: missing.eds}\n"))

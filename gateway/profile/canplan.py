@@ -1,9 +1,12 @@
-"""The CAN frames a profile puts on each bus per cycle, and their bus-load budget."""
+"""A profile's CAN side: frames per cycle and their budget, drive specs, the driver."""
 
 from __future__ import annotations
 
+from drivers.bus import BusPort
 from drivers.busload import BusBudget, bus_budget
-from drivers.driver import DriveSpec
+from drivers.cia402.master import Cia402Master, MasterSettings
+from drivers.driver import DriveSpec, WinchDriver
+from drivers.odrive.driver import OdriveDriver
 from drivers.protocol import cia402, odrive
 from gateway.profile.schema import Robot
 
@@ -65,3 +68,20 @@ def drive_specs(robot: Robot) -> list[DriveSpec]:
         for c in robot.cables
     ]
     return winches + level_winds
+
+
+def make_driver(robot: Robot, ports: dict[str, BusPort]) -> WinchDriver:
+    """The driver of the profile's protocol over already opened ports (one per bus)."""
+    specs = drive_specs(robot)
+    can = robot.can
+    if can.protocol == "odrive":
+        return OdriveDriver(ports, specs, heartbeat_period_s=can.heartbeat_period_s)
+    settings = MasterSettings(
+        heartbeat_period_s=can.heartbeat_period_s, slow_status_every=can.slow_status_every
+    )
+    return Cia402Master(ports, specs, can.eds, settings)
+
+
+def bus_list(robot: Robot) -> list[tuple[str, str, bool]]:
+    """(name, url, fd) of every bus of the profile, for :func:`drivers.bus.open_ports`."""
+    return [(b.name, b.url, b.data_bitrate is not None) for b in robot.can.buses]

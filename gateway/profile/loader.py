@@ -269,8 +269,14 @@ def _resolve(robot: Robot) -> Robot:
     )
 
 
-def parse_profile(data: Any, source: str = "<profile>", text: str | None = None) -> Robot:
-    """Validate a profile mapping; raise :class:`ProfileError` listing every error."""
+def parse_profile(
+    data: Any, source: str = "<profile>", text: str | None = None, base_dir: Path | None = None
+) -> Robot:
+    """Validate a profile mapping; raise :class:`ProfileError` listing every error.
+
+    Relative file names in the profile (the EDS) are taken from ``base_dir``, by default the
+    shipped profiles folder.
+    """
     lines = _line_index(text) if text is not None else {}
     if not isinstance(data, dict):
         raise ProfileError(source, [Issue("", "expected a mapping at the top level", data)])
@@ -280,12 +286,29 @@ def parse_profile(data: Any, source: str = "<profile>", text: str | None = None)
         issues = _pydantic_issues(error)
     else:
         issues = structural_issues(robot)
+        eds = _eds_path(robot, base_dir)
+        if robot.can.protocol == "cia402" and not eds.is_file():
+            issues.append(Issue("can.eds", f"no EDS file at {eds}", robot.can.eds))
     if issues:
         located = [
             Issue(i.path, i.rule, i.value, i.severity, _nearest_line(lines, i.path)) for i in issues
         ]
         raise ProfileError(source, located)
-    return _resolve(robot)
+    resolved = _resolve(robot)
+    can = resolved.can.model_copy(update={"eds": str(_eds_path(robot, base_dir))})
+    return resolved.model_copy(update={"can": can})
+
+
+#: The folder of the shipped profiles (holds eds/winch-drive.eds).
+SHIPPED_PROFILES = Path(__file__).resolve().parents[2] / "profiles"
+
+
+def _eds_path(robot: Robot, base_dir: Path | None) -> Path:
+    path = Path(robot.can.eds)
+    if path.is_absolute():
+        return path
+    local = (base_dir or SHIPPED_PROFILES) / path
+    return local if local.is_file() or base_dir is None else SHIPPED_PROFILES / path
 
 
 def _nearest_line(lines: dict[str, int], path: str) -> int | None:
@@ -311,4 +334,4 @@ def load_profile(path: str | Path) -> Robot:
         line = mark.line + 1 if mark is not None else None
         problem = getattr(error, "problem", None) or str(error)
         raise ProfileError(str(path), [Issue("", f"invalid YAML: {problem}", line=line)]) from None
-    return parse_profile(data, str(path), text)
+    return parse_profile(data, str(path), text, path.resolve().parent)

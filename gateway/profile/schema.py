@@ -125,6 +125,11 @@ class CanTopology(Strict):
     """Largest share of the cycle period the worst-case frames of a bus may take."""
     slow_status_every: Annotated[int, Field(ge=1, le=1000)] = 10
     """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
+    heartbeat_period_s: Annotated[float, Field(gt=0, le=10)] = 0.1
+    """Producer heartbeat of every drive; silence for 1.5× this is a lost node."""
+    eds: str = "eds/winch-drive.eds"
+    """CiA 402 drive EDS: relative to the profile file, else to the shipped profiles folder
+    (the loader makes it absolute and checks it exists)."""
     buses: list[CanBus] = Field(default=[CanBus(name="can0", url="virtual:can0")], min_length=1)
 
 
