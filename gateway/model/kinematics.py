@@ -57,8 +57,13 @@ class CableState:
 def inverse_kinematics(geometry: Geometry, pose: np.ndarray) -> CableState:
     """Lengths, unit vectors and A^T of all cables at ``pose`` (dof,), vectorised."""
     frame = pose_frame(geometry.pattern, pose)
-    lever = geometry.platform_anchors_m @ frame.rotation.T
-    vec = geometry.base_anchors_m - frame.position - lever
+    return cable_state(geometry, frame.position, frame.rotation)
+
+
+def cable_state(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> CableState:
+    """:func:`inverse_kinematics` for a platform at position r (dim,) with rotation R."""
+    lever = geometry.platform_anchors_m @ rotation.T
+    vec = geometry.base_anchors_m - position - lever
     lengths = np.sqrt((vec * vec).sum(axis=1))
     unit = vec / lengths[:, None]
     pattern = geometry.pattern

@@ -1,0 +1,68 @@
+"""The emulator's hidden truth: the real robot differs from its profile by seeded errors.
+
+The gateway only ever sees the profile; tests and calibration oracles read this record.
+Anchor errors are uniform within ± ``anchor_error_m`` per coordinate, encoder zero offsets
+uniform over a turn (an absolute encoder is mounted at an arbitrary angle), initial
+unstretched-length errors uniform within ± ``length_error_m``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.model.kinematics import Geometry
+from gateway.robot import RobotModel
+
+
+@dataclass(frozen=True)
+class Truth:
+    """geometry: the true anchors; offsets (N,) in rad at the encoder shafts; length (N,) m."""
+
+    seed: int
+    geometry: Geometry
+    base_anchor_error_m: np.ndarray
+    platform_anchor_error_m: np.ndarray
+    motor_encoder_offset_rad: np.ndarray
+    drum_encoder_offset_rad: np.ndarray
+    length_offset_m: np.ndarray
+
+    @classmethod
+    def draw(
+        cls,
+        model: RobotModel,
+        seed: int,
+        anchor_error_m: float = 0.003,
+        platform_error_m: float = 0.001,
+        length_error_m: float = 0.02,
+    ) -> Truth:
+        rng = np.random.default_rng(seed)
+        geometry = model.geometry
+        n, dim = geometry.base_anchors_m.shape
+        base_err = rng.uniform(-anchor_error_m, anchor_error_m, size=(n, dim))
+        platform_err = rng.uniform(-platform_error_m, platform_error_m, size=(n, dim))
+        if not model.pattern.rotates:
+            platform_err[:] = 0.0  # a point mass has one anchor point
+        true = Geometry(
+            model.pattern,
+            geometry.base_anchors_m + base_err,
+            geometry.platform_anchors_m + platform_err,
+        )
+        return cls(
+            seed=seed,
+            geometry=true,
+            base_anchor_error_m=base_err,
+            platform_anchor_error_m=platform_err,
+            motor_encoder_offset_rad=rng.uniform(0.0, 2 * math.pi, size=n),
+            drum_encoder_offset_rad=rng.uniform(0.0, 2 * math.pi, size=n),
+            length_offset_m=rng.uniform(-length_error_m, length_error_m, size=n),
+        )
+
+    @classmethod
+    def exact(cls, model: RobotModel) -> Truth:
+        """No errors at all: the robot is its profile (for physics tests)."""
+        n, dim = model.geometry.base_anchors_m.shape
+        zeros = np.zeros(n)
+        return cls(0, model.geometry, np.zeros((n, dim)), np.zeros((n, dim)), zeros, zeros, zeros)

@@ -1,0 +1,148 @@
+"""The emulator's physics: statics against the model on the true geometry, energy without
+damping, the k·Δl tension step, breaks, slip, level-wind stall and the capstan."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gateway.model.kinematics import cable_state, inverse_kinematics
+from gateway.model.pose import pose_frame
+from simhw.physics.plant import Plant, PlantParams
+from simhw.physics.truth import Truth
+from tests.conftest import model_of
+
+
+def hold_targets(plant: Plant, unstretched: np.ndarray) -> np.ndarray:
+    """Motor angles that give these unstretched lengths (drum on the pay-out side of the
+    backlash, as under tension)."""
+    rho = plant.length_per_rad()
+    drum = plant.state.drum_rad + (unstretched - plant.state.unstretched_m) / rho
+    return plant.gear * (drum - plant.params.backlash_rad / 2)
+
+
+def test_statics_on_the_true_geometry() -> None:
+    model = model_of("ipanema1")
+    truth = Truth.draw(model, seed=11)
+    plant = Plant(model, truth)
+    target = model.home_pose + np.array([0.1, -0.05, 0.1, 0.01, 0.0, 0.0])
+    frame = pose_frame(model.pattern, target)
+    state = cable_state(truth.geometry, frame.position, frame.rotation)
+    w = model.external_wrench(target)
+    t_ref = model.t_min_N + 0.2 * (model.t_max_N - model.t_min_N)
+    desired = model.distributor.solve(state.structure_matrix, w, t_ref_N=t_ref)
+    assert desired.feasible
+    ea = plant.modulus_ref * plant.area
+    l0 = state.lengths_m / (1.0 + desired.tensions_N / ea)
+    start = plant.state.motor_rad.copy()
+    goal = hold_targets(plant, l0)
+    ff = -desired.tensions_N * plant.length_per_rad() / plant.gear
+    period = 0.002
+    for k in range(1, 2501):  # 1 s ramp, then 4 s to settle
+        a = min(1.0, k / 500)
+        plant.command(start + a * (goal - start), a * ff, np.ones(8, bool), period)
+        plant.step(period)
+    np.testing.assert_allclose(plant.pose, target, atol=2e-4)
+    np.testing.assert_allclose(plant.tension_N, desired.tensions_N, rtol=0.02, atol=2.0)
+    true_at = cable_state(truth.geometry, plant.state.position, plant.state.rotation)
+    residual = true_at.structure_matrix @ plant.tension_N + model.external_wrench(plant.pose)
+    assert np.max(np.abs(residual)) < 2e-3 * np.max(np.abs(w))
+    # the profile's (untrue) geometry does not balance the same tensions as well
+    nominal = inverse_kinematics(model.geometry, plant.pose).structure_matrix
+    nominal_residual = nominal @ plant.tension_N + model.external_wrench(plant.pose)
+    assert np.max(np.abs(nominal_residual)) > 3 * np.max(np.abs(residual))
+
+
+def energy(plant: Plant) -> float:
+    s, model = plant.state, plant.model
+    M = plant._platform_mass()
+    kinetic = 0.5 * s.twist @ M @ s.twist
+    cs = cable_state(plant.truth.geometry, s.position, s.rotation)
+    stretch = cs.lengths_m - s.unstretched_m
+    elastic = 0.5 * np.sum(np.where(stretch > 0, plant.stiffness() * stretch**2, 0.0))
+    com = s.position + s.rotation @ model.com_m
+    potential = -model.mass_kg * model.gravity_m_s2 @ com
+    return float(kinetic + elastic + potential)
+
+
+@pytest.mark.parametrize("name", ["ipanema1", "planar-2", "skycam-4"])
+def test_energy_is_conserved_without_damping(name: str) -> None:
+    params = PlantParams(
+        cable_damping_ratio=0.0,
+        platform_damping_N_s_m=0.0,
+        platform_angular_damping_N_m_s=0.0,
+        motor_friction_Nm=0.0,
+    )
+    plant = Plant(model_of(name), params=params)  # drives disabled: brakes hold the drums
+    kick = np.zeros(plant.pattern.dof)
+    kick[0] = 0.05
+    if plant.pattern.dof == 6:
+        kick[5] = 0.05
+    plant.state.twist = kick
+    e0 = energy(plant)
+    energies = []
+    for _ in range(300):
+        plant.step(0.001)
+        energies.append(energy(plant))
+    swing = 0.5 * kick @ plant._platform_mass() @ kick
+    assert max(abs(e - e0) for e in energies) < 0.01 * swing
+
+
+def test_a_step_in_unstretched_length_changes_tension_by_k_dl() -> None:
+    plant = Plant(model_of("ipanema1"))
+    plant.step(1e-6)
+    before = plant.tension_N.copy()
+    k = plant.stiffness()[0]
+    plant.faults.pending_slip_rad = np.zeros(8)
+    plant.faults.pending_slip_rad[0] = 0.001 / plant.length_per_rad()[0]  # 1 mm paid out
+    plant.step(1e-6)
+    plant.step(1e-6)
+    assert before[0] - plant.tension_N[0] == pytest.approx(k * 0.001, rel=0.01)
+    # the slip turned the drum against the motor by the slipped amount
+    assert plant.slip_total_rad[0] * plant.length_per_rad()[0] == pytest.approx(0.001)
+    assert np.allclose(plant.state.motor_rad, 0.0)
+
+
+def test_a_broken_cable_carries_nothing_and_the_platform_moves() -> None:
+    plant = Plant(model_of("ipanema1"))
+    plant.command(np.zeros(8), np.zeros(8), np.ones(8, bool), 0.002)
+    for _ in range(100):
+        plant.step(0.002)
+    home = plant.pose.copy()
+    plant.faults.broken[0] = True
+    plant.step(0.002)
+    assert plant.tension_N[0] == 0.0
+    for _ in range(100):
+        plant.step(0.002)
+    assert np.linalg.norm(plant.pose[:3] - home[:3]) > 1e-3
+
+
+def test_a_stalled_level_wind_makes_the_cable_ride_over_itself() -> None:
+    plant = Plant(model_of("ipanema1"))
+    rho0 = plant.length_per_rad()[0]
+    plant.faults.level_wind_stalled[0] = True
+    turn = 2 * math.pi * plant.gear[0]
+    for k in range(1, 201):  # one drum turn paid out in 0.4 s
+        plant.command(np.array([turn * k / 200] + [0.0] * 7), np.zeros(8), np.ones(8, bool), 0.002)
+        plant.step(0.002)
+    assert plant.faults.riding[0] and not plant.faults.riding[1]
+    growth = plant.diameter[0] * math.sqrt(3) / 2
+    assert plant.length_per_rad()[0] == pytest.approx(
+        math.hypot(
+            plant.drum_radius[0] + plant.diameter[0] / 2 + growth, plant.pitch[0] / (2 * math.pi)
+        )
+    )
+    assert plant.length_per_rad()[0] > rho0
+
+
+def test_capstan_friction_depends_on_the_direction() -> None:
+    plant = Plant(model_of("ipanema1"))
+    mu_theta = plant.mu_theta[0]
+    assert mu_theta == pytest.approx(1.57 * 0.02)
+    for direction in (1.0, -1.0):
+        plant.state.motor_rate = np.full(8, direction)
+        plant._forces()
+        ratio = plant.winch_tension_N[0] / plant.tension_N[0]
+        assert ratio == pytest.approx(math.exp(-direction * mu_theta))
