@@ -10,6 +10,20 @@ import numpy as np
 from drivers.driver import DriveEvent, DriveSpec, Feedback
 
 
+class LoopClock:
+    """Time of the event loop the driver runs in (real, or simulated in lockstep tests);
+    monotonic time until a loop is bound."""
+
+    def __init__(self) -> None:
+        self._source = time.monotonic
+
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._source = loop.time
+
+    def __call__(self) -> float:
+        return self._source()
+
+
 class FeedbackBuffers:
     """Preallocated (M,) arrays for one tick; :meth:`snapshot` copies them into a record.
 
@@ -18,7 +32,8 @@ class FeedbackBuffers:
     are in or at the deadline, whichever is first.
     """
 
-    def __init__(self, n_axes: int, expected: int = 0) -> None:
+    def __init__(self, n_axes: int, clock: LoopClock, expected: int = 0) -> None:
+        self.clock = clock
         self.expected = expected
         self.received = 0
         self._waiter: asyncio.Future[None] | None = None
@@ -46,7 +61,7 @@ class FeedbackBuffers:
             waiter.set_result(None)
 
     def mark_main(self, k: int) -> None:
-        self.last_main[k] = time.monotonic()
+        self.last_main[k] = self.clock()
         if not self.fresh[k]:
             self.fresh[k] = True
             self._count()
@@ -95,8 +110,9 @@ class FeedbackBuffers:
 class EventLog:
     """Bounded list of drive events between two drains; overflow is counted, not kept."""
 
-    def __init__(self, specs: list[DriveSpec], capacity: int = 1024) -> None:
+    def __init__(self, specs: list[DriveSpec], clock: LoopClock, capacity: int = 1024) -> None:
         self._specs = specs
+        self.clock = clock
         self._events: list[DriveEvent] = []
         self.capacity = capacity
         self.dropped = 0
@@ -106,7 +122,7 @@ class EventLog:
             self.dropped += 1
             return
         spec = self._specs[k]
-        self._events.append(DriveEvent(spec.name, spec.node_id, kind, detail, time.monotonic()))
+        self._events.append(DriveEvent(spec.name, spec.node_id, kind, detail, self.clock()))
 
     def drain(self) -> list[DriveEvent]:
         events, self._events = self._events, []

@@ -134,8 +134,8 @@ def test_a_silent_node_is_reported_by_node_and_object() -> None:
         try:
             with pytest.raises(
                 StartupError,
-                match=r"node 9 \(w9\): SDO read 0x1000:00 got no "
-                "answer",
+                match=r"node 9 \(w9\): SDO read 0x1000:00 no answer "
+                "within 0.3 s",
             ):
                 await rig.master.start_up(period_s=0.004, timeout_s=1.0)
         finally:

@@ -16,20 +16,19 @@ from __future__ import annotations
 import asyncio
 import math
 import struct
-import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import can
 import canopen
 import numpy as np
-from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from drivers.bus import BusPort
 from drivers.cia402.power import REACHED, next_controlword
+from drivers.cia402.sdo import SdoClient, SdoError
 from drivers.driver import DriveEvent, DriveSpec, Feedback, PowerTarget, Setpoints, StartupError
-from drivers.feedback import EventLog, FeedbackBuffers
+from drivers.feedback import EventLog, FeedbackBuffers, LoopClock
 from drivers.protocol import cia402 as proto
 from drivers.protocol.cia402 import Obj, PowerState
 
@@ -108,12 +107,15 @@ class Cia402Master:
             if spec.bus not in ports:
                 raise ValueError(f"axis {spec.name}: no bus {spec.bus!r} (have {list(ports)})")
         self._axes = [_Axis(s) for s in specs]
-        self.events = EventLog(specs)
+        self.clock = LoopClock()
+        self.events = EventLog(specs, self.clock)
         self.missing_total = 0
         self._sync_counter = 0
         self._tick = 0
         self._last_master_hb = -math.inf
-        self._fb = FeedbackBuffers(len(specs), expected=sum(2 if s.winch else 1 for s in specs))
+        self._fb = FeedbackBuffers(
+            len(specs), self.clock, expected=sum(2 if s.winch else 1 for s in specs)
+        )
         # precomputed scaling
         self._per_unit = np.array([s.counts_per_unit for s in specs])
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
@@ -201,7 +203,7 @@ class Cia402Master:
         axis = self._axes[k]
 
         def handle(msg: can.Message) -> None:
-            axis.last_hb = time.monotonic()
+            axis.last_hb = self.clock()
             state = proto.HEARTBEAT_STATES.get(msg.data[0] & 0x7F, f"0x{msg.data[0]:02X}")
             if state != axis.nmt:
                 if axis.nmt not in ("UNKNOWN", "LOST"):
@@ -228,7 +230,7 @@ class Cia402Master:
         self, target: PowerTarget, axes: list[int] | None = None, reset_faults: bool = False
     ) -> None:
         """Drive the given axes (default all) toward ``target`` from the next tick on."""
-        now = time.monotonic()
+        now = self.clock()
         for k in range(len(self.specs)) if axes is None else axes:
             axis = self._axes[k]
             axis.target, axis.reset_faults = target, reset_faults
@@ -268,7 +270,8 @@ class Cia402Master:
         """Send RPDOs + SYNC on all buses, gather TPDOs until all are in or ``deadline``
         (event-loop time), and return this tick's feedback."""
         loop = asyncio.get_running_loop()
-        now = time.monotonic()
+        self.clock.bind(loop)
+        now = self.clock()
         self._tick += 1
         self._fb.begin_tick()
         counts = np.rint(setpoints.position * self._per_unit)
@@ -288,7 +291,7 @@ class Cia402Master:
             self.ports[name].send(msg)
         self._master_heartbeat(now)
         await self._fb.gather(loop, deadline)
-        self._watch_heartbeats(time.monotonic())
+        self._watch_heartbeats(self.clock())
         self._update_states(now)
         missing = self._fb.missing
         self.missing_total += missing
@@ -333,33 +336,22 @@ class Cia402Master:
 
     async def start_up(self, period_s: float, timeout_s: float = 5.0) -> None:
         """Configure every drive over SDO, start them, and wait for OPERATIONAL heartbeats."""
+        self.clock.bind(asyncio.get_running_loop())
         value, index = interpolation_period(period_s)
-        networks = {}
+        info = canopen.import_od(self.eds).device_information
+        for k, spec in enumerate(self.specs):
+            port = self.ports[spec.bus]
+            port.send(_nmt(proto.NmtCommand.PRE_OPERATIONAL, spec.node_id))
+            await self._configure(SdoClient(port, spec.node_id), spec, info, period_s, value, index)
+            self._axes[k].nmt = "UNKNOWN"
         for name in self._sync:
-            network = canopen.Network(self.ports[name].bus)
-            networks[name] = network
-            self.ports[name].monitor(
-                lambda msg, net=network: net.notify(
-                    msg.arbitration_id, bytes(msg.data), msg.timestamp
-                )
-            )
-        try:
-            for k, spec in enumerate(self.specs):
-                node = canopen.RemoteNode(spec.node_id, self.eds)
-                networks[spec.bus].add_node(node)
-                node.sdo.RESPONSE_TIMEOUT = self.settings.sdo_timeout_s
-                await asyncio.to_thread(self._configure, node, spec, period_s, value, index)
-                self._axes[k].nmt = "UNKNOWN"
-            for network in networks.values():
-                network.send_message(proto.NMT_ID, bytes([proto.NmtCommand.START, 0]))
-            await self._await_operational(timeout_s)
-        finally:
-            for name in networks:
-                self.ports[name].monitor(None)
+            self.ports[name].send(_nmt(proto.NmtCommand.START, 0))
+        await self._await_operational(timeout_s)
 
     async def _await_operational(self, timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
+        loop = asyncio.get_running_loop()
+        end = loop.time() + timeout_s
+        while loop.time() < end:
             if all(a.nmt == "OPERATIONAL" for a in self._axes):
                 return
             await asyncio.sleep(0.005)
@@ -372,52 +364,59 @@ class Cia402Master:
             f"no OPERATIONAL heartbeat within {timeout_s:g} s from " + ", ".join(late)
         )
 
-    def _configure(
+    async def _configure(
         self,
-        node: canopen.RemoteNode,
+        sdo: SdoClient,
         spec: DriveSpec,
+        info: object,
         period_s: float,
         ip_value: int,
         ip_index: int,
     ) -> None:
-        """The blocking SDO sequence for one drive (runs in a worker thread)."""
+        """The SDO sequence for one drive; every failure names node, object and reason."""
         s = self.settings
-        od = node.object_dictionary
-        node.nmt.send_command(proto.NmtCommand.PRE_OPERATIONAL)
 
-        def read(index: int, sub: int, codec: struct.Struct) -> int:
-            return codec.unpack(self._sdo(node, spec, "read", index, sub))[0]
+        async def read(index: int, sub: int, codec: struct.Struct) -> int:
+            data = await self._sdo(
+                sdo.upload(index, sub, s.sdo_timeout_s), spec, "read", index, sub
+            )
+            return codec.unpack(data.ljust(codec.size, b"\0")[: codec.size])[0]
 
-        def write(index: int, sub: int, codec: struct.Struct, value: int) -> None:
-            self._sdo(node, spec, "write", index, sub, codec.pack(value))
+        async def write(index: int, sub: int, codec: struct.Struct, value: int) -> None:
+            await self._sdo(
+                sdo.download(index, sub, codec.pack(value), s.sdo_timeout_s),
+                spec,
+                "write",
+                index,
+                sub,
+            )
 
-        device_type = read(Obj.DEVICE_TYPE, 0, U32)
+        device_type = await read(Obj.DEVICE_TYPE, 0, U32)
         if device_type & 0xFFFF != proto.DEVICE_TYPE_402:
             raise StartupError(
                 f"node {spec.node_id} ({spec.name}): device type 0x"
                 f"{device_type:08X} is not a CiA 402 drive (0x…0192)"
             )
-        info = od.device_information
         for sub, name, want in (
             (1, "vendor id", info.vendor_number),
             (2, "product code", info.product_number),
             (3, "revision", info.revision_number),
         ):
-            got = read(Obj.IDENTITY, sub, U32)
+            got = await read(Obj.IDENTITY, sub, U32)
             if want is not None and got != want:
                 raise StartupError(
                     f"node {spec.node_id} ({spec.name}): identity 0x1018:"
                     f"{sub:02X} {name} is 0x{got:08X}, the EDS {self.eds} says "
                     f"0x{want:08X}"
                 )
-        write(Obj.MODES_OF_OPERATION, 0, I8, proto.MODE_CSP)
-        write(Obj.INTERPOLATION_PERIOD, 1, U8, ip_value)
-        write(Obj.INTERPOLATION_PERIOD, 2, I8, ip_index)
-        write(Obj.COMM_CYCLE_PERIOD, 0, U32, round(period_s * 1e6))
-        write(Obj.SYNC_OVERFLOW, 0, U8, 240)
-        write(Obj.PRODUCER_HEARTBEAT, 0, U16, round(s.heartbeat_period_s * 1e3))
+        await write(Obj.MODES_OF_OPERATION, 0, I8, proto.MODE_CSP)
+        await write(Obj.INTERPOLATION_PERIOD, 1, U8, ip_value)
+        await write(Obj.INTERPOLATION_PERIOD, 2, I8, ip_index)
+        await write(Obj.COMM_CYCLE_PERIOD, 0, U32, round(period_s * 1e6))
+        await write(Obj.SYNC_OVERFLOW, 0, U8, 240)
+        await write(Obj.PRODUCER_HEARTBEAT, 0, U16, round(s.heartbeat_period_s * 1e3))
         consumer_ms = round(3 * s.heartbeat_period_s * 1e3)
-        write(Obj.CONSUMER_HEARTBEAT, 1, U32, (s.master_node_id << 16) | consumer_ms)
+        await write(Obj.CONSUMER_HEARTBEAT, 1, U32, (s.master_node_id << 16) | consumer_ms)
         n = spec.node_id
         k_slow = s.slow_status_every
         rpdo_map = proto.RPDO1_WINCH_MAP if spec.winch else proto.RPDO1_LEVEL_WIND_MAP
@@ -429,37 +428,27 @@ class Cia402Master:
         if spec.winch:
             pdos.insert(2, (Obj.TPDO2_COMM, Obj.TPDO2_MAP, 0x280 + n, proto.TPDO2_MAP, 1, None))
         else:
-            write(Obj.TPDO2_COMM, 1, U32, 0x80000000 | (0x280 + n))  # disabled
+            await write(Obj.TPDO2_COMM, 1, U32, 0x80000000 | (0x280 + n))  # disabled
         for comm, mapping, cob, entries, ttype, start in pdos:
-            write(comm, 1, U32, 0x80000000 | cob)
-            write(mapping, 0, U8, 0)
+            await write(comm, 1, U32, 0x80000000 | cob)
+            await write(mapping, 0, U8, 0)
             for j, (index, sub, bits) in enumerate(entries, start=1):
-                write(mapping, j, U32, proto.mapping_entry(index, sub, bits))
-            write(mapping, 0, U8, len(entries))
-            write(comm, 2, U8, ttype)
+                await write(mapping, j, U32, proto.mapping_entry(index, sub, bits))
+            await write(mapping, 0, U8, len(entries))
+            await write(comm, 2, U8, ttype)
             if start is not None:
-                write(comm, 6, U8, start)
-            write(comm, 1, U32, cob)
+                await write(comm, 6, U8, start)
+            await write(comm, 1, U32, cob)
 
     @staticmethod
-    def _sdo(
-        node: canopen.RemoteNode, spec: DriveSpec, op: str, index: int, sub: int, data: bytes = b""
+    async def _sdo(
+        transfer: Awaitable[bytes | None], spec: DriveSpec, op: str, index: int, sub: int
     ) -> bytes:
         try:
-            if op == "read":
-                return node.sdo.upload(index, sub)
-            node.sdo.download(index, sub, data)
-            return b""
-        except SdoAbortedError as error:
-            text = SdoAbortedError.CODES.get(error.code, "unknown abort code")
+            return (await transfer) or b""
+        except SdoError as error:
             raise StartupError(
-                f"node {spec.node_id} ({spec.name}): SDO {op} 0x{index:04X}:"
-                f"{sub:02X} aborted with 0x{error.code:08X} ({text})"
-            ) from None
-        except SdoCommunicationError as error:
-            raise StartupError(
-                f"node {spec.node_id} ({spec.name}): SDO {op} 0x{index:04X}:"
-                f"{sub:02X} got no answer ({error})"
+                f"node {spec.node_id} ({spec.name}): SDO {op} 0x{index:04X}:{sub:02X} {error}"
             ) from None
 
     async def shutdown(self, timeout_s: float = 1.0) -> None:
@@ -470,8 +459,8 @@ class Cia402Master:
         period = 0.01
         for target in (PowerTarget.QUICK_STOP, PowerTarget.DISABLED):
             self.request(target)
-            end = time.monotonic() + timeout_s / 2
-            while time.monotonic() < end:
+            end = self.clock() + timeout_s / 2
+            while self.clock() < end:
                 await self.exchange(hold, loop.time() + period)
                 if self.reached(PowerTarget.DISABLED) or (
                     target is PowerTarget.QUICK_STOP
@@ -482,10 +471,11 @@ class Cia402Master:
                 ):
                     break
         for name in self._sync:
-            self.ports[name].send(
-                can.Message(
-                    arbitration_id=proto.NMT_ID,
-                    data=bytes([proto.NmtCommand.PRE_OPERATIONAL, 0]),
-                    is_extended_id=False,
-                )
-            )
+            self.ports[name].send(_nmt(proto.NmtCommand.PRE_OPERATIONAL, 0))
+
+
+def _nmt(command: int, node_id: int) -> can.Message:
+    """NMT command to one node (0: all nodes)."""
+    return can.Message(
+        arbitration_id=proto.NMT_ID, data=bytes([command, node_id]), is_extended_id=False
+    )

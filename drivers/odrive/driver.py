@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from collections.abc import Callable
 
 import can
@@ -19,7 +18,7 @@ import numpy as np
 
 from drivers.bus import BusPort
 from drivers.driver import DriveEvent, DriveSpec, Feedback, PowerTarget, Setpoints, StartupError
-from drivers.feedback import EventLog, FeedbackBuffers
+from drivers.feedback import EventLog, FeedbackBuffers, LoopClock
 from drivers.protocol import odrive as proto
 from drivers.protocol.cia402 import PowerState
 from drivers.protocol.odrive import AxisState, Cmd, can_id
@@ -91,8 +90,9 @@ class OdriveDriver:
         self.heartbeat_period_s = heartbeat_period_s
         self.limits = (velocity_limit_turns_s, current_limit_A)
         m = len(specs)
-        self._fb = FeedbackBuffers(m, expected=2 * m)
-        self.events = EventLog(specs)
+        self.clock = LoopClock()
+        self._fb = FeedbackBuffers(m, self.clock, expected=2 * m)
+        self.events = EventLog(specs, self.clock)
         self.missing_total = 0
         self._axis_state = np.zeros(m, dtype=np.int64)
         self._axis_error = np.zeros(m, dtype=np.int64)
@@ -126,7 +126,7 @@ class OdriveDriver:
     def _on_heartbeat(self, k: int) -> Callable[[can.Message], None]:
         def handle(msg: can.Message) -> None:
             error, state, _result, _done, _pad = proto.HEARTBEAT.unpack_from(msg.data)
-            self._last_hb[k] = time.monotonic()
+            self._last_hb[k] = self.clock()
             if self._lost[k]:
                 self._lost[k] = False
                 self.events.add(k, "heartbeat_back", f"axis state {AxisState(state).name}")
@@ -233,7 +233,8 @@ class OdriveDriver:
 
     async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback:
         loop = asyncio.get_running_loop()
-        now = time.monotonic()
+        self.clock.bind(loop)
+        now = self.clock()
         self._tick += 1
         self._fb.begin_tick()
         self._apply_targets()
@@ -255,7 +256,7 @@ class OdriveDriver:
             self._send(k, Cmd.GET_ERROR if self._tick % 2 else Cmd.GET_TEMPERATURE, remote=True)
             self._poll_next = (k + 1) % len(self.specs)
         await self._fb.gather(loop, deadline)
-        self._watch_heartbeats(time.monotonic())
+        self._watch_heartbeats(self.clock())
         for k in range(len(self.specs)):
             self._fb.state[k] = as_power_state(int(self._axis_state[k]), int(self._axis_error[k]))
         missing = self._fb.missing
@@ -276,9 +277,10 @@ class OdriveDriver:
 
     async def start_up(self, period_s: float, timeout_s: float = 2.0) -> None:
         """Wait for every axis' heartbeat, check it reports no error, set limits and mode."""
-        end = time.monotonic() + timeout_s
+        self.clock.bind(asyncio.get_running_loop())
+        end = self.clock() + timeout_s
         while not np.all(np.isfinite(self._last_hb)):
-            if time.monotonic() > end:
+            if self.clock() > end:
                 silent = [
                     f"node {s.node_id} ({s.name})"
                     for k, s in enumerate(self.specs)
@@ -308,6 +310,6 @@ class OdriveDriver:
         """Every axis to IDLE, confirmed by heartbeat or the timeout."""
         self.request(PowerTarget.DISABLED)
         self._apply_targets()
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end and not self.reached(PowerTarget.DISABLED):
+        end = self.clock() + timeout_s
+        while self.clock() < end and not self.reached(PowerTarget.DISABLED):
             await asyncio.sleep(0.005)

@@ -130,6 +130,8 @@ class Plant:
         self.target_rate = np.zeros(n)
         self.torque_ff_Nm = np.zeros(n)
         self.motor_torque_Nm = np.zeros(n)
+        self.level_wind_target_m = np.zeros(n)
+        self.level_wind_enabled = np.zeros(n, dtype=bool)
         self.faults = Faults(
             np.zeros(n, bool),
             np.zeros(n),
@@ -145,6 +147,7 @@ class Plant:
         self.winch_tension_N = np.zeros(n)
         self.slip_total_rad = np.zeros(n)
         self.state = self._initial_state()
+        self._drum_at_lay_start = self.state.drum_rad.copy()
 
     # ---- set-up ---------------------------------------------------------------------------
 
@@ -315,6 +318,13 @@ class Plant:
         self.torque_ff_Nm = np.asarray(torque_ff_Nm, dtype=float)
         self.enabled = np.asarray(enabled, dtype=bool)
 
+    def command_level_wind(self, target_m: np.ndarray, enabled: np.ndarray) -> None:
+        """Carriage targets (N,) in metres; a disabled axis holds where it is."""
+        self.level_wind_enabled = np.asarray(enabled, dtype=bool)
+        self.level_wind_target_m = np.where(
+            self.level_wind_enabled, target_m, self.state.level_wind_m
+        )
+
     # ---- integration --------------------------------------------------------------------
 
     def step(self, dt: float) -> None:
@@ -386,16 +396,22 @@ class Plant:
             f.pending_slip_rad = np.zeros_like(f.pending_slip_rad)
 
     def level_wind_ideal_m(self) -> np.ndarray:
-        """Where the carriage must be: drum turns × level-wind pitch."""
-        return self.state.drum_rad / (2 * math.pi) * self.level_wind_pitch
+        """Where the carriage must be for the cable to lay in its groove: drum turns × pitch
+        from the initial lay (carriage 0 at drum angle 0)."""
+        return (
+            (self.state.drum_rad - self._drum_at_lay_start) / (2 * math.pi) * self.level_wind_pitch
+        )
 
     def _level_wind(self, h: float) -> None:
+        """First-order carriage following its commanded target (time constant from the
+        params); a drift adds a rate, a stall freezes it. Off the groove by more than half a
+        pitch, the cable climbs onto the previous turn (riding)."""
         s, f = self.state, self.faults
-        target = self.level_wind_ideal_m()
         lag = self.params.level_wind_time_constant_s
-        move = np.where(f.level_wind_stalled, 0.0, (target - s.level_wind_m) * (h / lag))
+        move = (self.level_wind_target_m - s.level_wind_m) * (h / lag)
+        move = np.where(f.level_wind_stalled, 0.0, move)
         s.level_wind_m = s.level_wind_m + move + f.level_wind_drift_m_s * h
-        f.riding |= np.abs(s.level_wind_m - target) > self.pitch / 2
+        f.riding |= np.abs(s.level_wind_m - self.level_wind_ideal_m()) > self.pitch / 2
 
     def _thermal(self, h: float) -> None:
         p, s = self.params, self.state
