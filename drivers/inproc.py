@@ -4,7 +4,11 @@ Every endpoint opened on one channel sees the frames the others send, as on one 
 endpoint either hands frames to a callback scheduled in an asyncio loop (``loop.call_soon``,
 FIFO, no threads: deterministic), or queues them for :meth:`recv` like any python-can bus.
 The sender's message is snapshotted on send (data copied), so a sender may reuse and mutate
-its message objects, as the CiA 402 master does. Measured here against python-can's
+its message objects, as the CiA 402 master does. A channel may be given bit rates
+(:func:`time_channel`): then each frame occupies the wire for its worst-case time
+(:mod:`drivers.busload`) after the frames sent before it, and is delivered when it has
+been sent — first come, first served (identifier arbitration among frames pending at the
+same instant is not modelled). Measured here against python-can's
 ``virtual`` interface, which deep-copies every frame and needs a reader thread per bus:
 see ``cdpr-gateway bench can``.
 """
@@ -20,8 +24,59 @@ from typing import Any
 
 import can
 
+from drivers.busload import FrameSpec, worst_case_time
+
 _channels: dict[str, list[InProcessBus]] = {}
 _lock = threading.Lock()
+
+
+class _WireTiming:
+    """When the wire of one channel is free, in its loop's time."""
+
+    def __init__(
+        self, loop: asyncio.AbstractEventLoop, bitrate: int, data_bitrate: int | None
+    ) -> None:
+        self.loop, self.bitrate, self.data_bitrate = loop, bitrate, data_bitrate
+        self.busy_until = 0.0
+        self._cache: dict[tuple[int, int, bool, bool, bool, bool], float] = {}
+        self.frames = 0
+
+    def duration(self, msg: can.Message) -> float:
+        key = (
+            msg.arbitration_id,
+            len(msg.data),
+            msg.is_extended_id,
+            msg.is_fd,
+            msg.bitrate_switch,
+            msg.is_remote_frame,
+        )
+        seconds = self._cache.get(key)
+        if seconds is None:
+            spec = FrameSpec(
+                msg.arbitration_id,
+                msg.dlc if msg.is_remote_frame else len(msg.data),
+                msg.is_extended_id,
+                msg.is_fd,
+                msg.bitrate_switch,
+                msg.is_remote_frame,
+            )
+            seconds = worst_case_time(spec, self.bitrate, self.data_bitrate).time_s
+            self._cache[key] = seconds
+        return seconds
+
+
+_timing: dict[str, _WireTiming] = {}
+
+
+def time_channel(
+    channel: str, loop: asyncio.AbstractEventLoop, bitrate: int, data_bitrate: int | None = None
+) -> None:
+    """Give ``channel`` a wire with these bit rates, in ``loop``'s time."""
+    _timing[channel] = _WireTiming(loop, bitrate, data_bitrate)
+
+
+def untime_channel(channel: str) -> None:
+    _timing.pop(channel, None)
 
 
 def _snapshot(msg: can.Message, channel: str) -> can.Message:
@@ -78,6 +133,17 @@ class InProcessBus(can.BusABC):
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
         if msg.is_fd and self._can_protocol is can.CanProtocol.CAN_20:
             raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
+        wire = _timing.get(self.channel)
+        if wire is not None:
+            start = max(wire.loop.time(), wire.busy_until)
+            wire.busy_until = start + wire.duration(msg)
+            wire.frames += 1
+            frame = _snapshot(msg, self.channel)
+            wire.loop.call_at(wire.busy_until, self._deliver, frame)
+            return
+        self._deliver(msg)
+
+    def _deliver(self, msg: can.Message) -> None:
         here = threading.get_ident()
         for peer in _channels.get(self.channel, ()):
             if peer is self and not self._receive_own:

@@ -55,3 +55,34 @@ def test_open_by_interface_name() -> None:
     bus = can.Bus(interface="cdpr_inproc", channel="wire-d")
     assert "in-process channel wire-d" in bus.channel_info
     bus.shutdown()
+
+
+def test_a_timed_wire_delivers_frames_after_their_bit_time_in_order() -> None:
+    from drivers.inproc import time_channel, untime_channel
+    from gateway.clock import run_lockstep
+
+    async def main() -> list[tuple[int, float]]:
+        loop = asyncio.get_running_loop()
+        time_channel("wire-t", loop, 1_000_000)
+        tx, rx = open_bus("inproc:wire-t", fd=False), open_bus("inproc:wire-t", fd=False)
+        got: list[tuple[int, float]] = []
+        rx.set_callback(lambda m: got.append((m.arbitration_id, loop.time())), loop)
+        start = loop.time()
+        for ident in (0x181, 0x182, 0x080):
+            tx.send(
+                can.Message(
+                    arbitration_id=ident,
+                    data=bytes(8 if ident != 0x80 else 0),
+                    is_extended_id=False,
+                )
+            )
+        await asyncio.sleep(0.01)
+        untime_channel("wire-t")
+        tx.shutdown()
+        rx.shutdown()
+        return [(i, t - start) for i, t in got]
+
+    got = run_lockstep(main())
+    # worst case 135 µs per 8-byte frame, 55 µs for an empty one, back to back
+    assert [i for i, _ in got] == [0x181, 0x182, 0x080]
+    assert [round(t * 1e6, 3) for _, t in got] == [135.0, 270.0, 325.0]

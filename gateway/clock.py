@@ -1,0 +1,59 @@
+"""Clocks of the control cycle: real time for the daemon, simulated time for lockstep runs.
+
+The gateway reads time only from its event loop (``loop.time()``). A :class:`LockstepLoop`
+is an asyncio loop whose clock is virtual: whenever nothing is ready to run, it jumps
+straight to the next scheduled timer instead of sleeping. Emulator and gateway share it,
+so a run is as fast as the CPU allows and, with in-process buses (no threads), the same
+seed gives the same run, bit for bit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import selectors
+from collections.abc import Coroutine
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class _LockstepSelector(selectors.DefaultSelector):
+    """Polls real file descriptors without waiting; waiting advances virtual time."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.now = 0.0
+
+    def select(self, timeout: float | None = None) -> list[Any]:
+        events = super().select(0)
+        if events or timeout == 0:
+            return events
+        if timeout is None:  # nothing scheduled: only another thread can wake us
+            return super().select(None)
+        self.now += timeout
+        return []
+
+
+class LockstepLoop(asyncio.SelectorEventLoop):
+    """An event loop on simulated time, starting at ``start_s``."""
+
+    def __init__(self, start_s: float = 0.0) -> None:
+        self._lockstep = _LockstepSelector()
+        self._lockstep.now = start_s
+        super().__init__(selector=self._lockstep)
+        # timers due within this many seconds run now; keep it far below any tick
+        self._clock_resolution = 1e-9
+
+    def time(self) -> float:
+        return self._lockstep.now
+
+
+def run_lockstep(main: Coroutine[Any, Any, T], start_s: float = 0.0) -> T:
+    """``asyncio.run`` on a fresh :class:`LockstepLoop`."""
+    loop = LockstepLoop(start_s)
+    try:
+        asyncio.set_event_loop(loop)
+        return loop.run_until_complete(main)
+    finally:
+        asyncio.set_event_loop(None)
+        loop.close()
