@@ -141,8 +141,11 @@ def test_capstan_friction_depends_on_the_direction() -> None:
     plant = Plant(model_of("ipanema1"))
     mu_theta = plant.mu_theta[0]
     assert mu_theta == pytest.approx(1.57 * 0.02)
-    for direction in (1.0, -1.0):
-        plant.state.motor_rate = np.full(8, direction)
+    for direction in (1.0, -1.0):  # 1 rad/s at the motor: ~5 mm/s of cable, fully sliding
+        plant.motor_rate_mid = np.full(8, direction)
         plant._forces()
         ratio = plant.winch_tension_N[0] / plant.tension_N[0]
-        assert ratio == pytest.approx(math.exp(-direction * mu_theta))
+        assert ratio == pytest.approx(math.exp(-direction * mu_theta), rel=1e-3)
+    plant.motor_rate_mid = np.zeros(8)
+    plant._forces()
+    np.testing.assert_allclose(plant.winch_tension_N, plant.tension_N)  # at rest: no band

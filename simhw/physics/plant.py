@@ -11,7 +11,8 @@ Generalised coordinates: the platform pose (position r and rotation R, velocity 
   ±τ_max) with K_i = J·ω_s³/40 (the drive's integral action removes the static error; a
   larger gain destabilises the weakly constrained roll mode of a cuboid robot; it stops
   integrating while saturated), cable load
-  T_winch·ρ/g with T_winch = T·e^{−sign(v)Σμθ} (capstan along the routing), Coulomb
+  T_winch·ρ/g with T_winch = T·e^{−tanh(v/1 mm/s)Σμθ} (capstan along the routing, its
+  friction band entered smoothly around rest), Coulomb
   friction; a disabled drive holds its brake (θ̇_m = 0). The drum follows θ_m/g through a
   backlash play of ``backlash_rad``, held on its pay-out side while the cable is taut;
   ρ = √(r_w² + (p/2π)²) is the helix length per drum radian.
@@ -31,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
-from gateway.model.kinematics import cable_state
+from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import MotionPattern, pose_frame
 from gateway.robot import RobotModel
 from simhw.physics.truth import Truth
@@ -146,7 +147,9 @@ class Plant:
         self.tension_N = np.zeros(n)
         self.winch_tension_N = np.zeros(n)
         self.slip_total_rad = np.zeros(n)
+        self.motor_rate_mid = np.zeros(n)
         self.state = self._initial_state()
+        self._initial_unstretched = self.state.unstretched_m.copy()
         self._drum_at_lay_start = self.state.drum_rad.copy()
 
     # ---- set-up ---------------------------------------------------------------------------
@@ -178,7 +181,7 @@ class Plant:
         """At the home pose, cables pretensioned near the low end of their box (the model's
         distribution aimed at t_min + 10 % of the range), on the true geometry."""
         model = self.model
-        home = model.home_pose
+        home = model.home_pose + self.truth.initial_pose_error
         frame = pose_frame(self.pattern, home)
         geometry = self.truth.geometry
         state = cable_state(geometry, frame.position, frame.rotation)
@@ -196,7 +199,7 @@ class Plant:
             motor_rad=np.zeros(n),
             motor_rate=np.zeros(n),
             drum_rad=np.full(n, self.params.backlash_rad / 2),
-            unstretched_m=unstretched + self.truth.length_offset_m,
+            unstretched_m=unstretched,
             level_wind_m=np.zeros(n),
             temperature_C=np.full(n, self.params.ambient_C),
         )
@@ -233,7 +236,10 @@ class Plant:
         stretch_rate = length_rate - rho * drum_rate
         taut = (stretch > 0.0) & ~self.faults.broken
         tension = np.where(taut, np.maximum(k * stretch + c * stretch_rate, 0.0), 0.0)
-        winch_tension = tension * np.exp(-np.sign(rho * drum_rate) * self.mu_theta)
+        # capstan: kinetic friction once the cable slides (smoothed over ±1 mm/s so that a
+        # cable at rest does not chatter between the two friction bands)
+        slide = np.tanh(rho * self.motor_rate_mid / self.gear / 1e-3)
+        winch_tension = tension * np.exp(-slide * self.mu_theta)
         self.tension_N, self.winch_tension_N = tension, winch_tension
         # platform
         F = np.zeros(dof + n)
@@ -318,6 +324,21 @@ class Plant:
         self.torque_ff_Nm = np.asarray(torque_ff_Nm, dtype=float)
         self.enabled = np.asarray(enabled, dtype=bool)
 
+    def command_axis(
+        self, i: int, target_motor_rad: float, torque_ff_Nm: float, enabled: bool, period_s: float
+    ) -> None:
+        """:meth:`command` for one winch axis (its drive received a new CSP target)."""
+        if enabled:
+            self.target_rate[i] = (
+                (target_motor_rad - self.target_motor_rad[i]) / period_s if self.enabled[i] else 0.0
+            )
+            self.target_motor_rad[i] = target_motor_rad
+        else:
+            self.target_rate[i] = 0.0
+            self.target_motor_rad[i] = self.state.motor_rad[i]
+        self.torque_ff_Nm[i] = torque_ff_Nm if enabled else 0.0
+        self.enabled[i] = enabled
+
     def command_level_wind(self, target_m: np.ndarray, enabled: np.ndarray) -> None:
         """Carriage targets (N,) in metres; a disabled axis holds where it is."""
         self.level_wind_enabled = np.asarray(enabled, dtype=bool)
@@ -351,6 +372,9 @@ class Plant:
         mid = u + 0.5 * du
         s.twist = u[:dof] + du[:dof]
         s.motor_rate = u[dof:] + du[dof:]
+        # the trapezoidal rule leaves stiff modes ringing at the Nyquist rate in the end-of-
+        # step velocities; positions move with the step-mid velocity, which is smooth
+        self.motor_rate_mid = mid[dof:]
         dim = self.pattern.dim
         s.position = s.position + h * mid[:dim]
         if self.pattern is MotionPattern.P3R3T:
@@ -394,6 +418,12 @@ class Plant:
             s.unstretched_m = s.unstretched_m + rho * f.pending_slip_rad
             self.slip_total_rad += f.pending_slip_rad
             f.pending_slip_rad = np.zeros_like(f.pending_slip_rad)
+
+    def length_offset_m(self) -> np.ndarray:
+        """True unstretched length at drum angle 0 minus the profile's geometric length at
+        the home pose (N,): what length calibration has to find."""
+        nominal = inverse_kinematics(self.model.geometry, self.model.home_pose).lengths_m
+        return self._initial_unstretched - nominal
 
     def level_wind_ideal_m(self) -> np.ndarray:
         """Where the carriage must be for the cable to lay in its groove: drum turns × pitch

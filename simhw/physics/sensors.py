@@ -87,7 +87,7 @@ class Sensors:
         drum = s.drum_rad + truth.drum_encoder_offset_rad + f.drum_encoder_jump_rad
         motor_counts = _wrap_i32(np.floor(motor * self.motor_cpr / (2 * math.pi)))
         drum_counts = _wrap_i32(np.floor(drum * self.drum_cpr / (2 * math.pi)))
-        velocity = np.rint(s.motor_rate * self.motor_cpr / (2 * math.pi)).astype(np.int64)
+        velocity = np.rint(p.motor_rate_mid * self.motor_cpr / (2 * math.pi)).astype(np.int64)
         drift = f.loadcell_drift_N_s * np.maximum(s.time_s - f.drift_since_s, 0.0)
         load = (
             p.winch_tension_N

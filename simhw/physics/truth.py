@@ -2,8 +2,10 @@
 
 The gateway only ever sees the profile; tests and calibration oracles read this record.
 Anchor errors are uniform within ± ``anchor_error_m`` per coordinate, encoder zero offsets
-uniform over a turn (an absolute encoder is mounted at an arbitrary angle), initial
-unstretched-length errors uniform within ± ``length_error_m``.
+uniform over a turn (an absolute encoder is mounted at an arbitrary angle). At power-on the
+platform rests pretensioned near, not at, the home pose (uniform within ± ``pose_error_m``
+and ± ``angle_error_rad``); the cable lengths the gateway would assume from the profile's
+home pose are therefore off by :meth:`simhw.physics.plant.Plant.length_offset_m`.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from gateway.robot import RobotModel
 
 @dataclass(frozen=True)
 class Truth:
-    """geometry: the true anchors; offsets (N,) in rad at the encoder shafts; length (N,) m."""
+    """geometry: the true anchors; encoder offsets (N,) in rad at their shafts."""
 
     seed: int
     geometry: Geometry
@@ -27,7 +29,8 @@ class Truth:
     platform_anchor_error_m: np.ndarray
     motor_encoder_offset_rad: np.ndarray
     drum_encoder_offset_rad: np.ndarray
-    length_offset_m: np.ndarray
+    initial_pose_error: np.ndarray
+    """(dof,) where the platform rests at power-on, relative to the home pose."""
 
     @classmethod
     def draw(
@@ -36,7 +39,8 @@ class Truth:
         seed: int,
         anchor_error_m: float = 0.003,
         platform_error_m: float = 0.001,
-        length_error_m: float = 0.02,
+        pose_error_m: float = 0.005,
+        angle_error_rad: float = 0.004,
     ) -> Truth:
         rng = np.random.default_rng(seed)
         geometry = model.geometry
@@ -50,6 +54,13 @@ class Truth:
             geometry.base_anchors_m + base_err,
             geometry.platform_anchors_m + platform_err,
         )
+        dof = model.pattern.dof
+        pose_err = np.concatenate(
+            (
+                rng.uniform(-pose_error_m, pose_error_m, dim),
+                rng.uniform(-angle_error_rad, angle_error_rad, dof - dim),
+            )
+        )
         return cls(
             seed=seed,
             geometry=true,
@@ -57,7 +68,7 @@ class Truth:
             platform_anchor_error_m=platform_err,
             motor_encoder_offset_rad=rng.uniform(0.0, 2 * math.pi, size=n),
             drum_encoder_offset_rad=rng.uniform(0.0, 2 * math.pi, size=n),
-            length_offset_m=rng.uniform(-length_error_m, length_error_m, size=n),
+            initial_pose_error=pose_err,
         )
 
     @classmethod
@@ -65,4 +76,12 @@ class Truth:
         """No errors at all: the robot is its profile (for physics tests)."""
         n, dim = model.geometry.base_anchors_m.shape
         zeros = np.zeros(n)
-        return cls(0, model.geometry, np.zeros((n, dim)), np.zeros((n, dim)), zeros, zeros, zeros)
+        return cls(
+            0,
+            model.geometry,
+            np.zeros((n, dim)),
+            np.zeros((n, dim)),
+            zeros,
+            zeros,
+            np.zeros(model.pattern.dof),
+        )

@@ -1,0 +1,169 @@
+"""The emulated robot on its buses: plant, sensors and one CiA 402 node per axis.
+
+Each bus of the profile gets an endpoint here (the same URL the gateway opens, so they
+meet on the wire) and a :class:`~simhw.nodes.network.SimNetwork`; each cable gets a winch
+node and a level-wind node at the profile's node ids. The physics advances on its own timer
+in the event loop; with a :class:`gateway.clock.LockstepLoop` and ``inproc:`` buses the
+whole run is deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import can
+import numpy as np
+
+from drivers.bus import open_bus
+from drivers.inproc import InProcessBus
+from drivers.protocol.cia402 import Obj, PowerState
+from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from simhw.nodes.drive import DriveNode
+from simhw.nodes.network import SimNetwork
+from simhw.physics.plant import Plant, PlantParams
+from simhw.physics.sensors import Sensors
+from simhw.physics.truth import Truth
+
+#: Motor winding temperature at which a drive trips (EMCY 0x4310).
+OVER_TEMPERATURE_C = 120.0
+
+
+class Emulator:
+    """A software robot answering on CAN like real winch drives."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        seed: int = 0,
+        truth: Truth | None = None,
+        params: PlantParams | None = None,
+        physics_rate_hz: float | None = None,
+    ) -> None:
+        self.robot = robot
+        self.model = RobotModel.from_profile(robot)
+        self.truth = truth if truth is not None else Truth.draw(self.model, seed)
+        self.plant = Plant(self.model, self.truth, params)
+        self.sensors = Sensors(self.plant, seed)
+        self.dt = 1.0 / (physics_rate_hz or max(robot.can.cycle_rate_hz, 500.0))
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.buses: dict[str, can.BusABC] = {}
+        self.networks: dict[str, SimNetwork] = {}
+        self._notifiers: list[can.Notifier] = []
+        for bus in robot.can.buses:
+            fd = bus.data_bitrate is not None
+            endpoint = open_bus(bus.url, fd=fd)
+            self.buses[bus.name] = endpoint
+            self.networks[bus.name] = SimNetwork(endpoint, self.now, fd)
+        eds = robot.can.eds
+        self.winch_nodes = [
+            DriveNode(self.networks[c.can.bus], c.can.node_id, eds, c.name) for c in robot.cables
+        ]
+        self.level_wind_nodes = [
+            DriveNode(self.networks[c.can.bus], c.can.level_wind_node_id, eds, f"{c.name}.lw")
+            for c in robot.cables
+        ]
+        winches = [c.winch for c in robot.cables]
+        self._motor_cpr = self.sensors.motor_cpr
+        self._lw_scale = np.array(
+            [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
+        )
+        self._hold: list[float | None] = [None] * len(winches)
+        self._timer: asyncio.TimerHandle | None = None
+        self.steps = 0
+
+    def now(self) -> float:
+        return self._loop.time() if self._loop is not None else 0.0
+
+    @property
+    def nodes(self) -> list[DriveNode]:
+        return self.winch_nodes + self.level_wind_nodes
+
+    def start(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Attach to the buses and start the physics timer (call from the loop's thread)."""
+        self._loop = loop
+        for name, endpoint in self.buses.items():
+            network = self.networks[name]
+            if isinstance(endpoint, InProcessBus):
+                endpoint.set_callback(network.on_frame, loop)
+            else:
+                self._notifiers.append(can.Notifier(endpoint, [network.on_frame], loop=loop))
+        self._publish()
+        self._next = loop.time() + self.dt
+        self._timer = loop.call_at(self._next, self._tick)
+
+    def stop(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        for notifier in self._notifiers:
+            notifier.stop()
+        for endpoint in self.buses.values():
+            endpoint.shutdown()
+
+    # ---- the physics tick ---------------------------------------------------------------
+
+    def _tick(self) -> None:
+        now = self.now()
+        for network in self.networks.values():
+            network.fire_due(now)
+        temperature = self.plant.state.temperature_C
+        for i, node in enumerate(self.nodes):
+            node.update(now, self._consumer_timeout(node))
+            if i < len(self.winch_nodes) and temperature[i] > OVER_TEMPERATURE_C:
+                node.fault(0x4310, 0x09, b"\x00")
+        self._command()
+        self.plant.step(self.dt)
+        self._publish()
+        self.steps += 1
+        self._next += self.dt
+        self._timer = self._loop.call_at(self._next, self._tick)
+
+    @staticmethod
+    def _consumer_timeout(node: DriveNode) -> float | None:
+        value = node.values.get((Obj.CONSUMER_HEARTBEAT, 1))
+        if value is None:
+            value = int(node.node.sdo[Obj.CONSUMER_HEARTBEAT][1].raw)
+            node.values[(Obj.CONSUMER_HEARTBEAT, 1)] = value
+        ms = value & 0xFFFF
+        return ms / 1000.0 if ms else None
+
+    def _command(self) -> None:
+        plant, truth = self.plant, self.truth
+        period = self.dt
+        for i, node in enumerate(self.winch_nodes):
+            if node.state is PowerState.OPERATION_ENABLED:
+                target = (
+                    node.target * 2 * math.pi / self._motor_cpr[i]
+                    - truth.motor_encoder_offset_rad[i]
+                )
+                self._hold[i] = None
+                ff = node.torque_offset * plant.rated_torque[i] / 1000.0
+                plant.command_axis(i, target, ff, True, period)
+            elif node.powered:  # quick stop or fault reaction: hold where it is
+                if self._hold[i] is None:
+                    self._hold[i] = float(plant.state.motor_rad[i])
+                plant.command_axis(i, self._hold[i], 0.0, True, period)
+            else:
+                self._hold[i] = None
+                plant.command_axis(i, 0.0, 0.0, False, period)
+        lw_enabled = np.array(
+            [n.state is PowerState.OPERATION_ENABLED for n in self.level_wind_nodes]
+        )
+        lw_target = np.array([n.target for n in self.level_wind_nodes]) * self._lw_scale
+        plant.command_level_wind(lw_target, lw_enabled)
+
+    def _publish(self) -> None:
+        """Sensor readings into the objects the TPDOs carry."""
+        r = self.sensors.read()
+        for i, node in enumerate(self.winch_nodes):
+            v = node.values
+            v[(Obj.POSITION_ACTUAL, 0)] = int(r.motor_counts[i])
+            v[(Obj.TORQUE_ACTUAL, 0)] = int(r.torque_permille[i])
+            v[(Obj.DRUM_ENCODER, 0)] = int(r.drum_counts[i])
+            v[(Obj.LOAD_CELL_MN, 0)] = int(r.loadcell_mN[i])
+            v[(Obj.VELOCITY_ACTUAL, 0)] = int(r.motor_velocity_counts_s[i])
+            v[(Obj.MOTOR_TEMPERATURE, 0)] = int(r.temperature_dC[i])
+        for i, node in enumerate(self.level_wind_nodes):
+            node.values[(Obj.POSITION_ACTUAL, 0)] = int(r.level_wind_counts[i])
+            node.values[(Obj.TORQUE_ACTUAL, 0)] = 0

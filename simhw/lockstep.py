@@ -1,0 +1,84 @@
+"""Run the emulator and a driver together on one lockstep loop (tests, benchmarks)."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.bus import BusPort, open_ports
+from drivers.driver import Feedback, PowerTarget, Setpoints, WinchDriver
+from drivers.inproc import time_channel, untime_channel
+from gateway.model.cable import length_per_radian_m, winding_radius_m
+from gateway.profile.canplan import bus_list, make_driver
+from gateway.profile.schema import Robot
+from simhw.emulator import Emulator
+
+_runs = itertools.count()
+
+
+def on_inproc_buses(robot: Robot, tag: str | None = None) -> Robot:
+    """The profile with every bus moved to a fresh ``inproc:`` channel of this process."""
+    tag = tag or f"run{next(_runs)}"
+    buses = [b.model_copy(update={"url": f"inproc:{tag}-{b.name}"}) for b in robot.can.buses]
+    return robot.model_copy(update={"can": robot.can.model_copy(update={"buses": buses})})
+
+
+@dataclass
+class Rig:
+    """Emulator + driver on timed in-process wires, all in the running loop."""
+
+    robot: Robot
+    emulator: Emulator
+    ports: dict[str, BusPort]
+    driver: WinchDriver
+    period_s: float
+
+    @classmethod
+    async def start(cls, robot: Robot, seed: int = 0) -> Rig:
+        loop = asyncio.get_running_loop()
+        for bus in robot.can.buses:
+            time_channel(bus.url.removeprefix("inproc:"), loop, bus.bitrate, bus.data_bitrate)
+        emulator = Emulator(robot, seed)
+        emulator.start(loop)
+        ports = open_ports(bus_list(robot))
+        for port in ports.values():
+            port.start(loop)
+        driver = make_driver(robot, ports)
+        period = 1.0 / robot.can.cycle_rate_hz
+        await driver.start_up(period, timeout_s=2.0)
+        return cls(robot, emulator, ports, driver, period)
+
+    async def tick(self, setpoints: Setpoints) -> Feedback:
+        """One cycle on absolute deadlines: exchange, then sleep to the next period."""
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        feedback = await self.driver.exchange(setpoints, start + 0.9 * self.period_s)
+        await asyncio.sleep(max(0.0, start + self.period_s - loop.time()))
+        return feedback
+
+    async def enable_holding(self, ticks: int = 20) -> Setpoints:
+        """Read where the axes are, hold there with the torque the load cells ask for
+        (T·ρ/g at the motor, from the profile's drum data), and enable every drive."""
+        fb = await self.tick(Setpoints.zeros(len(self.driver.specs)))
+        ff = np.zeros_like(fb.position)
+        for i, cable in enumerate(self.robot.cables):
+            w = cable.winch
+            rho = length_per_radian_m(
+                winding_radius_m(w.drum_radius_m, w.material.diameter_m), w.groove_pitch_m
+            )
+            ff[i] = -fb.tension_N[i] * rho / w.gear_ratio
+        hold = Setpoints(np.nan_to_num(fb.position), ff)
+        self.driver.request(PowerTarget.ENABLED)
+        for _ in range(ticks):
+            await self.tick(hold)
+        return hold
+
+    def close(self) -> None:
+        self.emulator.stop()
+        for port in self.ports.values():
+            port.close()
+        for bus in self.robot.can.buses:
+            untime_channel(bus.url.removeprefix("inproc:"))

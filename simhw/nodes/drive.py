@@ -1,0 +1,230 @@
+"""A CiA 402 winch or level-wind drive as the emulator presents it on the bus.
+
+canopen's LocalNode (loaded from the same EDS as the master) is the SDO server and NMT
+slave and holds the object dictionary; this class adds what a drive does on top: the CiA
+402 power state machine with its fault reaction, synchronous RPDOs applied at the next SYNC,
+synchronous TPDOs sent on SYNC from whatever mapping the master wrote (compiled into struct
+codecs when the node becomes operational), EMCY, the error register and error code, and a
+heartbeat consumer that faults the drive when the gateway falls silent.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import canopen
+
+from drivers.protocol.cia402 import STATUSWORD_OF, Obj, PowerState
+from simhw.nodes.network import SimNetwork
+
+_STRUCT_OF = {
+    0x0001: "?",
+    0x0002: "b",
+    0x0003: "h",
+    0x0004: "i",
+    0x0005: "B",
+    0x0006: "H",
+    0x0007: "I",
+}
+#: States in which the servo is powered (CiA 402-2 table 30 "power enabled").
+POWERED = (
+    PowerState.OPERATION_ENABLED,
+    PowerState.QUICK_STOP_ACTIVE,
+    PowerState.FAULT_REACTION_ACTIVE,
+)
+#: Time the fault reaction (a quick stop) takes before the drive drops into FAULT.
+FAULT_REACTION_S = 0.05
+
+
+@dataclass
+class _Pdo:
+    cob_id: int
+    codec: struct.Struct
+    objects: list[tuple[int, int]]
+    trans_type: int
+    sync_start: int
+
+
+def next_state(state: PowerState, controlword: int, previous_cw: int) -> PowerState:
+    """Slave side of the CiA 402 power state machine (CiA 402-2 §8.4.1, table 27)."""
+    if state is PowerState.FAULT:
+        rising = controlword & 0x80 and not previous_cw & 0x80
+        return PowerState.SWITCH_ON_DISABLED if rising else state
+    if state in (PowerState.NOT_READY_TO_SWITCH_ON, PowerState.FAULT_REACTION_ACTIVE):
+        return state
+    if not controlword & 0x02:  # disable voltage
+        return PowerState.SWITCH_ON_DISABLED
+    if not controlword & 0x04:  # quick stop
+        if state in (PowerState.OPERATION_ENABLED, PowerState.QUICK_STOP_ACTIVE):
+            return PowerState.QUICK_STOP_ACTIVE
+        return PowerState.SWITCH_ON_DISABLED
+    if state is PowerState.QUICK_STOP_ACTIVE:
+        return state  # quick stop option 6: stay until "disable voltage"
+    low = controlword & 0x0F
+    if low in (0x06, 0x0E):  # shutdown
+        return PowerState.READY_TO_SWITCH_ON
+    if low == 0x07:  # switch on / disable operation
+        if state in (
+            PowerState.READY_TO_SWITCH_ON,
+            PowerState.SWITCHED_ON,
+            PowerState.OPERATION_ENABLED,
+        ):
+            return PowerState.SWITCHED_ON
+        return state
+    if low == 0x0F:  # enable operation
+        if state in (PowerState.SWITCHED_ON, PowerState.OPERATION_ENABLED):
+            return PowerState.OPERATION_ENABLED
+        if state is PowerState.READY_TO_SWITCH_ON:
+            return PowerState.SWITCHED_ON
+    return state
+
+
+class DriveNode:
+    """One emulated drive; ``values`` is what its sensors and state put into TPDOs."""
+
+    def __init__(self, network: SimNetwork, node_id: int, eds: str, name: str) -> None:
+        self.network, self.node_id, self.name = network, node_id, name
+        self.node = canopen.LocalNode(node_id, eds)
+        network.add_node(self.node)
+        network.subscribe(0x080, self._on_sync)
+        network.subscribe(0x200 + node_id, self._on_rpdo)
+        self.state = PowerState.SWITCH_ON_DISABLED
+        self.controlword = 0
+        self.target = 0
+        self.torque_offset = 0
+        self._pending_rpdo: bytes | None = None
+        self._rpdo: _Pdo | None = None
+        self._tpdos: list[_Pdo] = []
+        self._compiled_for = ""
+        self.values: dict[tuple[int, int], int] = {}
+        self.error_code = 0
+        self.silent = False
+        self.fault_since: float | None = None
+        self.master_heartbeat_s: float | None = None
+        self.sync_count = 0
+        network.subscribe(0x700 + 0x7F, self._on_master_heartbeat)
+        network.send_message(0x700 + node_id, b"\x00")  # boot-up
+        self.node.nmt.state = "PRE-OPERATIONAL"
+
+    # ---- object dictionary helpers ------------------------------------------------------
+
+    def _raw(self, index: int, sub: int | None = None) -> int:
+        """A value of the node's own object dictionary (start-up only, not per frame)."""
+        obj = self.node.sdo[index]
+        return int(obj.raw if sub is None else obj[sub].raw)
+
+    def _compile(self, comm: int, mapping: int) -> _Pdo | None:
+        cob = self._raw(comm, 1)
+        if cob & 0x80000000:
+            return None
+        entries, fmt = [], "<"
+        for k in range(1, self._raw(mapping, 0) + 1):
+            entry = self._raw(mapping, k)
+            index, sub = entry >> 16, (entry >> 8) & 0xFF
+            od = self.node.object_dictionary[index]
+            var = od if not hasattr(od, "subindices") else od[sub]
+            fmt += _STRUCT_OF[var.data_type]
+            entries.append((index, sub))
+        start = self._raw(comm, 6) if comm >= 0x1800 else 0
+        return _Pdo(cob & 0x7FF, struct.Struct(fmt), entries, self._raw(comm, 2), start)
+
+    def _ensure_compiled(self) -> None:
+        """Compile the PDO mappings the master wrote, once per entry into OPERATIONAL."""
+        key = self.node.nmt.state
+        if key == self._compiled_for:
+            return
+        self._compiled_for = key
+        if key != "OPERATIONAL":
+            return
+        self._rpdo = self._compile(Obj.RPDO1_COMM, Obj.RPDO1_MAP)
+        self._tpdos = [
+            p
+            for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
+            if p is not None
+        ]
+
+    # ---- bus handlers -------------------------------------------------------------------
+
+    def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if self.node.nmt.state == "OPERATIONAL":
+            self._pending_rpdo = bytes(data)
+
+    def _on_master_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self.master_heartbeat_s = self.network.now()
+
+    def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self._ensure_compiled()
+        if self.node.nmt.state != "OPERATIONAL":
+            return
+        counter = data[0] if data else 0
+        self.sync_count += 1
+        if self._pending_rpdo is not None and self._rpdo is not None:
+            values = self._rpdo.codec.unpack(self._pending_rpdo[: self._rpdo.codec.size])
+            self._pending_rpdo = None
+            for obj, value in zip(self._rpdo.objects, values, strict=True):
+                if obj == (Obj.CONTROLWORD, 0):
+                    previous, self.controlword = self.controlword, value
+                    before = self.state
+                    self.state = next_state(self.state, value, previous)
+                    if before is PowerState.FAULT and self.state is not PowerState.FAULT:
+                        self.reset_fault()
+                elif obj == (Obj.TARGET_POSITION, 0):
+                    self.target = value
+                elif obj == (Obj.TORQUE_OFFSET, 0):
+                    self.torque_offset = value
+        if self.silent:
+            return
+        self.values[(Obj.STATUSWORD, 0)] = STATUSWORD_OF[self.state]
+        self.values[(Obj.ERROR_CODE, 0)] = self.error_code
+        for pdo in self._tpdos:
+            if not self._due(pdo, counter):
+                continue
+            data_out = pdo.codec.pack(*(self.values.get(o, 0) for o in pdo.objects))
+            self.network.send_message(pdo.cob_id, data_out)
+
+    def _due(self, pdo: _Pdo, counter: int) -> bool:
+        if pdo.trans_type <= 1:
+            return True
+        if pdo.trans_type > 240:
+            return False
+        if pdo.sync_start and counter:
+            return (counter - pdo.sync_start) % pdo.trans_type == 0
+        return self.sync_count % pdo.trans_type == 0
+
+    # ---- faults -------------------------------------------------------------------------
+
+    def fault(self, code: int, register: int = 0x01, vendor: bytes = b"") -> None:
+        """Drive fault: EMCY, error register/code, fault reaction (quick stop), then FAULT."""
+        if self.state in (PowerState.FAULT, PowerState.FAULT_REACTION_ACTIVE):
+            return
+        self.error_code = code
+        self.node.sdo[Obj.ERROR_REGISTER].raw = register
+        self.node.emcy.send(code, register, vendor[:5])
+        self.state = PowerState.FAULT_REACTION_ACTIVE
+        self.fault_since = self.network.now()
+
+    def update(self, now: float, consumer_timeout_s: float | None) -> None:
+        """Time-driven behaviour: finish a fault reaction, watch the gateway's heartbeat."""
+        if (
+            self.state is PowerState.FAULT_REACTION_ACTIVE
+            and self.fault_since is not None
+            and now - self.fault_since >= FAULT_REACTION_S
+        ):
+            self.state = PowerState.FAULT
+        if (
+            consumer_timeout_s
+            and self.master_heartbeat_s is not None
+            and now - self.master_heartbeat_s > consumer_timeout_s
+            and self.state in POWERED
+        ):
+            self.fault(0x8130, 0x11)  # life guard / heartbeat error, communication bit
+
+    def reset_fault(self) -> None:
+        self.error_code = 0
+        self.node.sdo[Obj.ERROR_REGISTER].raw = 0
+        self.node.emcy.reset()
+
+    @property
+    def powered(self) -> bool:
+        return self.state in POWERED

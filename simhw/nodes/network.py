@@ -1,0 +1,71 @@
+"""A canopen Network whose periodic messages run on the emulator's clock, not on threads.
+
+canopen's NMT slave starts its heartbeat with ``network.send_periodic``; python-can would
+run that in a thread on wall-clock time. Here the task is a record the emulator fires from
+its own timer (:meth:`SimNetwork.fire_due`), so heartbeats follow simulated time.
+Received frames are fed with :meth:`canopen.Network.notify` from the bus callback.
+"""
+
+from __future__ import annotations
+
+import can
+import canopen
+
+
+class _Periodic:
+    def __init__(self, network: SimNetwork, can_id: int, data: bytes, period: float) -> None:
+        self.network, self.can_id, self.period = network, can_id, period
+        self.data = bytes(data)
+        self.next_s = network.now() + period
+        network.periodic.append(self)
+
+    def update(self, data: bytes) -> None:
+        self.data = bytes(data)
+
+    def stop(self) -> None:
+        if self in self.network.periodic:
+            self.network.periodic.remove(self)
+
+
+class SimNetwork(canopen.Network):
+    """canopen network on an emulator bus endpoint; ``now`` is the emulator's clock."""
+
+    def __init__(self, bus: can.BusABC, now, fd: bool = False) -> None:
+        super().__init__(bus)
+        self.now = now
+        self.fd = fd
+        """On a CAN FD bus the drives send FD frames with bit-rate switching (CANopen FD)."""
+        self.periodic: list[_Periodic] = []
+        self.muted: set[int] = set()
+        """COB-IDs this network must not send (a silent node's heartbeat)."""
+
+    def send_periodic(
+        self, can_id: int, data: bytes, period: float, remote: bool = False
+    ) -> _Periodic:
+        return _Periodic(self, can_id, data, period)
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        if can_id in self.muted:
+            return
+        self.bus.send(
+            can.Message(
+                arbitration_id=can_id,
+                data=bytes(data),
+                is_extended_id=False,
+                is_remote_frame=remote,
+                is_fd=self.fd,
+                bitrate_switch=self.fd,
+            )
+        )
+
+    def fire_due(self, now: float) -> None:
+        for task in list(self.periodic):
+            if now + 1e-12 >= task.next_s:
+                self.send_message(task.can_id, task.data)
+                task.next_s += task.period
+                if task.next_s <= now:  # we were late: no burst of old beats
+                    task.next_s = now + task.period
+
+    def on_frame(self, msg: can.Message) -> None:
+        """Bus callback: hand a received frame to canopen's subscribers."""
+        self.notify(msg.arbitration_id, bytes(msg.data), msg.timestamp)

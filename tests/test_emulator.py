@@ -1,0 +1,54 @@
+"""The emulator on the bus: the gateway's real master against emulated drives, lockstep."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+
+from drivers.driver import PowerTarget
+from drivers.protocol.cia402 import PowerState
+from gateway.clock import run_lockstep
+from gateway.profile.loader import load_profile
+from simhw.lockstep import Rig, on_inproc_buses
+from tests.conftest import PROFILES
+
+
+def hold_run(seed: int, ticks: int = 300):
+    robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))
+
+    async def main():
+        rig = await Rig.start(robot, seed)
+        try:
+            await asyncio.sleep(1.0)  # the platform settles on the braked winches
+            start_pose = rig.emulator.plant.pose.copy()
+            hold = await rig.enable_holding()
+            feedback = [await rig.tick(hold) for _ in range(ticks)]
+            return rig.emulator, start_pose, feedback, rig.driver
+        finally:
+            rig.close()
+
+    return run_lockstep(main())
+
+
+def test_the_master_enables_and_holds_the_emulated_robot() -> None:
+    emulator, start_pose, feedback, driver = hold_run(seed=3)
+    last = feedback[-1]
+    assert driver.reached(PowerTarget.ENABLED)
+    assert all(PowerState(s) is PowerState.OPERATION_ENABLED for s in last.state)
+    assert sum(fb.missing_frames for fb in feedback) == 0
+    assert np.all(last.fresh) and np.all(last.fresh_aux[:8])
+    # held: the platform stays where it hung before the drives were enabled
+    assert np.max(np.abs(emulator.plant.pose[:3] - start_pose[:3])) < 1e-3
+    # the load cells read the winch-side tension (noise 0.3 N, 1 mN resolution)
+    np.testing.assert_allclose(last.tension_N[:8], emulator.plant.winch_tension_N, atol=1.5)
+    assert np.all(last.tension_N[:8] > 20.0)
+
+
+def test_lockstep_runs_are_deterministic_for_a_seed() -> None:
+    _, _, a, _ = hold_run(seed=5, ticks=50)
+    _, _, b, _ = hold_run(seed=5, ticks=50)
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa.position, fb.position)
+        np.testing.assert_array_equal(fa.tension_N, fb.tension_N)
+        assert fa.time_s == fb.time_s
