@@ -20,6 +20,28 @@ from drivers.inproc import InProcessBus
 from drivers.protocol.cia402 import Obj, PowerState
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
+from simhw.faults import (
+    BusOff,
+    CableBreak,
+    Creep,
+    DriveFault,
+    EncoderJump,
+    EncoderStuck,
+    Fault,
+    FrameDelay,
+    FrameDrop,
+    LevelWindDrift,
+    LevelWindStall,
+    LoadCellDead,
+    LoadCellDrift,
+    LoadCellOffset,
+    LoadCellStuck,
+    MotorOverTemperature,
+    NodeSilent,
+    Scenario,
+    Slip,
+    check_targets,
+)
 from simhw.nodes.drive import DriveNode
 from simhw.nodes.network import SimNetwork
 from simhw.physics.plant import Plant, PlantParams
@@ -72,6 +94,7 @@ class Emulator:
         self._hold: list[float | None] = [None] * len(winches)
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
+        self.fault_log: list[tuple[float, str, bool]] = []
 
     def now(self) -> float:
         return self._loop.time() if self._loop is not None else 0.0
@@ -83,8 +106,10 @@ class Emulator:
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         """Attach to the buses and start the physics timer (call from the loop's thread)."""
         self._loop = loop
-        for name, endpoint in self.buses.items():
+        for k, (name, endpoint) in enumerate(self.buses.items()):
             network = self.networks[name]
+            network.loop = loop
+            network.rng = np.random.default_rng([self.truth.seed, k])
             if isinstance(endpoint, InProcessBus):
                 endpoint.set_callback(network.on_frame, loop)
             else:
@@ -167,3 +192,93 @@ class Emulator:
         for i, node in enumerate(self.level_wind_nodes):
             node.values[(Obj.POSITION_ACTUAL, 0)] = int(r.level_wind_counts[i])
             node.values[(Obj.TORQUE_ACTUAL, 0)] = 0
+
+    # ---- fault injection ----------------------------------------------------------------
+
+    def inject(self, fault: Fault, at: float | None = None, duration: float | None = None) -> None:
+        """Apply ``fault`` ``at`` seconds from now (default its ``at_s``), and revert it after
+        ``duration`` (default its ``duration_s``; None: it stays)."""
+        names = [c.name for c in self.robot.cables]
+        check_targets(fault, names, [n.name for n in self.nodes], list(self.buses))
+        loop = self._loop
+        if loop is None:
+            raise RuntimeError("start the emulator before injecting faults")
+        delay = fault.at_s if at is None else at
+        hold = fault.duration_s if duration is None else duration
+        loop.call_later(delay, self._apply, fault, True)
+        if hold is not None:
+            loop.call_later(delay + hold, self._apply, fault, False)
+
+    def run_scenario(self, scenario: Scenario) -> None:
+        for fault in scenario.faults:  # all targets first, so nothing runs if one is wrong
+            check_targets(
+                fault,
+                [c.name for c in self.robot.cables],
+                [n.name for n in self.nodes],
+                list(self.buses),
+            )
+        for fault in scenario.faults:
+            self.inject(fault)
+
+    def _apply(self, fault: Fault, on: bool) -> None:
+        names = [c.name for c in self.robot.cables]
+        i = names.index(fault.cable) if hasattr(fault, "cable") else -1
+        plant, pf, sf = self.plant, self.plant.faults, self.sensors.faults
+        self.fault_log.append((self.now(), fault.kind, on))
+        match fault:
+            case CableBreak():
+                pf.broken[i] = on
+            case Slip():
+                if on:
+                    pf.pending_slip_rad[i] += fault.amount_m / plant.length_per_rad()[i]
+            case Creep():
+                pf.creep_m_per_s[i] = fault.rate_m_per_h / 3600.0 if on else 0.0
+            case LoadCellOffset():
+                sf.loadcell_offset_N[i] = fault.offset_N if on else 0.0
+            case LoadCellDrift():
+                sf.loadcell_drift_N_s[i] = fault.rate_N_per_s if on else 0.0
+                sf.drift_since_s[i] = plant.state.time_s
+            case LoadCellStuck():
+                sf.loadcell_stuck[i] = on
+            case LoadCellDead():
+                sf.loadcell_dead[i] = on
+            case EncoderStuck():
+                stuck = (
+                    sf.motor_encoder_stuck if fault.encoder == "motor" else sf.drum_encoder_stuck
+                )
+                stuck[i] = on
+            case EncoderJump():
+                jump = (
+                    sf.motor_encoder_jump_rad
+                    if fault.encoder == "motor"
+                    else sf.drum_encoder_jump_rad
+                )
+                jump[i] += fault.jump_rad if on else -fault.jump_rad
+            case LevelWindDrift():
+                pf.level_wind_drift_m_s[i] = fault.rate_m_s if on else 0.0
+            case LevelWindStall():
+                pf.level_wind_stalled[i] = on
+            case MotorOverTemperature():
+                if on:
+                    plant.state.temperature_C[i] = fault.temperature_C
+            case DriveFault():
+                if on:
+                    self._node(fault.axis).fault(fault.error_code)
+            case NodeSilent():
+                node = self._node(fault.axis)
+                node.silent = on
+                muted = node.network.muted
+                (muted.add if on else muted.discard)(0x700 + node.node_id)
+            case FrameDrop():
+                self.networks[fault.bus].drop_probability = fault.probability if on else 0.0
+            case FrameDelay():
+                self.networks[fault.bus].delay_s = fault.delay_s if on else 0.0
+            case BusOff():
+                network = self.networks[fault.bus]
+                if on:
+                    network.go_bus_off()
+                else:
+                    network.bus_off = False
+
+    def _node(self, axis: str) -> DriveNode:
+        return next(n for n in self.nodes if n.name == axis)

@@ -8,8 +8,11 @@ Received frames are fed with :meth:`canopen.Network.notify` from the bus callbac
 
 from __future__ import annotations
 
+import asyncio
+
 import can
 import canopen
+import numpy as np
 
 
 class _Periodic:
@@ -38,6 +41,12 @@ class SimNetwork(canopen.Network):
         self.periodic: list[_Periodic] = []
         self.muted: set[int] = set()
         """COB-IDs this network must not send (a silent node's heartbeat)."""
+        self.drop_probability = 0.0
+        self.delay_s = 0.0
+        self.bus_off = False
+        self.dropped = 0
+        self.rng = np.random.default_rng(0)
+        self.loop: asyncio.AbstractEventLoop | None = None
 
     def send_periodic(
         self, can_id: int, data: bytes, period: float, remote: bool = False
@@ -45,18 +54,28 @@ class SimNetwork(canopen.Network):
         return _Periodic(self, can_id, data, period)
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        if can_id in self.muted:
+        if can_id in self.muted or self.bus_off:
             return
-        self.bus.send(
-            can.Message(
-                arbitration_id=can_id,
-                data=bytes(data),
-                is_extended_id=False,
-                is_remote_frame=remote,
-                is_fd=self.fd,
-                bitrate_switch=self.fd,
-            )
+        if self.drop_probability and self.rng.random() < self.drop_probability:
+            self.dropped += 1
+            return
+        msg = can.Message(
+            arbitration_id=can_id,
+            data=bytes(data),
+            is_extended_id=False,
+            is_remote_frame=remote,
+            is_fd=self.fd,
+            bitrate_switch=self.fd,
         )
+        if self.delay_s and self.loop is not None:
+            self.loop.call_later(self.delay_s, self.bus.send, msg)
+        else:
+            self.bus.send(msg)
+
+    def go_bus_off(self) -> None:
+        """The controller leaves the bus: one bus-off error frame, then silence both ways."""
+        self.bus.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)))
+        self.bus_off = True
 
     def fire_due(self, now: float) -> None:
         for task in list(self.periodic):
@@ -68,4 +87,9 @@ class SimNetwork(canopen.Network):
 
     def on_frame(self, msg: can.Message) -> None:
         """Bus callback: hand a received frame to canopen's subscribers."""
+        if self.bus_off or msg.is_error_frame:
+            return
+        if self.drop_probability and self.rng.random() < self.drop_probability:
+            self.dropped += 1
+            return
         self.notify(msg.arbitration_id, bytes(msg.data), msg.timestamp)

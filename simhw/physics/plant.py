@@ -83,12 +83,15 @@ class Faults:
     """Physical faults currently acting (set by :mod:`simhw.faults` or tests)."""
 
     broken: np.ndarray
-    creep_m_per_s_per_N: np.ndarray
+    creep_m_per_s: np.ndarray
+    """Growth of the unstretched length while the cable is taut."""
     level_wind_drift_m_s: np.ndarray
     level_wind_stalled: np.ndarray
     riding: np.ndarray
     """The cable rides over its neighbour turn: the winding radius grows by d·√3/2."""
     pending_slip_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    level_wind_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Carriage displacement its encoder does not see (accumulated drift)."""
 
 
 class Plant:
@@ -134,12 +137,13 @@ class Plant:
         self.level_wind_target_m = np.zeros(n)
         self.level_wind_enabled = np.zeros(n, dtype=bool)
         self.faults = Faults(
-            np.zeros(n, bool),
-            np.zeros(n),
-            np.zeros(n),
-            np.zeros(n, bool),
-            np.zeros(n, bool),
-            np.zeros(n),
+            broken=np.zeros(n, bool),
+            creep_m_per_s=np.zeros(n),
+            level_wind_drift_m_s=np.zeros(n),
+            level_wind_stalled=np.zeros(n, bool),
+            riding=np.zeros(n, bool),
+            pending_slip_rad=np.zeros(n),
+            level_wind_offset_m=np.zeros(n),
         )
         self._mass = self._mass_matrix_platform()
         self._damping = np.full(self.pattern.dof, p.platform_damping_N_s_m)
@@ -392,7 +396,7 @@ class Plant:
             np.where(self.enabled, self.servo_integral, 0.0),
         )
         half = self.params.backlash_rad / 2
-        follow = s.motor_rad / self.gear
+        follow = s.motor_rad / self.gear + self.slip_total_rad  # a slip turns the drum alone
         # a taut cable pulls the (massless) drum to the pay-out side of the play; a slack
         # one leaves it where it is inside the play
         s.drum_rad = np.where(
@@ -407,7 +411,7 @@ class Plant:
         s, f = self.state, self.faults
         rho = self.length_per_rad()
         s.unstretched_m = s.unstretched_m + rho * drum_step
-        s.unstretched_m = s.unstretched_m + f.creep_m_per_s_per_N * self.tension_N * h
+        s.unstretched_m = s.unstretched_m + np.where(self.tension_N > 0, f.creep_m_per_s, 0.0) * h
         over = self.winch_tension_N > self.slip_capacity
         if over.any():  # the drum lets go until the tension is back at its capacity
             k = self.stiffness()
@@ -434,14 +438,17 @@ class Plant:
 
     def _level_wind(self, h: float) -> None:
         """First-order carriage following its commanded target (time constant from the
-        params); a drift adds a rate, a stall freezes it. Off the groove by more than half a
-        pitch, the cable climbs onto the previous turn (riding)."""
+        params); a stall freezes it; a drift (a slipping belt) moves the carriage away from
+        where its encoder says it is. Off the groove by more than half a pitch, the cable
+        climbs onto the previous turn (riding)."""
         s, f = self.state, self.faults
         lag = self.params.level_wind_time_constant_s
         move = (self.level_wind_target_m - s.level_wind_m) * (h / lag)
         move = np.where(f.level_wind_stalled, 0.0, move)
-        s.level_wind_m = s.level_wind_m + move + f.level_wind_drift_m_s * h
-        f.riding |= np.abs(s.level_wind_m - self.level_wind_ideal_m()) > self.pitch / 2
+        s.level_wind_m = s.level_wind_m + move
+        f.level_wind_offset_m = f.level_wind_offset_m + f.level_wind_drift_m_s * h
+        carriage = s.level_wind_m + f.level_wind_offset_m
+        f.riding |= np.abs(carriage - self.level_wind_ideal_m()) > self.pitch / 2
 
     def _thermal(self, h: float) -> None:
         p, s = self.params, self.state
