@@ -139,23 +139,30 @@ class InProcessBus(can.BusABC):
             wire.busy_until = start + wire.duration(msg)
             wire.frames += 1
             frame = _snapshot(msg, self.channel)
-            wire.loop.call_at(wire.busy_until, self._deliver, frame)
+            wire.loop.call_at(wire.busy_until, self._deliver, frame, True)
             return
-        self._deliver(msg)
+        self._deliver(msg, False)
 
-    def _deliver(self, msg: can.Message) -> None:
+    def _deliver(self, msg: can.Message, from_wire: bool) -> None:
+        """Hand ``msg`` to every other endpoint. Off the wire timer we are already in the
+        loop, after the frame's bit time: callbacks run at once, and the snapshot taken at
+        send is given to the first receiver."""
         here = threading.get_ident()
+        first = from_wire
         for peer in _channels.get(self.channel, ()):
             if peer is self and not self._receive_own:
                 continue
-            frame = _snapshot(msg, self.channel)
+            frame = msg if first else _snapshot(msg, self.channel)
+            first = False
             callback, loop = peer._callback, peer._loop
             if callback is None:
                 peer._queue.put(frame)
-            elif here == peer._loop_thread:
-                loop.call_soon(callback, frame)
-            else:
+            elif here != peer._loop_thread:
                 loop.call_soon_threadsafe(callback, frame)
+            elif from_wire:
+                callback(frame)
+            else:
+                loop.call_soon(callback, frame)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:

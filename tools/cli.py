@@ -327,6 +327,28 @@ def bench_can_cmd(
     typer.echo(f"remote client → served bus  {results['remote']['frames_per_s']:.0f} frames/s")
 
 
+@bench_app.command("sim")
+def bench_sim_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    seconds: Annotated[float, typer.Option(min=0.1, max=600)] = 2.0,
+    seed: int = 1,
+    as_json: JsonOpt = False,
+) -> None:
+    """Simulated seconds per wall second: master + emulated drives + physics, lockstep."""
+    from tools.bench_sim import bench_sim
+
+    results = bench_sim(_model(profile).profile, seconds, seed)
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    typer.echo(
+        f"{results['cables']} cables, {results['nodes']} nodes at "
+        f"{results['cycle_rate_hz']:g} Hz: {results['realtime_factor']:.2f}× real time "
+        f"({results['wall_us_per_tick']:.0f} µs wall per tick, "
+        f"{results['missing_frames']} missing frames)"
+    )
+
+
 can_app = typer.Typer(no_args_is_help=True, help="CAN helpers.")
 app.add_typer(can_app, name="can")
 

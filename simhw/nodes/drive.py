@@ -46,6 +46,14 @@ class _Pdo:
     sync_start: int
 
 
+#: RPDO objects a drive acts on, by the attribute that holds the received value.
+_RPDO_TARGETS = {
+    (Obj.CONTROLWORD, 0): "controlword",
+    (Obj.TARGET_POSITION, 0): "target",
+    (Obj.TORQUE_OFFSET, 0): "torque_offset",
+}
+
+
 def next_state(state: PowerState, controlword: int, previous_cw: int) -> PowerState:
     """Slave side of the CiA 402 power state machine (CiA 402-2 §8.4.1, table 27)."""
     if state is PowerState.FAULT:
@@ -138,6 +146,9 @@ class DriveNode:
         if key != "OPERATIONAL":
             return
         self._rpdo = self._compile(Obj.RPDO1_COMM, Obj.RPDO1_MAP)
+        self._rpdo_targets = (
+            [_RPDO_TARGETS.get(o) for o in self._rpdo.objects] if self._rpdo else []
+        )
         self._tpdos = [
             p
             for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
@@ -160,28 +171,26 @@ class DriveNode:
         counter = data[0] if data else 0
         self.sync_count += 1
         if self._pending_rpdo is not None and self._rpdo is not None:
-            values = self._rpdo.codec.unpack(self._pending_rpdo[: self._rpdo.codec.size])
+            values = self._rpdo.codec.unpack_from(self._pending_rpdo)
             self._pending_rpdo = None
-            for obj, value in zip(self._rpdo.objects, values, strict=True):
-                if obj == (Obj.CONTROLWORD, 0):
+            for name, value in zip(self._rpdo_targets, values, strict=True):
+                if name == "controlword":
                     previous, self.controlword = self.controlword, value
                     before = self.state
                     self.state = next_state(self.state, value, previous)
                     if before is PowerState.FAULT and self.state is not PowerState.FAULT:
                         self.reset_fault()
-                elif obj == (Obj.TARGET_POSITION, 0):
-                    self.target = value
-                elif obj == (Obj.TORQUE_OFFSET, 0):
-                    self.torque_offset = value
+                elif name is not None:
+                    setattr(self, name, value)
         if self.silent:
             return
         self.values[(Obj.STATUSWORD, 0)] = STATUSWORD_OF[self.state]
         self.values[(Obj.ERROR_CODE, 0)] = self.error_code
+        values = self.values
         for pdo in self._tpdos:
-            if not self._due(pdo, counter):
-                continue
-            data_out = pdo.codec.pack(*(self.values.get(o, 0) for o in pdo.objects))
-            self.network.send_message(pdo.cob_id, data_out)
+            if self._due(pdo, counter):
+                data_out = pdo.codec.pack(*[values.get(o, 0) for o in pdo.objects])
+                self.network.send_message(pdo.cob_id, data_out)
 
     def _due(self, pdo: _Pdo, counter: int) -> bool:
         if pdo.trans_type <= 1:
