@@ -349,6 +349,47 @@ def bench_sim_cmd(
     )
 
 
+@app.command("sim")
+def sim_cmd(
+    profile: ProfileOpt,
+    can: Annotated[
+        list[str] | None,
+        typer.Option("--can", help="Bus URL per profile bus, in order (default the profile's)."),
+    ] = None,
+    serve: Annotated[bool, typer.Option(help="Serve the virtual buses on 127.0.0.1.")] = False,
+    zenoh_listen: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to listen on (tcp/127.0.0.1:PORT).")
+    ] = None,
+    zenoh_connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to connect to.")
+    ] = None,
+    seed: int = 0,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+) -> None:
+    """Run the emulator in real time as its own process (faults over zenoh)."""
+    import asyncio
+
+    from tools import sim_cmd as sim
+
+    robot = _model(profile).profile
+    try:
+        if can:
+            robot = sim.with_urls(robot, can)
+        asyncio.run(
+            sim.run_sim(
+                robot,
+                seed,
+                serve,
+                zenoh_listen or [],
+                zenoh_connect or [],
+                duration,
+                lambda line: (typer.echo(line), sys.stdout.flush()),
+            )
+        )
+    except ValueError as error:
+        _fail(str(error), 2)
+
+
 can_app = typer.Typer(no_args_is_help=True, help="CAN helpers.")
 app.add_typer(can_app, name="can")
 

@@ -1,0 +1,102 @@
+"""The emulator as its own process (`cdpr-gateway sim --serve`): the gateway's master drives
+it over python-can-remote, and faults are injected at run time over zenoh (loopback,
+multicast scouting disabled)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import zenoh
+
+from drivers.bus import open_ports
+from drivers.driver import Setpoints
+from gateway.profile.canplan import bus_list, make_driver
+from gateway.profile.loader import load_profile
+from tests.conftest import PROFILES
+from tools.sim_cmd import with_urls, zenoh_config
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_master_and_zenoh_faults_against_the_sim_process() -> None:
+    port = free_port()
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            "sim",
+            "--profile",
+            str(PROFILES / "planar-2.yaml"),
+            "--serve",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{port}",
+            "--duration",
+            "60",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        url = None
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            line = child.stdout.readline()
+            if "served at" in line:
+                url = line.strip().split("served at ")[1]
+            if "ready" in line:
+                break
+        assert url is not None and url.startswith("remote:ws://127.0.0.1:")
+        robot = with_urls(load_profile(PROFILES / "planar-2.yaml"), [url])
+        session = zenoh.open(zenoh_config([], [f"tcp/127.0.0.1:{port}"]))
+        time.sleep(0.5)
+
+        def inject(fault: dict) -> dict:
+            replies = list(
+                session.get("cdpr/planar-2/sim/fault", payload=json.dumps(fault), timeout=5.0)
+            )
+            return json.loads(replies[0].ok.payload.to_string())
+
+        async def drive() -> tuple[list, list]:
+            loop = asyncio.get_running_loop()
+            ports = open_ports(bus_list(robot))
+            for p in ports.values():
+                p.start(loop)
+            master = make_driver(robot, ports)
+            try:
+                await master.start_up(1 / robot.can.cycle_rate_hz, timeout_s=10.0)
+                before = [
+                    await master.exchange(Setpoints.zeros(4), loop.time() + 0.02) for _ in range(5)
+                ]
+                refused = await asyncio.to_thread(inject, {"kind": "cable_break", "cable": "x"})
+                assert refused["ok"] is False and "cable 'x' does not exist" in refused["error"]
+                accepted = await asyncio.to_thread(inject, {"kind": "cable_break", "cable": "left"})
+                assert accepted["ok"] is True
+                await asyncio.sleep(0.2)
+                after = [
+                    await master.exchange(Setpoints.zeros(4), loop.time() + 0.02) for _ in range(5)
+                ]
+                return before, after
+            finally:
+                for p in ports.values():
+                    p.close()
+
+        before, after = asyncio.run(drive())
+        session.close()
+        assert before[-1].tension_N[0] > 3.0  # 1 kg on two ceiling cables: ~6.9 N each
+        assert abs(after[-1].tension_N[0]) < 1.0
+        assert np.isfinite(after[-1].position).all()
+    finally:
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(timeout=20) == 0

@@ -1,0 +1,124 @@
+"""`cdpr-gateway sim`: the emulator as its own process, in real time.
+
+It opens the profile's buses (or the ``--can`` URLs), optionally serves each virtual bus to
+other processes over python-can-remote on 127.0.0.1, and answers fault injections on the
+zenoh queryable ``cdpr/<robot>/sim/fault`` (JSON fault, reply ``{"ok": ...}``). zenoh runs
+with multicast scouting disabled, on the explicit endpoints given.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+from collections.abc import Callable
+from typing import Any
+
+from drivers.serve import ServedBus
+from gateway.profile.schema import Robot
+from simhw.emulator import Emulator
+from simhw.faults import ScenarioError, check_targets, parse_fault
+
+
+def zenoh_config(listen: list[str], connect: list[str]) -> Any:
+    """A zenoh peer config: no multicast scouting, only the given endpoints."""
+    import zenoh
+
+    for endpoint in listen + connect:
+        if not endpoint.startswith(("tcp/127.0.0.1:", "tcp/localhost:", "tcp/[::1]:")):
+            raise ValueError(
+                f"zenoh endpoint {endpoint!r}: only loopback tcp endpoints "
+                "(tcp/127.0.0.1:PORT) are allowed here"
+            )
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("connect/endpoints", json.dumps(connect))
+    return config
+
+
+def with_urls(robot: Robot, urls: list[str]) -> Robot:
+    if len(urls) != len(robot.can.buses):
+        raise ValueError(
+            f"--can: the profile has {len(robot.can.buses)} bus(es) "
+            f"({', '.join(b.name for b in robot.can.buses)}), got {len(urls)} URL(s)"
+        )
+    buses = [b.model_copy(update={"url": u}) for b, u in zip(robot.can.buses, urls, strict=True)]
+    return robot.model_copy(update={"can": robot.can.model_copy(update={"buses": buses})})
+
+
+def fault_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callable[[Any], None]:
+    """zenoh query callback (a zenoh thread): validate, schedule in the loop, reply."""
+    cables = [c.name for c in emulator.robot.cables]
+    axes = [n.name for n in emulator.nodes]
+    buses = list(emulator.buses)
+
+    def handle(query: Any) -> None:
+        try:
+            text = query.payload.to_string() if query.payload is not None else ""
+            fault = parse_fault(json.loads(text))
+            check_targets(fault, cables, axes, buses)
+        except (ValueError, ScenarioError) as error:
+            query.reply(query.key_expr, json.dumps({"ok": False, "error": str(error)}))
+            return
+        loop.call_soon_threadsafe(emulator.inject, fault)
+        query.reply(query.key_expr, json.dumps({"ok": True, "fault": fault.model_dump()}))
+
+    return handle
+
+
+async def run_sim(
+    robot: Robot,
+    seed: int,
+    serve: bool,
+    listen: list[str],
+    connect: list[str],
+    duration_s: float | None,
+    echo: Callable[[str], None],
+) -> None:
+    loop = asyncio.get_running_loop()
+    served = []
+    if serve:
+        for bus in robot.can.buses:
+            if not bus.url.startswith("virtual:"):
+                raise ValueError(
+                    f"--serve: bus {bus.name} is {bus.url}, only virtual: buses can be served"
+                )
+            served.append(ServedBus(bus.url.removeprefix("virtual:")))
+    emulator = Emulator(robot, seed)
+    emulator.start(loop)
+    session = None
+    if listen or connect:
+        import zenoh
+
+        session = zenoh.open(zenoh_config(listen, connect))
+        key = f"cdpr/{robot.name}/sim/fault"
+        session.declare_queryable(key, fault_handler(emulator, loop))
+        echo(f"faults: zenoh queryable {key} on {', '.join(listen + connect)}")
+    for bus, server in zip(robot.can.buses, served, strict=False):
+        echo(f"bus {bus.name}: {bus.url} served at {server.url}")
+    if not served:
+        for bus in robot.can.buses:
+            echo(f"bus {bus.name}: {bus.url}")
+    echo(
+        f"emulating {robot.name}: {len(emulator.nodes)} drive nodes, physics at "
+        f"{1 / emulator.dt:g} Hz, seed {seed}; ready"
+    )
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        if duration_s is None:
+            await stop.wait()
+        else:
+            await asyncio.wait_for(stop.wait(), duration_s)
+    except TimeoutError:
+        pass
+    finally:
+        emulator.stop()
+        if session is not None:
+            session.close()
+        for server in served:
+            server.close()
