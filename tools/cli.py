@@ -284,6 +284,12 @@ def busload_frame(
     _guard(run)
 
 
+def _stats_line(s: dict[str, float]) -> str:
+    return (
+        f"median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   max {s['max_us']:8.1f} µs"
+    )
+
+
 @bench_app.command("model")
 def bench_model_cmd(
     profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
@@ -297,10 +303,7 @@ def bench_model_cmd(
         typer.echo(json.dumps(results))
         return
     for name, s in results.items():
-        typer.echo(
-            f"{name:16s} median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   "
-            f"max {s['max_us']:8.1f} µs"
-        )
+        typer.echo(f"{name:16s} {_stats_line(s)}")
 
 
 @bench_app.command("can")
@@ -318,10 +321,9 @@ def bench_can_cmd(
         typer.echo(json.dumps(results))
         return
     for bus in ("virtual", "inproc"):
-        s = results[f"exchange_{bus}"]
         typer.echo(
-            f"exchange, {winches} winches, {bus:8s} median {s['median_us']:8.1f} µs   p99 "
-            f"{s['p99_us']:8.1f} µs   max {s['max_us']:8.1f} µs   missing frames "
+            f"exchange, {winches} winches, {bus:8s} "
+            f"{_stats_line(results[f'exchange_{bus}'])}   missing frames "
             f"{results['missing_frames'][bus]}"
         )
     typer.echo(f"remote client → served bus  {results['remote']['frames_per_s']:.0f} frames/s")
