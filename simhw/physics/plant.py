@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dgesv
 
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import cable_state, inverse_kinematics
@@ -146,6 +147,10 @@ class Plant:
             level_wind_offset_m=np.zeros(n),
         )
         self._mass = self._mass_matrix_platform()
+        dof = self.pattern.dof
+        self._full_mass = np.zeros((dof + n, dof + n))
+        self._full_mass[:dof, :dof] = self._mass
+        self._full_mass[dof + np.arange(n), dof + np.arange(n)] = self.j_eff
         self._damping = np.full(self.pattern.dof, p.platform_damping_N_s_m)
         self._damping[self.pattern.dim :] = p.platform_angular_damping_N_m_s
         self.tension_N = np.zeros(n)
@@ -360,19 +365,22 @@ class Plant:
 
     def _substep(self, h: float) -> None:
         s = self.state
-        dof, n = self.pattern.dof, self.model.n_cables
+        dof = self.pattern.dof
         F, K, C, _ = self._forces()
-        M = np.zeros((dof + n, dof + n))
-        M[:dof, :dof] = self._platform_mass()
-        M[dof + np.arange(n), dof + np.arange(n)] = self.j_eff
+        M = self._full_mass
+        if self.pattern is MotionPattern.P3R3T:
+            M[:dof, :dof] = self._platform_mass()
         u = np.concatenate((s.twist, s.motor_rate))
         lhs = M - (h * h / 4.0) * K - (h / 2.0) * C
         rhs = h * F + (h * h / 2.0) * (K @ u)
-        braked = dof + np.flatnonzero(~self.enabled)
-        lhs[braked, :] = 0.0
-        lhs[braked, braked] = 1.0
-        rhs[braked] = -u[braked]
-        du = np.linalg.solve(lhs, rhs)
+        if not self.enabled.all():
+            braked = dof + np.flatnonzero(~self.enabled)
+            lhs[braked, :] = 0.0
+            lhs[braked, braked] = 1.0
+            rhs[braked] = -u[braked]
+        _, _, du, info = dgesv(lhs, rhs)
+        if info != 0:
+            raise FloatingPointError(f"plant step: singular system matrix (LAPACK info {info})")
         mid = u + 0.5 * du
         s.twist = u[:dof] + du[:dof]
         s.motor_rate = u[dof:] + du[dof:]
