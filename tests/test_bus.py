@@ -22,7 +22,7 @@ from drivers.serve import ServedBus
             "can0",
             "expected virtual:NAME, inproc:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/",
         ),
-        ("udp_multicast:239.0.0.1", "expected virtual:NAME"),
+        ("pcan:PCAN_USBBUS1", "expected virtual:NAME"),
         ("virtual:", "expected virtual:NAME"),
         ("remote:127.0.0.1:5000", "remote needs ws://HOST:PORT/"),
         ("remote:ws://10.0.0.5:54701/", "remote buses are served on loopback only"),
