@@ -1,6 +1,7 @@
 """CiA 402 master: SDO start-up of every drive, then one cyclic exchange per tick.
 
-Start-up (per node, canopen's SDO client, never in the hot path): pre-operational, device
+Start-up (per node, expedited SDO in the event loop, never in the hot path; canopen parses
+the EDS): pre-operational, device
 type and identity against the EDS, mode 8 (CSP), interpolation period 0x60C2, cycle period
 0x1006, SYNC counter overflow 0x1019, heartbeat producer 0x1017 and consumer 0x1016, the PDO
 mappings of :mod:`drivers.protocol.cia402`, NMT start, and a heartbeat saying OPERATIONAL.
@@ -68,7 +69,6 @@ class _Axis:
 
     __slots__ = (
         "last_hb",
-        "last_main",
         "nmt",
         "reset_faults",
         "since",
