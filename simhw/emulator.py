@@ -134,7 +134,7 @@ class Emulator:
             network.fire_due(now)
         temperature = self.plant.state.temperature_C
         for i, node in enumerate(self.nodes):
-            node.update(now, self._consumer_timeout(node))
+            node.update(now)
             if i < len(self.winch_nodes) and temperature[i] > OVER_TEMPERATURE_C:
                 node.fault(0x4310, 0x09, b"\x00")
         self._command()
@@ -143,15 +143,6 @@ class Emulator:
         self.steps += 1
         self._next += self.dt
         self._timer = self._loop.call_at(self._next, self._tick)
-
-    @staticmethod
-    def _consumer_timeout(node: DriveNode) -> float | None:
-        value = node.values.get((Obj.CONSUMER_HEARTBEAT, 1))
-        if value is None:
-            value = int(node.node.sdo[Obj.CONSUMER_HEARTBEAT][1].raw)
-            node.values[(Obj.CONSUMER_HEARTBEAT, 1)] = value
-        ms = value & 0xFFFF
-        return ms / 1000.0 if ms else None
 
     def _command(self) -> None:
         plant, truth = self.plant, self.truth

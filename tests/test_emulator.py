@@ -52,3 +52,28 @@ def test_lockstep_runs_are_deterministic_for_a_seed() -> None:
         np.testing.assert_array_equal(fa.position, fb.position)
         np.testing.assert_array_equal(fa.tension_N, fb.tension_N)
         assert fa.time_s == fb.time_s
+
+
+def test_drives_fault_when_the_gateway_falls_silent() -> None:
+    """Heartbeat consumer: no gateway heartbeat for 3 periods → EMCY 0x8130, fault, brakes."""
+    robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))
+
+    async def main():
+        rig = await Rig.start(robot, seed=4)
+        try:
+            hold = await rig.enable_holding()
+            for _ in range(50):
+                await rig.tick(hold)
+            pose = rig.emulator.plant.pose.copy()
+            await asyncio.sleep(0.5)  # the gateway stops: no exchange, no heartbeat
+            states = [n.state for n in rig.emulator.winch_nodes]
+            codes = [n.error_code for n in rig.emulator.winch_nodes]
+            return pose, rig.emulator.plant.pose.copy(), states, codes, rig.emulator.plant
+        finally:
+            rig.close()
+
+    pose, after, states, codes, plant = run_lockstep(main())
+    assert all(s is PowerState.FAULT for s in states)
+    assert codes == [0x8130] * 8
+    assert not plant.enabled.any()  # brakes hold the drums
+    assert np.max(np.abs(after[:3] - pose[:3])) < 2e-3

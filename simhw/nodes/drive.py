@@ -110,6 +110,8 @@ class DriveNode:
         self.silent = False
         self.fault_since: float | None = None
         self.master_heartbeat_s: float | None = None
+        self.consumer_timeout_s: float | None = None
+        """The gateway's heartbeat period limit from 0x1016:1, read on entering OPERATIONAL."""
         self.sync_count = 0
         network.subscribe(0x700 + 0x7F, self._on_master_heartbeat)
         network.send_message(0x700 + node_id, b"\x00")  # boot-up
@@ -154,6 +156,9 @@ class DriveNode:
             for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
             if p is not None
         ]
+        self.values[(Obj.MODES_DISPLAY, 0)] = self._raw(Obj.MODES_OF_OPERATION)
+        consumer_ms = self._raw(Obj.CONSUMER_HEARTBEAT, 1) & 0xFFFF
+        self.consumer_timeout_s = consumer_ms / 1000.0 if consumer_ms else None
 
     # ---- bus handlers -------------------------------------------------------------------
 
@@ -213,8 +218,9 @@ class DriveNode:
         self.state = PowerState.FAULT_REACTION_ACTIVE
         self.fault_since = self.network.now()
 
-    def update(self, now: float, consumer_timeout_s: float | None) -> None:
+    def update(self, now: float) -> None:
         """Time-driven behaviour: finish a fault reaction, watch the gateway's heartbeat."""
+        consumer_timeout_s = self.consumer_timeout_s
         if (
             self.state is PowerState.FAULT_REACTION_ACTIVE
             and self.fault_since is not None
