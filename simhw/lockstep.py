@@ -69,7 +69,7 @@ class Rig:
             rho = length_per_radian_m(
                 winding_radius_m(w.drum_radius_m, w.material.diameter_m), w.groove_pitch_m
             )
-            ff[i] = -fb.tension_N[i] * rho / w.gear_ratio
+            ff[i] = -np.nan_to_num(fb.tension_N[i]) * rho / w.gear_ratio
         hold = Setpoints(np.nan_to_num(fb.position), ff)
         self.driver.request(PowerTarget.ENABLED)
         for _ in range(ticks):

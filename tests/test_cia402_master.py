@@ -277,3 +277,24 @@ def test_start_up_enable_and_guarded_shutdown_over_the_in_process_bus() -> None:
             rig.close()
 
     run(scenario())
+
+
+def test_non_finite_setpoints_keep_the_last_value_and_are_reported() -> None:
+    async def scenario() -> None:
+        rig = Rig([WINCH])
+        try:
+            await rig.master.start_up(period_s=0.004, timeout_s=2.0)
+            await rig.tick(Setpoints(np.array([0.5]), np.array([0.25])))
+            await rig.tick(Setpoints(np.array([math.nan]), np.array([math.inf])))
+            await rig.tick(Setpoints(np.array([3e9]), np.array([0.0])))  # beyond i32 counts
+            seen = rig.peers[3].rpdo_seen
+            events = rig.master.drain_events()
+        finally:
+            rig.close()
+        first, kept, clamped = seen[-3], seen[-2], seen[-1]
+        assert kept[1:] == first[1:]
+        assert clamped[1] == 2**31 - 1
+        kinds = [e.kind for e in events]
+        assert "setpoint_invalid" in kinds and "setpoint_saturated" in kinds
+
+    run(scenario())

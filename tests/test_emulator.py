@@ -77,3 +77,29 @@ def test_drives_fault_when_the_gateway_falls_silent() -> None:
     assert codes == [0x8130] * 8
     assert not plant.enabled.any()  # brakes hold the drums
     assert np.max(np.abs(after[:3] - pose[:3])) < 2e-3
+
+
+def test_a_profile_whose_frames_do_not_fit_shows_missing_tpdos() -> None:
+    """ipanema1 squeezed onto one classical 1 Mbit/s bus at 1 kHz: 43 frames need 5.6 ms of
+    the 1 ms period (profile check refuses it; the wire shows why)."""
+    robot = load_profile(PROFILES / "ipanema1.yaml")
+    one_bus = robot.can.buses[0].model_copy(update={"name": "can0", "data_bitrate": None})
+    cables = [
+        c.model_copy(update={"can": c.can.model_copy(update={"bus": "can0"})}) for c in robot.cables
+    ]
+    robot = on_inproc_buses(
+        robot.model_copy(
+            update={"cables": cables, "can": robot.can.model_copy(update={"buses": [one_bus]})}
+        )
+    )
+
+    async def main():
+        rig = await Rig.start(robot, seed=1)
+        try:
+            hold = await rig.enable_holding(ticks=5)
+            return [await rig.tick(hold) for _ in range(20)]
+        finally:
+            rig.close()
+
+    feedback = run_lockstep(main())
+    assert all(fb.missing_frames > 0 for fb in feedback)

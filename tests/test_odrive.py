@@ -275,3 +275,19 @@ def test_start_up_refuses_an_axis_in_error_and_a_silent_one() -> None:
 def test_error_names() -> None:
     assert error_names(0) == "NONE"
     assert error_names(0x2000 | 0x80000000) == "MOTOR_OVER_TEMP|0x80000000"
+
+
+def test_non_finite_setpoints_are_not_sent() -> None:
+    async def body(driver: OdriveDriver, axes: dict, loop) -> None:
+        await driver.start_up(0.004, timeout_s=1.0)
+        await driver.exchange(Setpoints(np.array([1.0, 0.0]), np.zeros(2)), loop.time() + 0.02)
+        await driver.exchange(
+            Setpoints(np.array([np.nan, 0.0]), np.array([np.inf, 0.0])), loop.time() + 0.02
+        )
+        await asyncio.sleep(0.02)
+        sent = [s for s in axes[3].seen if s["name"] == "Set_Input_Pos"]
+        assert sent[-1]["Input_Pos"] == pytest.approx(sent[-2]["Input_Pos"])
+        assert math.isfinite(sent[-1]["Input_Pos"])
+        assert any(e.kind == "setpoint_invalid" for e in driver.drain_events())
+
+    with_rig(body)

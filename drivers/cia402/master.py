@@ -118,6 +118,8 @@ class Cia402Master:
         )
         # precomputed scaling
         self._per_unit = np.array([s.counts_per_unit for s in specs])
+        self._last_counts = np.zeros(len(specs))
+        self._last_torques = np.zeros(len(specs))
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
         # one reusable RPDO message per axis, grouped by bus
         self._rpdo: list[tuple[BusPort, can.Message, struct.Struct, bool]] = []
@@ -298,10 +300,22 @@ class Cia402Master:
         return self._fb.snapshot(now, self._sync_counter, missing)
 
     def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
-        over_p = np.abs(counts) > _I32_MAX
-        over_t = np.abs(torques) > _I16_MAX
-        if over_p.any() or over_t.any():
-            for k in np.flatnonzero(over_p | over_t):
+        """Clamp setpoints to their i32/i16 fields; a non-finite one keeps the axis at its
+        last sent value. Both are reported, neither raises in the cycle."""
+        bad = ~(np.isfinite(counts) & np.isfinite(torques))
+        if bad.any():
+            for k in np.flatnonzero(bad):
+                self._event(
+                    int(k),
+                    "setpoint_invalid",
+                    f"non-finite setpoint (position "
+                    f"{counts[k]}, torque {torques[k]}): last value kept",
+                )
+            counts[bad] = self._last_counts[bad]
+            torques[bad] = self._last_torques[bad]
+        over = (np.abs(counts) > _I32_MAX) | (np.abs(torques) > _I16_MAX)
+        if over.any():
+            for k in np.flatnonzero(over):
                 self._event(
                     int(k),
                     "setpoint_saturated",
@@ -310,6 +324,8 @@ class Cia402Master:
                 )
             np.clip(counts, -_I32_MAX, _I32_MAX, out=counts)
             np.clip(torques, -_I16_MAX, _I16_MAX, out=torques)
+        self._last_counts[:] = counts
+        self._last_torques[:] = torques
 
     def _master_heartbeat(self, now: float) -> None:
         if now - self._last_master_hb < self.settings.heartbeat_period_s:

@@ -105,6 +105,8 @@ class OdriveDriver:
         self._poll_next = 0
         self._tick = 0
         self._turns = np.array([s.motor_turns_per_unit for s in specs])
+        self._last_turns = np.zeros(m)
+        self._last_torque = np.zeros(m)
         self._input_pos = [
             can.Message(
                 arbitration_id=can_id(s.node_id, Cmd.SET_INPUT_POS),
@@ -240,6 +242,16 @@ class OdriveDriver:
         self._apply_targets()
         turns = setpoints.position * self._turns
         torque = np.rint(setpoints.torque_ff_Nm / proto.TORQUE_FF_SCALE)
+        bad = ~(np.isfinite(turns) & np.isfinite(torque))
+        for k in np.flatnonzero(bad):
+            self.events.add(
+                int(k),
+                "setpoint_invalid",
+                f"non-finite setpoint (position "
+                f"{turns[k]} turns, torque {torque[k]}): last value kept",
+            )
+        turns[bad], torque[bad] = self._last_turns[bad], self._last_torque[bad]
+        self._last_turns[:], self._last_torque[:] = turns, torque
         for k, msg in enumerate(self._input_pos):
             t = int(torque[k])
             if abs(t) > _I16_MAX:
