@@ -152,9 +152,12 @@ class QPDistributor:
         iters = int(res.info.iter)
         if status == osqp.SolverStatus.OSQP_SOLVED:
             t = res.x.copy()
-            t[~act] = 0.0
+            if act is self._all_active:
+                margin = float(min((t - self.t_min_N).min(), (self.t_max_N - t).min()))
+            else:
+                t[~act] = 0.0
+                margin = box_margin(t, self.t_min_N, self.t_max_N, act)
             balance = np.abs(structure_matrix @ t + wrench).max()
-            margin = box_margin(t, self.t_min_N, self.t_max_N, act)
             if balance <= FEASIBILITY_TOL_N * max(1.0, np.abs(wrench).max()) and (
                 margin >= -FEASIBILITY_TOL_N
             ):
