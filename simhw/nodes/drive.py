@@ -113,7 +113,7 @@ class DriveNode:
         self.consumer_timeout_s: float | None = None
         """The gateway's heartbeat period limit from 0x1016:1, read on entering OPERATIONAL."""
         self.sync_count = 0
-        network.subscribe(0x700 + 0x7F, self._on_master_heartbeat)
+        self._watched_producer: int | None = None
         network.send_message(0x700 + node_id, b"\x00")  # boot-up
         self.node.nmt.state = "PRE-OPERATIONAL"
 
@@ -157,8 +157,15 @@ class DriveNode:
             if p is not None
         ]
         self.values[(Obj.MODES_DISPLAY, 0)] = self._raw(Obj.MODES_OF_OPERATION)
-        consumer_ms = self._raw(Obj.CONSUMER_HEARTBEAT, 1) & 0xFFFF
-        self.consumer_timeout_s = consumer_ms / 1000.0 if consumer_ms else None
+        consumer = self._raw(Obj.CONSUMER_HEARTBEAT, 1)
+        producer, consumer_ms = (consumer >> 16) & 0x7F, consumer & 0xFFFF
+        self.consumer_timeout_s = consumer_ms / 1000.0 if consumer_ms and producer else None
+        if self._watched_producer is not None:
+            self.network.unsubscribe(0x700 + self._watched_producer, self._on_master_heartbeat)
+            self._watched_producer = None
+        if self.consumer_timeout_s is not None:
+            self.network.subscribe(0x700 + producer, self._on_master_heartbeat)
+            self._watched_producer = producer
 
     # ---- bus handlers -------------------------------------------------------------------
 
