@@ -392,6 +392,44 @@ def sim_cmd(
         _fail(str(error), 2)
 
 
+@bench_app.command("ticker")
+def bench_ticker_cmd(
+    rate: Annotated[float, typer.Option(min=10, max=5000)] = 1000.0,
+    seconds: Annotated[float, typer.Option(min=0.5, max=600)] = 5.0,
+    spin_us: Annotated[float, typer.Option(min=0, max=5000)] = 1500.0,
+    as_json: JsonOpt = False,
+) -> None:
+    """Real-time tick lateness (coarse sleep + spin to each absolute deadline)."""
+    import asyncio
+    import gc
+
+    from gateway.ticker import Ticker
+
+    async def run() -> dict:
+        ticker = Ticker(1.0 / rate, spin_s=spin_us * 1e-6)
+        for _ in range(round(seconds * rate)):
+            await ticker.wait()
+        return {
+            "lateness": ticker.lateness_stats_us(),
+            "overruns": ticker.overruns,
+            "missed_ticks": ticker.missed_total,
+            "ticks": round(seconds * rate),
+            "rate_hz": rate,
+            "spin_us": spin_us,
+        }
+
+    gc.collect()
+    gc.freeze()
+    results = asyncio.run(run())
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    typer.echo(
+        f"{rate:g} Hz, spin {spin_us:g} µs: lateness {_stats_line(results['lateness'])}"
+        f"   overruns {results['overruns']} / {results['ticks']} ticks"
+    )
+
+
 can_app = typer.Typer(no_args_is_help=True, help="CAN helpers.")
 app.add_typer(can_app, name="can")
 

@@ -1,0 +1,85 @@
+"""Fixed-rate ticks on absolute deadlines, for the control cycle.
+
+Deadlines are start + k·period on the event loop's clock, so the rate never drifts. In real
+time, asyncio timers are ~1 ms coarse on this kernel (measured: sleeping to the deadline was
+0.55 ms late at p50), so the ticker sleeps until ``spin_s`` before the deadline and spins on
+the monotonic clock for the rest. On a :class:`gateway.clock.LockstepLoop` it sleeps exactly
+to the deadline (simulated time has no lateness). A tick that starts more than a period late
+is an overrun: the missed deadlines are skipped up to the next one still ahead, never
+queued, and counted; a tick less than a period late runs at once and reports its lateness.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.clock import LockstepLoop
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    index: int
+    """Number of the deadline on the grid (skipped deadlines leave gaps)."""
+    deadline_s: float
+    lateness_s: float
+    missed: int
+    """Deadlines skipped just before this tick (an overrun when > 0)."""
+
+
+class Ticker:
+    """``await ticker.wait()`` returns at the next deadline of a fixed grid."""
+
+    def __init__(self, period_s: float, spin_s: float = 0.0015, history: int = 100_000) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period_s: must be > 0, got {period_s}")
+        self.period_s = period_s
+        self.spin_s = spin_s
+        self._start: float | None = None
+        self._index = 0
+        self.overruns = 0
+        self.missed_total = 0
+        self._lateness = np.zeros(history)
+        self._count = 0
+
+    async def wait(self) -> Tick:
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        if self._start is None:
+            self._start = now
+        self._index += 1
+        deadline = self._start + self._index * self.period_s
+        missed = 0
+        if now > deadline + self.period_s:  # a whole period behind: to the next future deadline
+            missed = int((now - deadline) // self.period_s) + 1
+            self._index += missed
+            deadline += missed * self.period_s
+            self.overruns += 1
+            self.missed_total += missed
+        if isinstance(loop, LockstepLoop):
+            await asyncio.sleep(max(0.0, deadline - now))
+        else:
+            coarse = deadline - self.spin_s - now
+            if coarse > 0:
+                await asyncio.sleep(coarse)
+            while time.monotonic() < deadline:
+                pass
+        lateness = max(0.0, loop.time() - deadline)
+        self._lateness[self._count % self._lateness.size] = lateness
+        self._count += 1
+        return Tick(self._index, deadline, lateness, missed)
+
+    def lateness_stats_us(self) -> dict[str, float]:
+        """median/p99/max lateness (µs) of the ticks so far (the last ``history``)."""
+        n = min(self._count, self._lateness.size)
+        if n == 0:
+            return {"median_us": 0.0, "p99_us": 0.0, "max_us": 0.0}
+        us = self._lateness[:n] * 1e6
+        return {
+            "median_us": round(float(np.median(us)), 2),
+            "p99_us": round(float(np.percentile(us, 99)), 2),
+            "max_us": round(float(us.max()), 2),
+        }

@@ -1,0 +1,59 @@
+"""The cycle's ticker: absolute deadlines without drift, overruns skipped and counted."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from gateway.clock import run_lockstep
+from gateway.ticker import Ticker
+
+
+def test_deadlines_are_an_exact_grid_in_lockstep() -> None:
+    async def main() -> list:
+        ticker = Ticker(0.001)
+        return [await ticker.wait() for _ in range(1000)]
+
+    ticks = run_lockstep(main())
+    assert [t.index for t in ticks] == list(range(1, 1001))
+    assert all(abs(t.deadline_s - t.index * 0.001) < 1e-12 for t in ticks)
+    assert all(t.lateness_s == 0.0 and t.missed == 0 for t in ticks)
+
+
+def test_an_overrun_skips_the_missed_deadlines_and_is_counted() -> None:
+    async def main():
+        loop = asyncio.get_running_loop()
+        ticker = Ticker(0.001)
+        await ticker.wait()  # t = 1 ms
+        await asyncio.sleep(0.0035)  # a tick body that takes 3.5 periods: now 4.5 ms
+        assert abs(loop.time() - 0.0045) < 1e-12
+        late = await ticker.wait()
+        after = await ticker.wait()
+        return late, after, ticker
+
+    late, after, ticker = run_lockstep(main())
+    # at 4.5 ms the 2 ms deadline is 2.5 periods gone: 2, 3 and 4 ms are skipped, the tick
+    # lands on 5 ms, the next deadline still ahead
+    assert late.missed == 3 and late.index == 5 and late.deadline_s == pytest.approx(0.005)
+    assert late.lateness_s == 0.0
+    assert after.index == 6 and after.missed == 0
+    assert ticker.overruns == 1 and ticker.missed_total == 3
+
+
+def test_real_time_ticks_complete_and_report_lateness() -> None:
+    """Wall-clock smoke test only: the figures are measured by `bench ticker`."""
+
+    async def main() -> dict:
+        ticker = Ticker(0.002)
+        for _ in range(50):
+            await ticker.wait()
+        return ticker.lateness_stats_us()
+
+    stats = asyncio.run(main())
+    assert set(stats) == {"median_us", "p99_us", "max_us"}
+
+
+def test_a_bad_period_is_refused() -> None:
+    with pytest.raises(ValueError, match="period_s: must be > 0, got 0"):
+        Ticker(0)
