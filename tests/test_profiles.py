@@ -360,8 +360,13 @@ def test_odrive_topology_is_budgeted_and_node_ids_limited(tmp_path: Path) -> Non
     # 16 axes × (Set_Input_Pos, encoder estimates, torques) + 1 heartbeat due (every 10th cycle)
     assert budget.frames == 16 * 3 + 2
     assert budget.time_per_cycle_s == pytest.approx(50 * 135e-6)
-    too_high = MINIMAL.replace("platform_anchor_m: [-0.1, 0.15, -0.1]}",
-                               "platform_anchor_m: [-0.1, 0.15, -0.1], can: {node_id: 70}}")
-    with pytest.raises(ProfileError, match=r"cables\[7\].can.node_id .*node id must be 1..63 "
-                       "for odrive"):
+    too_high = MINIMAL.replace(
+        "platform_anchor_m: [-0.1, 0.15, -0.1]}",
+        "platform_anchor_m: [-0.1, 0.15, -0.1], can: {node_id: 70}}",
+    )
+    with pytest.raises(
+        ProfileError,
+        match=r"cables\[7\].can.node_id .*node id must be 1..63 "
+        "for odrive",
+    ):
         load_profile(write(tmp_path, too_high + "can: {protocol: odrive}\n"))

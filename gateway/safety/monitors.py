@@ -1,0 +1,243 @@
+"""Redundancy monitors (DESIGN §4), each a small unit over :class:`CableViews`.
+
+Stateless checks are functions; those that need history are classes with ``update``. All
+return :class:`Verdict` records (only non-OK ones); what to do about them is the state
+machine's decision.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from gateway.safety.limits import MonitorLimits
+from gateway.safety.verdict import Severity, Verdict
+from gateway.safety.views import CableViews
+
+
+def tension_bounds(views: CableViews, limits: MonitorLimits) -> list[Verdict]:
+    """Slack (t < t_min − margin) or over-tension (t > t_max + margin), load-cell view."""
+    t = views.tension_loadcell_N
+    watch = views.active & views.fresh & np.isfinite(t)
+    out = []
+    for i in np.flatnonzero(watch & (t < limits.t_min_N - limits.tension_margin_N)):
+        out.append(
+            Verdict(
+                "slack",
+                Severity.FAULT,
+                limits.names[i],
+                f"{t[i]:.1f} N below t_min {limits.t_min_N[i]:g} N − "
+                f"{limits.tension_margin_N[i]:g} N",
+                views.time_s,
+                {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
+            )
+        )
+    for i in np.flatnonzero(watch & (t > limits.t_max_N + limits.tension_margin_N)):
+        out.append(
+            Verdict(
+                "over_tension",
+                Severity.FAULT,
+                limits.names[i],
+                f"{t[i]:.1f} N above t_max {limits.t_max_N[i]:g} N + "
+                f"{limits.tension_margin_N[i]:g} N",
+                views.time_s,
+                {"tension_N": float(t[i]), "t_max_N": float(limits.t_max_N[i])},
+            )
+        )
+    return out
+
+
+def snag(views: CableViews, limits: MonitorLimits) -> list[Verdict]:
+    """Measured tension above the distribution's by more than the snag margin."""
+    excess = views.tension_loadcell_N - views.tension_desired_N
+    watch = views.active & views.fresh & np.isfinite(excess)
+    return [
+        Verdict(
+            "snag",
+            Severity.FAULT,
+            limits.names[i],
+            f"{excess[i]:.1f} N above the desired {views.tension_desired_N[i]:.1f} N "
+            f"(margin {limits.snag_margin_N[i]:g} N)",
+            views.time_s,
+            {"excess_N": float(excess[i])},
+        )
+        for i in np.flatnonzero(watch & (excess > limits.snag_margin_N))
+    ]
+
+
+class BreakMonitor:
+    """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and a
+    second, physical view agrees within ``confirm_ticks``: the tension its motor torque
+    implies falls by a quarter of the lost load, at least ``torque_fall_min_N`` (the drum
+    suddenly has nothing to hold), or the other cables jump by ``jump_N`` (they take the
+    load). A load cell that reads ~0 while neither happens is a sensor fault, and a cable
+    the encoder monitor saw slip (``exclude``) went slack, not broken."""
+
+    def __init__(
+        self,
+        limits: MonitorLimits,
+        floor_N: float = 2.0,
+        jump_N: float = 5.0,
+        confirm_ticks: int = 2,
+        torque_fall_fraction: float = 0.25,
+        torque_fall_min_N: float = 10.0,
+    ) -> None:
+        self.limits, self.floor_N, self.jump_N = limits, floor_N, jump_N
+        self.confirm_ticks = confirm_ticks
+        self.torque_fall_fraction = torque_fall_fraction
+        self.torque_fall_min_N = torque_fall_min_N
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._candidates: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+        self.broken = np.zeros(len(limits.names), dtype=bool)
+
+    def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
+        t, tq = views.tension_loadcell_N, views.tension_torque_N
+        out: list[Verdict] = []
+        if exclude is not None:
+            for i in np.flatnonzero(exclude):
+                self._candidates.pop(int(i), None)
+        if self._previous is not None:
+            before_t, before_tq = self._previous
+            dropped = (
+                views.active
+                & ~self.broken
+                & (t < self.floor_N)
+                & (before_t >= self.limits.t_min_N / 2)
+            )
+            if exclude is not None:
+                dropped &= ~exclude
+            for i in np.flatnonzero(dropped):
+                self._candidates.setdefault(int(i), (0, before_t.copy(), before_tq.copy()))
+        for i, (age, before_t, before_tq) in list(self._candidates.items()):
+            others = float(np.nanmax(np.delete(np.abs(t - before_t), i)))
+            torque_fall = float(before_tq[i] - tq[i])
+            needed = max(self.torque_fall_fraction * before_t[i], self.torque_fall_min_N)
+            if torque_fall > needed or others > self.jump_N:
+                self.broken[i] = True
+                del self._candidates[i]
+                out.append(
+                    Verdict(
+                        "break",
+                        Severity.FAULT,
+                        self.limits.names[i],
+                        f"load cell {t[i]:.1f} N (was {before_t[i]:.1f} N); torque "
+                        f"view fell {torque_fall:.1f} N, others moved up to "
+                        f"{others:.1f} N",
+                        views.time_s,
+                        {
+                            "tension_N": float(t[i]),
+                            "torque_fall_N": torque_fall,
+                            "others_N": others,
+                        },
+                    )
+                )
+            elif age + 1 >= self.confirm_ticks or t[i] >= self.floor_N:
+                del self._candidates[i]
+            else:
+                self._candidates[i] = (age + 1, before_t, before_tq)
+        self._previous = (t.copy(), tq.copy())
+        return out
+
+
+class LoadCellMonitor:
+    """Load cell vs the torque-derived tension: disagreeing for ``persist`` ticks → warn
+    (degrade to the torque view); saturated at its range → warn."""
+
+    def __init__(self, limits: MonitorLimits, persist: int = 3) -> None:
+        self.limits, self.persist = limits, persist
+        self._count = np.zeros(len(limits.names), dtype=int)
+        self.degraded = np.zeros(len(limits.names), dtype=bool)
+
+    def update(self, views: CableViews) -> list[Verdict]:
+        t, tq = views.tension_loadcell_N, views.tension_torque_N
+        gap = np.abs(t - tq)
+        disagree = views.fresh & np.isfinite(gap) & (gap > self.limits.loadcell_torque_N)
+        self._count = np.where(disagree, self._count + 1, 0)
+        out = []
+        for i in np.flatnonzero((self._count >= self.persist) & ~self.degraded):
+            self.degraded[i] = True
+            out.append(
+                Verdict(
+                    "loadcell_disagrees",
+                    Severity.WARN,
+                    self.limits.names[i],
+                    f"load cell {t[i]:.1f} N vs torque estimate {tq[i]:.1f} N for "
+                    f"{self.persist} ticks: using the torque estimate",
+                    views.time_s,
+                    {"loadcell_N": float(t[i]), "torque_N": float(tq[i])},
+                )
+            )
+        saturated = views.fresh & (np.abs(t) >= self.limits.loadcell_range_N)
+        for i in np.flatnonzero(saturated):
+            out.append(
+                Verdict(
+                    "loadcell_saturated",
+                    Severity.WARN,
+                    self.limits.names[i],
+                    f"load cell at its {self.limits.loadcell_range_N[i]:g} N range",
+                    views.time_s,
+                    {"loadcell_N": float(t[i])},
+                )
+            )
+        return out
+
+
+class EncoderMonitor:
+    """Drum encoder vs motor encoder (through the gear) as paid-out lengths, relative to
+    their difference when armed. A disagreement of ``slip_m`` or more is a slip when the
+    load cell shows a tension transient within ``window`` ticks around it (the cable jumped
+    on the drum), else an encoder fault. ``disagreeing`` marks such cables at once (for the
+    break monitor); the verdict follows when the transient is seen or the window ends."""
+
+    def __init__(self, limits: MonitorLimits, window: int = 3) -> None:
+        self.limits, self.window = limits, window
+        self._reference: np.ndarray | None = None
+        self._recent: deque[np.ndarray] = deque(maxlen=window + 1)
+        self._pending: dict[int, tuple[int, float]] = {}
+        n = len(limits.names)
+        self.disagreeing = np.zeros(n, dtype=bool)
+        self.reported = np.zeros(n, dtype=bool)
+
+    def arm(self, views: CableViews) -> None:
+        self._reference = views.drum_length_m - views.motor_length_m
+        self._recent.clear()
+        self._recent.append(views.tension_loadcell_N.copy())
+        self._pending.clear()
+        self.disagreeing[:] = False
+        self.reported[:] = False
+
+    def update(self, views: CableViews) -> list[Verdict]:
+        if self._reference is None:
+            self.arm(views)
+            return []
+        d = views.drum_length_m - views.motor_length_m - self._reference
+        t = views.tension_loadcell_N
+        self._recent.append(t.copy())
+        new = views.fresh & ~self.disagreeing & (np.abs(d) >= self.limits.slip_m)
+        for i in np.flatnonzero(new):
+            self.disagreeing[i] = True
+            self._pending[int(i)] = (0, float(self._recent[0][i]))
+        out = []
+        for i, (age, before) in list(self._pending.items()):
+            change = float(np.nanmax([abs(past[i] - before) for past in self._recent]))
+            transient = change > self.limits.loadcell_torque_N[i]
+            if not transient and age + 1 < self.window:
+                self._pending[i] = (age + 1, before)
+                continue
+            del self._pending[i]
+            self.reported[i] = True
+            rule = "slip" if transient else "encoder_disagreement"
+            out.append(
+                Verdict(
+                    rule,
+                    Severity.FAULT,
+                    self.limits.names[i],
+                    f"drum and motor encoders disagree by {d[i] * 1e3:.1f} mm "
+                    f"(limit {self.limits.slip_m[i] * 1e3:g} mm), tension changed "
+                    f"{change:.1f} N",
+                    views.time_s,
+                    {"slip_mm": float(d[i] * 1e3), "tension_change_N": change},
+                )
+            )
+        return out

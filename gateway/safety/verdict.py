@@ -1,0 +1,24 @@
+"""Monitor verdicts: records, never exceptions (DESIGN §4: cable, time, values, rule)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+
+class Severity(IntEnum):
+    OK = 0
+    WARN = 1
+    FAULT = 2
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """What one monitor concluded about one cable (or the robot, ``cable`` None)."""
+
+    rule: str
+    severity: Severity
+    cable: str | None
+    message: str
+    time_s: float
+    values: dict[str, float] = field(default_factory=dict)

@@ -1,0 +1,30 @@
+"""The redundant views of every cable that the monitors compare, one record per tick.
+
+The cycle builds it from the drives' feedback and the model: load-cell tension (converted to
+the platform side through the capstan), the tension the motor torque implies
+(τ·g/ρ, DESIGN §4), the desired tension of the distribution, the paid-out length seen by
+the drum encoder and by the motor encoder through the gear, and the FK residual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class CableViews:
+    """(N,) arrays in cable order; NaN where a view is not available this tick."""
+
+    time_s: float
+    tension_loadcell_N: np.ndarray
+    tension_torque_N: np.ndarray
+    tension_desired_N: np.ndarray
+    drum_length_m: np.ndarray
+    motor_length_m: np.ndarray
+    fk_residual_m: np.ndarray
+    fresh: np.ndarray
+    """The drive's feedback of this cable arrived this tick."""
+    active: np.ndarray
+    """The cable is part of the tension distribution (not dropped after a break)."""

@@ -1,0 +1,217 @@
+"""Redundancy monitors: synthetic views with hand-set numbers, then the emulator's faults
+seen through the real master (lockstep)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.driver import Feedback
+from gateway.clock import run_lockstep
+from gateway.model.cable import length_per_radian_m, winding_radius_m
+from gateway.profile.loader import load_profile
+from gateway.safety.limits import MonitorLimits
+from gateway.safety.monitors import (
+    BreakMonitor,
+    EncoderMonitor,
+    LoadCellMonitor,
+    snag,
+    tension_bounds,
+)
+from gateway.safety.verdict import Severity
+from gateway.safety.views import CableViews
+from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
+from simhw.lockstep import Rig, on_inproc_buses
+from tests.conftest import PROFILES
+
+ROBOT = load_profile(PROFILES / "ipanema1.yaml")  # t in [30, 1500] N, margin 2 N, snag 50 N
+LIMITS = MonitorLimits.from_profile(ROBOT)
+
+
+def views(
+    t: list[float] | np.ndarray,
+    *,
+    time_s: float = 0.0,
+    torque=None,
+    desired=None,
+    drum=None,
+    motor=None,
+) -> CableViews:
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    return CableViews(
+        time_s,
+        t,
+        np.asarray(torque if torque is not None else t, dtype=float),
+        np.asarray(desired if desired is not None else t, dtype=float),
+        np.asarray(drum if drum is not None else np.zeros(n), dtype=float),
+        np.asarray(motor if motor is not None else np.zeros(n), dtype=float),
+        np.zeros(n),
+        np.ones(n, bool),
+        np.ones(n, bool),
+    )
+
+
+def test_limits_come_from_the_profile() -> None:
+    assert LIMITS.names[0] == "w1" and LIMITS.t_min_N[0] == 30 and LIMITS.t_max_N[0] == 1500
+    assert LIMITS.slip_m[0] == 0.003 and LIMITS.snag_margin_N[0] == 50
+
+
+def test_slack_and_over_tension() -> None:
+    t = [100.0] * 8
+    t[1], t[5] = 27.9, 1502.5  # below 30 − 2, above 1500 + 2
+    rules = {(v.rule, v.cable) for v in tension_bounds(views(t), LIMITS)}
+    assert rules == {("slack", "w2"), ("over_tension", "w6")}
+    assert tension_bounds(views([28.5] + [100.0] * 7), LIMITS) == []  # within the margin
+
+
+def test_snag_is_measured_tension_above_the_distribution() -> None:
+    desired = [100.0] * 8
+    t = [100.0] * 8
+    t[3] = 151.0
+    (verdict,) = snag(views(t, desired=desired), LIMITS)
+    assert verdict.cable == "w4" and verdict.severity is Severity.FAULT
+    assert verdict.values["excess_N"] == pytest.approx(51.0)
+
+
+def test_break_needs_the_other_cables_to_take_the_load() -> None:
+    monitor = BreakMonitor(LIMITS)
+    base = np.full(8, 200.0)
+    assert monitor.update(views(base)) == []
+    dropped = base.copy()
+    dropped[2] = 0.3
+    assert monitor.update(views(dropped, torque=base, time_s=0.001)) == []  # no 2nd view yet
+    redistributed = dropped + np.where(np.arange(8) == 2, 0.0, 20.0)
+    (verdict,) = monitor.update(views(redistributed, torque=base, time_s=0.002))
+    assert verdict.rule == "break" and verdict.cable == "w3" and monitor.broken[2]
+    by_torque = BreakMonitor(LIMITS)  # the motor of the broken cable loses its load
+    by_torque.update(views(base))
+    torque = base.copy()
+    torque[6] = 40.0
+    lost = base.copy()
+    lost[6] = 0.0
+    (verdict,) = by_torque.update(views(lost, torque=torque))
+    assert verdict.cable == "w7" and verdict.values["torque_fall_N"] == pytest.approx(160.0)
+    dead = BreakMonitor(LIMITS)
+    dead.update(views(base))
+    quiet = base.copy()
+    quiet[4] = 0.0
+    for k in range(5):  # a dead load cell: its motor still holds 200 N, nothing else moves
+        assert dead.update(views(quiet, torque=base, time_s=k * 0.001)) == []
+
+
+def test_load_cell_disagreement_persists_before_degrading() -> None:
+    monitor = LoadCellMonitor(LIMITS, persist=3)
+    torque = np.full(8, 200.0)
+    bad = torque.copy()
+    bad[0] = 260.0  # 60 N off, limit 30 N
+    assert monitor.update(views(bad, torque=torque)) == []
+    assert monitor.update(views(bad, torque=torque)) == []
+    (verdict,) = monitor.update(views(bad, torque=torque))
+    assert verdict.rule == "loadcell_disagrees" and monitor.degraded[0]
+    assert monitor.update(views(bad, torque=torque)) == []  # said once
+    full = torque.copy()
+    full[7] = 3000.0
+    assert [v.rule for v in LoadCellMonitor(LIMITS).update(views(full, torque=full))] == [
+        "loadcell_saturated"
+    ]
+
+
+def test_encoder_disagreement_is_slip_with_a_tension_transient() -> None:
+    monitor = EncoderMonitor(LIMITS)
+    t = np.full(8, 200.0)
+    monitor.arm(views(t))
+    drum = np.zeros(8)
+    drum[1] = 0.004  # 4 mm more paid out at the drum than the motor says
+    assert monitor.update(views(t, drum=drum)) == []  # waiting for the tension transient
+    assert monitor.disagreeing[1]
+    slipped = t.copy()
+    slipped[1] = 110.0
+    (verdict,) = monitor.update(views(slipped, drum=drum))
+    assert verdict.rule == "slip" and verdict.values["slip_mm"] == pytest.approx(4.0)
+    other = EncoderMonitor(LIMITS, window=3)
+    other.arm(views(t))
+    drum2 = np.zeros(8)
+    drum2[6] = -0.01
+    assert other.update(views(t, drum=drum2)) == []
+    assert other.update(views(t, drum=drum2)) == []
+    (verdict,) = other.update(views(t, drum=drum2))  # no transient in 3 ticks
+    assert verdict.rule == "encoder_disagreement" and verdict.cable == "w7"
+
+
+def _views_from(feedback: Feedback, robot=ROBOT) -> CableViews:
+    """What the cycle will build: load cell and torque views, drum and motor lengths."""
+    n = len(robot.cables)
+    rho = np.array(
+        [
+            length_per_radian_m(
+                winding_radius_m(c.winch.drum_radius_m, c.winch.material.diameter_m),
+                c.winch.groove_pitch_m,
+            )
+            for c in robot.cables
+        ]
+    )
+    gear = np.array([c.winch.gear_ratio for c in robot.cables])
+    torque_view = -feedback.torque_Nm[:n] * gear / rho
+    return CableViews(
+        feedback.time_s,
+        feedback.tension_N[:n],
+        torque_view,
+        feedback.tension_N[:n],
+        feedback.drum_angle_rad[:n] * rho,
+        feedback.position[:n] * rho,
+        np.zeros(n),
+        feedback.fresh[:n],
+        np.ones(n, bool),
+    )
+
+
+def _run(faults: list, ticks: int) -> tuple[list, int]:
+    robot = on_inproc_buses(ROBOT)
+
+    async def main():
+        rig = await Rig.start(robot, seed=6)
+        try:
+            hold = await rig.enable_holding()
+            breaks, encoders = BreakMonitor(LIMITS), EncoderMonitor(LIMITS)
+            first = _views_from(await rig.tick(hold))
+            breaks.update(first)
+            encoders.arm(first)
+            for fault in faults:
+                rig.emulator.inject(fault)
+            verdicts = []
+            for k in range(ticks):
+                v = _views_from(await rig.tick(hold))
+                found = encoders.update(v)
+                found += breaks.update(v, exclude=encoders.disagreeing)
+                verdicts += [(k, x) for x in found]
+            return verdicts
+        finally:
+            rig.close()
+
+    return run_lockstep(main())
+
+
+def test_an_emulated_break_is_detected_within_two_ticks() -> None:
+    """The break is injected after tick 0's exchange; the load cell reads ~0 at tick 1 and
+    the motor-torque view confirms at tick 2."""
+    verdicts = _run([F.CableBreak(kind="cable_break", cable="w5")], ticks=20)
+    breaks = [(k, v) for k, v in verdicts if v.rule == "break"]
+    assert [v.cable for _, v in breaks] == ["w5"]
+    assert breaks[0][0] <= 2
+
+
+def test_an_emulated_dead_load_cell_is_not_a_break() -> None:
+    verdicts = _run([F.LoadCellDead(kind="loadcell_dead", cable="w5")], ticks=20)
+    assert [v for _, v in verdicts if v.rule == "break"] == []
+
+
+def test_an_emulated_slip_is_reported_in_mm() -> None:
+    verdicts = _run([F.Slip(kind="slip", cable="w2", amount_m=0.005)], ticks=20)
+    (k, verdict), *_ = [(k, v) for k, v in verdicts if v.cable == "w2"]
+    assert verdict.rule == "slip" and k <= 3
+    assert [v for _, v in verdicts if v.rule == "break"] == []  # slack after a slip ≠ break
+    assert verdict.values["slip_mm"] == pytest.approx(5.0, abs=0.2)
+    assert math.isfinite(verdict.values["tension_change_N"])
