@@ -35,6 +35,7 @@ from scipy.linalg.lapack import dgesv
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import MotionPattern, pose_frame
+from gateway.model.statics import gravity_wrench_at
 from gateway.robot import RobotModel
 from simhw.physics.truth import Truth
 
@@ -252,8 +253,10 @@ class Plant:
         self.tension_N, self.winch_tension_N = tension, winch_tension
         # platform
         F = np.zeros(dof + n)
-        F[:dof] = at @ tension + self._gravity()
-        F[:dof] -= self._platform_damping() * s.twist
+        F[:dof] = at @ tension + gravity_wrench_at(
+            self.pattern, s.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
+        )
+        F[:dof] -= self._damping * s.twist
         if self.pattern is MotionPattern.P3R3T:
             R = s.rotation
             omega = s.twist[3:]
@@ -282,22 +285,8 @@ class Plant:
         idx = dof + np.arange(n)
         K[idx, idx] -= np.where(servo_on, self.kp, 0.0)
         C[idx, idx] -= np.where(servo_on, self.kd, 0.0)
-        C[np.arange(dof), np.arange(dof)] -= self._platform_damping()
+        C[np.arange(dof), np.arange(dof)] -= self._damping
         return F, K, C, at
-
-    def _gravity(self) -> np.ndarray:
-        """m·g at the COM and its moment (R c) × m·g about r (DESIGN §2)."""
-        model, R = self.model, self.state.rotation
-        force = model.mass_kg * model.gravity_m_s2
-        if not self.pattern.rotates:
-            return force
-        lever = R @ model.com_m
-        if self.pattern is MotionPattern.P3R3T:
-            return np.concatenate((force, _cross(lever, force)))
-        return np.array([force[0], force[1], lever[0] * force[1] - lever[1] * force[0]])
-
-    def _platform_damping(self) -> np.ndarray:
-        return self._damping
 
     def _pose_vector(self) -> np.ndarray:
         s = self.state
