@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gateway.clock import LockstepLoop
+from gateway.stats import summary_us
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,12 +75,4 @@ class Ticker:
 
     def lateness_stats_us(self) -> dict[str, float]:
         """median/p99/max lateness (µs) of the ticks so far (the last ``history``)."""
-        n = min(self._count, self._lateness.size)
-        if n == 0:
-            return {"median_us": 0.0, "p99_us": 0.0, "max_us": 0.0}
-        us = self._lateness[:n] * 1e6
-        return {
-            "median_us": round(float(np.median(us)), 2),
-            "p99_us": round(float(np.percentile(us, 99)), 2),
-            "max_us": round(float(us.max()), 2),
-        }
+        return summary_us(self._lateness[: min(self._count, self._lateness.size)])

@@ -17,15 +17,12 @@ from gateway.model.forward import forward_kinematics
 from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import closed_form_distribution
 from gateway.robot import RobotModel
+from gateway.stats import summary_us
 
 
 def stats_us(samples_ns: list[int]) -> dict[str, float]:
-    us = np.asarray(samples_ns, dtype=float) / 1e3
-    return {
-        "median_us": round(float(np.median(us)), 2),
-        "p99_us": round(float(np.percentile(us, 99)), 2),
-        "max_us": round(float(us.max()), 2),
-    }
+    """:func:`gateway.stats.summary_us` of perf_counter_ns samples."""
+    return summary_us(np.asarray(samples_ns, dtype=float) / 1e9)
 
 
 def _time(calls: list[Callable[[], object]], warmup: int = 50) -> dict[str, float]:
