@@ -314,18 +314,17 @@ class Plant:
         enabled: np.ndarray,
         period_s: float,
     ) -> None:
-        """CSP: a new target per axis each cycle; the target rate is its finite difference."""
-        self.target_rate = np.where(
-            enabled, (target_motor_rad - self.target_motor_rad) / period_s, 0.0
-        )
-        self.target_motor_rad = np.where(enabled, target_motor_rad, self.state.motor_rad)
-        self.torque_ff_Nm = np.asarray(torque_ff_Nm, dtype=float)
-        self.enabled = np.asarray(enabled, dtype=bool)
+        """CSP for every winch axis at once: :meth:`command_axis` per axis."""
+        for i in range(self.model.n_cables):
+            self.command_axis(
+                i, float(target_motor_rad[i]), float(torque_ff_Nm[i]), bool(enabled[i]), period_s
+            )
 
     def command_axis(
         self, i: int, target_motor_rad: float, torque_ff_Nm: float, enabled: bool, period_s: float
     ) -> None:
-        """:meth:`command` for one winch axis (its drive received a new CSP target)."""
+        """One winch axis received a new CSP target: the target rate is its finite difference
+        while the axis stays enabled; a disabled axis holds where it is, without feed-forward."""
         if enabled:
             self.target_rate[i] = (
                 (target_motor_rad - self.target_motor_rad[i]) / period_s if self.enabled[i] else 0.0
