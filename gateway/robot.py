@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gateway.model.cable import cross_section_m2
+from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.model.pose import MotionPattern
 from gateway.model.statics import gravity_wrench
@@ -40,6 +40,8 @@ class RobotModel:
     """(dim,)."""
     home_pose: np.ndarray
     """(dof,)."""
+    drum_length_per_rad_m: np.ndarray
+    """(N,) cable wound per drum radian on the first layer (groove helix, m/rad)."""
     distributor: QPDistributor = field(repr=False)
 
     @classmethod
@@ -63,6 +65,15 @@ class RobotModel:
             com_m=np.array(robot.platform.com_m, dtype=float),
             gravity_m_s2=np.array(robot.gravity_m_s2, dtype=float),
             home_pose=np.array(robot.workspace.home_pose, dtype=float),
+            drum_length_per_rad_m=np.array(
+                [
+                    length_per_radian_m(
+                        winding_radius_m(c.winch.drum_radius_m, c.winch.material.diameter_m),
+                        c.winch.groove_pitch_m,
+                    )
+                    for c in robot.cables
+                ]
+            ),
             distributor=QPDistributor(pattern.dof, limits[:, 0], limits[:, 1]),
         )
 

@@ -11,7 +11,6 @@ import numpy as np
 from drivers.bus import BusPort, open_ports
 from drivers.driver import Feedback, PowerTarget, Setpoints, WinchDriver
 from drivers.inproc import time_channel, untime_channel
-from gateway.model.cable import length_per_radian_m, winding_radius_m
 from gateway.profile.canplan import bus_list, make_driver
 from gateway.profile.schema import Robot
 from simhw.emulator import Emulator
@@ -63,13 +62,11 @@ class Rig:
         """Read where the axes are, hold there with the torque the load cells ask for
         (T·ρ/g at the motor, from the profile's drum data), and enable every drive."""
         fb = await self.tick(Setpoints.zeros(len(self.driver.specs)))
+        model = self.emulator.model  # the profile's drum data (not the hidden truth)
+        n = model.n_cables
+        gear = np.array([c.winch.gear_ratio for c in self.robot.cables])
         ff = np.zeros_like(fb.position)
-        for i, cable in enumerate(self.robot.cables):
-            w = cable.winch
-            rho = length_per_radian_m(
-                winding_radius_m(w.drum_radius_m, w.material.diameter_m), w.groove_pitch_m
-            )
-            ff[i] = -np.nan_to_num(fb.tension_N[i]) * rho / w.gear_ratio
+        ff[:n] = -np.nan_to_num(fb.tension_N[:n]) * model.drum_length_per_rad_m / gear
         hold = Setpoints(np.nan_to_num(fb.position), ff)
         self.driver.request(PowerTarget.ENABLED)
         for _ in range(ticks):

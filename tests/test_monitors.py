@@ -10,8 +10,8 @@ import pytest
 
 from drivers.driver import Feedback
 from gateway.clock import run_lockstep
-from gateway.model.cable import length_per_radian_m, winding_radius_m
 from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.monitors import (
     BreakMonitor,
@@ -28,6 +28,7 @@ from tests.conftest import PROFILES
 
 ROBOT = load_profile(PROFILES / "ipanema1.yaml")  # t in [30, 1500] N, margin 2 N, snag 50 N
 LIMITS = MonitorLimits.from_profile(ROBOT)
+MODEL = RobotModel.from_profile(ROBOT)
 
 
 def views(
@@ -144,15 +145,7 @@ def test_encoder_disagreement_is_slip_with_a_tension_transient() -> None:
 def _views_from(feedback: Feedback, robot=ROBOT) -> CableViews:
     """What the cycle will build: load cell and torque views, drum and motor lengths."""
     n = len(robot.cables)
-    rho = np.array(
-        [
-            length_per_radian_m(
-                winding_radius_m(c.winch.drum_radius_m, c.winch.material.diameter_m),
-                c.winch.groove_pitch_m,
-            )
-            for c in robot.cables
-        ]
-    )
+    rho = MODEL.drum_length_per_rad_m
     gear = np.array([c.winch.gear_ratio for c in robot.cables])
     torque_view = -feedback.torque_Nm[:n] * gear / rho
     return CableViews(

@@ -56,7 +56,9 @@ def stretched_length_m(
 
 
 def winding_radius_m(
-    drum_radius_m: float | np.ndarray, cable_diameter_m: float | np.ndarray, layer: int = 0
+    drum_radius_m: float | np.ndarray,
+    cable_diameter_m: float | np.ndarray,
+    layer: int | np.ndarray = 0,
 ) -> float | np.ndarray:
     """Radius of the cable centre line on the drum: r + d/2 + layer·d·√3/2 (m)."""
     return drum_radius_m + cable_diameter_m * (0.5 + layer * math.sqrt(3.0) / 2.0)

@@ -181,10 +181,7 @@ class Plant:
 
     def length_per_rad(self) -> np.ndarray:
         """ρ (N,): cable wound per drum radian, riding cables on a second layer."""
-        layer = self.faults.riding.astype(float)
-        r_w = winding_radius_m(self.drum_radius, self.diameter, 0) + layer * self.diameter * (
-            math.sqrt(3.0) / 2.0
-        )
+        r_w = winding_radius_m(self.drum_radius, self.diameter, self.faults.riding.astype(float))
         return length_per_radian_m(r_w, self.pitch)
 
     def _initial_state(self) -> PlantState:
