@@ -191,7 +191,8 @@ def closed_form_distribution(
 ) -> TensionResult:
     """Pott's improved closed form for A^T (dof, N), w (dof,), boxes (N,)."""
     dof, n = structure_matrix.shape
-    free = _as_active(active, n).copy()
+    act = _as_active(active, n)
+    free = act.copy()
     t = np.zeros(n)
     lo, hi = np.asarray(t_min_N, dtype=float), np.asarray(t_max_N, dtype=float)
     fixed_wrench = np.asarray(wrench, dtype=float).copy()
@@ -214,8 +215,7 @@ def closed_form_distribution(
         worst = int(np.argmax(violation))
         if violation[worst] <= FEASIBILITY_TOL_N:
             t[free] = t_free
-            active_mask = _as_active(active, n)
-            margin = box_margin(t, lo, hi, active_mask)
+            margin = box_margin(t, lo, hi, act)
             return TensionResult(t, True, margin, "closed_form", iterations, "")
         cable = int(np.flatnonzero(free)[worst])
         t[cable] = lo[cable] if t_free[worst] < lo[cable] else hi[cable]
