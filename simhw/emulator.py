@@ -189,8 +189,7 @@ class Emulator:
     def inject(self, fault: Fault, at: float | None = None, duration: float | None = None) -> None:
         """Apply ``fault`` ``at`` seconds from now (default its ``at_s``), and revert it after
         ``duration`` (default its ``duration_s``; None: it stays)."""
-        names = [c.name for c in self.robot.cables]
-        check_targets(fault, names, [n.name for n in self.nodes], list(self.buses))
+        self.check_fault(fault)
         loop = self._loop
         if loop is None:
             raise RuntimeError("start the emulator before injecting faults")
@@ -200,14 +199,19 @@ class Emulator:
         if hold is not None:
             loop.call_later(delay + hold, self._apply, fault, False)
 
+    def check_fault(self, fault: Fault) -> None:
+        """Raise :class:`~simhw.faults.ScenarioError` if the fault names a cable, axis or bus
+        this robot does not have."""
+        check_targets(
+            fault,
+            [c.name for c in self.robot.cables],
+            [n.name for n in self.nodes],
+            list(self.buses),
+        )
+
     def run_scenario(self, scenario: Scenario) -> None:
         for fault in scenario.faults:  # all targets first, so nothing runs if one is wrong
-            check_targets(
-                fault,
-                [c.name for c in self.robot.cables],
-                [n.name for n in self.nodes],
-                list(self.buses),
-            )
+            self.check_fault(fault)
         for fault in scenario.faults:
             self.inject(fault)
 

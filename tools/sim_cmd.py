@@ -17,7 +17,7 @@ from typing import Any
 from drivers.serve import ServedBus
 from gateway.profile.schema import Robot
 from simhw.emulator import Emulator
-from simhw.faults import ScenarioError, check_targets, parse_fault
+from simhw.faults import ScenarioError, parse_fault
 
 
 def zenoh_config(listen: list[str], connect: list[str]) -> Any:
@@ -51,15 +51,12 @@ def with_urls(robot: Robot, urls: list[str]) -> Robot:
 
 def fault_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callable[[Any], None]:
     """zenoh query callback (a zenoh thread): validate, schedule in the loop, reply."""
-    cables = [c.name for c in emulator.robot.cables]
-    axes = [n.name for n in emulator.nodes]
-    buses = list(emulator.buses)
 
     def handle(query: Any) -> None:
         try:
             text = query.payload.to_string() if query.payload is not None else ""
             fault = parse_fault(json.loads(text))
-            check_targets(fault, cables, axes, buses)
+            emulator.check_fault(fault)
         except (ValueError, ScenarioError) as error:
             query.reply(query.key_expr, json.dumps({"ok": False, "error": str(error)}))
             return
