@@ -17,7 +17,7 @@ import yaml
 from pydantic import ValidationError
 
 from gateway.model.pose import MotionPattern
-from gateway.profile.schema import Robot
+from gateway.profile.schema import Cable, CableCan, Robot
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,7 +150,6 @@ def structural_issues(robot: Robot) -> list[Issue]:
             issues.append(Issue(f"can.buses[{i}].name", "duplicate bus name", bus.name))
     seen_names: dict[str, int] = {}
     seen_nodes: dict[tuple[str, int], str] = {}
-    n = len(robot.cables)
     for i, cable in enumerate(robot.cables):
         path = f"cables[{i}]"
         if cable.name in seen_names:
@@ -161,14 +160,15 @@ def structural_issues(robot: Robot) -> list[Issue]:
         _expect_len(issues, f"{path}.base_anchor_m", cable.base_anchor_m, dim)
         _expect_len(issues, f"{path}.platform_anchor_m", cable.platform_anchor_m, dim)
         _check_limits(issues, f"{path}.tension_limits_N", cable.tension_limits_N)
-        bus = cable.can.bus or bus_names[0]
+        placed = _placed_can(robot, cable, i)
+        bus = placed.bus
         if cable.can.bus is not None and cable.can.bus not in bus_names:
             issues.append(
                 Issue(f"{path}.can.bus", f"no such bus (have {bus_names})", cable.can.bus)
             )
         for key, node in (
-            ("node_id", cable.can.node_id or i + 1),
-            ("level_wind_node_id", cable.can.level_wind_node_id or i + 1 + n),
+            ("node_id", placed.node_id),
+            ("level_wind_node_id", placed.level_wind_node_id),
         ):
             top = 63 if robot.can.protocol == "odrive" else 127
             if not 1 <= node <= top:
@@ -219,24 +219,29 @@ def structural_issues(robot: Robot) -> list[Issue]:
     return issues
 
 
+def _placed_can(robot: Robot, cable: Cable, i: int) -> CableCan:
+    """The cable's CAN placement with defaults: first bus, node i+1, level-wind i+1+N."""
+    n = len(robot.cables)
+    return cable.can.model_copy(
+        update={
+            "bus": cable.can.bus or robot.can.buses[0].name,
+            "node_id": cable.can.node_id or i + 1,
+            "level_wind_node_id": cable.can.level_wind_node_id or i + 1 + n,
+        }
+    )
+
+
 def _resolve(robot: Robot) -> Robot:
     """Fill the pattern-dependent defaults."""
     pattern = robot.platform.motion_pattern
-    dim, n = pattern.dim, len(robot.cables)
+    dim = pattern.dim
     gravity = robot.gravity_m_s2 or ([0.0, 0.0, -9.81] if dim == 3 else [0.0, -9.81])
     platform = robot.platform.model_copy(update={"com_m": robot.platform.com_m or [0.0] * dim})
-    first_bus = robot.can.buses[0].name
     cables = [
         cable.model_copy(
             update={
                 "tension_limits_N": cable.tension_limits_N or robot.tension_limits_N,
-                "can": cable.can.model_copy(
-                    update={
-                        "bus": cable.can.bus or first_bus,
-                        "node_id": cable.can.node_id or i + 1,
-                        "level_wind_node_id": cable.can.level_wind_node_id or i + 1 + n,
-                    }
-                ),
+                "can": _placed_can(robot, cable, i),
             }
         )
         for i, cable in enumerate(robot.cables)
