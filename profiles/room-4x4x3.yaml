@@ -39,3 +39,7 @@ workspace:
   home_pose: [0.0, 0.0, 1.5, 0.0, 0.0, 0.0]
   payload_kg: 10.0
   bounds_m: [[-1.8, 1.8], [-1.8, 1.8], [0.2, 2.8]]
+control:
+  # cm-level anchor errors make MN/m-class cables pull 100s of N off plan: the tension loop
+  # pays each cable out or in by up to 2 cm (time constant ~ 1/(gain·k) ≈ 40 ms)
+  tension_feedback: {gain_m_per_N_s: 2.0e-4, limit_m: 0.02}

@@ -92,6 +92,7 @@ class Emulator:
             [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
         )
         self._hold: list[float | None] = [None] * len(winches)
+        self._commanded: list[tuple[float, float, bool] | None] = [None] * len(winches)
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
         self.fault_log: list[tuple[float, str, bool]] = []
@@ -145,8 +146,9 @@ class Emulator:
         self._timer = self._loop.call_at(self._next, self._tick)
 
     def _command(self) -> None:
+        """Each winch node's CSP target, handed to the plant when it changes (the drive
+        interpolates it over 0x60C2, default the physics step)."""
         plant, truth = self.plant, self.truth
-        period = self.dt
         for i, node in enumerate(self.winch_nodes):
             if node.state is PowerState.OPERATION_ENABLED:
                 target = (
@@ -155,14 +157,17 @@ class Emulator:
                 )
                 self._hold[i] = None
                 ff = node.torque_offset * plant.rated_torque[i] / 1000.0
-                plant.command_axis(i, target, ff, True, period)
+                command = (target, ff, True)
             elif node.powered:  # quick stop or fault reaction: hold where it is
                 if self._hold[i] is None:
                     self._hold[i] = float(plant.state.motor_rad[i])
-                plant.command_axis(i, self._hold[i], 0.0, True, period)
+                command = (self._hold[i], 0.0, True)
             else:
                 self._hold[i] = None
-                plant.command_axis(i, 0.0, 0.0, False, period)
+                command = (0.0, 0.0, False)
+            if command != self._commanded[i] or not command[2]:
+                self._commanded[i] = command
+                plant.command_axis(i, *command, node.interpolation_period_s or self.dt)
         lw_enabled = np.array(
             [n.state is PowerState.OPERATION_ENABLED for n in self.level_wind_nodes]
         )

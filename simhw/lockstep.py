@@ -36,7 +36,9 @@ class Rig:
     period_s: float
 
     @classmethod
-    async def start(cls, robot: Robot, seed: int = 0) -> Rig:
+    async def start(cls, robot: Robot, seed: int = 0, start_up: bool = True) -> Rig:
+        """Emulator, ports and driver on the running loop; ``start_up`` configures the drives
+        (leave it to :meth:`gateway.cycle.Cycle.configure` when a cycle drives the rig)."""
         loop = asyncio.get_running_loop()
         for bus in robot.can.buses:
             time_channel(bus.url.removeprefix("inproc:"), loop, bus.bitrate, bus.data_bitrate)
@@ -47,7 +49,8 @@ class Rig:
             port.start(loop)
         driver = make_driver(robot, ports)
         period = 1.0 / robot.can.cycle_rate_hz
-        await driver.start_up(period, timeout_s=2.0)
+        if start_up:
+            await driver.start_up(period, timeout_s=2.0)
         return cls(robot, emulator, ports, driver, period)
 
     async def tick(self, setpoints: Setpoints) -> Feedback:

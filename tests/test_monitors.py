@@ -17,8 +17,8 @@ from gateway.safety.monitors import (
     BreakMonitor,
     EncoderMonitor,
     LoadCellMonitor,
+    TensionBoundsMonitor,
     snag,
-    tension_bounds,
 )
 from gateway.safety.verdict import Severity
 from gateway.safety.views import CableViews
@@ -63,9 +63,11 @@ def test_limits_come_from_the_profile() -> None:
 def test_slack_and_over_tension() -> None:
     t = [100.0] * 8
     t[1], t[5] = 27.9, 1502.5  # below 30 − 2, above 1500 + 2
-    rules = {(v.rule, v.cable) for v in tension_bounds(views(t), LIMITS)}
+    monitor = TensionBoundsMonitor(LIMITS)
+    rules = {(v.rule, v.cable) for v in monitor.update(views(t))}
     assert rules == {("slack", "w2"), ("over_tension", "w6")}
-    assert tension_bounds(views([28.5] + [100.0] * 7), LIMITS) == []  # within the margin
+    assert monitor.update(views(t)) == []  # said once while it lasts
+    assert TensionBoundsMonitor(LIMITS).update(views([28.5] + [100.0] * 7)) == []  # margin
 
 
 def test_snag_is_measured_tension_above_the_distribution() -> None:

@@ -86,6 +86,9 @@ class Winch(Strict):
     """Winch motor rated torque: the unit (‰) of CiA 402 torque objects."""
     level_wind_rated_torque_Nm: Positive = 0.5
     load_cell_range_N: Positive = 3000.0
+    inertia_kg_m2: Positive = 2.2e-4
+    """Motor rotor plus drum reflected through the gear (J_m + J_d/g²), for the torque
+    feed-forward and the torque-derived tension."""
     material: CableMaterial = CableMaterial()
     routing: list[GuideWrap] = []
     limits: MotionLimits = MotionLimits()
@@ -133,6 +136,52 @@ class CanTopology(Strict):
     buses: list[CanBus] = Field(default=[CanBus(name="can0", url="virtual:can0")], min_length=1)
 
 
+class PoseLimits(Strict):
+    """Pose-space limits of moves (ruckig), for the translation and the rotation axes."""
+
+    linear_velocity_m_s: Positive = 0.5
+    linear_acceleration_m_s2: Positive = 1.0
+    linear_jerk_m_s3: Positive = 10.0
+    angular_velocity_rad_s: Positive = 0.5
+    angular_acceleration_rad_s2: Positive = 1.0
+    angular_jerk_rad_s3: Positive = 10.0
+
+
+class TensionFeedback(Strict):
+    """Admittance on the length setpoint: dΔL/dt = gain·(t_measured − t_desired) (a cable
+    pulling harder than planned pays out), |ΔL| ≤ limit. Gain 0 turns it off."""
+
+    gain_m_per_N_s: NonNegative = 0.0
+    limit_m: NonNegative = 0.005
+
+
+class Control(Strict):
+    """How the cycle runs: moves, tension distribution, reactions."""
+
+    move_limits: PoseLimits = PoseLimits()
+    distribution: Literal["qp", "closed_form"] = "qp"
+    tension_feedback: TensionFeedback = TensionFeedback()
+    overrun_policy: Literal["skip", "hold"] = "skip"
+    """skip: a late tick skips the missed deadlines and goes on (counted); hold: it also
+    stops a running move and holds."""
+    tension_headroom_N: NonNegative = 5.0
+    """The cycle distributes (and checks paths) within [t_min + headroom, t_max − headroom],
+    so that tracking errors and sensor noise stay inside the monitors' box."""
+    pretension_tolerance_N: Positive = 5.0
+    """Pretension is done when every cable is within this of its distributed tension."""
+    pretension_gain_m_per_N_s: Positive = 2e-4
+    """Cable velocity per newton of tension error while pretensioning."""
+    pretension_timeout_s: Positive = 20.0
+    wfw_margin_warn_N: NonNegative = 5.0
+    """Warn when the distribution comes closer than this to a tension limit."""
+    path_checks_per_tick: Annotated[int, Field(ge=1, le=10_000)] = 4
+    """Poses of a planned path checked against the WFW per tick before the move starts."""
+    jog_timeout_s: Positive = 0.5
+    """A jog stops unless renewed within this time (dead man)."""
+    creep_window_s: Positive = 60.0
+    """Time over which the creep estimate fits the trend of each cable's length error."""
+
+
 class Workspace(Strict):
     """Pose and wrench set for the wrench-feasible workspace (WFW) checks."""
 
@@ -158,6 +207,7 @@ class Robot(Strict):
     cables: list[Cable] = Field(min_length=1)
     can: CanTopology = CanTopology()
     workspace: Workspace = Workspace()
+    control: Control = Control()
 
     @model_validator(mode="before")
     @classmethod

@@ -21,6 +21,11 @@ class MonitorLimits:
     slip_m: np.ndarray
     loadcell_torque_N: np.ndarray
     loadcell_range_N: np.ndarray
+    creep_warn_m_per_s: np.ndarray
+    fk_residual_m: np.ndarray
+    level_wind_error_m: np.ndarray
+    """Largest level-wind following error: layering fraction × groove pitch."""
+    wfw_margin_warn_N: float
 
     @classmethod
     def from_profile(cls, robot: Robot) -> MonitorLimits:
@@ -39,4 +44,13 @@ class MonitorLimits:
             slip_m=arr([x.slip_m for x in m]),
             loadcell_torque_N=arr([x.loadcell_torque_disagreement_N for x in m]),
             loadcell_range_N=arr([c.winch.load_cell_range_N for c in cables]),
+            creep_warn_m_per_s=arr([x.creep_warn_m_per_h / 3600.0 for x in m]),
+            fk_residual_m=arr([x.fk_residual_m for x in m]),
+            level_wind_error_m=arr(
+                [
+                    c.winch.monitors.layering_fraction_of_pitch * c.winch.groove_pitch_m
+                    for c in cables
+                ]
+            ),
+            wfw_margin_warn_N=robot.control.wfw_margin_warn_N,
         )

@@ -16,36 +16,64 @@ from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 
 
-def tension_bounds(views: CableViews, limits: MonitorLimits) -> list[Verdict]:
-    """Slack (t < t_min − margin) or over-tension (t > t_max + margin), load-cell view."""
-    t = views.tension_loadcell_N
-    watch = views.active & views.fresh & np.isfinite(t)
-    out = []
-    for i in np.flatnonzero(watch & (t < limits.t_min_N - limits.tension_margin_N)):
-        out.append(
-            Verdict(
-                "slack",
-                Severity.FAULT,
-                limits.names[i],
-                f"{t[i]:.1f} N below t_min {limits.t_min_N[i]:g} N − "
-                f"{limits.tension_margin_N[i]:g} N",
-                views.time_s,
-                {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
+class Persistent:
+    """Raises a verdict once per cable when its condition holds ``persist`` ticks in a row;
+    re-arms when the condition has cleared."""
+
+    def __init__(self, n: int, persist: int) -> None:
+        self.persist = persist
+        self._count = np.zeros(n, dtype=int)
+        self.raised = np.zeros(n, dtype=bool)
+
+    def update(self, condition: np.ndarray) -> np.ndarray:
+        """Cables (indices) whose verdict is due this tick."""
+        self._count = np.where(condition, self._count + 1, 0)
+        self.raised &= condition
+        due = (self._count >= self.persist) & ~self.raised
+        self.raised |= due
+        return np.flatnonzero(due)
+
+
+class TensionBoundsMonitor:
+    """Slack (t < t_min − margin) or over-tension (t > t_max + margin), load-cell view;
+    said once per cable until the tension is back inside."""
+
+    def __init__(self, limits: MonitorLimits) -> None:
+        self.limits = limits
+        n = len(limits.names)
+        self._slack, self._over = Persistent(n, 1), Persistent(n, 1)
+
+    def update(self, views: CableViews) -> list[Verdict]:
+        limits, t = self.limits, views.tension_loadcell_N
+        watch = views.active & views.fresh & np.isfinite(t)
+        out = []
+        low = limits.t_min_N - limits.tension_margin_N
+        high = limits.t_max_N + limits.tension_margin_N
+        for i in self._slack.update(watch & (t < low)):
+            out.append(
+                Verdict(
+                    "slack",
+                    Severity.FAULT,
+                    limits.names[i],
+                    f"{t[i]:.1f} N below t_min {limits.t_min_N[i]:g} N − "
+                    f"{limits.tension_margin_N[i]:g} N",
+                    views.time_s,
+                    {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
+                )
             )
-        )
-    for i in np.flatnonzero(watch & (t > limits.t_max_N + limits.tension_margin_N)):
-        out.append(
-            Verdict(
-                "over_tension",
-                Severity.FAULT,
-                limits.names[i],
-                f"{t[i]:.1f} N above t_max {limits.t_max_N[i]:g} N + "
-                f"{limits.tension_margin_N[i]:g} N",
-                views.time_s,
-                {"tension_N": float(t[i]), "t_max_N": float(limits.t_max_N[i])},
+        for i in self._over.update(watch & (t > high)):
+            out.append(
+                Verdict(
+                    "over_tension",
+                    Severity.FAULT,
+                    limits.names[i],
+                    f"{t[i]:.1f} N above t_max {limits.t_max_N[i]:g} N + "
+                    f"{limits.tension_margin_N[i]:g} N",
+                    views.time_s,
+                    {"tension_N": float(t[i]), "t_max_N": float(limits.t_max_N[i])},
+                )
             )
-        )
-    return out
+        return out
 
 
 def snag(views: CableViews, limits: MonitorLimits) -> list[Verdict]:
@@ -142,17 +170,21 @@ class BreakMonitor:
 
 class LoadCellMonitor:
     """Load cell vs the torque-derived tension: disagreeing for ``persist`` ticks → warn
-    (degrade to the torque view); saturated at its range → warn."""
+    (degrade to the torque view); saturated at its range → warn. The two are compared only
+    where the cable is still (``still``): in motion the torque view carries the drive's
+    friction and servo transients."""
 
     def __init__(self, limits: MonitorLimits, persist: int = 3) -> None:
         self.limits, self.persist = limits, persist
         self._count = np.zeros(len(limits.names), dtype=int)
         self.degraded = np.zeros(len(limits.names), dtype=bool)
 
-    def update(self, views: CableViews) -> list[Verdict]:
+    def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
         gap = np.abs(t - tq)
         disagree = views.fresh & np.isfinite(gap) & (gap > self.limits.loadcell_torque_N)
+        if still is not None:
+            disagree &= still
         self._count = np.where(disagree, self._count + 1, 0)
         out = []
         for i in np.flatnonzero((self._count >= self.persist) & ~self.degraded):
@@ -241,3 +273,86 @@ class EncoderMonitor:
                 )
             )
         return out
+
+
+class LevelWindMonitor:
+    """Layering: the carriage (its encoder) off the groove it should follow — drum turns ×
+    pitch from the reference — by more than the limit (a fraction of the groove pitch) for
+    ``persist`` ticks: the next turns would ride over the previous ones."""
+
+    def __init__(self, limits: MonitorLimits, persist: int = 3) -> None:
+        self.limits = limits
+        self._persist = Persistent(len(limits.names), persist)
+
+    def update(self, time_s: float, error_m: np.ndarray, fresh: np.ndarray) -> list[Verdict]:
+        over = fresh & np.isfinite(error_m) & (np.abs(error_m) > self.limits.level_wind_error_m)
+        return [
+            Verdict(
+                "layering",
+                Severity.FAULT,
+                self.limits.names[i],
+                f"level-wind {error_m[i] * 1e3:+.2f} mm off its groove (limit "
+                f"{self.limits.level_wind_error_m[i] * 1e3:g} mm): stop winding",
+                time_s,
+                {"error_mm": float(error_m[i] * 1e3)},
+            )
+            for i in self._persist.update(over)
+        ]
+
+
+class FkResidualMonitor:
+    """The lengths disagree with every pose: an FK residual above the limit for
+    ``persist`` ticks (a calibration, creep or layering error on that cable) → warn."""
+
+    def __init__(self, limits: MonitorLimits, persist: int = 10) -> None:
+        self.limits = limits
+        self._persist = Persistent(len(limits.names), persist)
+
+    def update(self, views: CableViews) -> list[Verdict]:
+        r = views.fk_residual_m
+        over = views.active & np.isfinite(r) & (np.abs(r) > self.limits.fk_residual_m)
+        return [
+            Verdict(
+                "fk_residual",
+                Severity.WARN,
+                self.limits.names[i],
+                f"length residual {r[i] * 1e3:+.2f} mm "
+                f"(limit {self.limits.fk_residual_m[i] * 1e3:g} mm)",
+                views.time_s,
+                {"residual_mm": float(r[i] * 1e3)},
+            )
+            for i in self._persist.update(over)
+        ]
+
+
+class WfwMonitor:
+    """The distribution's distance to the tension box: infeasible → fault (the pose left
+    the WFW); closer than ``wfw_margin_warn_N`` → warn once until it is 2× back."""
+
+    def __init__(self, limits: MonitorLimits) -> None:
+        self.limits = limits
+        self._warned = False
+
+    def update(self, time_s: float, feasible: bool, margin_N: float, reason: str) -> list[Verdict]:
+        if not feasible:
+            return [
+                Verdict(
+                    "wfw_exit", Severity.FAULT, None, f"distribution infeasible: {reason}", time_s
+                )
+            ]
+        warn = self.limits.wfw_margin_warn_N
+        if margin_N < warn and not self._warned:
+            self._warned = True
+            return [
+                Verdict(
+                    "wfw_margin",
+                    Severity.WARN,
+                    None,
+                    f"tension margin {margin_N:.1f} N below {warn:g} N",
+                    time_s,
+                    {"margin_N": margin_N},
+                )
+            ]
+        if margin_N >= 2 * warn:
+            self._warned = False
+        return []

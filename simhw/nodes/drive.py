@@ -113,6 +113,8 @@ class DriveNode:
         self.consumer_timeout_s: float | None = None
         """The gateway's heartbeat period limit from 0x1016:1, read on entering OPERATIONAL."""
         self.sync_count = 0
+        self.interpolation_period_s: float | None = None
+        """0x60C2 as the master wrote it: the CSP target is interpolated over this time."""
         self._watched_producer: int | None = None
         network.send_message(0x700 + node_id, b"\x00")  # boot-up
         self.node.nmt.state = "PRE-OPERATIONAL"
@@ -157,6 +159,11 @@ class DriveNode:
             if p is not None
         ]
         self.values[(Obj.MODES_DISPLAY, 0)] = self._raw(Obj.MODES_OF_OPERATION)
+        ip_value = self._raw(Obj.INTERPOLATION_PERIOD, 1)
+        ip_index = self._raw(Obj.INTERPOLATION_PERIOD, 2)
+        if ip_index > 127:  # the i8 exponent as stored
+            ip_index -= 256
+        self.interpolation_period_s = ip_value * 10.0**ip_index if ip_value else None
         consumer = self._raw(Obj.CONSUMER_HEARTBEAT, 1)
         producer, consumer_ms = (consumer >> 16) & 0x7F, consumer & 0xFFFF
         self.consumer_timeout_s = consumer_ms / 1000.0 if consumer_ms and producer else None

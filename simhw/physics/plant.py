@@ -134,6 +134,7 @@ class Plant:
         self.enabled = np.zeros(n, dtype=bool)
         self.target_motor_rad = np.zeros(n)
         self.target_rate = np.zeros(n)
+        self._target_end = np.zeros(n)
         self.torque_ff_Nm = np.zeros(n)
         self.motor_torque_Nm = np.zeros(n)
         self.level_wind_target_m = np.zeros(n)
@@ -320,16 +321,19 @@ class Plant:
     def command_axis(
         self, i: int, target_motor_rad: float, torque_ff_Nm: float, enabled: bool, period_s: float
     ) -> None:
-        """One winch axis received a new CSP target: the target rate is its finite difference
-        while the axis stays enabled; a disabled axis holds where it is, without feed-forward."""
-        if enabled:
-            self.target_rate[i] = (
-                (target_motor_rad - self.target_motor_rad[i]) / period_s if self.enabled[i] else 0.0
-            )
-            self.target_motor_rad[i] = target_motor_rad
+        """A new CSP target for winch axis i: like a drive's interpolator, the servo's target
+        moves there linearly over ``period_s`` (its rate is the velocity feed-forward) and
+        stays; a newly enabled axis starts at the target, a disabled one holds where it is,
+        without feed-forward."""
+        if enabled and self.enabled[i]:
+            self.target_rate[i] = (target_motor_rad - self.target_motor_rad[i]) / period_s
+            self._target_end[i] = target_motor_rad
+        elif enabled:
+            self.target_rate[i] = 0.0
+            self.target_motor_rad[i] = self._target_end[i] = target_motor_rad
         else:
             self.target_rate[i] = 0.0
-            self.target_motor_rad[i] = self.state.motor_rad[i]
+            self.target_motor_rad[i] = self._target_end[i] = self.state.motor_rad[i]
         self.torque_ff_Nm[i] = torque_ff_Nm if enabled else 0.0
         self.enabled[i] = enabled
 
@@ -348,7 +352,15 @@ class Plant:
         for _ in range(self.params.substeps):
             self._substep(h)
 
+    def _interpolate(self, h: float) -> None:
+        """Advance the servo targets towards their ends at the interpolation rate."""
+        moved = self.target_motor_rad + self.target_rate * h
+        past = (moved - self._target_end) * np.sign(self.target_rate) >= 0
+        self.target_motor_rad = np.where(past, self._target_end, moved)
+        self.target_rate = np.where(past, 0.0, self.target_rate)
+
     def _substep(self, h: float) -> None:
+        self._interpolate(h)
         s = self.state
         dof = self.pattern.dof
         F, K, C, _ = self._forces()

@@ -1,0 +1,925 @@
+"""The control cycle (DESIGN §3): one tick at the profile rate, wiring the model, the
+monitors, the state machine, the trajectories and the drives.
+
+Each tick: exchange with the drives → cable views and FK estimate → monitors → reactions
+of the state machine → trajectory step → tension distribution → setpoints (sent with the
+next tick's SYNC, so the trajectory is sampled one period ahead). The cycle commands every
+cable as an unstretched length L0, in one of two modes:
+
+* cable mode (enabled, pretensioning, cable jog): L0 follows a per-cable ruckig plan;
+* pose mode (ready, moving, jogging, holding): L0 = l(pose)/(1 + t/EA) + offset − creep
+  − admittance, the offset fixed when pose mode is entered so that the switch is bumpless
+  (it absorbs what homing got wrong).
+
+Commands are validated (:mod:`gateway.commands`), checked against the state
+(:mod:`gateway.state`) and against the profile, and never raise into the cycle. Telemetry
+leaves through bounded queues; a full queue drops (counted), the tick never waits.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drivers.bus import BusEvent, BusPort
+from drivers.driver import Feedback, PowerTarget, Setpoints, WinchDriver
+from drivers.protocol.cia402 import PowerState
+from gateway.clock import LockstepLoop
+from gateway.commands import Jog, MoveTo, Reply, parse
+from gateway.estimate import Estimator
+from gateway.model.kinematics import inverse_kinematics
+from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
+from gateway.model.workspace import box_feasible, nearest_feasible_position
+from gateway.robot import RobotModel
+from gateway.safety.comms import CommsMonitor
+from gateway.safety.creep import CreepEstimator
+from gateway.safety.limits import MonitorLimits
+from gateway.safety.monitors import (
+    BreakMonitor,
+    EncoderMonitor,
+    FkResidualMonitor,
+    LevelWindMonitor,
+    LoadCellMonitor,
+    TensionBoundsMonitor,
+    WfwMonitor,
+    snag,
+)
+from gateway.safety.verdict import Severity, Verdict
+from gateway.state import AT_REST, POWERED, Mode, refusal
+from gateway.stats import summary_us
+from gateway.ticker import Ticker
+from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan, sample_times
+
+STAGES = ("exchange", "fk", "monitors", "trajectory", "td", "encode")
+
+#: States in which the cables are known to be tensioned (monitors of tension armed).
+TENSIONED = frozenset(
+    {
+        Mode.PRETENSIONED,
+        Mode.READY,
+        Mode.PLANNING,
+        Mode.MOVING,
+        Mode.JOGGING,
+        Mode.HOLDING,
+        Mode.STOPPING,
+    }
+)
+STILL_M_S = 0.005
+"""A cable commanded slower than this is still (load cell vs torque compared)."""
+MOTION = frozenset({Mode.PRETENSIONING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING})
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """A state change, a command outcome or a monitor verdict, for telemetry and records."""
+
+    time_s: float
+    kind: str
+    """state | command | verdict"""
+    message: str
+    verdict: Verdict | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TickRecord:
+    """What one tick saw and did; arrays (N,) in cable order, poses (dof,)."""
+
+    index: int
+    time_s: float
+    mode: str
+    pose_command: np.ndarray
+    pose_estimate: np.ndarray
+    unstretched_command_m: np.ndarray
+    tension_desired_N: np.ndarray
+    tension_measured_N: np.ndarray
+    residual_m: np.ndarray
+    progress: float
+    compute_s: float
+    lateness_s: float
+
+
+@dataclass
+class _PendingMove:
+    plan: Plan
+    times: np.ndarray
+    index: int
+    target: np.ndarray
+    reply: asyncio.Future[Reply]
+
+
+@dataclass
+class Timing:
+    """Per-stage durations (s) of the last ``history`` ticks."""
+
+    history: int = 100_000
+    stages: dict[str, np.ndarray] = field(default_factory=dict)
+    count: int = 0
+
+    def __post_init__(self) -> None:
+        self.stages = {name: np.zeros(self.history) for name in (*STAGES, "compute")}
+
+    def add(self, durations: dict[str, float]) -> None:
+        k = self.count % self.history
+        for name, value in durations.items():
+            self.stages[name][k] = value
+        self.count += 1
+
+    def stats_us(self) -> dict[str, dict[str, float]]:
+        n = min(self.count, self.history)
+        return {name: summary_us(values[:n]) for name, values in self.stages.items()}
+
+
+class Cycle:
+    """The gateway: ``await configure()``, then ``await run()`` (or ``step()`` per tick)."""
+
+    def __init__(
+        self,
+        model: RobotModel,
+        driver: WinchDriver,
+        ports: dict[str, BusPort] | None = None,
+        rate_hz: float | None = None,
+        queue_size: int = 1024,
+    ) -> None:
+        self.model = model
+        self.robot = robot = model.profile
+        self.control = robot.control
+        self.driver = driver
+        self.ports = ports or {}
+        self.rate_hz = rate_hz or robot.can.cycle_rate_hz
+        self.period_s = 1.0 / self.rate_hz
+        self.n = n = model.n_cables
+        self.dof = model.pattern.dof
+        self.limits = MonitorLimits.from_profile(robot)
+        self.estimator = Estimator(model)
+        self.w = self.estimator.winch
+        self.pose_limits = Limits.for_pose(model.pattern, self.control.move_limits)
+        cable_limits = [c.winch.limits for c in robot.cables]
+        self.cable_limits = Limits(
+            np.array([x.velocity_m_s for x in cable_limits]),
+            np.array([x.acceleration_m_s2 for x in cable_limits]),
+            np.array([x.jerk_m_s3 for x in cable_limits]),
+        )
+        self.pose_planner, self.cable_planner = Planner(self.dof), Planner(n)
+        headroom = self.control.tension_headroom_N
+        self.t_low_N, self.t_high_N = model.t_min_N + headroom, model.t_max_N - headroom
+        self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
+        self._checker = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
+        self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
+        axis_names = [s.name for s in driver.specs]
+        self.comms = CommsMonitor(axis_names)
+        self.bounds = TensionBoundsMonitor(self.limits)
+        self.breaks = BreakMonitor(self.limits)
+        self.encoders = EncoderMonitor(self.limits)
+        self.loadcells = LoadCellMonitor(self.limits)
+        self.level_winds = LevelWindMonitor(self.limits)
+        self.residuals = FkResidualMonitor(self.limits)
+        self.wfw = WfwMonitor(self.limits)
+        self.creep = CreepEstimator(self.limits, self.control.creep_window_s)
+        self.mode = Mode.UNCONFIGURED
+        self.active = np.ones(n, dtype=bool)
+        self.degraded = np.zeros(n, dtype=bool)
+        self.offset_m = np.zeros(n)
+        self.creep_offset_m = np.zeros(n)
+        """Compensation the re-tension tool sets (m, added to the unstretched length)."""
+        self.admittance_m = np.zeros(n)
+        self.pose_mode = False
+        self.pose_cmd = Sample(model.home_pose.copy(), np.zeros(self.dof), np.zeros(self.dof))
+        self.cable_cmd = Sample(np.zeros(n), np.zeros(n), np.zeros(n))
+        self.plan: Plan | None = None
+        self.cable_plan: Plan | None = None
+        self.tension_desired_N = np.zeros(n)
+        self.td: TensionResult | None = None
+        self.setpoints = Setpoints.zeros(len(driver.specs))
+        self.feedback: Feedback | None = None
+        self.ticks = 0
+        self.now = 0.0
+        self.lateness_s = 0.0
+        self.overruns = 0
+        self.timing = Timing()
+        self.events: deque[Event] = deque(maxlen=10_000)
+        self._subscribers: list[asyncio.Queue[TickRecord | Event]] = []
+        self.dropped_records = 0
+        self.queue_size = queue_size
+        self._pending: _PendingMove | None = None
+        self._move_limits = self.pose_limits
+        self._jog_until = 0.0
+        self._jog_cable: int | None = None
+        self._pretension_ok_since: float | None = None
+        self._pretension_started = 0.0
+        self._after_stop = Mode.HOLDING
+        self._stop = asyncio.Event()
+
+    # ---- life cycle -------------------------------------------------------------------
+
+    async def configure(self, timeout_s: float = 5.0) -> None:
+        """Set up the drives (SDO), read them once, and take the lengths at the home pose."""
+        await self.driver.start_up(self.period_s, timeout_s)
+        self.now = asyncio.get_running_loop().time()
+        fb = await self.driver.exchange(self.setpoints, self.now + 0.9 * self.period_s)
+        self.feedback = fb
+        self.estimator.reference(fb, self.model.home_pose)
+        self.cable_cmd = Sample(self._as_read(fb), np.zeros(self.n), np.zeros(self.n))
+        self.tension_desired_N = np.nan_to_num(fb.tension_N[: self.n])
+        self._write_cable_setpoints(fb)
+        self._set_mode(Mode.CONFIGURED, "drives configured, lengths referenced at the home pose")
+
+    async def run(self, ticks: int | None = None) -> None:
+        """Tick on absolute deadlines until :meth:`request_stop` (or ``ticks`` ticks)."""
+        loop = asyncio.get_running_loop()
+        if not isinstance(loop, LockstepLoop):
+            gc.collect()
+            gc.freeze()  # start-up objects never scanned again: no 20 ms full collections
+        ticker = Ticker(self.period_s)
+        self._stop.clear()
+        done = 0
+        while not self._stop.is_set() and (ticks is None or done < ticks):
+            tick = await ticker.wait()
+            self.lateness_s = tick.lateness_s
+            if tick.missed:
+                self.overruns += 1
+                self._on_overrun(tick.missed)
+            await self.step(tick.deadline_s)
+            done += 1
+        self.ticker = ticker
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    async def shutdown(self, timeout_s: float = 2.0) -> None:
+        await self.driver.shutdown(timeout_s)
+        self._set_mode(Mode.UNCONFIGURED, "drives shut down")
+
+    # ---- telemetry --------------------------------------------------------------------
+
+    def subscribe(self, size: int | None = None) -> asyncio.Queue[TickRecord | Event]:
+        """A bounded queue of every tick record and event; when full, new items drop."""
+        queue: asyncio.Queue[TickRecord | Event] = asyncio.Queue(size or self.queue_size)
+        self._subscribers.append(queue)
+        return queue
+
+    def _publish(self, item: TickRecord | Event) -> None:
+        for queue in self._subscribers:
+            try:
+                queue.put_nowait(item)
+            except asyncio.QueueFull:
+                self.dropped_records += 1
+
+    def _event(self, kind: str, message: str, verdict: Verdict | None = None) -> None:
+        event = Event(self.now, kind, message, verdict)
+        self.events.append(event)
+        self._publish(event)
+
+    def _set_mode(self, mode: Mode, why: str) -> None:
+        if mode is not self.mode:
+            self._event("state", f"{self.mode.value} → {mode.value}: {why}")
+            self.mode = mode
+
+    # ---- the tick -----------------------------------------------------------------------
+
+    async def step(self, deadline_s: float | None = None) -> TickRecord:
+        """One tick; ``deadline_s`` is its start on the loop clock (default now)."""
+        loop = asyncio.get_running_loop()
+        self.now = now = loop.time() if deadline_s is None else deadline_s
+        t0 = time.perf_counter()
+        fb = await self.driver.exchange(self.setpoints, now + 0.9 * self.period_s)
+        self.feedback = fb
+        t1 = time.perf_counter()
+        n = self.n
+        views = self.estimator.views(
+            fb,
+            self.cable_cmd.velocity,
+            self.cable_cmd.acceleration,
+            self.tension_desired_N,
+            self.active,
+            self.degraded,
+        )
+        t2 = time.perf_counter()
+        verdicts = self._monitor(fb, views)
+        self._react(verdicts, views)
+        t3 = time.perf_counter()
+        self._advance(now + self.period_s, views)
+        t4 = time.perf_counter()
+        self._distribute(views)
+        t5 = time.perf_counter()
+        if self.mode is Mode.CONFIGURED or self.mode is Mode.UNCONFIGURED:
+            self.cable_cmd = Sample(self._as_read(fb), np.zeros(n), np.zeros(n))
+        elif self.pose_mode:
+            self._pose_to_cables()
+        self._write_cable_setpoints(fb)
+        t6 = time.perf_counter()
+        durations = dict(
+            zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5), strict=False)
+        )
+        durations["compute"] = t6 - t0
+        self.timing.add(durations)
+        self.ticks += 1
+        record = TickRecord(
+            self.ticks,
+            now,
+            self.mode.value,
+            self.pose_cmd.position.copy(),
+            self.estimator.pose.copy(),
+            self.cable_cmd.position.copy(),
+            self.tension_desired_N.copy(),
+            views.tension_loadcell_N.copy(),
+            views.fk_residual_m.copy(),
+            self.plan.progress(now) if self.plan is not None else 1.0,
+            t6 - t0,
+            self.lateness_s,
+        )
+        self._publish(record)
+        return record
+
+    def _as_read(self, fb: Feedback) -> np.ndarray:
+        """Unstretched lengths (N,) where the motor encoders say the drums are."""
+        ref = self.estimator.ref
+        assert ref is not None
+        return ref.unstretched_m + self.w.length_per_rad_m * (fb.position[: self.n] - ref.motor_rad)
+
+    # ---- monitors and reactions ---------------------------------------------------------
+
+    def _monitor(self, fb: Feedback, views: Any) -> list[Verdict]:
+        drive_events = self.driver.drain_events()
+        bus_events: list[BusEvent] = []
+        for port in self.ports.values():
+            while not port.events.empty():
+                bus_events.append(port.events.get_nowait())
+        out = self.comms.update(fb, drive_events, bus_events)
+        if self.mode not in POWERED:
+            return out
+        out += self.encoders.update(views)
+        out += self.breaks.update(views, exclude=self.encoders.disagreeing)
+        ref = self.estimator.ref
+        assert ref is not None
+        n = self.n
+        ideal = ref.level_wind_m + (fb.drum_angle_rad[:n] - ref.drum_rad) / (2 * np.pi) * (
+            self.w.level_wind_pitch_m
+        )
+        out += self.level_winds.update(fb.time_s, fb.position[n:] - ideal, fb.fresh[n:])
+        if self.mode in TENSIONED or (self.mode is Mode.FAULT and self.pose_mode):
+            out += self.bounds.update(views)
+            out += self.loadcells.update(views, np.abs(self.cable_cmd.velocity) < STILL_M_S)
+            out += self.residuals.update(views)
+            if self.pose_mode and self._jog_cable is None:
+                out += snag(views, self.limits)
+            if self.mode in AT_REST:
+                best = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+                error = self.admittance_m + (self.tension_desired_N - best) / (
+                    self.w.axial_stiffness_N / views.drum_length_m
+                )
+                out += self.creep.update(views.time_s, np.where(self.active, error, 0.0))
+            else:
+                self.creep.restart()
+        return out
+
+    def _react(self, verdicts: list[Verdict], views: Any) -> None:
+        fault: Verdict | None = None
+        for v in verdicts:
+            self._event("verdict", f"{v.rule} {v.cable or ''}: {v.message}", v)
+            if v.rule == "loadcell_disagrees" and v.cable is not None:
+                self.degraded[self.limits.names.index(v.cable)] = True
+            if v.rule == "break" and v.cable is not None:
+                self._on_break(self.limits.names.index(v.cable))
+            elif v.severity is Severity.FAULT and fault is None:
+                fault = v
+        if fault is not None and self.mode not in (Mode.FAULT, Mode.ESTOP):
+            self._fault_stop(f"{fault.rule} {fault.cable or ''}: {fault.message}")
+
+    def _fault_stop(self, why: str) -> None:
+        """Come to rest (ruckig, the profile's limits) and hold, in state fault."""
+        self._resolve_pending(Reply(False, f"move aborted: {why}"))
+        self._stop_plans()
+        self._set_mode(Mode.FAULT, why)
+
+    def _stop_plans(self) -> None:
+        self._jog_cable = None
+        if self.pose_mode:
+            self.plan = self.pose_planner.to_velocity(
+                self.pose_cmd, np.zeros(self.dof), self.pose_limits, self.now
+            )
+        else:
+            self.cable_plan = self.cable_planner.to_velocity(
+                self.cable_cmd, np.zeros(self.n), self.cable_limits, self.now
+            )
+
+    def _on_break(self, i: int) -> None:
+        """Drop cable i; hold on the rest if they balance the platform here, else go to the
+        nearest pose where they do."""
+        self.active[i] = False
+        name = self.limits.names[i]
+        self._resolve_pending(Reply(False, f"move aborted: cable {name} broke"))
+        if not self.pose_mode:
+            self._fault_stop(f"cable {name} broke before the pose was known")
+            return
+        pose = self.pose_cmd.position
+        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
+        here = self._checker.solve(at, self._wrench(pose, np.zeros(self.dof)), active=self.active)
+        if here.feasible:
+            self._stop_plans()
+            self._set_mode(
+                Mode.FAULT,
+                f"cable {name} broke: holding on {int(self.active.sum())} cables "
+                f"(margin {here.margin_N:.1f} N)",
+            )
+            return
+        target = nearest_feasible_position(
+            self._checker,
+            self.model.geometry,
+            pose,
+            lambda p: self._wrench(p, np.zeros(self.dof)),
+            self.active,
+            self.model.home_pose[: self.model.pattern.dim],
+        )
+        self._jog_cable = None
+        if target is None:
+            self._stop_plans()
+            self._set_mode(
+                Mode.FAULT,
+                f"cable {name} broke: no pose within 0.4 m is feasible on the rest; stopped",
+            )
+            return
+        self.plan = self.pose_planner.to_position(self.pose_cmd, target, self.pose_limits, self.now)
+        self._set_mode(
+            Mode.FAULT,
+            f"cable {name} broke: the rest cannot hold this pose; moving "
+            f"{np.linalg.norm(target - pose) * 1e3:.0f} mm to {np.round(target, 3).tolist()}",
+        )
+
+    def _on_overrun(self, missed: int) -> None:
+        self._event("verdict", f"overrun: {missed} deadline(s) skipped")
+        if self.control.overrun_policy == "hold" and self.mode in (Mode.MOVING, Mode.JOGGING):
+            self._stop_plans()
+            self._after_stop = Mode.HOLDING
+            self._set_mode(Mode.STOPPING, "overrun (policy hold)")
+
+    # ---- trajectories ----------------------------------------------------------------------
+
+    def _advance(self, t_next: float, views: Any) -> None:
+        mode = self.mode
+        if mode is Mode.PLANNING:
+            self._check_path()
+        if mode is Mode.JOGGING and self.now > self._jog_until:
+            self._stop_plans()
+            self._after_stop = Mode.HOLDING
+            self._set_mode(Mode.STOPPING, "jog not renewed (dead man)")
+        if self.pose_mode:
+            if self.plan is not None:
+                self.pose_cmd = self.plan.at(t_next)
+                if self.mode is Mode.JOGGING and not self._jog_stays_feasible():
+                    self._stop_plans()
+                    self._after_stop = Mode.HOLDING
+                    self._set_mode(Mode.STOPPING, "jog would leave the WFW")
+                if self.plan.done(t_next) and self.mode is not Mode.JOGGING:
+                    self.plan = None
+                    if self.mode in (Mode.MOVING, Mode.STOPPING):
+                        self._set_mode(self._after_stop, "motion done")
+            return
+        if self.cable_plan is not None:
+            self.cable_cmd = self.cable_plan.at(t_next)
+        if mode is Mode.PRETENSIONING:
+            self._pretension_step(views)
+        elif self._jog_cable is not None:
+            self._cable_jog_guard(views)
+        plan = self.cable_plan
+        if plan is not None and plan.done(t_next) and self.mode is Mode.STOPPING:
+            self.cable_plan = None
+            self._set_mode(self._after_stop, "motion done")
+
+    def _pretension_step(self, views: Any) -> None:
+        """Per-cable velocity v = gain·(t − t_des), within the cable limits, via ruckig;
+        done when every active cable is within tolerance for 0.2 s."""
+        c = self.control
+        measured = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+        error = np.where(self.active, measured - self.tension_desired_N, 0.0)
+        velocity = np.clip(
+            c.pretension_gain_m_per_N_s * error,
+            -self.cable_limits.velocity,
+            self.cable_limits.velocity,
+        )
+        self.cable_plan = self.cable_planner.to_velocity(
+            self.cable_cmd, velocity, self.cable_limits, self.now
+        )
+        within = np.all(np.abs(error) < c.pretension_tolerance_N)
+        if not within:
+            self._pretension_ok_since = None
+        elif self._pretension_ok_since is None:
+            self._pretension_ok_since = self.now
+        if self._pretension_ok_since is not None and self.now - self._pretension_ok_since >= 0.2:
+            self._enter_pose_mode(views)
+            return
+        if self.now - self._pretension_started > c.pretension_timeout_s:
+            worst = int(np.argmax(np.abs(error)))
+            self._fault_stop(
+                f"pretension timed out after {c.pretension_timeout_s:g} s: cable "
+                f"{self.limits.names[worst]} at {measured[worst]:.1f} N, wants "
+                f"{self.tension_desired_N[worst]:.1f} N"
+            )
+
+    def _enter_pose_mode(self, views: Any) -> None:
+        fk = self.estimator.fk
+        if fk is None or not fk.converged:
+            self._fault_stop(f"pose estimate did not converge: {fk.reason if fk else 'none'}")
+            return
+        pose = self.estimator.pose.copy()
+        self.pose_cmd = Sample(pose, np.zeros(self.dof), np.zeros(self.dof))
+        self.plan = None
+        self.cable_plan = None
+        self.pose_mode = True
+        self.offset_m = np.zeros(self.n)
+        self.admittance_m = np.zeros(self.n)
+        self._distribute(views)
+        self.offset_m = self.cable_cmd.position - self._unstretched_for(
+            pose, self.tension_desired_N
+        )
+        self.encoders.arm(views)
+        self._set_mode(Mode.PRETENSIONED, "every cable at its distributed tension")
+        self._set_mode(
+            Mode.READY,
+            f"pose estimate {np.round(pose, 4).tolist()} (rms residual "
+            f"{fk.rms_residual_m * 1e3:.2f} mm)",
+        )
+
+    def _cable_jog_guard(self, views: Any) -> None:
+        i = self._jog_cable
+        assert i is not None
+        t, v = views.tension_loadcell_N[i], self.cable_cmd.velocity[i]
+        margin = 2 * self.limits.tension_margin_N[i] + 0.02 * (
+            self.model.t_max_N[i] - self.model.t_min_N[i]
+        )
+        if (v < 0 and t > self.model.t_max_N[i] - margin) or (
+            v > 0 and t < self.model.t_min_N[i] + margin
+        ):
+            self._stop_plans()
+            self._after_stop = Mode.HOLDING if self.pose_mode else self.mode
+            self._set_mode(Mode.STOPPING, f"cable jog stopped at {t:.1f} N, near its limit")
+        if self.now > self._jog_until and self.mode is Mode.JOGGING:
+            self._stop_plans()
+
+    def _jog_stays_feasible(self) -> bool:
+        """The pose where an immediate stop would rest is inside the WFW."""
+        stop = self.pose_planner.to_velocity(
+            self.pose_cmd, np.zeros(self.dof), self.pose_limits, 0.0
+        )
+        rest = stop.at(stop.duration_s).position
+        return self._pose_check(rest).feasible
+
+    def _pose_check(self, pose: np.ndarray) -> Any:
+        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
+        return box_feasible(self._checker, at, self.model.wrench_set(pose), self.active)
+
+    def _check_path(self) -> None:
+        pending = self._pending
+        assert pending is not None
+        for _ in range(self.control.path_checks_per_tick):
+            if pending.index >= pending.times.size:
+                break
+            t = pending.times[pending.index]
+            pose = pending.plan.at(t).position
+            result = self._pose_check(pose)
+            if not result.feasible:
+                self._pending = None
+                pending.reply.set_result(
+                    Reply(
+                        False,
+                        f"move_to: path leaves the wrench-feasible workspace at "
+                        f"t = {t - pending.plan.start_s:.3f} s of {pending.plan.duration_s:.3f} s,"
+                        f" pose {np.round(pose, 4).tolist()}: the cables cannot balance wrench "
+                        f"{np.round(result.worst_vertex, 2).tolist()} within their tension box",
+                    )
+                )
+                self._set_mode(Mode.HOLDING, "move refused")
+                return
+            pending.index += 1
+        if pending.index >= pending.times.size:
+            self._pending = None
+            duration = pending.plan.duration_s
+            self.plan = self.pose_planner.to_position(
+                self.pose_cmd, pending.target, self._move_limits, self.now + self.period_s
+            )
+            self._after_stop = Mode.HOLDING
+            self._set_mode(Mode.MOVING, f"path checked at {pending.times.size} poses")
+            pending.reply.set_result(
+                Reply(
+                    True, result={"duration_s": duration, "checked_poses": int(pending.times.size)}
+                )
+            )
+
+    # ---- tension distribution and setpoints -------------------------------------------
+
+    def _wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+        """w_ext (dof,) = gravity − m·a on the translation axes (d'Alembert, no rotor terms)."""
+        w = self.model.external_wrench(pose)
+        dim = self.model.pattern.dim
+        w[:dim] -= self.model.mass_kg * acceleration[:dim]
+        return w
+
+    def _distribute(self, views: Any) -> None:
+        pose = self.pose_cmd.position if self.pose_mode else self.estimator.pose
+        accel = self.pose_cmd.acceleration if self.pose_mode else np.zeros(self.dof)
+        if self.mode in (Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ENABLED, Mode.ESTOP):
+            held = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+            self.tension_desired_N = np.where(self.active, np.nan_to_num(held), 0.0)
+            return
+        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
+        w = self._wrench(pose, accel)
+        if self.control.distribution == "closed_form":
+            td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, self.active)
+        else:
+            td = self._td.solve(at, w, t_ref_N=self.t_ref_N, active=self.active)
+        self.td = td
+        if self.pose_mode:
+            for v in self.wfw.update(self.now, td.feasible, td.margin_N, td.reason):
+                self._event("verdict", f"{v.rule}: {v.message}", v)
+                if v.severity is Severity.FAULT and self.mode not in (Mode.FAULT, Mode.ESTOP):
+                    self._fault_stop(v.message)
+        if td.feasible:
+            self.tension_desired_N = td.tensions_N
+        else:  # best effort: the last feasible distribution, within the box of the active
+            self.tension_desired_N = np.where(
+                self.active,
+                np.clip(self.tension_desired_N, self.t_low_N, self.t_high_N),
+                0.0,
+            )
+        gain = self.control.tension_feedback.gain_m_per_N_s
+        if gain > 0 and self.pose_mode and self.mode is not Mode.ESTOP:
+            measured = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+            step = gain * np.nan_to_num(measured - self.tension_desired_N) * self.period_s
+            limit = self.control.tension_feedback.limit_m
+            self.admittance_m = np.clip(
+                self.admittance_m + np.where(self.active, step, 0.0), -limit, limit
+            )
+
+    def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
+        lengths = inverse_kinematics(self.model.geometry, pose).lengths_m
+        return lengths / (1.0 + tension_N / self.w.axial_stiffness_N)
+
+    def _pose_to_cables(self) -> None:
+        """L0 command (N,) and its rate and acceleration (finite differences) from the pose."""
+        target = (
+            self._unstretched_for(self.pose_cmd.position, self.tension_desired_N)
+            + self.offset_m
+            - self.creep_offset_m
+            + self.admittance_m
+        )
+        previous = self.cable_cmd
+        target = np.where(self.active, target, previous.position)  # a broken cable stays put
+        rate = (target - previous.position) / self.period_s
+        self.cable_cmd = Sample(target, rate, (rate - previous.velocity) / self.period_s)
+
+    def _write_cable_setpoints(self, fb: Feedback) -> None:
+        """Drum angles, torque feed-forward and level-wind positions for the next SYNC."""
+        ref = self.estimator.ref
+        assert ref is not None
+        n, w, cmd = self.n, self.w, self.cable_cmd
+        drum = ref.motor_rad + (cmd.position - ref.unstretched_m) / w.length_per_rad_m
+        t_winch = self.tension_desired_N / w.capstan_gain(cmd.velocity)
+        torque = np.where(self.active, w.winch_torque_Nm(t_winch, cmd.acceleration), 0.0)
+        sp = self.setpoints
+        sp.position[:n] = drum
+        sp.torque_ff_Nm[:n] = torque
+        sp.position[n:] = (
+            ref.level_wind_m + (drum - ref.motor_rad) / (2 * np.pi) * w.level_wind_pitch_m
+        )
+        sp.torque_ff_Nm[n:] = 0.0
+
+    # ---- commands ---------------------------------------------------------------------
+
+    async def command(self, name: str, payload: dict[str, Any] | None = None) -> Reply:
+        """Validate and carry out one command; a move replies once its path is checked."""
+        parsed = parse(name, payload)
+        if isinstance(parsed, str):
+            return self._reply(name, Reply(False, parsed))
+        why = refusal(name, self.mode)
+        if why is not None:
+            return self._reply(name, Reply(False, why))
+        handler = getattr(self, f"_cmd_{name}")
+        result = handler(parsed)
+        if isinstance(result, asyncio.Future):
+            return self._reply(name, await result)
+        return self._reply(name, result)
+
+    def _reply(self, name: str, reply: Reply) -> Reply:
+        self._event("command", f"{name}: {'ok' if reply.ok else reply.error}")
+        return reply
+
+    def _resolve_pending(self, reply: Reply) -> None:
+        if self._pending is not None:
+            self._pending.reply.set_result(reply)
+            self._pending = None
+
+    def _cmd_enable(self, _: Any) -> Reply:
+        assert self.feedback is not None
+        self.cable_cmd = Sample(self._as_read(self.feedback), np.zeros(self.n), np.zeros(self.n))
+        self.cable_plan = None
+        self.pose_mode = False
+        self.driver.request(PowerTarget.ENABLED)
+        self._set_mode(Mode.ENABLED, "enable: drives switched on, holding the lengths as read")
+        return Reply(True)
+
+    def _cmd_disable(self, _: Any) -> Reply:
+        self.driver.request(PowerTarget.DISABLED)
+        self.pose_mode = False
+        self.plan = self.cable_plan = None
+        self._set_mode(Mode.CONFIGURED, "disable: drives off, brakes hold")
+        return Reply(True)
+
+    def _cmd_pretension(self, _: Any) -> Reply:
+        fb = self.feedback
+        assert fb is not None
+        winches = fb.state[: self.n]
+        if not np.all(winches[self.active] == PowerState.OPERATION_ENABLED):
+            return Reply(False, "pretension: the winch drives are not all enabled yet")
+        self.pose_mode = False
+        self.plan = None
+        self._pretension_started = self.now
+        self._pretension_ok_since = None
+        self._set_mode(Mode.PRETENSIONING, "pretension: taking every cable to its distribution")
+        return Reply(True)
+
+    def _cmd_move_to(self, cmd: MoveTo) -> Reply | asyncio.Future[Reply]:
+        target = np.asarray(cmd.pose, dtype=float)
+        if target.size != self.dof:
+            return Reply(
+                False,
+                f"move_to: pose has {target.size} numbers, the {self.model.pattern.value} "
+                f"pattern has {self.dof}",
+            )
+        bounds = self.robot.workspace.bounds_m
+        if bounds is not None:
+            for k, (lo, hi) in enumerate(bounds):
+                if not lo <= target[k] <= hi:
+                    return Reply(
+                        False,
+                        f"move_to: pose[{k}] = {target[k]:g} m outside the workspace bounds "
+                        f"[{lo:g}, {hi:g}] m",
+                    )
+        limits = self.pose_limits
+        dim = self.model.pattern.dim
+        scale = np.ones(self.dof)
+        scale_a = np.ones(self.dof)
+        for name, value, axes, full, out in (
+            ("max_velocity", cmd.max_velocity, slice(0, dim), limits.velocity, scale),
+            ("max_acceleration", cmd.max_acceleration, slice(0, dim), limits.acceleration, scale_a),
+            (
+                "max_angular_velocity",
+                cmd.max_angular_velocity,
+                slice(dim, None),
+                limits.velocity,
+                scale,
+            ),
+            (
+                "max_angular_acceleration",
+                cmd.max_angular_acceleration,
+                slice(dim, None),
+                limits.acceleration,
+                scale_a,
+            ),
+        ):
+            if value is None or full[axes].size == 0:
+                continue
+            if value > full[axes][0]:
+                return Reply(
+                    False, f"move_to: {name} = {value:g} above the profile limit {full[axes][0]:g}"
+                )
+            out[axes] = value / full[axes][0]
+        self._move_limits = Limits(
+            limits.velocity * scale, limits.acceleration * scale_a, limits.jerk
+        )
+        check = self._pose_check(target)
+        if not check.feasible:
+            return Reply(
+                False,
+                f"move_to: target {target.tolist()} is outside the wrench-feasible workspace: "
+                f"the cables cannot balance wrench {np.round(check.worst_vertex, 2).tolist()}",
+            )
+        plan = self.pose_planner.to_position(self.pose_cmd, target, self._move_limits, self.now)
+        future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
+        self._pending = _PendingMove(plan, sample_times(plan, self.period_s), 0, target, future)
+        self._set_mode(Mode.PLANNING, f"move_to {target.tolist()}: checking the path")
+        return future
+
+    def _cmd_jog(self, cmd: Jog) -> Reply:
+        if not np.isfinite(cmd.velocity):
+            return Reply(False, "jog: velocity must be finite")
+        if cmd.cable is not None:
+            if cmd.cable not in self.limits.names:
+                return Reply(
+                    False, f"jog: unknown cable {cmd.cable!r} (have {', '.join(self.limits.names)})"
+                )
+            i = self.limits.names.index(cmd.cable)
+            if abs(cmd.velocity) > self.cable_limits.velocity[i]:
+                return Reply(
+                    False,
+                    f"jog: velocity {cmd.velocity:g} m/s above the cable limit "
+                    f"{self.cable_limits.velocity[i]:g} m/s",
+                )
+            velocity = np.zeros(self.n)
+            velocity[i] = cmd.velocity
+            self.pose_mode = False
+            self.plan = None
+            self._jog_cable = i
+            self.cable_plan = self.cable_planner.to_velocity(
+                self.cable_cmd, velocity, self.cable_limits, self.now
+            )
+        else:
+            axes = list(self.model.pattern.pose_names)
+            if cmd.axis not in axes:
+                return Reply(False, f"jog: unknown axis {cmd.axis!r} (have {', '.join(axes)})")
+            k = axes.index(cmd.axis)
+            if abs(cmd.velocity) > self.pose_limits.velocity[k]:
+                return Reply(
+                    False,
+                    f"jog: velocity {cmd.velocity:g} above the profile limit "
+                    f"{self.pose_limits.velocity[k]:g} on axis {cmd.axis}",
+                )
+            if not self.pose_mode:
+                return Reply(False, "jog: pose jog needs a known pose (pretension first)")
+            velocity = np.zeros(self.dof)
+            velocity[k] = cmd.velocity
+            self._jog_cable = None
+            self.plan = self.pose_planner.to_velocity(
+                self.pose_cmd, velocity, self.pose_limits, self.now
+            )
+        self._jog_until = self.now + self.control.jog_timeout_s
+        self._set_mode(Mode.JOGGING, f"jog {cmd.axis or cmd.cable} at {cmd.velocity:g}")
+        return Reply(True)
+
+    def _cmd_hold(self, _: Any) -> Reply:
+        if self.mode in AT_REST:
+            return Reply(True)
+        return self._cmd_stop(None)
+
+    def _cmd_stop(self, _: Any) -> Reply:
+        self._resolve_pending(Reply(False, "move_to: stopped before it started"))
+        self._stop_plans()
+        if self.mode is Mode.PRETENSIONING:
+            self._after_stop = Mode.ENABLED
+        else:
+            self._after_stop = Mode.HOLDING if self.pose_mode else Mode.ENABLED
+        if self.mode is Mode.PLANNING:
+            self._set_mode(Mode.HOLDING, "stop: move not started")
+        else:
+            self._set_mode(Mode.STOPPING, "stop: coming to rest")
+        return Reply(True)
+
+    def _cmd_estop(self, _: Any) -> Reply:
+        self._resolve_pending(Reply(False, "move_to: estop"))
+        self.driver.request(PowerTarget.QUICK_STOP)
+        self.plan = self.cable_plan = None
+        self.pose_mode = False
+        self._jog_cable = None
+        self._set_mode(Mode.ESTOP, "estop: drive quick stop")
+        return Reply(True)
+
+    def _cmd_reset(self, _: Any) -> Reply:
+        assert self.feedback is not None
+        self.comms.clear()
+        self.encoders.arm(
+            self.estimator.views(
+                self.feedback,
+                np.zeros(self.n),
+                np.zeros(self.n),
+                self.tension_desired_N,
+                self.active,
+                self.degraded,
+            )
+        )
+        self.breaks = BreakMonitor(self.limits)
+        self.breaks.broken = ~self.active
+        self.driver.request(PowerTarget.ENABLED, reset_faults=True)
+        if self.pose_mode and self.mode is Mode.FAULT:
+            self.plan = hold_plan(self.pose_planner, self.pose_cmd.position, self.now)
+            self._set_mode(Mode.HOLDING, "reset: faults cleared, holding")
+        else:
+            self.cable_cmd = Sample(
+                self._as_read(self.feedback), np.zeros(self.n), np.zeros(self.n)
+            )
+            self.pose_mode = False
+            self.cable_plan = None
+            self._set_mode(Mode.ENABLED, "reset: drives re-enabled, pretension again")
+        return Reply(
+            True,
+            result={
+                "active_cables": [
+                    n for n, a in zip(self.limits.names, self.active, strict=True) if a
+                ]
+            },
+        )
+
+    # ---- read-outs -----------------------------------------------------------------------
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Cycle timing and counters (for diag/cycle)."""
+        return {
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "dropped_records": self.dropped_records,
+            "missed_frames": self.comms.missed_frames,
+            "timing": self.timing.stats_us(),
+        }

@@ -1,0 +1,181 @@
+"""From drive feedback to per-cable views and a pose estimate (DESIGN §3, second step).
+
+Lengths are referenced once (:meth:`Estimator.reference`): at that moment the platform is
+taken to be at a known pose (homing) and each cable's unstretched length is its geometric
+length there minus the stretch of its measured tension. Afterwards, per cable i:
+
+* unstretched length from an encoder: L0 = L0_ref + ρ·(θ − θ_ref), ρ the helix length per
+  drum radian, θ the drum angle seen by the drum encoder or by the motor encoder / gear;
+* platform-side tension from the load cell at the winch: t = t_cell·e^{s·μθ}, the capstan
+  loss of the routing (s = tanh(v / 1 mm/s) of the pay-out speed: the friction band is
+  entered smoothly around rest);
+* tension from the motor torque: t_winch = −(τ − J·α)·g/ρ (the drive holds the cable's
+  pull on the drum; J·α the rotor's inertial torque of the commanded acceleration);
+* geometric length from the unstretched one: l = L0·(1 + t/EA);
+* pose: Levenberg–Marquardt forward kinematics on the drum-encoder lengths, warm-started
+  at the last estimate; residuals l_measured − l(pose) per cable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.driver import Feedback
+from gateway.model.forward import ForwardResult, forward_kinematics
+from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.robot import RobotModel
+from gateway.safety.views import CableViews
+
+
+@dataclass(frozen=True, slots=True)
+class WinchConstants:
+    """(N,) per-cable constants of the winches, from the profile."""
+
+    length_per_rad_m: np.ndarray
+    gear_ratio: np.ndarray
+    capstan_exponent: np.ndarray
+    """Σ μ·θ over the routing."""
+    inertia_kg_m2: np.ndarray
+    level_wind_pitch_m: np.ndarray
+    axial_stiffness_N: np.ndarray
+
+    @classmethod
+    def from_model(cls, model: RobotModel) -> WinchConstants:
+        winches = [c.winch for c in model.profile.cables]
+        return cls(
+            model.drum_length_per_rad_m,
+            np.array([w.gear_ratio for w in winches]),
+            np.array(
+                [sum(g.wrap_angle_rad * g.friction_coefficient for g in w.routing) for w in winches]
+            ),
+            np.array([w.inertia_kg_m2 for w in winches]),
+            np.array([w.level_wind_pitch_m for w in winches]),
+            model.axial_stiffness_N,
+        )
+
+    def capstan_gain(self, payout_rate_m_s: np.ndarray) -> np.ndarray:
+        """Platform-side over winch-side tension, e^{tanh(v/1 mm/s)·μθ} (N,)."""
+        return np.exp(np.tanh(payout_rate_m_s / 1e-3) * self.capstan_exponent)
+
+    def rotor_torque_Nm(self, payout_accel_m_s2: np.ndarray) -> np.ndarray:
+        """J·α of the rotor for a pay-out acceleration a: α = a·g/ρ (N,)."""
+        return self.inertia_kg_m2 * payout_accel_m_s2 * self.gear_ratio / self.length_per_rad_m
+
+    def winch_torque_Nm(
+        self, tension_winch_N: np.ndarray, payout_accel_m_s2: np.ndarray
+    ) -> np.ndarray:
+        """Motor torque that holds t_winch and accelerates the rotor: −t·ρ/g + J·α."""
+        rho, g = self.length_per_rad_m, self.gear_ratio
+        return -tension_winch_N * rho / g + self.rotor_torque_Nm(payout_accel_m_s2)
+
+    def winch_tension_N(self, torque_Nm: np.ndarray, payout_accel_m_s2: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`winch_torque_Nm`: t_winch = −(τ − J·α)·g/ρ."""
+        rho, g = self.length_per_rad_m, self.gear_ratio
+        return -(torque_Nm - self.rotor_torque_Nm(payout_accel_m_s2)) * g / rho
+
+
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """Encoder readings (N,) and unstretched lengths (N,) at the homing pose."""
+
+    pose: np.ndarray
+    drum_rad: np.ndarray
+    motor_rad: np.ndarray
+    level_wind_m: np.ndarray
+    unstretched_m: np.ndarray
+
+
+class Estimator:
+    """Per-tick views of every cable and the FK pose estimate."""
+
+    def __init__(self, model: RobotModel) -> None:
+        self.model = model
+        self.winch = WinchConstants.from_model(model)
+        self.n = model.n_cables
+        self.ref: Reference | None = None
+        self.pose = model.home_pose.copy()
+        self.fk: ForwardResult | None = None
+        self._subsets: dict[bytes, Geometry] = {}
+
+    def _geometry_of(self, active: np.ndarray) -> Geometry:
+        """The geometry of the active cables (a dropped cable has no length to fit)."""
+        if active.all():
+            return self.model.geometry
+        key = active.tobytes()
+        if key not in self._subsets:
+            g = self.model.geometry
+            self._subsets[key] = Geometry(
+                g.pattern, g.base_anchors_m[active], g.platform_anchors_m[active]
+            )
+        return self._subsets[key]
+
+    def reference(self, feedback: Feedback, pose: np.ndarray) -> Reference:
+        """Take the platform to be at ``pose`` now (homing): fix every cable's length."""
+        n = self.n
+        tension = np.nan_to_num(feedback.tension_N[:n]) * self.winch.capstan_gain(np.zeros(n))
+        lengths = inverse_kinematics(self.model.geometry, pose).lengths_m
+        self.ref = Reference(
+            np.asarray(pose, float).copy(),
+            feedback.drum_angle_rad[:n].copy(),
+            feedback.position[:n].copy(),
+            feedback.position[n:].copy(),
+            lengths / (1.0 + tension / self.winch.axial_stiffness_N),
+        )
+        self.pose = self.ref.pose.copy()
+        return self.ref
+
+    def unstretched_m(self, drum_rad: np.ndarray) -> np.ndarray:
+        """L0 (N,) for drum angles (N,) on the reference."""
+        ref = self.ref
+        assert ref is not None, "reference() first"
+        return ref.unstretched_m + self.winch.length_per_rad_m * (drum_rad - ref.drum_rad)
+
+    def drum_angle_for(self, unstretched_m: np.ndarray) -> np.ndarray:
+        """Drum angle (N,) at which the cable has the unstretched length (N,)."""
+        ref = self.ref
+        assert ref is not None, "reference() first"
+        return ref.drum_rad + (unstretched_m - ref.unstretched_m) / self.winch.length_per_rad_m
+
+    def views(
+        self,
+        feedback: Feedback,
+        payout_rate_m_s: np.ndarray,
+        payout_accel_m_s2: np.ndarray,
+        tension_desired_N: np.ndarray,
+        active: np.ndarray,
+        use_torque: np.ndarray,
+    ) -> CableViews:
+        """Views of this tick; ``payout_*`` (N,) from the setpoints (the drives follow them
+        within their bandwidth), ``use_torque`` (N,) where the load cell is degraded.
+
+        The motor-encoder length uses the same reference so that the two encoders agree at
+        homing; their difference afterwards is slip, backlash or an encoder fault."""
+        n, w = self.n, self.winch
+        gain = w.capstan_gain(payout_rate_m_s)
+        cell = feedback.tension_N[:n] * gain
+        torque = w.winch_tension_N(feedback.torque_Nm[:n], payout_accel_m_s2) * gain
+        ref = self.ref
+        assert ref is not None, "reference() first"
+        drum = self.unstretched_m(feedback.drum_angle_rad[:n])
+        motor = ref.unstretched_m + w.length_per_rad_m * (feedback.position[:n] - ref.motor_rad)
+        best = np.where(use_torque | ~np.isfinite(cell), torque, cell)
+        measured = drum * (1.0 + np.nan_to_num(best) / w.axial_stiffness_N)
+        fk = forward_kinematics(self._geometry_of(active), measured[active], self.pose)
+        if np.all(np.isfinite(fk.pose)):
+            self.pose = fk.pose
+        self.fk = fk
+        residuals = np.full(n, np.nan)
+        residuals[active] = fk.residuals_m
+        return CableViews(
+            feedback.time_s,
+            cell,
+            torque,
+            tension_desired_N,
+            drum,
+            motor,
+            residuals,
+            feedback.fresh[:n] & feedback.fresh_aux[:n],
+            active,
+        )

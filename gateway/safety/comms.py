@@ -1,0 +1,82 @@
+"""Comms monitor (DESIGN §4, last row): what the drives and the buses report, and frames
+that do not arrive.
+
+Severity by what is lost: a drive that faulted, went silent (heartbeat), left
+OPERATIONAL, or a bus that went bus-off cannot follow setpoints → fault; a feedback frame
+missing for ``missing_fault_ticks`` ticks in a row → fault (the cycle is blind on that
+axis); single missing frames, error frames, send failures and clamped setpoints → warn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.bus import BusEvent
+from drivers.driver import DriveEvent, Feedback
+from drivers.protocol.cia402 import PowerState
+from gateway.safety.verdict import Severity, Verdict
+
+_FAULT_KINDS = {"heartbeat_lost", "emcy", "state_timeout"}
+_WARN_KINDS = {"bad_statusword", "setpoint_saturated", "setpoint_invalid"}
+
+
+class CommsMonitor:
+    def __init__(self, axis_names: list[str], missing_fault_ticks: int = 3) -> None:
+        self.axis_names = axis_names
+        self.missing_fault_ticks = missing_fault_ticks
+        self._missing = np.zeros(len(axis_names), dtype=int)
+        self._faulted = np.zeros(len(axis_names), dtype=bool)
+        self.missed_frames = 0
+
+    def update(
+        self, feedback: Feedback, drive_events: list[DriveEvent], bus_events: list[BusEvent]
+    ) -> list[Verdict]:
+        now = feedback.time_s
+        out: list[Verdict] = []
+        for e in drive_events:
+            if e.kind in _FAULT_KINDS or (
+                e.kind == "nmt_state" and not e.detail.endswith("OPERATIONAL")
+            ):
+                out.append(Verdict(e.kind, Severity.FAULT, e.axis, e.detail, now))
+            elif e.kind in _WARN_KINDS:
+                out.append(Verdict(e.kind, Severity.WARN, e.axis, e.detail, now))
+        for e in bus_events:
+            severity = Severity.FAULT if e.kind == "bus_off" else Severity.WARN
+            out.append(Verdict(e.kind, severity, None, f"bus {e.bus}: {e.detail}", now))
+        self._missing = np.where(feedback.fresh, 0, self._missing + 1)
+        self.missed_frames += int(np.count_nonzero(~feedback.fresh))
+        for k in np.flatnonzero((self._missing >= self.missing_fault_ticks) & ~self._faulted):
+            self._faulted[k] = True
+            out.append(
+                Verdict(
+                    "feedback_missing",
+                    Severity.FAULT,
+                    self.axis_names[k],
+                    f"no feedback frame for {self._missing[k]} ticks "
+                    f"(last {feedback.age_s[k] * 1e3:.1f} ms ago)",
+                    now,
+                    {"ticks": float(self._missing[k]), "age_s": float(feedback.age_s[k])},
+                )
+            )
+        fault_state = (feedback.state == PowerState.FAULT) | (
+            feedback.state == PowerState.FAULT_REACTION_ACTIVE
+        )
+        for k in np.flatnonzero(fault_state & ~self._faulted):
+            self._faulted[k] = True
+            out.append(
+                Verdict(
+                    "drive_fault",
+                    Severity.FAULT,
+                    self.axis_names[k],
+                    f"drive in {PowerState(int(feedback.state[k])).name}, error code "
+                    f"0x{int(feedback.error_code[k]):04X}",
+                    now,
+                    {"error_code": float(feedback.error_code[k])},
+                )
+            )
+        return out
+
+    def clear(self) -> None:
+        """After a reset: report again what still goes wrong."""
+        self._faulted[:] = False
+        self._missing[:] = 0

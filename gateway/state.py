@@ -1,0 +1,77 @@
+"""The gateway's operating states and which command each one accepts (DESIGN §3).
+
+A command is accepted only in the states listed for it; anything else is refused with the
+state and the reason, and changes nothing. Monitor verdicts move the machine on their own
+(fault, estop); commands never bypass them.
+
+    unconfigured ─configure→ configured ─enable→ enabled ─pretension→ pretensioning
+      → pretensioned → ready ─move_to→ moving ─(done)→ holding ─move_to→ moving …
+      ready/holding ─jog→ jogging;  moving/jogging/pretensioning ─stop|hold→ stopping → holding
+      any powered state ─fault verdict→ fault (stop, hold);  ─estop→ estop (drive quick stop)
+      fault/estop ─reset→ enabled;  enabled…holding ─disable→ configured
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class Mode(StrEnum):
+    UNCONFIGURED = "unconfigured"
+    CONFIGURED = "configured"
+    ENABLED = "enabled"
+    PRETENSIONING = "pretensioning"
+    PRETENSIONED = "pretensioned"
+    READY = "ready"
+    PLANNING = "planning"
+    """A move was accepted and its path is being checked against the WFW."""
+    MOVING = "moving"
+    JOGGING = "jogging"
+    HOLDING = "holding"
+    STOPPING = "stopping"
+    FAULT = "fault"
+    ESTOP = "estop"
+
+
+POWERED = frozenset(Mode) - {Mode.UNCONFIGURED, Mode.CONFIGURED}
+"""States in which the drives are enabled (or in quick stop)."""
+
+AT_REST = frozenset({Mode.READY, Mode.HOLDING})
+"""Tensioned, pose known, not moving: where moves and jogs may start."""
+
+ACCEPTS: dict[str, frozenset[Mode]] = {
+    "enable": frozenset({Mode.CONFIGURED}),
+    "disable": frozenset(
+        {Mode.ENABLED, Mode.PRETENSIONED, Mode.READY, Mode.HOLDING, Mode.FAULT, Mode.ESTOP}
+    ),
+    "pretension": frozenset({Mode.ENABLED, Mode.PRETENSIONED, Mode.READY, Mode.HOLDING}),
+    "move_to": AT_REST,
+    "jog": AT_REST | {Mode.JOGGING},
+    "hold": frozenset(
+        {Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.READY, Mode.HOLDING}
+    ),
+    "stop": frozenset({Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING}),
+    "estop": POWERED - {Mode.ESTOP},
+    "reset": frozenset({Mode.FAULT, Mode.ESTOP}),
+}
+
+_WHY = {
+    "enable": "the drives must be configured and disabled",
+    "disable": "stop the motion first (disable is accepted at rest, in fault or estop)",
+    "pretension": "the drives must be enabled and the platform at rest",
+    "move_to": "a move starts only from ready or holding",
+    "jog": "a jog starts only from ready, holding or jogging",
+    "hold": "nothing to hold",
+    "stop": "nothing is moving",
+    "estop": "the drives are not powered",
+    "reset": "reset clears a fault or an estop only",
+}
+
+
+def refusal(command: str, mode: Mode) -> str | None:
+    """None if ``command`` is accepted in ``mode``, else the reason it is not."""
+    if command not in ACCEPTS:
+        return f"unknown command {command!r} (known: {', '.join(ACCEPTS)})"
+    if mode in ACCEPTS[command]:
+        return None
+    return f"{command} refused in state {mode.value}: {_WHY[command]}"

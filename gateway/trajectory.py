@@ -1,0 +1,137 @@
+"""Jerk-limited trajectories (ruckig): pose space for moves and jogs, cable space for
+pretension and cable jog.
+
+A plan is a ruckig ``Trajectory`` computed once from the current state (position, velocity,
+acceleration) to a target, then sampled at the tick: time-optimal under the velocity,
+acceleration and jerk limits, all axes synchronised to arrive together. Velocity plans
+(jogs, stops) reach a target velocity and then keep it (ruckig extrapolates past the end
+with the final state, so a stop plan rests at its end).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+
+from gateway.model.pose import MotionPattern
+from gateway.profile.schema import PoseLimits
+
+
+class PlanError(ValueError):
+    """ruckig could not plan: the message names the input that it rejected."""
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Per-axis (n,) velocity, acceleration and jerk limits (SI per axis)."""
+
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    @classmethod
+    def for_pose(cls, pattern: MotionPattern, limits: PoseLimits) -> Limits:
+        """Translation axes get the linear limits, rotation axes the angular ones."""
+        dim, dof = pattern.dim, pattern.dof
+
+        def axes(linear: float, angular: float) -> np.ndarray:
+            return np.array([linear] * dim + [angular] * (dof - dim))
+
+        return cls(
+            axes(limits.linear_velocity_m_s, limits.angular_velocity_rad_s),
+            axes(limits.linear_acceleration_m_s2, limits.angular_acceleration_rad_s2),
+            axes(limits.linear_jerk_m_s3, limits.angular_jerk_rad_s3),
+        )
+
+    def scaled(self, velocity: float = 1.0, acceleration: float = 1.0) -> Limits:
+        """Fractions (0, 1] of the limits, as a move command may ask for."""
+        return Limits(self.velocity * velocity, self.acceleration * acceleration, self.jerk)
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
+
+class Plan:
+    """One ruckig trajectory with its start time on the cycle clock."""
+
+    def __init__(self, trajectory: Trajectory, start_s: float) -> None:
+        self.trajectory = trajectory
+        self.start_s = start_s
+        self.duration_s = float(trajectory.duration)
+
+    def at(self, time_s: float) -> Sample:
+        p, v, a = self.trajectory.at_time(max(0.0, time_s - self.start_s))
+        return Sample(np.array(p), np.array(v), np.array(a))
+
+    def done(self, time_s: float) -> bool:
+        return time_s - self.start_s >= self.duration_s
+
+    def progress(self, time_s: float) -> float:
+        """Fraction of the plan's duration elapsed, in [0, 1]."""
+        if self.duration_s <= 0:
+            return 1.0
+        return min(1.0, max(0.0, (time_s - self.start_s) / self.duration_s))
+
+
+class Planner:
+    """A ruckig instance for n axes, set up once and reused for every plan."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._otg = Ruckig(n)
+        self._input = InputParameter(n)
+
+    def _calculate(self, start: Sample, limits: Limits, start_s: float) -> Plan:
+        inp = self._input
+        inp.current_position = start.position.tolist()
+        inp.current_velocity = start.velocity.tolist()
+        inp.current_acceleration = start.acceleration.tolist()
+        inp.max_velocity = limits.velocity.tolist()
+        inp.max_acceleration = limits.acceleration.tolist()
+        inp.max_jerk = limits.jerk.tolist()
+        trajectory = Trajectory(self.n)
+        result = self._otg.calculate(inp, trajectory)
+        if result not in (Result.Working, Result.Finished):
+            raise PlanError(f"ruckig could not plan ({result.name})")
+        return Plan(trajectory, start_s)
+
+    def to_position(
+        self, start: Sample, target: np.ndarray, limits: Limits, start_s: float
+    ) -> Plan:
+        """Time-optimal, synchronised, to rest at ``target``."""
+        inp = self._input
+        inp.control_interface = ControlInterface.Position
+        inp.target_position = np.asarray(target, dtype=float).tolist()
+        inp.target_velocity = [0.0] * self.n
+        inp.target_acceleration = [0.0] * self.n
+        return self._calculate(start, limits, start_s)
+
+    def to_velocity(
+        self, start: Sample, velocity: np.ndarray, limits: Limits, start_s: float
+    ) -> Plan:
+        """Reach ``velocity`` (a stop: zeros) as fast as the limits allow, then keep it."""
+        inp = self._input
+        inp.control_interface = ControlInterface.Velocity
+        inp.target_velocity = np.asarray(velocity, dtype=float).tolist()
+        inp.target_acceleration = [0.0] * self.n
+        return self._calculate(start, limits, start_s)
+
+
+def hold_plan(planner: Planner, position: np.ndarray, start_s: float) -> Plan:
+    """A plan that stays at ``position`` (zero duration)."""
+    rest = Sample(np.asarray(position, float), np.zeros(planner.n), np.zeros(planner.n))
+    ones = np.ones(planner.n)
+    return planner.to_velocity(rest, np.zeros(planner.n), Limits(ones, ones, ones), start_s)
+
+
+def sample_times(plan: Plan, period_s: float) -> np.ndarray:
+    """Tick times over the whole plan (both ends included), for the path check."""
+    count = max(1, math.ceil(plan.duration_s / period_s))
+    return plan.start_s + np.minimum(np.arange(count + 1) * period_s, plan.duration_s)
