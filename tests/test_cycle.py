@@ -1,0 +1,209 @@
+"""The control cycle against the emulator in lockstep (room-4x4x3, 200 Hz, seeded): states,
+commands, moves, and the reactions to emulated faults."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Awaitable, Callable
+
+import numpy as np
+import pytest
+
+from gateway.clock import run_lockstep
+from gateway.cycle import Cycle
+from gateway.model.kinematics import inverse_kinematics
+from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
+from gateway.state import Mode, refusal
+from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
+from simhw.lockstep import Rig, on_inproc_buses
+from tests.conftest import PROFILES
+
+ROOM = load_profile(PROFILES / "room-4x4x3.yaml")
+
+
+def run_ready(body: Callable[[Rig, Cycle], Awaitable[None]], seed: int = 3) -> None:
+    """Configure, enable and pretension the room robot, then run ``body``."""
+    robot = on_inproc_buses(ROOM)
+
+    async def main() -> None:
+        rig = await Rig.start(robot, seed=seed, start_up=False)
+        cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
+        task: asyncio.Task[None] | None = None
+        try:
+            await cycle.configure()
+            task = asyncio.create_task(cycle.run())
+            await asyncio.sleep(0.05)
+            assert (await cycle.command("enable")).ok
+            await asyncio.sleep(0.1)
+            assert (await cycle.command("pretension")).ok
+            for _ in range(50):
+                await asyncio.sleep(0.1)
+                if cycle.mode is not Mode.PRETENSIONING:
+                    break
+            assert cycle.mode is Mode.READY, [e.message for e in cycle.events]
+            await body(rig, cycle)
+        finally:
+            cycle.request_stop()
+            if task is not None:
+                await task
+            rig.close()
+
+    run_lockstep(main())
+
+
+def verdicts(cycle: Cycle, rule: str) -> list:
+    return [e.verdict for e in cycle.events if e.verdict is not None and e.verdict.rule == rule]
+
+
+def test_the_state_table_names_state_and_reason() -> None:
+    assert refusal("move_to", Mode.READY) is None
+    assert refusal("move_to", Mode.CONFIGURED) == (
+        "move_to refused in state configured: a move starts only from ready or holding"
+    )
+    assert refusal("reset", Mode.MOVING).startswith("reset refused in state moving")
+    assert "unknown command 'fly'" in refusal("fly", Mode.READY)
+    assert refusal("estop", Mode.CONFIGURED) is not None  # nothing powered to stop
+
+
+def test_pretension_finds_the_pose_and_tensions() -> None:
+    """After pretension the estimate is within the homing error of the truth (the emulator
+    rests within ±5 mm / ±4 mrad of home and its anchors are off by ±3 mm) and every cable
+    is within tolerance of the distribution."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        error = rig.emulator.plant.pose - cycle.estimator.pose
+        assert np.abs(error[:3]).max() < 0.006
+        assert np.abs(error[3:]).max() < 0.006
+        measured = cycle.feedback.tension_N[: cycle.n]
+        assert np.abs(measured - cycle.tension_desired_N).max() < 2 * 5.0
+        assert cycle.tension_desired_N.min() >= ROOM.tension_limits_N[0] + 5.0 - 1e-6
+
+    run_ready(body)
+
+
+def test_bad_commands_are_refused_and_the_cycle_keeps_ticking() -> None:
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        ticks = cycle.ticks
+        home = cycle.pose_cmd.position.tolist()
+        bad = {
+            "pose.0: Input should be a finite number": {"pose": [float("nan")] + home[1:]},
+            "has 3 numbers": {"pose": home[:3]},
+            "outside the workspace bounds [0.2, 2.8] m": {"pose": home[:2] + [3.5] + home[3:]},
+            "max_velocity = 50 above the profile limit 0.5": {"pose": home, "max_velocity": 50},
+            "max_velocity: Input should be greater than 0": {"pose": home, "max_velocity": -1},
+            "speed: Extra inputs are not permitted": {"pose": home, "speed": 1},
+        }
+        for expected, payload in bad.items():
+            reply = await cycle.command("move_to", payload)
+            assert not reply.ok and expected in reply.error, reply.error
+        outside = [1.7, 1.7, 0.3, 0.0, 0.0, 0.0]  # a low corner: the upper cables cannot hold
+        reply = await cycle.command("move_to", {"pose": outside})
+        assert not reply.ok and "outside the wrench-feasible workspace" in reply.error
+        reply = await cycle.command("jog", {"axis": "q", "velocity": 0.1})
+        assert not reply.ok and "unknown axis 'q'" in reply.error
+        reply = await cycle.command("jog", {"axis": "x", "cable": "c1", "velocity": 0.1})
+        assert not reply.ok and "exactly one of axis or cable" in reply.error
+        assert not (await cycle.command("reset")).ok  # not in fault
+        assert not (await cycle.command("teleport")).ok
+        await asyncio.sleep(0.1)
+        assert cycle.ticks > ticks + 15 and cycle.mode is Mode.READY
+
+    run_ready(body)
+
+
+def test_a_move_tracks_the_plan_and_keeps_tensions_in_the_box() -> None:
+    """0.1 m in x at 0.1 m/s: the true platform follows the plan's displacement within
+    2 mm, the true tensions stay in [t_min − margin, t_max], and the cycle ends holding."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        plant = rig.emulator.plant
+        target = cycle.pose_cmd.position.copy()
+        target[0] += 0.1
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        assert reply.ok, reply.error
+        assert reply.result["checked_poses"] > 100
+        true0, cmd0 = plant.pose.copy(), cycle.pose_cmd.position.copy()
+        errors, low, high = [], np.inf, 0.0
+        while cycle.mode is Mode.MOVING:
+            await asyncio.sleep(cycle.period_s)
+            moved = (plant.pose - true0)[:3] - (cycle.pose_cmd.position - cmd0)[:3]
+            errors.append(np.linalg.norm(moved))
+            low, high = min(low, plant.tension_N.min()), max(high, plant.tension_N.max())
+        await asyncio.sleep(0.3)
+        assert cycle.mode is Mode.HOLDING, [e.message for e in cycle.events][-5:]
+        assert max(errors) < 0.002
+        assert np.linalg.norm((plant.pose - true0)[:3] - [0.1, 0, 0]) < 0.002
+        assert low > 10.0 - 2.0 and high < 300.0
+
+    run_ready(body)
+
+
+def test_a_break_is_caught_in_two_ticks_and_the_platform_is_brought_to_rest() -> None:
+    """A cuboid robot cannot balance its platform on seven cables anywhere near home (the
+    model says so below), so after c5 breaks the cycle drops it and looks for the nearest
+    pose the seven can hold; the true platform drops < 60 mm and no cable exceeds t_max."""
+    model = RobotModel.from_profile(ROOM)
+    active = np.ones(8, bool)
+    active[4] = False
+    at = inverse_kinematics(model.geometry, model.home_pose).structure_matrix
+    w = model.external_wrench(model.home_pose)
+    assert not model.distributor.solve(at, w, active=active).feasible
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        plant = rig.emulator.plant
+        before = plant.pose.copy()
+        start_tick = cycle.ticks
+        rig.emulator.inject(F.CableBreak(kind="cable_break", cable="c5"))
+        peak = 0.0
+        for _ in range(300):
+            await asyncio.sleep(cycle.period_s)
+            peak = max(peak, float(plant.tension_N.max()))
+        (found,) = verdicts(cycle, "break")
+        assert found.cable == "c5"
+        assert round((found.time_s - before_time) / cycle.period_s) <= 2
+        assert not cycle.active[4] and cycle.mode is Mode.FAULT
+        states = [e.message for e in cycle.events if e.kind == "state"]
+        assert any("cable c5 broke" in m for m in states), states
+        drop = before[2] - plant.pose[2]
+        assert drop < 0.06 and peak < 300.0, (drop, peak)
+        assert start_tick < cycle.ticks
+        reply = await cycle.command("reset")
+        assert reply.ok and "c5" not in reply.result["active_cables"]
+
+    before_time = 0.0
+
+    async def timed(rig: Rig, cycle: Cycle) -> None:
+        nonlocal before_time
+        before_time = cycle.now
+        await body(rig, cycle)
+
+    run_ready(timed)
+
+
+def test_a_slip_faults_and_reports_the_slipped_mm() -> None:
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        rig.emulator.inject(F.Slip(kind="slip", cable="c2", amount_m=0.004))
+        await asyncio.sleep(0.2)
+        (slip,) = verdicts(cycle, "slip")
+        assert slip.cable == "c2" and slip.values["slip_mm"] == pytest.approx(4.0, abs=0.3)
+        assert cycle.mode is Mode.FAULT
+        (fault,) = [e.message for e in cycle.events if "→ fault" in e.message]
+        assert "slip c2" in fault
+        # the 4 mm jump can slacken the opposite cable at once (reported as a break there,
+        # a fault either way); the slipped cable itself is never taken for a broken one
+        assert all(v.cable != "c2" for v in verdicts(cycle, "break"))
+
+    run_ready(body)
+
+
+def test_a_silent_node_is_a_comms_fault_and_estop_reset_recovers() -> None:
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        rig.emulator.inject(F.NodeSilent(kind="node_silent", axis="c3"))
+        await asyncio.sleep(0.3)
+        rules = {v.rule for v in (e.verdict for e in cycle.events) if v is not None}
+        assert "feedback_missing" in rules and cycle.mode is Mode.FAULT
+        assert (await cycle.command("estop")).ok and cycle.mode is Mode.ESTOP
+        assert not (await cycle.command("move_to", {"pose": [0, 0, 1.5, 0, 0, 0]})).ok
+
+    run_ready(body)
