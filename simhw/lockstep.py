@@ -11,8 +11,11 @@ import numpy as np
 from drivers.bus import BusPort, open_ports
 from drivers.driver import Feedback, PowerTarget, Setpoints, WinchDriver
 from drivers.inproc import time_channel, untime_channel
+from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver
 from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from gateway.state import Mode
 from simhw.emulator import Emulator
 
 _runs = itertools.count()
@@ -82,3 +85,26 @@ class Rig:
             port.close()
         for bus in self.robot.can.buses:
             untime_channel(bus.url.removeprefix("inproc:"))
+
+
+async def ready_cycle(rig: Rig, timeout_s: float = 5.0) -> tuple[Cycle, asyncio.Task[None]]:
+    """A :class:`Cycle` on the rig, configured, enabled and pretensioned (state ready), and
+    its running task; ``cycle.request_stop()`` then ``await task`` to end it."""
+    cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
+    await cycle.configure()
+    task = asyncio.create_task(cycle.run())
+    for name in ("enable", "pretension"):
+        await asyncio.sleep(0.1)
+        reply = await cycle.command(name)
+        if not reply.ok:
+            raise RuntimeError(reply.error)
+    waited = 0.0
+    while cycle.mode is Mode.PRETENSIONING and waited < timeout_s:
+        await asyncio.sleep(0.05)
+        waited += 0.05
+    if cycle.mode is not Mode.READY:
+        cycle.request_stop()
+        await task
+        events = "; ".join(e.message for e in list(cycle.events)[-5:])
+        raise RuntimeError(f"not ready after pretension ({cycle.mode.value}): {events}")
+    return cycle, task

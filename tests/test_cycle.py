@@ -16,7 +16,7 @@ from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
-from simhw.lockstep import Rig, on_inproc_buses
+from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from tests.conftest import PROFILES
 
 ROOM = load_profile(PROFILES / "room-4x4x3.yaml")
@@ -28,25 +28,14 @@ def run_ready(body: Callable[[Rig, Cycle], Awaitable[None]], seed: int = 3) -> N
 
     async def main() -> None:
         rig = await Rig.start(robot, seed=seed, start_up=False)
-        cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
-        task: asyncio.Task[None] | None = None
         try:
-            await cycle.configure()
-            task = asyncio.create_task(cycle.run())
-            await asyncio.sleep(0.05)
-            assert (await cycle.command("enable")).ok
-            await asyncio.sleep(0.1)
-            assert (await cycle.command("pretension")).ok
-            for _ in range(50):
-                await asyncio.sleep(0.1)
-                if cycle.mode is not Mode.PRETENSIONING:
-                    break
-            assert cycle.mode is Mode.READY, [e.message for e in cycle.events]
-            await body(rig, cycle)
-        finally:
-            cycle.request_stop()
-            if task is not None:
+            cycle, task = await ready_cycle(rig)
+            try:
+                await body(rig, cycle)
+            finally:
+                cycle.request_stop()
                 await task
+        finally:
             rig.close()
 
     run_lockstep(main())
@@ -87,9 +76,9 @@ def test_bad_commands_are_refused_and_the_cycle_keeps_ticking() -> None:
         ticks = cycle.ticks
         home = cycle.pose_cmd.position.tolist()
         bad = {
-            "pose.0: Input should be a finite number": {"pose": [float("nan")] + home[1:]},
+            "pose.0: Input should be a finite number": {"pose": [float("nan"), *home[1:]]},
             "has 3 numbers": {"pose": home[:3]},
-            "outside the workspace bounds [0.2, 2.8] m": {"pose": home[:2] + [3.5] + home[3:]},
+            "outside the workspace bounds [0.2, 2.8] m": {"pose": [*home[:2], 3.5, *home[3:]]},
             "max_velocity = 50 above the profile limit 0.5": {"pose": home, "max_velocity": 50},
             "max_velocity: Input should be greater than 0": {"pose": home, "max_velocity": -1},
             "speed: Extra inputs are not permitted": {"pose": home, "speed": 1},

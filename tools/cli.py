@@ -351,6 +351,30 @@ def bench_sim_cmd(
     )
 
 
+@bench_app.command("cycle")
+def bench_cycle_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    seconds: Annotated[float, typer.Option(min=0.5, max=600)] = 4.0,
+    seed: int = 1,
+    as_json: JsonOpt = False,
+) -> None:
+    """Per-tick compute of the control cycle by stage, lockstep against the emulator."""
+    from tools.bench_cycle import bench_cycle
+
+    results = bench_cycle(_model(profile).profile, seconds, seed)
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    typer.echo(
+        f"{results['cables']} cables at {results['cycle_rate_hz']:g} Hz, {results['ticks']} ticks"
+    )
+    for stage in ("exchange", "fk", "monitors", "trajectory", "td", "encode", "compute"):
+        typer.echo(f"  {stage:10s} {_stats_line(results[stage])}")
+    typer.echo(f"  {'gateway':10s} {_stats_line(results['gateway_us'])}  (compute − exchange)")
+    for fault in results["faults"]:
+        typer.echo(f"  fault: {fault}")
+
+
 @app.command("sim")
 def sim_cmd(
     profile: ProfileOpt,
