@@ -54,3 +54,8 @@ workspace:
   force_range_N: [20.0, 20.0, 20.0]
   moment_range_Nm: [2.0, 2.0, 2.0]
   bounds_m: [[-1.8, 1.8], [-1.3, 1.3], [0.2, 1.8]]
+control:
+  # the capstan band of the routing (e^{±μθ} ≈ ±3 %) is ~6 N at 200 N: pretension to ±15 N
+  pretension_tolerance_N: 15.0
+  tension_feedback: {gain_m_per_N_s: 1.0e-4, limit_m: 0.02}
+  path_checks_per_tick: 1
