@@ -65,9 +65,6 @@ class Reply:
     error: str = ""
     result: dict[str, Any] = field(default_factory=dict)
 
-    def as_dict(self) -> dict[str, Any]:
-        return {"ok": True, **self.result} if self.ok else {"ok": False, "error": self.error}
-
 
 def parse(name: str, payload: dict[str, Any] | None) -> _Command | str:
     """The validated command, or the error text (field, value, rule)."""

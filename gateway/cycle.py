@@ -33,6 +33,7 @@ from drivers.protocol.cia402 import PowerState
 from gateway.clock import LockstepLoop
 from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
+from gateway.model.cable import unstretched_length_m
 from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import box_feasible, nearest_feasible_position
@@ -51,6 +52,7 @@ from gateway.safety.monitors import (
     snag,
 )
 from gateway.safety.verdict import Severity, Verdict
+from gateway.safety.views import CableViews
 from gateway.state import AT_REST, POWERED, Mode, refusal
 from gateway.stats import summary_us
 from gateway.ticker import Ticker
@@ -72,7 +74,6 @@ TENSIONED = frozenset(
 )
 STILL_M_S = 0.005
 """A cable commanded slower than this is still (load cell vs torque compared)."""
-MOTION = frozenset({Mode.PRETENSIONING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING})
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,6 +198,8 @@ class Cycle:
         self.td: TensionResult | None = None
         self.setpoints = Setpoints.zeros(len(driver.specs))
         self.feedback: Feedback | None = None
+        self.views: CableViews | None = None
+        """The last tick's cable views."""
         self.ticks = 0
         self.now = 0.0
         self.lateness_s = 0.0
@@ -299,9 +302,10 @@ class Cycle:
             self.active,
             self.degraded,
         )
+        self.views = views
         t2 = time.perf_counter()
         verdicts = self._monitor(fb, views)
-        self._react(verdicts, views)
+        self._react(verdicts)
         t3 = time.perf_counter()
         self._advance(now + self.period_s, views)
         t4 = time.perf_counter()
@@ -338,9 +342,7 @@ class Cycle:
 
     def _as_read(self, fb: Feedback) -> np.ndarray:
         """Unstretched lengths (N,) where the motor encoders say the drums are."""
-        ref = self.estimator.ref
-        assert ref is not None
-        return ref.unstretched_m + self.w.length_per_rad_m * (fb.position[: self.n] - ref.motor_rad)
+        return self.estimator.motor_unstretched_m(fb.position[: self.n])
 
     # ---- monitors and reactions ---------------------------------------------------------
 
@@ -369,7 +371,7 @@ class Cycle:
             if self.pose_mode and self._jog_cable is None:
                 out += snag(views, self.limits)
             if self.mode in AT_REST:
-                best = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+                best = views.tension_N(self.degraded)
                 error = self.admittance_m + (self.tension_desired_N - best) / (
                     self.w.axial_stiffness_N / views.drum_length_m
                 )
@@ -378,7 +380,7 @@ class Cycle:
                 self.creep.restart()
         return out
 
-    def _react(self, verdicts: list[Verdict], views: Any) -> None:
+    def _react(self, verdicts: list[Verdict]) -> None:
         fault: Verdict | None = None
         for v in verdicts:
             self._event("verdict", f"{v.rule} {v.cable or ''}: {v.message}", v)
@@ -495,7 +497,7 @@ class Cycle:
         """Per-cable velocity v = gain·(t − t_des), within the cable limits, via ruckig;
         done when every active cable is within tolerance for 0.2 s."""
         c = self.control
-        measured = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+        measured = views.tension_N(self.degraded)
         error = np.where(self.active, measured - self.tension_desired_N, 0.0)
         velocity = np.clip(
             c.pretension_gain_m_per_N_s * error,
@@ -558,8 +560,6 @@ class Cycle:
             self._stop_plans()
             self._after_stop = Mode.HOLDING if self.pose_mode else self.mode
             self._set_mode(Mode.STOPPING, f"cable jog stopped at {t:.1f} N, near its limit")
-        if self.now > self._jog_until and self.mode is Mode.JOGGING:
-            self._stop_plans()
 
     def _jog_stays_feasible(self) -> bool:
         """The pose where an immediate stop would rest is inside the WFW."""
@@ -623,7 +623,7 @@ class Cycle:
         pose = self.pose_cmd.position if self.pose_mode else self.estimator.pose
         accel = self.pose_cmd.acceleration if self.pose_mode else np.zeros(self.dof)
         if self.mode in (Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ENABLED, Mode.ESTOP):
-            held = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+            held = views.tension_N(self.degraded)
             self.tension_desired_N = np.where(self.active, np.nan_to_num(held), 0.0)
             return
         at = inverse_kinematics(self.model.geometry, pose).structure_matrix
@@ -634,10 +634,7 @@ class Cycle:
             td = self._td.solve(at, w, t_ref_N=self.t_ref_N, active=self.active)
         self.td = td
         if self.pose_mode:
-            for v in self.wfw.update(self.now, td.feasible, td.margin_N, td.reason):
-                self._event("verdict", f"{v.rule}: {v.message}", v)
-                if v.severity is Severity.FAULT and self.mode not in (Mode.FAULT, Mode.ESTOP):
-                    self._fault_stop(v.message)
+            self._react(self.wfw.update(self.now, td.feasible, td.margin_N, td.reason))
         if td.feasible:
             self.tension_desired_N = td.tensions_N
         else:  # best effort: the last feasible distribution, within the box of the active
@@ -648,7 +645,7 @@ class Cycle:
             )
         gain = self.control.tension_feedback.gain_m_per_N_s
         if gain > 0 and self.pose_mode and self.mode is not Mode.ESTOP:
-            measured = np.where(self.degraded, views.tension_torque_N, views.tension_loadcell_N)
+            measured = views.tension_N(self.degraded)
             step = gain * np.nan_to_num(measured - self.tension_desired_N) * self.period_s
             limit = self.control.tension_feedback.limit_m
             self.admittance_m = np.clip(
@@ -657,7 +654,7 @@ class Cycle:
 
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
         lengths = inverse_kinematics(self.model.geometry, pose).lengths_m
-        return lengths / (1.0 + tension_N / self.w.axial_stiffness_N)
+        return unstretched_length_m(lengths, tension_N, self.w.axial_stiffness_N)
 
     def _pose_to_cables(self) -> None:
         """L0 command (N,) and its rate and acceleration (finite differences) from the pose."""
@@ -677,7 +674,7 @@ class Cycle:
         ref = self.estimator.ref
         assert ref is not None
         n, w, cmd = self.n, self.w, self.cable_cmd
-        drum = ref.motor_rad + (cmd.position - ref.unstretched_m) / w.length_per_rad_m
+        drum = self.estimator.motor_angle_for(cmd.position)
         t_winch = self.tension_desired_N / w.capstan_gain(cmd.velocity)
         torque = np.where(self.active, w.winch_torque_Nm(t_winch, cmd.acceleration), 0.0)
         sp = self.setpoints
@@ -880,16 +877,8 @@ class Cycle:
     def _cmd_reset(self, _: Any) -> Reply:
         assert self.feedback is not None
         self.comms.clear()
-        self.encoders.arm(
-            self.estimator.views(
-                self.feedback,
-                np.zeros(self.n),
-                np.zeros(self.n),
-                self.tension_desired_N,
-                self.active,
-                self.degraded,
-            )
-        )
+        assert self.views is not None
+        self.encoders.arm(self.views)
         self.breaks = BreakMonitor(self.limits)
         self.breaks.broken = ~self.active
         self.driver.request(PowerTarget.ENABLED, reset_faults=True)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.driver import Feedback
+from gateway.model.cable import capstan_exponent, stretched_length_m, unstretched_length_m
 from gateway.model.forward import ForwardResult, forward_kinematics
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.robot import RobotModel
@@ -48,7 +49,13 @@ class WinchConstants:
             model.drum_length_per_rad_m,
             np.array([w.gear_ratio for w in winches]),
             np.array(
-                [sum(g.wrap_angle_rad * g.friction_coefficient for g in w.routing) for w in winches]
+                [
+                    capstan_exponent(
+                        np.array([g.wrap_angle_rad for g in w.routing]),
+                        np.array([g.friction_coefficient for g in w.routing]),
+                    )
+                    for w in winches
+                ]
             ),
             np.array([w.inertia_kg_m2 for w in winches]),
             np.array([w.level_wind_pitch_m for w in winches]),
@@ -121,7 +128,7 @@ class Estimator:
             feedback.drum_angle_rad[:n].copy(),
             feedback.position[:n].copy(),
             feedback.position[n:].copy(),
-            lengths / (1.0 + tension / self.winch.axial_stiffness_N),
+            unstretched_length_m(lengths, tension, self.winch.axial_stiffness_N),
         )
         self.pose = self.ref.pose.copy()
         return self.ref
@@ -132,11 +139,19 @@ class Estimator:
         assert ref is not None, "reference() first"
         return ref.unstretched_m + self.winch.length_per_rad_m * (drum_rad - ref.drum_rad)
 
-    def drum_angle_for(self, unstretched_m: np.ndarray) -> np.ndarray:
-        """Drum angle (N,) at which the cable has the unstretched length (N,)."""
+    def motor_unstretched_m(self, motor_drum_rad: np.ndarray) -> np.ndarray:
+        """L0 (N,) for the drum angles the motor encoders give (N,), on the same reference
+        lengths, so that the two encoders agree at homing."""
         ref = self.ref
         assert ref is not None, "reference() first"
-        return ref.drum_rad + (unstretched_m - ref.unstretched_m) / self.winch.length_per_rad_m
+        return ref.unstretched_m + self.winch.length_per_rad_m * (motor_drum_rad - ref.motor_rad)
+
+    def motor_angle_for(self, unstretched_m: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`motor_unstretched_m`: the motor-side drum angle (N,) that
+        gives the unstretched lengths (N,) — what a position setpoint commands."""
+        ref = self.ref
+        assert ref is not None, "reference() first"
+        return ref.motor_rad + (unstretched_m - ref.unstretched_m) / self.winch.length_per_rad_m
 
     def views(
         self,
@@ -150,18 +165,16 @@ class Estimator:
         """Views of this tick; ``payout_*`` (N,) from the setpoints (the drives follow them
         within their bandwidth), ``use_torque`` (N,) where the load cell is degraded.
 
-        The motor-encoder length uses the same reference so that the two encoders agree at
-        homing; their difference afterwards is slip, backlash or an encoder fault."""
+        The two encoder lengths differ, after homing, by slip, backlash or an encoder
+        fault."""
         n, w = self.n, self.winch
         gain = w.capstan_gain(payout_rate_m_s)
         cell = feedback.tension_N[:n] * gain
         torque = w.winch_tension_N(feedback.torque_Nm[:n], payout_accel_m_s2) * gain
-        ref = self.ref
-        assert ref is not None, "reference() first"
         drum = self.unstretched_m(feedback.drum_angle_rad[:n])
-        motor = ref.unstretched_m + w.length_per_rad_m * (feedback.position[:n] - ref.motor_rad)
+        motor = self.motor_unstretched_m(feedback.position[:n])
         best = np.where(use_torque | ~np.isfinite(cell), torque, cell)
-        measured = drum * (1.0 + np.nan_to_num(best) / w.axial_stiffness_N)
+        measured = stretched_length_m(drum, np.nan_to_num(best), w.axial_stiffness_N)
         fk = forward_kinematics(self._geometry_of(active), measured[active], self.pose)
         if np.all(np.isfinite(fk.pose)):
             self.pose = fk.pose

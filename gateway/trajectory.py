@@ -46,10 +46,6 @@ class Limits:
             axes(limits.linear_jerk_m_s3, limits.angular_jerk_rad_s3),
         )
 
-    def scaled(self, velocity: float = 1.0, acceleration: float = 1.0) -> Limits:
-        """Fractions (0, 1] of the limits, as a move command may ask for."""
-        return Limits(self.velocity * velocity, self.acceleration * acceleration, self.jerk)
-
 
 @dataclass(frozen=True, slots=True)
 class Sample:

@@ -359,6 +359,7 @@ def bench_cycle_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Per-tick compute of the control cycle by stage, lockstep against the emulator."""
+    from gateway.cycle import STAGES
     from tools.bench_cycle import bench_cycle
 
     results = bench_cycle(_model(profile).profile, seconds, seed)
@@ -368,7 +369,7 @@ def bench_cycle_cmd(
     typer.echo(
         f"{results['cables']} cables at {results['cycle_rate_hz']:g} Hz, {results['ticks']} ticks"
     )
-    for stage in ("exchange", "fk", "monitors", "trajectory", "td", "encode", "compute"):
+    for stage in (*STAGES, "compute"):
         typer.echo(f"  {stage:10s} {_stats_line(results[stage])}")
     typer.echo(f"  {'gateway':10s} {_stats_line(results['gateway_us'])}  (compute − exchange)")
     for fault in results["faults"]:

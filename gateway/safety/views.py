@@ -28,3 +28,8 @@ class CableViews:
     """The drive's feedback of this cable arrived this tick."""
     active: np.ndarray
     """The cable is part of the tension distribution (not dropped after a break)."""
+
+    def tension_N(self, degraded: np.ndarray) -> np.ndarray:
+        """The tension the cycle trusts (N,): the torque view where the load cell is
+        degraded (``degraded`` (N,)), else the load cell."""
+        return np.where(degraded, self.tension_torque_N, self.tension_loadcell_N)
