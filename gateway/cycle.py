@@ -34,9 +34,10 @@ from gateway.clock import LockstepLoop
 from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
 from gateway.model.cable import unstretched_length_m
-from gateway.model.kinematics import inverse_kinematics
+from gateway.model.kinematics import CableState, inverse_kinematics
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
-from gateway.model.workspace import box_feasible, nearest_feasible_position
+from gateway.model.workspace import nearest_feasible_position
+from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
 from gateway.robot import RobotModel
 from gateway.safety.comms import CommsMonitor
 from gateway.safety.creep import CreepEstimator
@@ -56,7 +57,7 @@ from gateway.safety.views import CableViews
 from gateway.state import AT_REST, POWERED, Mode, refusal
 from gateway.stats import summary_us
 from gateway.ticker import Ticker
-from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan, sample_times
+from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
 
 STAGES = ("exchange", "fk", "monitors", "trajectory", "td", "encode")
 
@@ -107,10 +108,8 @@ class TickRecord:
 
 @dataclass
 class _PendingMove:
-    plan: Plan
-    times: np.ndarray
-    index: int
-    target: np.ndarray
+    request: PathRequest
+    verdict: asyncio.Future[PathVerdict]
     reply: asyncio.Future[Reply]
 
 
@@ -170,7 +169,8 @@ class Cycle:
         headroom = self.control.tension_headroom_N
         self.t_low_N, self.t_high_N = model.t_min_N + headroom, model.t_max_N - headroom
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
-        self._checker = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
+        self.paths = PathChecker(model, headroom)
+        self._checker = self.paths.inline.qp
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
         axis_names = [s.name for s in driver.specs]
         self.comms = CommsMonitor(axis_names)
@@ -210,20 +210,23 @@ class Cycle:
         self.dropped_records = 0
         self.queue_size = queue_size
         self._pending: _PendingMove | None = None
-        self._move_limits = self.pose_limits
         self._jog_until = 0.0
         self._jog_cable: int | None = None
         self._pretension_ok_since: float | None = None
         self._pretension_started = 0.0
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
+        self._ik: tuple[np.ndarray, CableState] | None = None
 
     # ---- life cycle -------------------------------------------------------------------
 
     async def configure(self, timeout_s: float = 5.0) -> None:
         """Set up the drives (SDO), read them once, and take the lengths at the home pose."""
         await self.driver.start_up(self.period_s, timeout_s)
-        self.now = asyncio.get_running_loop().time()
+        loop = asyncio.get_running_loop()
+        if not isinstance(loop, LockstepLoop):
+            await loop.run_in_executor(None, self.paths.start_worker)
+        self.now = loop.time()
         fb = await self.driver.exchange(self.setpoints, self.now + 0.9 * self.period_s)
         self.feedback = fb
         self.estimator.reference(fb, self.model.home_pose)
@@ -255,6 +258,7 @@ class Cycle:
         self._stop.set()
 
     async def shutdown(self, timeout_s: float = 2.0) -> None:
+        self.paths.close()
         await self.driver.shutdown(timeout_s)
         self._set_mode(Mode.UNCONFIGURED, "drives shut down")
 
@@ -570,45 +574,34 @@ class Cycle:
         return self._pose_check(rest).feasible
 
     def _pose_check(self, pose: np.ndarray) -> Any:
-        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
-        return box_feasible(self._checker, at, self.model.wrench_set(pose), self.active)
+        return self.paths.inline(pose, self.active)
 
     def _check_path(self) -> None:
+        """Start the move once its path check has answered (the check runs off the tick)."""
         pending = self._pending
         assert pending is not None
-        for _ in range(self.control.path_checks_per_tick):
-            if pending.index >= pending.times.size:
-                break
-            t = pending.times[pending.index]
-            pose = pending.plan.at(t).position
-            result = self._pose_check(pose)
-            if not result.feasible:
-                self._pending = None
-                pending.reply.set_result(
-                    Reply(
-                        False,
-                        f"move_to: path leaves the wrench-feasible workspace at "
-                        f"t = {t - pending.plan.start_s:.3f} s of {pending.plan.duration_s:.3f} s,"
-                        f" pose {np.round(pose, 4).tolist()}: the cables cannot balance wrench "
-                        f"{np.round(result.worst_vertex, 2).tolist()} within their tension box",
-                    )
-                )
-                self._set_mode(Mode.HOLDING, "move refused")
-                return
-            pending.index += 1
-        if pending.index >= pending.times.size:
-            self._pending = None
-            duration = pending.plan.duration_s
-            self.plan = self.pose_planner.to_position(
-                self.pose_cmd, pending.target, self._move_limits, self.now + self.period_s
-            )
-            self._after_stop = Mode.HOLDING
-            self._set_mode(Mode.MOVING, f"path checked at {pending.times.size} poses")
-            pending.reply.set_result(
-                Reply(
-                    True, result={"duration_s": duration, "checked_poses": int(pending.times.size)}
-                )
-            )
+        if not pending.verdict.done():
+            return
+        self._pending = None
+        error = pending.verdict.exception()
+        if error is not None:
+            pending.reply.set_result(Reply(False, f"move_to: path check failed: {error!r}"))
+            self._set_mode(Mode.HOLDING, "move refused")
+            return
+        verdict = pending.verdict.result()
+        if not verdict.feasible:
+            pending.reply.set_result(Reply(False, verdict.refusal()))
+            self._set_mode(Mode.HOLDING, "move refused")
+            return
+        request = pending.request
+        self.plan = self.pose_planner.to_position(
+            self.pose_cmd, request.target, request.limits, self.now + self.period_s
+        )
+        self._after_stop = Mode.HOLDING
+        self._set_mode(Mode.MOVING, f"path checked at {verdict.checked} poses")
+        pending.reply.set_result(
+            Reply(True, result={"duration_s": verdict.duration_s, "checked_poses": verdict.checked})
+        )
 
     # ---- tension distribution and setpoints -------------------------------------------
 
@@ -626,7 +619,7 @@ class Cycle:
             held = views.tension_N(self.degraded)
             self.tension_desired_N = np.where(self.active, np.nan_to_num(held), 0.0)
             return
-        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
+        at = self._cable_state(pose).structure_matrix
         w = self._wrench(pose, accel)
         if self.control.distribution == "closed_form":
             td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, self.active)
@@ -646,14 +639,22 @@ class Cycle:
         gain = self.control.tension_feedback.gain_m_per_N_s
         if gain > 0 and self.pose_mode and self.mode is not Mode.ESTOP:
             measured = views.tension_N(self.degraded)
-            step = gain * np.nan_to_num(measured - self.tension_desired_N) * self.period_s
+            error = measured - self.tension_desired_N
+            step = gain * np.where(np.isfinite(error), error, 0.0) * self.period_s
             limit = self.control.tension_feedback.limit_m
             self.admittance_m = np.clip(
                 self.admittance_m + np.where(self.active, step, 0.0), -limit, limit
             )
 
+    def _cable_state(self, pose: np.ndarray) -> CableState:
+        """IK at ``pose`` (dof,), kept for the tick: distribution and setpoints share it."""
+        cached = self._ik
+        if cached is None or not np.array_equal(cached[0], pose):
+            cached = self._ik = (pose.copy(), inverse_kinematics(self.model.geometry, pose))
+        return cached[1]
+
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
-        lengths = inverse_kinematics(self.model.geometry, pose).lengths_m
+        lengths = self._cable_state(pose).lengths_m
         return unstretched_length_m(lengths, tension_N, self.w.axial_stiffness_N)
 
     def _pose_to_cables(self) -> None:
@@ -785,9 +786,7 @@ class Cycle:
                     False, f"move_to: {name} = {value:g} above the profile limit {full[axes][0]:g}"
                 )
             out[axes] = value / full[axes][0]
-        self._move_limits = Limits(
-            limits.velocity * scale, limits.acceleration * scale_a, limits.jerk
-        )
+        move_limits = Limits(limits.velocity * scale, limits.acceleration * scale_a, limits.jerk)
         check = self._pose_check(target)
         if not check.feasible:
             return Reply(
@@ -795,9 +794,9 @@ class Cycle:
                 f"move_to: target {target.tolist()} is outside the wrench-feasible workspace: "
                 f"the cables cannot balance wrench {np.round(check.worst_vertex, 2).tolist()}",
             )
-        plan = self.pose_planner.to_position(self.pose_cmd, target, self._move_limits, self.now)
+        request = PathRequest(self.pose_cmd, target, move_limits, self.period_s, self.active.copy())
         future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
-        self._pending = _PendingMove(plan, sample_times(plan, self.period_s), 0, target, future)
+        self._pending = _PendingMove(request, self.paths.submit(request), future)
         self._set_mode(Mode.PLANNING, f"move_to {target.tolist()}: checking the path")
         return future
 

@@ -29,6 +29,10 @@ from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.robot import RobotModel
 from gateway.safety.views import CableViews
 
+LINEAR_TOL = 1e-4
+"""FK's last-step length (m, rad) per tick: what it leaves (~|δ|²/l, ≤ 1e-8 m) is far
+below the length noise of the views (µm), and the warm start is then one iteration."""
+
 
 @dataclass(frozen=True, slots=True)
 class WinchConstants:
@@ -103,6 +107,8 @@ class Estimator:
         self.n = model.n_cables
         self.ref: Reference | None = None
         self.pose = model.home_pose.copy()
+        self._previous_pose = self.pose
+        """The estimate one tick earlier (the warm start extrapolates from the two)."""
         self.fk: ForwardResult | None = None
         self._subsets: dict[bytes, Geometry] = {}
 
@@ -130,7 +136,7 @@ class Estimator:
             feedback.position[n:].copy(),
             unstretched_length_m(lengths, tension, self.winch.axial_stiffness_N),
         )
-        self.pose = self.ref.pose.copy()
+        self.pose = self._previous_pose = self.ref.pose.copy()
         return self.ref
 
     def unstretched_m(self, drum_rad: np.ndarray) -> np.ndarray:
@@ -174,10 +180,17 @@ class Estimator:
         drum = self.unstretched_m(feedback.drum_angle_rad[:n])
         motor = self.motor_unstretched_m(feedback.position[:n])
         best = np.where(use_torque | ~np.isfinite(cell), torque, cell)
-        measured = stretched_length_m(drum, np.nan_to_num(best), w.axial_stiffness_N)
-        fk = forward_kinematics(self._geometry_of(active), measured[active], self.pose)
-        if np.all(np.isfinite(fk.pose)):
-            self.pose = fk.pose
+        measured = stretched_length_m(
+            drum, np.where(np.isfinite(best), best, 0.0), w.axial_stiffness_N
+        )
+        start = 2.0 * self.pose - self._previous_pose  # constant-velocity prediction
+        fk = forward_kinematics(
+            self._geometry_of(active), measured[active], start, linear_tol=LINEAR_TOL
+        )
+        if np.all(np.isfinite(fk.pose)) and fk.converged:
+            self._previous_pose, self.pose = self.pose, fk.pose
+        elif np.all(np.isfinite(fk.pose)):
+            self._previous_pose = self.pose = fk.pose
         self.fk = fk
         residuals = np.full(n, np.nan)
         residuals[active] = fk.residuals_m

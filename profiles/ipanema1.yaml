@@ -58,4 +58,3 @@ control:
   # the capstan band of the routing (e^{±μθ} ≈ ±3 %) is ~6 N at 200 N: pretension to ±15 N
   pretension_tolerance_N: 15.0
   tension_feedback: {gain_m_per_N_s: 1.0e-4, limit_m: 0.02}
-  path_checks_per_tick: 1

@@ -6,7 +6,9 @@ Warm-started from the last pose. Convergence is declared only when the last step
 ``step_tol`` (Gauss–Newton converges quadratically on consistent data, so the error left is
 of order step²) *and* the rms residual is below ``residual_tol_m`` *and* JᵀJ is well
 conditioned, so a local minimum, a singular pose or a wrong branch is never returned as a
-good pose without the flag saying so.
+good pose without the flag saying so. A Gauss–Newton step shorter than ``linear_tol`` (m or
+rad) is the last one: it is taken without a trial evaluation (what it leaves is ~|δ|²/l,
+~1e-10 m for 10 µm), which makes a warm-started tracking call one iteration.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ def forward_kinematics(
     *,
     residual_tol_m: float = 1e-3,
     step_tol: float = 1e-6,
+    linear_tol: float = 1e-5,
     max_iterations: int = 50,
     max_condition: float = 1e12,
 ) -> ForwardResult:
@@ -74,6 +77,14 @@ def forward_kinematics(
         while lam <= _LAMBDA_MAX:
             _, step, info = dposv(jtj + np.diag(lam * damping), neg_grad)
             if info == 0:
+                if lam <= _LAMBDA_START and np.abs(step).max() < linear_tol:
+                    # A Gauss–Newton step this short lands within O(|δ|²/l) of the
+                    # solution: take it, with the residual to first order, f + Jδ.
+                    pose = pose + step
+                    f = f + jac @ step
+                    cost = float(f @ f)
+                    reason = ""
+                    break
                 trial = pose + step
                 trial_state = inverse_kinematics(geometry, trial)
                 trial_f = trial_state.lengths_m - lengths_m
@@ -83,6 +94,8 @@ def forward_kinematics(
                     lam = max(lam * 0.1, _LAMBDA_MIN)
                     break
             lam *= 10.0
+        if reason == "":
+            break
         if not accepted:
             reason = "stalled: no descent step (local minimum or singular pose)"
             break

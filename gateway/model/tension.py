@@ -100,7 +100,8 @@ class QPDistributor:
         self._lower = np.concatenate((np.zeros(dof), self.t_min_N))
         self._upper = np.concatenate((np.zeros(dof), self.t_max_N))
         self._zeros = np.zeros(n)
-        self._q = self._zeros
+        self._t_ref: np.ndarray | None = None
+        """t_ref of the q in the solver; None forces an update."""
         self._all_active = np.ones(n, dtype=bool)
         self._active = self._all_active
         self._solver = osqp.OSQP()
@@ -118,6 +119,8 @@ class QPDistributor:
             warm_starting=True,
             verbose=False,
         )
+        self._ext = self._solver._solver
+        self._ax_flat = self._ax.ravel()  # a view: writes to _ax reach it
 
     def solve(
         self,
@@ -126,43 +129,43 @@ class QPDistributor:
         t_ref_N: np.ndarray | None = None,
         active: np.ndarray | None = None,
     ) -> TensionResult:
-        """Distribute for A^T (dof, N) and w_ext (dof,); t_ref (N,) default 0 (min norm)."""
+        """Distribute for A^T (dof, N) and w_ext (dof,); t_ref (N,) default 0 (min norm).
+
+        Hot path: the OSQP extension object is updated and solved directly (the Python
+        wrapper's update/solve add ~15 µs of copies and result objects per call)."""
         dof = self.dof
-        act = self._all_active if active is None else np.asarray(active, dtype=bool)
-        self._ax[:, :dof] = structure_matrix.T
-        self._lower[:dof] = -wrench
-        self._upper[:dof] = -wrench
-        changes: dict[str, np.ndarray] = {
-            "Ax": self._ax.ravel(),
-            "l": self._lower,
-            "u": self._upper,
-        }
+        act = self._all_active if active is None else active
         if act is not self._active and not np.array_equal(act, self._active):
-            self._active = self._all_active if act.all() else act.copy()
-            self._lower[dof:] = np.where(act, self.t_min_N, 0.0)
-            self._upper[dof:] = np.where(act, self.t_max_N, 0.0)
+            self._active = self._all_active if act.all() else np.array(act, dtype=bool)
+            self._lower[dof:] = np.where(self._active, self.t_min_N, 0.0)
+            self._upper[dof:] = np.where(self._active, self.t_max_N, 0.0)
+            self._t_ref = None  # q depends on the active set
         act = self._active
-        q = self._zeros if t_ref_N is None else -np.where(act, t_ref_N, 0.0)
-        if q is not self._q and not np.array_equal(q, self._q):
-            self._q = q
-            changes["q"] = q
-        self._solver.update(**changes)
-        res = self._solver.solve(raise_error=False)
-        status = osqp.SolverStatus(res.info.status_val)
-        iters = int(res.info.iter)
+        self._ax[:, :dof] = structure_matrix.T
+        np.negative(wrench, out=self._lower[:dof])
+        self._upper[:dof] = self._lower[:dof]
+        q = None
+        ref = self._zeros if t_ref_N is None else t_ref_N
+        if self._t_ref is None or not np.array_equal(ref, self._t_ref):
+            self._t_ref = np.array(ref, dtype=float)
+            q = -np.where(act, self._t_ref, 0.0)
+        ext = self._ext
+        ext.update_data_vec(q=q, l=self._lower, u=self._upper)
+        ext.update_data_mat(P_x=None, P_i=None, A_x=self._ax_flat, A_i=None)
+        ext.solve()
+        status = osqp.SolverStatus(ext.info.status_val)
+        iters = int(ext.info.iter)
         if status == osqp.SolverStatus.OSQP_SOLVED:
-            t = res.x.copy()
-            if act is self._all_active:
-                margin = float(min((t - self.t_min_N).min(), (self.t_max_N - t).min()))
-            else:
+            t = np.array(ext.solution.x)
+            if act is not self._all_active:
                 t[~act] = 0.0
-                margin = box_margin(t, self.t_min_N, self.t_max_N, act)
+            margin = box_margin(t, self.t_min_N, self.t_max_N, act)
             balance = np.abs(structure_matrix @ t + wrench).max()
             if balance <= FEASIBILITY_TOL_N * max(1.0, np.abs(wrench).max()) and (
                 margin >= -FEASIBILITY_TOL_N
             ):
                 return TensionResult(t, True, margin, "osqp", iters, "")
-        self._solver.warm_start(x=np.where(act, self._mid, 0.0), y=np.zeros(dof + self.n))
+        ext.warm_start(np.where(act, self._mid, 0.0), np.zeros(dof + self.n))
         if status in (
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,

@@ -174,8 +174,6 @@ class Control(Strict):
     pretension_timeout_s: Positive = 20.0
     wfw_margin_warn_N: NonNegative = 5.0
     """Warn when the distribution comes closer than this to a tension limit."""
-    path_checks_per_tick: Annotated[int, Field(ge=1, le=10_000)] = 4
-    """Poses of a planned path checked against the WFW per tick before the move starts."""
     jog_timeout_s: Positive = 0.5
     """A jog stops unless renewed within this time (dead man)."""
     creep_window_s: Positive = 60.0

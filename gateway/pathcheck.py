@@ -1,0 +1,140 @@
+"""The path check of a move (DESIGN §3): every tick pose of the planned ruckig path must be
+wrench-feasible for the whole wrench set before the move starts.
+
+A check is a pure function of the robot, the plan's start state, target and limits, and the
+active cables, so it can run anywhere the robot can be rebuilt: :class:`PathChecker` runs it
+in a worker process in real time (one QP per pose and payload case, ~0.2 ms each, would hold
+a 1 kHz tick; the second core takes it) and inline under the lockstep loop, where CPU time
+costs no simulated time and the answer stays deterministic. Both re-plan with ruckig from
+the same inputs, which gives the same trajectory.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.model.kinematics import inverse_kinematics
+from gateway.model.tension import QPDistributor
+from gateway.model.workspace import FeasibilityResult, box_feasible
+from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from gateway.trajectory import Limits, Planner, Sample, sample_times
+
+
+@dataclass(frozen=True, slots=True)
+class PathRequest:
+    """A move to check: from ``start`` to ``target`` (dof,) under ``limits``, sampled every
+    ``period_s``, on the ``active`` (N,) cables."""
+
+    start: Sample
+    target: np.ndarray
+    limits: Limits
+    period_s: float
+    active: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class PathVerdict:
+    """``checked`` poses were feasible; when ``feasible`` is False the first infeasible one
+    is at ``time_s`` (from the start) of ``duration_s``, at ``pose`` (dof,), and the cables
+    cannot balance ``wrench`` (dof,)."""
+
+    feasible: bool
+    checked: int
+    duration_s: float
+    time_s: float = float("nan")
+    pose: np.ndarray | None = None
+    wrench: np.ndarray | None = None
+
+    def refusal(self) -> str:
+        assert self.pose is not None and self.wrench is not None
+        return (
+            f"move_to: path leaves the wrench-feasible workspace at t = {self.time_s:.3f} s "
+            f"of {self.duration_s:.3f} s, pose {np.round(self.pose, 4).tolist()}: the cables "
+            f"cannot balance wrench {np.round(self.wrench, 2).tolist()} within their tension box"
+        )
+
+
+class PoseChecker:
+    """Is a pose wrench-feasible for the robot's whole wrench set (box_feasible)?"""
+
+    def __init__(self, model: RobotModel, headroom_N: float) -> None:
+        self.model = model
+        self.qp = QPDistributor(
+            model.pattern.dof, model.t_min_N + headroom_N, model.t_max_N - headroom_N
+        )
+
+    def __call__(self, pose: np.ndarray, active: np.ndarray) -> FeasibilityResult:
+        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
+        return box_feasible(self.qp, at, self.model.wrench_set(pose), active)
+
+    def path(self, request: PathRequest, planner: Planner) -> PathVerdict:
+        """Check every tick pose of the ruckig plan of ``request``; stop at the first
+        infeasible one."""
+        plan = planner.to_position(request.start, request.target, request.limits, 0.0)
+        times = sample_times(plan, request.period_s)
+        for k, t in enumerate(times):
+            pose = plan.at(t).position
+            result = self(pose, request.active)
+            if not result.feasible:
+                return PathVerdict(False, k, plan.duration_s, float(t), pose, result.worst_vertex)
+        return PathVerdict(True, int(times.size), plan.duration_s)
+
+
+_worker: tuple[PoseChecker, Planner] | None = None
+
+
+def _start_worker(robot: Robot, headroom_N: float) -> None:
+    global _worker
+    model = RobotModel.from_profile(robot)
+    _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
+
+
+def _check_in_worker(request: PathRequest) -> PathVerdict:
+    assert _worker is not None, "worker not started"
+    checker, planner = _worker
+    return checker.path(request, planner)
+
+
+class PathChecker:
+    """Runs path checks off the tick: ``submit()`` returns an asyncio future of the verdict.
+
+    Inline at submit until :meth:`start_worker` (real time) starts one worker process
+    (spawned: no inherited threads or sockets)."""
+
+    def __init__(self, model: RobotModel, headroom_N: float) -> None:
+        self.inline = PoseChecker(model, headroom_N)
+        """Single poses (targets, jog stop points) and the break fallback's QP."""
+        self._headroom_N = headroom_N
+        self._planner = Planner(model.pattern.dof)
+        self._pool: ProcessPoolExecutor | None = None
+
+    def start_worker(self) -> None:
+        """Start the worker and wait until it is up (imports done), before any motion."""
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=1,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_start_worker,
+                initargs=(self.inline.model.profile, self._headroom_N),
+            )
+            self._pool.submit(int).result()
+
+    def submit(self, request: PathRequest) -> asyncio.Future[PathVerdict]:
+        loop = asyncio.get_running_loop()
+        if self._pool is None:
+            future: asyncio.Future[PathVerdict] = loop.create_future()
+            future.set_result(self.inline.path(request, self._planner))
+            return future
+        submitted: Future[PathVerdict] = self._pool.submit(_check_in_worker, request)
+        return asyncio.wrap_future(submitted, loop=loop)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
