@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from drivers.bus import BusEvent, BusPort
-from drivers.driver import Feedback, PowerTarget, Setpoints, WinchDriver
+from drivers.driver import Feedback, PowerTarget, Setpoints, StartupError, WinchDriver
 from drivers.protocol.cia402 import PowerState
 from gateway.clock import LockstepLoop
 from gateway.commands import Jog, MoveTo, Reply, parse
@@ -217,6 +217,8 @@ class Cycle:
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
         self._ik: tuple[np.ndarray, CableState] | None = None
+        self.ticker: Ticker | None = None
+        """The running (or last) ticker: lateness and overruns of the deadlines."""
 
     # ---- life cycle -------------------------------------------------------------------
 
@@ -226,22 +228,38 @@ class Cycle:
         loop = asyncio.get_running_loop()
         if not isinstance(loop, LockstepLoop):
             await loop.run_in_executor(None, self.paths.start_worker)
-        self.now = loop.time()
-        fb = await self.driver.exchange(self.setpoints, self.now + 0.9 * self.period_s)
-        self.feedback = fb
+            gc.collect()
+            gc.freeze()  # start-up objects never scanned again: no 20 ms full collections
+        fb = await self._first_feedback(timeout_s)
         self.estimator.reference(fb, self.model.home_pose)
         self.cable_cmd = Sample(self._as_read(fb), np.zeros(self.n), np.zeros(self.n))
         self.tension_desired_N = np.nan_to_num(fb.tension_N[: self.n])
         self._write_cable_setpoints(fb)
         self._set_mode(Mode.CONFIGURED, "drives configured, lengths referenced at the home pose")
 
+    async def _first_feedback(self, timeout_s: float) -> Feedback:
+        """Exchange (setpoints held) until every axis has reported its position and every
+        winch its drum angle and tension; raises StartupError naming the silent ones."""
+        loop = asyncio.get_running_loop()
+        n, end = self.n, loop.time() + timeout_s
+        while True:
+            self.now = loop.time()
+            fb = await self.driver.exchange(self.setpoints, self.now + 0.9 * self.period_s)
+            self.feedback = fb
+            seen = np.isfinite(fb.position)
+            seen[:n] &= np.isfinite(fb.drum_angle_rad[:n]) & np.isfinite(fb.tension_N[:n])
+            if seen.all():
+                return fb
+            if loop.time() > end:
+                names = [s.name for s, ok in zip(self.driver.specs, seen, strict=True) if not ok]
+                raise StartupError(
+                    f"no feedback within {timeout_s:g} s from {', '.join(names)} after start-up"
+                )
+            await asyncio.sleep(self.period_s)
+
     async def run(self, ticks: int | None = None) -> None:
         """Tick on absolute deadlines until :meth:`request_stop` (or ``ticks`` ticks)."""
-        loop = asyncio.get_running_loop()
-        if not isinstance(loop, LockstepLoop):
-            gc.collect()
-            gc.freeze()  # start-up objects never scanned again: no 20 ms full collections
-        ticker = Ticker(self.period_s)
+        self.ticker = ticker = Ticker(self.period_s)
         self._stop.clear()
         done = 0
         while not self._stop.is_set() and (ticks is None or done < ticks):
@@ -252,7 +270,6 @@ class Cycle:
                 self._on_overrun(tick.missed)
             await self.step(tick.deadline_s)
             done += 1
-        self.ticker = ticker
 
     def request_stop(self) -> None:
         self._stop.set()

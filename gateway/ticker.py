@@ -73,6 +73,14 @@ class Ticker:
         self._count += 1
         return Tick(self._index, deadline, lateness, missed)
 
-    def lateness_stats_us(self) -> dict[str, float]:
-        """median/p99/max lateness (µs) of the ticks so far (the last ``history``)."""
-        return summary_us(self._lateness[: min(self._count, self._lateness.size)])
+    @property
+    def count(self) -> int:
+        """Ticks so far."""
+        return self._count
+
+    def lateness_stats_us(self, since: int = 0) -> dict[str, float]:
+        """median/p99/max lateness (µs) of the ticks from index ``since`` (within the last
+        ``history``)."""
+        first = max(since, self._count - self._lateness.size)
+        index = np.arange(first, self._count) % self._lateness.size
+        return summary_us(self._lateness[index])

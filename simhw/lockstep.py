@@ -92,19 +92,35 @@ async def ready_cycle(rig: Rig, timeout_s: float = 5.0) -> tuple[Cycle, asyncio.
     its running task; ``cycle.request_stop()`` then ``await task`` to end it."""
     cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
     await cycle.configure()
+    return cycle, await run_to_ready(cycle, timeout_s)
+
+
+async def run_to_ready(cycle: Cycle, timeout_s: float) -> asyncio.Task[None]:
+    """Start a configured cycle's task and :func:`bring_to_ready`; on failure the task is
+    stopped and the error raised."""
     task = asyncio.create_task(cycle.run())
+    try:
+        await bring_to_ready(cycle, timeout_s)
+    except RuntimeError:
+        cycle.request_stop()
+        await task
+        raise
+    return task
+
+
+async def bring_to_ready(cycle: Cycle, timeout_s: float) -> None:
+    """Enable and pretension a running cycle; RuntimeError (with the last events) unless it
+    is ready within ``timeout_s``."""
     for name in ("enable", "pretension"):
         await asyncio.sleep(0.1)
         reply = await cycle.command(name)
         if not reply.ok:
-            raise RuntimeError(reply.error)
+            events = "; ".join(e.message for e in list(cycle.events)[-5:])
+            raise RuntimeError(f"{reply.error} (last events: {events})")
     waited = 0.0
     while cycle.mode is Mode.PRETENSIONING and waited < timeout_s:
         await asyncio.sleep(0.05)
         waited += 0.05
     if cycle.mode is not Mode.READY:
-        cycle.request_stop()
-        await task
         events = "; ".join(e.message for e in list(cycle.events)[-5:])
         raise RuntimeError(f"not ready after pretension ({cycle.mode.value}): {events}")
-    return cycle, task

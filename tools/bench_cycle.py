@@ -14,9 +14,43 @@ import gc
 import numpy as np
 
 from gateway.clock import run_lockstep
+from gateway.cycle import Cycle
 from gateway.profile.schema import Robot
+from gateway.state import Mode
 from gateway.stats import summary_us
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+
+
+async def shuttle(cycle: Cycle, seconds: float, stroke_m: float = 0.05) -> int:
+    """Move back and forth along x (± ``stroke_m`` about the start, 0.1 m/s) for
+    ``seconds`` on the loop clock; returns the number of moves."""
+    home = cycle.pose_cmd.position.copy()
+    loop = asyncio.get_running_loop()
+    end = loop.time() + seconds
+    sign, moves = 1.0, 0
+    while loop.time() < end:
+        target = home.copy()
+        target[0] += stroke_m * sign
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        if not reply.ok:
+            faults = "; ".join(e.message for e in cycle.events if "→ fault" in e.message)
+            raise RuntimeError(f"{reply.error} ({faults or 'no fault'})")
+        while cycle.mode is Mode.MOVING:
+            await asyncio.sleep(cycle.period_s)
+        sign, moves = -sign, moves + 1
+    return moves
+
+
+def stage_stats(cycle: Cycle, start: int) -> dict:
+    """Per-stage {median_us, p99_us, max_us} of the ticks from timing index ``start``, and
+    ``gateway_us`` = compute − exchange."""
+    n = cycle.timing.count - start
+    stages = {k: v[start : start + n] for k, v in cycle.timing.stages.items()}
+    out = {k: summary_us(v) for k, v in stages.items()}
+    out["gateway_us"] = summary_us(stages["compute"] - stages["exchange"])
+    out["ticks"] = int(n)
+    out["mean_compute_us"] = round(float(np.mean(stages["compute"])) * 1e6, 1)
+    return out
 
 
 def bench_cycle(robot: Robot, seconds: float = 4.0, seed: int = 1) -> dict:
@@ -29,35 +63,16 @@ def bench_cycle(robot: Robot, seconds: float = 4.0, seed: int = 1) -> dict:
             gc.collect()
             gc.freeze()
             start = cycle.timing.count
-            home = cycle.pose_cmd.position.copy()
-            loop = asyncio.get_running_loop()
-            end = loop.time() + seconds
-            sign = 1.0
-            while loop.time() < end:
-                target = home.copy()
-                target[0] += 0.05 * sign
-                reply = await cycle.command(
-                    "move_to", {"pose": target.tolist(), "max_velocity": 0.1}
-                )
-                if not reply.ok:
-                    raise RuntimeError(reply.error)
-                while cycle.mode.value == "moving":
-                    await asyncio.sleep(cycle.period_s)
-                sign = -sign
+            await shuttle(cycle, seconds)
             cycle.request_stop()
             await task
         finally:
             rig.close()
-        n = cycle.timing.count - start
-        stages = {k: v[start : start + n] for k, v in cycle.timing.stages.items()}
-        out = {k: summary_us(v) for k, v in stages.items()}
-        out["gateway_us"] = summary_us(stages["compute"] - stages["exchange"])
-        out["ticks"] = int(n)
+        out = stage_stats(cycle, start)
         out["cables"] = len(robot.cables)
         out["cycle_rate_hz"] = robot.can.cycle_rate_hz
         out["faults"] = [e.message for e in cycle.events if "→ fault" in e.message]
         out["overruns"] = cycle.overruns
-        out["mean_compute_us"] = round(float(np.mean(stages["compute"])) * 1e6, 1)
         return out
 
     return run_lockstep(main())

@@ -376,6 +376,41 @@ def bench_cycle_cmd(
         typer.echo(f"  fault: {fault}")
 
 
+@bench_app.command("realtime")
+def bench_realtime_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    rate: Annotated[
+        list[float] | None, typer.Option(help="Cycle rate, Hz (repeat; default 500 and 1000).")
+    ] = None,
+    seconds: Annotated[float, typer.Option(min=1, max=3600)] = 20.0,
+    seed: int = 1,
+    as_json: JsonOpt = False,
+) -> None:
+    """The cycle in real time against the emulator process: lateness, overruns, compute."""
+    from tools.bench_realtime import bench_realtime
+
+    results = bench_realtime(
+        _model(profile).profile, str(profile), rate or [500.0, 1000.0], seconds, seed
+    )
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    for hz, r in results["rates"].items():
+        typer.echo(
+            f"{results['cables']} cables at {hz} Hz for {r['ticks']} ticks "
+            f"({r.get('moves', 0)} moves): {r['overruns']} overruns ({r['overruns_per_min']}/min, "
+            f"{r['overrun_percent']} % of deadlines); frames missing on "
+            f"{r['ticks_with_missing_frames_percent']} % of ticks"
+        )
+        if "stopped" in r:
+            typer.echo(f"  stopped early: {r['stopped']}")
+        typer.echo(f"  {'lateness':10s} {_stats_line(r['lateness'])}")
+        for stage in ("exchange", "compute", "gateway_us"):
+            typer.echo(f"  {stage:10s} {_stats_line(r[stage])}")
+        for fault in r["faults"]:
+            typer.echo(f"  fault: {fault}")
+
+
 @app.command("sim")
 def sim_cmd(
     profile: ProfileOpt,
@@ -392,6 +427,9 @@ def sim_cmd(
     ] = None,
     seed: int = 0,
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+    rate: Annotated[
+        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+    ] = None,
 ) -> None:
     """Run the emulator in real time as its own process (faults over zenoh)."""
     import asyncio
@@ -402,6 +440,8 @@ def sim_cmd(
     try:
         if can:
             robot = sim.with_urls(robot, can)
+        if rate is not None:
+            robot = sim.with_rate(robot, rate)
         asyncio.run(
             sim.run_sim(
                 robot,

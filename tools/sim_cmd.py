@@ -49,6 +49,13 @@ def with_urls(robot: Robot, urls: list[str]) -> Robot:
     return robot.model_copy(update={"can": robot.can.model_copy(update={"buses": buses})})
 
 
+def with_rate(robot: Robot, rate_hz: float) -> Robot:
+    """The profile at another cycle rate (SYNC period, drive interpolation period)."""
+    return robot.model_copy(
+        update={"can": robot.can.model_copy(update={"cycle_rate_hz": float(rate_hz)})}
+    )
+
+
 def fault_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callable[[Any], None]:
     """zenoh query callback (a zenoh thread): validate, schedule in the loop, reply."""
 

@@ -83,7 +83,8 @@ class _Axis:
         self.target = PowerTarget.DISABLED
         self.reset_faults = False
         self.state = PowerState.NOT_READY_TO_SWITCH_ON
-        self.since = 0.0
+        self.since: float | None = None
+        """When the state or the target last changed; None until the first tick."""
         self.timed_out = False
         self.last_hb = -math.inf
         self.nmt = "UNKNOWN"
@@ -248,6 +249,8 @@ class Cia402Master:
         for k, axis in enumerate(self._axes):
             status = int(self._fb.statusword[k])
             state = proto.power_state(status)
+            if axis.since is None:
+                axis.since = now
             if state is not axis.state:
                 if state is PowerState.UNKNOWN:
                     self._event(k, "bad_statusword", f"0x{status:04X} matches no CiA 402 state")

@@ -27,6 +27,7 @@ class CommsMonitor:
         self._missing = np.zeros(len(axis_names), dtype=int)
         self._faulted = np.zeros(len(axis_names), dtype=bool)
         self.missed_frames = 0
+        self.ticks_with_missing = 0
 
     def update(
         self, feedback: Feedback, drive_events: list[DriveEvent], bus_events: list[BusEvent]
@@ -44,7 +45,9 @@ class CommsMonitor:
             severity = Severity.FAULT if e.kind == "bus_off" else Severity.WARN
             out.append(Verdict(e.kind, severity, None, f"bus {e.bus}: {e.detail}", now))
         self._missing = np.where(feedback.fresh, 0, self._missing + 1)
-        self.missed_frames += int(np.count_nonzero(~feedback.fresh))
+        missing = int(np.count_nonzero(~feedback.fresh))
+        self.missed_frames += missing
+        self.ticks_with_missing += missing > 0
         for k in np.flatnonzero((self._missing >= self.missing_fault_ticks) & ~self._faulted):
             self._faulted[k] = True
             out.append(

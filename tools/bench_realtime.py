@@ -1,0 +1,124 @@
+"""`cdpr-gateway bench realtime`: the cycle in real time against the emulator process.
+
+The emulator runs as its own process (`cdpr-gateway sim --serve`, python-can-remote on
+127.0.0.1), the cycle in this one on the absolute-deadline ticker, as the daemon runs it.
+From the first tick on (start-up, enable, pretension, then the platform shuttling along x,
+0.1 m at 0.1 m/s, for ``seconds``) every tick is measured; a fault ends the run early and is
+reported with the figures up to it.
+Reported per rate: tick lateness (start after the deadline) p50/p99/max, overruns (ticks
+that found a whole period lost) per minute and in %, and the per-stage compute, where
+``exchange`` is mostly waiting for the drives' answers (until 0.9 of the period) and
+``gateway_us`` the tick's own work.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+import time
+
+from drivers.bus import open_ports
+from gateway.cycle import Cycle
+from gateway.profile.canplan import bus_list, make_driver
+from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from simhw.lockstep import bring_to_ready
+from tools.bench_cycle import shuttle, stage_stats
+from tools.sim_cmd import with_rate, with_urls
+
+
+def start_sim(profile: str, rate_hz: float, seed: int, duration_s: float) -> tuple:
+    """Start the emulator process; returns (process, served bus URLs in profile order)."""
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            "sim",
+            "--profile",
+            profile,
+            "--serve",
+            "--rate",
+            f"{rate_hz:g}",
+            "--seed",
+            str(seed),
+            "--duration",
+            f"{duration_s:g}",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert child.stdout is not None
+    urls: list[str] = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = child.stdout.readline()
+        if not line:
+            break
+        if " served at " in line:
+            urls.append(line.strip().split(" served at ")[1])
+        if line.rstrip().endswith("ready"):
+            return child, urls
+    child.kill()
+    raise RuntimeError(f"the emulator process did not come up (exit {child.poll()})")
+
+
+async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:
+    loop = asyncio.get_running_loop()
+    ports = open_ports(bus_list(robot))
+    for port in ports.values():
+        port.start(loop)
+    cycle = Cycle(RobotModel.from_profile(robot), make_driver(robot, ports), ports, rate_hz)
+    out: dict = {}
+    task: asyncio.Task[None] | None = None
+    try:
+        await cycle.configure(timeout_s=10.0)
+        task = asyncio.create_task(cycle.run())
+        await asyncio.sleep(0.1)
+        assert cycle.ticker is not None
+        start, lateness_from = cycle.timing.count, cycle.ticker.count
+        missing_from = cycle.comms.ticks_with_missing
+        t0 = loop.time()
+        try:
+            await bring_to_ready(cycle, timeout_s=30.0)
+            out["moves"] = await shuttle(cycle, seconds)
+        except RuntimeError as error:  # measured anyway: the figures show why
+            out["stopped"] = str(error)
+        elapsed = loop.time() - t0
+        cycle.request_stop()
+        await task
+        out |= stage_stats(cycle, start)
+        out["lateness"] = cycle.ticker.lateness_stats_us(since=lateness_from)
+        out["overruns"] = cycle.overruns
+        out["missed_deadlines"] = cycle.ticker.missed_total
+        out["overruns_per_min"] = round(cycle.overruns / elapsed * 60, 2)
+        out["overrun_percent"] = round(100 * cycle.ticker.missed_total / max(1, out["ticks"]), 3)
+        out["ticks_with_missing_frames_percent"] = round(
+            100 * (cycle.comms.ticks_with_missing - missing_from) / max(1, out["ticks"]), 2
+        )
+        out["faults"] = [e.message for e in cycle.events if "→ fault" in e.message]
+        return out
+    finally:
+        if task is not None and not task.done():
+            cycle.request_stop()
+            await task
+        await cycle.shutdown()
+        for port in ports.values():
+            port.close()
+
+
+def bench_realtime(
+    robot: Robot, profile: str, rates_hz: list[float], seconds: float, seed: int = 1
+) -> dict:
+    """One measured window per rate, each against a fresh emulator process."""
+    results: dict = {"cables": len(robot.cables), "seconds": seconds, "rates": {}}
+    for rate in rates_hz:
+        child, urls = start_sim(profile, rate, seed, seconds + 90)
+        try:
+            at_rate = with_urls(with_rate(robot, rate), urls)
+            results["rates"][f"{rate:g}"] = asyncio.run(_measure(at_rate, rate, seconds))
+        finally:
+            child.terminate()
+            child.wait(10)
+    return results
