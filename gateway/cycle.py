@@ -34,7 +34,7 @@ from gateway.clock import LockstepLoop
 from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
 from gateway.model.cable import unstretched_length_m
-from gateway.model.kinematics import CableState, inverse_kinematics
+from gateway.model.kinematics import CableState, inverse_kinematics, length_jacobian
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
@@ -74,7 +74,8 @@ TENSIONED = frozenset(
     }
 )
 STILL_M_S = 0.005
-"""A cable commanded slower than this is still (load cell vs torque compared)."""
+"""A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
+vs torque compared)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -386,20 +387,31 @@ class Cycle:
         )
         out += self.level_winds.update(fb.time_s, fb.position[n:] - ideal, fb.fresh[n:])
         if self.mode in TENSIONED or (self.mode is Mode.FAULT and self.pose_mode):
-            out += self.bounds.update(views)
-            out += self.loadcells.update(views, np.abs(self.cable_cmd.velocity) < STILL_M_S)
+            out += self.bounds.update(views, self.degraded)
+            out += self.loadcells.update(views, self._still())
             out += self.residuals.update(views)
             if self.pose_mode and self._jog_cable is None:
-                out += snag(views, self.limits)
-            if self.mode in AT_REST:
+                out += snag(views, self.limits, self.degraded)
+            if self.mode in AT_REST and self.creep.due(views.time_s):
                 best = views.tension_N(self.degraded)
-                error = self.admittance_m + (self.tension_desired_N - best) / (
+                # creep e: t = k(l − L0_cmd − e), t_d = k(l − L0_cmd + adm) → e = Δt/k − adm
+                error = (self.tension_desired_N - best) / (
                     self.w.axial_stiffness_N / views.drum_length_m
+                ) - self.admittance_m
+                out += self.creep.update(
+                    views.time_s, np.where(self.active, error, 0.0), self._parity()
                 )
-                out += self.creep.update(views.time_s, np.where(self.active, error, 0.0))
-            else:
+            elif self.mode not in AT_REST:
                 self.creep.restart()
         return out
+
+    def _still(self) -> np.ndarray:
+        """(N,) cables the trajectory holds still (the admittance's small corrections
+        do not count): there the load cell and the torque view must agree."""
+        if self.pose_mode:
+            moving = np.abs(self.pose_cmd.velocity).max() >= STILL_M_S
+            return np.full(self.n, not moving)
+        return np.abs(self.cable_cmd.velocity) < STILL_M_S
 
     def _react(self, verdicts: list[Verdict]) -> None:
         fault: Verdict | None = None
@@ -659,8 +671,11 @@ class Cycle:
             error = measured - self.tension_desired_N
             step = gain * np.where(np.isfinite(error), error, 0.0) * self.period_s
             limit = self.control.tension_feedback.limit_m
+            # no tension loop on the torque view: friction and the capstan band make it
+            # too coarse to close the loop on (a degraded cable keeps its correction)
+            closed = self.active & ~self.degraded
             self.admittance_m = np.clip(
-                self.admittance_m + np.where(self.active, step, 0.0), -limit, limit
+                self.admittance_m + np.where(closed, step, 0.0), -limit, limit
             )
 
     def _cable_state(self, pose: np.ndarray) -> CableState:
@@ -669,6 +684,14 @@ class Cycle:
         if cached is None or not np.array_equal(cached[0], pose):
             cached = self._ik = (pose.copy(), inverse_kinematics(self.model.geometry, pose))
         return cached[1]
+
+    def _parity(self) -> np.ndarray:
+        """P = I − J(JᵀJ)⁻¹Jᵀ (N, N) of the active cables at the commanded pose: the
+        length errors no pose offset explains."""
+        pose = self.pose_cmd.position
+        jac = length_jacobian(self.model.geometry, pose, self._cable_state(pose))
+        jac = jac * self.active[:, None]
+        return np.diag(self.active.astype(float)) - jac @ np.linalg.pinv(jac)
 
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
         lengths = self._cable_state(pose).lengths_m

@@ -184,9 +184,19 @@ class Estimator:
             drum, np.where(np.isfinite(best), best, 0.0), w.axial_stiffness_N
         )
         start = 2.0 * self.pose - self._previous_pose  # constant-velocity prediction
-        fk = forward_kinematics(
-            self._geometry_of(active), measured[active], start, linear_tol=LINEAR_TOL
-        )
+        count, dof = int(active.sum()), self.model.pattern.dof
+        if count < dof:  # the pose is not determined: keep the last, say why
+            fk = ForwardResult(
+                self.pose.copy(),
+                np.full(count, np.nan),
+                0,
+                False,
+                f"{count} active cables cannot fix {dof} pose coordinates",
+            )
+        else:
+            fk = forward_kinematics(
+                self._geometry_of(active), measured[active], start, linear_tol=LINEAR_TOL
+            )
         if np.all(np.isfinite(fk.pose)) and fk.converged:
             self._previous_pose, self.pose = self.pose, fk.pose
         elif np.all(np.isfinite(fk.pose)):

@@ -39,7 +39,9 @@ from simhw.faults import (
     MotorOverTemperature,
     NodeSilent,
     Scenario,
+    ScenarioError,
     Slip,
+    Snag,
     check_targets,
 )
 from simhw.nodes.drive import DriveNode
@@ -213,6 +215,12 @@ class Emulator:
             [n.name for n in self.nodes],
             list(self.buses),
         )
+        dim = self.plant.pattern.dim
+        if isinstance(fault, Snag) and len(fault.force_N) != dim:
+            raise ScenarioError(
+                f"snag: force_N has {len(fault.force_N)} components, the "
+                f"{self.plant.pattern.value} platform has {dim} translation axes"
+            )
 
     def run_scenario(self, scenario: Scenario) -> None:
         for fault in scenario.faults:  # all targets first, so nothing runs if one is wrong
@@ -258,6 +266,9 @@ class Emulator:
                 pf.level_wind_drift_m_s[i] = fault.rate_m_s if on else 0.0
             case LevelWindStall():
                 pf.level_wind_stalled[i] = on
+            case Snag():
+                force = np.asarray(fault.force_N, dtype=float)
+                pf.external_force_N = pf.external_force_N + (force if on else -force)
             case MotorOverTemperature():
                 if on:
                     plant.state.temperature_C[i] = fault.temperature_C

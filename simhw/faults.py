@@ -85,6 +85,14 @@ class LevelWindStall(_Fault):
     cable: str
 
 
+class Snag(_Fault):
+    """An external force on the platform at its COM (N, world axes; as many as the
+    translation axes): a snag on an obstacle, a person pulling, an unplanned payload."""
+
+    kind: Literal["snag"]
+    force_N: list[Annotated[float, Field(allow_inf_nan=False)]]
+
+
 class MotorOverTemperature(_Fault):
     kind: Literal["motor_overtemp"]
     cable: str
@@ -131,6 +139,7 @@ Fault = Annotated[
     | EncoderJump
     | LevelWindDrift
     | LevelWindStall
+    | Snag
     | MotorOverTemperature
     | DriveFault
     | NodeSilent

@@ -4,45 +4,17 @@ commands, moves, and the reactions to emulated faults."""
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Awaitable, Callable
 
 import numpy as np
 import pytest
 
-from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.kinematics import inverse_kinematics
-from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
-from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
-from tests.conftest import PROFILES
-
-ROOM = load_profile(PROFILES / "room-4x4x3.yaml")
-
-
-def run_ready(body: Callable[[Rig, Cycle], Awaitable[None]], seed: int = 3) -> None:
-    """Configure, enable and pretension the room robot, then run ``body``."""
-    robot = on_inproc_buses(ROOM)
-
-    async def main() -> None:
-        rig = await Rig.start(robot, seed=seed, start_up=False)
-        try:
-            cycle, task = await ready_cycle(rig)
-            try:
-                await body(rig, cycle)
-            finally:
-                cycle.request_stop()
-                await task
-        finally:
-            rig.close()
-
-    run_lockstep(main())
-
-
-def verdicts(cycle: Cycle, rule: str) -> list:
-    return [e.verdict for e in cycle.events if e.verdict is not None and e.verdict.rule == rule]
+from simhw.lockstep import Rig
+from tests.cycle_rig import ROOM, run_ready, verdicts
 
 
 def test_the_state_table_names_state_and_reason() -> None:

@@ -63,18 +63,34 @@ def test_limits_come_from_the_profile() -> None:
 def test_slack_and_over_tension() -> None:
     t = [100.0] * 8
     t[1], t[5] = 27.9, 1502.5  # below 30 − 2, above 1500 + 2
+    none = np.zeros(8, bool)
     monitor = TensionBoundsMonitor(LIMITS)
-    rules = {(v.rule, v.cable) for v in monitor.update(views(t))}
+    rules = {(v.rule, v.cable) for v in monitor.update(views(t), none)}
     assert rules == {("slack", "w2"), ("over_tension", "w6")}
-    assert monitor.update(views(t)) == []  # said once while it lasts
-    assert TensionBoundsMonitor(LIMITS).update(views([28.5] + [100.0] * 7)) == []  # margin
+    assert monitor.update(views(t), none) == []  # said once while it lasts
+    assert TensionBoundsMonitor(LIMITS).update(views([28.5] + [100.0] * 7), none) == []
+
+
+def test_a_dead_load_cell_is_not_a_slack_cable() -> None:
+    """Load cell 0 N while the motor still carries 100 N: disputed, left to the load cell
+    monitor; once degraded, the torque view is judged (and is in the box)."""
+    t, torque = [100.0] * 8, [100.0] * 8
+    t[2] = 0.0
+    monitor = TensionBoundsMonitor(LIMITS)
+    assert monitor.update(views(t, torque=torque), np.zeros(8, bool)) == []
+    degraded = np.zeros(8, bool)
+    degraded[2] = True
+    assert monitor.update(views(t, torque=torque), degraded) == []
+    torque[2] = 0.0  # the motor unloads too: the cable is slack
+    (verdict,) = monitor.update(views(t, torque=torque), np.zeros(8, bool))
+    assert verdict.rule == "slack" and verdict.cable == "w3"
 
 
 def test_snag_is_measured_tension_above_the_distribution() -> None:
     desired = [100.0] * 8
     t = [100.0] * 8
     t[3] = 151.0
-    (verdict,) = snag(views(t, desired=desired), LIMITS)
+    (verdict,) = snag(views(t, desired=desired), LIMITS, np.zeros(8, bool))
     assert verdict.cable == "w4" and verdict.severity is Severity.FAULT
     assert verdict.values["excess_N"] == pytest.approx(51.0)
 

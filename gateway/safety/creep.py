@@ -2,12 +2,15 @@
 tension.
 
 A cable that creeps by e while the servos hold its drum loses tension, and an admittance
-loop (if on) pays in to restore it; the length error seen is therefore
-e ≈ ΔL_admittance + (t_desired − t_measured)/k (k = EA/L0). Samples are taken at rest only
-(a move changes the distribution faster than any creep), one per ``sample_s``, and the
-rate is the least-squares slope over the last ``window_s``. The estimate under-reads the
-true creep by the share of the lost tension the other cables take up by moving the
-platform (tests/test_cycle.py measures it).
+loop (if on) reels in to restore it; the length error seen is therefore
+ε ≈ (t_desired − t_measured)/k − ΔL_admittance (k = EA/L0). A length error in the range of
+the length Jacobian J (N, dof) is indistinguishable from a pose offset — the platform
+settles where the other cables take the creep up — so only its parity part r = P ε,
+P = I − J(JᵀJ)⁻¹Jᵀ, is observable (N − dof dimensions). Samples are taken at rest only (a
+move changes the distribution faster than any creep), one per ``sample_s``; the slope ṙ is
+the least-squares trend over the last ``window_s``. A creep rate c on cable i alone makes
+ṙ = c·P[:, i]; the cable whose column explains ṙ best (parity-space isolation) is the
+creeping one, at c = P[:, i]·ṙ / P_ii, when that explains ≥ ``explained_min`` of |ṙ|².
 """
 
 from __future__ import annotations
@@ -27,8 +30,10 @@ class CreepEstimator:
         window_s: float,
         sample_s: float = 0.1,
         min_span_s: float = 10.0,
+        explained_min: float = 0.8,
     ) -> None:
         self.limits, self.window_s, self.sample_s = limits, window_s, sample_s
+        self.explained_min = explained_min
         self.min_span_s = min(min_span_s, window_s)
         self._samples: deque[tuple[float, np.ndarray]] = deque()
         self._next_s = -np.inf
@@ -43,40 +48,63 @@ class CreepEstimator:
         self._samples.clear()
         self._next_s = -np.inf
 
-    def update(self, time_s: float, length_error_m: np.ndarray) -> list[Verdict]:
+    def due(self, time_s: float) -> bool:
+        """A sample is due (the caller then builds ε and P for :meth:`update`)."""
+        return time_s >= self._next_s
+
+    def update(
+        self, time_s: float, length_error_m: np.ndarray, parity: np.ndarray
+    ) -> list[Verdict]:
+        """``length_error_m`` (N,) ε this tick; ``parity`` (N, N) P at the pose."""
         if time_s < self._next_s or not np.all(np.isfinite(length_error_m)):
             return []
         self._next_s = time_s + self.sample_s
+        residual = parity @ length_error_m
         if self._origin is None:
-            self._origin = length_error_m.copy()
-        self.since_reference_m = length_error_m - self._origin
-        self._samples.append((time_s, length_error_m.copy()))
+            self._origin = residual.copy()
+        self._samples.append((time_s, residual))
         while self._samples and self._samples[0][0] < time_s - self.window_s:
             self._samples.popleft()
         span = self._samples[-1][0] - self._samples[0][0]
         if span < self.min_span_s:
             return []
         t = np.array([s[0] for s in self._samples])
-        e = np.array([s[1] for s in self._samples])
+        r = np.array([s[1] for s in self._samples])
         tc = t - t.mean()
-        self.rate_m_per_s = tc @ (e - e.mean(axis=0)) / (tc @ tc)
-        over = self.rate_m_per_s > self.limits.creep_warn_m_per_s
-        out = []
-        for i in np.flatnonzero(over & ~self._warned):
-            self._warned[i] = True
-            out.append(
-                Verdict(
-                    "creep",
-                    Severity.WARN,
-                    self.limits.names[i],
-                    f"creeping {self.rate_m_per_s[i] * 3.6e6:.1f} mm/h (limit "
-                    f"{self.limits.creep_warn_m_per_s[i] * 3.6e6:g} mm/h), "
-                    f"{self.since_reference_m[i] * 1e3:.2f} mm so far: re-tension",
-                    time_s,
-                    {
-                        "rate_mm_per_h": float(self.rate_m_per_s[i] * 3.6e6),
-                        "creep_mm": float(self.since_reference_m[i] * 1e3),
-                    },
-                )
+        slope = tc @ (r - r.mean(axis=0)) / (tc @ tc)
+        diag = np.diagonal(parity)
+        observable = diag > 1e-6
+        projection = parity.T @ slope
+        rates = np.where(observable, projection / np.where(observable, diag, 1.0), 0.0)
+        energy = float(slope @ slope)
+        explained = np.where(
+            observable, projection**2 / (np.where(observable, diag, 1.0) * max(energy, 1e-30)), 0
+        )
+        best = int(np.argmax(explained))
+        self.rate_m_per_s = np.zeros_like(rates)
+        if explained[best] < self.explained_min:
+            return []
+        self.rate_m_per_s[best] = rates[best]
+        total = residual - self._origin
+        self.since_reference_m = np.zeros_like(rates)
+        self.since_reference_m[best] = float(parity[:, best] @ total) / diag[best]
+        if rates[best] <= self.limits.creep_warn_m_per_s[best] or self._warned[best]:
+            return []
+        self._warned[best] = True
+        return [
+            Verdict(
+                "creep",
+                Severity.WARN,
+                self.limits.names[best],
+                f"creeping {rates[best] * 3.6e6:.1f} mm/h (limit "
+                f"{self.limits.creep_warn_m_per_s[best] * 3.6e6:g} mm/h), "
+                f"{self.since_reference_m[best] * 1e3:.2f} mm so far "
+                f"({explained[best]:.0%} of the trend): re-tension",
+                time_s,
+                {
+                    "rate_mm_per_h": float(rates[best] * 3.6e6),
+                    "creep_mm": float(self.since_reference_m[best] * 1e3),
+                    "explained": float(explained[best]),
+                },
             )
-        return out
+        ]

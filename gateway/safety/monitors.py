@@ -35,17 +35,22 @@ class Persistent:
 
 
 class TensionBoundsMonitor:
-    """Slack (t < t_min − margin) or over-tension (t > t_max + margin), load-cell view;
-    said once per cable until the tension is back inside."""
+    """Slack (t < t_min − margin) or over-tension (t > t_max + margin) on the trusted view
+    (load cell, or the torque view where it is degraded); said once per cable until the
+    tension is back inside. Where the load cell and the torque view disagree by more than
+    their agreement limit, the load cell monitor decides first (a dead cell reads 0 N
+    like a slack cable; a slack cable unloads the motor as well)."""
 
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
         n = len(limits.names)
         self._slack, self._over = Persistent(n, 1), Persistent(n, 1)
 
-    def update(self, views: CableViews) -> list[Verdict]:
-        limits, t = self.limits, views.tension_loadcell_N
-        watch = views.active & views.fresh & np.isfinite(t)
+    def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
+        limits, t = self.limits, views.tension_N(degraded)
+        gap = np.abs(views.tension_loadcell_N - views.tension_torque_N)
+        disputed = ~degraded & (gap > limits.loadcell_torque_N)
+        watch = views.active & views.fresh & np.isfinite(t) & ~disputed
         out = []
         low = limits.t_min_N - limits.tension_margin_N
         high = limits.t_max_N + limits.tension_margin_N
@@ -76,10 +81,14 @@ class TensionBoundsMonitor:
         return out
 
 
-def snag(views: CableViews, limits: MonitorLimits) -> list[Verdict]:
-    """Measured tension above the distribution's by more than the snag margin."""
-    excess = views.tension_loadcell_N - views.tension_desired_N
-    watch = views.active & views.fresh & np.isfinite(excess)
+def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list[Verdict]:
+    """Trusted tension above the distribution's by more than the snag margin (SkyCam-style
+    extra-load cut-out); a load cell disputed by the torque view is left to the load cell
+    monitor, as in :class:`TensionBoundsMonitor`."""
+    excess = views.tension_N(degraded) - views.tension_desired_N
+    gap = np.abs(views.tension_loadcell_N - views.tension_torque_N)
+    disputed = ~degraded & (gap > limits.loadcell_torque_N)
+    watch = views.active & views.fresh & np.isfinite(excess) & ~disputed
     return [
         Verdict(
             "snag",

@@ -94,6 +94,8 @@ class Faults:
     pending_slip_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     level_wind_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """Carriage displacement its encoder does not see (accumulated drift)."""
+    external_force_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(dim,) force on the platform at its COM (a snag), world axes."""
 
 
 class Plant:
@@ -147,6 +149,7 @@ class Plant:
             riding=np.zeros(n, bool),
             pending_slip_rad=np.zeros(n),
             level_wind_offset_m=np.zeros(n),
+            external_force_N=np.zeros(self.pattern.dim),
         )
         self._mass = self._mass_matrix_platform()
         dof = self.pattern.dof
@@ -255,6 +258,7 @@ class Plant:
             self.pattern, s.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
         )
         F[:dof] -= self._damping * s.twist
+        F[: self.pattern.dim] += self.faults.external_force_N
         if self.pattern is MotionPattern.P3R3T:
             R = s.rotation
             omega = s.twist[3:]

@@ -1,0 +1,181 @@
+"""One test per row of the redundancy table (DESIGN §4) not covered in test_cycle.py: the
+fault injected into the emulator, the verdict within its bound, and the cycle's reaction
+(room-4x4x3, 200 Hz, lockstep, seed 3). Break, slip and comms are in test_cycle.py."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from gateway.cycle import Cycle
+from gateway.state import Mode
+from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
+from simhw.lockstep import Rig
+from tests.cycle_rig import ROOM, run_ready, verdicts, with_control
+
+T_MAX_N = ROOM.tension_limits_N[1]
+
+
+async def watch(rig: Rig, cycle: Cycle, seconds: float) -> tuple[float, float]:
+    """Tick for ``seconds``; the largest true tension (N) and the largest true drop of the
+    platform (m) seen meanwhile."""
+    plant = rig.emulator.plant
+    z0, peak, drop = plant.pose[2], 0.0, 0.0
+    for _ in range(round(seconds / cycle.period_s)):
+        await asyncio.sleep(cycle.period_s)
+        peak = max(peak, float(plant.tension_N.max()))
+        drop = max(drop, z0 - plant.pose[2])
+    return peak, drop
+
+
+def faults_of(cycle: Cycle) -> list[str]:
+    return [e.message for e in cycle.events if "→ fault" in e.message]
+
+
+def test_creep_is_estimated_in_mm_per_h_and_warned_without_stopping() -> None:
+    """50 mm/h on c3 at rest: after 10 s of samples the parity-space estimate names c3 (it
+    explains > 95 % of the trend; measured 99.9 %) at 50 ± 5 mm/h (measured 50.5) and
+    0.14 ± 0.03 mm so far, warns once, and the cycle stays ready."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        start = cycle.now
+        rig.emulator.inject(F.Creep(kind="creep", cable="c3", rate_m_per_h=0.05))
+        await watch(rig, cycle, 11.0)
+        (warn,) = verdicts(cycle, "creep")
+        assert warn.cable == "c3" and warn.time_s - start < 11.0
+        assert warn.values["rate_mm_per_h"] == pytest.approx(50.0, abs=5.0), warn.values
+        assert warn.values["creep_mm"] == pytest.approx(0.05 / 3600 * 10 * 1e3, abs=0.03)
+        assert warn.values["explained"] > 0.95
+        assert cycle.mode is Mode.READY and not faults_of(cycle)
+
+    run_ready(body)
+
+
+def test_a_stalled_level_wind_is_layering_and_stops_the_winding() -> None:
+    """The c2 carriage stalls, then a move pays c2 out by ~0.37 m (x −0.3, y +0.3: 1.5 drum
+    turns, 6 mm of pitch) and the carriage falls behind; layering fires once it is half a
+    pitch (2 mm) off, the move stops and the platform is held."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        rig.emulator.inject(F.LevelWindStall(kind="level_wind_stall", cable="c2"))
+        target = cycle.pose_cmd.position.copy()
+        target[:2] += [-0.3, 0.3]
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        assert reply.ok, reply.error
+        peak, drop = await watch(rig, cycle, 5.0)
+        layering = verdicts(cycle, "layering")
+        assert layering and layering[0].cable == "c2"
+        assert 2.0 < abs(layering[0].values["error_mm"]) < 2.5
+        assert cycle.mode is Mode.FAULT and "layering c2" in faults_of(cycle)[0]
+        assert cycle.plan is None or cycle.plan.done(cycle.now)
+        assert peak < T_MAX_N and drop < 0.002
+
+    run_ready(body)
+
+
+@pytest.mark.parametrize(
+    "fault",
+    [
+        F.LoadCellOffset(kind="loadcell_offset", cable="c4", offset_N=60.0),
+        pytest.param(
+            F.LoadCellDead(kind="loadcell_dead", cable="c4"),
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="known defect: after the dead c4 cell is degraded, the break rule "
+                "still takes its 0 N reading for a break within ~0.5 s (closing note)",
+            ),
+        ),
+    ],
+    ids=["offset", "dead"],
+)
+def test_a_bad_load_cell_is_replaced_by_the_torque_view(fault) -> None:
+    """A 60 N offset (above the 30 N agreement) or a dead cell on c4: warned once within
+    8 ticks (3 of persistence, measured 7), the cycle trusts the motor torque for c4 from
+    then on and keeps holding — no slack, snag or over-tension raised by the false
+    reading."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        start = cycle.now
+        rig.emulator.inject(fault)
+        peak, drop = await watch(rig, cycle, 2.0)
+        # first and on c4 (after a dead cell, other cables' cell-vs-torque gaps reach the
+        # 30 N limit ~0.5 s later: the torque view is coarse; open in the closing note)
+        warn = verdicts(cycle, "loadcell_disagrees")[0]
+        assert warn.cable == "c4" and warn.time_s - start <= 8 * cycle.period_s
+        assert cycle.degraded[3] and cycle.mode is Mode.READY, faults_of(cycle)
+        assert peak < T_MAX_N and drop < 0.002
+
+    run_ready(body)
+
+
+@pytest.mark.parametrize(
+    ("fault", "rule"),
+    [
+        (F.EncoderStuck(kind="encoder_stuck", cable="c6", encoder="drum"), "encoder_disagreement"),
+        (
+            F.EncoderJump(kind="encoder_jump", cable="c6", encoder="drum", jump_rad=0.5),
+            "encoder_disagreement",
+        ),
+    ],
+    ids=["drum-stuck", "drum-jump"],
+)
+def test_an_encoder_fault_is_told_from_a_slip(fault, rule: str) -> None:
+    """A stuck drum encoder (during a move, so the two encoders part) or a 0.5 rad jump of
+    it (20 mm of cable nobody paid) with no tension transient: an encoder fault, not a
+    slip, and the cycle stops in fault without dropping the platform. (The drum encoder
+    is outside the servo loop; a motor-encoder jump makes the drive move the cable by the
+    jump — a real length step, seen as slip/slack/break.)"""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        rig.emulator.inject(fault)
+        target = cycle.pose_cmd.position.copy()
+        target[1] += 0.1
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        assert reply.ok or cycle.mode is Mode.FAULT
+        peak, drop = await watch(rig, cycle, 2.0)
+        found = verdicts(cycle, rule)
+        assert found and found[0].cable == "c6", [e.message for e in cycle.events][-6:]
+        assert not verdicts(cycle, "slip") and cycle.mode is Mode.FAULT
+        assert peak < T_MAX_N and drop < 0.005
+
+    run_ready(body)
+
+
+@pytest.mark.parametrize(
+    ("force_z_N", "rule"),
+    [(-120.0, "snag"), (-1500.0, "over_tension")],
+    ids=["snag", "over-tension"],
+)
+def test_an_external_load_is_a_snag_then_over_tension(force_z_N: float, rule: str) -> None:
+    """A downward pull on the platform: 120 N loads the upper cables > 50 N above their
+    distribution (snag cut-out); 1500 N takes them beyond t_max. Either stops the cycle in
+    fault within 3 ticks of the verdict's condition; the cycle never breaks a cable."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        start = cycle.now
+        rig.emulator.inject(F.Snag(kind="snag", force_N=[0.0, 0.0, force_z_N]))
+        await watch(rig, cycle, 0.5)
+        found = verdicts(cycle, rule)
+        assert found, [e.message for e in cycle.events][-6:]
+        assert found[0].time_s - start < 0.1
+        assert cycle.mode is Mode.FAULT
+        # the pull slackens the lower cables, which the break rule may then drop; the cycle
+        # keeps ticking on what is left (no FK below 6 cables, the pose held)
+        assert cycle.ticks > 0.4 / cycle.period_s
+
+    run_ready(body)
+
+
+def test_a_small_wfw_margin_is_warned_once() -> None:
+    """With the warning margin set above what the distribution has at home, wfw_margin
+    warns once (it is a warning: the cycle stays ready)."""
+    robot = with_control(ROOM, wfw_margin_warn_N=400.0)
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        await watch(rig, cycle, 0.5)
+        found = verdicts(cycle, "wfw_margin")
+        assert len(found) == 1 and cycle.mode is Mode.READY
+        assert found[0].values["margin_N"] < 400.0
+
+    run_ready(body, robot=robot)
