@@ -115,12 +115,16 @@ async def bring_to_ready(cycle: Cycle, timeout_s: float) -> None:
         await asyncio.sleep(0.1)
         reply = await cycle.command(name)
         if not reply.ok:
-            events = "; ".join(e.message for e in list(cycle.events)[-5:])
-            raise RuntimeError(f"{reply.error} (last events: {events})")
+            raise RuntimeError(f"{reply.error} (last events: {_last_events(cycle)})")
     waited = 0.0
     while cycle.mode is Mode.PRETENSIONING and waited < timeout_s:
         await asyncio.sleep(0.05)
         waited += 0.05
     if cycle.mode is not Mode.READY:
-        events = "; ".join(e.message for e in list(cycle.events)[-5:])
-        raise RuntimeError(f"not ready after pretension ({cycle.mode.value}): {events}")
+        raise RuntimeError(
+            f"not ready after pretension ({cycle.mode.value}): {_last_events(cycle)}"
+        )
+
+
+def _last_events(cycle: Cycle, count: int = 5) -> str:
+    return "; ".join(e.message for e in list(cycle.events)[-count:])

@@ -8,8 +8,6 @@ import asyncio
 import json
 import signal
 import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -20,7 +18,7 @@ from drivers.driver import Setpoints
 from gateway.profile.canplan import bus_list, make_driver
 from gateway.profile.loader import load_profile
 from tests.conftest import PROFILES
-from tools.sim_cmd import with_urls, zenoh_config
+from tools.sim_cmd import spawn_sim, with_urls, zenoh_config
 
 
 def free_port() -> int:
@@ -31,12 +29,8 @@ def free_port() -> int:
 
 def test_master_and_zenoh_faults_against_the_sim_process() -> None:
     port = free_port()
-    child = subprocess.Popen(
+    child, (url,) = spawn_sim(
         [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "sim",
             "--profile",
             str(PROFILES / "planar-2.yaml"),
             "--serve",
@@ -45,19 +39,10 @@ def test_master_and_zenoh_faults_against_the_sim_process() -> None:
             "--duration",
             "60",
         ],
-        stdout=subprocess.PIPE,
-        text=True,
+        timeout_s=30,
     )
     try:
-        url = None
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            line = child.stdout.readline()
-            if "served at" in line:
-                url = line.strip().split("served at ")[1]
-            if "ready" in line:
-                break
-        assert url is not None and url.startswith("remote:ws://127.0.0.1:")
+        assert url.startswith("remote:ws://127.0.0.1:")
         robot = with_urls(load_profile(PROFILES / "planar-2.yaml"), [url])
         session = zenoh.open(zenoh_config([], [f"tcp/127.0.0.1:{port}"]))
         time.sleep(0.5)

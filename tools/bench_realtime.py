@@ -14,9 +14,6 @@ that found a whole period lost) per minute and in %, and the per-stage compute, 
 from __future__ import annotations
 
 import asyncio
-import subprocess
-import sys
-import time
 
 from drivers.bus import open_ports
 from gateway.cycle import Cycle
@@ -25,43 +22,7 @@ from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from simhw.lockstep import bring_to_ready
 from tools.bench_cycle import shuttle, stage_stats
-from tools.sim_cmd import with_rate, with_urls
-
-
-def start_sim(profile: str, rate_hz: float, seed: int, duration_s: float) -> tuple:
-    """Start the emulator process; returns (process, served bus URLs in profile order)."""
-    child = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "sim",
-            "--profile",
-            profile,
-            "--serve",
-            "--rate",
-            f"{rate_hz:g}",
-            "--seed",
-            str(seed),
-            "--duration",
-            f"{duration_s:g}",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    assert child.stdout is not None
-    urls: list[str] = []
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = child.stdout.readline()
-        if not line:
-            break
-        if " served at " in line:
-            urls.append(line.strip().split(" served at ")[1])
-        if line.rstrip().endswith("ready"):
-            return child, urls
-    child.kill()
-    raise RuntimeError(f"the emulator process did not come up (exit {child.poll()})")
+from tools.sim_cmd import spawn_sim, with_rate, with_urls
 
 
 async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:
@@ -114,7 +75,19 @@ def bench_realtime(
     """One measured window per rate, each against a fresh emulator process."""
     results: dict = {"cables": len(robot.cables), "seconds": seconds, "rates": {}}
     for rate in rates_hz:
-        child, urls = start_sim(profile, rate, seed, seconds + 90)
+        child, urls = spawn_sim(
+            [
+                "--profile",
+                profile,
+                "--serve",
+                "--rate",
+                f"{rate:g}",
+                "--seed",
+                str(seed),
+                "--duration",
+                f"{seconds + 90:g}",
+            ]
+        )
         try:
             at_rate = with_urls(with_rate(robot, rate), urls)
             results["rates"][f"{rate:g}"] = asyncio.run(_measure(at_rate, rate, seconds))

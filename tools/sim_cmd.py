@@ -11,6 +11,9 @@ from __future__ import annotations
 import asyncio
 import json
 import signal
+import subprocess
+import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -47,6 +50,27 @@ def with_urls(robot: Robot, urls: list[str]) -> Robot:
         )
     buses = [b.model_copy(update={"url": u}) for b, u in zip(robot.can.buses, urls, strict=True)]
     return robot.model_copy(update={"can": robot.can.model_copy(update={"buses": buses})})
+
+
+def spawn_sim(args: list[str], timeout_s: float = 60.0) -> tuple[subprocess.Popen[str], list[str]]:
+    """Start ``cdpr-gateway sim ARGS`` as a child process; return it once it says it is
+    ready, with the served bus URLs in profile order (RuntimeError if it never does)."""
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "sim", *args], stdout=subprocess.PIPE, text=True
+    )
+    assert child.stdout is not None
+    urls: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = child.stdout.readline()
+        if not line:
+            break
+        if " served at " in line:
+            urls.append(line.strip().split(" served at ")[1])
+        if line.rstrip().endswith("ready"):
+            return child, urls
+    child.kill()
+    raise RuntimeError(f"the emulator process did not come up (exit {child.poll()})")
 
 
 def with_rate(robot: Robot, rate_hz: float) -> Robot:

@@ -74,12 +74,11 @@ class CreepEstimator:
         slope = tc @ (r - r.mean(axis=0)) / (tc @ tc)
         diag = np.diagonal(parity)
         observable = diag > 1e-6
+        safe = np.where(observable, diag, 1.0)
         projection = parity.T @ slope
-        rates = np.where(observable, projection / np.where(observable, diag, 1.0), 0.0)
-        energy = float(slope @ slope)
-        explained = np.where(
-            observable, projection**2 / (np.where(observable, diag, 1.0) * max(energy, 1e-30)), 0
-        )
+        rates = np.where(observable, projection / safe, 0.0)
+        energy = max(float(slope @ slope), 1e-30)
+        explained = np.where(observable, projection**2 / (safe * energy), 0.0)
         best = int(np.argmax(explained))
         self.rate_m_per_s = np.zeros_like(rates)
         if explained[best] < self.explained_min:

@@ -37,9 +37,7 @@ class Persistent:
 class TensionBoundsMonitor:
     """Slack (t < t_min − margin) or over-tension (t > t_max + margin) on the trusted view
     (load cell, or the torque view where it is degraded); said once per cable until the
-    tension is back inside. Where the load cell and the torque view disagree by more than
-    their agreement limit, the load cell monitor decides first (a dead cell reads 0 N
-    like a slack cable; a slack cable unloads the motor as well)."""
+    tension is back inside; disputed load cells wait (:meth:`CableViews.judgeable`)."""
 
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
@@ -48,9 +46,7 @@ class TensionBoundsMonitor:
 
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, t = self.limits, views.tension_N(degraded)
-        gap = np.abs(views.tension_loadcell_N - views.tension_torque_N)
-        disputed = ~degraded & (gap > limits.loadcell_torque_N)
-        watch = views.active & views.fresh & np.isfinite(t) & ~disputed
+        watch = views.judgeable(degraded, limits.loadcell_torque_N)
         out = []
         low = limits.t_min_N - limits.tension_margin_N
         high = limits.t_max_N + limits.tension_margin_N
@@ -83,12 +79,9 @@ class TensionBoundsMonitor:
 
 def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list[Verdict]:
     """Trusted tension above the distribution's by more than the snag margin (SkyCam-style
-    extra-load cut-out); a load cell disputed by the torque view is left to the load cell
-    monitor, as in :class:`TensionBoundsMonitor`."""
+    extra-load cut-out); disputed load cells wait (:meth:`CableViews.judgeable`)."""
     excess = views.tension_N(degraded) - views.tension_desired_N
-    gap = np.abs(views.tension_loadcell_N - views.tension_torque_N)
-    disputed = ~degraded & (gap > limits.loadcell_torque_N)
-    watch = views.active & views.fresh & np.isfinite(excess) & ~disputed
+    watch = views.judgeable(degraded, limits.loadcell_torque_N) & np.isfinite(excess)
     return [
         Verdict(
             "snag",

@@ -33,3 +33,12 @@ class CableViews:
         """The tension the cycle trusts (N,): the torque view where the load cell is
         degraded (``degraded`` (N,)), else the load cell."""
         return np.where(degraded, self.tension_torque_N, self.tension_loadcell_N)
+
+    def judgeable(self, degraded: np.ndarray, agreement_N: np.ndarray) -> np.ndarray:
+        """(N,) cables whose trusted tension a limit may be judged on: active, fresh, finite,
+        and not disputed — a load cell not yet degraded that disagrees with the torque view
+        by more than ``agreement_N`` (N,) is for the load cell monitor to decide first (a
+        dead cell reads 0 N like a slack cable; a slack cable unloads the motor as well)."""
+        gap = np.abs(self.tension_loadcell_N - self.tension_torque_N)
+        disputed = ~degraded & (gap > agreement_N)
+        return self.active & self.fresh & np.isfinite(self.tension_N(degraded)) & ~disputed
