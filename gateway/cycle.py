@@ -218,6 +218,9 @@ class Cycle:
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
         self._ik: tuple[np.ndarray, CableState] | None = None
+        self._planned_m: np.ndarray | None = None
+        """Last L0 command without the admittance (None: pose mode just entered)."""
+        self._planned_rate = np.zeros(n)
         self.ticker: Ticker | None = None
         """The running (or last) ticker: lateness and overruns of the deadlines."""
 
@@ -566,6 +569,7 @@ class Cycle:
         self.plan = None
         self.cable_plan = None
         self.pose_mode = True
+        self._planned_m, self._planned_rate = None, np.zeros(self.n)
         self.offset_m = np.zeros(self.n)
         self.admittance_m = np.zeros(self.n)
         self._distribute(views)
@@ -698,17 +702,26 @@ class Cycle:
         return unstretched_length_m(lengths, tension_N, self.w.axial_stiffness_N)
 
     def _pose_to_cables(self) -> None:
-        """L0 command (N,) and its rate and acceleration (finite differences) from the pose."""
-        target = (
+        """L0 command (N,) and its rate (finite differences) from the pose; the acceleration
+        (torque feed-forward, torque view) from the planned part only — the admittance's
+        own steps are a correction the servo smooths, and their second difference, ~2 m/s²
+        per 50 µm step at 200 Hz, would put ~20 N of rotor-inertia noise on the views."""
+        planned = (
             self._unstretched_for(self.pose_cmd.position, self.tension_desired_N)
             + self.offset_m
             - self.creep_offset_m
-            + self.admittance_m
         )
         previous = self.cable_cmd
-        target = np.where(self.active, target, previous.position)  # a broken cable stays put
+        target = np.where(self.active, planned + self.admittance_m, previous.position)
         rate = (target - previous.position) / self.period_s
-        self.cable_cmd = Sample(target, rate, (rate - previous.velocity) / self.period_s)
+        planned_rate = (
+            np.zeros(self.n)
+            if self._planned_m is None
+            else (planned - self._planned_m) / self.period_s
+        )
+        accel = np.where(self.active, (planned_rate - self._planned_rate) / self.period_s, 0.0)
+        self._planned_m, self._planned_rate = planned, planned_rate
+        self.cable_cmd = Sample(target, rate, accel)
 
     def _write_cable_setpoints(self, fb: Feedback) -> None:
         """Drum angles, torque feed-forward and level-wind positions for the next SYNC."""

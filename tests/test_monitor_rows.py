@@ -78,14 +78,7 @@ def test_a_stalled_level_wind_is_layering_and_stops_the_winding() -> None:
     "fault",
     [
         F.LoadCellOffset(kind="loadcell_offset", cable="c4", offset_N=60.0),
-        pytest.param(
-            F.LoadCellDead(kind="loadcell_dead", cable="c4"),
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="known defect: after the dead c4 cell is degraded, the break rule "
-                "still takes its 0 N reading for a break within ~0.5 s (closing note)",
-            ),
-        ),
+        F.LoadCellDead(kind="loadcell_dead", cable="c4"),
     ],
     ids=["offset", "dead"],
 )
@@ -99,9 +92,7 @@ def test_a_bad_load_cell_is_replaced_by_the_torque_view(fault) -> None:
         start = cycle.now
         rig.emulator.inject(fault)
         peak, drop = await watch(rig, cycle, 2.0)
-        # first and on c4 (after a dead cell, other cables' cell-vs-torque gaps reach the
-        # 30 N limit ~0.5 s later: the torque view is coarse; open in the closing note)
-        warn = verdicts(cycle, "loadcell_disagrees")[0]
+        (warn,) = verdicts(cycle, "loadcell_disagrees")
         assert warn.cable == "c4" and warn.time_s - start <= 8 * cycle.period_s
         assert cycle.degraded[3] and cycle.mode is Mode.READY, faults_of(cycle)
         assert peak < T_MAX_N and drop < 0.002

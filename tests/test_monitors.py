@@ -121,6 +121,32 @@ def test_break_needs_the_other_cables_to_take_the_load() -> None:
         assert dead.update(views(quiet, torque=base, time_s=k * 0.001)) == []
 
 
+def test_a_dead_cell_on_a_noisy_torque_view_is_no_break() -> None:
+    """Torque view with 6 N rms noise (as the emulated room winches), seed 4: over 500
+    ticks a dead cell (200 N held) is never a break, while a real break — the torque view
+    falls to ~0 — is caught on its first tick."""
+    rng = np.random.default_rng(4)
+    base = np.full(8, 200.0)
+
+    def noisy(level: np.ndarray) -> np.ndarray:
+        return level + rng.normal(scale=6.0, size=8)
+
+    dead = BreakMonitor(LIMITS)
+    for k in range(100):
+        assert dead.update(views(base, torque=noisy(base), time_s=k * 1e-3)) == []
+    quiet = base.copy()
+    quiet[4] = 0.0
+    for k in range(100, 600):
+        assert dead.update(views(quiet, torque=noisy(base), time_s=k * 1e-3)) == []
+    real = BreakMonitor(LIMITS)
+    for k in range(100):
+        real.update(views(base, torque=noisy(base), time_s=k * 1e-3))
+    unloaded = base.copy()
+    unloaded[4] = 0.0
+    (verdict,) = real.update(views(quiet, torque=noisy(unloaded), time_s=0.1))
+    assert verdict.cable == "w5" and verdict.values["torque_fall_N"] > 150
+
+
 def test_load_cell_disagreement_persists_before_degrading() -> None:
     monitor = LoadCellMonitor(LIMITS, persist=3)
     torque = np.full(8, 200.0)

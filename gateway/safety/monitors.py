@@ -99,10 +99,14 @@ def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list
 class BreakMonitor:
     """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and a
     second, physical view agrees within ``confirm_ticks``: the tension its motor torque
-    implies falls by a quarter of the lost load, at least ``torque_fall_min_N`` (the drum
-    suddenly has nothing to hold), or the other cables jump by ``jump_N`` (they take the
-    load). A load cell that reads ~0 while neither happens is a sensor fault, and a cable
-    the encoder monitor saw slip (``exclude``) went slack, not broken."""
+    implies falls below its running mean by a quarter of the lost load, at least
+    ``torque_fall_min_N`` and ``torque_sigmas`` standard deviations of that view (the drum
+    suddenly has nothing to hold; the torque view is noisy, ~6 N rms on the emulated room
+    winches), or the other cables jump by ``jump_N`` (they take the load). A load cell that
+    reads ~0 while neither happens is a sensor fault, and a cable the encoder monitor saw
+    slip (``exclude``) went slack, not broken. The torque view's mean and variance are
+    exponential averages over ~``baseline_ticks``, frozen for a cable while it is a
+    candidate."""
 
     def __init__(
         self,
@@ -112,13 +116,20 @@ class BreakMonitor:
         confirm_ticks: int = 2,
         torque_fall_fraction: float = 0.25,
         torque_fall_min_N: float = 10.0,
+        torque_sigmas: float = 4.0,
+        baseline_ticks: int = 20,
     ) -> None:
         self.limits, self.floor_N, self.jump_N = limits, floor_N, jump_N
         self.confirm_ticks = confirm_ticks
         self.torque_fall_fraction = torque_fall_fraction
         self.torque_fall_min_N = torque_fall_min_N
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
-        self._candidates: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+        self.torque_sigmas = torque_sigmas
+        self._alpha = 2.0 / (baseline_ticks + 1)
+        self._previous_t: np.ndarray | None = None
+        self._tq_mean: np.ndarray | None = None
+        self._tq_var: np.ndarray | None = None
+        self._candidates: dict[int, tuple[int, np.ndarray, float, float]] = {}
+        """cable → (age, load cells before, torque mean before, torque σ before)"""
         self.broken = np.zeros(len(limits.names), dtype=bool)
 
     def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
@@ -127,8 +138,9 @@ class BreakMonitor:
         if exclude is not None:
             for i in np.flatnonzero(exclude):
                 self._candidates.pop(int(i), None)
-        if self._previous is not None:
-            before_t, before_tq = self._previous
+        if self._previous_t is not None:
+            assert self._tq_mean is not None and self._tq_var is not None
+            before_t = self._previous_t
             dropped = (
                 views.active
                 & ~self.broken
@@ -138,11 +150,18 @@ class BreakMonitor:
             if exclude is not None:
                 dropped &= ~exclude
             for i in np.flatnonzero(dropped):
-                self._candidates.setdefault(int(i), (0, before_t.copy(), before_tq.copy()))
-        for i, (age, before_t, before_tq) in list(self._candidates.items()):
+                self._candidates.setdefault(
+                    int(i),
+                    (0, before_t.copy(), float(self._tq_mean[i]), float(np.sqrt(self._tq_var[i]))),
+                )
+        for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
             others = float(np.nanmax(np.delete(np.abs(t - before_t), i)))
-            torque_fall = float(before_tq[i] - tq[i])
-            needed = max(self.torque_fall_fraction * before_t[i], self.torque_fall_min_N)
+            torque_fall = before_tq - float(tq[i])
+            needed = max(
+                self.torque_fall_fraction * before_t[i],
+                self.torque_fall_min_N,
+                self.torque_sigmas * sigma,
+            )
             if torque_fall > needed or others > self.jump_N:
                 self.broken[i] = True
                 del self._candidates[i]
@@ -152,8 +171,8 @@ class BreakMonitor:
                         Severity.FAULT,
                         self.limits.names[i],
                         f"load cell {t[i]:.1f} N (was {before_t[i]:.1f} N); torque "
-                        f"view fell {torque_fall:.1f} N, others moved up to "
-                        f"{others:.1f} N",
+                        f"view fell {torque_fall:.1f} N (needed {needed:.1f} N), others "
+                        f"moved up to {others:.1f} N",
                         views.time_s,
                         {
                             "tension_N": float(t[i]),
@@ -165,9 +184,25 @@ class BreakMonitor:
             elif age + 1 >= self.confirm_ticks or t[i] >= self.floor_N:
                 del self._candidates[i]
             else:
-                self._candidates[i] = (age + 1, before_t, before_tq)
-        self._previous = (t.copy(), tq.copy())
+                self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+        self._track_torque(tq)
+        self._previous_t = t.copy()
         return out
+
+    def _track_torque(self, tq: np.ndarray) -> None:
+        """Running mean and variance of the torque view, where it is finite and the cable is
+        not a candidate (the baseline a break is judged against must predate it)."""
+        if self._tq_mean is None or self._tq_var is None:
+            self._tq_mean = np.where(np.isfinite(tq), tq, 0.0)
+            self._tq_var = np.zeros_like(self._tq_mean)
+            return
+        track = np.isfinite(tq)
+        for i in self._candidates:
+            track[i] = False
+        a = self._alpha
+        d = np.where(track, tq - self._tq_mean, 0.0)
+        self._tq_mean = self._tq_mean + a * d
+        self._tq_var = np.where(track, (1 - a) * (self._tq_var + a * d * d), self._tq_var)
 
 
 class LoadCellMonitor:
