@@ -207,13 +207,15 @@ class BreakMonitor:
 
 class LoadCellMonitor:
     """Load cell vs the torque-derived tension: disagreeing for ``persist`` ticks → warn
-    (degrade to the torque view); saturated at its range → warn. The two are compared only
+    (degrade to the torque view); saturated at its range → warn (once until it is back in
+    range). The two are compared only
     where the cable is still (``still``): in motion the torque view carries the drive's
     friction and servo transients."""
 
     def __init__(self, limits: MonitorLimits, persist: int = 3) -> None:
         self.limits, self.persist = limits, persist
         self._count = np.zeros(len(limits.names), dtype=int)
+        self._saturated = Persistent(len(limits.names), 1)
         self.degraded = np.zeros(len(limits.names), dtype=bool)
 
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
@@ -238,7 +240,7 @@ class LoadCellMonitor:
                 )
             )
         saturated = views.fresh & (np.abs(t) >= self.limits.loadcell_range_N)
-        for i in np.flatnonzero(saturated):
+        for i in self._saturated.update(saturated):
             out.append(
                 Verdict(
                     "loadcell_saturated",
@@ -364,19 +366,25 @@ class FkResidualMonitor:
 
 class WfwMonitor:
     """The distribution's distance to the tension box: infeasible → fault (the pose left
-    the WFW); closer than ``wfw_margin_warn_N`` → warn once until it is 2× back."""
+    the WFW; said once until it is feasible again); closer than ``wfw_margin_warn_N`` →
+    warn once until it is 2× back."""
 
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
         self._warned = False
+        self._outside = False
 
     def update(self, time_s: float, feasible: bool, margin_N: float, reason: str) -> list[Verdict]:
         if not feasible:
+            if self._outside:
+                return []
+            self._outside = True
             return [
                 Verdict(
                     "wfw_exit", Severity.FAULT, None, f"distribution infeasible: {reason}", time_s
                 )
             ]
+        self._outside = False
         warn = self.limits.wfw_margin_warn_N
         if margin_N < warn and not self._warned:
             self._warned = True
