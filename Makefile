@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PROFILE ?= profiles/ipanema1.yaml
 
-.PHONY: install run test lint format bench clean
+.PHONY: install run test soak lint format bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,10 @@ format: install
 
 test: install lint
 	$(BIN)/python -m pytest
+
+# The long false-positive soak (10 simulated minutes of nominal motion), not in make test.
+soak: install
+	$(BIN)/python -m pytest -m long tests/test_soak.py
 
 bench: install
 	$(BIN)/cdpr-gateway bench model --profile $(PROFILE)

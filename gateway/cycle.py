@@ -170,6 +170,8 @@ class Cycle:
         headroom = self.control.tension_headroom_N
         self.t_low_N, self.t_high_N = model.t_min_N + headroom, model.t_max_N - headroom
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
+        self._margin_qp = QPDistributor(self.dof, model.t_min_N, model.t_max_N)
+        self._box_mid_N = 0.5 * (model.t_min_N + model.t_max_N)
         self.paths = PathChecker(model, headroom)
         self._checker = self.paths.inline.qp
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
@@ -660,7 +662,7 @@ class Cycle:
             td = self._td.solve(at, w, t_ref_N=self.t_ref_N, active=self.active)
         self.td = td
         if self.pose_mode:
-            self._react(self.wfw.update(self.now, td.feasible, td.margin_N, td.reason))
+            self._react(self.wfw.update(self.now, td.feasible, self._wfw_margin(at, w), td.reason))
         if td.feasible:
             self.tension_desired_N = td.tensions_N
         else:  # best effort: the last feasible distribution, within the box of the active
@@ -696,6 +698,14 @@ class Cycle:
         jac = length_jacobian(self.model.geometry, pose, self._cable_state(pose))
         jac = jac * self.active[:, None]
         return np.diag(self.active.astype(float)) - jac @ np.linalg.pinv(jac)
+
+    def _wfw_margin(self, at: np.ndarray, w: np.ndarray) -> float:
+        """How far (N) the cables can stay from their limits while balancing w here: the
+        margin of the distribution aimed at the middle of [t_min, t_max] (the one the
+        workspace tests use). The running distribution's own margin says nothing: its
+        min-norm optimum sits on t_min + headroom by design."""
+        centre = self._margin_qp.solve(at, w, t_ref_N=self._box_mid_N, active=self.active)
+        return centre.margin_N if centre.feasible else 0.0
 
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
         lengths = self._cable_state(pose).lengths_m

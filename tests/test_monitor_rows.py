@@ -159,14 +159,16 @@ def test_an_external_load_is_a_snag_then_over_tension(force_z_N: float, rule: st
 
 
 def test_a_small_wfw_margin_is_warned_once() -> None:
-    """With the warning margin set above what the distribution has at home, wfw_margin
-    warns once (it is a warning: the cycle stays ready)."""
+    """With the warning margin set above what the middle-aimed distribution has at home,
+    wfw_margin warns once (it is a warning: the cycle stays ready). The margin is that of
+    the middle-aimed distribution, tens of newtons at home, not the running
+    distribution's (which sits on t_min + 5 N headroom by design)."""
     robot = with_control(ROOM, wfw_margin_warn_N=400.0)
 
     async def body(rig: Rig, cycle: Cycle) -> None:
         await watch(rig, cycle, 0.5)
         found = verdicts(cycle, "wfw_margin")
         assert len(found) == 1 and cycle.mode is Mode.READY
-        assert found[0].values["margin_N"] < 400.0
+        assert 20.0 < found[0].values["margin_N"] < 400.0
 
     run_ready(body, robot=robot)

@@ -173,7 +173,8 @@ class Control(Strict):
     """Cable velocity per newton of tension error while pretensioning."""
     pretension_timeout_s: Positive = 20.0
     wfw_margin_warn_N: NonNegative = 5.0
-    """Warn when the distribution comes closer than this to a tension limit."""
+    """Warn when even the distribution aimed at the middle of the tension box comes closer
+    than this to a limit (the pose nears the edge of the wrench-feasible workspace)."""
     jog_timeout_s: Positive = 0.5
     """A jog stops unless renewed within this time (dead man)."""
     creep_window_s: Positive = 60.0
