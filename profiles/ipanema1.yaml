@@ -58,3 +58,6 @@ control:
   # the capstan band of the routing (e^{±μθ} ≈ ±3 %) is ~6 N at 200 N: pretension to ±15 N
   pretension_tolerance_N: 15.0
   tension_feedback: {gain_m_per_N_s: 1.0e-4, limit_m: 0.02}
+  # in motion at the 0.5 m/s move limit the lowest cable dips ~7 N below its distribution
+  # (tests/test_cycle_moves.py): 15 N headroom keeps it > 8 N above t_min
+  tension_headroom_N: 15.0

@@ -1,7 +1,7 @@
 """False positives: nominal motion with the emulator's sensor noise (load cells, torque
 estimate, encoders quantised) raises no fault and no warning. Seeded moves to random poses
-around home (±0.15 m, ±0.02 rad) at 0.1 m/s with dwells between them; every tick is
-looked at. `make test` runs 30 simulated seconds; `make soak` the 10 minutes the issue
+around home (±0.15 m, ±0.02 rad; targets outside the wrench-feasible workspace are
+refused and redrawn) at 0.1 m/s with dwells between them; every verdict is looked at. `make test` runs 30 simulated seconds; `make soak` the 10 minutes the issue
 asks for (marked long)."""
 
 from __future__ import annotations
@@ -36,6 +36,8 @@ def soak(seconds: float, seed: int) -> tuple[list[Event], int, float]:
             target[:3] += rng.uniform(-0.15, 0.15, 3)
             target[3:] += rng.uniform(-0.02, 0.02, 3)
             reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+            if not reply.ok and "outside the wrench-feasible workspace" in reply.error:
+                continue  # a target the payload case cannot hold: refused, draw another
             assert reply.ok, reply.error
             moves += 1
             while cycle.mode is Mode.MOVING:
