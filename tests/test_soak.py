@@ -1,8 +1,9 @@
 """False positives: nominal motion with the emulator's sensor noise (load cells, torque
 estimate, encoders quantised) raises no fault and no warning. Seeded moves to random poses
 around home (±0.15 m, ±0.02 rad; targets outside the wrench-feasible workspace are
-refused and redrawn) at 0.1 m/s with dwells between them; every verdict is looked at. `make test` runs 30 simulated seconds; `make soak` the 10 minutes the issue
-asks for (marked long)."""
+refused and redrawn) at 0.1 m/s with dwells between them; every verdict reaches a
+subscriber and none may be there. `make test` runs 30 simulated seconds; `make soak` the
+10 minutes the issue asks for (marked long)."""
 
 from __future__ import annotations
 
@@ -28,7 +29,15 @@ def soak(seconds: float, seed: int) -> tuple[list[Event], int, float]:
         nonlocal moves, peak
         rng = np.random.default_rng(seed)
         home = cycle.pose_cmd.position.copy()
-        queue = cycle.subscribe(size=100_000)
+        queue = cycle.subscribe(size=10_000)
+
+        async def drain() -> None:  # a telemetry subscriber: every verdict is kept
+            while True:
+                item = await queue.get()
+                if isinstance(item, Event) and item.kind == "verdict":
+                    found.append(item)
+
+        reader = asyncio.create_task(drain())
         loop = asyncio.get_running_loop()
         end = loop.time() + seconds
         while loop.time() < end:
@@ -45,10 +54,8 @@ def soak(seconds: float, seed: int) -> tuple[list[Event], int, float]:
                 peak = max(peak, float(rig.emulator.plant.tension_N.max()))
             await asyncio.sleep(rng.uniform(0.2, 1.0))
             assert cycle.mode is Mode.HOLDING, cycle.mode
-        while not queue.empty():
-            item = queue.get_nowait()
-            if isinstance(item, Event) and item.kind == "verdict":
-                found.append(item)
+        await asyncio.sleep(0.1)
+        reader.cancel()
         assert cycle.dropped_records == 0
 
     run_ready(body, seed=seed)
