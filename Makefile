@@ -15,12 +15,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# Until the daemon exists: validate the profile and show the model on it.
+# The daemon on the IPAnema profile with the embedded emulator, zenoh on loopback. 500 Hz:
+# gateway and emulator share one core in this process, and the emulator alone takes ~0.7 ms
+# per 1 kHz tick (bench sim). Ctrl-C stops it in a controlled way.
 run: install
-	$(BIN)/cdpr-gateway profile check $(PROFILE)
-	$(BIN)/cdpr-gateway kin ik --profile $(PROFILE) --pose 0.2,0.1,1.1,0,0,0.05
-	$(BIN)/cdpr-gateway kin td --profile $(PROFILE) --pose 0.2,0.1,1.1,0,0,0.05
-	$(BIN)/cdpr-gateway kin wfw --profile $(PROFILE) --pose 0.2,0.1,1.1,0,0,0.05
+	$(BIN)/cdpr-gateway run --profile $(PROFILE) --rate 500 --zenoh-listen tcp/127.0.0.1:7447
 
 lint: install
 	$(BIN)/ruff check .

@@ -97,11 +97,15 @@ class TickRecord:
     time_s: float
     mode: str
     pose_command: np.ndarray
+    pose_velocity: np.ndarray
     pose_estimate: np.ndarray
     unstretched_command_m: np.ndarray
     tension_desired_N: np.ndarray
     tension_measured_N: np.ndarray
     residual_m: np.ndarray
+    active: np.ndarray
+    degraded: np.ndarray
+    """(N,) the cable is in the distribution / its load cell is replaced by the torque view."""
     progress: float
     compute_s: float
     lateness_s: float
@@ -355,11 +359,14 @@ class Cycle:
             now,
             self.mode.value,
             self.pose_cmd.position.copy(),
+            self.pose_cmd.velocity.copy(),
             self.estimator.pose.copy(),
             self.cable_cmd.position.copy(),
             self.tension_desired_N.copy(),
             views.tension_loadcell_N.copy(),
             views.fk_residual_m.copy(),
+            self.active.copy(),
+            self.degraded.copy(),
             self.plan.progress(now) if self.plan is not None else 1.0,
             t6 - t0,
             self.lateness_s,
@@ -722,7 +729,10 @@ class Cycle:
             - self.creep_offset_m
         )
         previous = self.cable_cmd
-        target = np.where(self.active, planned + self.admittance_m, previous.position)
+        # a dropped cable follows the pose at zero tension (its desired tension is 0): if it
+        # was taken for broken but is intact — slack in a fast move looks the same for two
+        # ticks — it must not turn into a tether when the platform moves on without it
+        target = planned + np.where(self.active, self.admittance_m, 0.0)
         rate = (target - previous.position) / self.period_s
         planned_rate = (
             np.zeros(self.n)

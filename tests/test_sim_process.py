@@ -15,10 +15,11 @@ import zenoh
 
 from drivers.bus import open_ports
 from drivers.driver import Setpoints
-from gateway.profile.canplan import bus_list, make_driver
+from gateway.profile.canplan import bus_list, make_driver, with_urls
 from gateway.profile.loader import load_profile
+from gateway.telemetry.session import zenoh_config
 from tests.conftest import PROFILES
-from tools.sim_cmd import spawn_sim, with_urls, zenoh_config
+from tools.sim_cmd import spawn_sim
 
 
 def free_port() -> int:

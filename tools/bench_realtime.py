@@ -17,12 +17,12 @@ import asyncio
 
 from drivers.bus import open_ports
 from gateway.cycle import Cycle
-from gateway.profile.canplan import bus_list, make_driver
+from gateway.profile.canplan import bus_list, make_driver, with_rate, with_urls
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from simhw.lockstep import bring_to_ready
 from tools.bench_cycle import shuttle, stage_stats
-from tools.sim_cmd import spawn_sim, with_rate, with_urls
+from tools.sim_cmd import spawn_sim
 
 
 async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:

@@ -411,6 +411,103 @@ def bench_realtime_cmd(
             typer.echo(f"  fault: {fault}")
 
 
+@app.command("run")
+def run_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    can: Annotated[
+        list[str] | None,
+        typer.Option("--can", help="Bus URL per profile bus (default: the embedded emulator)."),
+    ] = None,
+    zenoh_listen: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to listen on [tcp/127.0.0.1:7447].")
+    ] = None,
+    zenoh_connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to connect to (a router).")
+    ] = None,
+    rate: Annotated[
+        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+    ] = None,
+    robot: Annotated[str | None, typer.Option(help="Robot name (default the profile's).")] = None,
+    key_file: Annotated[
+        Path | None, typer.Option(help="Command key (default ~/.config/cdpr-gateway/command.key).")
+    ] = None,
+    state_every: Annotated[int, typer.Option(min=1, help="Publish state every N ticks.")] = 1,
+    cables_every: Annotated[int, typer.Option(min=1, help="Publish cables every N ticks.")] = 10,
+    seed: Annotated[int, typer.Option(help="Embedded emulator seed.")] = 0,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+) -> None:
+    """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
+    import asyncio
+
+    from gateway.daemon import DaemonOptions, DaemonStartError, serve
+    from gateway.telemetry.session import DEFAULT_ENDPOINT
+
+    profile_robot = _model(profile).profile
+    if robot is not None:
+        profile_robot = profile_robot.model_copy(update={"name": robot})
+    listen = (
+        zenoh_listen if zenoh_listen is not None else ([] if zenoh_connect else [DEFAULT_ENDPOINT])
+    )
+    options = DaemonOptions(
+        profile_robot,
+        can or [],
+        rate,
+        listen,
+        zenoh_connect or [],
+        key_file,
+        seed,
+        state_every,
+        cables_every,
+        duration,
+    )
+    try:
+        code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
+    except DaemonStartError as error:
+        _fail(str(error), 1)
+    raise typer.Exit(code)
+
+
+@app.command("cmd")
+def cmd_cmd(
+    name: Annotated[str, typer.Argument(help="enable, pretension, move_to, jog, stop, ...")],
+    payload: Annotated[
+        str, typer.Argument(help="Arguments as JSON, e.g. '{\"pose\": [...]}'")
+    ] = "{}",
+    robot: Annotated[str, typer.Option(help="Robot name.")] = "ipanema1",
+    connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint of the gateway [tcp/127.0.0.1:7447].")
+    ] = None,
+    key_file: Annotated[
+        Path | None, typer.Option(help="Command key (default ~/.config/cdpr-gateway/command.key).")
+    ] = None,
+    timeout: Annotated[float, typer.Option(min=0.1, max=600)] = 30.0,
+) -> None:
+    """Send one authorized command; prints the reply JSON (exit 1 if refused)."""
+    from gateway.telemetry.auth import AuthError, default_key_path
+    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from tools.cmd_client import send_command
+
+    try:
+        args = json.loads(payload)
+    except json.JSONDecodeError as error:
+        _fail(f"payload is not JSON: {error.msg} at char {error.pos}", 2)
+    if not isinstance(args, dict):
+        _fail("payload must be a JSON object", 2)
+    try:
+        reply = send_command(
+            robot,
+            name,
+            args,
+            connect or [DEFAULT_ENDPOINT],
+            key_file or default_key_path(),
+            timeout,
+        )
+    except (AuthError, ValueError) as error:
+        _fail(str(error), 2)
+    typer.echo(json.dumps(reply))
+    raise typer.Exit(0 if reply.get("ok") else 1)
+
+
 @app.command("sim")
 def sim_cmd(
     profile: ProfileOpt,
@@ -434,14 +531,15 @@ def sim_cmd(
     """Run the emulator in real time as its own process (faults over zenoh)."""
     import asyncio
 
+    from gateway.profile.canplan import with_rate, with_urls
     from tools import sim_cmd as sim
 
     robot = _model(profile).profile
     try:
         if can:
-            robot = sim.with_urls(robot, can)
+            robot = with_urls(robot, can)
         if rate is not None:
-            robot = sim.with_rate(robot, rate)
+            robot = with_rate(robot, rate)
         asyncio.run(
             sim.run_sim(
                 robot,

@@ -19,37 +19,9 @@ from typing import Any
 
 from drivers.serve import ServedBus
 from gateway.profile.schema import Robot
+from gateway.telemetry.session import zenoh_config
 from simhw.emulator import Emulator
 from simhw.faults import ScenarioError, parse_fault
-
-
-def zenoh_config(listen: list[str], connect: list[str]) -> Any:
-    """A zenoh peer config: no multicast scouting, only the given endpoints."""
-    import zenoh
-
-    for endpoint in listen + connect:
-        if not endpoint.startswith(("tcp/127.0.0.1:", "tcp/localhost:", "tcp/[::1]:")):
-            raise ValueError(
-                f"zenoh endpoint {endpoint!r}: only loopback tcp endpoints "
-                "(tcp/127.0.0.1:PORT) are allowed here"
-            )
-    config = zenoh.Config()
-    config.insert_json5("mode", '"peer"')
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("scouting/gossip/enabled", "false")
-    config.insert_json5("listen/endpoints", json.dumps(listen))
-    config.insert_json5("connect/endpoints", json.dumps(connect))
-    return config
-
-
-def with_urls(robot: Robot, urls: list[str]) -> Robot:
-    if len(urls) != len(robot.can.buses):
-        raise ValueError(
-            f"--can: the profile has {len(robot.can.buses)} bus(es) "
-            f"({', '.join(b.name for b in robot.can.buses)}), got {len(urls)} URL(s)"
-        )
-    buses = [b.model_copy(update={"url": u}) for b, u in zip(robot.can.buses, urls, strict=True)]
-    return robot.model_copy(update={"can": robot.can.model_copy(update={"buses": buses})})
 
 
 def spawn_sim(args: list[str], timeout_s: float = 60.0) -> tuple[subprocess.Popen[str], list[str]]:
@@ -71,13 +43,6 @@ def spawn_sim(args: list[str], timeout_s: float = 60.0) -> tuple[subprocess.Pope
             return child, urls
     child.kill()
     raise RuntimeError(f"the emulator process did not come up (exit {child.poll()})")
-
-
-def with_rate(robot: Robot, rate_hz: float) -> Robot:
-    """The profile at another cycle rate (SYNC period, drive interpolation period)."""
-    return robot.model_copy(
-        update={"can": robot.can.model_copy(update={"cycle_rate_hz": float(rate_hz)})}
-    )
 
 
 def fault_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callable[[Any], None]:

@@ -85,3 +85,20 @@ def make_driver(robot: Robot, ports: dict[str, BusPort]) -> WinchDriver:
 def bus_list(robot: Robot) -> list[tuple[str, str, bool]]:
     """(name, url, fd) of every bus of the profile, for :func:`drivers.bus.open_ports`."""
     return [(b.name, b.url, b.data_bitrate is not None) for b in robot.can.buses]
+
+
+def with_urls(robot: Robot, urls: list[str]) -> Robot:
+    if len(urls) != len(robot.can.buses):
+        raise ValueError(
+            f"--can: the profile has {len(robot.can.buses)} bus(es) "
+            f"({', '.join(b.name for b in robot.can.buses)}), got {len(urls)} URL(s)"
+        )
+    buses = [b.model_copy(update={"url": u}) for b, u in zip(robot.can.buses, urls, strict=True)]
+    return robot.model_copy(update={"can": robot.can.model_copy(update={"buses": buses})})
+
+
+def with_rate(robot: Robot, rate_hz: float) -> Robot:
+    """The profile at another cycle rate (SYNC period, drive interpolation period)."""
+    return robot.model_copy(
+        update={"can": robot.can.model_copy(update={"cycle_rate_hz": float(rate_hz)})}
+    )

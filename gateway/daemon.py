@@ -1,0 +1,188 @@
+"""`cdpr-gateway run`: the gateway as a daemon, on zenoh, against the embedded emulator (the
+default: in-process buses in this loop, real time) or against real or served buses.
+
+Start-up failures (profile, bus, port, drive) end the process with a one-line reason and a
+non-zero code before anything moves. SIGINT/SIGTERM: a controlled stop — a moving platform
+is brought to rest by ruckig and held (``stop``), the drives are disabled, zenoh closed,
+exit 0; a second signal during that is an estop (drive quick stop) and an immediate exit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from drivers.bus import BusPort, open_ports
+from drivers.driver import WinchDriver
+from gateway.cycle import Cycle
+from gateway.profile.canplan import bus_list, make_driver, with_urls
+from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from gateway.state import Mode, refusal
+from gateway.telemetry.auth import Verifier, create_key, default_key_path, load_key
+from gateway.telemetry.bridge import ZenohBridge
+from gateway.telemetry.session import DEFAULT_ENDPOINT, zenoh_config
+
+STOP_TIMEOUT_S = 10.0
+MOTION = frozenset({Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING})
+"""States a controlled stop waits out."""
+
+
+class DaemonStartError(RuntimeError):
+    """Why the daemon could not start (one line)."""
+
+
+@dataclass
+class DaemonOptions:
+    robot: Robot
+    can_urls: list[str] = field(default_factory=list)
+    """Empty: the embedded emulator."""
+    rate_hz: float | None = None
+    listen: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
+    connect: list[str] = field(default_factory=list)
+    key_file: Path | None = None
+    seed: int = 0
+    state_every: int = 1
+    cables_every: int = 10
+    duration_s: float | None = None
+    """Stop (as on SIGTERM) after this long; None: until a signal."""
+
+
+def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
+    path = options.key_file or default_key_path()
+    if options.key_file is None and not path.exists():
+        create_key(path)
+        echo(f"created the command key {path} (mode 0600): `cdpr-gateway cmd` reads it")
+    return load_key(path)
+
+
+def _hardware(
+    options: DaemonOptions, robot: Robot, loop: asyncio.AbstractEventLoop
+) -> tuple[dict[str, BusPort], WinchDriver, Callable[[], None]]:
+    """Ports and driver; the embedded emulator on in-process buses when no URL is given.
+    The third item undoes what this opened."""
+    if options.can_urls:
+        robot = with_urls(robot, options.can_urls)
+        ports = open_ports(bus_list(robot))
+        for port in ports.values():
+            port.start(loop)
+
+        def close() -> None:
+            for port in ports.values():
+                port.close()
+
+        return ports, make_driver(robot, ports), close
+    from simhw.emulator import Emulator
+    from simhw.lockstep import on_inproc_buses
+
+    robot = on_inproc_buses(robot, tag=f"daemon-{robot.name}")
+    emulator = Emulator(robot, options.seed)
+    emulator.start(loop)
+    ports = open_ports(bus_list(robot))
+    for port in ports.values():
+        port.start(loop)
+
+    def close_embedded() -> None:
+        for port in ports.values():
+            port.close()
+        emulator.stop()
+
+    return ports, make_driver(robot, ports), close_embedded
+
+
+async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
+    """Run until a signal (or ``duration_s``); the exit code."""
+    loop = asyncio.get_running_loop()
+    robot = options.robot
+    try:
+        verifier = Verifier(_key(options, echo))
+    except (OSError, ValueError) as error:
+        raise DaemonStartError(str(error)) from None
+    try:
+        session = zenoh.open(zenoh_config(options.listen, options.connect))
+    except ValueError as error:
+        raise DaemonStartError(str(error)) from None
+    except Exception as error:  # zenoh raises its own ZError, e.g. for a taken port
+        raise DaemonStartError(f"zenoh on {options.listen + options.connect}: {error}") from None
+    close_hardware: Callable[[], None] = lambda: None  # noqa: E731 - until opened
+    try:
+        try:
+            ports, driver, close_hardware = _hardware(options, robot, loop)
+        except Exception as error:
+            raise DaemonStartError(f"buses: {error}") from None
+        cycle = Cycle(RobotModel.from_profile(robot), driver, ports, options.rate_hz)
+        try:
+            await cycle.configure(timeout_s=5.0)
+        except Exception as error:
+            raise DaemonStartError(f"drives: {error}") from None
+        bridge = ZenohBridge(
+            cycle, session, robot.name, verifier, options.state_every, options.cables_every
+        )
+        publisher = bridge.start()
+        task = asyncio.create_task(cycle.run(), name="cycle")
+        where = ", ".join(options.listen + options.connect)
+        source = ", ".join(options.can_urls) or "the embedded emulator"
+        echo(
+            f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz, {cycle.n} cables on {source}; "
+            f"zenoh on {where}, key space cdpr/{robot.name}/; state {cycle.mode.value}"
+        )
+        endpoint = (options.listen or options.connect)[0]
+        echo(
+            f"watch: a zenoh subscriber on cdpr/{robot.name}/** at {endpoint}; command: "
+            f"cdpr-gateway cmd enable --robot {robot.name} --connect {endpoint}"
+        )
+        await _until_signal(loop, options.duration_s, task)
+        echo(f"stopping from state {cycle.mode.value}")
+        code = await _controlled_stop(loop, cycle, echo)
+        cycle.request_stop()
+        await task
+        publisher.cancel()
+        bridge.close()
+        await cycle.shutdown()
+        echo(f"stopped after {cycle.ticks} ticks, {cycle.overruns} overruns")
+        return code
+    finally:
+        close_hardware()
+        session.close()
+
+
+async def _until_signal(
+    loop: asyncio.AbstractEventLoop, duration_s: float | None, task: asyncio.Task[None]
+) -> None:
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    waiters = [asyncio.create_task(stop.wait()), task]
+    if duration_s is not None:
+        waiters.append(asyncio.create_task(asyncio.sleep(duration_s)))
+    await asyncio.wait(waiters, return_when=asyncio.FIRST_COMPLETED)
+    for w in waiters[:1] + waiters[2:]:
+        w.cancel()
+
+
+async def _controlled_stop(
+    loop: asyncio.AbstractEventLoop, cycle: Cycle, echo: Callable[[str], None]
+) -> int:
+    """Bring the platform to rest (``stop``) and disable the drives; a second signal, or
+    no rest within STOP_TIMEOUT_S, is an estop instead."""
+    forced = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, forced.set)
+    if refusal("stop", cycle.mode) is None:
+        await cycle.command("stop")
+    waited = 0.0
+    while cycle.mode in MOTION and waited < STOP_TIMEOUT_S and not forced.is_set():
+        await asyncio.sleep(0.05)
+        waited += 0.05
+    if cycle.mode in MOTION:
+        reason = "second signal" if forced.is_set() else f"not at rest after {STOP_TIMEOUT_S:g} s"
+        echo(f"{reason}: estop")
+        await cycle.command("estop")
+    if refusal("disable", cycle.mode) is None:
+        await cycle.command("disable")
+    return 0

@@ -1,0 +1,175 @@
+"""The daemon as its own process (`cdpr-gateway run`, embedded emulator, room-4x4x3 at
+200 Hz, real time) watched and commanded by this process over zenoh on loopback (multicast
+scouting off): state at the configured rate, a liveliness token, every bad command answered
+with its reason while the tick counter keeps advancing, a move over zenoh, and a SIGTERM
+that stops it cleanly."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from gateway.telemetry.auth import create_key, load_key, sign
+from gateway.telemetry.session import zenoh_config
+from tests.conftest import PROFILES
+from tests.test_sim_process import free_port
+from tools.cmd_client import send_command
+
+ROBOT = "room-4x4x3"
+
+
+class Watcher:
+    """A plain zenoh subscriber on cdpr/ROBOT/state and /events."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.states: list[dict] = []
+        self.events: list[dict] = []
+        self._lock = threading.Lock()
+        self._subs = [
+            session.declare_subscriber(f"cdpr/{ROBOT}/state", self._on(self.states)),
+            session.declare_subscriber(f"cdpr/{ROBOT}/events", self._on(self.events)),
+        ]
+
+    def _on(self, into: list[dict]):
+        def handle(sample: zenoh.Sample) -> None:
+            with self._lock:
+                into.append(json.loads(sample.payload.to_string()))
+
+        return handle
+
+    def last(self) -> dict:
+        with self._lock:
+            return self.states[-1]
+
+    def wait_mode(self, mode: str, timeout_s: float) -> dict:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.states and self.last()["mode"] == mode:
+                return self.last()
+            time.sleep(0.05)
+        with self._lock:
+            said = [e["message"] for e in self.events if e["kind"] != "command"][:12]
+        raise AssertionError(f"not {mode} within {timeout_s} s: {self.last()['mode']}; {said}")
+
+
+@pytest.fixture
+def daemon(tmp_path: Path):
+    port = free_port()
+    key = tmp_path / "command.key"
+    create_key(key)
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            "run",
+            "--profile",
+            str(PROFILES / f"{ROBOT}.yaml"),
+            "--rate",
+            "200",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{port}",
+            "--key-file",
+            str(key),
+            "--seed",
+            "3",
+            "--state-every",
+            "4",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert child.stdout is not None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = child.stdout.readline()
+        if not line or line.startswith("watch:"):
+            break
+    assert child.poll() is None, "the daemon did not start"
+    try:
+        yield child, f"tcp/127.0.0.1:{port}", key
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(10)
+
+
+def test_daemon_over_zenoh(daemon) -> None:
+    child, endpoint, key = daemon
+    session = zenoh.open(zenoh_config([], [endpoint]))
+    try:
+        watch = Watcher(session)
+        time.sleep(1.5)
+        # state at the configured rate: every 4th tick of 200 Hz = 50 per second
+        first, count = watch.last(), len(watch.states)
+        assert first["version"] == 1 and first["mode"] == "configured"
+        time.sleep(1.0)
+        ticks = watch.last()["tick"] - first["tick"]
+        messages = len(watch.states) - count
+        assert 180 <= ticks <= 220 and 45 <= messages <= 55, (ticks, messages)
+        alive = list(session.liveliness().get(f"cdpr/{ROBOT}/alive", timeout=5.0))
+        assert [str(r.ok.key_expr) for r in alive if r.ok is not None] == [f"cdpr/{ROBOT}/alive"]
+
+        def raw(name: str, text: str) -> dict:
+            replies = list(session.get(f"cdpr/{ROBOT}/cmd/{name}", payload=text, timeout=10.0))
+            return json.loads(replies[0].ok.payload.to_string())
+
+        def signed(name: str, args: dict) -> dict:
+            return raw(name, json.dumps({**args, "auth": sign(load_key(key), name, args)}))
+
+        before = watch.last()["tick"]
+        bad = {
+            "payload is not JSON": raw("enable", "{not json"),
+            "must be a JSON object": raw("enable", "[1, 2]"),
+            "unauthorized: the payload has no 'auth'": raw("enable", "{}"),
+            "does not match this command": raw(
+                "enable", json.dumps({"auth": sign(b"not the key", "enable", {})})
+            ),
+            "pose.0: Input should be a valid number": signed(
+                "move_to", {"pose": ["x", 0, 1.5, 0, 0, 0]}
+            ),
+            "pose.0: Input should be a finite number": signed(
+                "move_to", {"pose": [float("nan"), 0, 1.5, 0, 0, 0]}
+            ),
+            "unknown command 'fly'": signed("fly", {}),
+            "move_to refused in state configured": signed(
+                "move_to", {"pose": [0, 0, 1.5, 0, 0, 0]}
+            ),
+        }
+        for expected, reply in bad.items():
+            assert reply["ok"] is False and expected in reply["error"], (expected, reply)
+        args = {}
+        once = json.dumps({"auth": sign(load_key(key), "enable", args)})
+        assert raw("enable", once)["ok"] is True
+        assert "replay" in raw("enable", once)["error"]
+        time.sleep(0.3)
+        assert watch.last()["tick"] > before + 10  # the cycle kept ticking through all that
+
+        assert send_command(ROBOT, "pretension", {}, [endpoint], key)["ok"] is True
+        ready = watch.wait_mode("ready", 20.0)
+        target = list(ready["pose_estimate"])
+        target[0] += 0.02  # slowly: the real-time emulator's 2 ms physics steps jitter the
+        # servo targets, and on these MN/m-class cables 0.1 mm is 10 N
+        move = {"pose": target, "max_velocity": 0.02}
+        reply = send_command(ROBOT, "move_to", move, [endpoint], key)
+        assert reply["ok"] is True, reply
+        watch.wait_mode("moving", 2.0)
+        held = watch.wait_mode("holding", 10.0)
+        assert abs(held["pose_estimate"][0] - target[0]) < 0.003, held["pose_estimate"]
+        kinds = {e["kind"] for e in watch.events}
+        assert {"state", "command"} <= kinds
+        assert not [e for e in watch.events if e["verdict"] and e["verdict"]["severity"] == "fault"]
+    finally:
+        session.close()
+    child.send_signal(signal.SIGTERM)
+    out, _ = child.communicate(timeout=20)
+    assert child.returncode == 0
+    assert "stopping from state holding" in out and "stopped after" in out
