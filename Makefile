@@ -19,7 +19,8 @@ install: $(STAMP)
 # gateway and emulator share one core in this process, and the emulator alone takes ~0.7 ms
 # per 1 kHz tick (bench sim). Ctrl-C stops it in a controlled way.
 run: install
-	$(BIN)/cdpr-gateway run --profile $(PROFILE) --rate 500 --zenoh-listen tcp/127.0.0.1:7447
+	$(BIN)/cdpr-gateway run --profile $(PROFILE) --rate 500 --state-every 5 \
+		--zenoh-listen tcp/127.0.0.1:7447
 
 lint: install
 	$(BIN)/ruff check .

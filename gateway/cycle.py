@@ -73,6 +73,9 @@ TENSIONED = frozenset(
         Mode.STOPPING,
     }
 )
+WFW_MARGIN_EVERY = 10
+"""Ticks between evaluations of the WFW margin (a second QP); an infeasible distribution is
+reported at once."""
 STILL_M_S = 0.005
 """A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
 vs torque compared)."""
@@ -668,8 +671,9 @@ class Cycle:
         else:
             td = self._td.solve(at, w, t_ref_N=self.t_ref_N, active=self.active)
         self.td = td
-        if self.pose_mode:
-            self._react(self.wfw.update(self.now, td.feasible, self._wfw_margin(at, w), td.reason))
+        if self.pose_mode and (not td.feasible or self.ticks % WFW_MARGIN_EVERY == 0):
+            margin = self._wfw_margin(at, w) if td.feasible else float("nan")
+            self._react(self.wfw.update(self.now, td.feasible, margin, td.reason))
         if td.feasible:
             self.tension_desired_N = td.tensions_N
         else:  # best effort: the last feasible distribution, within the box of the active

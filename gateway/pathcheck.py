@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import signal
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -91,6 +92,8 @@ _worker: tuple[PoseChecker, Planner] | None = None
 
 def _start_worker(robot: Robot, headroom_N: float) -> None:
     global _worker
+    # Ctrl-C reaches the whole process group: the parent decides how to stop, not the worker
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     model = RobotModel.from_profile(robot)
     _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
 
