@@ -73,6 +73,8 @@ TENSIONED = frozenset(
         Mode.STOPPING,
     }
 )
+PRETENSION_LOOP_GAIN = 0.05
+"""Largest tension-loop gain per tick k·g·T while pretensioning (see _pretension_step)."""
 WFW_MARGIN_EVERY = 10
 """Ticks between evaluations of the WFW margin (a second QP); an infeasible distribution is
 reported at once."""
@@ -542,13 +544,20 @@ class Cycle:
             self._set_mode(self._after_stop, "motion done")
 
     def _pretension_step(self, views: Any) -> None:
-        """Per-cable velocity v = gain·(t − t_des), within the cable limits, via ruckig;
-        done when every active cable is within tolerance for 0.2 s."""
+        """Per-cable velocity v = g·(t − t_des), within the cable limits, via ruckig;
+        done when every active cable is within tolerance for 0.2 s. The tension changes by
+        k·g·T·e per tick (k = EA/l): g is the profile's gain, capped so that k·g·T stays at
+        PRETENSION_LOOP_GAIN, which converges without ringing at every rate (measured:
+        ipanema1 at 250 Hz rang ±15 N and never settled at k·g·T = 0.18)."""
         c = self.control
         measured = views.tension_N(self.degraded)
         error = np.where(self.active, measured - self.tension_desired_N, 0.0)
+        stiffness = self.w.axial_stiffness_N / views.drum_length_m
+        gain = np.minimum(
+            c.pretension_gain_m_per_N_s, PRETENSION_LOOP_GAIN / (stiffness * self.period_s)
+        )
         velocity = np.clip(
-            c.pretension_gain_m_per_N_s * error,
+            gain * error,
             -self.cable_limits.velocity,
             self.cable_limits.velocity,
         )
@@ -658,7 +667,12 @@ class Cycle:
         return w
 
     def _distribute(self, views: Any) -> None:
-        pose = self.pose_cmd.position if self.pose_mode else self.estimator.pose
+        # before the pose is taken over (pretension) the targets are those that hold the
+        # platform at the homing pose: chasing the estimate while the cables still move
+        # made them drift toward a slack cable at low rates
+        ref = self.estimator.ref
+        assert ref is not None
+        pose = self.pose_cmd.position if self.pose_mode else ref.pose
         accel = self.pose_cmd.acceleration if self.pose_mode else np.zeros(self.dof)
         if self.mode in (Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ENABLED, Mode.ESTOP):
             held = views.tension_N(self.degraded)
