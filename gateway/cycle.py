@@ -667,12 +667,7 @@ class Cycle:
         return w
 
     def _distribute(self, views: Any) -> None:
-        # before the pose is taken over (pretension) the targets are those that hold the
-        # platform at the homing pose: chasing the estimate while the cables still move
-        # made them drift toward a slack cable at low rates
-        ref = self.estimator.ref
-        assert ref is not None
-        pose = self.pose_cmd.position if self.pose_mode else ref.pose
+        pose = self.pose_cmd.position if self.pose_mode else self.estimator.pose
         accel = self.pose_cmd.acceleration if self.pose_mode else np.zeros(self.dof)
         if self.mode in (Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ENABLED, Mode.ESTOP):
             held = views.tension_N(self.degraded)
