@@ -292,6 +292,7 @@ class Cycle:
     async def shutdown(self, timeout_s: float = 2.0) -> None:
         self.paths.close()
         await self.driver.shutdown(timeout_s)
+        gc.unfreeze()  # what configure() froze may be collected again
         self._set_mode(Mode.UNCONFIGURED, "drives shut down")
 
     # ---- telemetry --------------------------------------------------------------------

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import signal
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,7 @@ from drivers.driver import WinchDriver
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_urls
 from gateway.profile.schema import Robot
+from gateway.recorder import Recorder
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from gateway.telemetry.auth import Verifier, create_key, default_key_path, load_key
@@ -51,6 +53,8 @@ class DaemonOptions:
     cables_every: int = 10
     duration_s: float | None = None
     """Stop (as on SIGTERM) after this long; None: until a signal."""
+    record_dir: Path | None = Path("runs")
+    """MCAP recordings go here (one file per run); None: no recording."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -124,6 +128,12 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             cycle, session, robot.name, verifier, options.state_every, options.cables_every
         )
         publisher = bridge.start()
+        recorder = None
+        if options.record_dir is not None:
+            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+            recorder = Recorder(options.record_dir / f"{robot.name}-{stamp}.mcap", robot.name)
+            recorder.start(cycle)
+            echo(f"recording to {recorder.path}")
         task = asyncio.create_task(cycle.run(), name="cycle")
         where = ", ".join(options.listen + options.connect)
         source = ", ".join(options.can_urls) or "the embedded emulator"
@@ -144,6 +154,10 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         publisher.cancel()
         bridge.close()
         await cycle.shutdown()
+        if recorder is not None:
+            await asyncio.sleep(0)  # the forwarder takes the last events off the queue
+            recorder.close()
+            echo(f"recorded {recorder.messages} messages to {recorder.path}")
         echo(f"stopped after {cycle.ticks} ticks, {cycle.overruns} overruns")
         return code
     finally:

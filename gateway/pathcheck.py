@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import os
 import signal
+import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -94,8 +97,17 @@ def _start_worker(robot: Robot, headroom_N: float) -> None:
     global _worker
     # Ctrl-C reaches the whole process group: the parent decides how to stop, not the worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+    threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)
     _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
+
+
+def _exit_with(parent: int) -> None:
+    """A SIGKILLed parent sends no sentinel: the worker leaves when it is re-parented."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(0)
 
 
 def _check_in_worker(request: PathRequest) -> PathVerdict:
@@ -139,5 +151,5 @@ class PathChecker:
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None

@@ -435,6 +435,8 @@ def run_cmd(
     cables_every: Annotated[int, typer.Option(min=1, help="Publish cables every N ticks.")] = 10,
     seed: Annotated[int, typer.Option(help="Embedded emulator seed.")] = 0,
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+    record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
+    no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
 ) -> None:
     """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
     import asyncio
@@ -459,6 +461,7 @@ def run_cmd(
         state_every,
         cables_every,
         duration,
+        None if no_record else record,
     )
     try:
         code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
@@ -506,6 +509,42 @@ def cmd_cmd(
         _fail(str(error), 2)
     typer.echo(json.dumps(reply))
     raise typer.Exit(0 if reply.get("ok") else 1)
+
+
+@app.command("replay")
+def replay_cmd(
+    file: Annotated[Path, typer.Argument(help="An MCAP file of `cdpr-gateway run`.")],
+    png: Annotated[Path | None, typer.Option(help="Plot tensions, lengths, pose here.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Summary of a recorded run (also of a killed one); --png plots it."""
+    from tools.replay import plot, summarize
+
+    if not file.is_file():
+        _fail(f"{file}: no such file", 2)
+    summary = summarize(file)
+    if png is not None:
+        plot(file, png)
+        summary["png"] = str(png)
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    typer.echo(
+        f"{file}: {summary['duration_s']:.2f} s, messages {summary['messages']}, "
+        f"modes {' → '.join(summary['modes'])}"
+    )
+    for name in summary["tension_min_N"]:
+        typer.echo(
+            f"  {name}: tension {summary['tension_min_N'][name]:.1f} – "
+            f"{summary['tension_max_N'][name]:.1f} N"
+        )
+    typer.echo(
+        f"  max |pose command − estimate| {summary['max_command_estimate_gap_m'] * 1e3:.2f} mm"
+    )
+    for line in summary["faults"]:
+        typer.echo(f"  fault: {line}")
+    for line in summary["warnings"]:
+        typer.echo(f"  warning: {line}")
 
 
 @app.command("sim")

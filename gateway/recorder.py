@@ -1,0 +1,177 @@
+"""Recording a run to MCAP (DESIGN §7), off the control path.
+
+Every tick's record (mode, pose command and estimate, velocity, progress, compute time,
+lateness) on ``/state`` and per-cable values (unstretched length command, desired and
+measured tension, FK residual, health) on ``/cables``, every event (state changes, command
+outcomes, monitor verdicts) on ``/events`` — the payloads of :mod:`gateway.telemetry.payloads`
+as JSON messages with JSON-schema channels, which Foxglove opens.
+
+A loop task moves items from the cycle's bounded queue into a writer thread; the thread does
+the JSON and the MCAP writing, so a chunk being compressed and written (measured here: a
+1 MiB zstd chunk stalls ``add_message`` 9–17 ms) never holds a tick. Chunks are small
+(``chunk_size``, default 16 KiB: ~30 ms of a 500 Hz run) and the file is flushed every
+``flush_s``, so a SIGKILL loses what was not yet in a finished chunk — well under a second.
+A killed file has no summary section: :func:`read_messages` reads it sequentially.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import queue
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from gateway.cycle import Cycle, Event, TickRecord
+from gateway.telemetry import payloads
+
+_NUMBERS = {"type": "array", "items": {"type": ["number", "null"]}}
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "/state": {
+        "title": "cdpr.State",
+        "type": "object",
+        "properties": {
+            "version": {"type": "integer"},
+            "robot": {"type": "string"},
+            "tick": {"type": "integer"},
+            "time_s": {"type": "number"},
+            "mode": {"type": "string"},
+            "pose_command": _NUMBERS,
+            "pose_velocity": _NUMBERS,
+            "pose_estimate": _NUMBERS,
+            "progress": {"type": "number"},
+            "compute_us": {"type": "number"},
+            "lateness_us": {"type": "number"},
+        },
+    },
+    "/cables": {
+        "title": "cdpr.Cables",
+        "type": "object",
+        "properties": {
+            "tick": {"type": "integer"},
+            "time_s": {"type": "number"},
+            "cables": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "name": {"type": "string"},
+                        "active": {"type": "boolean"},
+                        "degraded": {"type": "boolean"},
+                        "unstretched_command_m": {"type": ["number", "null"]},
+                        "tension_desired_N": {"type": ["number", "null"]},
+                        "tension_measured_N": {"type": ["number", "null"]},
+                        "residual_m": {"type": ["number", "null"]},
+                    },
+                },
+            },
+        },
+    },
+    "/events": {
+        "title": "cdpr.Event",
+        "type": "object",
+        "properties": {
+            "time_s": {"type": "number"},
+            "kind": {"type": "string"},
+            "message": {"type": "string"},
+            "verdict": {"type": ["object", "null"]},
+        },
+    },
+}
+_STOP = object()
+
+
+class Recorder:
+    """``start(cycle)`` in the cycle's loop; ``close()`` finishes the file (its summary)."""
+
+    def __init__(
+        self, path: Path, robot: str, chunk_size: int = 16 * 1024, flush_s: float = 0.5
+    ) -> None:
+        self.path, self.robot, self.flush_s = path, robot, flush_s
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed in the thread
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="cdpr-gateway")
+        self._channels = {
+            topic: self._writer.register_channel(
+                topic,
+                "json",
+                self._writer.register_schema(
+                    schema["title"], "jsonschema", json.dumps(schema).encode()
+                ),
+            )
+            for topic, schema in SCHEMAS.items()
+        }
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._write, name="mcap recorder", daemon=True)
+        self.messages = 0
+        self._task: asyncio.Task[None] | None = None
+
+    def start(self, cycle: Cycle) -> asyncio.Task[None]:
+        names = cycle.limits.names
+        source = cycle.subscribe()
+        self._thread.start()
+
+        async def forward() -> None:
+            while True:
+                self._queue.put((names, await source.get()))
+
+        self._task = asyncio.create_task(forward(), name="mcap forward")
+        return self._task
+
+    def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+        self._queue.put(_STOP)
+        self._thread.join(timeout=10.0)
+
+    def _write(self) -> None:
+        next_flush = time.monotonic() + self.flush_s
+        writer, channels = self._writer, self._channels
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                break
+            names, record = item
+            for topic, body in self._encode(names, record):
+                log_ns = int(body["time_s"] * 1e9)
+                writer.add_message(channels[topic], log_ns, payloads.dumps(body).encode(), log_ns)
+                self.messages += 1
+            if time.monotonic() >= next_flush:
+                self._file.flush()
+                next_flush = time.monotonic() + self.flush_s
+        writer.finish()
+        self._file.close()
+
+    def _encode(
+        self, names: tuple[str, ...], item: TickRecord | Event
+    ) -> list[tuple[str, dict[str, Any]]]:
+        if isinstance(item, Event):
+            return [("/events", payloads.event(self.robot, item))]
+        return [
+            ("/state", payloads.state(self.robot, item)),
+            ("/cables", payloads.cables(self.robot, names, item)),
+        ]
+
+
+def read_messages(path: Path) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(topic, payload) of every message, in file order; reads a killed (unfinished) file up
+    to its last whole record."""
+    channels: dict[int, str] = {}
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    yield channels[record.channel_id], json.loads(record.data)
+        except (McapError, EOFError, ValueError):  # the torn end of a killed file
+            return
