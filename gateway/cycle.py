@@ -180,7 +180,6 @@ class Cycle:
         self.t_low_N, self.t_high_N = model.t_min_N + headroom, model.t_max_N - headroom
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
         self._margin_qp = QPDistributor(self.dof, model.t_min_N, model.t_max_N)
-        self._box_mid_N = 0.5 * (model.t_min_N + model.t_max_N)
         self.paths = PathChecker(model, headroom)
         self._checker = self.paths.inline.qp
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
@@ -668,7 +667,12 @@ class Cycle:
         return w
 
     def _distribute(self, views: Any) -> None:
-        pose = self.pose_cmd.position if self.pose_mode else self.estimator.pose
+        # until the pose is taken over (pretension) the targets hold the platform at the
+        # homing pose; chasing the estimate while the cables still move let them rotate
+        # the platform away in real time (2.7° and cables at t_max, room at 200 Hz)
+        ref = self.estimator.ref
+        assert ref is not None
+        pose = self.pose_cmd.position if self.pose_mode else ref.pose
         accel = self.pose_cmd.acceleration if self.pose_mode else np.zeros(self.dof)
         if self.mode in (Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ENABLED, Mode.ESTOP):
             held = views.tension_N(self.degraded)
@@ -725,7 +729,7 @@ class Cycle:
         margin of the distribution aimed at the middle of [t_min, t_max] (the one the
         workspace tests use). The running distribution's own margin says nothing: its
         min-norm optimum sits on t_min + headroom by design."""
-        centre = self._margin_qp.solve(at, w, t_ref_N=self._box_mid_N, active=self.active)
+        centre = self._margin_qp.solve(at, w, t_ref_N=self._margin_qp.mid_N, active=self.active)
         return centre.margin_N if centre.feasible else 0.0
 
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:

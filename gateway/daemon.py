@@ -143,7 +143,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         )
         endpoint = (options.listen or options.connect)[0]
         echo(
-            f"watch: a zenoh subscriber on cdpr/{robot.name}/** at {endpoint}; command: "
+            f"watch: cdpr-gateway monitor --robot {robot.name} --connect {endpoint}; command: "
             f"cdpr-gateway cmd enable --robot {robot.name} --connect {endpoint}"
         )
         await _until_signal(loop, options.duration_s, task)

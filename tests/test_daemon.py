@@ -6,6 +6,7 @@ that stops it cleanly."""
 
 from __future__ import annotations
 
+import io
 import json
 import signal
 import subprocess
@@ -16,12 +17,14 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from rich.console import Console
 
 from gateway.telemetry.auth import create_key, load_key, sign
 from gateway.telemetry.session import zenoh_config
 from tests.conftest import PROFILES
 from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
+from tools.monitor import render, run_monitor
 
 ROBOT = "room-4x4x3"
 
@@ -173,3 +176,20 @@ def test_daemon_over_zenoh(daemon) -> None:
     out, _ = child.communicate(timeout=20)
     assert child.returncode == 0
     assert "stopping from state holding" in out and "stopped after" in out
+
+
+def test_monitor_draws_a_live_daemon_headless(daemon) -> None:
+    """The monitor against the running daemon, drawn into a string console: the mode, a
+    tension bar per cable (boxes from the info queryable) and the cycle's timing."""
+    _, endpoint, _ = daemon
+    out = io.StringIO()
+    view = run_monitor(ROBOT, [endpoint], 1.5, console=Console(file=out, width=120))
+    assert view.received > 20 and view.info["robot"] == ROBOT
+    assert [c["name"] for c in view.info["cables"]] == [f"c{k}" for k in range(1, 9)]
+    screen = Console(file=io.StringIO(), width=120, record=True)
+    screen.print(render(view))
+    text = screen.export_text()
+    assert "configured" in text and "ticks" in text and "compute p50" in text
+    for k in range(1, 9):
+        assert f"c{k} " in text
+    assert text.count("[") >= 8  # the tension bars

@@ -547,6 +547,24 @@ def replay_cmd(
         typer.echo(f"  warning: {line}")
 
 
+@app.command("monitor")
+def monitor_cmd(
+    robot: Annotated[str, typer.Option(help="Robot name.")] = "ipanema1",
+    connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint of the gateway [tcp/127.0.0.1:7447].")
+    ] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+) -> None:
+    """Watch a running gateway (read-only): mode, pose, tension bars, events, timing."""
+    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from tools.monitor import run_monitor
+
+    try:
+        run_monitor(robot, connect or [DEFAULT_ENDPOINT], duration)
+    except (RuntimeError, ValueError) as error:
+        _fail(str(error), 1)
+
+
 @app.command("sim")
 def sim_cmd(
     profile: ProfileOpt,

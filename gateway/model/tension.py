@@ -87,7 +87,8 @@ class QPDistributor:
         self.dof, self.n = dof, n
         self.t_min_N = np.asarray(t_min_N, dtype=float)
         self.t_max_N = np.asarray(t_max_N, dtype=float)
-        self._mid = 0.5 * (self.t_min_N + self.t_max_N)
+        self.mid_N = 0.5 * (self.t_min_N + self.t_max_N)
+        """(N,) the middle of each box (the t_ref of margin-seeking distributions)."""
         rows = dof + 1
         indices = np.empty((n, rows), dtype=np.int64)
         indices[:, :dof] = np.arange(dof)
@@ -165,7 +166,7 @@ class QPDistributor:
                 margin >= -FEASIBILITY_TOL_N
             ):
                 return TensionResult(t, True, margin, "osqp", iters, "")
-        ext.warm_start(np.where(act, self._mid, 0.0), np.zeros(dof + self.n))
+        ext.warm_start(np.where(act, self.mid_N, 0.0), np.zeros(dof + self.n))
         if status in (
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,

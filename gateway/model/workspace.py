@@ -61,7 +61,7 @@ def wrench_feasible(
     active: np.ndarray | None = None,
 ) -> FeasibilityResult:
     """Test every wrench vertex (K, dof) at the pose with structure matrix (dof, N)."""
-    mid = 0.5 * (distributor.t_min_N + distributor.t_max_N)
+    mid = distributor.mid_N
     worst_margin, worst = np.inf, vertices[0]
     for wrench in vertices:
         result = distributor.solve(structure_matrix, wrench, t_ref_N=mid, active=active)
@@ -88,7 +88,7 @@ def box_feasible(
     at = structure_matrix
     if active is not None and not np.all(active):
         at = np.where(np.asarray(active, bool), at, 0.0)
-    mid = 0.5 * (distributor.t_min_N + distributor.t_max_N)
+    mid = distributor.mid_N
     try:
         pinv = at.T @ np.linalg.inv(at @ at.T)
     except np.linalg.LinAlgError:
@@ -126,26 +126,41 @@ def nearest_feasible_position(
     active: np.ndarray,
     toward: np.ndarray,
     radii_m: tuple[float, ...] = (0.01, 0.02, 0.05, 0.1, 0.2, 0.4),
+    min_margin_fraction: float = 0.1,
 ) -> np.ndarray | None:
     """A pose near ``pose`` (same orientation) where the active cables balance the wrench
-    ``wrench_at(pose)`` within their box: on growing spheres, along ± each position axis
-    and toward ``toward`` (dim,), the candidate of the smallest radius with the largest
-    margin. None when nothing within the last radius is feasible."""
+    ``wrench_at(pose)`` within their box with room to spare: on growing spheres, along
+    ± each position axis and toward ``toward`` (dim,), the candidate of the smallest radius
+    whose middle-aimed distribution keeps ``min_margin_fraction`` of the box width from
+    every limit (a retreat ends at rest, but its motion adds dynamic tension: a pose on the
+    edge of the WFW is overshot), the largest margin among them. Failing that anywhere, the
+    feasible candidate of largest margin; None when nothing within the last radius is
+    feasible."""
     dim = geometry.pattern.dim
     pose = np.asarray(pose, dtype=float)
     directions = [s * np.eye(dim)[k] for k in range(dim) for s in (1.0, -1.0)]
     home = np.asarray(toward, dtype=float) - pose[:dim]
     if np.linalg.norm(home) > 1e-9:
         directions.append(home / np.linalg.norm(home))
+    act = np.asarray(active, dtype=bool)
+    width = distributor.t_max_N - distributor.t_min_N
+    wanted = min_margin_fraction * float(width[act].min())
+    fallback, fallback_margin = None, -np.inf
     for radius in radii_m:
         best, best_margin = None, -np.inf
         for d in directions:
             candidate = pose.copy()
             candidate[:dim] += radius * d
             at = inverse_kinematics(geometry, candidate).structure_matrix
-            result = distributor.solve(at, wrench_at(candidate), active=active)
-            if result.feasible and result.margin_N > best_margin:
+            result = distributor.solve(
+                at, wrench_at(candidate), t_ref_N=distributor.mid_N, active=active
+            )
+            if not result.feasible:
+                continue
+            if result.margin_N > fallback_margin:
+                fallback, fallback_margin = candidate, result.margin_N
+            if result.margin_N >= wanted and result.margin_N > best_margin:
                 best, best_margin = candidate, result.margin_N
         if best is not None:
             return best
-    return None
+    return fallback

@@ -71,6 +71,7 @@ class ZenohBridge:
             self._diag,
             self._events,
             s.declare_queryable(f"{p}/cmd/*", self._on_query),
+            s.declare_queryable(f"{p}/info", self._on_info),
             s.liveliness().declare_token(f"{p}/alive"),
         ]
         queue = self.cycle.subscribe()
@@ -100,6 +101,19 @@ class ZenohBridge:
                     self.robot, self.cycle.diagnostics(), self.cycle.dropped_records
                 )
                 self._diag.put(payloads.dumps(diag))
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        """What a monitor needs once: cable names and tension boxes, rate, pose axes."""
+        cycle = self.cycle
+        info = payloads.info(
+            self.robot,
+            cycle.rate_hz,
+            cycle.model.pattern.pose_names,
+            self._names,
+            cycle.model.t_min_N,
+            cycle.model.t_max_N,
+        )
+        query.reply(query.key_expr, payloads.dumps(info))
 
     # ---- commands ----------------------------------------------------------------------
 

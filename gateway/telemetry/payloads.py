@@ -8,6 +8,8 @@
            verdict: null | {rule, severity (ok | warn | fault), cable, values}}
 ``diag/cycle`` {version, robot, ticks, overruns, dropped_records, missed_frames,
            dropped_telemetry, timing: {stage: {median_us, p99_us, max_us}}}
+``info`` (a queryable) {version, robot, rate_hz, pose_names, cables: [{name, t_min_N,
+           t_max_N}]}
 Command replies: ``{"ok": true, "result": {...}}`` or ``{"ok": false, "error": "..."}``.
 """
 
@@ -93,6 +95,26 @@ def event(robot: str, e: Event) -> dict[str, Any]:
 
 def diagnostics(robot: str, diag: dict[str, Any], dropped_telemetry: int) -> dict[str, Any]:
     return {"version": VERSION, "robot": robot, **diag, "dropped_telemetry": dropped_telemetry}
+
+
+def info(
+    robot: str,
+    rate_hz: float,
+    pose_names: tuple[str, ...],
+    names: tuple[str, ...],
+    t_min_N: np.ndarray,
+    t_max_N: np.ndarray,
+) -> dict[str, Any]:
+    return {
+        "version": VERSION,
+        "robot": robot,
+        "rate_hz": rate_hz,
+        "pose_names": list(pose_names),
+        "cables": [
+            {"name": n, "t_min_N": float(lo), "t_max_N": float(hi)}
+            for n, lo, hi in zip(names, t_min_N, t_max_N, strict=True)
+        ],
+    }
 
 
 def reply(r: Reply) -> dict[str, Any]:
