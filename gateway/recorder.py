@@ -112,17 +112,22 @@ class Recorder:
         }
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write, name="mcap recorder", daemon=True)
+        self._thread.start()
         self.messages = 0
         self._task: asyncio.Task[None] | None = None
 
+    def put(self, names: tuple[str, ...], item: TickRecord | Event) -> None:
+        """Hand one record or event to the writer thread (never blocks)."""
+        self._queue.put((names, item))
+
     def start(self, cycle: Cycle) -> asyncio.Task[None]:
+        """Record everything ``cycle`` publishes, from its loop."""
         names = cycle.limits.names
         source = cycle.subscribe()
-        self._thread.start()
 
         async def forward() -> None:
             while True:
-                self._queue.put((names, await source.get()))
+                self.put(names, await source.get())
 
         self._task = asyncio.create_task(forward(), name="mcap forward")
         return self._task

@@ -565,6 +565,30 @@ def monitor_cmd(
         _fail(str(error), 1)
 
 
+@bench_app.command("telemetry")
+def bench_telemetry_cmd(
+    ticks: Annotated[int, typer.Option(min=100, max=1_000_000)] = 5000,
+    seconds: Annotated[float, typer.Option(min=0.5, max=60)] = 3.0,
+    port: Annotated[int, typer.Option(help="Loopback port for the bench session.")] = 17499,
+    as_json: JsonOpt = False,
+) -> None:
+    """Per-tick cost of publishing and recording; zenoh delivery; MCAP size."""
+    from tools.bench_telemetry import bench_telemetry
+
+    r = bench_telemetry(port, ticks, seconds)
+    if as_json:
+        typer.echo(json.dumps(r))
+        return
+    typer.echo(f"  {'publish':16s} {_stats_line(r['publish_us'])}  (state + cables, 8 cables)")
+    typer.echo(f"  {'record enqueue':16s} {_stats_line(r['record_enqueue_us'])}")
+    typer.echo(f"  record thread    {r['record_thread_us']} µs per tick (JSON + MCAP)")
+    typer.echo(
+        f"  zenoh delivered  {r['delivered_per_s']} state messages/s to a subscriber process "
+        f"({r['delivered_fraction']:.1%} of {r['sent_flat_out']} put flat out)"
+    )
+    typer.echo(f"  MCAP             {r['mcap_MB_per_min']} MB/min at 1 kHz; {r['message_bytes']}")
+
+
 @app.command("sim")
 def sim_cmd(
     profile: ProfileOpt,
