@@ -19,7 +19,7 @@ from pathlib import Path
 import zenoh
 
 from drivers.bus import BusPort, open_ports
-from drivers.driver import WinchDriver
+from drivers.driver import PowerTarget, WinchDriver
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_urls
 from gateway.profile.schema import Robot
@@ -103,6 +103,8 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     """Run until a signal (or ``duration_s``); the exit code."""
     loop = asyncio.get_running_loop()
     robot = options.robot
+    if not options.listen and not options.connect:
+        raise DaemonStartError("zenoh: give an endpoint to listen on or to connect to")
     try:
         verifier = Verifier(_key(options, echo))
     except (OSError, ValueError) as error:
@@ -123,6 +125,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         try:
             await cycle.configure(timeout_s=5.0)
         except Exception as error:
+            cycle.paths.close()
             raise DaemonStartError(f"drives: {error}") from None
         bridge = ZenohBridge(
             cycle, session, robot.name, verifier, options.state_every, options.cables_every
@@ -147,10 +150,15 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             f"cdpr-gateway cmd enable --robot {robot.name} --connect {endpoint}"
         )
         await _until_signal(loop, options.duration_s, task)
-        echo(f"stopping from state {cycle.mode.value}")
-        code = await _controlled_stop(loop, cycle, echo)
-        cycle.request_stop()
-        await task
+        if task.done() and task.exception() is not None:  # a bug in the tick: say it, stop
+            echo(f"the cycle failed: {task.exception()!r}; drives to quick stop")
+            cycle.driver.request(PowerTarget.QUICK_STOP)
+            code = 1
+        else:
+            echo(f"stopping from state {cycle.mode.value}")
+            code = await _controlled_stop(loop, cycle, echo)
+            cycle.request_stop()
+            await task
         publisher.cancel()
         bridge.close()
         await cycle.shutdown()
