@@ -232,6 +232,9 @@ class Cycle:
         """Last L0 command without the admittance (None: pose mode just entered)."""
         self._planned_rate = np.zeros(n)
         self.ticker: Ticker | None = None
+        self._cmd_s = 0.0
+        """The time the current pose/cable command samples are for (the last tick's
+        t + period): a plan continuing from them starts there, or it jumps a period."""
         """The running (or last) ticker: lateness and overruns of the deadlines."""
 
     # ---- life cycle -------------------------------------------------------------------
@@ -245,6 +248,7 @@ class Cycle:
             gc.collect()
             gc.freeze()  # start-up objects never scanned again: no 20 ms full collections
         fb = await self._first_feedback(timeout_s)
+        self._cmd_s = self.now
         self.estimator.reference(fb, self.model.home_pose)
         self.cable_cmd = Sample(self._as_read(fb), np.zeros(self.n), np.zeros(self.n))
         self.tension_desired_N = np.nan_to_num(fb.tension_N[: self.n])
@@ -453,11 +457,11 @@ class Cycle:
         self._jog_cable = None
         if self.pose_mode:
             self.plan = self.pose_planner.to_velocity(
-                self.pose_cmd, np.zeros(self.dof), self.pose_limits, self.now
+                self.pose_cmd, np.zeros(self.dof), self.pose_limits, self._cmd_s
             )
         else:
             self.cable_plan = self.cable_planner.to_velocity(
-                self.cable_cmd, np.zeros(self.n), self.cable_limits, self.now
+                self.cable_cmd, np.zeros(self.n), self.cable_limits, self._cmd_s
             )
 
     def _on_break(self, i: int) -> None:
@@ -496,7 +500,9 @@ class Cycle:
                 f"cable {name} broke: no pose within 0.4 m is feasible on the rest; stopped",
             )
             return
-        self.plan = self.pose_planner.to_position(self.pose_cmd, target, self.pose_limits, self.now)
+        self.plan = self.pose_planner.to_position(
+            self.pose_cmd, target, self.pose_limits, self._cmd_s
+        )
         self._set_mode(
             Mode.FAULT,
             f"cable {name} broke: the rest cannot hold this pose; moving "
@@ -523,6 +529,8 @@ class Cycle:
         if self.pose_mode:
             if self.plan is not None:
                 self.pose_cmd = self.plan.at(t_next)
+            self._cmd_s = t_next
+            if self.plan is not None:
                 if self.mode is Mode.JOGGING and not self._jog_stays_feasible():
                     self._stop_plans()
                     self._after_stop = Mode.HOLDING
@@ -534,6 +542,7 @@ class Cycle:
             return
         if self.cable_plan is not None:
             self.cable_cmd = self.cable_plan.at(t_next)
+        self._cmd_s = t_next
         if mode is Mode.PRETENSIONING:
             self._pretension_step(views)
         elif self._jog_cable is not None:
@@ -562,7 +571,7 @@ class Cycle:
             self.cable_limits.velocity,
         )
         self.cable_plan = self.cable_planner.to_velocity(
-            self.cable_cmd, velocity, self.cable_limits, self.now
+            self.cable_cmd, velocity, self.cable_limits, self._cmd_s
         )
         within = np.all(np.abs(error) < c.pretension_tolerance_N)
         if not within:
@@ -649,7 +658,7 @@ class Cycle:
             return
         request = pending.request
         self.plan = self.pose_planner.to_position(
-            self.pose_cmd, request.target, request.limits, self.now + self.period_s
+            self.pose_cmd, request.target, request.limits, self._cmd_s
         )
         self._after_stop = Mode.HOLDING
         self._set_mode(Mode.MOVING, f"path checked at {verdict.checked} poses")
@@ -912,7 +921,7 @@ class Cycle:
             self.plan = None
             self._jog_cable = i
             self.cable_plan = self.cable_planner.to_velocity(
-                self.cable_cmd, velocity, self.cable_limits, self.now
+                self.cable_cmd, velocity, self.cable_limits, self._cmd_s
             )
         else:
             axes = list(self.model.pattern.pose_names)
@@ -931,7 +940,7 @@ class Cycle:
             velocity[k] = cmd.velocity
             self._jog_cable = None
             self.plan = self.pose_planner.to_velocity(
-                self.pose_cmd, velocity, self.pose_limits, self.now
+                self.pose_cmd, velocity, self.pose_limits, self._cmd_s
             )
         self._jog_until = self.now + self.control.jog_timeout_s
         self._set_mode(Mode.JOGGING, f"jog {cmd.axis or cmd.cable} at {cmd.velocity:g}")
@@ -973,7 +982,7 @@ class Cycle:
         self.breaks.broken = ~self.active
         self.driver.request(PowerTarget.ENABLED, reset_faults=True)
         if self.pose_mode and self.mode is Mode.FAULT:
-            self.plan = hold_plan(self.pose_planner, self.pose_cmd.position, self.now)
+            self.plan = hold_plan(self.pose_planner, self.pose_cmd.position, self._cmd_s)
             self._set_mode(Mode.HOLDING, "reset: faults cleared, holding")
         else:
             self.cable_cmd = Sample(

@@ -143,6 +143,8 @@ def nearest_feasible_position(
     if np.linalg.norm(home) > 1e-9:
         directions.append(home / np.linalg.norm(home))
     act = np.asarray(active, dtype=bool)
+    if not act.any():
+        return None
     width = distributor.t_max_N - distributor.t_min_N
     wanted = min_margin_fraction * float(width[act].min())
     fallback, fallback_margin = None, -np.inf
