@@ -510,7 +510,15 @@ class Cycle:
         )
 
     def _on_overrun(self, missed: int) -> None:
+        """Missed deadlines: the running plans are delayed by the time lost, so the next
+        setpoint continues from the last one (a plan run on would jump v·missed·T, 1.5 mm
+        at 0.1 m/s and 200 Hz — 150 N on MN/m-class cables); policy hold also stops."""
         self._event("verdict", f"overrun: {missed} deadline(s) skipped")
+        lost = missed * self.period_s
+        for plan in (self.plan, self.cable_plan):
+            if plan is not None:
+                plan.start_s += lost
+        self._cmd_s += lost
         if self.control.overrun_policy == "hold" and self.mode in (Mode.MOVING, Mode.JOGGING):
             self._stop_plans()
             self._after_stop = Mode.HOLDING

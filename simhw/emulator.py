@@ -169,7 +169,9 @@ class Emulator:
                 command = (0.0, 0.0, False)
             if command != self._commanded[i] or not command[2]:
                 self._commanded[i] = command
-                plant.command_axis(i, *command, node.interpolation_period_s or self.dt)
+                # the drive began interpolating at the SYNC, up to a physics step ago
+                since = max(0.0, self.now() - node.sync_time_s)
+                plant.command_axis(i, *command, node.interpolation_period_s or self.dt, since)
         lw_enabled = np.array(
             [n.state is PowerState.OPERATION_ENABLED for n in self.level_wind_nodes]
         )

@@ -162,8 +162,9 @@ class Control(Strict):
     distribution: Literal["qp", "closed_form"] = "qp"
     tension_feedback: TensionFeedback = TensionFeedback()
     overrun_policy: Literal["skip", "hold"] = "skip"
-    """skip: a late tick skips the missed deadlines and goes on (counted); hold: it also
-    stops a running move and holds."""
+    """skip: a late tick skips the missed deadlines and goes on (counted), the running
+    plan delayed by the time lost so that setpoints stay continuous; hold: it also stops a
+    running move and holds."""
     tension_headroom_N: NonNegative = 5.0
     """The cycle distributes (and checks paths) within [t_min + headroom, t_max − headroom],
     so that tracking errors and sensor noise stay inside the monitors' box."""

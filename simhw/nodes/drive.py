@@ -113,6 +113,8 @@ class DriveNode:
         self.consumer_timeout_s: float | None = None
         """The gateway's heartbeat period limit from 0x1016:1, read on entering OPERATIONAL."""
         self.sync_count = 0
+        self.sync_time_s = 0.0
+        """When the last SYNC applied the RPDO (the CSP target's interpolation starts)."""
         self.interpolation_period_s: float | None = None
         """0x60C2 as the master wrote it: the CSP target is interpolated over this time."""
         self._watched_producer: int | None = None
@@ -189,6 +191,7 @@ class DriveNode:
             return
         counter = data[0] if data else 0
         self.sync_count += 1
+        self.sync_time_s = self.network.now()
         if self._pending_rpdo is not None and self._rpdo is not None:
             values = self._rpdo.codec.unpack_from(self._pending_rpdo)
             self._pending_rpdo = None

@@ -323,15 +323,24 @@ class Plant:
             )
 
     def command_axis(
-        self, i: int, target_motor_rad: float, torque_ff_Nm: float, enabled: bool, period_s: float
+        self,
+        i: int,
+        target_motor_rad: float,
+        torque_ff_Nm: float,
+        enabled: bool,
+        period_s: float,
+        since_s: float = 0.0,
     ) -> None:
         """A new CSP target for winch axis i: like a drive's interpolator, the servo's target
         moves there linearly over ``period_s`` (its rate is the velocity feed-forward) and
-        stays; a newly enabled axis starts at the target, a disabled one holds where it is,
-        without feed-forward."""
+        stays, the interpolation having begun ``since_s`` ago (at the SYNC, which falls
+        between physics steps); a newly enabled axis starts at the target, a disabled one
+        holds where it is, without feed-forward."""
         if enabled and self.enabled[i]:
             self.target_rate[i] = (target_motor_rad - self.target_motor_rad[i]) / period_s
             self._target_end[i] = target_motor_rad
+            ahead = self.target_motor_rad[i] + self.target_rate[i] * min(since_s, period_s)
+            self.target_motor_rad[i] = ahead
         elif enabled:
             self.target_rate[i] = 0.0
             self.target_motor_rad[i] = self._target_end[i] = target_motor_rad
