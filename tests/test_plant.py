@@ -40,18 +40,23 @@ def test_statics_on_the_true_geometry() -> None:
     goal = hold_targets(plant, l0)
     ff = -desired.tensions_N * plant.length_per_rad() / plant.gear
     period = 0.002
-    for k in range(1, 2501):  # 1 s ramp, then 4 s to settle
+    residuals, nominal_residuals = [], []
+    for k in range(1, 2501):  # 1 s ramp, 3.8 s to settle, the last 0.2 s averaged
         a = min(1.0, k / 500)
         plant.command(start + a * (goal - start), a * ff, np.ones(8, bool), period)
         plant.step(period)
+        if k > 2400:  # the residual wrench, without the sub-N ringing of the stiff modes
+            true_at = cable_state(truth.geometry, plant.state.position, plant.state.rotation)
+            gravity = model.external_wrench(plant.pose)
+            residuals.append(true_at.structure_matrix @ plant.tension_N + gravity)
+            nominal = inverse_kinematics(model.geometry, plant.pose).structure_matrix
+            nominal_residuals.append(nominal @ plant.tension_N + gravity)
     np.testing.assert_allclose(plant.pose, target, atol=2e-4)
     np.testing.assert_allclose(plant.tension_N, desired.tensions_N, rtol=0.02, atol=2.0)
-    true_at = cable_state(truth.geometry, plant.state.position, plant.state.rotation)
-    residual = true_at.structure_matrix @ plant.tension_N + model.external_wrench(plant.pose)
+    residual = np.mean(residuals, axis=0)
     assert np.max(np.abs(residual)) < 2e-3 * np.max(np.abs(w))
     # the profile's (untrue) geometry does not balance the same tensions as well
-    nominal = inverse_kinematics(model.geometry, plant.pose).structure_matrix
-    nominal_residual = nominal @ plant.tension_N + model.external_wrench(plant.pose)
+    nominal_residual = np.mean(nominal_residuals, axis=0)
     assert np.max(np.abs(nominal_residual)) > 3 * np.max(np.abs(residual))
 
 
@@ -143,9 +148,9 @@ def test_capstan_friction_depends_on_the_direction() -> None:
     assert mu_theta == pytest.approx(1.57 * 0.02)
     for direction in (1.0, -1.0):  # 1 rad/s at the motor: ~5 mm/s of cable, fully sliding
         plant.motor_rate_mid = np.full(8, direction)
-        plant._forces()
+        plant.step(1e-9)  # the winch-side tensions of this step are from the set rate
         ratio = plant.winch_tension_N[0] / plant.tension_N[0]
         assert ratio == pytest.approx(math.exp(-direction * mu_theta), rel=1e-3)
     plant.motor_rate_mid = np.zeros(8)
-    plant._forces()
+    plant.step(1e-9)
     np.testing.assert_allclose(plant.winch_tension_N, plant.tension_N)  # at rest: no band

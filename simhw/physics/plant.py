@@ -21,23 +21,39 @@ Integrator: the linearised trapezoidal rule (Newmark average acceleration) on th
 system, (M − h²/4·K − h/2·C) Δu = h·F + h²/2·K·u, with K and C the tangent stiffness and
 damping of the cables and servos. It is unconditionally stable for the linear part, so
 MN/m cables need no tiny steps, and it has no numerical damping: without physical damping
-the energy stays constant to O(h²) (tests/test_plant.py measures it).
+the energy stays constant to O(h²) (tests/test_plant.py measures it). The step itself is
+compiled (:mod:`simhw.physics.kernel`); the per-cable state lives in two tables, ``axes``
+(floats) and ``flags`` (bools), whose rows the attributes below are.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv
 
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import MotionPattern, pose_frame
 from gateway.model.statics import gravity_wrench_at
 from gateway.robot import RobotModel
+from simhw.physics import kernel as kn
 from simhw.physics.truth import Truth
+
+
+class _Row:
+    """One per-cable row (N,) of a state table (``axes`` or ``flags`` of its owner): read as
+    a view, assigned in place, so the compiled step and every reader share one array."""
+
+    def __init__(self, table: str, index: int) -> None:
+        self.table, self.index = table, index
+
+    def __get__(self, owner: object, kind: type | None = None) -> np.ndarray:
+        return getattr(owner, self.table)[self.index]
+
+    def __set__(self, owner: object, value: object) -> None:
+        getattr(owner, self.table)[self.index] = value
 
 
 @dataclass(frozen=True)
@@ -66,40 +82,81 @@ class PlantParams:
     substeps: int = 1
 
 
-@dataclass
+class _Owned:
+    """A state array the plant owns: assigning copies the values into it, so the compiled
+    step, which writes in place, never writes into the caller's array."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = "_" + name
+
+    def __get__(self, state: object, kind: type | None = None) -> np.ndarray:
+        return state.__dict__[self.name]
+
+    def __set__(self, state: object, value: object) -> None:
+        if self.name in state.__dict__:
+            state.__dict__[self.name][...] = value
+        else:
+            state.__dict__[self.name] = np.array(value, dtype=float)
+
+
 class PlantState:
-    position: np.ndarray
-    rotation: np.ndarray
-    twist: np.ndarray
-    motor_rad: np.ndarray
-    motor_rate: np.ndarray
-    drum_rad: np.ndarray
-    unstretched_m: np.ndarray
-    level_wind_m: np.ndarray
-    temperature_C: np.ndarray
-    time_s: float = 0.0
+    """Platform position r (dim,), rotation R (dim, dim) and twist [v; ω] (dof,), and per
+    cable (N,) rows of the plant's ``axes`` table."""
+
+    position = _Owned()
+    rotation = _Owned()
+    twist = _Owned()
+    motor_rad = _Row("axes", kn.MOTOR)
+    motor_rate = _Row("axes", kn.MOTOR_RATE)
+    drum_rad = _Row("axes", kn.DRUM)
+    unstretched_m = _Row("axes", kn.UNSTRETCHED)
+    level_wind_m = _Row("axes", kn.LEVEL_WIND)
+    temperature_C = _Row("axes", kn.TEMPERATURE)
+
+    def __init__(
+        self, position: np.ndarray, rotation: np.ndarray, twist: np.ndarray, axes: np.ndarray
+    ) -> None:
+        self.position, self.rotation, self.twist = position, rotation, twist
+        self.axes = axes
+        self.time_s = 0.0
 
 
 @dataclass
 class Faults:
     """Physical faults currently acting (set by :mod:`simhw.faults` or tests)."""
 
-    broken: np.ndarray
-    creep_m_per_s: np.ndarray
-    """Growth of the unstretched length while the cable is taut."""
-    level_wind_drift_m_s: np.ndarray
-    level_wind_stalled: np.ndarray
-    riding: np.ndarray
-    """The cable rides over its neighbour turn: the winding radius grows by d·√3/2."""
-    pending_slip_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    level_wind_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """Carriage displacement its encoder does not see (accumulated drift)."""
-    external_force_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    axes: np.ndarray
+    flags: np.ndarray
+    external_force_N: np.ndarray
     """(dim,) force on the platform at its COM (a snag), world axes."""
+    broken = _Row("flags", kn.BROKEN)
+    creep_m_per_s = _Row("axes", kn.CREEP)
+    """Growth of the unstretched length while the cable is taut."""
+    level_wind_drift_m_s = _Row("axes", kn.LEVEL_WIND_DRIFT)
+    level_wind_stalled = _Row("flags", kn.STALLED)
+    riding = _Row("flags", kn.RIDING)
+    """The cable rides over its neighbour turn: the winding radius grows by d·√3/2."""
+    pending_slip_rad = _Row("axes", kn.PENDING_SLIP)
+    level_wind_offset_m = _Row("axes", kn.LEVEL_WIND_OFFSET)
+    """Carriage displacement its encoder does not see (accumulated drift)."""
 
 
 class Plant:
     """The true robot: state, parameters, faults, and :meth:`step`."""
+
+    target_motor_rad = _Row("axes", kn.TARGET)
+    target_rate = _Row("axes", kn.TARGET_RATE)
+    _target_end = _Row("axes", kn.TARGET_END)
+    torque_ff_Nm = _Row("axes", kn.TORQUE_FF)
+    motor_torque_Nm = _Row("axes", kn.MOTOR_TORQUE)
+    motor_rate_mid = _Row("axes", kn.MOTOR_RATE_MID)
+    servo_integral = _Row("axes", kn.INTEGRAL)
+    level_wind_target_m = _Row("axes", kn.LEVEL_WIND_TARGET)
+    tension_N = _Row("axes", kn.TENSION)
+    winch_tension_N = _Row("axes", kn.WINCH_TENSION)
+    slip_total_rad = _Row("axes", kn.SLIP_TOTAL)
+    enabled = _Row("flags", kn.ENABLED)
+    level_wind_enabled = _Row("flags", kn.LEVEL_WIND_ENABLED)
 
     def __init__(
         self, model: RobotModel, truth: Truth | None = None, params: PlantParams | None = None
@@ -110,6 +167,8 @@ class Plant:
         robot = model.profile
         n = model.n_cables
         self.pattern = model.pattern
+        self.axes = np.zeros((len(kn.AXIS_ROWS), n))
+        self.flags = np.zeros((len(kn.FLAG_ROWS), n), dtype=bool)
         winches = [c.winch for c in robot.cables]
         self.gear = np.array([w.gear_ratio for w in winches])
         self.drum_radius = np.array([w.drum_radius_m for w in winches])
@@ -130,41 +189,53 @@ class Plant:
         self.kp = self.j_eff * ws**2
         self.kd = self.j_eff * 2 * p.servo_damping * ws
         self.ki = self.j_eff * ws**3 / 40
-        self.servo_integral = np.zeros(n)
         self.slip_capacity = p.slip_capacity_factor * model.t_max_N
         self.cable_temperature_C = np.full(n, p.ambient_C)
-        self.enabled = np.zeros(n, dtype=bool)
-        self.target_motor_rad = np.zeros(n)
-        self.target_rate = np.zeros(n)
-        self._target_end = np.zeros(n)
-        self.torque_ff_Nm = np.zeros(n)
-        self.motor_torque_Nm = np.zeros(n)
-        self.level_wind_target_m = np.zeros(n)
-        self.level_wind_enabled = np.zeros(n, dtype=bool)
-        self.faults = Faults(
-            broken=np.zeros(n, bool),
-            creep_m_per_s=np.zeros(n),
-            level_wind_drift_m_s=np.zeros(n),
-            level_wind_stalled=np.zeros(n, bool),
-            riding=np.zeros(n, bool),
-            pending_slip_rad=np.zeros(n),
-            level_wind_offset_m=np.zeros(n),
-            external_force_N=np.zeros(self.pattern.dim),
+        self._const = np.array(
+            [
+                self.gear,
+                self.pitch,
+                self.mu_theta,
+                self.kp,
+                self.kd,
+                self.ki,
+                self.torque_limit,
+                self.slip_capacity,
+                self.rated_torque,
+                self.level_wind_pitch,
+            ]
         )
+        assert self._const.shape[0] == len(kn.CONST_ROWS)
+        self._scalars = np.array(
+            [
+                model.mass_kg,
+                p.cable_damping_ratio,
+                p.motor_friction_Nm,
+                p.backlash_rad,
+                p.level_wind_time_constant_s,
+                p.ambient_C,
+                p.thermal_resistance_K_per_W,
+                p.thermal_time_constant_s,
+                p.copper_loss_W_at_rated,
+            ]
+        )
+        self._pattern_code = {
+            MotionPattern.P3R3T: kn.SPATIAL,
+            MotionPattern.P1R2T: kn.PLANAR,
+        }.get(self.pattern, kn.POINT)
+        self.faults = Faults(self.axes, self.flags, np.zeros(self.pattern.dim))
         self._mass = self._mass_matrix_platform()
+        if self.pattern is not MotionPattern.P3R3T:
+            self._inertia_body = np.zeros((3, 3))
         dof = self.pattern.dof
         self._full_mass = np.zeros((dof + n, dof + n))
         self._full_mass[:dof, :dof] = self._mass
         self._full_mass[dof + np.arange(n), dof + np.arange(n)] = self.j_eff
         self._damping = np.full(self.pattern.dof, p.platform_damping_N_s_m)
         self._damping[self.pattern.dim :] = p.platform_angular_damping_N_m_s
-        self.tension_N = np.zeros(n)
-        self.winch_tension_N = np.zeros(n)
-        self.slip_total_rad = np.zeros(n)
-        self.motor_rate_mid = np.zeros(n)
         self.state = self._initial_state()
         self._initial_unstretched = self.state.unstretched_m.copy()
-        self._drum_at_lay_start = self.state.drum_rad.copy()
+        self.axes[kn.DRUM_AT_LAY_START] = self.state.drum_rad
 
     # ---- set-up ---------------------------------------------------------------------------
 
@@ -202,20 +273,16 @@ class Plant:
         tension = td.tensions_N if td.feasible else model.t_min_N.copy()
         ea = self.modulus_ref * self.area
         unstretched = state.lengths_m / (1.0 + tension / ea)
-        n = model.n_cables
-        return PlantState(
-            position=np.array(frame.position, dtype=float),
-            rotation=np.array(frame.rotation, dtype=float),
+        state = PlantState(
+            position=frame.position,
+            rotation=frame.rotation,
             twist=np.zeros(self.pattern.dof),
-            motor_rad=np.zeros(n),
-            motor_rate=np.zeros(n),
-            drum_rad=np.full(n, self.params.backlash_rad / 2),
-            unstretched_m=unstretched,
-            level_wind_m=np.zeros(n),
-            temperature_C=np.full(n, self.params.ambient_C),
+            axes=self.axes,
         )
-
-    # ---- forces -----------------------------------------------------------------------
+        state.drum_rad = self.params.backlash_rad / 2
+        state.unstretched_m = unstretched
+        state.temperature_C = self.params.ambient_C
+        return state
 
     def _platform_mass(self) -> np.ndarray:
         if self.pattern is not MotionPattern.P3R3T:
@@ -225,70 +292,16 @@ class Plant:
         M[3:, 3:] = R @ self._inertia_body @ R.T
         return M
 
-    def stiffness(self) -> np.ndarray:
-        """k (N,) = E(T°)·A / L0 of each cable (N/m)."""
+    def _axial_stiffness(self) -> np.ndarray:
+        """E(T°)·A (N,) of each cable (N), E linear in the cable temperature."""
         modulus = self.modulus_ref + self.modulus_slope * (
             self.cable_temperature_C - self.modulus_T_ref
         )
-        return modulus * self.area / self.state.unstretched_m
+        return modulus * self.area
 
-    def _forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Generalised force F (dof+N,), tangent stiffness K and damping C, and A^T."""
-        s, p, model = self.state, self.params, self.model
-        dof, n = self.pattern.dof, model.n_cables
-        cs = cable_state(self.truth.geometry, s.position, s.rotation)
-        at = cs.structure_matrix
-        rho = self.length_per_rad()
-        drum_rate = s.motor_rate / self.gear
-        length_rate = -(at.T @ s.twist)
-        k = self.stiffness()
-        c = 2.0 * p.cable_damping_ratio * np.sqrt(k * model.mass_kg / n)
-        stretch = cs.lengths_m - s.unstretched_m
-        stretch_rate = length_rate - rho * drum_rate
-        taut = (stretch > 0.0) & ~self.faults.broken
-        tension = np.where(taut, np.maximum(k * stretch + c * stretch_rate, 0.0), 0.0)
-        # capstan: kinetic friction once the cable slides (smoothed over ±1 mm/s so that a
-        # cable at rest does not chatter between the two friction bands)
-        slide = np.tanh(rho * self.motor_rate_mid / self.gear / 1e-3)
-        winch_tension = tension * np.exp(-slide * self.mu_theta)
-        self.tension_N, self.winch_tension_N = tension, winch_tension
-        # platform
-        F = np.zeros(dof + n)
-        F[:dof] = at @ tension + gravity_wrench_at(
-            self.pattern, s.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
-        )
-        F[:dof] -= self._damping * s.twist
-        F[: self.pattern.dim] += self.faults.external_force_N
-        if self.pattern is MotionPattern.P3R3T:
-            R = s.rotation
-            omega = s.twist[3:]
-            F[3:6] -= _cross(omega, (R @ self._inertia_body @ R.T) @ omega)
-        # winches
-        servo = (
-            self.kp * (self.target_motor_rad - s.motor_rad)
-            + self.kd * (self.target_rate - s.motor_rate)
-            + self.ki * self.servo_integral
-            + self.torque_ff_Nm
-        )
-        saturated = np.abs(servo) > self.torque_limit
-        self._saturated = saturated
-        servo = np.clip(servo, -self.torque_limit, self.torque_limit)
-        self.motor_torque_Nm = np.where(self.enabled, servo, 0.0)
-        friction = -p.motor_friction_Nm * np.tanh(s.motor_rate / 0.01)
-        F[dof:] = self.motor_torque_Nm + winch_tension * rho / self.gear + friction
-        # tangent stiffness and damping: cables couple platform and motors
-        J = np.zeros((n, dof + n))
-        J[:, :dof] = -at.T
-        J[np.arange(n), dof + np.arange(n)] = -rho / self.gear
-        ka, ca = np.where(taut, k, 0.0), np.where(taut, c, 0.0)
-        K = -(J.T * ka) @ J
-        C = -(J.T * ca) @ J
-        servo_on = self.enabled & ~saturated
-        idx = dof + np.arange(n)
-        K[idx, idx] -= np.where(servo_on, self.kp, 0.0)
-        C[idx, idx] -= np.where(servo_on, self.kd, 0.0)
-        C[np.arange(dof), np.arange(dof)] -= self._damping
-        return F, K, C, at
+    def stiffness(self) -> np.ndarray:
+        """k (N,) = E(T°)·A / L0 of each cable (N/m)."""
+        return self._axial_stiffness() / self.state.unstretched_m
 
     def _pose_vector(self) -> np.ndarray:
         s = self.state
@@ -365,81 +378,34 @@ class Plant:
         for _ in range(self.params.substeps):
             self._substep(h)
 
-    def _interpolate(self, h: float) -> None:
-        """Advance the servo targets towards their ends at the interpolation rate."""
-        moved = self.target_motor_rad + self.target_rate * h
-        past = (moved - self._target_end) * np.sign(self.target_rate) >= 0
-        self.target_motor_rad = np.where(past, self._target_end, moved)
-        self.target_rate = np.where(past, 0.0, self.target_rate)
-
     def _substep(self, h: float) -> None:
-        self._interpolate(h)
         s = self.state
-        dof = self.pattern.dof
-        F, K, C, _ = self._forces()
-        M = self._full_mass
-        if self.pattern is MotionPattern.P3R3T:
-            M[:dof, :dof] = self._platform_mass()
-        u = np.concatenate((s.twist, s.motor_rate))
-        lhs = M - (h * h / 4.0) * K - (h / 2.0) * C
-        rhs = h * F + (h * h / 2.0) * (K @ u)
-        if not self.enabled.all():
-            braked = dof + np.flatnonzero(~self.enabled)
-            lhs[braked, :] = 0.0
-            lhs[braked, braked] = 1.0
-            rhs[braked] = -u[braked]
-        _, _, du, info = dgesv(lhs, rhs)
-        if info != 0:
-            raise FloatingPointError(f"plant step: singular system matrix (LAPACK info {info})")
-        mid = u + 0.5 * du
-        s.twist = u[:dof] + du[:dof]
-        s.motor_rate = u[dof:] + du[dof:]
-        # the trapezoidal rule leaves stiff modes ringing at the Nyquist rate in the end-of-
-        # step velocities; positions move with the step-mid velocity, which is smooth
-        self.motor_rate_mid = mid[dof:]
-        dim = self.pattern.dim
-        s.position = s.position + h * mid[:dim]
-        if self.pattern is MotionPattern.P3R3T:
-            s.rotation = _rotate(s.rotation, mid[3:] * h)
-        elif self.pattern is MotionPattern.P1R2T:
-            angle = mid[2] * h
-            ca, sa = math.cos(angle), math.sin(angle)
-            s.rotation = np.array([[ca, -sa], [sa, ca]]) @ s.rotation
-        old_drum = s.drum_rad
-        s.motor_rad = s.motor_rad + h * mid[dof:]
-        integrate = self.enabled & ~self._saturated
-        self.servo_integral = np.where(
-            integrate,
-            self.servo_integral + h * (self.target_motor_rad - s.motor_rad),
-            np.where(self.enabled, self.servo_integral, 0.0),
+        cs = cable_state(self.truth.geometry, s.position, s.rotation)
+        model = self.model
+        gravity = gravity_wrench_at(
+            self.pattern, s.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
         )
-        half = self.params.backlash_rad / 2
-        follow = s.motor_rad / self.gear + self.slip_total_rad  # a slip turns the drum alone
-        # a taut cable pulls the (massless) drum to the pay-out side of the play; a slack
-        # one leaves it where it is inside the play
-        s.drum_rad = np.where(
-            self.tension_N > 0.0, follow + half, np.clip(old_drum, follow - half, follow + half)
+        kn.advance(
+            h,
+            self._pattern_code,
+            s.position,
+            s.rotation,
+            s.twist,
+            cs.lengths_m,
+            cs.structure_matrix,
+            gravity,
+            self.length_per_rad(),
+            self._axial_stiffness(),
+            self._full_mass,
+            self._inertia_body,
+            self._damping,
+            self.faults.external_force_N,
+            self.axes,
+            self.flags,
+            self._const,
+            self._scalars,
         )
-        self._cable_lengths(h, s.drum_rad - old_drum)
-        self._level_wind(h)
-        self._thermal(h)
         s.time_s += h
-
-    def _cable_lengths(self, h: float, drum_step: np.ndarray) -> None:
-        s, f = self.state, self.faults
-        rho = self.length_per_rad()
-        s.unstretched_m = s.unstretched_m + rho * drum_step
-        s.unstretched_m = s.unstretched_m + np.where(self.tension_N > 0, f.creep_m_per_s, 0.0) * h
-        over = self.winch_tension_N > self.slip_capacity
-        if over.any():  # the drum lets go until the tension is back at its capacity
-            k = self.stiffness()
-            excess = (self.winch_tension_N - self.slip_capacity) / k
-            f.pending_slip_rad = f.pending_slip_rad + np.where(over, excess / rho, 0.0)
-        if np.any(f.pending_slip_rad):
-            s.drum_rad = s.drum_rad + f.pending_slip_rad
-            s.unstretched_m = s.unstretched_m + rho * f.pending_slip_rad
-            self.slip_total_rad += f.pending_slip_rad
-            f.pending_slip_rad = np.zeros_like(f.pending_slip_rad)
 
     def length_offset_m(self) -> np.ndarray:
         """True unstretched length at drum angle 0 minus the profile's geometric length at
@@ -453,44 +419,3 @@ class Plant:
         return (
             (self.state.drum_rad - self._drum_at_lay_start) / (2 * math.pi) * self.level_wind_pitch
         )
-
-    def _level_wind(self, h: float) -> None:
-        """First-order carriage following its commanded target (time constant from the
-        params); a stall freezes it; a drift (a slipping belt) moves the carriage away from
-        where its encoder says it is. Off the groove by more than half a pitch, the cable
-        climbs onto the previous turn (riding)."""
-        s, f = self.state, self.faults
-        lag = self.params.level_wind_time_constant_s
-        move = (self.level_wind_target_m - s.level_wind_m) * (h / lag)
-        move = np.where(f.level_wind_stalled, 0.0, move)
-        s.level_wind_m = s.level_wind_m + move
-        f.level_wind_offset_m = f.level_wind_offset_m + f.level_wind_drift_m_s * h
-        carriage = s.level_wind_m + f.level_wind_offset_m
-        f.riding |= np.abs(carriage - self.level_wind_ideal_m()) > self.pitch / 2
-
-    def _thermal(self, h: float) -> None:
-        p, s = self.params, self.state
-        power = p.copper_loss_W_at_rated * (self.motor_torque_Nm / self.rated_torque) ** 2
-        steady = p.ambient_C + power * p.thermal_resistance_K_per_W
-        s.temperature_C = s.temperature_C + (steady - s.temperature_C) * (
-            h / p.thermal_time_constant_s
-        )
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b for two 3-vectors (np.cross costs ~20× more on such small arrays)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
-def _rotate(R: np.ndarray, rotation_vector: np.ndarray) -> np.ndarray:
-    """exp([φ]×)·R (Rodrigues), with a first-order correction that keeps R orthonormal."""
-    angle = float(np.linalg.norm(rotation_vector))
-    if angle < 1e-15:
-        return R
-    k = rotation_vector / angle
-    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    E = np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
-    out = E @ R
-    return out @ (1.5 * np.eye(3) - 0.5 * (out.T @ out))  # first-order re-orthonormalisation

@@ -1,0 +1,323 @@
+"""One integration step of the emulated robot, compiled with numba (no Python per step).
+
+The physics is the one :mod:`simhw.physics.plant` documents: unilateral Kelvin–Voigt
+cables, CSP servos with backlash, capstan friction, level-wind, slip, creep and motor
+heating, integrated by the linearised trapezoidal rule
+(M − h²/4·K − h/2·C) Δu = h·F + h²/2·K·u. The cable geometry (lengths, A^T) and the gravity
+wrench come in from the model's own vectorised code; everything else of a step runs here,
+writing the new state into the arrays it is given. In numpy the same step took ~165 µs of
+~150 small array operations for 8 cables; compiled it takes a few µs
+(``cdpr-gateway bench sim``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Motion-pattern codes of :func:`advance` (how the platform rotates).
+POINT, PLANAR, SPATIAL = 0, 1, 2
+
+# Rows of the per-cable constant table ``const`` (shape (len(CONST_ROWS), N)).
+CONST_ROWS = (
+    "gear",
+    "pitch",
+    "mu_theta",
+    "kp",
+    "kd",
+    "ki",
+    "torque_limit",
+    "slip_capacity",
+    "rated_torque",
+    "level_wind_pitch",
+)
+(
+    GEAR,
+    PITCH,
+    MU_THETA,
+    KP,
+    KD,
+    KI,
+    TORQUE_LIMIT,
+    SLIP_CAPACITY,
+    RATED_TORQUE,
+    LEVEL_WIND_PITCH,
+) = range(len(CONST_ROWS))
+
+# Entries of the scalar parameter vector ``scalars``.
+SCALAR_ROWS = (
+    "mass_kg",
+    "cable_damping_ratio",
+    "motor_friction_Nm",
+    "backlash_rad",
+    "level_wind_time_constant_s",
+    "ambient_C",
+    "thermal_resistance_K_per_W",
+    "thermal_time_constant_s",
+    "copper_loss_W_at_rated",
+)
+(
+    MASS,
+    CABLE_DAMPING,
+    MOTOR_FRICTION,
+    BACKLASH,
+    LW_LAG,
+    AMBIENT,
+    THERMAL_R,
+    THERMAL_TAU,
+    COPPER_LOSS,
+) = range(len(SCALAR_ROWS))
+
+# Rows of the per-cable state table ``axes`` (shape (len(AXIS_ROWS), N)), written in place.
+AXIS_ROWS = (
+    "motor_rad",
+    "motor_rate",
+    "motor_rate_mid",
+    "drum_rad",
+    "unstretched_m",
+    "servo_integral",
+    "target_motor_rad",
+    "target_rate",
+    "target_end",
+    "torque_ff_Nm",
+    "level_wind_m",
+    "level_wind_target_m",
+    "temperature_C",
+    "tension_N",
+    "winch_tension_N",
+    "motor_torque_Nm",
+    "slip_total_rad",
+    "pending_slip_rad",
+    "level_wind_offset_m",
+    "creep_m_per_s",
+    "level_wind_drift_m_s",
+    "drum_at_lay_start",
+)
+(
+    MOTOR,
+    MOTOR_RATE,
+    MOTOR_RATE_MID,
+    DRUM,
+    UNSTRETCHED,
+    INTEGRAL,
+    TARGET,
+    TARGET_RATE,
+    TARGET_END,
+    TORQUE_FF,
+    LEVEL_WIND,
+    LEVEL_WIND_TARGET,
+    TEMPERATURE,
+    TENSION,
+    WINCH_TENSION,
+    MOTOR_TORQUE,
+    SLIP_TOTAL,
+    PENDING_SLIP,
+    LEVEL_WIND_OFFSET,
+    CREEP,
+    LEVEL_WIND_DRIFT,
+    DRUM_AT_LAY_START,
+) = range(len(AXIS_ROWS))
+
+# Per-cable flags ``flags`` (shape (len(FLAG_ROWS), N), bool).
+FLAG_ROWS = ("enabled", "level_wind_enabled", "broken", "level_wind_stalled", "riding", "saturated")
+ENABLED, LEVEL_WIND_ENABLED, BROKEN, STALLED, RIDING, SATURATED = range(len(FLAG_ROWS))
+
+
+@njit(cache=True)
+def advance(
+    h: float,
+    pattern: int,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    twist: np.ndarray,
+    lengths: np.ndarray,
+    at: np.ndarray,
+    gravity: np.ndarray,
+    rho: np.ndarray,
+    ea: np.ndarray,
+    mass: np.ndarray,
+    inertia_body: np.ndarray,
+    damping: np.ndarray,
+    external_force: np.ndarray,
+    axes: np.ndarray,
+    flags: np.ndarray,
+    const: np.ndarray,
+    scalars: np.ndarray,
+) -> None:
+    """One step of h seconds, all state written in place. position (dim,), rotation
+    (dim, dim), twist (dof,) = [v; ω]; at the step's start on the true geometry: lengths
+    (N,), A^T (dof, N), the gravity wrench (dof,), ρ (N,) cable per drum radian and E·A (N,)
+    (N); mass (dof+N, dof+N) with the motor inertias on its diagonal (the platform block is
+    refreshed here for a rotating body)."""
+    dof, n = twist.shape[0], lengths.shape[0]
+    dim = position.shape[0]
+    size = dof + n
+    # the drive's interpolator moves each servo target towards its end
+    for i in range(n):
+        rate = axes[TARGET_RATE, i]
+        moved = axes[TARGET, i] + rate * h
+        if (moved - axes[TARGET_END, i]) * np.sign(rate) >= 0.0:
+            axes[TARGET, i] = axes[TARGET_END, i]
+            axes[TARGET_RATE, i] = 0.0
+        else:
+            axes[TARGET, i] = moved
+    # cable tensions T = max(0, k·e + c·ė), k = EA/L0, c = 2ζ√(k·m/N)
+    F = np.zeros(size)
+    ka = np.zeros(n)
+    ca = np.zeros(n)
+    for i in range(n):
+        gear = const[GEAR, i]
+        k = ea[i] / axes[UNSTRETCHED, i]
+        c = 2.0 * scalars[CABLE_DAMPING] * math.sqrt(k * scalars[MASS] / n)
+        length_rate = 0.0
+        for j in range(dof):
+            length_rate -= at[j, i] * twist[j]
+        stretch = lengths[i] - axes[UNSTRETCHED, i]
+        stretch_rate = length_rate - rho[i] * axes[MOTOR_RATE, i] / gear
+        tension = 0.0
+        if stretch > 0.0 and not flags[BROKEN, i]:
+            tension = max(k * stretch + c * stretch_rate, 0.0)
+            ka[i], ca[i] = k, c
+        axes[TENSION, i] = tension
+        for j in range(dof):
+            F[j] += at[j, i] * tension
+        # capstan: kinetic friction once the cable slides, smoothed over ±1 mm/s
+        slide = math.tanh(rho[i] * axes[MOTOR_RATE_MID, i] / gear / 1e-3)
+        axes[WINCH_TENSION, i] = tension * math.exp(-slide * const[MU_THETA, i])
+    # platform: gravity, damping, external force, gyroscopic moment ω × Iω
+    for j in range(dof):
+        F[j] += gravity[j] - damping[j] * twist[j]
+    for j in range(dim):
+        F[j] += external_force[j]
+    if pattern == SPATIAL:
+        inertia = rotation @ inertia_body @ rotation.T
+        mass[3:6, 3:6] = inertia
+        omega = twist[3:6]
+        spin = inertia @ omega
+        F[3] -= omega[1] * spin[2] - omega[2] * spin[1]
+        F[4] -= omega[2] * spin[0] - omega[0] * spin[2]
+        F[5] -= omega[0] * spin[1] - omega[1] * spin[0]
+    # winches: saturating CSP servo, cable load T_winch·ρ/g, Coulomb friction
+    K = np.zeros((size, size))
+    C = np.zeros((size, size))
+    for i in range(n):
+        gear = const[GEAR, i]
+        servo = (
+            const[KP, i] * (axes[TARGET, i] - axes[MOTOR, i])
+            + const[KD, i] * (axes[TARGET_RATE, i] - axes[MOTOR_RATE, i])
+            + const[KI, i] * axes[INTEGRAL, i]
+            + axes[TORQUE_FF, i]
+        )
+        limit = const[TORQUE_LIMIT, i]
+        saturated = abs(servo) > limit
+        flags[SATURATED, i] = saturated
+        enabled = flags[ENABLED, i]
+        axes[MOTOR_TORQUE, i] = min(max(servo, -limit), limit) if enabled else 0.0
+        friction = -scalars[MOTOR_FRICTION] * math.tanh(axes[MOTOR_RATE, i] / 0.01)
+        F[dof + i] = axes[MOTOR_TORQUE, i] + axes[WINCH_TENSION, i] * rho[i] / gear + friction
+        if enabled and not saturated:
+            K[dof + i, dof + i] -= const[KP, i]
+            C[dof + i, dof + i] -= const[KD, i]
+        # tangent stiffness and damping of a taut cable: −k·JᵢᵀJᵢ with the length-rate row
+        # Jᵢ = [−A^T[:, i]ᵀ, −ρᵢ/gᵢ at its motor]
+        if ka[i] > 0.0:
+            row = np.zeros(dof + 1)
+            for j in range(dof):
+                row[j] = -at[j, i]
+            row[dof] = -rho[i] / gear
+            for a in range(dof + 1):
+                ia = a if a < dof else dof + i
+                for b in range(dof + 1):
+                    ib = b if b < dof else dof + i
+                    K[ia, ib] -= ka[i] * row[a] * row[b]
+                    C[ia, ib] -= ca[i] * row[a] * row[b]
+    for j in range(dof):
+        C[j, j] -= damping[j]
+    # linearised trapezoidal step
+    u = np.empty(size)
+    u[:dof] = twist
+    u[dof:] = axes[MOTOR_RATE]
+    lhs = mass - (h * h / 4.0) * K - (h / 2.0) * C
+    rhs = h * F + (h * h / 2.0) * (K @ u)
+    for i in range(n):
+        if not flags[ENABLED, i]:  # the brake holds a disabled drive's motor
+            row_i = dof + i
+            lhs[row_i, :] = 0.0
+            lhs[row_i, row_i] = 1.0
+            rhs[row_i] = -u[row_i]
+    du = np.linalg.solve(lhs, rhs)
+    # stiff modes ring at the Nyquist rate in the end-of-step velocities; positions move
+    # with the step-mid velocity, which is smooth
+    mid = u + 0.5 * du
+    for j in range(dof):
+        twist[j] = u[j] + du[j]
+    for j in range(dim):
+        position[j] += h * mid[j]
+    if pattern == SPATIAL:
+        _rotate(rotation, mid[3:6] * h)
+    elif pattern == PLANAR:
+        angle = mid[2] * h
+        cos, sin = math.cos(angle), math.sin(angle)
+        r00, r01, r10, r11 = rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1]
+        rotation[0, 0] = cos * r00 - sin * r10
+        rotation[0, 1] = cos * r01 - sin * r11
+        rotation[1, 0] = sin * r00 + cos * r10
+        rotation[1, 1] = sin * r01 + cos * r11
+    half = scalars[BACKLASH] / 2.0
+    for i in range(n):
+        axes[MOTOR_RATE, i] = u[dof + i] + du[dof + i]
+        axes[MOTOR_RATE_MID, i] = mid[dof + i]
+        axes[MOTOR, i] += h * mid[dof + i]
+        if not flags[ENABLED, i]:
+            axes[INTEGRAL, i] = 0.0
+        elif not flags[SATURATED, i]:  # no integration while saturated
+            axes[INTEGRAL, i] += h * (axes[TARGET, i] - axes[MOTOR, i])
+        # a taut cable pulls the (massless) drum to the pay-out side of the play, a slack
+        # one leaves it inside the play; a slip turns the drum alone
+        old_drum = axes[DRUM, i]
+        follow = axes[MOTOR, i] / const[GEAR, i] + axes[SLIP_TOTAL, i]
+        if axes[TENSION, i] > 0.0:
+            axes[DRUM, i] = follow + half
+            axes[UNSTRETCHED, i] += axes[CREEP, i] * h
+        else:
+            axes[DRUM, i] = min(max(old_drum, follow - half), follow + half)
+        axes[UNSTRETCHED, i] += rho[i] * (axes[DRUM, i] - old_drum)
+        # over its friction capacity the drum lets go until the tension is back at it
+        excess = axes[WINCH_TENSION, i] - const[SLIP_CAPACITY, i]
+        if excess > 0.0:
+            axes[PENDING_SLIP, i] += excess / (ea[i] / axes[UNSTRETCHED, i]) / rho[i]
+        slip = axes[PENDING_SLIP, i]
+        if slip != 0.0:
+            axes[DRUM, i] += slip
+            axes[UNSTRETCHED, i] += rho[i] * slip
+            axes[SLIP_TOTAL, i] += slip
+            axes[PENDING_SLIP, i] = 0.0
+        # level-wind carriage: first-order lag; a stall freezes it, a drift moves it away
+        # from where its encoder says; off the groove by half a pitch the cable rides
+        if not flags[STALLED, i]:
+            lag = scalars[LW_LAG]
+            axes[LEVEL_WIND, i] += (axes[LEVEL_WIND_TARGET, i] - axes[LEVEL_WIND, i]) * (h / lag)
+        axes[LEVEL_WIND_OFFSET, i] += axes[LEVEL_WIND_DRIFT, i] * h
+        carriage = axes[LEVEL_WIND, i] + axes[LEVEL_WIND_OFFSET, i]
+        turns = (axes[DRUM, i] - axes[DRUM_AT_LAY_START, i]) / (2.0 * math.pi)
+        if abs(carriage - turns * const[LEVEL_WIND_PITCH, i]) > const[PITCH, i] / 2.0:
+            flags[RIDING, i] = True
+        # motor heating: copper loss ∝ (τ/τ_rated)², first order towards R·P above ambient
+        load = axes[MOTOR_TORQUE, i] / const[RATED_TORQUE, i]
+        steady = scalars[AMBIENT] + scalars[COPPER_LOSS] * load * load * scalars[THERMAL_R]
+        axes[TEMPERATURE, i] += (steady - axes[TEMPERATURE, i]) * (h / scalars[THERMAL_TAU])
+
+
+@njit(cache=True)
+def _rotate(R: np.ndarray, phi: np.ndarray) -> None:
+    """R ← exp([φ]×)·R (Rodrigues), then a first-order re-orthonormalisation."""
+    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    if angle < 1e-15:
+        return
+    k = phi / angle
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    E = np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
+    out = E @ R
+    R[:, :] = out @ (1.5 * np.eye(3) - 0.5 * (out.T @ out))
