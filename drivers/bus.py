@@ -91,12 +91,16 @@ def open_bus(url: str, *, fd: bool = False) -> can.BusABC:
     if parsed.scheme == "socketcan":
         return _open_socketcan(url, parsed.channel, fd)
     try:
-        return can.Bus(interface="remote", channel=parsed.channel)
+        bus = can.Bus(interface="remote", channel=parsed.channel)
     except (OSError, can.CanError) as error:
         raise BusOpenError(
             f"bus URL {url!r}: cannot connect ({error}). Is the bus served? Start "
             "`cdpr-gateway can serve NAME` and use the URL it prints"
         ) from None
+    # one small websocket frame per CAN frame: without this, Nagle holds every frame after
+    # the first of a tick until the server's ACK (the server side already disables it)
+    bus.socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return bus
 
 
 def _open_socketcan(url: str, iface: str, fd: bool) -> can.BusABC:

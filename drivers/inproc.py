@@ -16,6 +16,9 @@ see ``cdpr-gateway bench can``.
 from __future__ import annotations
 
 import asyncio
+import heapq
+import itertools
+import math
 import queue
 import threading
 import time
@@ -33,10 +36,9 @@ _lock = threading.Lock()
 class _WireTiming:
     """When the wire of one channel is free, in its loop's time."""
 
-    def __init__(
-        self, loop: asyncio.AbstractEventLoop, bitrate: int, data_bitrate: int | None
-    ) -> None:
-        self.loop, self.bitrate, self.data_bitrate = loop, bitrate, data_bitrate
+    def __init__(self, schedule: _Schedule, bitrate: int, data_bitrate: int | None) -> None:
+        self.schedule, self.bitrate, self.data_bitrate = schedule, bitrate, data_bitrate
+        self.loop = schedule.loop
         self.busy_until = 0.0
         self._cache: dict[tuple[int, int, bool, bool, bool, bool], float] = {}
         self.frames = 0
@@ -65,18 +67,70 @@ class _WireTiming:
         return seconds
 
 
+class _Schedule:
+    """The frames on the timed wires of one event loop, in order of arrival, behind one
+    loop timer. Due frames are delivered together; on a :class:`LockstepLoop` the timer
+    also runs ahead through later frames, moving the clock to each arrival, as long as
+    nothing else in the loop would run before it, so a burst of frames costs one loop
+    wake-up instead of one per frame, and every frame is still seen at its own time."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+        self.pending: list[tuple[float, int, InProcessBus, can.Message]] = []
+        self.channels = 0
+        self._count = itertools.count()
+        self._timer: asyncio.TimerHandle | None = None
+        self._armed_for = math.inf
+        self._advance = getattr(loop, "advance_to", None)
+
+    def push(self, when: float, sender: InProcessBus, frame: can.Message) -> None:
+        heapq.heappush(self.pending, (when, next(self._count), sender, frame))
+        if when < self._armed_for:
+            if self._timer is not None:
+                self._timer.cancel()
+            self._arm(when)
+
+    def _arm(self, when: float) -> None:
+        self._armed_for = when
+        self._timer = self.loop.call_at(when, self._fire)
+
+    def _fire(self) -> None:
+        self._timer, self._armed_for = None, -math.inf  # frames sent meanwhile: no re-arm
+        pending, loop, advance = self.pending, self.loop, self._advance
+        while pending:
+            when = pending[0][0]
+            if when > loop.time() and (advance is None or not advance(when)):
+                break
+            _, _, sender, frame = heapq.heappop(pending)
+            sender._deliver(frame, True)
+        if pending:
+            self._arm(pending[0][0])
+        else:
+            self._armed_for = math.inf
+
+
 _timing: dict[str, _WireTiming] = {}
+_schedules: dict[asyncio.AbstractEventLoop, _Schedule] = {}
 
 
 def time_channel(
     channel: str, loop: asyncio.AbstractEventLoop, bitrate: int, data_bitrate: int | None = None
 ) -> None:
     """Give ``channel`` a wire with these bit rates, in ``loop``'s time."""
-    _timing[channel] = _WireTiming(loop, bitrate, data_bitrate)
+    untime_channel(channel)
+    schedule = _schedules.get(loop)
+    if schedule is None:
+        schedule = _schedules[loop] = _Schedule(loop)
+    schedule.channels += 1
+    _timing[channel] = _WireTiming(schedule, bitrate, data_bitrate)
 
 
 def untime_channel(channel: str) -> None:
-    _timing.pop(channel, None)
+    wire = _timing.pop(channel, None)
+    if wire is not None:
+        wire.schedule.channels -= 1
+        if not wire.schedule.channels:
+            _schedules.pop(wire.loop, None)
 
 
 def _snapshot(msg: can.Message, channel: str) -> can.Message:
@@ -139,7 +193,7 @@ class InProcessBus(can.BusABC):
             wire.busy_until = start + wire.duration(msg)
             wire.frames += 1
             frame = _snapshot(msg, self.channel)
-            wire.loop.call_at(wire.busy_until, self._deliver, frame, True)
+            wire.schedule.push(wire.busy_until, self, frame)
             return
         self._deliver(msg, False)
 

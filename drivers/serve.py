@@ -1,8 +1,11 @@
-"""Serve an in-process virtual bus to other processes over python-can-remote.
+"""Serve an in-process bus (``virtual:`` or ``inproc:``) to other processes over
+python-can-remote.
 
 The server listens on 127.0.0.1 only, on a free port chosen by the kernel; every client
-connection gets its own virtual-bus instance on the same channel, so the frames of all
-clients and of this process meet as on one wire.
+connection gets its own endpoint on the same channel, so the frames of all clients and of
+this process meet as on one wire. An ``inproc:`` channel hands the clients' frames straight
+to the event loop of an endpoint with a callback (no reader thread, no copy per endpoint):
+the emulator process serves its buses that way.
 """
 
 from __future__ import annotations
@@ -11,26 +14,30 @@ import threading
 
 from can_remote import RemoteServer
 
+_INTERFACES = {"virtual": "virtual", "inproc": "cdpr_inproc"}
+
 
 class ServedBus:
-    """A websocket server for virtual channel ``channel`` on 127.0.0.1:``port`` (0 = free)."""
+    """A websocket server on 127.0.0.1:``port`` (0 = free) for the in-process bus ``url``
+    (``virtual:NAME`` or ``inproc:NAME``)."""
 
-    def __init__(self, channel: str, port: int = 0) -> None:
+    def __init__(self, url: str, port: int = 0) -> None:
+        scheme, _, channel = url.partition(":")
+        if scheme not in _INTERFACES or not channel:
+            raise ValueError(f"cannot serve {url!r}: only virtual:NAME and inproc:NAME are")
         self.channel = channel
         try:
             self._server = RemoteServer(
                 host="127.0.0.1",
                 port=port,
-                interface="virtual",
+                interface=_INTERFACES[scheme],
                 channel=channel,
                 preserve_timestamps=True,
             )
         except OSError as error:
-            raise OSError(
-                f"cannot serve virtual:{channel} on 127.0.0.1:{port}: {error.strerror}"
-            ) from None
+            raise OSError(f"cannot serve {url} on 127.0.0.1:{port}: {error.strerror}") from None
         self._thread = threading.Thread(
-            target=self._server.serve_forever, name=f"serve virtual:{channel}", daemon=True
+            target=self._server.serve_forever, name=f"serve {url}", daemon=True
         )
         self._thread.start()
 

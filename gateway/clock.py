@@ -10,6 +10,7 @@ seed gives the same run, bit for bit.
 from __future__ import annotations
 
 import asyncio
+import heapq
 import selectors
 from collections.abc import Coroutine
 from typing import Any, TypeVar
@@ -46,6 +47,21 @@ class LockstepLoop(asyncio.SelectorEventLoop):
 
     def time(self) -> float:
         return self._lockstep.now
+
+    def advance_to(self, when: float) -> bool:
+        """Move the clock on to ``when`` now, from inside a callback, if nothing else would
+        run before then (no ready callback, no earlier timer); False if something would.
+        A callback that has a run of timed work (frames on a wire) does it in one go."""
+        if self._ready:
+            return False
+        scheduled = self._scheduled
+        while scheduled and scheduled[0]._cancelled:  # as BaseEventLoop._run_once does
+            heapq.heappop(scheduled)._scheduled = False
+            self._timer_cancelled_count -= 1
+        if scheduled and scheduled[0].when() <= when:
+            return False
+        self._lockstep.now = max(self._lockstep.now, when)
+        return True
 
 
 def run_lockstep(main: Coroutine[Any, Any, T], start_s: float = 0.0) -> T:

@@ -53,6 +53,13 @@ from simhw.physics.truth import Truth
 #: Motor winding temperature at which a drive trips (EMCY 0x4310).
 OVER_TEMPERATURE_C = 120.0
 
+_POSITION = (Obj.POSITION_ACTUAL, 0)
+_TORQUE = (Obj.TORQUE_ACTUAL, 0)
+_DRUM = (Obj.DRUM_ENCODER, 0)
+_LOAD = (Obj.LOAD_CELL_MN, 0)
+_VELOCITY = (Obj.VELOCITY_ACTUAL, 0)
+_TEMPERATURE = (Obj.MOTOR_TEMPERATURE, 0)
+
 
 class Emulator:
     """A software robot answering on CAN like real winch drives."""
@@ -181,17 +188,27 @@ class Emulator:
     def _publish(self) -> None:
         """Sensor readings into the objects the TPDOs carry."""
         r = self.sensors.read()
-        for i, node in enumerate(self.winch_nodes):
+        rows = zip(
+            self.winch_nodes,
+            r.motor_counts.tolist(),
+            r.torque_permille.tolist(),
+            r.drum_counts.tolist(),
+            r.loadcell_mN.tolist(),
+            r.motor_velocity_counts_s.tolist(),
+            r.temperature_dC.tolist(),
+            strict=True,
+        )
+        for node, motor, torque, drum, load, velocity, temperature in rows:
             v = node.values
-            v[(Obj.POSITION_ACTUAL, 0)] = int(r.motor_counts[i])
-            v[(Obj.TORQUE_ACTUAL, 0)] = int(r.torque_permille[i])
-            v[(Obj.DRUM_ENCODER, 0)] = int(r.drum_counts[i])
-            v[(Obj.LOAD_CELL_MN, 0)] = int(r.loadcell_mN[i])
-            v[(Obj.VELOCITY_ACTUAL, 0)] = int(r.motor_velocity_counts_s[i])
-            v[(Obj.MOTOR_TEMPERATURE, 0)] = int(r.temperature_dC[i])
-        for i, node in enumerate(self.level_wind_nodes):
-            node.values[(Obj.POSITION_ACTUAL, 0)] = int(r.level_wind_counts[i])
-            node.values[(Obj.TORQUE_ACTUAL, 0)] = 0
+            v[_POSITION] = motor
+            v[_TORQUE] = torque
+            v[_DRUM] = drum
+            v[_LOAD] = load
+            v[_VELOCITY] = velocity
+            v[_TEMPERATURE] = temperature
+        for node, position in zip(self.level_wind_nodes, r.level_wind_counts.tolist(), strict=True):
+            node.values[_POSITION] = position
+            node.values[_TORQUE] = 0
 
     # ---- fault injection ----------------------------------------------------------------
 

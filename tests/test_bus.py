@@ -57,7 +57,7 @@ def test_socketcan_missing_interface_explains_ip_link() -> None:
 
 
 def test_remote_without_a_server_says_how_to_start_one() -> None:
-    with ServedBus("probe") as served:
+    with ServedBus("virtual:probe") as served:
         port = served.port
     with pytest.raises(BusOpenError, match="Is the bus served"):
         open_bus(f"remote:ws://127.0.0.1:{port}/")
@@ -111,7 +111,7 @@ CLIENT = textwrap.dedent("""
 
 
 def test_a_served_virtual_bus_exchanges_frames_with_another_process() -> None:
-    with ServedBus("smoke") as served:
+    with ServedBus("virtual:smoke") as served:
         assert served.url.startswith("remote:ws://127.0.0.1:")
         local = can.Bus(interface="virtual", channel="smoke")
         try:

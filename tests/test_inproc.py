@@ -86,3 +86,53 @@ def test_a_timed_wire_delivers_frames_after_their_bit_time_in_order() -> None:
     # worst case 135 µs per 8-byte frame, 55 µs for an empty one, back to back
     assert [i for i, _ in got] == [0x181, 0x182, 0x080]
     assert [round(t * 1e6, 3) for _, t in got] == [135.0, 270.0, 325.0]
+
+
+def test_timed_wires_interleave_with_the_loop_as_if_every_frame_had_its_own_timer() -> None:
+    """Frames on two wires and a timer of the loop between them run in time order; a
+    frame a callback sends on arrival queues behind the frames already on its wire."""
+    from drivers.inproc import time_channel, untime_channel
+    from gateway.clock import run_lockstep
+
+    async def main() -> list[tuple[str, float]]:
+        loop = asyncio.get_running_loop()
+        for name in ("wire-a", "wire-b"):
+            time_channel(name, loop, 1_000_000)
+        a_tx, a_rx = open_bus("inproc:wire-a", fd=False), open_bus("inproc:wire-a", fd=False)
+        b_tx, b_rx = open_bus("inproc:wire-b", fd=False), open_bus("inproc:wire-b", fd=False)
+        start = loop.time()
+        seen: list[tuple[str, float]] = []
+
+        def on(name: str, reply: can.BusABC | None):
+            def handle(msg: can.Message) -> None:
+                seen.append((f"{name}{msg.arbitration_id:x}", loop.time() - start))
+                if reply is not None and msg.arbitration_id == 0x181:
+                    reply.send(
+                        can.Message(arbitration_id=0x281, data=bytes(8), is_extended_id=False)
+                    )
+
+            return handle
+
+        a_rx.set_callback(on("a", a_rx), loop)
+        a_tx.set_callback(on("a", None), loop)
+        b_rx.set_callback(on("b", None), loop)
+        loop.call_at(start + 200e-6, lambda: seen.append(("timer", loop.time() - start)))
+        for ident in (0x181, 0x182):
+            a_tx.send(can.Message(arbitration_id=ident, data=bytes(8), is_extended_id=False))
+        b_tx.send(can.Message(arbitration_id=0x183, data=bytes(0), is_extended_id=False))
+        await asyncio.sleep(0.01)
+        for name in ("wire-a", "wire-b"):
+            untime_channel(name)
+        for bus in (a_tx, a_rx, b_tx, b_rx):
+            bus.shutdown()
+        return [(what, round(t * 1e6, 3)) for what, t in seen]
+
+    # 8-byte frames 135 µs, an empty one 55 µs (worst case, 1 Mbit/s); 0x281 is sent at
+    # 135 µs, behind 0x182 on wire a
+    assert run_lockstep(main()) == [
+        ("b183", 55.0),
+        ("a181", 135.0),
+        ("timer", 200.0),
+        ("a182", 270.0),
+        ("a281", 405.0),
+    ]

@@ -114,7 +114,7 @@ async def _exchange_bench(url: str, n_winches: int, ticks: int) -> dict[str, dic
 
 def _remote_throughput(frames: int) -> float:
     """Frames per second from a python-can-remote client into a served virtual bus."""
-    with ServedBus("bench-remote") as served:
+    with ServedBus("virtual:bench-remote") as served:
         sink = can.Bus(interface="virtual", channel="bench-remote")
         client = open_bus(served.url)
         msg = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)

@@ -690,7 +690,7 @@ def can_serve(
     from drivers.serve import ServedBus
 
     try:
-        served = ServedBus(channel, port)
+        served = ServedBus(f"virtual:{channel}", port)
     except OSError as error:
         _fail(str(error), 1)
         return

@@ -2,7 +2,8 @@
 
 It opens the profile's buses (or the ``--can`` URLs), optionally serves each virtual bus to
 other processes over python-can-remote on 127.0.0.1, and answers fault injections on the
-zenoh queryable ``cdpr/<robot>/sim/fault`` (JSON fault, reply ``{"ok": ...}``). zenoh runs
+zenoh queryable ``cdpr/<robot>/sim/fault`` (JSON fault, reply ``{"ok": ...}``) and
+tells its hidden truth on ``cdpr/<robot>/sim/truth`` (true pose and tensions, for tests). zenoh runs
 with multicast scouting disabled, on the explicit endpoints given.
 """
 
@@ -15,9 +16,11 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from typing import Any
 
 from drivers.serve import ServedBus
+from gateway.profile.canplan import with_urls
 from gateway.profile.schema import Robot
 from gateway.telemetry.session import zenoh_config
 from simhw.emulator import Emulator
@@ -62,6 +65,32 @@ def fault_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callab
     return handle
 
 
+def truth_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callable[[Any], None]:
+    """zenoh query callback: the emulator's hidden truth now (true pose, cable tensions),
+    read in the loop, for tests and commissioning checks; the gateway never asks for it."""
+
+    def read() -> str:
+        plant = emulator.plant
+        return json.dumps(
+            {
+                "time_s": plant.state.time_s,
+                "pose": plant.pose.tolist(),
+                "tension_N": plant.tension_N.tolist(),
+            }
+        )
+
+    def handle(query: Any) -> None:
+        answer: Future[str] = Future()
+        loop.call_soon_threadsafe(lambda: answer.set_result(read()))
+        try:
+            text = answer.result(timeout=2.0)
+        except TimeoutError:
+            text = json.dumps({"ok": False, "error": "the emulator loop did not answer in 2 s"})
+        query.reply(query.key_expr, text)
+
+    return handle
+
+
 async def run_sim(
     robot: Robot,
     seed: int,
@@ -79,7 +108,11 @@ async def run_sim(
                 raise ValueError(
                     f"--serve: bus {bus.name} is {bus.url}, only virtual: buses can be served"
                 )
-            served.append(ServedBus(bus.url.removeprefix("virtual:")))
+        # the emulator's own endpoints take the served frames in its loop, no reader thread
+        robot = with_urls(
+            robot, [f"inproc:sim-{b.url.removeprefix('virtual:')}" for b in robot.can.buses]
+        )
+        served = [ServedBus(bus.url) for bus in robot.can.buses]
     emulator = Emulator(robot, seed)
     emulator.start(loop)
     session = None
@@ -89,6 +122,7 @@ async def run_sim(
         session = zenoh.open(zenoh_config(listen, connect))
         key = f"cdpr/{robot.name}/sim/fault"
         session.declare_queryable(key, fault_handler(emulator, loop))
+        session.declare_queryable(f"cdpr/{robot.name}/sim/truth", truth_handler(emulator, loop))
         echo(f"faults: zenoh queryable {key} on {', '.join(listen + connect)}")
     for bus, server in zip(robot.can.buses, served, strict=False):
         echo(f"bus {bus.name}: {bus.url} served at {server.url}")

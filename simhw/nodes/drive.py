@@ -46,6 +46,9 @@ class _Pdo:
     sync_start: int
 
 
+_STATUSWORD = (Obj.STATUSWORD, 0)
+_ERROR_CODE = (Obj.ERROR_CODE, 0)
+
 #: RPDO objects a drive acts on, by the attribute that holds the received value.
 _RPDO_TARGETS = {
     (Obj.CONTROLWORD, 0): "controlword",
@@ -105,6 +108,7 @@ class DriveNode:
         self._rpdo: _Pdo | None = None
         self._tpdos: list[_Pdo] = []
         self._compiled_for = ""
+        """The NMT state the PDO mappings were compiled in."""
         self.values: dict[tuple[int, int], int] = {}
         self.error_code = 0
         self.silent = False
@@ -145,10 +149,7 @@ class DriveNode:
 
     def _ensure_compiled(self) -> None:
         """Compile the PDO mappings the master wrote, once per entry into OPERATIONAL."""
-        key = self.node.nmt.state
-        if key == self._compiled_for:
-            return
-        self._compiled_for = key
+        key = self._compiled_for = self.node.nmt.state
         if key != "OPERATIONAL":
             return
         self._rpdo = self._compile(Obj.RPDO1_COMM, Obj.RPDO1_MAP)
@@ -186,33 +187,37 @@ class DriveNode:
         self.master_heartbeat_s = self.network.now()
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
-        self._ensure_compiled()
-        if self.node.nmt.state != "OPERATIONAL":
+        nmt = self.node.nmt.state
+        if nmt != self._compiled_for:
+            self._ensure_compiled()
+        if nmt != "OPERATIONAL":
             return
         counter = data[0] if data else 0
         self.sync_count += 1
         self.sync_time_s = self.network.now()
         if self._pending_rpdo is not None and self._rpdo is not None:
-            values = self._rpdo.codec.unpack_from(self._pending_rpdo)
+            self._apply_rpdo(self._rpdo.codec.unpack_from(self._pending_rpdo))
             self._pending_rpdo = None
-            for name, value in zip(self._rpdo_targets, values, strict=True):
-                if name == "controlword":
-                    previous, self.controlword = self.controlword, value
-                    before = self.state
-                    self.state = next_state(self.state, value, previous)
-                    if before is PowerState.FAULT and self.state is not PowerState.FAULT:
-                        self.reset_fault()
-                elif name is not None:
-                    setattr(self, name, value)
         if self.silent:
             return
-        self.values[(Obj.STATUSWORD, 0)] = STATUSWORD_OF[self.state]
-        self.values[(Obj.ERROR_CODE, 0)] = self.error_code
         values = self.values
+        values[_STATUSWORD] = STATUSWORD_OF[self.state]
+        values[_ERROR_CODE] = self.error_code
+        send = self.network.send_message
         for pdo in self._tpdos:
-            if self._due(pdo, counter):
-                data_out = pdo.codec.pack(*[values.get(o, 0) for o in pdo.objects])
-                self.network.send_message(pdo.cob_id, data_out)
+            if pdo.trans_type <= 1 or self._due(pdo, counter):
+                send(pdo.cob_id, pdo.codec.pack(*[values.get(o, 0) for o in pdo.objects]))
+
+    def _apply_rpdo(self, values: tuple[int, ...]) -> None:
+        for name, value in zip(self._rpdo_targets, values, strict=True):
+            if name == "controlword":
+                previous, self.controlword = self.controlword, value
+                before = self.state
+                self.state = next_state(self.state, value, previous)
+                if before is PowerState.FAULT and self.state is not PowerState.FAULT:
+                    self.reset_fault()
+            elif name is not None:
+                setattr(self, name, value)
 
     def _due(self, pdo: _Pdo, counter: int) -> bool:
         if pdo.trans_type <= 1:

@@ -61,7 +61,7 @@ class SimNetwork(canopen.Network):
             return
         msg = can.Message(
             arbitration_id=can_id,
-            data=bytes(data),
+            data=data,
             is_extended_id=False,
             is_remote_frame=remote,
             is_fd=self.fd,
