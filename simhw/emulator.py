@@ -139,7 +139,9 @@ class Emulator:
     # ---- the physics tick ---------------------------------------------------------------
 
     def _tick(self) -> None:
-        now = self.now()
+        # the step's own time on the physics grid: in real time the loop runs the timer up
+        # to ~1 ms late, and a command that came after this time belongs to the next step
+        now = self._next
         for network in self.networks.values():
             network.fire_due(now)
         temperature = self.plant.state.temperature_C
@@ -147,17 +149,20 @@ class Emulator:
             node.update(now)
             if i < len(self.winch_nodes) and temperature[i] > OVER_TEMPERATURE_C:
                 node.fault(0x4310, 0x09, b"\x00")
-        self._command()
+        self._command(now)
         self.plant.step(self.dt)
         self._publish()
         self.steps += 1
         self._next += self.dt
         self._timer = self._loop.call_at(self._next, self._tick)
 
-    def _command(self) -> None:
-        """Each winch node's CSP target, handed to the plant when it changes (the drive
-        interpolates it over 0x60C2, default the physics step)."""
+    def _command(self, now: float) -> None:
+        """Each winch node's CSP target, handed to the plant when it changes: the drive
+        interpolates it over 0x60C2 (default the physics step) from its SYNC on, which
+        falls inside this step or before it. The step at loop time ``now`` covers
+        [now − dt, now], so loop time τ is plant time τ − origin."""
         plant, truth = self.plant, self.truth
+        origin = now - self.dt - plant.state.time_s
         for i, node in enumerate(self.winch_nodes):
             if node.state is PowerState.OPERATION_ENABLED:
                 target = (
@@ -176,9 +181,9 @@ class Emulator:
                 command = (0.0, 0.0, False)
             if command != self._commanded[i] or not command[2]:
                 self._commanded[i] = command
-                # the drive began interpolating at the SYNC, up to a physics step ago
-                since = max(0.0, self.now() - node.sync_time_s)
-                plant.command_axis(i, *command, node.interpolation_period_s or self.dt, since)
+                synced = node.state is PowerState.OPERATION_ENABLED
+                start = node.sync_time_s - origin if synced else None
+                plant.command_axis(i, *command, node.interpolation_period_s or self.dt, start)
         lw_enabled = np.array(
             [n.state is PowerState.OPERATION_ENABLED for n in self.level_wind_nodes]
         )

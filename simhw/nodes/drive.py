@@ -35,6 +35,8 @@ POWERED = (
 )
 #: Time the fault reaction (a quick stop) takes before the drive drops into FAULT.
 FAULT_REACTION_S = 0.05
+#: Share of a late SYNC's lateness the drive's SYNC lock follows per period.
+SYNC_LOCK_GAIN = 0.02
 
 
 @dataclass
@@ -118,7 +120,8 @@ class DriveNode:
         """The gateway's heartbeat period limit from 0x1016:1, read on entering OPERATIONAL."""
         self.sync_count = 0
         self.sync_time_s = 0.0
-        """When the last SYNC applied the RPDO (the CSP target's interpolation starts)."""
+        """Where the last SYNC falls on the drive's SYNC-locked time grid: the CSP target's
+        interpolation starts there (:meth:`_lock_sync`)."""
         self.interpolation_period_s: float | None = None
         """0x60C2 as the master wrote it: the CSP target is interpolated over this time."""
         self._watched_producer: int | None = None
@@ -194,7 +197,7 @@ class DriveNode:
             return
         counter = data[0] if data else 0
         self.sync_count += 1
-        self.sync_time_s = self.network.now()
+        self.sync_time_s = self._lock_sync(self.network.now())
         if self._pending_rpdo is not None and self._rpdo is not None:
             self._apply_rpdo(self._rpdo.codec.unpack_from(self._pending_rpdo))
             self._pending_rpdo = None
@@ -207,6 +210,20 @@ class DriveNode:
         for pdo in self._tpdos:
             if pdo.trans_type <= 1 or self._due(pdo, counter):
                 send(pdo.cob_id, pdo.codec.pack(*[values.get(o, 0) for o in pdo.objects]))
+
+    def _lock_sync(self, arrival: float) -> float:
+        """The SYNC's time on the drive's grid of interpolation periods (0x60C2), locked
+        to the SYNCs like a drive's PLL: a SYNC earlier than the grid expects moves the grid
+        to it; a later one (the wire's delay varies) moves it by ``SYNC_LOCK_GAIN`` of
+        the lateness, so the targets are interpolated on a steady time base; more than a
+        period late (a lost SYNC) it locks again."""
+        period = self.interpolation_period_s
+        if period is None or self.sync_count == 1:
+            return arrival
+        late = arrival - (self.sync_time_s + period)
+        if late < 0.0 or late > period:
+            return arrival
+        return self.sync_time_s + period + SYNC_LOCK_GAIN * late
 
     def _apply_rpdo(self, values: tuple[int, ...]) -> None:
         for name, value in zip(self._rpdo_targets, values, strict=True):

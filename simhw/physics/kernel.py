@@ -80,7 +80,14 @@ AXIS_ROWS = (
     "servo_integral",
     "target_motor_rad",
     "target_rate",
-    "target_end",
+    "segment_from",
+    "segment_to",
+    "segment_start_s",
+    "segment_period_s",
+    "previous_from",
+    "previous_to",
+    "previous_start_s",
+    "previous_period_s",
     "torque_ff_Nm",
     "level_wind_m",
     "level_wind_target_m",
@@ -104,7 +111,14 @@ AXIS_ROWS = (
     INTEGRAL,
     TARGET,
     TARGET_RATE,
-    TARGET_END,
+    SEGMENT,  # a CSP segment: from, to, start, period (four rows)
+    _,
+    SEGMENT_START,
+    _,
+    PREVIOUS,
+    _,
+    _,
+    _,
     TORQUE_FF,
     LEVEL_WIND,
     LEVEL_WIND_TARGET,
@@ -126,8 +140,36 @@ ENABLED, LEVEL_WIND_ENABLED, BROKEN, STALLED, RIDING, SATURATED = range(len(FLAG
 
 
 @njit(cache=True)
+def segment_at(axes: np.ndarray, row: int, i: int, t: float) -> tuple[float, float]:
+    """Target (rad) and its rate (rad/s) at plant time t on the linear CSP segment stored
+    from ``row`` (from, to, start, period) of axis i: from → to over the period, then on at
+    the same rate for up to one more period while the next SYNC is late (the drive
+    extrapolates, as CSP drives do when a target does not come in time), then held there."""
+    start, period = axes[row + 2, i], axes[row + 3, i]
+    a, b = axes[row, i], axes[row + 1, i]
+    if period <= 0.0:
+        return b, 0.0
+    if t <= start:
+        return a, 0.0
+    if t >= start + 2.0 * period:  # no SYNC for a period: held where the extrapolation got
+        return 2.0 * b - a, 0.0
+    rate = (b - a) / period
+    return a + rate * (t - start), rate
+
+
+@njit(cache=True)
+def csp_target(axes: np.ndarray, i: int, t: float) -> tuple[float, float]:
+    """Axis i's CSP target and rate at plant time t: the newest segment once it has begun,
+    the one before it until then (a SYNC's segment may begin inside a physics step)."""
+    if t >= axes[SEGMENT_START, i]:
+        return segment_at(axes, SEGMENT, i, t)
+    return segment_at(axes, PREVIOUS, i, t)
+
+
+@njit(cache=True)
 def advance(
     h: float,
+    time_s: float,
     pattern: int,
     position: np.ndarray,
     rotation: np.ndarray,
@@ -146,7 +188,8 @@ def advance(
     const: np.ndarray,
     scalars: np.ndarray,
 ) -> None:
-    """One step of h seconds, all state written in place. position (dim,), rotation
+    """One step of h seconds from plant time ``time_s``, all state written in place.
+    position (dim,), rotation
     (dim, dim), twist (dof,) = [v; ω]; at the step's start on the true geometry: lengths
     (N,), A^T (dof, N), the gravity wrench (dof,), ρ (N,) cable per drum radian and E·A (N,)
     (N); mass (dof+N, dof+N) with the motor inertias on its diagonal (the platform block is
@@ -154,15 +197,9 @@ def advance(
     dof, n = twist.shape[0], lengths.shape[0]
     dim = position.shape[0]
     size = dof + n
-    # the drive's interpolator moves each servo target towards its end
+    # the drive's interpolator: each servo target where its CSP segment is at the step's end
     for i in range(n):
-        rate = axes[TARGET_RATE, i]
-        moved = axes[TARGET, i] + rate * h
-        if (moved - axes[TARGET_END, i]) * np.sign(rate) >= 0.0:
-            axes[TARGET, i] = axes[TARGET_END, i]
-            axes[TARGET_RATE, i] = 0.0
-        else:
-            axes[TARGET, i] = moved
+        axes[TARGET, i], axes[TARGET_RATE, i] = csp_target(axes, i, time_s + h)
     # cable tensions T = max(0, k·e + c·ė), k = EA/L0, c = 2ζ√(k·m/N)
     F = np.zeros(size)
     ka = np.zeros(n)

@@ -146,7 +146,6 @@ class Plant:
 
     target_motor_rad = _Row("axes", kn.TARGET)
     target_rate = _Row("axes", kn.TARGET_RATE)
-    _target_end = _Row("axes", kn.TARGET_END)
     torque_ff_Nm = _Row("axes", kn.TORQUE_FF)
     motor_torque_Nm = _Row("axes", kn.MOTOR_TORQUE)
     motor_rate_mid = _Row("axes", kn.MOTOR_RATE_MID)
@@ -329,7 +328,7 @@ class Plant:
         enabled: np.ndarray,
         period_s: float,
     ) -> None:
-        """CSP for every winch axis at once: :meth:`command_axis` per axis."""
+        """CSP for every winch axis at once, from now: :meth:`command_axis` per axis."""
         for i in range(self.model.n_cables):
             self.command_axis(
                 i, float(target_motor_rad[i]), float(torque_ff_Nm[i]), bool(enabled[i]), period_s
@@ -342,24 +341,28 @@ class Plant:
         torque_ff_Nm: float,
         enabled: bool,
         period_s: float,
-        since_s: float = 0.0,
+        start_s: float | None = None,
     ) -> None:
         """A new CSP target for winch axis i: like a drive's interpolator, the servo's target
-        moves there linearly over ``period_s`` (its rate is the velocity feed-forward) and
-        stays, the interpolation having begun ``since_s`` ago (at the SYNC, which falls
-        between physics steps); a newly enabled axis starts at the target, a disabled one
-        holds where it is, without feed-forward."""
+        moves there linearly over ``period_s`` from where it is at plant time ``start_s``
+        (default now; the SYNC, which may fall inside the next physics step or before it),
+        its rate the velocity feed-forward, and stays; a newly enabled axis starts at the
+        target, a disabled one holds where it is, without feed-forward."""
+        axes, start = self.axes, self.state.time_s if start_s is None else start_s
+        segment, previous = kn.SEGMENT, kn.PREVIOUS
         if enabled and self.enabled[i]:
-            self.target_rate[i] = (target_motor_rad - self.target_motor_rad[i]) / period_s
-            self._target_end[i] = target_motor_rad
-            ahead = self.target_motor_rad[i] + self.target_rate[i] * min(since_s, period_s)
-            self.target_motor_rad[i] = ahead
-        elif enabled:
-            self.target_rate[i] = 0.0
-            self.target_motor_rad[i] = self._target_end[i] = target_motor_rad
+            origin, _ = kn.csp_target(axes, i, start)
+            axes[previous : previous + 4, i] = axes[segment : segment + 4, i]
+            axes[segment : segment + 4, i] = (origin, target_motor_rad, start, period_s)
         else:
-            self.target_rate[i] = 0.0
-            self.target_motor_rad[i] = self._target_end[i] = self.state.motor_rad[i]
+            hold = target_motor_rad if enabled else float(self.state.motor_rad[i])
+            axes[segment : segment + 4, i] = axes[previous : previous + 4, i] = (
+                hold,
+                hold,
+                -math.inf,
+                0.0,
+            )
+            self.target_motor_rad[i], self.target_rate[i] = hold, 0.0
         self.torque_ff_Nm[i] = torque_ff_Nm if enabled else 0.0
         self.enabled[i] = enabled
 
@@ -387,6 +390,7 @@ class Plant:
         )
         kn.advance(
             h,
+            s.time_s,
             self._pattern_code,
             s.position,
             s.rotation,
