@@ -146,6 +146,20 @@ class BusEvent:
 
 FrameHandler = Callable[[can.Message], None]
 
+#: Frames one readable event of a bus hands to the handlers at most.
+READ_BURST = 64
+
+
+def _fileno(bus: can.BusABC) -> int | None:
+    """The bus's file descriptor to wait on in the loop, or None (python-can says -1 or
+    raises when it has none)."""
+    try:
+        fileno = bus.fileno()
+    except (NotImplementedError, AttributeError, OSError):
+        return None
+    return fileno if isinstance(fileno, int) and fileno >= 0 else None
+
+
 #: python-can error-frame class bit in the error-frame id (Linux can/error.h CAN_ERR_BUSOFF).
 _CAN_ERR_BUSOFF = 0x40
 
@@ -170,6 +184,7 @@ class BusPort:
     _handlers: list[FrameHandler | None] = field(default_factory=lambda: [None] * 2048)
     _ext_handlers: dict[int, FrameHandler] = field(default_factory=dict)
     _notifier: can.Notifier | None = None
+    _reader: tuple[asyncio.AbstractEventLoop, int] | None = None
     _monitor: FrameHandler | None = None
 
     def subscribe(self, arbitration_id: int, handler: FrameHandler, extended: bool = False) -> None:
@@ -189,11 +204,38 @@ class BusPort:
         self._monitor = handler
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
-        """Start the reader; handlers then run in ``loop``'s thread (call it from there)."""
+        """Start the reader; handlers then run in ``loop``'s thread (call it from there).
+
+        A bus with a file descriptor (SocketCAN, remote) is read in the loop itself, every
+        frame that is in when it becomes readable (a tick's TPDOs in one wake-up); others
+        get python-can's reader thread."""
         if isinstance(self.bus, InProcessBus):
             self.bus.set_callback(self, loop)
-        else:
+            return
+        fileno = _fileno(self.bus)
+        if fileno is None:
             self._notifier = can.Notifier(self.bus, [self], timeout=0.1, loop=loop)
+            return
+        loop.add_reader(fileno, self._read_available)
+        self._reader = (loop, fileno)
+
+    def _read_available(self) -> None:
+        for _ in range(READ_BURST):  # bounded: one busy bus must not starve the loop
+            try:
+                msg = self.bus.recv(0.0)
+            except (can.CanError, OSError, ValueError) as error:
+                self._stop_reader()
+                self.on_error(error)
+                return
+            if msg is None:
+                return
+            self(msg)
+
+    def _stop_reader(self) -> None:
+        if self._reader is not None:
+            loop, fileno = self._reader
+            loop.remove_reader(fileno)
+            self._reader = None
 
     def __call__(self, msg: can.Message) -> None:
         """python-can listener entry point (runs in the event loop)."""
@@ -246,6 +288,7 @@ class BusPort:
             self.dropped_events += 1
 
     def close(self) -> None:
+        self._stop_reader()
         if self._notifier is not None:
             self._notifier.stop(timeout=1.0)
             self._notifier = None

@@ -16,6 +16,7 @@ see ``cdpr-gateway bench can``.
 from __future__ import annotations
 
 import asyncio
+import collections
 import heapq
 import itertools
 import math
@@ -167,6 +168,9 @@ class InProcessBus(can.BusABC):
         self._callback: Callable[[can.Message], None] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
+        self._inbox: collections.deque[can.Message] = collections.deque()
+        self._inbox_pending = False
+        self._inbox_lock = threading.Lock()
         self._open = True
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
         with _lock:
@@ -212,11 +216,30 @@ class InProcessBus(can.BusABC):
             if callback is None:
                 peer._queue.put(frame)
             elif here != peer._loop_thread:
-                loop.call_soon_threadsafe(callback, frame)
+                peer._post(frame)
             elif from_wire:
                 callback(frame)
             else:
                 loop.call_soon(callback, frame)
+
+    def _post(self, frame: can.Message) -> None:
+        """From another thread: queue ``frame`` for the callback, waking the loop only if
+        it is not already due to drain the inbox (one wake-up per burst, not per frame)."""
+        self._inbox.append(frame)
+        with self._inbox_lock:
+            if self._inbox_pending:
+                return
+            self._inbox_pending = True
+        self._loop.call_soon_threadsafe(self._drain)
+
+    def _drain(self) -> None:
+        with self._inbox_lock:
+            self._inbox_pending = False
+        inbox, callback = self._inbox, self._callback
+        while inbox:
+            frame = inbox.popleft()
+            if callback is not None:
+                callback(frame)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:

@@ -1,9 +1,14 @@
 """Fixed-rate ticks on absolute deadlines, for the control cycle.
 
 Deadlines are start + k·period on the event loop's clock, so the rate never drifts. In real
-time, asyncio timers are ~1 ms coarse on this kernel (measured: sleeping to the deadline was
-0.55 ms late at p50), so the ticker sleeps until ``spin_s`` before the deadline and spins on
-the monotonic clock for the rest. On a :class:`gateway.clock.LockstepLoop` it sleeps exactly
+time, asyncio timers are ~1 ms coarse on this kernel (epoll waits in whole ms; measured:
+sleeping to the deadline was 0.55 ms late at p50), so the ticker lets the loop sleep until
+``early_s`` before the deadline, then sleeps the thread (``time.sleep``: a high-resolution
+timer, ~60 µs late) until ``spin_s`` before it, and spins on the monotonic clock for the
+rest. Spinning all of ``early_s`` held a core for 1.5 ms of every period — on a 2-core
+machine the emulator process then answered the SYNC up to ms later. The thread sleep blocks
+the loop for at most ``early_s``, between ticks only. On a
+:class:`gateway.clock.LockstepLoop` it sleeps exactly
 to the deadline (simulated time has no lateness). A tick that starts more than a period late
 is an overrun: the missed deadlines are skipped up to the next one still ahead, never
 queued, and counted; a tick less than a period late runs at once and reports its lateness.
@@ -34,11 +39,17 @@ class Tick:
 class Ticker:
     """``await ticker.wait()`` returns at the next deadline of a fixed grid."""
 
-    def __init__(self, period_s: float, spin_s: float = 0.0015, history: int = 100_000) -> None:
+    def __init__(
+        self,
+        period_s: float,
+        early_s: float = 0.0015,
+        spin_s: float = 0.0001,
+        history: int = 100_000,
+    ) -> None:
         if not period_s > 0:
             raise ValueError(f"period_s: must be > 0, got {period_s}")
         self.period_s = period_s
-        self.spin_s = spin_s
+        self.early_s, self.spin_s = early_s, spin_s
         self._start: float | None = None
         self._index = 0
         self.overruns = 0
@@ -63,9 +74,12 @@ class Ticker:
         if isinstance(loop, LockstepLoop):
             await asyncio.sleep(max(0.0, deadline - now))
         else:
-            coarse = deadline - self.spin_s - now
+            coarse = deadline - self.early_s - now
             if coarse > 0:
                 await asyncio.sleep(coarse)
+            fine = deadline - self.spin_s - time.monotonic()
+            if fine > 0:
+                time.sleep(fine)
             while time.monotonic() < deadline:
                 pass
         lateness = max(0.0, loop.time() - deadline)

@@ -101,7 +101,9 @@ class Emulator:
             [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
         )
         self._hold: list[float | None] = [None] * len(winches)
-        self._commanded: list[tuple[float, float, bool] | None] = [None] * len(winches)
+        self._seen: list[tuple[int, PowerState] | None] = [None] * len(winches)
+        """Per winch node, the (SYNC count, power state) its command was last taken at."""
+        self._seen_level_wind: list[tuple[int, PowerState]] = []
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
         self.fault_log: list[tuple[float, str, bool]] = []
@@ -157,13 +159,17 @@ class Emulator:
         self._timer = self._loop.call_at(self._next, self._tick)
 
     def _command(self, now: float) -> None:
-        """Each winch node's CSP target, handed to the plant when it changes: the drive
-        interpolates it over 0x60C2 (default the physics step) from its SYNC on, which
-        falls inside this step or before it. The step at loop time ``now`` covers
-        [now − dt, now], so loop time τ is plant time τ − origin."""
+        """Each winch node's CSP target, handed to the plant when a SYNC or a power state
+        change brought a new one: the drive interpolates it over 0x60C2 (default the
+        physics step) from its SYNC on, which falls inside this step or before it. The step
+        at loop time ``now`` covers [now − dt, now], so loop time τ is plant time τ − origin."""
         plant, truth = self.plant, self.truth
         origin = now - self.dt - plant.state.time_s
         for i, node in enumerate(self.winch_nodes):
+            seen = (node.sync_count, node.state)
+            if seen == self._seen[i]:
+                continue
+            self._seen[i] = seen
             if node.state is PowerState.OPERATION_ENABLED:
                 target = (
                     node.target * 2 * math.pi / self._motor_cpr[i]
@@ -171,24 +177,21 @@ class Emulator:
                 )
                 self._hold[i] = None
                 ff = node.torque_offset * plant.rated_torque[i] / 1000.0
-                command = (target, ff, True)
+                period = node.interpolation_period_s or self.dt
+                plant.command_axis(i, target, ff, True, period, node.sync_time_s - origin)
             elif node.powered:  # quick stop or fault reaction: hold where it is
                 if self._hold[i] is None:
                     self._hold[i] = float(plant.state.motor_rad[i])
-                command = (self._hold[i], 0.0, True)
+                    plant.command_axis(i, self._hold[i], 0.0, True, self.dt)
             else:
                 self._hold[i] = None
-                command = (0.0, 0.0, False)
-            if command != self._commanded[i] or not command[2]:
-                self._commanded[i] = command
-                synced = node.state is PowerState.OPERATION_ENABLED
-                start = node.sync_time_s - origin if synced else None
-                plant.command_axis(i, *command, node.interpolation_period_s or self.dt, start)
-        lw_enabled = np.array(
-            [n.state is PowerState.OPERATION_ENABLED for n in self.level_wind_nodes]
-        )
-        lw_target = np.array([n.target for n in self.level_wind_nodes]) * self._lw_scale
-        plant.command_level_wind(lw_target, lw_enabled)
+                plant.command_axis(i, 0.0, 0.0, False, self.dt)
+        lw = [(n.sync_count, n.state) for n in self.level_wind_nodes]
+        if lw != self._seen_level_wind:
+            self._seen_level_wind = lw
+            enabled = np.array([state is PowerState.OPERATION_ENABLED for _, state in lw])
+            target = np.array([n.target for n in self.level_wind_nodes]) * self._lw_scale
+            plant.command_level_wind(target, enabled)
 
     def _publish(self) -> None:
         """Sensor readings into the objects the TPDOs carry."""

@@ -640,17 +640,22 @@ def sim_cmd(
 def bench_ticker_cmd(
     rate: Annotated[float, typer.Option(min=10, max=5000)] = 1000.0,
     seconds: Annotated[float, typer.Option(min=0.5, max=600)] = 5.0,
-    spin_us: Annotated[float, typer.Option(min=0, max=5000)] = 1500.0,
+    early_us: Annotated[
+        float, typer.Option(min=0, max=5000, help="Wake from the loop this early.")
+    ] = 1500.0,
+    spin_us: Annotated[
+        float, typer.Option(min=0, max=5000, help="Busy-spin the last µs (thread sleep before).")
+    ] = 100.0,
     as_json: JsonOpt = False,
 ) -> None:
-    """Real-time tick lateness (coarse sleep + spin to each absolute deadline)."""
+    """Real-time tick lateness (loop sleep, thread sleep, spin to each absolute deadline)."""
     import asyncio
     import gc
 
     from gateway.ticker import Ticker
 
     async def run() -> dict:
-        ticker = Ticker(1.0 / rate, spin_s=spin_us * 1e-6)
+        ticker = Ticker(1.0 / rate, early_s=early_us * 1e-6, spin_s=spin_us * 1e-6)
         for _ in range(round(seconds * rate)):
             await ticker.wait()
         return {
@@ -659,6 +664,7 @@ def bench_ticker_cmd(
             "missed_ticks": ticker.missed_total,
             "ticks": round(seconds * rate),
             "rate_hz": rate,
+            "early_us": early_us,
             "spin_us": spin_us,
         }
 
@@ -669,7 +675,7 @@ def bench_ticker_cmd(
         typer.echo(json.dumps(results))
         return
     typer.echo(
-        f"{rate:g} Hz, spin {spin_us:g} µs: lateness {_stats_line(results['lateness'])}"
+        f"{rate:g} Hz, early {early_us:g} µs, spin {spin_us:g} µs: lateness {_stats_line(results['lateness'])}"
         f"   overruns {results['overruns']} / {results['ticks']} ticks"
     )
 

@@ -223,6 +223,7 @@ class Plant:
             MotionPattern.P1R2T: kn.PLANAR,
         }.get(self.pattern, kn.POINT)
         self.faults = Faults(self.axes, self.flags, np.zeros(self.pattern.dim))
+        self._rho: tuple[np.ndarray, np.ndarray] | None = None
         self._mass = self._mass_matrix_platform()
         if self.pattern is not MotionPattern.P3R3T:
             self._inertia_body = np.zeros((3, 3))
@@ -255,8 +256,14 @@ class Plant:
 
     def length_per_rad(self) -> np.ndarray:
         """ρ (N,): cable wound per drum radian, riding cables on a second layer."""
-        r_w = winding_radius_m(self.drum_radius, self.diameter, self.faults.riding.astype(float))
-        return length_per_radian_m(r_w, self.pitch)
+        riding = self.faults.riding
+        cached = self._rho
+        if cached is None or not np.array_equal(cached[0], riding):
+            r_w = winding_radius_m(self.drum_radius, self.diameter, riding.astype(float))
+            rho = length_per_radian_m(r_w, self.pitch)
+            rho.flags.writeable = False
+            cached = self._rho = (riding.copy(), rho)
+        return cached[1]
 
     def _initial_state(self) -> PlantState:
         """At the home pose, cables pretensioned near the low end of their box (the model's

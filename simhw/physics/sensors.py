@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from simhw.physics.plant import Plant
 
@@ -34,21 +35,100 @@ class SensorFaults:
     drift_since_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+#: Rows of a readings table (7, N) of int64, as the drives send them.
+READING_ROWS = (
+    "motor_counts",
+    "motor_velocity_counts_s",
+    "drum_counts",
+    "loadcell_mN",
+    "torque_permille",
+    "temperature_dC",
+    "level_wind_counts",
+)
+MOTOR, VELOCITY, DRUM, LOADCELL, TORQUE, TEMPERATURE, LEVEL_WIND = range(len(READING_ROWS))
+
+
 @dataclass(frozen=True, slots=True)
 class Readings:
-    """One sample of every sensor, (N,) arrays of integers as the drives send them."""
+    """One sample of every sensor: the table (7, N) and its rows by name."""
 
-    motor_counts: np.ndarray
-    motor_velocity_counts_s: np.ndarray
-    drum_counts: np.ndarray
-    loadcell_mN: np.ndarray
-    torque_permille: np.ndarray
-    temperature_dC: np.ndarray
-    level_wind_counts: np.ndarray
+    table: np.ndarray
+
+    @property
+    def motor_counts(self) -> np.ndarray:
+        return self.table[MOTOR]
+
+    @property
+    def motor_velocity_counts_s(self) -> np.ndarray:
+        return self.table[VELOCITY]
+
+    @property
+    def drum_counts(self) -> np.ndarray:
+        return self.table[DRUM]
+
+    @property
+    def loadcell_mN(self) -> np.ndarray:
+        return self.table[LOADCELL]
+
+    @property
+    def torque_permille(self) -> np.ndarray:
+        return self.table[TORQUE]
+
+    @property
+    def temperature_dC(self) -> np.ndarray:
+        return self.table[TEMPERATURE]
+
+    @property
+    def level_wind_counts(self) -> np.ndarray:
+        return self.table[LEVEL_WIND]
 
 
-def _wrap_i32(values: np.ndarray) -> np.ndarray:
-    return ((values.astype(np.int64) + 2**31) % 2**32 - 2**31).astype(np.int64)
+@njit(cache=True)
+def _wrap_i32(value: float) -> int:
+    """An encoder count as its i32 register holds it (wrapping)."""
+    return (int(value) + 2**31) % 2**32 - 2**31
+
+
+@njit(cache=True)
+def _sample(
+    out: np.ndarray,
+    last: np.ndarray,
+    axes: np.ndarray,
+    offsets: np.ndarray,
+    faults: np.ndarray,
+    stuck: np.ndarray,
+    scales: np.ndarray,
+    noise: np.ndarray,
+    time_s: float,
+) -> None:
+    """Readings (7, N) into ``out``; ``last`` the previous ones (a stuck sensor repeats).
+    axes rows: motor, drum (rad), motor rate (rad/s), winch tension (N), motor torque
+    (N·m), level-wind (m), temperature (°C); offsets rows: motor, drum encoder zero (rad);
+    faults rows: motor, drum jump (rad), load-cell offset (N), drift (N/s), drift since
+    (s); stuck rows: load cell, motor, drum encoder, dead cell; scales rows: motor, drum,
+    level-wind counts per unit, load-cell range (N), torque noise (N·m), rated torque;
+    noise (2, N) standard normal draws."""
+    tau = 2.0 * math.pi
+    for i in range(out.shape[1]):
+        motor = axes[0, i] + offsets[0, i] + faults[0, i]
+        drum = axes[1, i] + offsets[1, i] + faults[1, i]
+        out[MOTOR, i] = _wrap_i32(math.floor(motor * scales[0, i] / tau))
+        out[DRUM, i] = _wrap_i32(math.floor(drum * scales[1, i] / tau))
+        out[VELOCITY, i] = round(axes[2, i] * scales[0, i] / tau)
+        drift = faults[3, i] * max(time_s - faults[4, i], 0.0)
+        load = axes[3, i] + faults[2, i] + drift + noise[0, i]
+        load = min(max(load, -scales[3, i]), scales[3, i])
+        out[LOADCELL, i] = 0 if stuck[3, i] else round(load * 1000.0)
+        torque = axes[4, i] + noise[1, i] * scales[4, i]
+        out[TORQUE, i] = min(max(round(torque / scales[5, i] * 1000.0), -32767), 32767)
+        out[TEMPERATURE, i] = round(axes[6, i] * 10.0)
+        out[LEVEL_WIND, i] = math.floor(axes[5, i] * scales[2, i])
+        if stuck[0, i]:
+            out[LOADCELL, i] = last[LOADCELL, i]
+        if stuck[1, i]:
+            out[MOTOR, i] = last[MOTOR, i]
+        if stuck[2, i]:
+            out[DRUM, i] = last[DRUM, i]
 
 
 class Sensors:
@@ -78,50 +158,53 @@ class Sensors:
             z.copy(), z.copy(), f.copy(), f.copy(), f.copy(), f.copy(), z.copy(), z.copy(), z.copy()
         )
         self._last: Readings | None = None
+        self._offsets = np.array(
+            [plant.truth.motor_encoder_offset_rad, plant.truth.drum_encoder_offset_rad]
+        )
+        self._scales = np.array(
+            [
+                self.motor_cpr,
+                self.drum_cpr,
+                self.lw_cpr / self.lw_lead,
+                self.loadcell_range,
+                self.torque_noise_Nm,
+                plant.rated_torque,
+            ]
+        )
 
     def read(self) -> Readings:
-        p, f, truth = self.plant, self.faults, self.plant.truth
+        p, f = self.plant, self.faults
         s = p.state
         n = p.model.n_cables
-        motor = s.motor_rad + truth.motor_encoder_offset_rad + f.motor_encoder_jump_rad
-        drum = s.drum_rad + truth.drum_encoder_offset_rad + f.drum_encoder_jump_rad
-        motor_counts = _wrap_i32(np.floor(motor * self.motor_cpr / (2 * math.pi)))
-        drum_counts = _wrap_i32(np.floor(drum * self.drum_cpr / (2 * math.pi)))
-        velocity = np.rint(p.motor_rate_mid * self.motor_cpr / (2 * math.pi)).astype(np.int64)
-        drift = f.loadcell_drift_N_s * np.maximum(s.time_s - f.drift_since_s, 0.0)
-        load = (
-            p.winch_tension_N
-            + f.loadcell_offset_N
-            + drift
-            + self.rng.normal(0.0, self.loadcell_noise_N, n)
+        noise = self.rng.standard_normal((2, n))
+        noise[0] *= self.loadcell_noise_N
+        axes = np.array(
+            [
+                s.motor_rad,
+                s.drum_rad,
+                p.motor_rate_mid,
+                p.winch_tension_N,
+                p.motor_torque_Nm,
+                s.level_wind_m,
+                s.temperature_C,
+            ]
         )
-        load = np.clip(load, -self.loadcell_range, self.loadcell_range)
-        load = np.where(f.loadcell_dead, 0.0, load)
-        loadcell = np.rint(load * 1000.0).astype(np.int64)
-        torque = p.motor_torque_Nm + self.rng.normal(0.0, 1.0, n) * self.torque_noise_Nm
-        torque_pm = np.clip(np.rint(torque / p.rated_torque * 1000.0), -32767, 32767)
-        lw = np.floor(s.level_wind_m / self.lw_lead * self.lw_cpr).astype(np.int64)
-        readings = Readings(
-            motor_counts,
-            velocity,
-            drum_counts,
-            loadcell,
-            torque_pm.astype(np.int64),
-            np.rint(s.temperature_C * 10).astype(np.int64),
-            lw,
+        faults = np.array(
+            [
+                f.motor_encoder_jump_rad,
+                f.drum_encoder_jump_rad,
+                f.loadcell_offset_N,
+                f.loadcell_drift_N_s,
+                f.drift_since_s,
+            ]
         )
-        last = self._last
-        if last is not None and (
-            f.loadcell_stuck.any() or f.motor_encoder_stuck.any() or f.drum_encoder_stuck.any()
-        ):
-            readings = Readings(
-                np.where(f.motor_encoder_stuck, last.motor_counts, readings.motor_counts),
-                readings.motor_velocity_counts_s,
-                np.where(f.drum_encoder_stuck, last.drum_counts, readings.drum_counts),
-                np.where(f.loadcell_stuck, last.loadcell_mN, readings.loadcell_mN),
-                readings.torque_permille,
-                readings.temperature_dC,
-                readings.level_wind_counts,
-            )
-        self._last = readings
-        return readings
+        stuck = np.array(
+            [f.loadcell_stuck, f.motor_encoder_stuck, f.drum_encoder_stuck, f.loadcell_dead]
+        )
+        if self._last is None:  # nothing to repeat yet
+            stuck[:3] = False
+        out = np.empty((len(READING_ROWS), n), dtype=np.int64)
+        last = self._last.table if self._last is not None else out
+        _sample(out, last, axes, self._offsets, faults, stuck, self._scales, noise, s.time_s)
+        self._last = Readings(out)
+        return self._last
