@@ -675,7 +675,8 @@ def bench_ticker_cmd(
         typer.echo(json.dumps(results))
         return
     typer.echo(
-        f"{rate:g} Hz, early {early_us:g} µs, spin {spin_us:g} µs: lateness {_stats_line(results['lateness'])}"
+        f"{rate:g} Hz, early {early_us:g} µs, spin {spin_us:g} µs: "
+        f"lateness {_stats_line(results['lateness'])}"
         f"   overruns {results['overruns']} / {results['ticks']} ticks"
     )
 
