@@ -10,6 +10,7 @@ with multicast scouting disabled, on the explicit endpoints given.
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import signal
 import subprocess
@@ -115,6 +116,12 @@ async def run_sim(
         served = [ServedBus(bus.url) for bus in robot.can.buses]
     emulator = Emulator(robot, seed)
     emulator.start(loop)
+    # the served buses' threads need the GIL for every frame: switch more often than the
+    # 5 ms default (the SYNC reached the drives 0.93 → 0.75 ms after it was sent, room
+    # at 200 Hz), and no full collection (~20 ms) while the gateway waits for the TPDOs
+    sys.setswitchinterval(2e-4)
+    gc.collect()
+    gc.freeze()
     session = None
     if listen or connect:
         import zenoh
