@@ -45,3 +45,10 @@ can:
 workspace:
   home_pose: [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]
   bounds_m: [[-5.0, 5.0], [-3.5, 3.5], [0.8, 4.0]]
+control:
+  # ±3 mm of anchor error on these ~200 kN/m cables is ±600 N off plan: the tension loop
+  # pays each cable out or in by up to 2 cm (time constant ~ 1/(gain·k) ≈ 50 ms)
+  tension_feedback: {gain_m_per_N_s: 1.0e-4, limit_m: 0.02}
+  # the capstan band of the routing (e^{±μθ}, μθ = 0.047) is ±5 %: ±25 N at 500 N
+  pretension_tolerance_N: 30.0
+  tension_headroom_N: 15.0

@@ -39,3 +39,13 @@ def room() -> RobotModel:
 @pytest.fixture(scope="session")
 def planar() -> RobotModel:
     return model_of("planar-2")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_emulator() -> None:
+    """The emulator's numba code compiled into its cache once (~12 s on a clean checkout)
+    before any test starts processes that would each compile it on their own."""
+    from simhw.physics.plant import Plant
+    from simhw.physics.sensors import Sensors
+
+    Sensors(Plant(model_of("planar-2")), 0).read()

@@ -10,10 +10,12 @@ import pytest
 
 from gateway.cycle import Cycle
 from gateway.model.kinematics import inverse_kinematics
+from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
 from simhw.lockstep import Rig
+from tests.conftest import PROFILES
 from tests.cycle_rig import ROOM, run_ready, verdicts
 
 
@@ -140,6 +142,45 @@ def test_a_break_is_caught_in_two_ticks_and_the_platform_is_brought_to_rest() ->
         await body(rig, cycle)
 
     run_ready(timed)
+
+
+def test_a_break_where_the_other_seven_can_hold_keeps_the_platform_up() -> None:
+    """8 → 7 on the suspended cogiro robot, at a pose where the model says seven cables
+    hold the platform with room to spare: c1 is dropped within two ticks and the platform
+    stays where it was (< 1 mm), the other seven active and under t_max. The
+    redistribution slackens some of them for a few ticks; they are not taken for broken."""
+    robot = load_profile(PROFILES / "cogiro.yaml")
+    model = RobotModel.from_profile(robot)
+    pose = np.array([0.0, -0.75, 1.6, 0.0, 0.0, 0.0])
+    seven = np.ones(8, bool)
+    seven[0] = False
+    at = inverse_kinematics(model.geometry, pose).structure_matrix
+    held = model.distributor.solve(at, model.external_wrench(pose), active=seven)
+    assert held.feasible and held.margin_N > 40.0
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        plant = rig.emulator.plant
+        reply = await cycle.command("move_to", {"pose": pose.tolist(), "max_velocity": 0.3})
+        assert reply.ok, reply.error
+        while cycle.mode in (Mode.PLANNING, Mode.MOVING):
+            await asyncio.sleep(0.05)
+        assert cycle.mode is Mode.HOLDING
+        before, start = plant.pose.copy(), cycle.now
+        rig.emulator.inject(F.CableBreak(kind="cable_break", cable="c1"))
+        peak, low = 0.0, before[2]
+        for _ in range(400):  # 2 s
+            await asyncio.sleep(cycle.period_s)
+            peak, low = max(peak, float(plant.tension_N.max())), min(low, plant.pose[2])
+        (found,) = verdicts(cycle, "break")
+        assert found.cable == "c1" and round((found.time_s - start) / cycle.period_s) <= 2
+        assert cycle.active.tolist() == [False] + [True] * 7
+        states = [e.message for e in cycle.events if e.kind == "state"]
+        assert "cable c1 broke: holding on 7 cables" in states[-1], states[-3:]
+        assert before[2] - low < 0.001 and np.max(np.abs(plant.pose[:3] - before[:3])) < 0.001
+        assert peak < model.t_max_N[0]
+        assert plant.tension_N[1:].min() > model.t_min_N[1] / 2
+
+    run_ready(body, robot=robot)
 
 
 def test_a_slip_faults_and_reports_the_slipped_mm() -> None:

@@ -121,6 +121,26 @@ def test_break_needs_the_other_cables_to_take_the_load() -> None:
         assert dead.update(views(quiet, torque=base, time_s=k * 0.001)) == []
 
 
+def test_a_cable_slackened_by_a_break_is_not_a_second_break() -> None:
+    """w3 breaks; as the rest take its load, w6 reads ~0 for a few ticks while its motor
+    still holds it. The others moving — by w3's whole tension, and by the redistribution —
+    confirm nothing within the settle time; w6's own torque view could."""
+    monitor = BreakMonitor(LIMITS, settle_s=0.5)
+    base = np.full(8, 200.0)
+    monitor.update(views(base, torque=base, time_s=0.0))
+    broke = base.copy()
+    broke[2] = 0.3
+    torque = base.copy()
+    torque[2] = 20.0
+    (first,) = monitor.update(views(broke, torque=torque, time_s=0.001))
+    assert first.cable == "w3"
+    slack = broke + np.where(np.arange(8) == 2, 0.0, 60.0)
+    slack[5] = 0.5
+    for k in range(2, 6):  # w6 slack, its torque view unchanged, the others up 60 N
+        assert monitor.update(views(slack, torque=torque, time_s=k * 0.001)) == []
+    assert monitor.broken.tolist() == [False, False, True] + [False] * 5
+
+
 def test_a_dead_cell_on_a_noisy_torque_view_is_no_break() -> None:
     """Torque view with 6 N rms noise (as the emulated room winches), seed 4: over 500
     ticks a dead cell (200 N held) is never a break, while a real break — the torque view

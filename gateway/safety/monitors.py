@@ -102,9 +102,10 @@ class BreakMonitor:
     implies falls below its running mean by a quarter of the lost load, at least
     ``torque_fall_min_N`` and ``torque_sigmas`` standard deviations of that view (the drum
     suddenly has nothing to hold; the torque view is noisy, ~6 N rms on the emulated room
-    winches), or the other cables jump by ``jump_N`` (they take the load). A load cell that
-    reads ~0 while neither happens is a sensor fault, and a cable the encoder monitor saw
-    slip (``exclude``) went slack, not broken. The torque view's mean and variance are
+    winches), or the other cables jump by ``jump_N`` (they take the load) — not within
+    ``settle_s`` of a break, whose own redistribution moves them all and may slacken a
+    cable for a few ticks. A load cell that reads ~0 while neither happens is a sensor
+    fault, and a cable the encoder monitor saw slip (``exclude``) went slack, not broken. The torque view's mean and variance are
     exponential averages over ~``baseline_ticks``, frozen for a cable while it is a
     candidate."""
 
@@ -118,8 +119,11 @@ class BreakMonitor:
         torque_fall_min_N: float = 10.0,
         torque_sigmas: float = 4.0,
         baseline_ticks: int = 20,
+        settle_s: float = 0.5,
     ) -> None:
         self.limits, self.floor_N, self.jump_N = limits, floor_N, jump_N
+        self.settle_s = settle_s
+        self._last_break_s = -np.inf
         self.confirm_ticks = confirm_ticks
         self.torque_fall_fraction = torque_fall_fraction
         self.torque_fall_min_N = torque_fall_min_N
@@ -154,8 +158,14 @@ class BreakMonitor:
                     int(i),
                     (0, before_t.copy(), float(self._tq_mean[i]), float(np.sqrt(self._tq_var[i]))),
                 )
+        # only cables still carrying can take the load, and not while a break's own
+        # redistribution settles: the cable that broke has "moved" by all its tension
+        carrying = views.active & ~self.broken
+        settled = views.time_s - self._last_break_s >= self.settle_s
         for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
-            others = float(np.nanmax(np.delete(np.abs(t - before_t), i)))
+            moved = np.where(carrying, np.abs(t - before_t), 0.0)
+            moved[i] = 0.0
+            others = float(np.nanmax(moved)) if settled else 0.0
             torque_fall = before_tq - float(tq[i])
             needed = max(
                 self.torque_fall_fraction * before_t[i],
@@ -164,6 +174,7 @@ class BreakMonitor:
             )
             if torque_fall > needed or others > self.jump_N:
                 self.broken[i] = True
+                self._last_break_s = views.time_s
                 del self._candidates[i]
                 out.append(
                     Verdict(

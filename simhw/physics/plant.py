@@ -236,6 +236,11 @@ class Plant:
         self.state = self._initial_state()
         self._initial_unstretched = self.state.unstretched_m.copy()
         self.axes[kn.DRUM_AT_LAY_START] = self.state.drum_rad
+        # a zero step: the compiled code is loaded now (from numba's cache, or compiled),
+        # not in the first tick of a real-time run, which it would stall for 0.1–10 s;
+        # it also evaluates the initial tensions
+        self.step(0.0)
+        kn.csp_target(self.axes, 0, 0.0)
 
     # ---- set-up ---------------------------------------------------------------------------
 
