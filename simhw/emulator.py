@@ -141,9 +141,10 @@ class Emulator:
     # ---- the physics tick ---------------------------------------------------------------
 
     def _tick(self) -> None:
-        # the step's own time on the physics grid: in real time the loop runs the timer up
-        # to ~1 ms late, and a command that came after this time belongs to the next step
-        now = self._next
+        # heartbeats and the drives' timers run on the loop's clock; the physics on its own
+        # grid: in real time the loop runs the timer late (~1 ms, or a burst of steps after
+        # a stall), and a command that came after a step's grid time belongs to the next
+        now = self.now()
         for network in self.networks.values():
             network.fire_due(now)
         temperature = self.plant.state.temperature_C
@@ -151,7 +152,7 @@ class Emulator:
             node.update(now)
             if i < len(self.winch_nodes) and temperature[i] > OVER_TEMPERATURE_C:
                 node.fault(0x4310, 0x09, b"\x00")
-        self._command(now)
+        self._command(self._next)
         self.plant.step(self.dt)
         self._publish()
         self.steps += 1

@@ -200,6 +200,37 @@ def test_missing_frames_are_counted_and_flagged_stale() -> None:
     run(scenario())
 
 
+def test_with_a_tick_of_feedback_latency_the_exchange_returns_the_previous_answers() -> None:
+    """feedback_latency_ticks = 1: no wait; each exchange returns the TPDOs that answered the
+    SYNC before it (its time and counter), the first one none."""
+    settings = MasterSettings(
+        heartbeat_period_s=0.05, slow_status_every=4, feedback_latency_ticks=1
+    )
+
+    async def scenario() -> None:
+        loop = asyncio.get_running_loop()
+        rig = Rig([WINCH], settings)
+        try:
+            await rig.master.start_up(period_s=0.004, timeout_s=2.0)
+            peer = rig.peers[3]
+            sent, got = [], []
+            for k in range(4):
+                peer.values.update(load=1000 * (k + 1))  # what the drive answers SYNC k with
+                sent.append(loop.time())
+                got.append(await rig.tick(Setpoints.zeros(1)))
+                await asyncio.sleep(0.004)
+            assert got[0].missing_frames == 2 and not got[0].fresh[0]
+            for k in range(1, 4):
+                assert got[k].fresh.all() and got[k].missing_frames == 0
+                assert got[k].tension_N[0] == pytest.approx(1.0 * k)  # SYNC k−1's answer
+                assert got[k].time_s == pytest.approx(sent[k - 1], abs=1e-3)
+                assert got[k].sync_counter == got[k - 1].sync_counter % 240 + 1
+        finally:
+            rig.close()
+
+    run(scenario())
+
+
 def test_fault_emcy_and_fault_reset() -> None:
     async def scenario() -> None:
         rig = Rig([WINCH])

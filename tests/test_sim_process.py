@@ -54,6 +54,15 @@ def test_master_and_zenoh_faults_against_the_sim_process() -> None:
             )
             return json.loads(replies[0].ok.payload.to_string())
 
+        async def cycle(master) -> object:
+            """One exchange a period: on remote buses the master takes the TPDOs that
+            answered the previous SYNC (feedback_latency_ticks 1 by default)."""
+            loop = asyncio.get_running_loop()
+            period = 1 / robot.can.cycle_rate_hz
+            feedback = await master.exchange(Setpoints.zeros(4), loop.time() + 0.9 * period)
+            await asyncio.sleep(period)
+            return feedback
+
         async def drive() -> tuple[list, list]:
             loop = asyncio.get_running_loop()
             ports = open_ports(bus_list(robot))
@@ -62,17 +71,13 @@ def test_master_and_zenoh_faults_against_the_sim_process() -> None:
             master = make_driver(robot, ports)
             try:
                 await master.start_up(1 / robot.can.cycle_rate_hz, timeout_s=10.0)
-                before = [
-                    await master.exchange(Setpoints.zeros(4), loop.time() + 0.02) for _ in range(5)
-                ]
+                before = [await cycle(master) for _ in range(5)]
                 refused = await asyncio.to_thread(inject, {"kind": "cable_break", "cable": "x"})
                 assert refused["ok"] is False and "cable 'x' does not exist" in refused["error"]
                 accepted = await asyncio.to_thread(inject, {"kind": "cable_break", "cable": "left"})
                 assert accepted["ok"] is True
                 await asyncio.sleep(0.2)
-                after = [
-                    await master.exchange(Setpoints.zeros(4), loop.time() + 0.02) for _ in range(5)
-                ]
+                after = [await cycle(master) for _ in range(5)]
                 return before, after
             finally:
                 for p in ports.values():

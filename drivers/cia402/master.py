@@ -53,6 +53,10 @@ class MasterSettings:
     """Node id of the gateway's own heartbeat, which the drives consume."""
     slow_status_every: int = 10
     sdo_timeout_s: float = 0.3
+    feedback_latency_ticks: int = 0
+    """0: a tick waits for the TPDOs answering its own SYNC (until the deadline); 1: it
+    takes those that answered the previous SYNC and does not wait, for links whose round
+    trip does not fit in a period (python-can-remote: ~1–1.5 ms)."""
 
 
 def interpolation_period(period_s: float) -> tuple[int, int]:
@@ -114,6 +118,7 @@ class Cia402Master:
         self._sync_counter = 0
         self._tick = 0
         self._last_master_hb = -math.inf
+        self._sync_time = -math.inf
         self._fb = FeedbackBuffers(
             len(specs), self.clock, expected=sum(2 if s.winch else 1 for s in specs)
         )
@@ -272,13 +277,30 @@ class Cia402Master:
     # ---- cyclic exchange ---------------------------------------------------------------
 
     async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback:
-        """Send RPDOs + SYNC on all buses, gather TPDOs until all are in or ``deadline``
-        (event-loop time), and return this tick's feedback."""
+        """Send RPDOs + SYNC on all buses and return this tick's feedback: the TPDOs that
+        answer this SYNC, gathered until all are in or ``deadline`` (event-loop time), or
+        with ``feedback_latency_ticks`` = 1 those that answered the previous one, at once."""
         loop = asyncio.get_running_loop()
         self.clock.bind(loop)
         now = self.clock()
         self._tick += 1
+        if self.settings.feedback_latency_ticks:
+            # let the loop read what came in while the ticker slept: the first yield only
+            # polls (the readers' callbacks queue behind this task), the second runs them
+            await asyncio.sleep(0)
+            await asyncio.sleep(0)
+            previous = self._sync_time if math.isfinite(self._sync_time) else now
+            feedback = self._feedback(previous, self._sync_counter)
+            self._fb.begin_tick()
+            self._send(setpoints, now)
+            return feedback
         self._fb.begin_tick()
+        self._send(setpoints, now)
+        await self._fb.gather(loop, deadline)
+        return self._feedback(now, self._sync_counter)
+
+    def _send(self, setpoints: Setpoints, now: float) -> None:
+        """This tick's RPDOs, then SYNC, then (when due) the master heartbeat."""
         counts = np.rint(setpoints.position * self._per_unit)
         torques = np.rint(setpoints.torque_ff_Nm * self._torque_scale)
         self._check_range(counts, torques)
@@ -294,13 +316,16 @@ class Cia402Master:
         for name, msg in self._sync.items():
             msg.data[0] = self._sync_counter
             self.ports[name].send(msg)
+        self._sync_time = now
         self._master_heartbeat(now)
-        await self._fb.gather(loop, deadline)
+
+    def _feedback(self, sync_time: float, sync_counter: int) -> Feedback:
+        """The gathered frames as the feedback of the SYNC sent at ``sync_time``."""
         self._watch_heartbeats(self.clock())
-        self._update_states(now)
+        self._update_states(sync_time)
         missing = self._fb.missing
         self.missing_total += missing
-        return self._fb.snapshot(now, self._sync_counter, missing)
+        return self._fb.snapshot(sync_time, sync_counter, missing)
 
     def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
         """Clamp setpoints to their i32/i16 fields; a non-finite one keeps the axis at its

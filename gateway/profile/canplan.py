@@ -76,8 +76,13 @@ def make_driver(robot: Robot, ports: dict[str, BusPort]) -> WinchDriver:
     can = robot.can
     if can.protocol == "odrive":
         return OdriveDriver(ports, specs, heartbeat_period_s=can.heartbeat_period_s)
+    latency = can.feedback_latency_ticks
+    if latency is None:
+        latency = int(any(p.url.startswith("remote:") for p in ports.values()))
     settings = MasterSettings(
-        heartbeat_period_s=can.heartbeat_period_s, slow_status_every=can.slow_status_every
+        heartbeat_period_s=can.heartbeat_period_s,
+        slow_status_every=can.slow_status_every,
+        feedback_latency_ticks=latency,
     )
     return Cia402Master(ports, specs, can.eds, settings)
 

@@ -130,10 +130,24 @@ class CanTopology(Strict):
     """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
     heartbeat_period_s: Annotated[float, Field(gt=0, le=10)] = 0.1
     """Producer heartbeat of every drive; silence for 1.5× this is a lost node."""
+    feedback_latency_ticks: Literal[0, 1] | None = None
+    """0: each tick waits for the TPDOs answering its own SYNC; 1: it uses those that
+    answered the previous SYNC (one period older, no wait), for links whose round trip does
+    not fit in a period; unset: 1 on remote: buses (python-can-remote, ~1–1.5 ms), else 0.
+    CiA 402 only."""
     eds: str = "eds/winch-drive.eds"
     """CiA 402 drive EDS: relative to the profile file, else to the shipped profiles folder
     (the loader makes it absolute and checks it exists)."""
     buses: list[CanBus] = Field(default=[CanBus(name="can0", url="virtual:can0")], min_length=1)
+
+    @model_validator(mode="after")
+    def _latency_for_cia402(self) -> CanTopology:
+        if self.protocol == "odrive" and self.feedback_latency_ticks:
+            raise ValueError(
+                "feedback_latency_ticks: 1 needs protocol cia402 (the odrive driver always "
+                "waits for its own cycle's answers)"
+            )
+        return self
 
 
 class PoseLimits(Strict):
