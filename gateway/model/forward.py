@@ -16,9 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dposv, dsyevd
+from numba import njit
 
-from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
+from gateway.model.kinematics import Geometry, _length_jacobian, pose_lengths_at
 
 _LAMBDA_START = 1e-6
 _LAMBDA_MIN = 1e-12
@@ -60,55 +60,123 @@ def forward_kinematics(
         raise ValueError(
             f"forward kinematics needs at least {geometry.dof} cables, have {geometry.n_cables}"
         )
-    pose = np.array(initial_pose, dtype=float)
-    state = inverse_kinematics(geometry, pose)
-    f = state.lengths_m - lengths_m
-    cost = float(f @ f)
+    pose, f, iteration, status, value = _levenberg_marquardt(
+        geometry.base_anchors_m,
+        geometry.platform_anchors_m,
+        np.asarray(lengths_m, dtype=float),
+        np.array(initial_pose, dtype=float),
+        residual_tol_m,
+        step_tol,
+        linear_tol,
+        max_iterations,
+        max_condition,
+    )
+    reason = {
+        CONVERGED: "",
+        NO_CONVERGENCE: f"no convergence in {max_iterations} iterations",
+        STALLED: "stalled: no descent step (local minimum or singular pose)",
+        RESIDUAL: f"rms residual {value:.3e} m above {residual_tol_m:.1e} m "
+        "(wrong branch or bad data)",
+        SINGULAR: f"singular pose: cond(JᵀJ) = {value:.2e}",
+    }[status]
+    return ForwardResult(pose, f, iteration, status == CONVERGED, reason)
+
+
+CONVERGED, NO_CONVERGENCE, STALLED, RESIDUAL, SINGULAR = range(5)
+
+
+@njit(cache=True)
+def _cholesky_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    """x of a·x = b for a symmetric (n, n), by Cholesky; False when a is not positive
+    definite (LAPACK dposv's info ≠ 0)."""
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        d = a[j, j] - np.dot(low[j, :j], low[j, :j])
+        if not d > 0.0:
+            return b, False
+        low[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            low[i, j] = (a[i, j] - np.dot(low[i, :j], low[j, :j])) / low[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        y[i] = (b[i] - np.dot(low[i, :i], y[:i])) / low[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= low[k, i] * x[k]
+        x[i] = acc / low[i, i]
+    return x, True
+
+
+@njit(cache=True)
+def _levenberg_marquardt(
+    base: np.ndarray,
+    platform: np.ndarray,
+    lengths_m: np.ndarray,
+    pose: np.ndarray,
+    residual_tol_m: float,
+    step_tol: float,
+    linear_tol: float,
+    max_iterations: int,
+    max_condition: float,
+) -> tuple[np.ndarray, np.ndarray, int, int, float]:
+    """The iteration of :func:`forward_kinematics`, compiled (one warm-started tracking
+    call: ~10 µs where the numpy form took ~90 µs for 8 cables). Returns the pose, the
+    residuals, the iterations, a status code and its figure (rms or condition)."""
+    n = lengths_m.shape[0]
+    lengths, at = pose_lengths_at(base, platform, pose)
+    f = lengths - lengths_m
+    cost = np.dot(f, f)
     lam = _LAMBDA_START
-    reason = f"no convergence in {max_iterations} iterations"
+    status = NO_CONVERGENCE
     iteration = 0
-    jtj = np.eye(geometry.dof)
+    jtj = np.eye(pose.shape[0])
     for iteration in range(1, max_iterations + 1):  # noqa: B007 - reported below
-        jac = length_jacobian(geometry, pose, state)
+        jac = _length_jacobian(at, pose)
         jtj = jac.T @ jac
         neg_grad = -(jac.T @ f)
-        damping = jtj.diagonal() + 1e-15
+        damping = np.diag(jtj).copy() + 1e-15
         accepted = False
+        trial, trial_f, trial_at, trial_cost = pose, f, at, cost
+        step = np.zeros_like(pose)
         while lam <= _LAMBDA_MAX:
-            _, step, info = dposv(jtj + np.diag(lam * damping), neg_grad)
-            if info == 0:
+            step, ok = _cholesky_solve(jtj + np.diag(lam * damping), neg_grad)
+            if ok:
                 if lam <= _LAMBDA_START and np.abs(step).max() < linear_tol:
                     # A Gauss–Newton step this short lands within O(|δ|²/l) of the
                     # solution: take it, with the residual to first order, f + Jδ.
                     pose = pose + step
                     f = f + jac @ step
-                    cost = float(f @ f)
-                    reason = ""
+                    cost = np.dot(f, f)
+                    status = CONVERGED
                     break
                 trial = pose + step
-                trial_state = inverse_kinematics(geometry, trial)
-                trial_f = trial_state.lengths_m - lengths_m
-                trial_cost = float(trial_f @ trial_f)
+                trial_lengths, trial_at = pose_lengths_at(base, platform, trial)
+                trial_f = trial_lengths - lengths_m
+                trial_cost = np.dot(trial_f, trial_f)
                 if trial_cost <= cost:
                     accepted = True
                     lam = max(lam * 0.1, _LAMBDA_MIN)
                     break
             lam *= 10.0
-        if reason == "":
+        if status == CONVERGED:
             break
         if not accepted:
-            reason = "stalled: no descent step (local minimum or singular pose)"
+            status = STALLED
             break
         decrease = cost - trial_cost
-        pose, state, f, cost_before, cost = trial, trial_state, trial_f, cost, trial_cost
+        cost_before = cost
+        pose, at, f, cost = trial, trial_at, trial_f, trial_cost
         if np.abs(step).max() < step_tol or decrease <= 1e-12 * cost_before or cost < 1e-28:
-            reason = ""
+            status = CONVERGED
             break
-    rms = float(np.sqrt(cost / geometry.n_cables))
-    if reason == "" and rms > residual_tol_m:
-        reason = f"rms residual {rms:.3e} m above {residual_tol_m:.1e} m (wrong branch or bad data)"
-    if reason == "":
-        eig = dsyevd(jtj, compute_v=0)[0]
+    rms = np.sqrt(cost / n)
+    if status == CONVERGED and rms > residual_tol_m:
+        return pose, f, iteration, RESIDUAL, rms
+    if status == CONVERGED:
+        eig = np.linalg.eigvalsh(jtj)
         if eig[0] <= eig[-1] / max_condition:
-            reason = f"singular pose: cond(JᵀJ) = {eig[-1] / max(eig[0], 1e-300):.2e}"
-    return ForwardResult(pose, f, iteration, reason == "", reason)
+            return pose, f, iteration, SINGULAR, eig[-1] / max(eig[0], 1e-300)
+    return pose, f, iteration, status, rms

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
+from numba import njit
 
 
 class MotionPattern(StrEnum):
@@ -56,6 +57,7 @@ class MotionPattern(StrEnum):
         }[self.value]
 
 
+@njit(cache=True)
 def rotation_xyz(a: float, b: float, c: float) -> np.ndarray:
     """R = Rx(a)·Ry(b)·Rz(c), shape (3, 3)."""
     ca, sa = math.cos(a), math.sin(a)
@@ -70,6 +72,7 @@ def rotation_xyz(a: float, b: float, c: float) -> np.ndarray:
     )
 
 
+@njit(cache=True)
 def rotation_z(c: float) -> np.ndarray:
     """Planar rotation by c about z, shape (2, 2)."""
     cc, sc = math.cos(c), math.sin(c)
@@ -86,12 +89,21 @@ class Frame:
 
 def pose_frame(pattern: MotionPattern, pose: np.ndarray) -> Frame:
     """Split a pose vector (dof,) into position and rotation matrix."""
-    if pattern is MotionPattern.P3R3T:
-        a, b, c = pose[3:6].tolist()
-        return Frame(pose[:3], rotation_xyz(a, b, c))
-    if pattern is MotionPattern.P1R2T:
-        return Frame(pose[:2], rotation_z(float(pose[2])))
-    return Frame(pose[: pattern.dim], np.eye(pattern.dim))
+    return Frame(*pose_arrays(np.asarray(pose, dtype=float), pattern.dim))
+
+
+@njit(cache=True)
+def pose_arrays(pose: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Position r (dim,) and rotation R (dim, dim) of a pose vector (dof,): XYZ Euler
+    angles in space (dof 6), an angle about z in the plane (dim 2, dof 3), none for a
+    point mass."""
+    dof = pose.shape[0]
+    position = pose[:dim].copy()
+    if dof == 6:
+        return position, rotation_xyz(pose[3], pose[4], pose[5])
+    if dof == 3 and dim == 2:
+        return position, rotation_z(pose[2])
+    return position, np.eye(dim)
 
 
 def euler_rate_matrix(pattern: MotionPattern, pose: np.ndarray) -> np.ndarray:
@@ -102,8 +114,13 @@ def euler_rate_matrix(pattern: MotionPattern, pose: np.ndarray) -> np.ndarray:
     """
     if pattern is not MotionPattern.P3R3T:
         return np.eye(pattern.dof)
-    a, b = pose[3:5].tolist()
-    ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
     E = np.eye(6)
-    E[3:, 3:] = [[1.0, 0.0, sb], [0.0, ca, -sa * cb], [0.0, sa, ca * cb]]
+    E[3:, 3:] = euler_rate_block(float(pose[3]), float(pose[4]))
     return E
+
+
+@njit(cache=True)
+def euler_rate_block(a: float, b: float) -> np.ndarray:
+    """The rotational block (3, 3) of :func:`euler_rate_matrix`: ω = E_r·[ȧ, ḃ, ċ]."""
+    ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+    return np.array([[1.0, 0.0, sb], [0.0, ca, -sa * cb], [0.0, sa, ca * cb]])

@@ -105,9 +105,9 @@ class BreakMonitor:
     winches), or the other cables jump by ``jump_N`` (they take the load) — not within
     ``settle_s`` of a break, whose own redistribution moves them all and may slacken a
     cable for a few ticks. A load cell that reads ~0 while neither happens is a sensor
-    fault, and a cable the encoder monitor saw slip (``exclude``) went slack, not broken. The torque view's mean and variance are
-    exponential averages over ~``baseline_ticks``, frozen for a cable while it is a
-    candidate."""
+    fault, and a cable the encoder monitor saw slip (``exclude``) went slack, not broken.
+    The torque view's mean and variance are exponential averages over ~``baseline_ticks``,
+    frozen for a cable while it is a candidate."""
 
     def __init__(
         self,
