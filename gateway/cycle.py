@@ -75,9 +75,10 @@ TENSIONED = frozenset(
 )
 PRETENSION_LOOP_GAIN = 0.05
 """Largest tension-loop gain per tick k·g·T while pretensioning (see _pretension_step)."""
-WFW_MARGIN_EVERY = 10
-"""Ticks between evaluations of the WFW margin (a second QP); an infeasible distribution is
-reported at once."""
+WFW_MARGIN_PERIOD_S = 0.1
+"""Time between evaluations of the WFW margin (a second QP, ~60 µs: every 10th tick put it
+in the tick's p99); a warning, it changes over a move, not a tick; an infeasible
+distribution is reported at once."""
 STILL_M_S = 0.005
 """A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
 vs torque compared)."""
@@ -179,6 +180,8 @@ class Cycle:
         headroom = self.control.tension_headroom_N
         self.t_low_N, self.t_high_N = model.t_min_N + headroom, model.t_max_N - headroom
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
+        self._margin_due_s = -np.inf
+        """When the WFW margin is next evaluated (loop time)."""
         self._margin_qp = QPDistributor(self.dof, model.t_min_N, model.t_max_N)
         self.paths = PathChecker(model, headroom)
         self._checker = self.paths.inline.qp
@@ -702,7 +705,8 @@ class Cycle:
         else:
             td = self._td.solve(at, w, t_ref_N=self.t_ref_N, active=self.active)
         self.td = td
-        if self.pose_mode and (not td.feasible or self.ticks % WFW_MARGIN_EVERY == 0):
+        if self.pose_mode and (not td.feasible or self.now >= self._margin_due_s):
+            self._margin_due_s = self.now + WFW_MARGIN_PERIOD_S
             margin = self._wfw_margin(at, w) if td.feasible else float("nan")
             self._react(self.wfw.update(self.now, td.feasible, margin, td.reason))
         if td.feasible:

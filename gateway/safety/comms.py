@@ -18,6 +18,7 @@ from gateway.safety.verdict import Severity, Verdict
 
 _FAULT_KINDS = {"heartbeat_lost", "emcy", "state_timeout"}
 _WARN_KINDS = {"bad_statusword", "setpoint_saturated", "setpoint_invalid"}
+_FAULT, _FAULT_REACTION = int(PowerState.FAULT), int(PowerState.FAULT_REACTION_ACTIVE)
 
 
 class CommsMonitor:
@@ -48,7 +49,7 @@ class CommsMonitor:
         missing = int(np.count_nonzero(~feedback.fresh))
         self.missed_frames += missing
         self.ticks_with_missing += missing > 0
-        for k in np.flatnonzero((self._missing >= self.missing_fault_ticks) & ~self._faulted):
+        for k in ((self._missing >= self.missing_fault_ticks) & ~self._faulted).nonzero()[0]:
             self._faulted[k] = True
             out.append(
                 Verdict(
@@ -61,10 +62,8 @@ class CommsMonitor:
                     {"ticks": float(self._missing[k]), "age_s": float(feedback.age_s[k])},
                 )
             )
-        fault_state = (feedback.state == PowerState.FAULT) | (
-            feedback.state == PowerState.FAULT_REACTION_ACTIVE
-        )
-        for k in np.flatnonzero(fault_state & ~self._faulted):
+        fault_state = (feedback.state == _FAULT) | (feedback.state == _FAULT_REACTION)
+        for k in (fault_state & ~self._faulted).nonzero()[0]:
             self._faulted[k] = True
             out.append(
                 Verdict(

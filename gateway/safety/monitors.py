@@ -27,11 +27,11 @@ class Persistent:
 
     def update(self, condition: np.ndarray) -> np.ndarray:
         """Cables (indices) whose verdict is due this tick."""
-        self._count = np.where(condition, self._count + 1, 0)
+        self._count = (self._count + 1) * condition
         self.raised &= condition
         due = (self._count >= self.persist) & ~self.raised
         self.raised |= due
-        return np.flatnonzero(due)
+        return due.nonzero()[0]
 
 
 class TensionBoundsMonitor:
@@ -92,7 +92,7 @@ def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list
             views.time_s,
             {"excess_N": float(excess[i])},
         )
-        for i in np.flatnonzero(watch & (excess > limits.snag_margin_N))
+        for i in (watch & (excess > limits.snag_margin_N)).nonzero()[0]
     ]
 
 
@@ -140,7 +140,7 @@ class BreakMonitor:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
         out: list[Verdict] = []
         if exclude is not None:
-            for i in np.flatnonzero(exclude):
+            for i in exclude.nonzero()[0]:
                 self._candidates.pop(int(i), None)
         if self._previous_t is not None:
             assert self._tq_mean is not None and self._tq_var is not None
@@ -153,7 +153,7 @@ class BreakMonitor:
             )
             if exclude is not None:
                 dropped &= ~exclude
-            for i in np.flatnonzero(dropped):
+            for i in dropped.nonzero()[0]:
                 self._candidates.setdefault(
                     int(i),
                     (0, before_t.copy(), float(self._tq_mean[i]), float(np.sqrt(self._tq_var[i]))),
@@ -237,7 +237,7 @@ class LoadCellMonitor:
             disagree &= still
         self._count = np.where(disagree, self._count + 1, 0)
         out = []
-        for i in np.flatnonzero((self._count >= self.persist) & ~self.degraded):
+        for i in ((self._count >= self.persist) & ~self.degraded).nonzero()[0]:
             self.degraded[i] = True
             out.append(
                 Verdict(
@@ -297,7 +297,7 @@ class EncoderMonitor:
         t = views.tension_loadcell_N
         self._recent.append(t.copy())
         new = views.fresh & ~self.disagreeing & (np.abs(d) >= self.limits.slip_m)
-        for i in np.flatnonzero(new):
+        for i in new.nonzero()[0]:
             self.disagreeing[i] = True
             self._pending[int(i)] = (0, float(self._recent[0][i]))
         out = []
