@@ -10,6 +10,7 @@ heartbeat consumer that faults the drive when the gateway falls silent.
 
 from __future__ import annotations
 
+import operator
 import struct
 from dataclasses import dataclass
 
@@ -46,6 +47,16 @@ class _Pdo:
     objects: list[tuple[int, int]]
     trans_type: int
     sync_start: int
+
+    def __post_init__(self) -> None:
+        # the mapped values in order; itemgetter of one key gives the value, not a tuple
+        if not self.objects:
+            self.pick = lambda values: ()
+        elif len(self.objects) == 1:
+            key = self.objects[0]
+            self.pick = lambda values: (values[key],)
+        else:
+            self.pick = operator.itemgetter(*self.objects)
 
 
 _STATUSWORD = (Obj.STATUSWORD, 0)
@@ -164,6 +175,9 @@ class DriveNode:
             for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
             if p is not None
         ]
+        for pdo in self._tpdos:  # an object nothing measures is sent as 0
+            for key in pdo.objects:
+                self.values.setdefault(key, 0)
         self.values[(Obj.MODES_DISPLAY, 0)] = self._raw(Obj.MODES_OF_OPERATION)
         ip_value = self._raw(Obj.INTERPOLATION_PERIOD, 1)
         ip_index = self._raw(Obj.INTERPOLATION_PERIOD, 2)
@@ -209,7 +223,7 @@ class DriveNode:
         send = self.network.send_message
         for pdo in self._tpdos:
             if pdo.trans_type <= 1 or self._due(pdo, counter):
-                send(pdo.cob_id, pdo.codec.pack(*[values.get(o, 0) for o in pdo.objects]))
+                send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
 
     def _lock_sync(self, arrival: float) -> float:
         """The SYNC's time on the drive's grid of interpolation periods (0x60C2), locked

@@ -47,6 +47,7 @@ class SimNetwork(canopen.Network):
         self.dropped = 0
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
+        self._outbox: dict[tuple[int, bool], can.Message] = {}
 
     def send_periodic(
         self, can_id: int, data: bytes, period: float, remote: bool = False
@@ -59,7 +60,20 @@ class SimNetwork(canopen.Network):
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
             return
-        msg = can.Message(
+        if self.delay_s and self.loop is not None:
+            self.loop.call_later(self.delay_s, self.bus.send, self._message(can_id, data, remote))
+            return
+        # one message object per COB-ID, refilled: every bus copies a frame as it sends it
+        msg = self._outbox.get((can_id, remote))
+        if msg is None:
+            msg = self._outbox[(can_id, remote)] = self._message(can_id, data, remote)
+        else:
+            msg.data = bytearray(data)
+            msg.dlc = len(msg.data)
+        self.bus.send(msg)
+
+    def _message(self, can_id: int, data: bytes, remote: bool) -> can.Message:
+        return can.Message(
             arbitration_id=can_id,
             data=data,
             is_extended_id=False,
@@ -67,10 +81,6 @@ class SimNetwork(canopen.Network):
             is_fd=self.fd,
             bitrate_switch=self.fd,
         )
-        if self.delay_s and self.loop is not None:
-            self.loop.call_later(self.delay_s, self.bus.send, msg)
-        else:
-            self.bus.send(msg)
 
     def go_bus_off(self) -> None:
         """The controller leaves the bus: one bus-off error frame, then silence both ways."""
