@@ -24,6 +24,12 @@ from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
 from tools.sim_cmd import spawn_sim
 
+#: The cycle rate across processes: python-can-remote takes ~1–1.5 ms from a SYNC to the last
+#: TPDO on 2 cores, and a drive's feedback missing for 3 ticks is a fault; at 100 Hz a
+#: loaded CI machine keeps well inside that (room runs at 200 Hz on an idle one:
+#: `cdpr-gateway bench realtime`).
+RATE_HZ = 100
+
 #: Counts cdpr/ROBOT/state for argv[2] seconds and prints what it saw as one JSON line.
 SUBSCRIBER = """
 import json, sys, time, zenoh
@@ -54,7 +60,7 @@ def start_daemon(profile: Path, urls: list[str], endpoint: str, key: Path) -> su
             "--profile",
             str(profile),
             "--rate",
-            "200",
+            str(RATE_HZ),
             *can,
             "--zenoh-listen",
             endpoint,
@@ -86,7 +92,7 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
             str(profile),
             "--serve",
             "--rate",
-            "200",
+            str(RATE_HZ),
             "--seed",
             "3",
             "--zenoh-listen",
@@ -110,7 +116,7 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
                 replies = list(session.get(f"cdpr/{ROBOT}/sim/truth", timeout=5.0))
                 return json.loads(replies[0].ok.payload.to_string())
 
-            # the subscriber process: state every 4th tick of 200 Hz, 50 per second
+            # the subscriber process: state every 4th tick, 25 per second
             counted = subprocess.run(
                 [sys.executable, "-c", SUBSCRIBER, endpoint, "2.0"],
                 capture_output=True,
@@ -118,7 +124,7 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
                 timeout=60,
             )
             seen = json.loads(counted.stdout.strip().splitlines()[-1])
-            assert 80 <= seen["messages"] <= 110 and 320 <= seen["ticks"] <= 440, seen
+            assert 40 <= seen["messages"] <= 55 and 160 <= seen["ticks"] <= 220, seen
 
             for name in ("enable", "pretension"):
                 assert send_command(ROBOT, name, {}, [endpoint], key)["ok"] is True
