@@ -244,10 +244,12 @@ class Cycle:
 
     async def configure(self, timeout_s: float = 5.0) -> None:
         """Set up the drives (SDO), read them once, and take the lengths at the home pose."""
-        await self.driver.start_up(self.period_s, timeout_s)
         loop = asyncio.get_running_loop()
-        if not isinstance(loop, LockstepLoop):
+        realtime = not isinstance(loop, LockstepLoop)
+        if realtime:  # its spawn takes ~1 s of CPU: before the drives answer SYNCs, not during
             await loop.run_in_executor(None, self.paths.start_worker)
+        await self.driver.start_up(self.period_s, timeout_s)
+        if realtime:
             gc.collect()
             gc.freeze()  # start-up objects never scanned again: no 20 ms full collections
         fb = await self._first_feedback(timeout_s)
