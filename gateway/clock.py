@@ -19,15 +19,19 @@ T = TypeVar("T")
 
 
 class _LockstepSelector(selectors.DefaultSelector):
-    """Polls real file descriptors without waiting; waiting advances virtual time."""
+    """Polls real file descriptors without waiting, before the clock jumps (not on every
+    turn of the loop, which cost an epoll syscall each); waiting advances virtual time.
+    Callbacks from other threads are queued as ready by the loop itself."""
 
     def __init__(self) -> None:
         super().__init__()
         self.now = 0.0
 
     def select(self, timeout: float | None = None) -> list[Any]:
+        if timeout == 0:  # callbacks are ready: run them; descriptors wait for the next jump
+            return []
         events = super().select(0)
-        if events or timeout == 0:
+        if events:
             return events
         if timeout is None:  # nothing scheduled: only another thread can wake us
             return super().select(None)

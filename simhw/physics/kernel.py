@@ -167,6 +167,37 @@ def csp_target(axes: np.ndarray, i: int, t: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def command_axis(
+    axes: np.ndarray,
+    flags: np.ndarray,
+    i: int,
+    target: float,
+    torque_ff: float,
+    enabled: bool,
+    period: float,
+    start: float,
+) -> None:
+    """A new CSP target for axis i from plant time ``start`` (see
+    :meth:`simhw.physics.plant.Plant.command_axis`): an enabled axis gets the segment from
+    where its target is then; a newly enabled one starts at the target, a disabled one
+    holds at its motor angle; both without a segment."""
+    if enabled and flags[ENABLED, i]:
+        origin, _ = csp_target(axes, i, start)
+        for k in range(4):
+            axes[PREVIOUS + k, i] = axes[SEGMENT + k, i]
+        axes[SEGMENT, i], axes[SEGMENT + 1, i] = origin, target
+        axes[SEGMENT + 2, i], axes[SEGMENT + 3, i] = start, period
+    else:
+        hold = target if enabled else axes[MOTOR, i]
+        for row in (SEGMENT, PREVIOUS):
+            axes[row, i] = axes[row + 1, i] = hold
+            axes[row + 2, i], axes[row + 3, i] = -np.inf, 0.0
+        axes[TARGET, i], axes[TARGET_RATE, i] = hold, 0.0
+    axes[TORQUE_FF, i] = torque_ff if enabled else 0.0
+    flags[ENABLED, i] = enabled
+
+
+@njit(cache=True)
 def advance(
     h: float,
     time_s: float,

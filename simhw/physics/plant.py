@@ -241,6 +241,7 @@ class Plant:
         # it also evaluates the initial tensions
         self.step(0.0)
         kn.csp_target(self.axes, 0, 0.0)
+        kn.command_axis(self.axes, self.flags, 0, 0.0, 0.0, False, 0.0, 0.0)
 
     # ---- set-up ---------------------------------------------------------------------------
 
@@ -360,23 +361,10 @@ class Plant:
         (default now; the SYNC, which may fall inside the next physics step or before it),
         its rate the velocity feed-forward, and stays; a newly enabled axis starts at the
         target, a disabled one holds where it is, without feed-forward."""
-        axes, start = self.axes, self.state.time_s if start_s is None else start_s
-        segment, previous = kn.SEGMENT, kn.PREVIOUS
-        if enabled and self.enabled[i]:
-            origin, _ = kn.csp_target(axes, i, start)
-            axes[previous : previous + 4, i] = axes[segment : segment + 4, i]
-            axes[segment : segment + 4, i] = (origin, target_motor_rad, start, period_s)
-        else:
-            hold = target_motor_rad if enabled else float(self.state.motor_rad[i])
-            axes[segment : segment + 4, i] = axes[previous : previous + 4, i] = (
-                hold,
-                hold,
-                -math.inf,
-                0.0,
-            )
-            self.target_motor_rad[i], self.target_rate[i] = hold, 0.0
-        self.torque_ff_Nm[i] = torque_ff_Nm if enabled else 0.0
-        self.enabled[i] = enabled
+        start = self.state.time_s if start_s is None else start_s
+        kn.command_axis(
+            self.axes, self.flags, i, target_motor_rad, torque_ff_Nm, enabled, period_s, start
+        )
 
     def command_level_wind(self, target_m: np.ndarray, enabled: np.ndarray) -> None:
         """Carriage targets (N,) in metres; a disabled axis holds where it is."""
