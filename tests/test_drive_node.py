@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 
 import canopen
+import numpy as np
 
 from drivers.bus import open_bus
 from gateway.profile.loader import load_profile
@@ -71,3 +72,30 @@ def test_canopen_master_drives_the_emulated_node() -> None:
     assert out["status_0"] == 0x0040  # switch on disabled
     assert out["status_1"] == 0x0021  # ready to switch on, applied at the SYNC after the RPDO
     assert out["abort"] == 0x06010002  # attempt to write a read-only object
+
+
+def test_the_sync_lock_keeps_a_steady_grid_through_delivery_jitter() -> None:
+    """SYNCs every 5 ms arriving 0–1 ms late (seeded): the drive's grid stays within
+    0.2 ms of the true SYNC times and its periods within 0.15 ms of 5 ms (the arrivals'
+    own spread is 1 ms); a lost SYNC (more than a period late) relocks on arrival."""
+    from simhw.nodes.drive import DriveNode
+    from simhw.nodes.network import SimNetwork
+
+    robot = load_profile(PROFILES / "planar-2.yaml")
+    network = SimNetwork(open_bus(on_inproc_buses(robot).can.buses[0].url), lambda: 0.0)
+    node = DriveNode(network, 1, robot.can.eds, "left")
+    node.interpolation_period_s = 0.005
+    rng = np.random.default_rng(5)
+    true = 1.0 + 0.005 * np.arange(2000)
+    grid = []
+    for k, t in enumerate(true):
+        node.sync_count = k + 1
+        node.sync_time_s = node._lock_sync(t + (0.0 if k == 0 else rng.uniform(0, 0.001)))
+        grid.append(node.sync_time_s)
+    grid = np.array(grid)
+    assert np.max(np.abs(grid[100:] - true[100:])) < 2e-4
+    assert np.max(np.abs(np.diff(grid[100:]) - 0.005)) < 1.5e-4
+    node.sync_count += 1
+    lost = node._lock_sync(true[-1] + 0.0105)  # two periods on: a SYNC was lost
+    assert lost == true[-1] + 0.0105
+    network.bus.shutdown()

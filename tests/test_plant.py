@@ -154,3 +154,20 @@ def test_capstan_friction_depends_on_the_direction() -> None:
     plant.motor_rate_mid = np.zeros(8)
     plant.step(1e-9)
     np.testing.assert_allclose(plant.winch_tension_N, plant.tension_N)  # at rest: no band
+
+
+def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> None:
+    """The drive moves its target 0 → 0.01 rad over the 10 ms interpolation period, on at
+    the same rate for one more period while no new SYNC comes, then holds where that got
+    it: the segment is a function of time, whatever the physics step."""
+    plant = Plant(model_of("ipanema1"))
+    plant.command_axis(0, 0.0, 0.0, True, 0.01)  # enabled, at rest at 0
+    plant.command_axis(0, 0.01, 0.0, True, 0.01)
+    seen = {}
+    for k in range(1, 31):
+        plant.step(0.001)
+        seen[k] = (plant.target_motor_rad[0], plant.target_rate[0])
+    assert seen[5] == pytest.approx((0.005, 1.0))
+    assert seen[10] == pytest.approx((0.01, 1.0))
+    assert seen[15] == pytest.approx((0.015, 1.0))  # the next SYNC is late: extrapolated
+    assert seen[25] == pytest.approx((0.02, 0.0)) and seen[30] == seen[25]  # held

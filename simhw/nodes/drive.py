@@ -37,7 +37,7 @@ POWERED = (
 #: Time the fault reaction (a quick stop) takes before the drive drops into FAULT.
 FAULT_REACTION_S = 0.05
 #: Share of a late SYNC's lateness the drive's SYNC lock follows per period.
-SYNC_LOCK_GAIN = 0.02
+SYNC_LOCK_GAIN = 0.005
 
 
 @dataclass
