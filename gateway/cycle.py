@@ -34,6 +34,7 @@ from gateway.clock import LockstepLoop
 from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
 from gateway.model.cable import unstretched_length_m
+from gateway.model.forward import forward_kinematics
 from gateway.model.kinematics import CableState, inverse_kinematics, length_jacobian
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
@@ -184,6 +185,7 @@ class Cycle:
         """When the WFW margin is next evaluated (loop time)."""
         self._margin_qp = QPDistributor(self.dof, model.t_min_N, model.t_max_N)
         self.paths = PathChecker(model, headroom)
+        _load_compiled_kinematics(model)
         self._checker = self.paths.inline.qp
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
         axis_names = [s.name for s in driver.specs]
@@ -1025,3 +1027,13 @@ class Cycle:
             "missed_frames": self.comms.missed_frames,
             "timing": self.timing.stats_us(),
         }
+
+
+def _load_compiled_kinematics(model: RobotModel) -> None:
+    """Call each compiled kinematics routine once: numba loads it from its cache on the
+    first call (~5 ms each), which must not happen inside a real-time tick (the creep
+    monitor's first parity projector stalled one 5.3 ms)."""
+    home = model.home_pose
+    state = inverse_kinematics(model.geometry, home)
+    length_jacobian(model.geometry, home, state)
+    forward_kinematics(model.geometry, state.lengths_m, home)

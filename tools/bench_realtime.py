@@ -1,7 +1,9 @@
 """`cdpr-gateway bench realtime`: the cycle in real time against the emulator process.
 
 The emulator runs as its own process (`cdpr-gateway sim --serve`, python-can-remote on
-127.0.0.1), the cycle in this one on the absolute-deadline ticker, as the daemon runs it.
+127.0.0.1), or with ``--embedded`` in this process's loop on in-process buses (as
+`make run` has it: no transport, but the emulator's work shares the loop), the cycle in
+this one on the absolute-deadline ticker, as the daemon runs it.
 From the first tick on (start-up, enable, pretension, then the platform shuttling along x,
 0.1 m at 0.1 m/s, for ``seconds``) every tick is measured; a fault ends the run early and is
 reported with the figures up to it.
@@ -20,7 +22,8 @@ from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_rate, with_urls
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
-from simhw.lockstep import bring_to_ready
+from simhw.emulator import Emulator
+from simhw.lockstep import bring_to_ready, on_inproc_buses
 from tools.bench_cycle import shuttle, stage_stats
 from tools.sim_cmd import spawn_sim
 
@@ -69,12 +72,39 @@ async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:
             port.close()
 
 
+async def _embedded(robot: Robot, rate_hz: float, seconds: float, seed: int) -> dict:
+    """:func:`_measure` with the emulator in this process and loop, as `make run` has it."""
+    robot = on_inproc_buses(robot)
+    emulator = Emulator(robot, seed)
+    emulator.start(asyncio.get_running_loop())
+    try:
+        return await _measure(robot, rate_hz, seconds)
+    finally:
+        emulator.stop()
+
+
 def bench_realtime(
-    robot: Robot, profile: str, rates_hz: list[float], seconds: float, seed: int = 1
+    robot: Robot,
+    profile: str,
+    rates_hz: list[float],
+    seconds: float,
+    seed: int = 1,
+    embedded: bool = False,
 ) -> dict:
-    """One measured window per rate, each against a fresh emulator process."""
-    results: dict = {"cables": len(robot.cables), "seconds": seconds, "rates": {}}
+    """One measured window per rate, each against a fresh emulator process (or, embedded,
+    a fresh emulator in this process's loop)."""
+    results: dict = {
+        "cables": len(robot.cables),
+        "seconds": seconds,
+        "emulator": "embedded" if embedded else "process",
+        "rates": {},
+    }
     for rate in rates_hz:
+        if embedded:
+            results["rates"][f"{rate:g}"] = asyncio.run(
+                _embedded(with_rate(robot, rate), rate, seconds, seed)
+            )
+            continue
         child, urls = spawn_sim(
             [
                 "--profile",

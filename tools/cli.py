@@ -384,13 +384,16 @@ def bench_realtime_cmd(
     ] = None,
     seconds: Annotated[float, typer.Option(min=1, max=3600)] = 20.0,
     seed: int = 1,
+    embedded: Annotated[
+        bool, typer.Option(help="The emulator in this process (in-process buses), not its own.")
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """The cycle in real time against the emulator process: lateness, overruns, compute."""
     from tools.bench_realtime import bench_realtime
 
     results = bench_realtime(
-        _model(profile).profile, str(profile), rate or [500.0, 1000.0], seconds, seed
+        _model(profile).profile, str(profile), rate or [500.0, 1000.0], seconds, seed, embedded
     )
     if as_json:
         typer.echo(json.dumps(results))
