@@ -12,6 +12,7 @@ the same inputs, which gives the same trajectory.
 from __future__ import annotations
 
 import asyncio
+import atexit
 import multiprocessing
 import os
 import signal
@@ -101,6 +102,14 @@ def _start_worker(robot: Robot, headroom_N: float) -> None:
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)
     _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
+    atexit.register(_drop_worker)
+
+
+def _drop_worker() -> None:
+    """Let the planner go before the interpreter tears ruckig's bindings down (a module
+    global outlives them, and each of its objects is reported as leaked)."""
+    global _worker
+    _worker = None
 
 
 def _exit_with(parent: int) -> None:
