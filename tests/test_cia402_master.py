@@ -329,3 +329,23 @@ def test_non_finite_setpoints_keep_the_last_value_and_are_reported() -> None:
         assert "setpoint_invalid" in kinds and "setpoint_saturated" in kinds
 
     run(scenario())
+
+
+def test_feedback_latency_defaults_to_a_tick_on_remote_buses_only() -> None:
+    """Unset in the profile, the master waits for its own SYNC's answers on in-process
+    buses and takes the previous SYNC's on a python-can-remote bus."""
+    from drivers.serve import ServedBus
+    from gateway.profile.canplan import make_driver
+    from gateway.profile.loader import load_profile
+    from tests.conftest import PROFILES
+
+    robot = load_profile(PROFILES / "planar-2.yaml")
+    assert robot.can.feedback_latency_ticks is None
+    with ServedBus(f"virtual:latency-{next(_channels)}") as served:
+        for url, latency in ((served.url, 1), (f"inproc:latency-{next(_channels)}", 0)):
+            port = BusPort("can0", url, open_bus(url))
+            try:
+                master = make_driver(robot, {"can0": port})
+                assert master.settings.feedback_latency_ticks == latency, url
+            finally:
+                port.close()

@@ -219,6 +219,16 @@ BAD = [
         MINIMAL + "can: {cycle_rate_hz: -5}\n",
         "can.cycle_rate_hz (line 17): Input should be greater than 0 [value: -5]",
     ),
+    (
+        "feedback latency",
+        MINIMAL + "can: {feedback_latency_ticks: 2}\n",
+        "can.feedback_latency_ticks (line 17): Input should be 0 or 1 [value: 2]",
+    ),
+    (
+        "feedback latency on odrive",
+        MINIMAL + "can: {protocol: odrive, feedback_latency_ticks: 1}\n",
+        "feedback_latency_ticks: 1 needs protocol cia402",
+    ),
 ]
 
 
