@@ -39,7 +39,6 @@ class _WireTiming:
 
     def __init__(self, schedule: _Schedule, bitrate: int, data_bitrate: int | None) -> None:
         self.schedule, self.bitrate, self.data_bitrate = schedule, bitrate, data_bitrate
-        self.loop = schedule.loop
         self.busy_until = 0.0
         self._cache: dict[tuple[int, int, bool, bool, bool, bool], float] = {}
         self.frames = 0
@@ -131,7 +130,7 @@ def untime_channel(channel: str) -> None:
     if wire is not None:
         wire.schedule.channels -= 1
         if not wire.schedule.channels:
-            _schedules.pop(wire.loop, None)
+            _schedules.pop(wire.schedule.loop, None)
 
 
 def _snapshot(msg: can.Message, channel: str) -> can.Message:
@@ -193,7 +192,7 @@ class InProcessBus(can.BusABC):
             raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
         wire = _timing.get(self.channel)
         if wire is not None:
-            start = max(wire.loop.time(), wire.busy_until)
+            start = max(wire.schedule.loop.time(), wire.busy_until)
             wire.busy_until = start + wire.duration(msg)
             wire.frames += 1
             frame = _snapshot(msg, self.channel)

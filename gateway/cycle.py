@@ -481,7 +481,7 @@ class Cycle:
             self._fault_stop(f"cable {name} broke before the pose was known")
             return
         pose = self.pose_cmd.position
-        at = inverse_kinematics(self.model.geometry, pose).structure_matrix
+        at = self._cable_state(pose).structure_matrix
         here = self._checker.solve(at, self._wrench(pose, np.zeros(self.dof)), active=self.active)
         if here.feasible:
             self._stop_plans()

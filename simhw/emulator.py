@@ -216,8 +216,7 @@ class Emulator:
             v[_VELOCITY] = velocity
             v[_TEMPERATURE] = temperature
         for node, position in zip(self.level_wind_nodes, r.level_wind_counts.tolist(), strict=True):
-            node.values[_POSITION] = position
-            node.values[_TORQUE] = 0
+            node.values[_POSITION] = position  # its unmeasured torque maps as 0
 
     # ---- fault injection ----------------------------------------------------------------
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from gateway.model.kinematics import Geometry, _length_jacobian, pose_lengths_at
+from gateway.model.kinematics import Geometry, jacobian_of, pose_lengths_at
 
 _LAMBDA_START = 1e-6
 _LAMBDA_MIN = 1e-12
@@ -134,7 +134,7 @@ def _levenberg_marquardt(
     iteration = 0
     jtj = np.eye(pose.shape[0])
     for iteration in range(1, max_iterations + 1):  # noqa: B007 - reported below
-        jac = _length_jacobian(at, pose)
+        jac = jacobian_of(at, pose)
         jtj = jac.T @ jac
         neg_grad = -(jac.T @ f)
         damping = np.diag(jtj).copy() + 1e-15

@@ -111,11 +111,12 @@ def _cable_arrays(
 
 def length_jacobian(geometry: Geometry, pose: np.ndarray, state: CableState) -> np.ndarray:
     """∂l/∂q, shape (N, dof): −A·E(q), with E the Euler-rate map of the pose coordinates."""
-    return _length_jacobian(state.structure_matrix, np.asarray(pose, dtype=float))
+    return jacobian_of(state.structure_matrix, np.asarray(pose, dtype=float))
 
 
 @njit(cache=True)
-def _length_jacobian(at: np.ndarray, pose: np.ndarray) -> np.ndarray:
+def jacobian_of(at: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """:func:`length_jacobian` from A^T (dof, N) at a pose vector (dof,), compiled."""
     jac = -at.T.copy()
     if at.shape[0] == 6:
         E = euler_rate_block(pose[3], pose[4])

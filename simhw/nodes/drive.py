@@ -222,7 +222,7 @@ class DriveNode:
         values[_ERROR_CODE] = self.error_code
         send = self.network.send_message
         for pdo in self._tpdos:
-            if pdo.trans_type <= 1 or self._due(pdo, counter):
+            if self._due(pdo, counter):
                 send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
 
     def _lock_sync(self, arrival: float) -> float:

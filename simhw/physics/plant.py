@@ -240,7 +240,6 @@ class Plant:
         # not in the first tick of a real-time run, which it would stall for 0.1–10 s;
         # it also evaluates the initial tensions
         self.step(0.0)
-        kn.csp_target(self.axes, 0, 0.0)
         kn.command_axis(self.axes, self.flags, 0, 0.0, 0.0, False, 0.0, 0.0)
 
     # ---- set-up ---------------------------------------------------------------------------
@@ -416,10 +415,3 @@ class Plant:
         the home pose (N,): what length calibration has to find."""
         nominal = inverse_kinematics(self.model.geometry, self.model.home_pose).lengths_m
         return self._initial_unstretched - nominal
-
-    def level_wind_ideal_m(self) -> np.ndarray:
-        """Where the carriage must be for the cable to lay in its groove: drum turns × pitch
-        from the initial lay (carriage 0 at drum angle 0)."""
-        return (
-            (self.state.drum_rad - self._drum_at_lay_start) / (2 * math.pi) * self.level_wind_pitch
-        )

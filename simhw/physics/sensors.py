@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from simhw.physics import kernel as kn
 from simhw.physics.plant import Plant
 
 
@@ -102,27 +103,26 @@ def _sample(
     time_s: float,
 ) -> None:
     """Readings (7, N) into ``out``; ``last`` the previous ones (a stuck sensor repeats).
-    axes rows: motor, drum (rad), motor rate (rad/s), winch tension (N), motor torque
-    (N·m), level-wind (m), temperature (°C); offsets rows: motor, drum encoder zero (rad);
-    faults rows: motor, drum jump (rad), load-cell offset (N), drift (N/s), drift since
-    (s); stuck rows: load cell, motor, drum encoder, dead cell; scales rows: motor, drum,
-    level-wind counts per unit, load-cell range (N), torque noise (N·m), rated torque;
-    noise (2, N) standard normal draws."""
+    axes: the plant's state table (rows of :mod:`simhw.physics.kernel`); offsets rows:
+    motor, drum encoder zero (rad); faults rows: motor, drum jump (rad), load-cell offset
+    (N), drift (N/s), drift since (s); stuck rows: load cell, motor, drum encoder, dead
+    cell; scales rows: motor, drum, level-wind counts per unit, load-cell range (N),
+    torque noise (N·m), rated torque; noise (2, N) standard normal draws."""
     tau = 2.0 * math.pi
     for i in range(out.shape[1]):
-        motor = axes[0, i] + offsets[0, i] + faults[0, i]
-        drum = axes[1, i] + offsets[1, i] + faults[1, i]
+        motor = axes[kn.MOTOR, i] + offsets[0, i] + faults[0, i]
+        drum = axes[kn.DRUM, i] + offsets[1, i] + faults[1, i]
         out[MOTOR, i] = _wrap_i32(math.floor(motor * scales[0, i] / tau))
         out[DRUM, i] = _wrap_i32(math.floor(drum * scales[1, i] / tau))
-        out[VELOCITY, i] = round(axes[2, i] * scales[0, i] / tau)
+        out[VELOCITY, i] = round(axes[kn.MOTOR_RATE_MID, i] * scales[0, i] / tau)
         drift = faults[3, i] * max(time_s - faults[4, i], 0.0)
-        load = axes[3, i] + faults[2, i] + drift + noise[0, i]
+        load = axes[kn.WINCH_TENSION, i] + faults[2, i] + drift + noise[0, i]
         load = min(max(load, -scales[3, i]), scales[3, i])
         out[LOADCELL, i] = 0 if stuck[3, i] else round(load * 1000.0)
-        torque = axes[4, i] + noise[1, i] * scales[4, i]
+        torque = axes[kn.MOTOR_TORQUE, i] + noise[1, i] * scales[4, i]
         out[TORQUE, i] = min(max(round(torque / scales[5, i] * 1000.0), -32767), 32767)
-        out[TEMPERATURE, i] = round(axes[6, i] * 10.0)
-        out[LEVEL_WIND, i] = math.floor(axes[5, i] * scales[2, i])
+        out[TEMPERATURE, i] = round(axes[kn.TEMPERATURE, i] * 10.0)
+        out[LEVEL_WIND, i] = math.floor(axes[kn.LEVEL_WIND, i] * scales[2, i])
         if stuck[0, i]:
             out[LOADCELL, i] = last[LOADCELL, i]
         if stuck[1, i]:
@@ -178,17 +178,6 @@ class Sensors:
         n = p.model.n_cables
         noise = self.rng.standard_normal((2, n))
         noise[0] *= self.loadcell_noise_N
-        axes = np.array(
-            [
-                s.motor_rad,
-                s.drum_rad,
-                p.motor_rate_mid,
-                p.winch_tension_N,
-                p.motor_torque_Nm,
-                s.level_wind_m,
-                s.temperature_C,
-            ]
-        )
         faults = np.array(
             [
                 f.motor_encoder_jump_rad,
@@ -205,6 +194,6 @@ class Sensors:
             stuck[:3] = False
         out = np.empty((len(READING_ROWS), n), dtype=np.int64)
         last = self._last.table if self._last is not None else out
-        _sample(out, last, axes, self._offsets, faults, stuck, self._scales, noise, s.time_s)
+        _sample(out, last, p.axes, self._offsets, faults, stuck, self._scales, noise, s.time_s)
         self._last = Readings(out)
         return self._last
