@@ -10,7 +10,6 @@ import io
 import json
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from tests.conftest import PROFILES
 from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
 from tools.monitor import render, run_monitor
+from tools.spawn import spawn_cli
 
 ROBOT = "room-4x4x3"
 
@@ -63,17 +63,19 @@ class Watcher:
         raise AssertionError(f"not {mode} within {timeout_s} s: {self.last()['mode']}; {said}")
 
 
+def start_daemon(args: list[str]) -> tuple[subprocess.Popen, list[str]]:
+    """``cdpr-gateway run ARGS`` as a child process, once it says how to watch it; with
+    the lines it printed until then."""
+    return spawn_cli(["run", *args], lambda line: line.startswith("watch:"))
+
+
 @pytest.fixture
 def daemon(tmp_path: Path):
     port = free_port()
     key = tmp_path / "command.key"
     create_key(key)
-    child = subprocess.Popen(
+    child, _ = start_daemon(
         [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "run",
             "--profile",
             str(PROFILES / f"{ROBOT}.yaml"),
             "--rate",
@@ -86,17 +88,8 @@ def daemon(tmp_path: Path):
             "3",
             "--state-every",
             "4",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+        ]
     )
-    assert child.stdout is not None
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = child.stdout.readline()
-        if not line or line.startswith("watch:"):
-            break
-    assert child.poll() is None, "the daemon did not start"
     try:
         yield child, f"tcp/127.0.0.1:{port}", key
     finally:

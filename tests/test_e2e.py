@@ -19,7 +19,7 @@ import zenoh
 from gateway.telemetry.auth import create_key
 from gateway.telemetry.session import zenoh_config
 from tests.conftest import PROFILES
-from tests.test_daemon import ROBOT, Watcher
+from tests.test_daemon import ROBOT, Watcher, start_daemon
 from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
 from tools.sim_cmd import spawn_sim
@@ -49,14 +49,10 @@ print(json.dumps({"messages": len(ticks), "ticks": ticks[-1] - ticks[0] if ticks
 """
 
 
-def start_daemon(profile: Path, urls: list[str], endpoint: str, key: Path) -> subprocess.Popen:
+def run_daemon(profile: Path, urls: list[str], endpoint: str, key: Path) -> subprocess.Popen:
     can = [arg for url in urls for arg in ("--can", url)]
-    child = subprocess.Popen(
+    child, _ = start_daemon(
         [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "run",
             "--profile",
             str(profile),
             "--rate",
@@ -69,17 +65,8 @@ def start_daemon(profile: Path, urls: list[str], endpoint: str, key: Path) -> su
             "--no-record",
             "--state-every",
             "4",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+        ]
     )
-    assert child.stdout is not None
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = child.stdout.readline()
-        if not line or line.startswith("watch:"):
-            break
-    assert child.poll() is None, "the daemon did not start"
     return child
 
 
@@ -107,7 +94,7 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
     daemon = None
     try:
         assert len(urls) == 2 and all(u.startswith("remote:ws://127.0.0.1:") for u in urls)
-        daemon = start_daemon(profile, urls, endpoint, key)
+        daemon = run_daemon(profile, urls, endpoint, key)
         session = zenoh.open(zenoh_config([], [endpoint, sim_endpoint]))
         try:
             watch = Watcher(session)

@@ -7,8 +7,6 @@ from __future__ import annotations
 import asyncio
 import json
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -23,6 +21,7 @@ from gateway.telemetry.session import zenoh_config
 from simhw.lockstep import Rig
 from tests.conftest import PROFILES
 from tests.cycle_rig import run_ready
+from tests.test_daemon import start_daemon
 from tests.test_sim_process import free_port
 from tools.replay import summarize
 
@@ -69,12 +68,8 @@ def test_a_killed_daemon_loses_under_a_second(tmp_path: Path) -> None:
     key = tmp_path / "command.key"
     create_key(key)
     runs = tmp_path / "runs"
-    child = subprocess.Popen(
+    child, lines = start_daemon(
         [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "run",
             "--profile",
             str(PROFILES / "room-4x4x3.yaml"),
             "--rate",
@@ -85,21 +80,12 @@ def test_a_killed_daemon_loses_under_a_second(tmp_path: Path) -> None:
             str(key),
             "--record",
             str(runs),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+        ]
     )
-    assert child.stdout is not None
     try:
-        recording = None
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            line = child.stdout.readline()
-            if line.startswith("recording to "):
-                recording = Path(line.strip().removeprefix("recording to "))
-            if not line or line.startswith("watch:"):
-                break
-        assert recording is not None
+        said = [line.strip() for line in lines if line.startswith("recording to ")]
+        assert said, lines
+        recording = Path(said[0].removeprefix("recording to "))
         session = zenoh.open(zenoh_config([], [f"tcp/127.0.0.1:{port}"]))
         last: list[int] = []
         sub = session.declare_subscriber(

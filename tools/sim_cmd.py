@@ -15,7 +15,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
@@ -26,27 +25,17 @@ from gateway.profile.schema import Robot
 from gateway.telemetry.session import zenoh_config
 from simhw.emulator import Emulator
 from simhw.faults import ScenarioError, parse_fault
+from tools.spawn import spawn_cli
 
 
 def spawn_sim(args: list[str], timeout_s: float = 60.0) -> tuple[subprocess.Popen[str], list[str]]:
     """Start ``cdpr-gateway sim ARGS`` as a child process; return it once it says it is
     ready, with the served bus URLs in profile order (RuntimeError if it never does)."""
-    child = subprocess.Popen(
-        [sys.executable, "-m", "tools.cli", "sim", *args], stdout=subprocess.PIPE, text=True
+    child, lines = spawn_cli(
+        ["sim", *args], lambda line: line.rstrip().endswith("ready"), timeout_s
     )
-    assert child.stdout is not None
-    urls: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = child.stdout.readline()
-        if not line:
-            break
-        if " served at " in line:
-            urls.append(line.strip().split(" served at ")[1])
-        if line.rstrip().endswith("ready"):
-            return child, urls
-    child.kill()
-    raise RuntimeError(f"the emulator process did not come up (exit {child.poll()})")
+    urls = [line.strip().split(" served at ")[1] for line in lines if " served at " in line]
+    return child, urls
 
 
 def fault_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callable[[Any], None]:
