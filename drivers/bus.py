@@ -14,7 +14,7 @@ import ipaddress
 import logging
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from urllib.parse import urlparse
 
@@ -160,6 +160,26 @@ def _fileno(bus: can.BusABC) -> int | None:
     return fileno if isinstance(fileno, int) and fileno >= 0 else None
 
 
+def send_in_order(
+    bus: can.BusABC, msgs: Sequence[can.Message]
+) -> tuple[int, can.CanError | OSError | ValueError | None]:
+    """Send a cycle's frames in order without blocking: in one call where the bus takes a
+    batch (the in-process bus: all or none), else frame by frame up to the first failure.
+    Returns how many went and the failure, if any."""
+    batch = getattr(bus, "send_batch", None)
+    sent = 0
+    try:
+        if batch is not None:
+            batch(msgs)
+            return len(msgs), None
+        for msg in msgs:
+            bus.send(msg, timeout=0.0)
+            sent += 1
+    except (can.CanError, OSError, ValueError) as error:
+        return sent, error
+    return sent, None
+
+
 #: python-can error-frame class bit in the error-frame id (Linux can/error.h CAN_ERR_BUSOFF).
 _CAN_ERR_BUSOFF = 0x40
 
@@ -270,14 +290,17 @@ class BusPort:
 
     def send(self, msg: can.Message) -> bool:
         """Send without blocking; a failure is counted and reported, never raised."""
-        try:
-            self.bus.send(msg, timeout=0.0)
-        except (can.CanError, OSError, ValueError) as error:
+        return self.send_batch((msg,)) == 1
+
+    def send_batch(self, msgs: Sequence[can.Message]) -> int:
+        """:func:`send_in_order`; returns how many went. A failure is counted and
+        reported, never raised."""
+        sent, error = send_in_order(self.bus, msgs)
+        if error is not None:
             self.counters.send_failures += 1
-            self._event("send_failure", f"id=0x{msg.arbitration_id:X}: {error}")
-            return False
-        self.counters.tx_frames += 1
-        return True
+            self._event("send_failure", f"id=0x{msgs[sent].arbitration_id:X}: {error}")
+        self.counters.tx_frames += sent
+        return sent
 
     def _event(self, kind: str, detail: str) -> None:
         event = BusEvent(self.name, kind, detail, time.monotonic())

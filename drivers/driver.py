@@ -96,7 +96,8 @@ class Feedback:
     """One tick's view of every axis, arrays (M,). NaN where an axis has no such sensor.
 
     fresh: the main feedback frame arrived this tick; fresh_aux: the drum-encoder/load-cell
-    frame (winches) arrived this tick; age_s: time since the main frame last arrived.
+    frame (winches) arrived this tick; age_s: time since the SYNC the main frame last
+    answered.
     """
 
     time_s: float

@@ -32,8 +32,7 @@ class FeedbackBuffers:
     are in or at the deadline, whichever is first.
     """
 
-    def __init__(self, n_axes: int, clock: LoopClock, expected: int = 0) -> None:
-        self.clock = clock
+    def __init__(self, n_axes: int, expected: int = 0) -> None:
         self.expected = expected
         self.received = 0
         self._waiter: asyncio.Future[None] | None = None
@@ -54,22 +53,20 @@ class FeedbackBuffers:
         self.fresh_aux[:] = False
         self.received = 0
 
-    def _count(self) -> None:
-        self.received += 1
-        waiter = self._waiter
-        if self.received == self.expected and waiter is not None and not waiter.done():
-            waiter.set_result(None)
-
     def mark_main(self, k: int) -> None:
-        self.last_main[k] = self.clock()
-        if not self.fresh[k]:
-            self.fresh[k] = True
-            self._count()
+        self._mark(self.fresh, k)
 
     def mark_aux(self, k: int) -> None:
-        if not self.fresh_aux[k]:
-            self.fresh_aux[k] = True
-            self._count()
+        self._mark(self.fresh_aux, k)
+
+    def _mark(self, fresh: np.ndarray, k: int) -> None:
+        if fresh[k]:
+            return
+        fresh[k] = True
+        self.received = received = self.received + 1
+        waiter = self._waiter
+        if received == self.expected and waiter is not None and not waiter.done():
+            waiter.set_result(None)
 
     @property
     def missing(self) -> int:
@@ -89,6 +86,9 @@ class FeedbackBuffers:
             self._waiter = None
 
     def snapshot(self, now: float, sync_counter: int, missing: int) -> Feedback:
+        """The tick's record; an axis whose main frame came is ``now`` old (the time of
+        the SYNC it answered), the others as old as their last one."""
+        self.last_main[self.fresh] = now
         return Feedback(
             time_s=now,
             sync_counter=sync_counter,

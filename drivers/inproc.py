@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import functools
 import heapq
 import itertools
 import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import can
@@ -32,6 +33,18 @@ from drivers.busload import FrameSpec, worst_case_time
 
 _channels: dict[str, list[InProcessBus]] = {}
 _lock = threading.Lock()
+_version = [0]
+"""Bumped whenever an endpoint opens, closes or sets its callback: cached routes expire."""
+
+
+def _changed() -> None:
+    _version[0] += 1
+
+
+Route = Callable[[can.Message], None]
+_InFlight = tuple[float, int, can.Message, list[Route], int, "InProcessBus"]
+"""A frame on a timed wire: arrival time, sequence, frame, where it goes (as of
+``version``), sender."""
 
 
 class _WireTiming:
@@ -43,28 +56,39 @@ class _WireTiming:
         self._cache: dict[tuple[int, int, bool, bool, bool, bool], float] = {}
         self.frames = 0
 
-    def duration(self, msg: can.Message) -> float:
-        key = (
-            msg.arbitration_id,
-            len(msg.data),
-            msg.is_extended_id,
-            msg.is_fd,
-            msg.bitrate_switch,
-            msg.is_remote_frame,
-        )
-        seconds = self._cache.get(key)
-        if seconds is None:
-            spec = FrameSpec(
-                msg.arbitration_id,
-                msg.dlc if msg.is_remote_frame else len(msg.data),
-                msg.is_extended_id,
-                msg.is_fd,
-                msg.bitrate_switch,
-                msg.is_remote_frame,
+    def carry(self, sender: InProcessBus, frames: list[can.Message]) -> None:
+        """Put ``frames`` on the wire in order, each for its worst-case time after the one
+        before it (or from now, when the wire is idle)."""
+        schedule = self.schedule
+        now = schedule.loop.time()
+        busy = self.busy_until
+        if busy < now:
+            busy = now
+        cache, pending, count = self._cache, schedule.pending, schedule.count
+        routes = sender._routes_for(threading.get_ident(), True)
+        version = _version[0]
+        first = math.inf
+        for frame in frames:
+            key = (
+                frame.arbitration_id,
+                frame.dlc if frame.is_remote_frame else len(frame.data),
+                frame.is_extended_id,
+                frame.is_fd,
+                frame.bitrate_switch,
+                frame.is_remote_frame,
             )
-            seconds = worst_case_time(spec, self.bitrate, self.data_bitrate).time_s
-            self._cache[key] = seconds
-        return seconds
+            seconds = cache.get(key)
+            if seconds is None:
+                seconds = cache[key] = worst_case_time(
+                    FrameSpec(*key), self.bitrate, self.data_bitrate
+                ).time_s
+            busy += seconds
+            if first == math.inf:
+                first = busy
+            heapq.heappush(pending, (busy, next(count), frame, routes, version, sender))
+        self.busy_until = busy
+        self.frames += len(frames)
+        schedule.arm(first)
 
 
 class _Schedule:
@@ -76,37 +100,47 @@ class _Schedule:
 
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self.loop = loop
-        self.pending: list[tuple[float, int, InProcessBus, can.Message]] = []
+        self.pending: list[_InFlight] = []
         self.channels = 0
-        self._count = itertools.count()
+        self.count = itertools.count()
         self._timer: asyncio.TimerHandle | None = None
         self._armed_for = math.inf
         self._advance = getattr(loop, "advance_to", None)
 
-    def push(self, when: float, sender: InProcessBus, frame: can.Message) -> None:
-        heapq.heappush(self.pending, (when, next(self._count), sender, frame))
+    def arm(self, when: float) -> None:
+        """Have the timer fire by ``when`` (a frame was queued to arrive then)."""
         if when < self._armed_for:
             if self._timer is not None:
                 self._timer.cancel()
-            self._arm(when)
-
-    def _arm(self, when: float) -> None:
-        self._armed_for = when
-        self._timer = self.loop.call_at(when, self._fire)
+            self._armed_for = when
+            self._timer = self.loop.call_at(when, self._fire)
 
     def _fire(self) -> None:
         self._timer, self._armed_for = None, -math.inf  # frames sent meanwhile: no re-arm
         pending, loop, advance = self.pending, self.loop, self._advance
+        here = threading.get_ident()
+        now = loop.time()
         while pending:
             when = pending[0][0]
-            if when > loop.time() and (advance is None or not advance(when)):
-                break
-            _, _, sender, frame = heapq.heappop(pending)
-            sender._deliver(frame, True)
+            if when > now:
+                if advance is not None:
+                    if not advance(when):
+                        break
+                    now = when
+                else:
+                    now = loop.time()
+                    if when > now:
+                        break
+            _, _, frame, routes, version, sender = heapq.heappop(pending)
+            if version != _version[0]:  # an endpoint came, went or changed its callback
+                routes = sender._routes_for(here, True)
+            if routes:
+                routes[0](frame)
+                for deliver in routes[1:]:
+                    deliver(_snapshot(frame, frame.channel))
+        self._armed_for = math.inf
         if pending:
-            self._arm(pending[0][0])
-        else:
-            self._armed_for = math.inf
+            self.arm(pending[0][0])
 
 
 _timing: dict[str, _WireTiming] = {}
@@ -172,8 +206,10 @@ class InProcessBus(can.BusABC):
         self._inbox_lock = threading.Lock()
         self._open = True
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        self._routes: dict[tuple[int, int, bool], list[Route]] = {}
         with _lock:
             _channels.setdefault(self.channel, []).append(self)
+        _changed()
         super().__init__(channel=channel, **kwargs)
 
     def set_callback(
@@ -184,42 +220,53 @@ class InProcessBus(can.BusABC):
         """Deliver received frames to ``callback`` in ``loop`` instead of queueing them."""
         self._callback, self._loop = callback, loop
         self._loop_thread = threading.get_ident() if loop is not None else None
+        _changed()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.send_batch((msg,))
+
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
+        """Send ``msgs`` in order: a cycle's frames on this bus in one call (DESIGN §5)."""
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
-        if msg.is_fd and self._can_protocol is can.CanProtocol.CAN_20:
+        if self._can_protocol is can.CanProtocol.CAN_20 and any(m.is_fd for m in msgs):
             raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
-        wire = _timing.get(self.channel)
+        channel = self.channel
+        wire = _timing.get(channel)
         if wire is not None:
-            start = max(wire.schedule.loop.time(), wire.busy_until)
-            wire.busy_until = start + wire.duration(msg)
-            wire.frames += 1
-            frame = _snapshot(msg, self.channel)
-            wire.schedule.push(wire.busy_until, self, frame)
+            wire.carry(self, [_snapshot(m, channel) for m in msgs])
             return
-        self._deliver(msg, False)
+        routes = self._routes_for(threading.get_ident(), False)
+        for msg in msgs:
+            for deliver in routes:
+                deliver(_snapshot(msg, channel))
 
-    def _deliver(self, msg: can.Message, from_wire: bool) -> None:
-        """Hand ``msg`` to every other endpoint. Off the wire timer we are already in the
-        loop, after the frame's bit time: callbacks run at once, and the snapshot taken at
-        send is given to the first receiver."""
-        here = threading.get_ident()
-        first = from_wire
+    def _routes_for(self, here: int, from_wire: bool) -> list[Route]:
+        """How each other endpoint takes a frame sent from thread ``here``: its callback
+        now (off the wire, same thread), its callback soon (same thread, from inside a
+        send), posted to its loop (another thread), or its receive queue. Cached until an
+        endpoint of any channel opens, closes or changes its callback."""
+        key = (_version[0], here, from_wire)
+        routes = self._routes.get(key)
+        if routes is not None:
+            return routes
+        routes = []
         for peer in _channels.get(self.channel, ()):
             if peer is self and not self._receive_own:
                 continue
-            frame = msg if first else _snapshot(msg, self.channel)
-            first = False
             callback, loop = peer._callback, peer._loop
             if callback is None:
-                peer._queue.put(frame)
+                routes.append(peer._queue.put)
             elif here != peer._loop_thread:
-                peer._post(frame)
+                routes.append(peer._post)
             elif from_wire:
-                callback(frame)
+                routes.append(callback)
             else:
-                loop.call_soon(callback, frame)
+                routes.append(functools.partial(loop.call_soon, callback))
+        if len(self._routes) > 8:  # versions gone by
+            self._routes.clear()
+        self._routes[key] = routes
+        return routes
 
     def _post(self, frame: can.Message) -> None:
         """From another thread: queue ``frame`` for the callback, waking the loop only if
@@ -255,4 +302,5 @@ class InProcessBus(can.BusABC):
                 peers = _channels.get(self.channel, [])
                 if self in peers:
                     peers.remove(self)
+            _changed()
         super().shutdown()

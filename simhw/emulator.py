@@ -100,6 +100,20 @@ class Emulator:
         self._lw_scale = np.array(
             [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
         )
+        self._rad_per_count = (2 * math.pi / self._motor_cpr).tolist()
+        self._motor_offset = self.truth.motor_encoder_offset_rad.tolist()
+        self._ff_per_permille = (self.plant.rated_torque / 1000.0).tolist()
+        n = len(winches)
+        self._commands = (
+            np.zeros(n, dtype=bool),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n, dtype=bool),
+            np.zeros(n),
+            np.zeros(n),
+        )
+        """The plant command's arrays (N,): new, target, feed-forward, enabled, period,
+        start."""
         self._hold: list[float | None] = [None] * len(winches)
         self._seen: list[tuple[int, PowerState] | None] = [None] * len(winches)
         """Per winch node, the (SYNC count, power state) its command was last taken at."""
@@ -121,6 +135,7 @@ class Emulator:
         for k, (name, endpoint) in enumerate(self.buses.items()):
             network = self.networks[name]
             network.loop = loop
+            network.now = loop.time
             network.rng = np.random.default_rng([self.truth.seed, k])
             if isinstance(endpoint, InProcessBus):
                 endpoint.set_callback(network.on_frame, loop)
@@ -164,29 +179,44 @@ class Emulator:
         change brought a new one: the drive interpolates it over 0x60C2 (default the
         physics step) from its SYNC on, which falls inside this step or before it. The step
         at loop time ``now`` covers [now − dt, now], so loop time τ is plant time τ − origin."""
-        plant, truth = self.plant, self.truth
-        origin = now - self.dt - plant.state.time_s
+        plant = self.plant
+        plant_now = plant.state.time_s
+        origin = now - self.dt - plant_now
+        new, target, ff, enabled, period, start = self._commands
+        any_new = False
         for i, node in enumerate(self.winch_nodes):
-            seen = (node.sync_count, node.state)
+            state = node.state
+            seen = (node.sync_count, state)
+            new[i] = False
             if seen == self._seen[i]:
                 continue
             self._seen[i] = seen
-            if node.state is PowerState.OPERATION_ENABLED:
-                target = (
-                    node.target * 2 * math.pi / self._motor_cpr[i]
-                    - truth.motor_encoder_offset_rad[i]
-                )
+            if state is PowerState.OPERATION_ENABLED:
                 self._hold[i] = None
-                ff = node.torque_offset * plant.rated_torque[i] / 1000.0
-                period = node.interpolation_period_s or self.dt
-                plant.command_axis(i, target, ff, True, period, node.sync_time_s - origin)
+                target[i] = node.target * self._rad_per_count[i] - self._motor_offset[i]
+                ff[i] = node.torque_offset * self._ff_per_permille[i]
+                period[i], start[i] = (
+                    node.interpolation_period_s or self.dt,
+                    node.sync_time_s - origin,
+                )
+                enabled[i] = True
             elif node.powered:  # quick stop or fault reaction: hold where it is
-                if self._hold[i] is None:
-                    self._hold[i] = float(plant.state.motor_rad[i])
-                    plant.command_axis(i, self._hold[i], 0.0, True, self.dt)
+                if self._hold[i] is not None:
+                    continue
+                self._hold[i] = target[i] = float(plant.state.motor_rad[i])
+                ff[i], enabled[i], period[i], start[i] = 0.0, True, self.dt, plant_now
             else:
                 self._hold[i] = None
-                plant.command_axis(i, 0.0, 0.0, False, self.dt)
+                target[i], ff[i], enabled[i], period[i], start[i] = (
+                    0.0,
+                    0.0,
+                    False,
+                    self.dt,
+                    plant_now,
+                )
+            new[i] = any_new = True
+        if any_new:
+            plant.command(target, ff, enabled, period, start, new)
         lw = [(n.sync_count, n.state) for n in self.level_wind_nodes]
         if lw != self._seen_level_wind:
             self._seen_level_wind = lw

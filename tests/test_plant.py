@@ -161,8 +161,9 @@ def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> Non
     the same rate for one more period while no new SYNC comes, then holds where that got
     it: the segment is a function of time, whatever the physics step."""
     plant = Plant(model_of("ipanema1"))
-    plant.command_axis(0, 0.0, 0.0, True, 0.01)  # enabled, at rest at 0
-    plant.command_axis(0, 0.01, 0.0, True, 0.01)
+    only_0, zeros = np.arange(8) == 0, np.zeros(8)
+    plant.command(zeros, zeros, only_0, 0.01, new=only_0)  # enabled, at rest at 0
+    plant.command(zeros + 0.01, zeros, only_0, 0.01, new=only_0)
     seen = {}
     for k in range(1, 31):
         plant.step(0.001)

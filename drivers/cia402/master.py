@@ -119,16 +119,14 @@ class Cia402Master:
         self._tick = 0
         self._last_master_hb = -math.inf
         self._sync_time = -math.inf
-        self._fb = FeedbackBuffers(
-            len(specs), self.clock, expected=sum(2 if s.winch else 1 for s in specs)
-        )
+        self._fb = FeedbackBuffers(len(specs), expected=sum(2 if s.winch else 1 for s in specs))
         # precomputed scaling
         self._per_unit = np.array([s.counts_per_unit for s in specs])
         self._last_counts = np.zeros(len(specs))
         self._last_torques = np.zeros(len(specs))
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
-        # one reusable RPDO message per axis, grouped by bus
-        self._rpdo: list[tuple[BusPort, can.Message, struct.Struct, bool]] = []
+        # one reusable RPDO message per axis
+        self._rpdo: list[tuple[can.Message, struct.Struct, bool]] = []
         for spec in specs:
             codec = proto.RPDO1 if spec.winch else proto.RPDO1_LEVEL_WIND
             msg = can.Message(
@@ -138,7 +136,7 @@ class Cia402Master:
                 is_fd=ports[spec.bus].fd,
                 bitrate_switch=ports[spec.bus].fd,
             )
-            self._rpdo.append((ports[spec.bus], msg, codec, spec.winch))
+            self._rpdo.append((msg, codec, spec.winch))
         self._sync = {
             name: can.Message(
                 arbitration_id=proto.SYNC_ID,
@@ -150,6 +148,12 @@ class Cia402Master:
             for name, port in ports.items()
             if any(s.bus == name for s in specs)
         }
+        # each bus's cycle: its axes' RPDOs, then its SYNC, in one batched send (DESIGN §5)
+        self._cycle_frames = {name: [] for name in self._sync}
+        for spec, (msg, _, _) in zip(specs, self._rpdo, strict=True):
+            self._cycle_frames[spec.bus].append(msg)
+        for name, msg in self._sync.items():
+            self._cycle_frames[name].append(msg)
         self._subscribe()
 
     # ---- receive side -------------------------------------------------------------------
@@ -304,18 +308,20 @@ class Cia402Master:
         counts = np.rint(setpoints.position * self._per_unit)
         torques = np.rint(setpoints.torque_ff_Nm * self._torque_scale)
         self._check_range(counts, torques)
-        for k, (port, msg, codec, winch) in enumerate(self._rpdo):
-            axis = self._axes[k]
-            cw = next_controlword(axis.state, axis.target, axis.reset_faults, self._tick)
+        tick = self._tick
+        for axis, (msg, codec, winch), count, torque in zip(
+            self._axes, self._rpdo, counts.tolist(), torques.tolist(), strict=True
+        ):
+            cw = next_controlword(axis.state, axis.target, axis.reset_faults, tick)
             if winch:
-                codec.pack_into(msg.data, 0, cw, int(counts[k]), int(torques[k]))
+                codec.pack_into(msg.data, 0, cw, int(count), int(torque))
             else:
-                codec.pack_into(msg.data, 0, cw, int(counts[k]))
-            port.send(msg)
+                codec.pack_into(msg.data, 0, cw, int(count))
         self._sync_counter = self._sync_counter % 240 + 1
-        for name, msg in self._sync.items():
+        for msg in self._sync.values():
             msg.data[0] = self._sync_counter
-            self.ports[name].send(msg)
+        for name, frames in self._cycle_frames.items():
+            self.ports[name].send_batch(frames)
         self._sync_time = now
         self._master_heartbeat(now)
 

@@ -91,7 +91,7 @@ class OdriveDriver:
         self.limits = (velocity_limit_turns_s, current_limit_A)
         m = len(specs)
         self.clock = LoopClock()
-        self._fb = FeedbackBuffers(m, self.clock, expected=2 * m)
+        self._fb = FeedbackBuffers(m, expected=2 * m)
         self.events = EventLog(specs, self.clock)
         self.missing_total = 0
         self._axis_state = np.zeros(m, dtype=np.int64)

@@ -120,6 +120,10 @@ class DriveNode:
         self._pending_rpdo: bytes | None = None
         self._rpdo: _Pdo | None = None
         self._tpdos: list[_Pdo] = []
+        self._every_sync: list[_Pdo] = []
+        """TPDOs sent on every SYNC (transmission type 0 or 1)."""
+        self._counted: list[_Pdo] = []
+        """TPDOs sent on every n-th SYNC (2..240); above 240 none is sent on SYNC."""
         self._compiled_for = ""
         """The NMT state the PDO mappings were compiled in."""
         self.values: dict[tuple[int, int], int] = {}
@@ -175,6 +179,8 @@ class DriveNode:
             for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
             if p is not None
         ]
+        self._every_sync = [p for p in self._tpdos if p.trans_type <= 1]
+        self._counted = [p for p in self._tpdos if 1 < p.trans_type <= 240]
         for pdo in self._tpdos:  # an object nothing measures is sent as 0
             for key in pdo.objects:
                 self.values.setdefault(key, 0)
@@ -209,11 +215,11 @@ class DriveNode:
             self._ensure_compiled()
         if nmt != "OPERATIONAL":
             return
-        counter = data[0] if data else 0
         self.sync_count += 1
         self.sync_time_s = self._lock_sync(self.network.now())
-        if self._pending_rpdo is not None and self._rpdo is not None:
-            self._apply_rpdo(self._rpdo.codec.unpack_from(self._pending_rpdo))
+        pending = self._pending_rpdo
+        if pending is not None and self._rpdo is not None:
+            self._apply_rpdo(self._rpdo.codec.unpack_from(pending))
             self._pending_rpdo = None
         if self.silent:
             return
@@ -221,8 +227,11 @@ class DriveNode:
         values[_STATUSWORD] = STATUSWORD_OF[self.state]
         values[_ERROR_CODE] = self.error_code
         send = self.network.send_message
-        for pdo in self._tpdos:
-            if self._due(pdo, counter):
+        for pdo in self._every_sync:
+            send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
+        counter = data[0] if data else 0
+        for pdo in self._counted:
+            if self._every_nth(pdo, counter):
                 send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
 
     def _lock_sync(self, arrival: float) -> float:
@@ -250,11 +259,9 @@ class DriveNode:
             elif name is not None:
                 setattr(self, name, value)
 
-    def _due(self, pdo: _Pdo, counter: int) -> bool:
-        if pdo.trans_type <= 1:
-            return True
-        if pdo.trans_type > 240:
-            return False
+    def _every_nth(self, pdo: _Pdo, counter: int) -> bool:
+        """Whether a TPDO of transmission type n (2..240) is due: every n-th SYNC, from
+        its SYNC start value when the SYNC carries a counter."""
         if pdo.sync_start and counter:
             return (counter - pdo.sync_start) % pdo.trans_type == 0
         return self.sync_count % pdo.trans_type == 0

@@ -14,6 +14,8 @@ import can
 import canopen
 import numpy as np
 
+from drivers.bus import send_in_order
+
 
 class _Periodic:
     def __init__(self, network: SimNetwork, can_id: int, data: bytes, period: float) -> None:
@@ -48,6 +50,9 @@ class SimNetwork(canopen.Network):
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
         self._outbox: dict[tuple[int, bool], can.Message] = {}
+        self._batch: list[can.Message] | None = None
+        """While a received frame is handled: what the handlers send, sent in one batch
+        after them (a SYNC's TPDOs from every node on the bus)."""
 
     def send_periodic(
         self, can_id: int, data: bytes, period: float, remote: bool = False
@@ -64,13 +69,20 @@ class SimNetwork(canopen.Network):
             self.loop.call_later(self.delay_s, self.bus.send, self._message(can_id, data, remote))
             return
         # one message object per COB-ID, refilled: every bus copies a frame as it sends it
+        # (a second frame of that COB-ID in one batch gets its own)
         msg = self._outbox.get((can_id, remote))
-        if msg is None:
+        batch = self._batch
+        if batch is not None and msg is not None and msg in batch:
+            msg = self._message(can_id, data, remote)
+        elif msg is None:
             msg = self._outbox[(can_id, remote)] = self._message(can_id, data, remote)
         else:
             msg.data = bytearray(data)
             msg.dlc = len(msg.data)
-        self.bus.send(msg)
+        if batch is not None:
+            batch.append(msg)
+        else:
+            self.bus.send(msg)
 
     def _message(self, can_id: int, data: bytes, remote: bool) -> can.Message:
         return can.Message(
@@ -96,10 +108,25 @@ class SimNetwork(canopen.Network):
                     task.next_s = now + task.period
 
     def on_frame(self, msg: can.Message) -> None:
-        """Bus callback: hand a received frame to canopen's subscribers."""
+        """Bus callback: hand a received frame to canopen's subscribers (as
+        :meth:`canopen.Network.notify` does; no node scanner runs here), then send what
+        they answered in one batch."""
         if self.bus_off or msg.is_error_frame:
             return
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
             return
-        self.notify(msg.arbitration_id, bytes(msg.data), msg.timestamp)
+        callbacks = self.subscribers.get(msg.arbitration_id)
+        if not callbacks:
+            return
+        data, timestamp, batch = bytes(msg.data), msg.timestamp, []
+        self._batch = batch
+        try:
+            for callback in callbacks:
+                callback(msg.arbitration_id, data, timestamp)
+        finally:
+            self._batch = None
+        if batch:
+            _, error = send_in_order(self.bus, batch)
+            if error is not None:
+                raise error

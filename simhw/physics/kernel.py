@@ -198,6 +198,23 @@ def command_axis(
 
 
 @njit(cache=True)
+def command_axes(
+    axes: np.ndarray,
+    flags: np.ndarray,
+    new: np.ndarray,
+    target: np.ndarray,
+    torque_ff: np.ndarray,
+    enabled: np.ndarray,
+    period: np.ndarray,
+    start: np.ndarray,
+) -> None:
+    """:func:`command_axis` for every axis i with ``new[i]``, all arrays (N,)."""
+    for i in range(new.size):
+        if new[i]:
+            command_axis(axes, flags, i, target[i], torque_ff[i], enabled[i], period[i], start[i])
+
+
+@njit(cache=True)
 def advance(
     h: float,
     time_s: float,

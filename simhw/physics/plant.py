@@ -240,7 +240,8 @@ class Plant:
         # not in the first tick of a real-time run, which it would stall for 0.1–10 s;
         # it also evaluates the initial tensions
         self.step(0.0)
-        kn.command_axis(self.axes, self.flags, 0, 0.0, 0.0, False, 0.0, 0.0)
+        off = np.zeros(model.n_cables)
+        self.command(off, off, off.astype(bool), 0.0, new=off.astype(bool))
 
     # ---- set-up ---------------------------------------------------------------------------
 
@@ -338,31 +339,26 @@ class Plant:
         target_motor_rad: np.ndarray,
         torque_ff_Nm: np.ndarray,
         enabled: np.ndarray,
-        period_s: float,
+        period_s: float | np.ndarray,
+        start_s: np.ndarray | None = None,
+        new: np.ndarray | None = None,
     ) -> None:
-        """CSP for every winch axis at once, from now: :meth:`command_axis` per axis."""
-        for i in range(self.model.n_cables):
-            self.command_axis(
-                i, float(target_motor_rad[i]), float(torque_ff_Nm[i]), bool(enabled[i]), period_s
-            )
-
-    def command_axis(
-        self,
-        i: int,
-        target_motor_rad: float,
-        torque_ff_Nm: float,
-        enabled: bool,
-        period_s: float,
-        start_s: float | None = None,
-    ) -> None:
-        """A new CSP target for winch axis i: like a drive's interpolator, the servo's target
-        moves there linearly over ``period_s`` from where it is at plant time ``start_s``
-        (default now; the SYNC, which may fall inside the next physics step or before it),
-        its rate the velocity feed-forward, and stays; a newly enabled axis starts at the
-        target, a disabled one holds where it is, without feed-forward."""
-        start = self.state.time_s if start_s is None else start_s
-        kn.command_axis(
-            self.axes, self.flags, i, target_motor_rad, torque_ff_Nm, enabled, period_s, start
+        """New CSP targets for the winch axes with ``new`` (default all), arrays (N,): like a
+        drive's interpolator, an axis' servo target moves to its target linearly over
+        ``period_s`` from where it is at plant time ``start_s`` (default now; the SYNC,
+        which may fall inside the next physics step or before it), its rate the velocity
+        feed-forward, and stays; a newly enabled axis starts at the target, a disabled one
+        holds where it is, without feed-forward."""
+        n = self.model.n_cables
+        kn.command_axes(
+            self.axes,
+            self.flags,
+            np.ones(n, dtype=np.bool_) if new is None else np.asarray(new, dtype=np.bool_),
+            np.asarray(target_motor_rad, dtype=float),
+            np.asarray(torque_ff_Nm, dtype=float),
+            np.asarray(enabled, dtype=np.bool_),
+            np.broadcast_to(np.asarray(period_s, dtype=float), (n,)),
+            np.full(n, self.state.time_s) if start_s is None else np.asarray(start_s, float),
         )
 
     def command_level_wind(self, target_m: np.ndarray, enabled: np.ndarray) -> None:
