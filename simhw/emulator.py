@@ -47,7 +47,16 @@ from simhw.faults import (
 from simhw.nodes.drive import DriveNode
 from simhw.nodes.network import SimNetwork
 from simhw.physics.plant import Plant, PlantParams
-from simhw.physics.sensors import Sensors
+from simhw.physics.sensors import (
+    DRUM,
+    LEVEL_WIND,
+    LOADCELL,
+    MOTOR,
+    TEMPERATURE,
+    TORQUE,
+    VELOCITY,
+    Sensors,
+)
 from simhw.physics.truth import Truth
 
 #: Motor winding temperature at which a drive trips (EMCY 0x4310).
@@ -226,15 +235,15 @@ class Emulator:
 
     def _publish(self) -> None:
         """Sensor readings into the objects the TPDOs carry."""
-        r = self.sensors.read()
+        table = self.sensors.read().table.tolist()
         rows = zip(
             self.winch_nodes,
-            r.motor_counts.tolist(),
-            r.torque_permille.tolist(),
-            r.drum_counts.tolist(),
-            r.loadcell_mN.tolist(),
-            r.motor_velocity_counts_s.tolist(),
-            r.temperature_dC.tolist(),
+            table[MOTOR],
+            table[TORQUE],
+            table[DRUM],
+            table[LOADCELL],
+            table[VELOCITY],
+            table[TEMPERATURE],
             strict=True,
         )
         for node, motor, torque, drum, load, velocity, temperature in rows:
@@ -245,7 +254,7 @@ class Emulator:
             v[_LOAD] = load
             v[_VELOCITY] = velocity
             v[_TEMPERATURE] = temperature
-        for node, position in zip(self.level_wind_nodes, r.level_wind_counts.tolist(), strict=True):
+        for node, position in zip(self.level_wind_nodes, table[LEVEL_WIND], strict=True):
             node.values[_POSITION] = position  # its unmeasured torque maps as 0
 
     # ---- fault injection ----------------------------------------------------------------

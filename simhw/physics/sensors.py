@@ -153,9 +153,19 @@ class Sensors:
         self.loadcell_range = np.array([w.load_cell_range_N for w in winches])
         self.loadcell_noise_N = loadcell_noise_N
         self.torque_noise_Nm = torque_noise_fraction * plant.rated_torque
-        z, f = np.zeros(n), np.zeros(n, dtype=bool)
+        # the faults' arrays are rows of two tables, which the compiled sampler reads whole
+        self._fault_values = values = np.zeros((5, n))
+        self._stuck = stuck = np.zeros((4, n), dtype=bool)
         self.faults = SensorFaults(
-            z.copy(), z.copy(), f.copy(), f.copy(), f.copy(), f.copy(), z.copy(), z.copy(), z.copy()
+            loadcell_offset_N=values[2],
+            loadcell_drift_N_s=values[3],
+            loadcell_stuck=stuck[0],
+            loadcell_dead=stuck[3],
+            motor_encoder_stuck=stuck[1],
+            drum_encoder_stuck=stuck[2],
+            motor_encoder_jump_rad=values[0],
+            drum_encoder_jump_rad=values[1],
+            drift_since_s=values[4],
         )
         self._last: Readings | None = None
         self._offsets = np.array(
@@ -173,27 +183,26 @@ class Sensors:
         )
 
     def read(self) -> Readings:
-        p, f = self.plant, self.faults
-        s = p.state
+        p = self.plant
         n = p.model.n_cables
         noise = self.rng.standard_normal((2, n))
         noise[0] *= self.loadcell_noise_N
-        faults = np.array(
-            [
-                f.motor_encoder_jump_rad,
-                f.drum_encoder_jump_rad,
-                f.loadcell_offset_N,
-                f.loadcell_drift_N_s,
-                f.drift_since_s,
-            ]
-        )
-        stuck = np.array(
-            [f.loadcell_stuck, f.motor_encoder_stuck, f.drum_encoder_stuck, f.loadcell_dead]
-        )
+        stuck = self._stuck
         if self._last is None:  # nothing to repeat yet
+            stuck = stuck.copy()
             stuck[:3] = False
         out = np.empty((len(READING_ROWS), n), dtype=np.int64)
         last = self._last.table if self._last is not None else out
-        _sample(out, last, p.axes, self._offsets, faults, stuck, self._scales, noise, s.time_s)
+        _sample(
+            out,
+            last,
+            p.axes,
+            self._offsets,
+            self._fault_values,
+            stuck,
+            self._scales,
+            noise,
+            p.state.time_s,
+        )
         self._last = Readings(out)
         return self._last
