@@ -91,15 +91,12 @@ def open_bus(url: str, *, fd: bool = False) -> can.BusABC:
     if parsed.scheme == "socketcan":
         return _open_socketcan(url, parsed.channel, fd)
     try:
-        bus = can.Bus(interface="remote", channel=parsed.channel)
+        bus = can.Bus(interface="cdpr_remote", channel=parsed.channel)
     except (OSError, can.CanError) as error:
         raise BusOpenError(
             f"bus URL {url!r}: cannot connect ({error}). Is the bus served? Start "
             "`cdpr-gateway can serve NAME` and use the URL it prints"
         ) from None
-    # one small websocket frame per CAN frame: without this, Nagle holds every frame after
-    # the first of a tick until the server's ACK (the server side already disables it)
-    bus.socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     return bus
 
 
@@ -250,6 +247,10 @@ class BusPort:
             if msg is None:
                 return
             self(msg)
+        # more may be in: a remote bus holds what one read decoded, which its descriptor
+        # no longer signals, so come back after what else the loop has to do
+        if self._reader is not None:
+            self._reader[0].call_soon(self._read_available)
 
     def _stop_reader(self) -> None:
         if self._reader is not None:

@@ -1,5 +1,5 @@
 """Serve an in-process bus (``virtual:`` or ``inproc:``) to other processes over
-python-can-remote.
+python-can-remote's protocol (batched: :mod:`drivers.remote`).
 
 The server listens on 127.0.0.1 only, on a free port chosen by the kernel; every client
 connection gets its own endpoint on the same channel, so the frames of all clients and of
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 
-from can_remote import RemoteServer
+from drivers.remote import BatchedServer
 
 _INTERFACES = {"virtual": "virtual", "inproc": "cdpr_inproc"}
 
@@ -27,7 +27,7 @@ class ServedBus:
             raise ValueError(f"cannot serve {url!r}: only virtual:NAME and inproc:NAME are")
         self.channel = channel
         try:
-            self._server = RemoteServer(
+            self._server = BatchedServer(
                 host="127.0.0.1",
                 port=port,
                 interface=_INTERFACES[scheme],

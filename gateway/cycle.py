@@ -40,7 +40,7 @@ from gateway.model.tension import QPDistributor, TensionResult, closed_form_dist
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
 from gateway.robot import RobotModel
-from gateway.safety.comms import CommsMonitor
+from gateway.safety.comms import CommsMonitor, missing_fault_ticks
 from gateway.safety.creep import CreepEstimator
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.monitors import (
@@ -189,7 +189,9 @@ class Cycle:
         self._checker = self.paths.inline.qp
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
         axis_names = [s.name for s in driver.specs]
-        self.comms = CommsMonitor(axis_names)
+        self.comms = CommsMonitor(
+            axis_names, missing_fault_ticks(robot.can.feedback_timeout_s, self.rate_hz)
+        )
         self.bounds = TensionBoundsMonitor(self.limits)
         self.breaks = BreakMonitor(self.limits)
         self.encoders = EncoderMonitor(self.limits)

@@ -92,12 +92,16 @@ class PoseChecker:
 
 
 _worker: tuple[PoseChecker, Planner] | None = None
+#: How much lower the worker's scheduling priority is than the daemon's (nice(2) steps).
+WORKER_NICENESS = 10
 
 
 def _start_worker(robot: Robot, headroom_N: float) -> None:
     global _worker
     # Ctrl-C reaches the whole process group: the parent decides how to stop, not the worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # background work: the cycle (and an emulator on the same cores) must not wait for it
+    os.nice(WORKER_NICENESS)
     parent = os.getppid()
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)

@@ -272,3 +272,49 @@ def test_an_emulated_slip_is_reported_in_mm() -> None:
     assert [v for _, v in verdicts if v.rule == "break"] == []  # slack after a slip ≠ break
     assert verdict.values["slip_mm"] == pytest.approx(5.0, abs=0.2)
     assert math.isfinite(verdict.values["tension_change_N"])
+
+
+def _feedback(time_s: float, fresh: list[bool], age_s: float) -> Feedback:
+    m = len(fresh)
+    z = np.zeros(m)
+    return Feedback(
+        time_s, 1, z.astype(np.uint16), np.full(m, 5, np.int8), z, z, z, z, z,
+        z.astype(np.uint32), np.array(fresh), np.array(fresh), np.full(m, age_s), 0,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("timeout_s", "rate_hz", "ticks"), [(0.015, 200, 3), (0.015, 500, 8), (0.015, 1000, 15),
+                                        (0.001, 1000, 2), (0.004, 500, 2)]
+)  # fmt: skip
+def test_feedback_missing_faults_after_the_profile_timeout_in_whole_ticks(
+    timeout_s: float, rate_hz: float, ticks: int
+) -> None:
+    """Blind on an axis for can.feedback_timeout_s (15 ms default): 3 ticks at 200 Hz, 8 at
+    500 Hz; never fewer than 2 (one late frame is a warning)."""
+    from gateway.safety.comms import CommsMonitor, missing_fault_ticks
+
+    assert missing_fault_ticks(timeout_s, rate_hz) == ticks
+    comms = CommsMonitor(["a", "b"], ticks)
+    period = 1.0 / rate_hz
+    for k in range(1, ticks):
+        assert comms.update(_feedback(k * period, [True, False], k * period), [], []) == []
+    (verdict,) = comms.update(_feedback(ticks * period, [True, False], ticks * period), [], [])
+    assert (verdict.rule, verdict.cable, verdict.severity) == ("feedback_missing", "b",
+                                                                Severity.FAULT)  # fmt: skip
+    assert f"for {ticks} ticks" in verdict.message
+    assert comms.ticks_with_missing == ticks and comms.missed_frames == ticks
+
+
+def test_the_feedback_timeout_is_a_profile_field(tmp_path) -> None:
+    from gateway.profile.loader import ProfileError
+
+    assert ROBOT.can.feedback_timeout_s == 0.015
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        (PROFILES / "ipanema1.yaml")
+        .read_text()
+        .replace("cycle_rate_hz: 1000", "cycle_rate_hz: 1000\n  feedback_timeout_s: -1")
+    )
+    with pytest.raises(ProfileError, match=r"can.feedback_timeout_s.*greater than 0"):
+        load_profile(bad)

@@ -16,7 +16,7 @@ import time
 
 import can
 
-from drivers.bus import BusPort, open_bus
+from drivers.bus import BusPort, open_bus, send_in_order
 from drivers.cia402.master import Cia402Master, MasterSettings
 from drivers.driver import DriveSpec, Setpoints
 from drivers.protocol import cia402 as proto
@@ -112,16 +112,18 @@ async def _exchange_bench(url: str, n_winches: int, ticks: int) -> dict[str, dic
     return {"exchange": stats_us(wall), "missing_frames": {"total": missing}}
 
 
-def _remote_throughput(frames: int) -> float:
-    """Frames per second from a python-can-remote client into a served virtual bus."""
+def _remote_throughput(frames: int, batch: int) -> float:
+    """Frames per second from a remote client into a served virtual bus, ``batch`` frames
+    per send (a cycle's frames on one bus go as one batch)."""
     with ServedBus("virtual:bench-remote") as served:
         sink = can.Bus(interface="virtual", channel="bench-remote")
         client = open_bus(served.url)
-        msg = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)
+        msgs = [can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)] * batch
+        frames -= frames % batch
         try:
             start = time.perf_counter()
-            for _ in range(frames):
-                client.send(msg)
+            for _ in range(frames // batch):
+                send_in_order(client, msgs)
             received = 0
             while received < frames and sink.recv(2.0) is not None:
                 received += 1
@@ -144,5 +146,8 @@ def bench_can(n_winches: int = 8, ticks: int = 2000, remote_frames: int = 5000) 
             "virtual": virtual["missing_frames"]["total"],
             "inproc": inproc["missing_frames"]["total"],
         },
-        "remote": {"frames_per_s": round(_remote_throughput(remote_frames), 1)},
+        "remote": {
+            "frames_per_s": round(_remote_throughput(remote_frames, 1), 1),
+            "frames_per_s_batched_12": round(_remote_throughput(remote_frames, 12), 1),
+        },
     }

@@ -130,6 +130,9 @@ class CanTopology(Strict):
     """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
     heartbeat_period_s: Annotated[float, Field(gt=0, le=10)] = 0.1
     """Producer heartbeat of every drive; silence for 1.5× this is a lost node."""
+    feedback_timeout_s: Annotated[float, Field(gt=0, le=1)] = 0.015
+    """An axis whose feedback frames stay away this long (in whole ticks, at least 2)
+    faults: the cycle is blind on it. The drives hold their last segment meanwhile."""
     feedback_latency_ticks: Literal[0, 1] | None = None
     """0: each tick waits for the TPDOs answering its own SYNC; 1: it uses those that
     answered the previous SYNC (one period older, no wait), for links whose round trip does

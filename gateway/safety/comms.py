@@ -3,11 +3,14 @@ that do not arrive.
 
 Severity by what is lost: a drive that faulted, went silent (heartbeat), left
 OPERATIONAL, or a bus that went bus-off cannot follow setpoints → fault; a feedback frame
-missing for ``missing_fault_ticks`` ticks in a row → fault (the cycle is blind on that
+missing for ``missing_fault_ticks`` ticks in a row (the profile's
+``can.feedback_timeout_s``, :func:`missing_fault_ticks`) → fault (the cycle is blind on that
 axis); single missing frames, error frames, send failures and clamped setpoints → warn.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -19,6 +22,12 @@ from gateway.safety.verdict import Severity, Verdict
 _FAULT_KINDS = {"heartbeat_lost", "emcy", "state_timeout"}
 _WARN_KINDS = {"bad_statusword", "setpoint_saturated", "setpoint_invalid"}
 _FAULT, _FAULT_REACTION = int(PowerState.FAULT), int(PowerState.FAULT_REACTION_ACTIVE)
+
+
+def missing_fault_ticks(timeout_s: float, rate_hz: float) -> int:
+    """Ticks in a row without an axis' feedback that fault it: ``timeout_s`` of blindness
+    in whole ticks, at least 2 (one late frame is a warning, never a fault)."""
+    return max(2, math.ceil(timeout_s * rate_hz - 1e-9))
 
 
 class CommsMonitor:
