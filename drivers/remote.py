@@ -183,10 +183,17 @@ class _Endpoint:
             self.sock.sendall(data)
 
     def fill(self, timeout: float | None) -> bool:
-        """Wait up to ``timeout`` for bytes and decode them; False when none came."""
-        if not select.select([self.sock], [], [], timeout)[0]:
+        """Wait up to ``timeout`` for bytes and decode them; False when none came. A
+        poll (timeout 0, the event loop's reader) costs one syscall."""
+        if timeout == 0:
+            try:
+                data = self.sock.recv(RECV_BYTES, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                return False
+        elif not select.select([self.sock], [], [], timeout)[0]:
             return False
-        data = self.sock.recv(RECV_BYTES)
+        else:
+            data = self.sock.recv(RECV_BYTES)
         if not data:
             raise RemoteClosed("remote bus: the peer closed the connection")
         self.codec.feed(data)
