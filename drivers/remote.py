@@ -5,15 +5,17 @@ python-can-remote carries CAN frames over a websocket (RFC 6455) as binary messa
 and flags, then the data; everything else (bus request and response, errors, periodic
 tasks) is JSON text. Its own client and server write one websocket frame per CAN frame
 with a syscall each, mask byte by byte in Python and read a frame with three or four
-``recv`` calls, so one served bus carried ~26 000 frames/s here (``bench can``): less than
-a 500 Hz cycle of the IPAnema profile needs across two processes.
+``recv`` calls: one served bus carried 26 000–30 000 frames/s here (``bench can``), while a
+500 Hz cycle of the IPAnema profile moves ~22 000 frames/s between two processes that also
+have to compute.
 
 Here the same bytes go in batches: :class:`WireCodec` encodes a cycle's frames into one
 buffer (one ``sendall``) and decodes every complete frame in whatever arrived (one
 ``recv``). :class:`RemoteBus` is the client (python-can interface ``cdpr_remote``; it
 connects with python-can-remote's own handshake and bus request), :class:`BatchedServer`
-the server (python-can-remote's HTTP server and bus set-up, with batched transfer). Either
-end still talks to the other project's unchanged peer.
+the server (python-can-remote's HTTP server and bus set-up, with batched transfer): 69 000
+frames/s in batches of 12, 34 000 one by one. Either end still talks to the other project's
+unchanged peer.
 """
 
 from __future__ import annotations
