@@ -8,7 +8,10 @@ its message objects, as the CiA 402 master does. A channel may be given bit rate
 (:func:`time_channel`): then each frame occupies the wire for its worst-case time
 (:mod:`drivers.busload`) after the frames sent before it, and is delivered when it has
 been sent — first come, first served (identifier arbitration among frames pending at the
-same instant is not modelled). Measured here against python-can's
+same instant is not modelled). A frame's timestamp is when it was received: its arrival on
+a timed wire, else its send on the receiving loop's clock (the monotonic clock, asyncio's,
+when it crosses threads or is queued), so a receiver that handles it late knows when it
+came. Measured here against python-can's
 ``virtual`` interface, which deep-copies every frame and needs a reader thread per bus:
 see ``cdpr-gateway bench can``.
 """
@@ -41,7 +44,8 @@ def _changed() -> None:
     _version[0] += 1
 
 
-Route = Callable[[can.Message], None]
+Route = tuple[Callable[[can.Message], None], Callable[[], float]]
+"""Where a frame goes, and the clock that stamps its arrival there."""
 _InFlight = tuple[float, int, can.Message, list[Route], int, "InProcessBus"]
 """A frame on a timed wire: arrival time, sequence, frame, where it goes (as of
 ``version``), sender."""
@@ -83,6 +87,7 @@ class _WireTiming:
                     FrameSpec(*key), self.bitrate, self.data_bitrate
                 ).time_s
             busy += seconds
+            frame.timestamp = busy  # received when its last bit is on the wire
             if first == math.inf:
                 first = busy
             heapq.heappush(pending, (busy, next(count), frame, routes, version, sender))
@@ -135,9 +140,9 @@ class _Schedule:
             if version != _version[0]:  # an endpoint came, went or changed its callback
                 routes = sender._routes_for(here, True)
             if routes:
-                routes[0](frame)
-                for deliver in routes[1:]:
-                    deliver(_snapshot(frame, frame.channel))
+                routes[0][0](frame)
+                for deliver, _ in routes[1:]:
+                    deliver(_snapshot(frame, frame.channel, frame.timestamp))
         self._armed_for = math.inf
         if pending:
             self.arm(pending[0][0])
@@ -167,9 +172,9 @@ def untime_channel(channel: str) -> None:
             _schedules.pop(wire.schedule.loop, None)
 
 
-def _snapshot(msg: can.Message, channel: str) -> can.Message:
+def _snapshot(msg: can.Message, channel: str, timestamp: float) -> can.Message:
     copy = can.Message.__new__(can.Message)
-    copy.timestamp = time.monotonic()
+    copy.timestamp = timestamp
     copy.arbitration_id = msg.arbitration_id
     copy.is_extended_id = msg.is_extended_id
     copy.is_remote_frame = msg.is_remote_frame
@@ -234,18 +239,20 @@ class InProcessBus(can.BusABC):
         channel = self.channel
         wire = _timing.get(channel)
         if wire is not None:
-            wire.carry(self, [_snapshot(m, channel) for m in msgs])
+            wire.carry(self, [_snapshot(m, channel, 0.0) for m in msgs])
             return
         routes = self._routes_for(threading.get_ident(), False)
         for msg in msgs:
-            for deliver in routes:
-                deliver(_snapshot(msg, channel))
+            for deliver, clock in routes:
+                deliver(_snapshot(msg, channel, clock()))
 
     def _routes_for(self, here: int, from_wire: bool) -> list[Route]:
         """How each other endpoint takes a frame sent from thread ``here``: its callback
         now (off the wire, same thread), its callback soon (same thread, from inside a
-        send), posted to its loop (another thread), or its receive queue. Cached until an
-        endpoint of any channel opens, closes or changes its callback."""
+        send), posted to its loop (another thread), or its receive queue; with the clock
+        that stamps the frame's arrival (its loop's; the monotonic clock, asyncio's, for
+        another thread's loop and for a queue). Cached until an endpoint of any channel
+        opens, closes or changes its callback."""
         key = (_version[0], here, from_wire)
         routes = self._routes.get(key)
         if routes is not None:
@@ -256,13 +263,13 @@ class InProcessBus(can.BusABC):
                 continue
             callback, loop = peer._callback, peer._loop
             if callback is None:
-                routes.append(peer._queue.put)
+                routes.append((peer._queue.put, time.monotonic))
             elif here != peer._loop_thread:
-                routes.append(peer._post)
+                routes.append((peer._post, time.monotonic))
             elif from_wire:
-                routes.append(callback)
+                routes.append((callback, loop.time))
             else:
-                routes.append(functools.partial(loop.call_soon, callback))
+                routes.append((functools.partial(loop.call_soon, callback), loop.time))
         if len(self._routes) > 8:  # versions gone by
             self._routes.clear()
         self._routes[key] = routes

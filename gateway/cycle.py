@@ -519,11 +519,14 @@ class Cycle:
         )
 
     def _on_overrun(self, missed: int) -> None:
-        """Missed deadlines: the running plans are delayed by the time lost, so the next
-        setpoint continues from the last one (a plan run on would jump v·missed·T, 1.5 mm
-        at 0.1 m/s and 200 Hz — 150 N on MN/m-class cables); policy hold also stops."""
+        """Missed deadlines: the drives ran their targets on for ``extrapolation_periods``
+        of them (as the plan would have), then held; the running plans are delayed by the
+        rest, so the next setpoint continues from where the drives are (a plan run on would
+        jump v·(missed − e)·T, 1.5 mm at 0.1 m/s and 200 Hz — 150 N on MN/m-class cables;
+        one delayed by all of it would hold the drives a period more); policy hold also
+        stops."""
         self._event("verdict", f"overrun: {missed} deadline(s) skipped")
-        lost = missed * self.period_s
+        lost = max(0, missed - self.robot.can.extrapolation_periods) * self.period_s
         for plan in (self.plan, self.cable_plan):
             if plan is not None:
                 plan.start_s += lost

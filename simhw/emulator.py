@@ -124,8 +124,8 @@ class Emulator:
         """The plant command's arrays (N,): new, target, feed-forward, enabled, period,
         start."""
         self._hold: list[float | None] = [None] * len(winches)
-        self._seen: list[tuple[int, PowerState] | None] = [None] * len(winches)
-        """Per winch node, the (SYNC count, power state) its command was last taken at."""
+        self._seen: list[PowerState | None] = [None] * len(winches)
+        """Per winch node, the power state its command was last taken in."""
         self._seen_level_wind: list[tuple[int, PowerState]] = []
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
@@ -184,47 +184,50 @@ class Emulator:
         self._timer = self._loop.call_at(self._next, self._tick)
 
     def _command(self, now: float) -> None:
-        """Each winch node's CSP target, handed to the plant when a SYNC or a power state
-        change brought a new one: the drive interpolates it over 0x60C2 (default the
-        physics step) from its SYNC on, which falls inside this step or before it. The step
-        at loop time ``now`` covers [now − dt, now], so loop time τ is plant time τ − origin."""
+        """Each winch node's CSP targets, handed to the plant in order as its time reaches
+        them: the drive interpolates each over 0x60C2 (default the physics step) from its
+        SYNC on (stamped at arrival, so SYNCs the loop handled late, together, still each
+        begin where they came); a power state that stops the servo takes effect now. The
+        step at loop time ``now`` covers [now − dt, now]: loop time τ is plant time
+        τ − origin, and a SYNC at or before ``now`` has begun by the step's end."""
         plant = self.plant
         plant_now = plant.state.time_s
         origin = now - self.dt - plant_now
         new, target, ff, enabled, period, start = self._commands
-        any_new = False
+        new[:] = False
         for i, node in enumerate(self.winch_nodes):
             state = node.state
-            seen = (node.sync_count, state)
-            new[i] = False
-            if seen == self._seen[i]:
+            if state is self._seen[i]:
                 continue
-            self._seen[i] = seen
+            self._seen[i] = state
             if state is PowerState.OPERATION_ENABLED:
                 self._hold[i] = None
-                target[i] = node.target * self._rad_per_count[i] - self._motor_offset[i]
-                ff[i] = node.torque_offset * self._ff_per_permille[i]
-                period[i], start[i] = (
-                    node.interpolation_period_s or self.dt,
-                    node.sync_time_s - origin,
-                )
-                enabled[i] = True
-            elif node.powered:  # quick stop or fault reaction: hold where it is
+                continue  # its setpoints follow
+            node.setpoints.clear()  # targets of before are not for a later enable
+            if node.powered:  # quick stop or fault reaction: hold where it is
                 if self._hold[i] is not None:
                     continue
                 self._hold[i] = target[i] = float(plant.state.motor_rad[i])
-                ff[i], enabled[i], period[i], start[i] = 0.0, True, self.dt, plant_now
+                ff[i], enabled[i] = 0.0, True
             else:
                 self._hold[i] = None
-                target[i], ff[i], enabled[i], period[i], start[i] = (
-                    0.0,
-                    0.0,
-                    False,
-                    self.dt,
-                    plant_now,
-                )
-            new[i] = any_new = True
-        if any_new:
+                target[i], ff[i], enabled[i] = 0.0, 0.0, False
+            period[i], start[i], new[i] = self.dt, plant_now, True
+        if new.any():
+            plant.command(target, ff, enabled, period, start, new)
+        while True:  # the next begun setpoint of every enabled axis, round by round
+            new[:] = False
+            for i, node in enumerate(self.winch_nodes):
+                queue = node.setpoints
+                if not queue or queue[0][0] > now or node.state is not PowerState.OPERATION_ENABLED:
+                    continue
+                sync_s, counts, torque = queue.popleft()
+                target[i] = counts * self._rad_per_count[i] - self._motor_offset[i]
+                ff[i] = torque * self._ff_per_permille[i]
+                period[i] = node.interpolation_period_s or self.dt
+                start[i], enabled[i], new[i] = sync_s - origin, True, True
+            if not new.any():
+                break
             plant.command(target, ff, enabled, period, start, new)
         lw = [(n.sync_count, n.state) for n in self.level_wind_nodes]
         if lw != self._seen_level_wind:

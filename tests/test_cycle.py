@@ -212,8 +212,10 @@ def test_a_silent_node_is_a_comms_fault_and_estop_reset_recovers() -> None:
 
 
 def test_an_overrun_delays_the_plan_instead_of_jumping() -> None:
-    """Two deadlines missed mid-move (policy skip): the tick after them (three periods on)
-    commands the pose the plan had one period on — the motion resumes, it does not jump."""
+    """Three deadlines missed mid-move (policy skip): the drives ran their targets on for
+    one of them (can.extrapolation_periods) and held; the tick after them (four periods
+    on) commands the pose the plan had two periods on — where the drives are, plus one
+    period: the motion resumes, it neither jumps nor holds a period more."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
         target = cycle.pose_cmd.position.copy()
@@ -221,13 +223,16 @@ def test_an_overrun_delays_the_plan_instead_of_jumping() -> None:
         assert (await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})).ok
         await asyncio.sleep(0.6)
         assert cycle.mode is Mode.MOVING and cycle.plan is not None
+        assert cycle.robot.can.extrapolation_periods == 1
         t, period = cycle._cmd_s, cycle.period_s
-        resumed = cycle.plan.at(t + period).position
-        jumped = cycle.plan.at(t + 3 * period).position
-        cycle._on_overrun(2)  # what the ticker reports when it skips two deadlines
-        after = cycle.plan.at(t + 3 * period).position
+        resumed = cycle.plan.at(t + 2 * period).position
+        jumped = cycle.plan.at(t + 4 * period).position
+        cycle._on_overrun(3)  # what the ticker reports when it skips three deadlines
+        after = cycle.plan.at(t + 4 * period).position
         np.testing.assert_allclose(after, resumed, atol=1e-12)
         assert jumped[0] - resumed[0] == pytest.approx(2 * period * 0.1, rel=0.05)
         assert cycle._cmd_s == pytest.approx(t + 2 * period)
+        cycle._on_overrun(1)  # one missed deadline: the drives' extrapolation covered it
+        np.testing.assert_allclose(cycle.plan.at(t + 4 * period).position, resumed, atol=1e-12)
 
     run_ready(body)

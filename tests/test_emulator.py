@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
+import pytest
 
 from drivers.driver import PowerTarget
 from drivers.protocol.cia402 import PowerState
@@ -103,3 +104,38 @@ def test_a_profile_whose_frames_do_not_fit_shows_missing_tpdos() -> None:
 
     feedback = run_lockstep(main())
     assert all(fb.missing_frames > 0 for fb in feedback)
+
+
+def test_syncs_the_loop_handled_late_together_still_begin_where_they_came() -> None:
+    """Two SYNCs (2 and 3 ms, stamped at arrival) that reach the physics together, after
+    its step to 2 ms ran without them, leave the drive's CSP segments as if each had come
+    on time: the first from 2 ms, the second from 3 ms (the oracle: the same setpoints one
+    per step)."""
+    from simhw.emulator import Emulator
+    from simhw.physics import kernel as kn
+
+    def emulator() -> Emulator:
+        em = Emulator(on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml")), seed=1)
+        node = em.winch_nodes[0]
+        node.state, node.interpolation_period_s = PowerState.OPERATION_ENABLED, 0.001
+        node.setpoints.append((0.001, 1000, 0))
+        em._command(0.001)  # enabled at the target
+        em.plant.step(em.dt)
+        return em
+
+    on_time, late = emulator(), emulator()
+    for now, counts in ((0.002, 2000), (0.003, 3000)):
+        on_time.winch_nodes[0].setpoints.append((now, counts, 0))
+        on_time._command(now)
+        on_time.plant.step(on_time.dt)
+    late.plant.step(late.dt)  # the step to 2 ms: no SYNC handled yet
+    late.winch_nodes[0].setpoints.extend([(0.002, 2000, 0), (0.003, 3000, 0)])
+    late._command(0.003)
+    late.plant.step(late.dt)
+    rows = slice(kn.SEGMENT, kn.SEGMENT + 4), slice(kn.PREVIOUS, kn.PREVIOUS + 4)
+    for row in rows:
+        np.testing.assert_allclose(late.plant.axes[row, 0], on_time.plant.axes[row, 0])
+    start = late.plant.axes[kn.SEGMENT + 2, 0] - late.plant.axes[kn.PREVIOUS + 2, 0]
+    assert start == pytest.approx(0.001)  # one period apart, as they came
+    for em in (on_time, late):
+        em.stop()

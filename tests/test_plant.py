@@ -10,6 +10,7 @@ import pytest
 
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import pose_frame
+from gateway.robot import RobotModel
 from simhw.physics.plant import Plant, PlantParams
 from simhw.physics.truth import Truth
 from tests.conftest import model_of
@@ -172,3 +173,22 @@ def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> Non
     assert seen[10] == pytest.approx((0.01, 1.0))
     assert seen[15] == pytest.approx((0.015, 1.0))  # the next SYNC is late: extrapolated
     assert seen[25] == pytest.approx((0.02, 0.0)) and seen[30] == seen[25]  # held
+
+
+@pytest.mark.parametrize("periods", [0, 2])
+def test_a_drive_extrapolates_as_many_periods_as_the_profile_says(periods: int) -> None:
+    """can.extrapolation_periods: 0 holds the target once its period is over, 2 runs on
+    at the segment's rate for two more periods (to 0.03 rad), then holds."""
+    model = model_of("ipanema1")
+    robot = model.profile
+    robot = robot.model_copy(
+        update={"can": robot.can.model_copy(update={"extrapolation_periods": periods})}
+    )
+    plant = Plant(RobotModel.from_profile(robot))
+    only_0, zeros = np.arange(8) == 0, np.zeros(8)
+    plant.command(zeros, zeros, only_0, 0.01, new=only_0)
+    plant.command(zeros + 0.01, zeros, only_0, 0.01, new=only_0)
+    for _ in range(40):
+        plant.step(0.001)
+    held = 0.01 * (1 + periods)
+    assert (plant.target_motor_rad[0], plant.target_rate[0]) == pytest.approx((held, 0.0))

@@ -10,6 +10,7 @@ heartbeat consumer that faults the drive when the gateway falls silent.
 
 from __future__ import annotations
 
+import collections
 import operator
 import struct
 from dataclasses import dataclass
@@ -133,6 +134,9 @@ class DriveNode:
         self.master_heartbeat_s: float | None = None
         self.consumer_timeout_s: float | None = None
         """The gateway's heartbeat period limit from 0x1016:1, read on entering OPERATIONAL."""
+        self.setpoints: collections.deque[tuple[float, int, int]] = collections.deque(maxlen=16)
+        """(SYNC time on the drive's grid, target, torque offset) of each SYNC in operation,
+        oldest first, until the physics takes them (in order, as its time reaches them)."""
         self.sync_count = 0
         self.sync_time_s = 0.0
         """Where the last SYNC falls on the drive's SYNC-locked time grid: the CSP target's
@@ -216,11 +220,13 @@ class DriveNode:
         if nmt != "OPERATIONAL":
             return
         self.sync_count += 1
-        self.sync_time_s = self._lock_sync(self.network.now())
+        self.sync_time_s = self._lock_sync(timestamp)
         pending = self._pending_rpdo
         if pending is not None and self._rpdo is not None:
             self._apply_rpdo(self._rpdo.codec.unpack_from(pending))
             self._pending_rpdo = None
+        if self.state is PowerState.OPERATION_ENABLED:
+            self.setpoints.append((self.sync_time_s, self.target, self.torque_offset))
         if self.silent:
             return
         values = self.values

@@ -15,6 +15,7 @@ import canopen
 import numpy as np
 
 from drivers.bus import send_in_order
+from drivers.inproc import InProcessBus
 
 
 class _Periodic:
@@ -50,6 +51,7 @@ class SimNetwork(canopen.Network):
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
         self._outbox: dict[tuple[int, bool], can.Message] = {}
+        self._loop_stamps = isinstance(bus, InProcessBus)
         self._batch: list[can.Message] | None = None
         """While a received frame is handled: what the handlers send, sent in one batch
         after them (a SYNC's TPDOs from every node on the bus)."""
@@ -119,7 +121,11 @@ class SimNetwork(canopen.Network):
         callbacks = self.subscribers.get(msg.arbitration_id)
         if not callbacks:
             return
-        data, timestamp, batch = bytes(msg.data), msg.timestamp, []
+        # an in-process bus stamps a frame when it arrives, on the loop's clock: a frame
+        # handled late (the loop was busy) still counts from then; other buses stamp on
+        # their own clocks (epoch), so their frames count from now
+        timestamp = msg.timestamp if self._loop_stamps else self.now()
+        data, batch = bytes(msg.data), []
         self._batch = batch
         try:
             for callback in callbacks:

@@ -101,6 +101,7 @@ AXIS_ROWS = (
     "creep_m_per_s",
     "level_wind_drift_m_s",
     "drum_at_lay_start",
+    "extrapolation_periods",
 )
 (
     MOTOR,
@@ -132,6 +133,7 @@ AXIS_ROWS = (
     CREEP,
     LEVEL_WIND_DRIFT,
     DRUM_AT_LAY_START,
+    EXTRAPOLATION,
 ) = range(len(AXIS_ROWS))
 
 # Per-cable flags ``flags`` (shape (len(FLAG_ROWS), N), bool).
@@ -143,16 +145,18 @@ ENABLED, LEVEL_WIND_ENABLED, BROKEN, STALLED, RIDING, SATURATED = range(len(FLAG
 def segment_at(axes: np.ndarray, row: int, i: int, t: float) -> tuple[float, float]:
     """Target (rad) and its rate (rad/s) at plant time t on the linear CSP segment stored
     from ``row`` (from, to, start, period) of axis i: from → to over the period, then on at
-    the same rate for up to one more period while the next SYNC is late (the drive
-    extrapolates, as CSP drives do when a target does not come in time), then held there."""
+    the same rate for up to ``EXTRAPOLATION`` more periods while the next SYNC is late (the
+    drive extrapolates, as CSP drives may when a target does not come in time; 0: it holds
+    the target), then held there."""
     start, period = axes[row + 2, i], axes[row + 3, i]
     a, b = axes[row, i], axes[row + 1, i]
     if period <= 0.0:
         return b, 0.0
     if t <= start:
         return a, 0.0
-    if t >= start + 2.0 * period:  # no SYNC for a period: held where the extrapolation got
-        return 2.0 * b - a, 0.0
+    n = axes[EXTRAPOLATION, i]
+    if t >= start + (1.0 + n) * period:  # held where the extrapolation got
+        return b + n * (b - a), 0.0
     rate = (b - a) / period
     return a + rate * (t - start), rate
 
