@@ -24,11 +24,10 @@ from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
 from tools.sim_cmd import spawn_sim
 
-#: The cycle rate across processes: python-can-remote takes ~1–1.5 ms from a SYNC to the last
-#: TPDO on 2 cores, and a drive's feedback missing for 3 ticks is a fault; at 100 Hz a
-#: loaded CI machine keeps well inside that (room runs at 200 Hz on an idle one:
-#: `cdpr-gateway bench realtime`).
-RATE_HZ = 100
+#: The cycle rate across processes (the remote buses' round trip is ~0.4 ms on an idle
+#: machine, `cdpr-gateway bench realtime`; 200 Hz leaves a loaded CI machine 15 ms, the
+#: feedback timeout, before a late drive is a fault).
+RATE_HZ = 200
 
 #: Counts cdpr/ROBOT/state for argv[2] seconds and prints what it saw as one JSON line.
 SUBSCRIBER = """
@@ -103,7 +102,7 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
                 replies = list(session.get(f"cdpr/{ROBOT}/sim/truth", timeout=5.0))
                 return json.loads(replies[0].ok.payload.to_string())
 
-            # the subscriber process: state every 4th tick, 25 per second
+            # the subscriber process: state every 4th tick
             counted = subprocess.run(
                 [sys.executable, "-c", SUBSCRIBER, endpoint, "2.0"],
                 capture_output=True,
@@ -111,7 +110,9 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
                 timeout=60,
             )
             seen = json.loads(counted.stdout.strip().splitlines()[-1])
-            assert 40 <= seen["messages"] <= 55 and 160 <= seen["ticks"] <= 220, seen
+            per_2s = 2.0 * RATE_HZ  # ticks in the subscriber's 2 s, every 4th one sent
+            assert 0.8 * per_2s / 4 <= seen["messages"] <= 1.1 * per_2s / 4, seen
+            assert 0.8 * per_2s <= seen["ticks"] <= 1.1 * per_2s, seen
 
             for name in ("enable", "pretension"):
                 assert send_command(ROBOT, name, {}, [endpoint], key)["ok"] is True
