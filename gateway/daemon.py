@@ -23,6 +23,7 @@ from drivers.driver import PowerTarget, WinchDriver
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_urls
 from gateway.profile.schema import Robot
+from gateway.realtime import RealtimeError, check_realtime, make_realtime
 from gateway.recorder import Recorder
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
@@ -55,6 +56,10 @@ class DaemonOptions:
     """Stop (as on SIGTERM) after this long; None: until a signal."""
     record_dir: Path | None = Path("runs")
     """MCAP recordings go here (one file per run); None: no recording."""
+    cpus: list[int] | None = None
+    """Pin the cycle's thread to these CPUs (:mod:`gateway.realtime`)."""
+    rt_priority: int | None = None
+    """Run the cycle's thread SCHED_FIFO at this priority."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -106,6 +111,10 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     if not options.listen and not options.connect:
         raise DaemonStartError("zenoh: give an endpoint to listen on or to connect to")
     try:
+        check_realtime(options.cpus, options.rt_priority)
+    except RealtimeError as error:
+        raise DaemonStartError(str(error)) from None
+    try:
         verifier = Verifier(_key(options, echo))
     except (OSError, ValueError) as error:
         raise DaemonStartError(str(error)) from None
@@ -137,12 +146,16 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             recorder = Recorder(options.record_dir / f"{robot.name}-{stamp}.mcap", robot.name)
             recorder.start(cycle)
             echo(f"recording to {recorder.path}")
+        # the loop's thread is the cycle's: pinned and prioritised now, after the threads
+        # that must not inherit it (zenoh, the recorder) exist
+        scheduling = make_realtime(options.cpus, options.rt_priority)
         task = asyncio.create_task(cycle.run(), name="cycle")
         where = ", ".join(options.listen + options.connect)
         source = ", ".join(options.can_urls) or "the embedded emulator"
         echo(
-            f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz, {cycle.n} cables on {source}; "
-            f"zenoh on {where}, key space cdpr/{robot.name}/; state {cycle.mode.value}"
+            f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz ({scheduling}), {cycle.n} cables "
+            f"on {source}; zenoh on {where}, key space cdpr/{robot.name}/; state "
+            f"{cycle.mode.value}"
         )
         endpoint = (options.listen or options.connect)[0]
         echo(

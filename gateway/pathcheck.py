@@ -27,6 +27,7 @@ from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import QPDistributor
 from gateway.model.workspace import FeasibilityResult, box_feasible
 from gateway.profile.schema import Robot
+from gateway.realtime import make_ordinary
 from gateway.robot import RobotModel
 from gateway.trajectory import Limits, Planner, Sample, sample_times
 
@@ -101,6 +102,7 @@ def _start_worker(robot: Robot, headroom_N: float) -> None:
     # Ctrl-C reaches the whole process group: the parent decides how to stop, not the worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # background work: the cycle (and an emulator on the same cores) must not wait for it
+    make_ordinary()
     os.nice(WORKER_NICENESS)
     parent = os.getppid()
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()

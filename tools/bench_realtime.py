@@ -21,14 +21,20 @@ from drivers.bus import open_ports
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_rate, with_urls
 from gateway.profile.schema import Robot
+from gateway.realtime import realtime
 from gateway.robot import RobotModel
 from simhw.emulator import Emulator
 from simhw.lockstep import bring_to_ready, on_inproc_buses
 from tools.bench_cycle import shuttle, stage_stats
 from tools.sim_cmd import spawn_sim
 
+Scheduling = tuple[list[int] | None, int | None]
+"""CPUs and SCHED_FIFO priority of the cycle's thread (:mod:`gateway.realtime`)."""
 
-async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:
+
+async def _measure(
+    robot: Robot, rate_hz: float, seconds: float, scheduling: Scheduling = (None, None)
+) -> dict:
     loop = asyncio.get_running_loop()
     ports = open_ports(bus_list(robot))
     for port in ports.values():
@@ -38,30 +44,9 @@ async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:
     task: asyncio.Task[None] | None = None
     try:
         await cycle.configure(timeout_s=10.0)
-        task = asyncio.create_task(cycle.run())
-        await asyncio.sleep(0.1)
-        assert cycle.ticker is not None
-        start, lateness_from = cycle.timing.count, cycle.ticker.count
-        missing_from = cycle.comms.ticks_with_missing
-        t0 = loop.time()
-        try:
-            await bring_to_ready(cycle, timeout_s=30.0)
-            out["moves"] = await shuttle(cycle, seconds)
-        except RuntimeError as error:  # measured anyway: the figures show why
-            out["stopped"] = str(error)
-        elapsed = loop.time() - t0
-        cycle.request_stop()
-        await task
-        out |= stage_stats(cycle, start)
-        out["lateness"] = cycle.ticker.lateness_stats_us(since=lateness_from)
-        out["overruns"] = cycle.overruns
-        out["missed_deadlines"] = cycle.ticker.missed_total
-        out["overruns_per_min"] = round(cycle.overruns / elapsed * 60, 2)
-        out["overrun_percent"] = round(100 * cycle.ticker.missed_total / max(1, out["ticks"]), 3)
-        out["ticks_with_missing_frames_percent"] = round(
-            100 * (cycle.comms.ticks_with_missing - missing_from) / max(1, out["ticks"]), 2
-        )
-        out["faults"] = [e.message for e in cycle.events if "→ fault" in e.message]
+        with realtime(*scheduling) as out["scheduling"]:
+            task = asyncio.create_task(cycle.run())
+            out |= await _window(cycle, task, seconds)
         return out
     finally:
         if task is not None and not task.done():
@@ -72,13 +57,45 @@ async def _measure(robot: Robot, rate_hz: float, seconds: float) -> dict:
             port.close()
 
 
-async def _embedded(robot: Robot, rate_hz: float, seconds: float, seed: int) -> dict:
+async def _window(cycle: Cycle, task: asyncio.Task[None], seconds: float) -> dict:
+    """Bring the running cycle to ready, shuttle for ``seconds``, stop it; the figures."""
+    loop = asyncio.get_running_loop()
+    out: dict = {}
+    await asyncio.sleep(0.1)
+    assert cycle.ticker is not None
+    start, lateness_from = cycle.timing.count, cycle.ticker.count
+    missing_from = cycle.comms.ticks_with_missing
+    t0 = loop.time()
+    try:
+        await bring_to_ready(cycle, timeout_s=30.0)
+        out["moves"] = await shuttle(cycle, seconds)
+    except RuntimeError as error:  # measured anyway: the figures show why
+        out["stopped"] = str(error)
+    elapsed = loop.time() - t0
+    cycle.request_stop()
+    await task
+    out |= stage_stats(cycle, start)
+    out["lateness"] = cycle.ticker.lateness_stats_us(since=lateness_from)
+    out["overruns"] = cycle.overruns
+    out["missed_deadlines"] = cycle.ticker.missed_total
+    out["overruns_per_min"] = round(cycle.overruns / elapsed * 60, 2)
+    out["overrun_percent"] = round(100 * cycle.ticker.missed_total / max(1, out["ticks"]), 3)
+    out["ticks_with_missing_frames_percent"] = round(
+        100 * (cycle.comms.ticks_with_missing - missing_from) / max(1, out["ticks"]), 2
+    )
+    out["faults"] = [e.message for e in cycle.events if "→ fault" in e.message]
+    return out
+
+
+async def _embedded(
+    robot: Robot, rate_hz: float, seconds: float, seed: int, scheduling: Scheduling
+) -> dict:
     """:func:`_measure` with the emulator in this process and loop, as `make run` has it."""
     robot = on_inproc_buses(robot)
     emulator = Emulator(robot, seed)
     emulator.start(asyncio.get_running_loop())
     try:
-        return await _measure(robot, rate_hz, seconds)
+        return await _measure(robot, rate_hz, seconds, scheduling)
     finally:
         emulator.stop()
 
@@ -90,9 +107,12 @@ def bench_realtime(
     seconds: float,
     seed: int = 1,
     embedded: bool = False,
+    scheduling: Scheduling = (None, None),
+    sim_cpus: list[int] | None = None,
 ) -> dict:
     """One measured window per rate, each against a fresh emulator process (or, embedded,
-    a fresh emulator in this process's loop)."""
+    a fresh emulator in this process's loop); ``scheduling`` (CPUs, SCHED_FIFO priority)
+    for the cycle's thread while it runs, ``sim_cpus`` for the emulator process."""
     results: dict = {
         "cables": len(robot.cables),
         "seconds": seconds,
@@ -102,7 +122,7 @@ def bench_realtime(
     for rate in rates_hz:
         if embedded:
             results["rates"][f"{rate:g}"] = asyncio.run(
-                _embedded(with_rate(robot, rate), rate, seconds, seed)
+                _embedded(with_rate(robot, rate), rate, seconds, seed, scheduling)
             )
             continue
         child, urls = spawn_sim(
@@ -116,11 +136,14 @@ def bench_realtime(
                 str(seed),
                 "--duration",
                 f"{seconds + 90:g}",
+                *(["--cpus", ",".join(map(str, sim_cpus))] if sim_cpus else []),
             ]
         )
         try:
             at_rate = with_urls(with_rate(robot, rate), urls)
-            results["rates"][f"{rate:g}"] = asyncio.run(_measure(at_rate, rate, seconds))
+            results["rates"][f"{rate:g}"] = asyncio.run(
+                _measure(at_rate, rate, seconds, scheduling)
+            )
         finally:
             child.terminate()
             child.wait(10)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import numpy as np
 import typer
@@ -41,7 +41,7 @@ PoseOpt = Annotated[
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
-def _fail(message: str, code: int) -> None:
+def _fail(message: str, code: int) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code)
 
@@ -284,6 +284,26 @@ def busload_frame(
     _guard(run)
 
 
+CpusOpt = Annotated[
+    str | None, typer.Option("--cpus", help="Pin the cycle's thread to these CPUs, e.g. 1 or 2-3.")
+]
+RtPriorityOpt = Annotated[
+    int | None,
+    typer.Option("--rt-priority", help="Run the cycle's thread SCHED_FIFO at this priority."),
+]
+
+
+def _cpus(text: str | None) -> list[int] | None:
+    from gateway.realtime import RealtimeError, parse_cpus
+
+    if text is None:
+        return None
+    try:
+        return parse_cpus(text)
+    except RealtimeError as error:
+        _fail(str(error), 2)
+
+
 def _stats_line(s: dict[str, float]) -> str:
     return (
         f"median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   max {s['max_us']:8.1f} µs"
@@ -387,13 +407,32 @@ def bench_realtime_cmd(
     embedded: Annotated[
         bool, typer.Option(help="The emulator in this process (in-process buses), not its own.")
     ] = False,
+    cpus: CpusOpt = None,
+    rt_priority: RtPriorityOpt = None,
+    sim_cpus: Annotated[
+        str | None, typer.Option("--sim-cpus", help="Pin the emulator process to these CPUs.")
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The cycle in real time against the emulator process: lateness, overruns, compute."""
+    from gateway.realtime import RealtimeError, check_realtime
     from tools.bench_realtime import bench_realtime
 
+    scheduling = (_cpus(cpus), rt_priority)
+    try:
+        check_realtime(*scheduling)
+        check_realtime(_cpus(sim_cpus), None)
+    except RealtimeError as error:
+        _fail(str(error), 2)
     results = bench_realtime(
-        _model(profile).profile, str(profile), rate or [500.0, 1000.0], seconds, seed, embedded
+        _model(profile).profile,
+        str(profile),
+        rate or [500.0, 1000.0],
+        seconds,
+        seed,
+        embedded,
+        scheduling,
+        _cpus(sim_cpus),
     )
     if as_json:
         typer.echo(json.dumps(results))
@@ -440,6 +479,8 @@ def run_cmd(
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
     record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
+    cpus: CpusOpt = None,
+    rt_priority: RtPriorityOpt = None,
 ) -> None:
     """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
     import asyncio
@@ -465,6 +506,8 @@ def run_cmd(
         cables_every,
         duration,
         None if no_record else record,
+        _cpus(cpus),
+        rt_priority,
     )
     try:
         code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
@@ -611,11 +654,15 @@ def sim_cmd(
     rate: Annotated[
         float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
     ] = None,
+    cpus: Annotated[
+        str | None, typer.Option("--cpus", help="Pin the emulator (all its threads) to these CPUs.")
+    ] = None,
 ) -> None:
     """Run the emulator in real time as its own process (faults over zenoh)."""
     import asyncio
 
     from gateway.profile.canplan import with_rate, with_urls
+    from gateway.realtime import RealtimeError
     from tools import sim_cmd as sim
 
     robot = _model(profile).profile
@@ -633,9 +680,10 @@ def sim_cmd(
                 zenoh_connect or [],
                 duration,
                 lambda line: (typer.echo(line), sys.stdout.flush()),
+                _cpus(cpus),
             )
         )
-    except ValueError as error:
+    except (ValueError, RealtimeError) as error:
         _fail(str(error), 2)
 
 

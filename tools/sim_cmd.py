@@ -22,6 +22,7 @@ from typing import Any
 from drivers.serve import ServedBus
 from gateway.profile.canplan import with_urls
 from gateway.profile.schema import Robot
+from gateway.realtime import make_realtime
 from gateway.telemetry.session import zenoh_config
 from simhw.emulator import Emulator
 from simhw.faults import ScenarioError, parse_fault
@@ -89,8 +90,11 @@ async def run_sim(
     connect: list[str],
     duration_s: float | None,
     echo: Callable[[str], None],
+    cpus: list[int] | None = None,
 ) -> None:
     loop = asyncio.get_running_loop()
+    if cpus:  # first: every thread of the process (the served buses') inherits it
+        echo(f"emulator {make_realtime(cpus, None)}")
     served = []
     if serve:
         for bus in robot.can.buses:

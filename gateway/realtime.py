@@ -1,0 +1,113 @@
+"""Scheduling of the cycle's thread (Linux): pinned to CPUs, and SCHED_FIFO.
+
+On a shared machine the cycle waits for a core behind other runnable threads, and a thread
+that wanders between cores starts each tick with cold caches. Measured here (2 cores,
+ipanema1 at 500 Hz against the emulator process, `cdpr-gateway bench realtime`): the
+cycle on its own core at SCHED_FIFO and the emulator on the other went from 0.26–0.77 %
+overruns and 500–1100 µs lateness p99 to 0.05 % and 17 µs; the tick's own work from ~560
+to ~360 µs median.
+
+Both apply to the calling thread and to the threads it starts later (Linux semantics of
+``sched_setaffinity``/``sched_setscheduler`` with pid 0), so the daemon applies them in its
+loop thread just before the cycle runs, after its other threads exist.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+from collections.abc import Iterator, Sequence
+
+
+class RealtimeError(RuntimeError):
+    """A scheduling request this machine or this process cannot honour (one line)."""
+
+
+def parse_cpus(text: str) -> list[int]:
+    """``"1"``, ``"0,2"`` or ``"2-3"`` as CPU numbers."""
+    cpus: set[int] = set()
+    usage = f"--cpus {text!r}: expected CPU numbers like 1, 0,2 or 2-3"
+    for part in text.split(","):
+        low, dash, high = part.strip().partition("-")
+        if not low.isdigit() or (dash and not high.isdigit()):
+            raise RealtimeError(usage)
+        first, last = int(low), int(high) if dash else int(low)
+        if last < first:
+            raise RealtimeError(usage)
+        cpus.update(range(first, last + 1))
+    return sorted(cpus)
+
+
+def make_realtime(cpus: Sequence[int] | None, priority: int | None) -> str:
+    """Pin the calling thread to ``cpus`` and/or run it SCHED_FIFO at ``priority``;
+    returns what it did, for the log. Raises :class:`RealtimeError` naming the value and
+    the limit (a CPU this process may not use, a priority outside SCHED_FIFO's range, no
+    permission)."""
+    done = []
+    if cpus:
+        allowed = os.sched_getaffinity(0)
+        missing = sorted(set(cpus) - allowed)
+        if missing:
+            raise RealtimeError(
+                f"--cpus: CPU {', '.join(map(str, missing))} is not available to this process "
+                f"(it may use {', '.join(map(str, sorted(allowed)))})"
+            )
+        os.sched_setaffinity(0, cpus)
+        done.append(f"on CPU {','.join(map(str, cpus))}")
+    if priority is not None:
+        low = os.sched_get_priority_min(os.SCHED_FIFO)
+        high = os.sched_get_priority_max(os.SCHED_FIFO)
+        if not low <= priority <= high:
+            raise RealtimeError(f"--rt-priority {priority}: SCHED_FIFO takes {low}..{high}")
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except PermissionError:
+            raise RealtimeError(
+                f"--rt-priority {priority}: not permitted (SCHED_FIFO needs CAP_SYS_NICE or an "
+                "RLIMIT_RTPRIO of at least that: run as root, `setcap cap_sys_nice+ep` the "
+                "interpreter, or set rtprio in /etc/security/limits.conf)"
+            ) from None
+        done.append(f"SCHED_FIFO {priority}")
+    return ", ".join(done) or "default scheduling"
+
+
+@contextlib.contextmanager
+def realtime(cpus: Sequence[int] | None, priority: int | None) -> Iterator[str]:
+    """:func:`make_realtime` for a block; the thread's CPUs and policy as before after it
+    (a benchmark that starts the next emulator process from this thread)."""
+    affinity, policy, param = (
+        os.sched_getaffinity(0),
+        os.sched_getscheduler(0),
+        os.sched_getparam(0),
+    )
+    try:
+        yield make_realtime(cpus, priority)
+    finally:
+        os.sched_setaffinity(0, affinity)
+        os.sched_setscheduler(0, policy, param)
+
+
+def check_realtime(cpus: Sequence[int] | None, priority: int | None) -> None:
+    """Raise what :func:`make_realtime` would raise, trying it on a throwaway thread (so
+    that a daemon refuses bad options before it opens anything, and changes nothing)."""
+    errors: list[RealtimeError] = []
+
+    def probe() -> None:
+        try:
+            make_realtime(cpus, priority)
+        except RealtimeError as error:
+            errors.append(error)
+
+    thread = threading.Thread(target=probe, name="realtime probe")
+    thread.start()
+    thread.join()
+    if errors:
+        raise errors[0]
+
+
+def make_ordinary() -> None:
+    """Back to SCHED_OTHER if this process inherited a real-time policy (background work,
+    e.g. the path-check worker, must never take the cycle's core from it)."""
+    if os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
