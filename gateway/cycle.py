@@ -35,7 +35,9 @@ from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
 from gateway.model.cable import unstretched_length_m
 from gateway.model.forward import forward_kinematics
-from gateway.model.kinematics import CableState, inverse_kinematics, length_jacobian
+from gateway.model.kinematics import CableState, cable_state, inverse_kinematics, length_jacobian
+from gateway.model.pose import pose_frame
+from gateway.model.statics import gravity_wrench_at
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
@@ -234,7 +236,7 @@ class Cycle:
         self._pretension_started = 0.0
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
-        self._ik: tuple[np.ndarray, CableState] | None = None
+        self._ik: tuple[np.ndarray, CableState, np.ndarray] | None = None
         self._planned_m: np.ndarray | None = None
         """Last L0 command without the admittance (None: pose mode just entered)."""
         self._planned_rate = np.zeros(n)
@@ -690,7 +692,7 @@ class Cycle:
 
     def _wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
         """w_ext (dof,) = gravity − m·a on the translation axes (d'Alembert, no rotor terms)."""
-        w = self.model.external_wrench(pose)
+        w = self._at_pose(pose)[1].copy()
         dim = self.model.pattern.dim
         w[:dim] -= self.model.mass_kg * acceleration[:dim]
         return w
@@ -741,10 +743,21 @@ class Cycle:
 
     def _cable_state(self, pose: np.ndarray) -> CableState:
         """IK at ``pose`` (dof,), kept for the tick: distribution and setpoints share it."""
+        return self._at_pose(pose)[0]
+
+    def _at_pose(self, pose: np.ndarray) -> tuple[CableState, np.ndarray]:
+        """IK and the gravity wrench (dof,) at ``pose``, from one pose frame, kept while the
+        pose stays."""
         cached = self._ik
         if cached is None or not np.array_equal(cached[0], pose):
-            cached = self._ik = (pose.copy(), inverse_kinematics(self.model.geometry, pose))
-        return cached[1]
+            model = self.model
+            frame = pose_frame(model.pattern, pose)
+            gravity = gravity_wrench_at(
+                model.pattern, frame.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
+            )
+            ik = cable_state(model.geometry, frame.position, frame.rotation)
+            cached = self._ik = (pose.copy(), ik, gravity)
+        return cached[1], cached[2]
 
     def _parity(self) -> np.ndarray:
         """P = I − J(JᵀJ)⁻¹Jᵀ (N, N) of the active cables at the commanded pose: the

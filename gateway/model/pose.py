@@ -14,6 +14,8 @@ from enum import StrEnum
 import numpy as np
 from numba import njit
 
+_DOF = {"2T": 2, "3T": 3, "1R2T": 3, "3R3T": 6}
+
 
 class MotionPattern(StrEnum):
     """Degrees of freedom of the platform (names as in WireX / CASPR)."""
@@ -31,7 +33,7 @@ class MotionPattern(StrEnum):
     @property
     def dof(self) -> int:
         """Number of pose coordinates = rows of the structure matrix A^T."""
-        return {"2T": 2, "3T": 3, "1R2T": 3, "3R3T": 6}[self.value]
+        return _DOF[self.value]
 
     @property
     def rotates(self) -> bool:

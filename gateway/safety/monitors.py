@@ -15,6 +15,8 @@ from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 
+_NONE = np.empty(0, dtype=np.intp)
+
 
 class Persistent:
     """Raises a verdict once per cable when its condition holds ``persist`` ticks in a row;
@@ -24,9 +26,18 @@ class Persistent:
         self.persist = persist
         self._count = np.zeros(n, dtype=int)
         self.raised = np.zeros(n, dtype=bool)
+        self._clear = True
+        """No count running and nothing raised: a tick without the condition is a no-op."""
 
     def update(self, condition: np.ndarray) -> np.ndarray:
         """Cables (indices) whose verdict is due this tick."""
+        if not condition.any():  # the nominal tick
+            if not self._clear:
+                self._count[:] = 0
+                self.raised[:] = False
+                self._clear = True
+            return _NONE
+        self._clear = False
         self._count = (self._count + 1) * condition
         self.raised &= condition
         due = (self._count >= self.persist) & ~self.raised

@@ -8,7 +8,7 @@ the drum encoder and by the motor encoder through the gear, and the FK residual.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,17 +28,35 @@ class CableViews:
     """The drive's feedback of this cable arrived this tick."""
     active: np.ndarray
     """The cable is part of the tension distribution (not dropped after a break)."""
+    _memo: dict[tuple[str, bytes], np.ndarray] = field(
+        default_factory=dict, repr=False, compare=False
+    )
+    """What :meth:`tension_N` and :meth:`judgeable` gave this tick, by their inputs (several
+    monitors and the distribution ask for the same); read-only arrays."""
 
     def tension_N(self, degraded: np.ndarray) -> np.ndarray:
         """The tension the cycle trusts (N,): the torque view where the load cell is
         degraded (``degraded`` (N,)), else the load cell."""
-        return np.where(degraded, self.tension_torque_N, self.tension_loadcell_N)
+        key = ("tension", degraded.tobytes())
+        out = self._memo.get(key)
+        if out is None:
+            out = self._memo[key] = np.where(
+                degraded, self.tension_torque_N, self.tension_loadcell_N
+            )
+            out.flags.writeable = False
+        return out
 
     def judgeable(self, degraded: np.ndarray, agreement_N: np.ndarray) -> np.ndarray:
         """(N,) cables whose trusted tension a limit may be judged on: active, fresh, finite,
         and not disputed — a load cell not yet degraded that disagrees with the torque view
         by more than ``agreement_N`` (N,) is for the load cell monitor to decide first (a
         dead cell reads 0 N like a slack cable; a slack cable unloads the motor as well)."""
-        gap = np.abs(self.tension_loadcell_N - self.tension_torque_N)
-        disputed = ~degraded & (gap > agreement_N)
-        return self.active & self.fresh & np.isfinite(self.tension_N(degraded)) & ~disputed
+        key = ("judgeable", degraded.tobytes() + agreement_N.tobytes())
+        out = self._memo.get(key)
+        if out is None:
+            gap = np.abs(self.tension_loadcell_N - self.tension_torque_N)
+            disputed = ~degraded & (gap > agreement_N)
+            out = self.active & self.fresh & np.isfinite(self.tension_N(degraded)) & ~disputed
+            out.flags.writeable = False
+            self._memo[key] = out
+        return out
