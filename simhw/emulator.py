@@ -215,19 +215,24 @@ class Emulator:
             period[i], start[i], new[i] = self.dt, plant_now, True
         if new.any():
             plant.command(target, ff, enabled, period, start, new)
+        enabled_state = PowerState.OPERATION_ENABLED
         while True:  # the next begun setpoint of every enabled axis, round by round
+            due = [
+                (i, node)
+                for i, node in enumerate(self.winch_nodes)
+                if node.setpoints and node.setpoints[0][0] <= now and node.state is enabled_state
+            ]
+            if not due:
+                break
             new[:] = False
-            for i, node in enumerate(self.winch_nodes):
-                queue = node.setpoints
-                if not queue or queue[0][0] > now or node.state is not PowerState.OPERATION_ENABLED:
-                    continue
-                sync_s, counts, torque = queue.popleft()
+            for i, node in due:
+                sync_s, counts, torque = node.setpoints.popleft()
                 target[i] = counts * self._rad_per_count[i] - self._motor_offset[i]
                 ff[i] = torque * self._ff_per_permille[i]
                 period[i] = node.interpolation_period_s or self.dt
-                start[i], enabled[i], new[i] = sync_s - origin, True, True
-            if not new.any():
-                break
+                start[i] = sync_s - origin
+                new[i] = True
+            enabled[new] = True
             plant.command(target, ff, enabled, period, start, new)
         lw = [(n.sync_count, n.state) for n in self.level_wind_nodes]
         if lw != self._seen_level_wind:
