@@ -36,6 +36,8 @@ from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
 from can_remote.websocket import WebSocket, get_accept_key
 
+from drivers.bus import send_in_order
+
 # protocol flag bits (can_remote.protocol) and websocket opcodes (RFC 6455 §5.2)
 _EXTENDED, _REMOTE, _ERROR, _FD, _BRS, _ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
 _TEXT, _BINARY, _CLOSE, _PING, _PONG = 0x1, 0x2, 0x8, 0x9, 0xA
@@ -257,11 +259,6 @@ class RemoteBus(can_remote.RemoteBus):
         self.socket.close()
         can.BusABC.shutdown(self)
 
-    @property
-    def buffered(self) -> int:
-        """Frames received and decoded but not yet taken by :meth:`recv`."""
-        return len(self._end.frames)
-
     def _event(self, text: str) -> None:
         try:
             event = json.loads(text)
@@ -296,8 +293,6 @@ class _BatchedProtocol(RemoteServerProtocol):
 
     def _receive_from_client(self) -> None:
         """Every frame in one read onto the bus in one call (in order)."""
-        from drivers.bus import send_in_order
-
         end = self._end
         while self.running:
             try:
