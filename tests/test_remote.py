@@ -149,3 +149,27 @@ def test_a_closed_remote_bus_refuses_to_send() -> None:
         client.shutdown()
         with pytest.raises(can.CanOperationError, match="connection is closed"):
             client.send(can.Message(arbitration_id=1))
+
+
+def test_a_periodic_task_asked_for_over_json_runs_on_the_served_bus() -> None:
+    """python-can-remote's clients ask the server to send periodically (JSON text events):
+    the batched server runs the task on its bus and stops it when asked."""
+    import time
+
+    channel = f"remote-e{next(_channels)}"
+    with ServedBus(f"virtual:{channel}") as served:
+        local = can.Bus(interface="virtual", channel=channel)
+        client = open_bus(served.url)
+        try:
+            beat = can.Message(arbitration_id=0x77F, data=b"\x05", is_extended_id=False)
+            task = client.send_periodic(beat, 0.01)
+            got = [local.recv(2.0) for _ in range(5)]
+            assert all(m is not None and m.arbitration_id == 0x77F for m in got)
+            task.stop()
+            time.sleep(0.1)
+            while local.recv(0.0) is not None:  # what was on its way when it stopped
+                pass
+            assert local.recv(0.2) is None
+        finally:
+            client.shutdown()
+            local.shutdown()
