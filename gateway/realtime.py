@@ -2,10 +2,11 @@
 
 On a shared machine the cycle waits for a core behind other runnable threads, and a thread
 that wanders between cores starts each tick with cold caches. Measured here (2 cores,
-ipanema1 at 500 Hz against the emulator process, `cdpr-gateway bench realtime`): the
-cycle on its own core at SCHED_FIFO and the emulator on the other went from 0.26–0.77 %
-overruns and 500–1100 µs lateness p99 to 0.05 % and 17 µs; the tick's own work from ~560
-to ~360 µs median.
+ipanema1 against the emulator process, `cdpr-gateway bench realtime`): the cycle on its
+own core at SCHED_FIFO and the emulator on the other went at 500 Hz from 0.26–0.77 %
+overruns and 500–1100 µs lateness p99 to none and 1–2 µs, the tick's own work from ~560
+to ~350 µs median; the emulator at SCHED_FIFO as well (its served buses' threads no
+longer wait behind its loop for a SYNC) made 1 kHz run clean, 0.1–0.3 % overruns.
 
 Both apply to the calling thread and to the threads it starts later (Linux semantics of
 ``sched_setaffinity``/``sched_setscheduler`` with pid 0), so the daemon applies them in its

@@ -120,3 +120,10 @@ def test_the_daemon_refuses_bad_scheduling_before_it_opens_anything() -> None:
     assert f"--cpus: CPU {missing} is not available" in result.stderr
     result = runner.invoke(app, ["run", "--cpus", "one", "--no-record"])
     assert result.exit_code == 2 and "--cpus 'one': expected CPU numbers" in result.stderr
+
+
+def test_the_emulator_process_refuses_bad_scheduling_before_it_serves() -> None:
+    result = CliRunner().invoke(
+        app, ["sim", "--profile", "profiles/room-4x4x3.yaml", "--serve", "--rt-priority", "0"]
+    )
+    assert result.exit_code == 2 and "--rt-priority 0: SCHED_FIFO takes 1..99" in result.stderr

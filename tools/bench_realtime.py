@@ -108,11 +108,12 @@ def bench_realtime(
     seed: int = 1,
     embedded: bool = False,
     scheduling: Scheduling = (None, None),
-    sim_cpus: list[int] | None = None,
+    sim_scheduling: Scheduling = (None, None),
 ) -> dict:
     """One measured window per rate, each against a fresh emulator process (or, embedded,
     a fresh emulator in this process's loop); ``scheduling`` (CPUs, SCHED_FIFO priority)
-    for the cycle's thread while it runs, ``sim_cpus`` for the emulator process."""
+    for the cycle's thread while it runs, ``sim_scheduling`` for the emulator process."""
+    sim_cpus, sim_priority = sim_scheduling
     results: dict = {
         "cables": len(robot.cables),
         "seconds": seconds,
@@ -137,6 +138,7 @@ def bench_realtime(
                 "--duration",
                 f"{seconds + 90:g}",
                 *(["--cpus", ",".join(map(str, sim_cpus))] if sim_cpus else []),
+                *(["--rt-priority", str(sim_priority)] if sim_priority is not None else []),
             ]
         )
         try:

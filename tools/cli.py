@@ -412,6 +412,10 @@ def bench_realtime_cmd(
     sim_cpus: Annotated[
         str | None, typer.Option("--sim-cpus", help="Pin the emulator process to these CPUs.")
     ] = None,
+    sim_rt_priority: Annotated[
+        int | None,
+        typer.Option("--sim-rt-priority", help="Run the emulator process SCHED_FIFO."),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The cycle in real time against the emulator process: lateness, overruns, compute."""
@@ -419,9 +423,10 @@ def bench_realtime_cmd(
     from tools.bench_realtime import bench_realtime
 
     scheduling = (_cpus(cpus), rt_priority)
+    sim_scheduling = (_cpus(sim_cpus), sim_rt_priority)
     try:
         check_realtime(*scheduling)
-        check_realtime(_cpus(sim_cpus), None)
+        check_realtime(*sim_scheduling)
     except RealtimeError as error:
         _fail(str(error), 2)
     results = bench_realtime(
@@ -432,7 +437,7 @@ def bench_realtime_cmd(
         seed,
         embedded,
         scheduling,
-        _cpus(sim_cpus),
+        sim_scheduling,
     )
     if as_json:
         typer.echo(json.dumps(results))
@@ -657,6 +662,10 @@ def sim_cmd(
     cpus: Annotated[
         str | None, typer.Option("--cpus", help="Pin the emulator (all its threads) to these CPUs.")
     ] = None,
+    rt_priority: Annotated[
+        int | None,
+        typer.Option("--rt-priority", help="Run the emulator (all its threads) SCHED_FIFO."),
+    ] = None,
 ) -> None:
     """Run the emulator in real time as its own process (faults over zenoh)."""
     import asyncio
@@ -681,6 +690,7 @@ def sim_cmd(
                 duration,
                 lambda line: (typer.echo(line), sys.stdout.flush()),
                 _cpus(cpus),
+                rt_priority,
             )
         )
     except (ValueError, RealtimeError) as error:

@@ -91,10 +91,11 @@ async def run_sim(
     duration_s: float | None,
     echo: Callable[[str], None],
     cpus: list[int] | None = None,
+    rt_priority: int | None = None,
 ) -> None:
     loop = asyncio.get_running_loop()
-    if cpus:  # first: every thread of the process (the served buses') inherits it
-        echo(f"emulator {make_realtime(cpus, None)}")
+    if cpus or rt_priority is not None:  # first: every thread (the served buses') inherits it
+        echo(f"emulator {make_realtime(cpus, rt_priority)}")
     served = []
     if serve:
         for bus in robot.can.buses:
