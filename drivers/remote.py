@@ -236,11 +236,17 @@ class RemoteBus(can_remote.RemoteBus):
         self._end.send(msgs)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame, waiting up to ``timeout`` (None: for ever; 0: one poll) — also
+        through reads that brought only part of a frame, or only events."""
         end = self._end
-        if not end.frames:
-            end.fill(timeout)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not end.frames:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            came = end.fill(left)
             while end.texts:
                 self._event(end.texts.popleft())
+            if not came or left == 0.0:
+                break
         return end.frames.popleft() if end.frames else None
 
     def shutdown(self) -> None:

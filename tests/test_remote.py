@@ -173,3 +173,33 @@ def test_a_periodic_task_asked_for_over_json_runs_on_the_served_bus() -> None:
         finally:
             client.shutdown()
             local.shutdown()
+
+
+def test_a_frame_that_arrives_in_pieces_is_waited_for() -> None:
+    """recv(timeout) keeps reading while only part of a frame is in (TCP may cut it)."""
+    import socket
+    import time
+
+    from drivers.remote import RemoteBus
+
+    channel = f"remote-f{next(_channels)}"
+    with ServedBus(f"virtual:{channel}") as served:
+        client = open_bus(served.url)
+        assert isinstance(client, RemoteBus)
+        # stand in for the server: half a frame now, the rest 50 ms later, on the socket
+        wire = WireCodec(masked=False).encode([can.Message(arbitration_id=0x181, data=b"ab")])
+        reader, writer = socket.socketpair()
+        client._end.sock = reader
+        try:
+            writer.sendall(wire[:5])
+            threading.Timer(0.05, writer.sendall, args=(wire[5:],)).start()
+            start = time.monotonic()
+            got = client.recv(2.0)
+            assert got is not None and got.arbitration_id == 0x181 and got.data == b"ab"
+            assert time.monotonic() - start < 1.0
+            assert client.recv(0.0) is None  # a poll returns at once
+        finally:
+            reader.close()
+            writer.close()
+            client._end.sock = client.socket
+            client.shutdown()
