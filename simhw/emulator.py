@@ -105,11 +105,10 @@ class Emulator:
             for c in robot.cables
         ]
         winches = [c.winch for c in robot.cables]
-        self._motor_cpr = self.sensors.motor_cpr
         self._lw_scale = np.array(
             [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
         )
-        self._rad_per_count = (2 * math.pi / self._motor_cpr).tolist()
+        self._rad_per_count = (2 * math.pi / self.sensors.motor_cpr).tolist()
         self._motor_offset = self.truth.motor_encoder_offset_rad.tolist()
         self._ff_per_permille = (self.plant.rated_torque / 1000.0).tolist()
         n = len(winches)

@@ -51,37 +51,9 @@ MOTOR, VELOCITY, DRUM, LOADCELL, TORQUE, TEMPERATURE, LEVEL_WIND = range(len(REA
 
 @dataclass(frozen=True, slots=True)
 class Readings:
-    """One sample of every sensor: the table (7, N) and its rows by name."""
+    """One sample of every sensor: the table (7, N), rows :data:`READING_ROWS`."""
 
     table: np.ndarray
-
-    @property
-    def motor_counts(self) -> np.ndarray:
-        return self.table[MOTOR]
-
-    @property
-    def motor_velocity_counts_s(self) -> np.ndarray:
-        return self.table[VELOCITY]
-
-    @property
-    def drum_counts(self) -> np.ndarray:
-        return self.table[DRUM]
-
-    @property
-    def loadcell_mN(self) -> np.ndarray:
-        return self.table[LOADCELL]
-
-    @property
-    def torque_permille(self) -> np.ndarray:
-        return self.table[TORQUE]
-
-    @property
-    def temperature_dC(self) -> np.ndarray:
-        return self.table[TEMPERATURE]
-
-    @property
-    def level_wind_counts(self) -> np.ndarray:
-        return self.table[LEVEL_WIND]
 
 
 @njit(cache=True)
