@@ -306,15 +306,25 @@ def test_feedback_missing_faults_after_the_profile_timeout_in_whole_ticks(
     assert comms.ticks_with_missing == ticks and comms.missed_frames == ticks
 
 
-def test_the_feedback_timeout_is_a_profile_field(tmp_path) -> None:
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ("feedback_timeout_s: -1", r"can.feedback_timeout_s.*greater than 0"),
+        ("extrapolation_periods: -1", r"can.extrapolation_periods.*greater than or equal to 0"),
+        ("extrapolation_periods: 11", r"can.extrapolation_periods.*less than or equal to 10"),
+    ],
+)
+def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields(
+    tmp_path, line: str, message: str
+) -> None:
     from gateway.profile.loader import ProfileError
 
-    assert ROBOT.can.feedback_timeout_s == 0.015
+    assert ROBOT.can.feedback_timeout_s == 0.015 and ROBOT.can.extrapolation_periods == 1
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         (PROFILES / "ipanema1.yaml")
         .read_text()
-        .replace("cycle_rate_hz: 1000", "cycle_rate_hz: 1000\n  feedback_timeout_s: -1")
+        .replace("cycle_rate_hz: 1000", f"cycle_rate_hz: 1000\n  {line}")
     )
-    with pytest.raises(ProfileError, match=r"can.feedback_timeout_s.*greater than 0"):
+    with pytest.raises(ProfileError, match=message):
         load_profile(bad)
