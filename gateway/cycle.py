@@ -236,7 +236,7 @@ class Cycle:
         self._pretension_started = 0.0
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
-        self._ik: tuple[np.ndarray, CableState, np.ndarray] | None = None
+        self._ik: tuple[bytes, CableState, np.ndarray] | None = None
         self._planned_m: np.ndarray | None = None
         """Last L0 command without the admittance (None: pose mode just entered)."""
         self._planned_rate = np.zeros(n)
@@ -730,16 +730,13 @@ class Cycle:
             )
         gain = self.control.tension_feedback.gain_m_per_N_s
         if gain > 0 and self.pose_mode and self.mode is not Mode.ESTOP:
-            measured = views.tension_N(self.degraded)
-            error = measured - self.tension_desired_N
-            step = gain * np.where(np.isfinite(error), error, 0.0) * self.period_s
+            error = views.tension_N(self.degraded) - self.tension_desired_N
             limit = self.control.tension_feedback.limit_m
             # no tension loop on the torque view: friction and the capstan band make it
             # too coarse to close the loop on (a degraded cable keeps its correction)
-            closed = self.active & ~self.degraded
-            self.admittance_m = np.clip(
-                self.admittance_m + np.where(closed, step, 0.0), -limit, limit
-            )
+            closed = self.active & ~self.degraded & np.isfinite(error)
+            step = np.where(closed, error, 0.0) * (gain * self.period_s)
+            self.admittance_m = (self.admittance_m + step).clip(-limit, limit)
 
     def _cable_state(self, pose: np.ndarray) -> CableState:
         """IK at ``pose`` (dof,), kept for the tick: distribution and setpoints share it."""
@@ -749,14 +746,14 @@ class Cycle:
         """IK and the gravity wrench (dof,) at ``pose``, from one pose frame, kept while the
         pose stays."""
         cached = self._ik
-        if cached is None or not np.array_equal(cached[0], pose):
+        if cached is None or cached[0] != pose.tobytes():
             model = self.model
             frame = pose_frame(model.pattern, pose)
             gravity = gravity_wrench_at(
                 model.pattern, frame.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
             )
             ik = cable_state(model.geometry, frame.position, frame.rotation)
-            cached = self._ik = (pose.copy(), ik, gravity)
+            cached = self._ik = (pose.tobytes(), ik, gravity)
         return cached[1], cached[2]
 
     def _parity(self) -> np.ndarray:

@@ -114,8 +114,6 @@ class Estimator:
 
     def _geometry_of(self, active: np.ndarray) -> Geometry:
         """The geometry of the active cables (a dropped cable has no length to fit)."""
-        if active.all():
-            return self.model.geometry
         key = active.tobytes()
         if key not in self._subsets:
             g = self.model.geometry
@@ -184,7 +182,8 @@ class Estimator:
             drum, np.where(np.isfinite(best), best, 0.0), w.axial_stiffness_N
         )
         start = 2.0 * self.pose - self._previous_pose  # constant-velocity prediction
-        count, dof = int(active.sum()), self.model.pattern.dof
+        count, dof = np.count_nonzero(active), self.model.pattern.dof
+        every = count == n
         if count < dof:  # the pose is not determined: keep the last, say why
             fk = ForwardResult(
                 self.pose.copy(),
@@ -195,15 +194,22 @@ class Estimator:
             )
         else:
             fk = forward_kinematics(
-                self._geometry_of(active), measured[active], start, linear_tol=LINEAR_TOL
+                self.model.geometry if every else self._geometry_of(active),
+                measured if every else measured[active],
+                start,
+                linear_tol=LINEAR_TOL,
             )
-        if np.all(np.isfinite(fk.pose)) and fk.converged:
-            self._previous_pose, self.pose = self.pose, fk.pose
-        elif np.all(np.isfinite(fk.pose)):
-            self._previous_pose = self.pose = fk.pose
+        if np.isfinite(fk.pose).all():
+            if fk.converged:
+                self._previous_pose, self.pose = self.pose, fk.pose
+            else:
+                self._previous_pose = self.pose = fk.pose
         self.fk = fk
-        residuals = np.full(n, np.nan)
-        residuals[active] = fk.residuals_m
+        if every:
+            residuals = fk.residuals_m
+        else:
+            residuals = np.full(n, np.nan)
+            residuals[active] = fk.residuals_m
         return CableViews(
             feedback.time_s,
             cell,

@@ -337,7 +337,7 @@ class Cia402Master:
         """Clamp setpoints to their i32/i16 fields; a non-finite one keeps the axis at its
         last sent value. Both are reported, neither raises in the cycle."""
         bad = ~(np.isfinite(counts) & np.isfinite(torques))
-        if bad.any():
+        if np.count_nonzero(bad):
             for k in np.flatnonzero(bad):
                 self._event(
                     int(k),
@@ -348,7 +348,7 @@ class Cia402Master:
             counts[bad] = self._last_counts[bad]
             torques[bad] = self._last_torques[bad]
         over = (np.abs(counts) > _I32_MAX) | (np.abs(torques) > _I16_MAX)
-        if over.any():
+        if np.count_nonzero(over):
             for k in np.flatnonzero(over):
                 self._event(
                     int(k),
@@ -356,8 +356,8 @@ class Cia402Master:
                     f"position {counts[k]:.0f} counts, "
                     f"torque {torques[k]:.0f} ‰ outside i32/i16: clamped",
                 )
-            np.clip(counts, -_I32_MAX, _I32_MAX, out=counts)
-            np.clip(torques, -_I16_MAX, _I16_MAX, out=torques)
+            counts.clip(-_I32_MAX, _I32_MAX, out=counts)
+            torques.clip(-_I16_MAX, _I16_MAX, out=torques)
         self._last_counts[:] = counts
         self._last_torques[:] = torques
 

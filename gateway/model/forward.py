@@ -71,15 +71,16 @@ def forward_kinematics(
         max_iterations,
         max_condition,
     )
+    if status == CONVERGED:
+        return ForwardResult(pose, f, iteration, True, "")
     reason = {
-        CONVERGED: "",
         NO_CONVERGENCE: f"no convergence in {max_iterations} iterations",
         STALLED: "stalled: no descent step (local minimum or singular pose)",
         RESIDUAL: f"rms residual {value:.3e} m above {residual_tol_m:.1e} m "
         "(wrong branch or bad data)",
         SINGULAR: f"singular pose: cond(JᵀJ) = {value:.2e}",
     }[status]
-    return ForwardResult(pose, f, iteration, status == CONVERGED, reason)
+    return ForwardResult(pose, f, iteration, False, reason)
 
 
 CONVERGED, NO_CONVERGENCE, STALLED, RESIDUAL, SINGULAR = range(5)

@@ -136,7 +136,7 @@ class QPDistributor:
         wrapper's update/solve add ~15 µs of copies and result objects per call)."""
         dof = self.dof
         act = self._all_active if active is None else active
-        if act is not self._active and not np.array_equal(act, self._active):
+        if act is not self._active and act.tobytes() != self._active.tobytes():
             self._active = self._all_active if act.all() else np.array(act, dtype=bool)
             self._lower[dof:] = np.where(self._active, self.t_min_N, 0.0)
             self._upper[dof:] = np.where(self._active, self.t_max_N, 0.0)
@@ -146,16 +146,16 @@ class QPDistributor:
         np.negative(wrench, out=self._lower[:dof])
         self._upper[:dof] = self._lower[:dof]
         q = None
-        ref = self._zeros if t_ref_N is None else t_ref_N
-        if self._t_ref is None or not np.array_equal(ref, self._t_ref):
-            self._t_ref = np.array(ref, dtype=float)
+        ref = self._zeros if t_ref_N is None else np.asarray(t_ref_N, dtype=float)
+        if self._t_ref is None or ref.tobytes() != self._t_ref.tobytes():
+            self._t_ref = ref.copy()
             q = -np.where(act, self._t_ref, 0.0)
         ext = self._ext
         ext.update_data_vec(q=q, l=self._lower, u=self._upper)
         ext.update_data_mat(P_x=None, P_i=None, A_x=self._ax_flat, A_i=None)
         ext.solve()
-        status = osqp.SolverStatus(ext.info.status_val)
-        iters = int(ext.info.iter)
+        info = ext.info
+        status, iters = info.status_val, info.iter
         if status == osqp.SolverStatus.OSQP_SOLVED:
             t = np.array(ext.solution.x)
             if act is not self._all_active:
@@ -175,7 +175,9 @@ class QPDistributor:
         fallback = dual_newton_distribution(
             structure_matrix, wrench, self.t_min_N, self.t_max_N, t_ref_N, act
         )
-        reason = f"osqp {status.name}; dual Newton: {fallback.reason or 'solved'}"
+        reason = (
+            f"osqp {osqp.SolverStatus(status).name}; dual Newton: {fallback.reason or 'solved'}"
+        )
         return TensionResult(
             fallback.tensions_N,
             fallback.feasible,

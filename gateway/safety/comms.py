@@ -3,9 +3,9 @@ that do not arrive.
 
 Severity by what is lost: a drive that faulted, went silent (heartbeat), left
 OPERATIONAL, or a bus that went bus-off cannot follow setpoints → fault; a feedback frame
-missing for ``missing_fault_ticks`` ticks in a row (the profile's
-``can.feedback_timeout_s``, :func:`missing_fault_ticks`) → fault (the cycle is blind on that
-axis); single missing frames, error frames, send failures and clamped setpoints → warn.
+missing for ``fault_ticks`` ticks in a row (the profile's ``can.feedback_timeout_s`` in
+ticks, :func:`missing_fault_ticks`) → fault (the cycle is blind on that axis);
+single missing frames, error frames, send failures and clamped setpoints → warn.
 """
 
 from __future__ import annotations
@@ -31,11 +31,13 @@ def missing_fault_ticks(timeout_s: float, rate_hz: float) -> int:
 
 
 class CommsMonitor:
-    def __init__(self, axis_names: list[str], missing_fault_ticks: int = 3) -> None:
+    def __init__(self, axis_names: list[str], fault_ticks: int = 3) -> None:
         self.axis_names = axis_names
-        self.missing_fault_ticks = missing_fault_ticks
+        self.fault_ticks = fault_ticks
         self._missing = np.zeros(len(axis_names), dtype=int)
         self._faulted = np.zeros(len(axis_names), dtype=bool)
+        self._counting = False
+        """Some axis' count of ticks without feedback is running (else all are 0)."""
         self.missed_frames = 0
         self.ticks_with_missing = 0
 
@@ -54,11 +56,22 @@ class CommsMonitor:
         for e in bus_events:
             severity = Severity.FAULT if e.kind == "bus_off" else Severity.WARN
             out.append(Verdict(e.kind, severity, None, f"bus {e.bus}: {e.detail}", now))
-        self._missing = np.where(feedback.fresh, 0, self._missing + 1)
-        missing = int(np.count_nonzero(~feedback.fresh))
-        self.missed_frames += missing
-        self.ticks_with_missing += missing > 0
-        for k in ((self._missing >= self.missing_fault_ticks) & ~self._faulted).nonzero()[0]:
+        missing = feedback.fresh.size - np.count_nonzero(feedback.fresh)
+        if missing or self._counting:
+            self._missing = np.where(feedback.fresh, 0, self._missing + 1)
+            self._counting = missing > 0
+            self.missed_frames += missing
+            self.ticks_with_missing += missing > 0
+            due = (self._missing >= self.fault_ticks) & ~self._faulted
+            out += self._missing_verdicts(feedback, due.nonzero()[0])
+        fault_state = (feedback.state == _FAULT) | (feedback.state == _FAULT_REACTION)
+        if np.count_nonzero(fault_state):
+            out += self._drive_fault_verdicts(feedback, (fault_state & ~self._faulted).nonzero()[0])
+        return out
+
+    def _missing_verdicts(self, feedback: Feedback, axes: np.ndarray) -> list[Verdict]:
+        out = []
+        for k in axes:
             self._faulted[k] = True
             out.append(
                 Verdict(
@@ -67,12 +80,15 @@ class CommsMonitor:
                     self.axis_names[k],
                     f"no feedback frame for {self._missing[k]} ticks "
                     f"(last {feedback.age_s[k] * 1e3:.1f} ms ago)",
-                    now,
+                    feedback.time_s,
                     {"ticks": float(self._missing[k]), "age_s": float(feedback.age_s[k])},
                 )
             )
-        fault_state = (feedback.state == _FAULT) | (feedback.state == _FAULT_REACTION)
-        for k in (fault_state & ~self._faulted).nonzero()[0]:
+        return out
+
+    def _drive_fault_verdicts(self, feedback: Feedback, axes: np.ndarray) -> list[Verdict]:
+        out = []
+        for k in axes:
             self._faulted[k] = True
             out.append(
                 Verdict(
@@ -81,7 +97,7 @@ class CommsMonitor:
                     self.axis_names[k],
                     f"drive in {PowerState(int(feedback.state[k])).name}, error code "
                     f"0x{int(feedback.error_code[k]):04X}",
-                    now,
+                    feedback.time_s,
                     {"error_code": float(feedback.error_code[k])},
                 )
             )
@@ -91,3 +107,4 @@ class CommsMonitor:
         """After a reset: report again what still goes wrong."""
         self._faulted[:] = False
         self._missing[:] = 0
+        self._counting = False

@@ -2,7 +2,8 @@
 
 Stateless checks are functions; those that need history are classes with ``update``. All
 return :class:`Verdict` records (only non-OK ones); what to do about them is the state
-machine's decision.
+machine's decision. A view that is NaN (not available this tick) fails every limit
+comparison, so it never raises a verdict by itself.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class Persistent:
 
     def update(self, condition: np.ndarray) -> np.ndarray:
         """Cables (indices) whose verdict is due this tick."""
-        if not condition.any():  # the nominal tick
+        if not np.count_nonzero(condition):  # the nominal tick
             if not self._clear:
                 self._count[:] = 0
                 self.raised[:] = False
@@ -92,7 +93,7 @@ def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list
     """Trusted tension above the distribution's by more than the snag margin (SkyCam-style
     extra-load cut-out); disputed load cells wait (:meth:`CableViews.judgeable`)."""
     excess = views.tension_N(degraded) - views.tension_desired_N
-    watch = views.judgeable(degraded, limits.loadcell_torque_N) & np.isfinite(excess)
+    watch = views.judgeable(degraded, limits.loadcell_torque_N)
     return [
         Verdict(
             "snag",
@@ -242,8 +243,7 @@ class LoadCellMonitor:
 
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
-        gap = np.abs(t - tq)
-        disagree = views.fresh & np.isfinite(gap) & (gap > self.limits.loadcell_torque_N)
+        disagree = views.fresh & (np.abs(t - tq) > self.limits.loadcell_torque_N)
         if still is not None:
             disagree &= still
         self._count = np.where(disagree, self._count + 1, 0)
@@ -346,7 +346,7 @@ class LevelWindMonitor:
         self._persist = Persistent(len(limits.names), persist)
 
     def update(self, time_s: float, error_m: np.ndarray, fresh: np.ndarray) -> list[Verdict]:
-        over = fresh & np.isfinite(error_m) & (np.abs(error_m) > self.limits.level_wind_error_m)
+        over = fresh & (np.abs(error_m) > self.limits.level_wind_error_m)
         return [
             Verdict(
                 "layering",
@@ -371,7 +371,7 @@ class FkResidualMonitor:
 
     def update(self, views: CableViews) -> list[Verdict]:
         r = views.fk_residual_m
-        over = views.active & np.isfinite(r) & (np.abs(r) > self.limits.fk_residual_m)
+        over = views.active & (np.abs(r) > self.limits.fk_residual_m)
         return [
             Verdict(
                 "fk_residual",
