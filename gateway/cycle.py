@@ -23,7 +23,7 @@ import gc
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -98,8 +98,7 @@ class Event:
     verdict: Verdict | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class TickRecord:
+class TickRecord(NamedTuple):
     """What one tick saw and did; arrays (N,) in cable order, poses (dof,)."""
 
     index: int

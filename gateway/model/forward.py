@@ -13,7 +13,7 @@ rad) is the last one: it is taken without a trial evaluation (what it leaves is 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -25,8 +25,7 @@ _LAMBDA_MIN = 1e-12
 _LAMBDA_MAX = 1e12
 
 
-@dataclass(frozen=True, slots=True)
-class ForwardResult:
+class ForwardResult(NamedTuple):
     """pose: (dof,); residuals_m: (N,) l(pose) − l_meas; reason is '' when converged."""
 
     pose: np.ndarray

@@ -11,6 +11,7 @@ Length rates: l̇ = −A·twist, twist = [v; ω] (first-order variation of |a �
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -39,8 +40,7 @@ class Geometry:
         return self.pattern.dof
 
 
-@dataclass(frozen=True, slots=True)
-class CableState:
+class CableState(NamedTuple):
     """IK result at one pose.
 
     lengths_m: (N,) straight-line cable lengths l_i.

@@ -8,8 +8,8 @@ Pose vectors: ``3R3T`` ``[x, y, z, a, b, c]``, ``3T`` ``[x, y, z]``, ``1R2T`` ``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -81,8 +81,7 @@ def rotation_z(c: float) -> np.ndarray:
     return np.array([[cc, -sc], [sc, cc]])
 
 
-@dataclass(frozen=True, slots=True)
-class Frame:
+class Frame(NamedTuple):
     """Platform position r (dim,) and orientation R (dim, dim) in world axes."""
 
     position: np.ndarray

@@ -25,7 +25,7 @@ so with the tensions as NaN, it never clips.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import osqp
@@ -35,8 +35,7 @@ import scipy.sparse as sp
 FEASIBILITY_TOL_N = 1e-6
 
 
-@dataclass(frozen=True, slots=True)
-class TensionResult:
+class TensionResult(NamedTuple):
     """tensions_N: (N,), NaN when infeasible; excluded cables carry 0.
 
     margin_N: min over active cables of min(t − t_min, t_max − t); NaN when infeasible.
