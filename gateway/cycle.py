@@ -35,9 +35,8 @@ from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
 from gateway.model.cable import unstretched_length_m
 from gateway.model.forward import forward_kinematics
-from gateway.model.kinematics import CableState, cable_state, inverse_kinematics, length_jacobian
-from gateway.model.pose import pose_frame
-from gateway.model.statics import gravity_wrench_at
+from gateway.model.kinematics import CableState, inverse_kinematics, length_jacobian
+from gateway.model.statics import pose_statics
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
@@ -747,11 +746,9 @@ class Cycle:
         cached = self._ik
         if cached is None or cached[0] != pose.tobytes():
             model = self.model
-            frame = pose_frame(model.pattern, pose)
-            gravity = gravity_wrench_at(
-                model.pattern, frame.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
+            ik, gravity = pose_statics(
+                model.geometry, pose, model.mass_kg, model.com_m, model.gravity_m_s2
             )
-            ik = cable_state(model.geometry, frame.position, frame.rotation)
             cached = self._ik = (pose.tobytes(), ik, gravity)
         return cached[1], cached[2]
 
@@ -1051,3 +1048,4 @@ def _load_compiled_kinematics(model: RobotModel) -> None:
     state = inverse_kinematics(model.geometry, home)
     length_jacobian(model.geometry, home, state)
     forward_kinematics(model.geometry, state.lengths_m, home)
+    pose_statics(model.geometry, home, model.mass_kg, model.com_m, model.gravity_m_s2)

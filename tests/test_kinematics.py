@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from gateway.model.forward import forward_kinematics
 from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
 from gateway.model.pose import MotionPattern, euler_rate_matrix, rotation_xyz
+from gateway.model.statics import gravity_wrench_at, pose_statics
 from tests.conftest import model_of
 
 angles = st.floats(-1.2, 1.2)
@@ -148,3 +149,35 @@ def test_fk_flags_singular_geometry() -> None:
 def test_fk_rejects_wrong_number_of_lengths(ipanema) -> None:
     with pytest.raises(ValueError, match="expected 8 values, got 7"):
         forward_kinematics(ipanema.geometry, np.ones(7), ipanema.home_pose)
+
+
+@pytest.mark.parametrize("pattern", list(MotionPattern))
+@given(seed=st.integers(0, 10_000))
+def test_pose_statics_is_ik_and_the_gravity_moment_about_r(
+    pattern: MotionPattern, seed: int
+) -> None:
+    """One compiled call gives the IK of :func:`inverse_kinematics` and w = [m·g; (R c) × m·g]
+    (its z row in the plane, m·g alone for a point mass), R from scipy."""
+    geometry = _random_geometry(pattern, seed)
+    rng = np.random.default_rng(seed + 2)
+    pose = _random_pose(pattern, rng)
+    com = rng.uniform(-0.2, 0.2, size=pattern.dim)
+    g = np.zeros(pattern.dim)
+    g[-1] = -9.81
+    state, wrench = pose_statics(geometry, pose, 12.5, com, g)
+    reference = inverse_kinematics(geometry, pose)
+    for got, want in zip(state, reference, strict=True):
+        np.testing.assert_array_equal(got, want)
+    force = 12.5 * g
+    if pattern is MotionPattern.P3R3T:
+        rotation = Rotation.from_euler("XYZ", pose[3:]).as_matrix()
+        expected = np.concatenate((force, np.cross(rotation @ com, force)))
+    elif pattern is MotionPattern.P1R2T:
+        rotation = Rotation.from_euler("z", pose[2]).as_matrix()[:2, :2]
+        lever = rotation @ com
+        expected = np.append(force, lever[0] * force[1] - lever[1] * force[0])
+    else:
+        expected = force
+    np.testing.assert_allclose(wrench, expected, atol=1e-12)
+    rot = np.eye(pattern.dim) if not pattern.rotates else rotation
+    np.testing.assert_allclose(gravity_wrench_at(pattern, rot, 12.5, com, g), expected, atol=1e-12)

@@ -63,7 +63,7 @@ def inverse_kinematics(geometry: Geometry, pose: np.ndarray) -> CableState:
 
 def cable_state(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> CableState:
     """:func:`inverse_kinematics` for a platform at position r (dim,) with rotation R."""
-    lengths, unit, lever, at = _cable_arrays(
+    lengths, unit, lever, at = cable_arrays(
         geometry.base_anchors_m,
         geometry.platform_anchors_m,
         np.asarray(position, dtype=float),
@@ -74,7 +74,7 @@ def cable_state(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) 
 
 
 @njit(cache=True)
-def _cable_arrays(
+def cable_arrays(
     base: np.ndarray, platform: np.ndarray, position: np.ndarray, rotation: np.ndarray, dof: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """l (N,), u (N, dim), R·b (N, dim) and A^T (dof, N); dof > dim adds the moment rows
@@ -133,5 +133,5 @@ def pose_lengths_at(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lengths (N,) and A^T (dof, N) at a pose vector, compiled."""
     position, rotation = pose_arrays(pose, base.shape[1])
-    lengths, _, _, at = _cable_arrays(base, platform, position, rotation, pose.shape[0])
+    lengths, _, _, at = cable_arrays(base, platform, position, rotation, pose.shape[0])
     return lengths, at

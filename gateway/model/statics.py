@@ -7,8 +7,10 @@ z-component of that moment for 1R2T, and the force alone for point masses.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from gateway.model.pose import MotionPattern, pose_frame
+from gateway.model.kinematics import CableState, Geometry, cable_arrays
+from gateway.model.pose import MotionPattern, pose_arrays, pose_frame
 
 
 def gravity_wrench(
@@ -31,13 +33,65 @@ def gravity_wrench_at(
     gravity_m_s2: np.ndarray,
 ) -> np.ndarray:
     """:func:`gravity_wrench` for a platform whose rotation matrix R (dim, dim) is known."""
-    force = mass_kg * gravity_m_s2
-    if not pattern.rotates:
-        return force
-    lever = rotation @ com_m
-    if pattern is MotionPattern.P3R3T:
-        l0, l1, l2 = lever.tolist()
-        f0, f1, f2 = force.tolist()
-        moment = [l1 * f2 - l2 * f1, l2 * f0 - l0 * f2, l0 * f1 - l1 * f0]
-        return np.concatenate((force, moment))
-    return np.array([force[0], force[1], lever[0] * force[1] - lever[1] * force[0]])
+    return gravity_arrays(
+        np.asarray(rotation, dtype=float), float(mass_kg), com_m, gravity_m_s2, pattern.dof
+    )
+
+
+def pose_statics(
+    geometry: Geometry,
+    pose: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    gravity_m_s2: np.ndarray,
+) -> tuple[CableState, np.ndarray]:
+    """IK (:func:`inverse_kinematics`) and the gravity wrench (dof,) at ``pose`` (dof,) from
+    one pose frame, in one compiled call (the cycle needs both every tick of a move)."""
+    lengths, unit, lever, at, wrench = _pose_statics(
+        geometry.base_anchors_m,
+        geometry.platform_anchors_m,
+        np.asarray(pose, dtype=float),
+        float(mass_kg),
+        com_m,
+        gravity_m_s2,
+    )
+    return CableState(lengths, unit, lever, at), wrench
+
+
+@njit(cache=True)
+def gravity_arrays(
+    rotation: np.ndarray, mass_kg: float, com_m: np.ndarray, gravity_m_s2: np.ndarray, dof: int
+) -> np.ndarray:
+    """w (dof,): m·g, then (R c) × m·g in space (3 rows) or its z component in the plane."""
+    dim = gravity_m_s2.shape[0]
+    w = np.zeros(dof)
+    for j in range(dim):
+        w[j] = mass_kg * gravity_m_s2[j]
+    if dof == dim:
+        return w
+    lever = np.zeros(dim)
+    for j in range(dim):
+        for k in range(dim):
+            lever[j] += rotation[j, k] * com_m[k]
+    if dim == 3:
+        w[3] = lever[1] * w[2] - lever[2] * w[1]
+        w[4] = lever[2] * w[0] - lever[0] * w[2]
+        w[5] = lever[0] * w[1] - lever[1] * w[0]
+    else:
+        w[2] = lever[0] * w[1] - lever[1] * w[0]
+    return w
+
+
+@njit(cache=True)
+def _pose_statics(
+    base: np.ndarray,
+    platform: np.ndarray,
+    pose: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    gravity_m_s2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    position, rotation = pose_arrays(pose, base.shape[1])
+    dof = pose.shape[0]
+    lengths, unit, lever, at = cable_arrays(base, platform, position, rotation, dof)
+    return lengths, unit, lever, at, gravity_arrays(rotation, mass_kg, com_m, gravity_m_s2, dof)
