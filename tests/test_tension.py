@@ -13,6 +13,8 @@ from scipy.optimize import linprog
 from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import (
     QPDistributor,
+    balance_error,
+    box_margin,
     closed_form_distribution,
     dual_newton_distribution,
 )
@@ -213,3 +215,23 @@ def test_warm_start_survives_an_infeasible_call(planar) -> None:
         result = planar.distributor.solve(at, planar.external_wrench(pose))
         assert result.feasible is feasible
         assert result.method == "osqp"
+
+
+@given(seed=st.integers(0, 10_000))
+def test_certificate_checks_match_their_numpy_definitions(seed: int) -> None:
+    """The compiled margin and balance checks that certify an OSQP answer, against the
+    one-line numpy forms of their definitions."""
+    rng = np.random.default_rng(seed)
+    n, dof = 8, 6
+    t, lo = rng.uniform(0, 100, n), rng.uniform(0, 20, n)
+    hi = lo + rng.uniform(50, 100, n)
+    active = rng.random(n) < 0.8
+    active[0] = True
+    at, w = rng.normal(size=(dof, n)), rng.normal(scale=50, size=dof)
+    expected = np.minimum(t - lo, hi - t)[active].min()
+    assert box_margin(t, lo, hi, active) == pytest.approx(expected, abs=1e-12)
+    t_nan = t.copy()
+    t_nan[0] = np.nan
+    assert np.isnan(box_margin(t_nan, lo, hi, active))
+    residual = np.abs(at @ t + w).max() / max(1.0, np.abs(w).max())
+    assert balance_error(at, t, w) == pytest.approx(residual, rel=1e-12)

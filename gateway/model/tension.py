@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from numba import njit
 
 #: Tolerance on the balance residual ‖A^T t + w‖∞ (N) and on box violation (N).
 FEASIBILITY_TOL_N = 1e-6
@@ -49,12 +50,36 @@ class TensionResult(NamedTuple):
     reason: str
 
 
+@njit(cache=True)
 def box_margin(
     tensions_N: np.ndarray, t_min_N: np.ndarray, t_max_N: np.ndarray, active: np.ndarray
 ) -> float:
-    """Distance (N) of the active tensions to the nearest bound of their box (< 0 outside)."""
-    gap = np.minimum(tensions_N - t_min_N, t_max_N - tensions_N)
-    return float(gap[active].min())
+    """Distance (N) of the active tensions to the nearest bound of their box (< 0 outside;
+    NaN if one of them is NaN)."""
+    margin = np.inf
+    for i in range(tensions_N.shape[0]):
+        if active[i]:
+            gap = min(tensions_N[i] - t_min_N[i], t_max_N[i] - tensions_N[i])
+            if np.isnan(gap):
+                return np.nan
+            margin = min(margin, gap)
+    return margin
+
+
+@njit(cache=True)
+def balance_error(
+    structure_matrix: np.ndarray, tensions_N: np.ndarray, wrench: np.ndarray
+) -> float:
+    """‖A^T t + w‖∞ / max(1 N, ‖w‖∞): the wrench the tensions leave unbalanced, relative."""
+    dof, n = structure_matrix.shape
+    worst, scale = 0.0, 1.0
+    for i in range(dof):
+        r = wrench[i]
+        for j in range(n):
+            r += structure_matrix[i, j] * tensions_N[j]
+        worst = max(worst, abs(r))
+        scale = max(scale, abs(wrench[i]))
+    return worst / scale
 
 
 def _infeasible(n: int, method: str, iterations: int, reason: str) -> TensionResult:
@@ -120,6 +145,9 @@ class QPDistributor:
             verbose=False,
         )
         self._ext = self._solver._solver
+        # numba loads the compiled checks on their first call (~ms): not in a real-time tick
+        box_margin(self.mid_N, self.t_min_N, self.t_max_N, self._all_active)
+        balance_error(np.zeros((dof, n)), self.mid_N, np.zeros(dof))
         self._ax_flat = self._ax.ravel()  # a view: writes to _ax reach it
 
     def solve(
@@ -160,10 +188,8 @@ class QPDistributor:
             if act is not self._all_active:
                 t[~act] = 0.0
             margin = box_margin(t, self.t_min_N, self.t_max_N, act)
-            balance = np.abs(structure_matrix @ t + wrench).max()
-            if balance <= FEASIBILITY_TOL_N * max(1.0, np.abs(wrench).max()) and (
-                margin >= -FEASIBILITY_TOL_N
-            ):
+            balance = balance_error(structure_matrix, t, wrench)
+            if balance <= FEASIBILITY_TOL_N and margin >= -FEASIBILITY_TOL_N:
                 return TensionResult(t, True, margin, "osqp", iters, "")
         ext.warm_start(np.where(act, self.mid_N, 0.0), np.zeros(dof + self.n))
         if status in (
