@@ -235,6 +235,8 @@ class Cycle:
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
         self._ik: tuple[bytes, CableState, np.ndarray] | None = None
+        self._all_still, self._none_still = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        self._all_still.flags.writeable = self._none_still.flags.writeable = False
         self._planned_m: np.ndarray | None = None
         """Last L0 command without the admittance (None: pose mode just entered)."""
         self._planned_rate = np.zeros(n)
@@ -440,7 +442,7 @@ class Cycle:
         do not count): there the load cell and the torque view must agree."""
         if self.pose_mode:
             moving = np.abs(self.pose_cmd.velocity).max() >= STILL_M_S
-            return np.full(self.n, not moving)
+            return self._none_still if moving else self._all_still
         return np.abs(self.cable_cmd.velocity) < STILL_M_S
 
     def _react(self, verdicts: list[Verdict]) -> None:

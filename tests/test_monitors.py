@@ -18,6 +18,7 @@ from gateway.safety.monitors import (
     EncoderMonitor,
     LoadCellMonitor,
     TensionBoundsMonitor,
+    ewma_step,
     snag,
 )
 from gateway.safety.verdict import Severity
@@ -328,3 +329,21 @@ def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields
     )
     with pytest.raises(ProfileError, match=message):
         load_profile(bad)
+
+
+def test_torque_baseline_is_the_textbook_exponential_mean_and_variance() -> None:
+    """The break monitor's baseline of the torque view against the recurrence written out
+    with numpy: tracked cables update, the others (NaN, candidates) keep their value."""
+    rng = np.random.default_rng(11)
+    alpha = 2.0 / 21
+    mean, var = rng.normal(100, 5, 8), rng.uniform(1, 9, 8)
+    want_mean, want_var = mean.copy(), var.copy()
+    for _ in range(50):
+        x = rng.normal(100, 5, 8)
+        track = rng.random(8) < 0.8
+        d = x - want_mean
+        want_var = np.where(track, (1 - alpha) * (want_var + alpha * d * d), want_var)
+        want_mean = np.where(track, want_mean + alpha * d, want_mean)
+        ewma_step(mean, var, x, track, alpha)
+    np.testing.assert_allclose(mean, want_mean, rtol=1e-14)
+    np.testing.assert_allclose(var, want_var, rtol=1e-13)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
+from numba import njit
 
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
@@ -55,14 +56,14 @@ class TensionBoundsMonitor:
         self.limits = limits
         n = len(limits.names)
         self._slack, self._over = Persistent(n, 1), Persistent(n, 1)
+        self._low_N = limits.t_min_N - limits.tension_margin_N
+        self._high_N = limits.t_max_N + limits.tension_margin_N
 
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, t = self.limits, views.tension_N(degraded)
         watch = views.judgeable(degraded, limits.loadcell_torque_N)
         out = []
-        low = limits.t_min_N - limits.tension_margin_N
-        high = limits.t_max_N + limits.tension_margin_N
-        for i in self._slack.update(watch & (t < low)):
+        for i in self._slack.update(watch & (t < self._low_N)):
             out.append(
                 Verdict(
                     "slack",
@@ -74,7 +75,7 @@ class TensionBoundsMonitor:
                     {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
                 )
             )
-        for i in self._over.update(watch & (t > high)):
+        for i in self._over.update(watch & (t > self._high_N)):
             out.append(
                 Verdict(
                     "over_tension",
@@ -147,6 +148,8 @@ class BreakMonitor:
         self._candidates: dict[int, tuple[int, np.ndarray, float, float]] = {}
         """cable → (age, load cells before, torque mean before, torque σ before)"""
         self.broken = np.zeros(len(limits.names), dtype=bool)
+        none = np.zeros(0)
+        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)  # load it now
 
     def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
@@ -154,15 +157,11 @@ class BreakMonitor:
         if exclude is not None:
             for i in exclude.nonzero()[0]:
                 self._candidates.pop(int(i), None)
-        if self._previous_t is not None:
+        low = t < self.floor_N
+        if self._previous_t is not None and np.count_nonzero(low):
             assert self._tq_mean is not None and self._tq_var is not None
             before_t = self._previous_t
-            dropped = (
-                views.active
-                & ~self.broken
-                & (t < self.floor_N)
-                & (before_t >= self.limits.t_min_N / 2)
-            )
+            dropped = views.active & ~self.broken & low & (before_t >= self.limits.t_min_N / 2)
             if exclude is not None:
                 dropped &= ~exclude
             for i in dropped.nonzero()[0]:
@@ -222,10 +221,21 @@ class BreakMonitor:
         track = np.isfinite(tq)
         for i in self._candidates:
             track[i] = False
-        a = self._alpha
-        d = np.where(track, tq - self._tq_mean, 0.0)
-        self._tq_mean = self._tq_mean + a * d
-        self._tq_var = np.where(track, (1 - a) * (self._tq_var + a * d * d), self._tq_var)
+        ewma_step(self._tq_mean, self._tq_var, tq, track, self._alpha)
+
+
+@njit(cache=True)
+def ewma_step(
+    mean: np.ndarray, var: np.ndarray, x: np.ndarray, track: np.ndarray, alpha: float
+) -> None:
+    """Exponentially weighted mean and variance (N,), in place where ``track``:
+    δ = x − m, m += α·δ, s² = (1 − α)·(s² + α·δ²) (Finch, "Incremental calculation of
+    weighted mean and variance", 2009)."""
+    for i in range(x.shape[0]):
+        if track[i]:
+            d = x[i] - mean[i]
+            mean[i] += alpha * d
+            var[i] = (1.0 - alpha) * (var[i] + alpha * d * d)
 
 
 class LoadCellMonitor:
