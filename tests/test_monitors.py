@@ -3,6 +3,7 @@ seen through the real master (lockstep)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -305,6 +306,8 @@ def test_feedback_missing_faults_after_the_profile_timeout_in_whole_ticks(
                                                                 Severity.FAULT)  # fmt: skip
     assert f"for {ticks} ticks" in verdict.message
     assert comms.ticks_with_missing == ticks and comms.missed_frames == ticks
+    # the counters go out in the daemon's diagnostics as JSON
+    assert json.loads(json.dumps([comms.ticks_with_missing, comms.missed_frames])) == [ticks] * 2
 
 
 @pytest.mark.parametrize(

@@ -56,7 +56,7 @@ class CommsMonitor:
         for e in bus_events:
             severity = Severity.FAULT if e.kind == "bus_off" else Severity.WARN
             out.append(Verdict(e.kind, severity, None, f"bus {e.bus}: {e.detail}", now))
-        missing = feedback.fresh.size - np.count_nonzero(feedback.fresh)
+        missing = feedback.fresh.size - int(np.count_nonzero(feedback.fresh))
         if missing or self._counting:
             self._missing = np.where(feedback.fresh, 0, self._missing + 1)
             self._counting = missing > 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import threading
 from concurrent.futures import Future
 from typing import Any
@@ -25,6 +26,8 @@ from gateway.commands import Reply
 from gateway.cycle import Cycle, Event, TickRecord
 from gateway.telemetry import payloads
 from gateway.telemetry.auth import Verifier
+
+log = logging.getLogger(__name__)
 
 
 class ZenohBridge:
@@ -51,6 +54,8 @@ class ZenohBridge:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._declared: list[Any] = []
         self.commands_refused = 0
+        self.publish_failures = 0
+        """Records or events that could not be published (logged: the first, every 1000th)."""
 
     def start(self) -> asyncio.Task[None]:
         """Declare everything and start publishing (call from the cycle's loop)."""
@@ -88,19 +93,34 @@ class ZenohBridge:
         next_diag = 0.0
         while True:
             item = await queue.get()
-            if isinstance(item, Event):
-                self._events.put(payloads.dumps(payloads.event(self.robot, item)))
-                continue
-            if item.index % self.state_every == 0:
-                self._state.put(payloads.dumps(payloads.state(self.robot, item)))
-            if item.index % self.cables_every == 0:
-                self._cables.put(payloads.dumps(payloads.cables(self.robot, self._names, item)))
-            if item.time_s >= next_diag:
-                next_diag = item.time_s + self.diag_period_s
-                diag = payloads.diagnostics(
-                    self.robot, self.cycle.diagnostics(), self.cycle.dropped_records
-                )
-                self._diag.put(payloads.dumps(diag))
+            try:
+                next_diag = self._put(item, next_diag)
+            except Exception as error:  # a payload bug must not end telemetry: said, counted
+                self.publish_failures += 1
+                if self.publish_failures == 1 or self.publish_failures % 1000 == 0:
+                    log.error(
+                        "telemetry: could not publish a %s (%d so far): %r",
+                        type(item).__name__,
+                        self.publish_failures,
+                        error,
+                    )
+
+    def _put(self, item: TickRecord | Event, next_diag: float) -> float:
+        """Publish what ``item`` is due to give; the time the next diagnostics are due."""
+        if isinstance(item, Event):
+            self._events.put(payloads.dumps(payloads.event(self.robot, item)))
+            return next_diag
+        if item.index % self.state_every == 0:
+            self._state.put(payloads.dumps(payloads.state(self.robot, item)))
+        if item.index % self.cables_every == 0:
+            self._cables.put(payloads.dumps(payloads.cables(self.robot, self._names, item)))
+        if item.time_s >= next_diag:
+            next_diag = item.time_s + self.diag_period_s
+            diag = payloads.diagnostics(
+                self.robot, self.cycle.diagnostics(), self.cycle.dropped_records
+            )
+            self._diag.put(payloads.dumps(diag))
+        return next_diag
 
     def _on_info(self, query: zenoh.Query) -> None:
         """What a monitor needs once: cable names and tension boxes, rate, pose axes."""
