@@ -86,18 +86,47 @@ CONVERGED, NO_CONVERGENCE, STALLED, RESIDUAL, SINGULAR = range(5)
 
 
 @njit(cache=True)
-def _cholesky_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
-    """x of a·x = b for a symmetric (n, n), by Cholesky; False when a is not positive
-    definite (LAPACK dposv's info ≠ 0)."""
+def _cholesky(a: np.ndarray) -> tuple[np.ndarray, bool]:
+    """L (n, n) with a = L·Lᵀ for a symmetric (n, n); False when a is not positive
+    definite (LAPACK dpotrf's info ≠ 0)."""
     n = a.shape[0]
     low = np.zeros((n, n))
     for j in range(n):
         d = a[j, j] - np.dot(low[j, :j], low[j, :j])
         if not d > 0.0:
-            return b, False
+            return low, False
         low[j, j] = np.sqrt(d)
         for i in range(j + 1, n):
             low[i, j] = (a[i, j] - np.dot(low[i, :j], low[j, :j])) / low[j, j]
+    return low, True
+
+
+@njit(cache=True)
+def surely_conditioned(a: np.ndarray, max_condition: float) -> bool:
+    """cond(a) ≤ max_condition, proven for a symmetric positive definite (n, n) without
+    its eigenvalues: λ_max ≤ tr a and det a = Π λ ≤ λ_min·λ_max^(n−1), so
+    cond = λ_max/λ_min ≤ (tr a)^n / det a, det a = Π L_ii² from Cholesky. False when the
+    bound does not prove it (or a is not positive definite)."""
+    n = a.shape[0]
+    low, ok = _cholesky(a)
+    if not ok:
+        return False
+    log_det = 0.0
+    trace = 0.0
+    for i in range(n):
+        log_det += 2.0 * np.log(low[i, i])
+        trace += a[i, i]
+    return n * np.log(trace) - log_det <= np.log(max_condition)
+
+
+@njit(cache=True)
+def _cholesky_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    """x of a·x = b for a symmetric (n, n), by Cholesky; False when a is not positive
+    definite (LAPACK dposv's info ≠ 0)."""
+    n = a.shape[0]
+    low, ok = _cholesky(a)
+    if not ok:
+        return b, False
     y = np.empty(n)
     for i in range(n):
         y[i] = (b[i] - np.dot(low[i, :i], y[:i])) / low[i, i]
@@ -175,7 +204,7 @@ def _levenberg_marquardt(
     rms = np.sqrt(cost / n)
     if status == CONVERGED and rms > residual_tol_m:
         return pose, f, iteration, RESIDUAL, rms
-    if status == CONVERGED:
+    if status == CONVERGED and not surely_conditioned(jtj, max_condition):
         eig = np.linalg.eigvalsh(jtj)
         if eig[0] <= eig[-1] / max_condition:
             return pose, f, iteration, SINGULAR, eig[-1] / max(eig[0], 1e-300)
