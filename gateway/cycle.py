@@ -414,9 +414,7 @@ class Cycle:
         ref = self.estimator.ref
         assert ref is not None
         n = self.n
-        ideal = ref.level_wind_m + (fb.drum_angle_rad[:n] - ref.drum_rad) / (2 * np.pi) * (
-            self.w.level_wind_pitch_m
-        )
+        ideal = ref.level_wind_m + self.w.level_wind_m(fb.drum_angle_rad[:n], ref.drum_rad)
         out += self.level_winds.update(fb.time_s, fb.position[n:] - ideal, fb.fresh[n:])
         if self.mode in TENSIONED or (self.mode is Mode.FAULT and self.pose_mode):
             out += self.bounds.update(views, self.degraded)
@@ -810,9 +808,7 @@ class Cycle:
         sp = self.setpoints
         sp.position[:n] = drum
         sp.torque_ff_Nm[:n] = torque
-        sp.position[n:] = (
-            ref.level_wind_m + (drum - ref.motor_rad) / (2 * np.pi) * w.level_wind_pitch_m
-        )
+        sp.position[n:] = ref.level_wind_m + w.level_wind_m(drum, ref.motor_rad)
         sp.torque_ff_Nm[n:] = 0.0
 
     # ---- commands ---------------------------------------------------------------------

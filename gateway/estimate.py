@@ -18,7 +18,7 @@ length there minus the stretch of its measured tension. Afterwards, per cable i:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -45,6 +45,22 @@ class WinchConstants:
     inertia_kg_m2: np.ndarray
     level_wind_pitch_m: np.ndarray
     axial_stiffness_N: np.ndarray
+    torque_per_tension_m: np.ndarray = field(init=False)
+    """ρ/g: motor torque (N·m) per newton of cable pull on the drum."""
+    rotor_per_accel_kg_m: np.ndarray = field(init=False)
+    """J·g/ρ: motor torque (N·m) per m/s² of pay-out acceleration (the rotor's inertia)."""
+    level_wind_per_rad_m: np.ndarray = field(init=False)
+    """p/2π: carriage travel per drum radian (one groove pitch p per turn)."""
+
+    def __post_init__(self) -> None:
+        rho, g = self.length_per_rad_m, self.gear_ratio
+        object.__setattr__(self, "torque_per_tension_m", rho / g)
+        object.__setattr__(self, "rotor_per_accel_kg_m", self.inertia_kg_m2 * g / rho)
+        object.__setattr__(self, "level_wind_per_rad_m", self.level_wind_pitch_m / (2 * np.pi))
+
+    def level_wind_m(self, drum_rad: np.ndarray, ref_drum_rad: np.ndarray) -> np.ndarray:
+        """Carriage travel (N,) from the reference: (θ − θ_ref)·p/2π, one pitch per turn."""
+        return (drum_rad - ref_drum_rad) * self.level_wind_per_rad_m
 
     @classmethod
     def from_model(cls, model: RobotModel) -> WinchConstants:
@@ -72,19 +88,17 @@ class WinchConstants:
 
     def rotor_torque_Nm(self, payout_accel_m_s2: np.ndarray) -> np.ndarray:
         """J·α of the rotor for a pay-out acceleration a: α = a·g/ρ (N,)."""
-        return self.inertia_kg_m2 * payout_accel_m_s2 * self.gear_ratio / self.length_per_rad_m
+        return self.rotor_per_accel_kg_m * payout_accel_m_s2
 
     def winch_torque_Nm(
         self, tension_winch_N: np.ndarray, payout_accel_m_s2: np.ndarray
     ) -> np.ndarray:
         """Motor torque that holds t_winch and accelerates the rotor: −t·ρ/g + J·α."""
-        rho, g = self.length_per_rad_m, self.gear_ratio
-        return -tension_winch_N * rho / g + self.rotor_torque_Nm(payout_accel_m_s2)
+        return self.rotor_torque_Nm(payout_accel_m_s2) - tension_winch_N * self.torque_per_tension_m
 
     def winch_tension_N(self, torque_Nm: np.ndarray, payout_accel_m_s2: np.ndarray) -> np.ndarray:
         """The inverse of :meth:`winch_torque_Nm`: t_winch = −(τ − J·α)·g/ρ."""
-        rho, g = self.length_per_rad_m, self.gear_ratio
-        return -(torque_Nm - self.rotor_torque_Nm(payout_accel_m_s2)) * g / rho
+        return (self.rotor_torque_Nm(payout_accel_m_s2) - torque_Nm) / self.torque_per_tension_m
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,11 +213,10 @@ class Estimator:
                 start,
                 linear_tol=LINEAR_TOL,
             )
-        if np.isfinite(fk.pose).all():
-            if fk.converged:
-                self._previous_pose, self.pose = self.pose, fk.pose
-            else:
-                self._previous_pose = self.pose = fk.pose
+        if fk.converged:  # a converged pose is finite (NaN fails every LM acceptance test)
+            self._previous_pose, self.pose = self.pose, fk.pose
+        elif np.isfinite(fk.pose).all():
+            self._previous_pose = self.pose = fk.pose
         self.fk = fk
         if every:
             residuals = fk.residuals_m
