@@ -11,6 +11,13 @@ longer wait behind its loop for a SYNC) made 1 kHz run clean, 0.1–0.3 % overru
 Both apply to the calling thread and to the threads it starts later (Linux semantics of
 ``sched_setaffinity``/``sched_setscheduler`` with pid 0), so the daemon applies them in its
 loop thread just before the cycle runs, after its other threads exist.
+
+The daemon's default (``auto``) takes what it can without being asked: its own core when
+the process may use two or more, and SCHED_FIFO at :data:`DEFAULT_PRIORITY` when the process
+is permitted (as ros2_control's controller manager does), else ordinary priority, said at
+start. Against the emulator process at 500 Hz here, default scheduling ended 2 of 2 runs in
+a snag fault (the platform stopping and going behind late ticks); pinned alone, 0.3–0.6 %
+overruns and no fault; pinned at SCHED_FIFO, 0.02 %.
 """
 
 from __future__ import annotations
@@ -20,9 +27,39 @@ import os
 import threading
 from collections.abc import Iterator, Sequence
 
+#: SCHED_FIFO priority of the cycle's thread by default, when permitted.
+DEFAULT_PRIORITY = 50
+
 
 class RealtimeError(RuntimeError):
     """A scheduling request this machine or this process cannot honour (one line)."""
+
+
+def auto_cpus() -> list[int] | None:
+    """The last CPU this process may use, when it may use two or more (the others keep
+    zenoh's and the recorder's threads, the path check and an emulator); else None."""
+    allowed = sorted(os.sched_getaffinity(0))
+    return [allowed[-1]] if len(allowed) >= 2 else None
+
+
+def auto_priority() -> tuple[int | None, str]:
+    """:data:`DEFAULT_PRIORITY` if this process may run SCHED_FIFO, else None and why."""
+    try:
+        check_realtime(None, DEFAULT_PRIORITY)
+    except RealtimeError as error:
+        reason = str(error).partition(": ")[2]
+        return None, f"--rt-priority auto: SCHED_FIFO {reason}; the cycle runs at ordinary priority"
+    return DEFAULT_PRIORITY, ""
+
+
+def parse_priority(text: str) -> int:
+    """``"50"`` as a SCHED_FIFO priority (its range is checked where it is applied)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise RealtimeError(
+            f"--rt-priority {text!r}: expected a SCHED_FIFO priority like 50, auto or off"
+        ) from None
 
 
 def parse_cpus(text: str) -> list[int]:

@@ -11,7 +11,10 @@ import pytest
 from typer.testing import CliRunner
 
 from gateway.realtime import (
+    DEFAULT_PRIORITY,
     RealtimeError,
+    auto_cpus,
+    auto_priority,
     check_realtime,
     make_ordinary,
     make_realtime,
@@ -127,3 +130,28 @@ def test_the_emulator_process_refuses_bad_scheduling_before_it_serves() -> None:
         app, ["sim", "--profile", "profiles/room-4x4x3.yaml", "--serve", "--rt-priority", "0"]
     )
     assert result.exit_code == 2 and "--rt-priority 0: SCHED_FIFO takes 1..99" in result.stderr
+
+
+def test_auto_takes_the_last_cpu_of_several_and_fifo_when_permitted() -> None:
+    allowed = sorted(os.sched_getaffinity(0))
+    assert auto_cpus() == ([allowed[-1]] if len(allowed) >= 2 else None)
+    priority, note = auto_priority()
+    permitted = on_thread(lambda: make_realtime(None, DEFAULT_PRIORITY))
+    if isinstance(permitted, RealtimeError):
+        assert priority is None
+        assert note.startswith(f"--rt-priority auto: SCHED_FIFO {DEFAULT_PRIORITY} not permitted")
+        assert note.endswith("the cycle runs at ordinary priority")
+    else:
+        assert (priority, note) == (DEFAULT_PRIORITY, "")
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the probe changed nothing here
+
+
+def test_scheduling_words_and_bad_priorities_on_the_command_line() -> None:
+    runner = CliRunner()
+    result = runner.invoke(app, ["run", "--rt-priority", "fast", "--no-record"])
+    assert result.exit_code == 2
+    assert "--rt-priority 'fast': expected a SCHED_FIFO priority like 50, auto or off" in (
+        result.stderr
+    )
+    result = runner.invoke(app, ["run", "--rt-priority", "120", "--no-record"])
+    assert result.exit_code == 1 and "--rt-priority 120: SCHED_FIFO takes 1..99" in result.stderr

@@ -285,11 +285,20 @@ def busload_frame(
 
 
 CpusOpt = Annotated[
-    str | None, typer.Option("--cpus", help="Pin the cycle's thread to these CPUs, e.g. 1 or 2-3.")
+    str,
+    typer.Option(
+        "--cpus",
+        help="Pin the cycle's thread to these CPUs (e.g. 1 or 2-3); auto: the last CPU when "
+        "there are two or more; none.",
+    ),
 ]
 RtPriorityOpt = Annotated[
-    int | None,
-    typer.Option("--rt-priority", help="Run the cycle's thread SCHED_FIFO at this priority."),
+    str,
+    typer.Option(
+        "--rt-priority",
+        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: "
+        "50 when permitted; off.",
+    ),
 ]
 
 
@@ -300,6 +309,24 @@ def _cpus(text: str | None) -> list[int] | None:
         return None
     try:
         return parse_cpus(text)
+    except RealtimeError as error:
+        _fail(str(error), 2)
+
+
+def _cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int | None]:
+    """The cycle's --cpus/--rt-priority (auto, none/off or values); a fallback is said."""
+    from gateway.realtime import RealtimeError, auto_cpus, auto_priority, parse_priority
+
+    pinned = auto_cpus() if cpus == "auto" else None if cpus == "none" else _cpus(cpus)
+    if rt_priority == "auto":
+        priority, note = auto_priority()
+        if note:
+            typer.echo(note)
+        return pinned, priority
+    if rt_priority == "off":
+        return pinned, None
+    try:
+        return pinned, parse_priority(rt_priority)
     except RealtimeError as error:
         _fail(str(error), 2)
 
@@ -407,8 +434,8 @@ def bench_realtime_cmd(
     embedded: Annotated[
         bool, typer.Option(help="The emulator in this process (in-process buses), not its own.")
     ] = False,
-    cpus: CpusOpt = None,
-    rt_priority: RtPriorityOpt = None,
+    cpus: CpusOpt = "auto",
+    rt_priority: RtPriorityOpt = "auto",
     sim_cpus: Annotated[
         str | None, typer.Option("--sim-cpus", help="Pin the emulator process to these CPUs.")
     ] = None,
@@ -422,7 +449,7 @@ def bench_realtime_cmd(
     from gateway.realtime import RealtimeError, check_realtime
     from tools.bench_realtime import bench_realtime
 
-    scheduling = (_cpus(cpus), rt_priority)
+    scheduling = _cycle_scheduling(cpus, rt_priority)
     sim_scheduling = (_cpus(sim_cpus), sim_rt_priority)
     try:
         check_realtime(*scheduling)
@@ -484,8 +511,8 @@ def run_cmd(
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
     record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
-    cpus: CpusOpt = None,
-    rt_priority: RtPriorityOpt = None,
+    cpus: CpusOpt = "auto",
+    rt_priority: RtPriorityOpt = "auto",
 ) -> None:
     """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
     import asyncio
@@ -511,8 +538,7 @@ def run_cmd(
         cables_every,
         duration,
         None if no_record else record,
-        _cpus(cpus),
-        rt_priority,
+        *_cycle_scheduling(cpus, rt_priority),
     )
     try:
         code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
