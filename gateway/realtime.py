@@ -12,12 +12,16 @@ Both apply to the calling thread and to the threads it starts later (Linux seman
 ``sched_setaffinity``/``sched_setscheduler`` with pid 0), so the daemon applies them in its
 loop thread just before the cycle runs, after its other threads exist.
 
-The daemon's default (``auto``) takes what it can without being asked: its own core when
-the process may use two or more, and SCHED_FIFO at :data:`DEFAULT_PRIORITY` when the process
-is permitted (as ros2_control's controller manager does), else ordinary priority, said at
-start. Against the emulator process at 500 Hz here, default scheduling ended 2 of 2 runs in
-a snag fault (the platform stopping and going behind late ticks); pinned alone, 0.3–0.6 %
-overruns and no fault; pinned at SCHED_FIFO, 0.02 %.
+The daemon pins by default (``--cpus auto``): its own core when the process may use two
+or more. SCHED_FIFO only when asked for (``--rt-priority 50``, or ``auto``:
+:data:`DEFAULT_PRIORITY` when permitted): the ticker spins to each deadline, and a
+SCHED_FIFO thread that spins starves every ordinary thread that wakes on its core (an
+emulator process, the softirq work of a CAN interface) until the load balancer moves it.
+Measured against the emulator process at 500 Hz (ipanema1, 2 cores): with no scheduling
+2 of 2 runs ended in a snag fault (the platform stopping and going behind late ticks);
+pinned, 0.3–0.6 % overruns and no fault; pinned at SCHED_FIFO 50 with the emulator left
+unpinned, a feedback_missing fault (its threads waited behind the spinning cycle); with
+the emulator pinned to the other core as well, 0.02 %.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from rich.console import Console
 
-from gateway.realtime import auto_cpus, auto_priority
+from gateway.realtime import auto_cpus
 from gateway.telemetry.auth import create_key, load_key, sign
 from gateway.telemetry.session import zenoh_config
 from tests.conftest import PROFILES
@@ -91,11 +91,11 @@ def daemon(tmp_path: Path):
             "4",
         ]
     )
-    # by default the cycle takes its own core and SCHED_FIFO 50 if it may, and says so
+    # by default the cycle takes its own core (of two or more), at ordinary priority
     (start,) = [line for line in said if line.startswith(f"cdpr-gateway {ROBOT}: 200 Hz")]
-    cpus, fifo = auto_cpus(), auto_priority()[0]
+    cpus = auto_cpus()
     assert (f"on CPU {cpus[0]}" in start) == (cpus is not None), start
-    assert ("SCHED_FIFO 50" in start) == (fifo == 50), start
+    assert "SCHED_FIFO" not in start, start
     try:
         yield child, f"tcp/127.0.0.1:{port}", key
     finally:

@@ -296,8 +296,9 @@ RtPriorityOpt = Annotated[
     str,
     typer.Option(
         "--rt-priority",
-        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: "
-        "50 when permitted; off.",
+        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: 50 when "
+        "permitted; off (the default: a spinning SCHED_FIFO thread starves whatever else "
+        "wakes on its core).",
     ),
 ]
 
@@ -435,7 +436,7 @@ def bench_realtime_cmd(
         bool, typer.Option(help="The emulator in this process (in-process buses), not its own.")
     ] = False,
     cpus: CpusOpt = "auto",
-    rt_priority: RtPriorityOpt = "auto",
+    rt_priority: RtPriorityOpt = "off",
     sim_cpus: Annotated[
         str | None, typer.Option("--sim-cpus", help="Pin the emulator process to these CPUs.")
     ] = None,
@@ -512,7 +513,7 @@ def run_cmd(
     record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
     cpus: CpusOpt = "auto",
-    rt_priority: RtPriorityOpt = "auto",
+    rt_priority: RtPriorityOpt = "off",
 ) -> None:
     """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
     import asyncio
