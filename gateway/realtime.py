@@ -19,9 +19,9 @@ SCHED_FIFO thread that spins starves every ordinary thread that wakes on its cor
 emulator process, the softirq work of a CAN interface) until the load balancer moves it.
 Measured against the emulator process at 500 Hz (ipanema1, 2 cores): with no scheduling
 2 of 2 runs ended in a snag fault (the platform stopping and going behind late ticks);
-pinned, 0.3–0.6 % overruns and no fault; pinned at SCHED_FIFO 50 with the emulator left
-unpinned, a feedback_missing fault (its threads waited behind the spinning cycle); with
-the emulator pinned to the other core as well, 0.02 %.
+pinned, 3 of 4 ran without a fault (0.3–0.6 % overruns); pinned at SCHED_FIFO 50 with the
+emulator left unpinned, a feedback_missing fault (its threads waited behind the spinning
+cycle); with the emulator pinned to the other core as well, 0.02 %.
 """
 
 from __future__ import annotations
