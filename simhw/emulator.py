@@ -212,7 +212,7 @@ class Emulator:
                 self._hold[i] = None
                 target[i], ff[i], enabled[i] = 0.0, 0.0, False
             period[i], start[i], new[i] = self.dt, plant_now, True
-        if new.any():
+        if np.count_nonzero(new):
             plant.command(target, ff, enabled, period, start, new)
         enabled_state = PowerState.OPERATION_ENABLED
         while True:  # the next begun setpoint of every enabled axis, round by round

@@ -224,7 +224,7 @@ class Plant:
             MotionPattern.P1R2T: kn.PLANAR,
         }.get(self.pattern, kn.POINT)
         self.faults = Faults(self.axes, self.flags, np.zeros(self.pattern.dim))
-        self._rho: tuple[np.ndarray, np.ndarray] | None = None
+        self._rho: tuple[bytes, np.ndarray] | None = None
         self._mass = self._mass_matrix_platform()
         if self.pattern is not MotionPattern.P3R3T:
             self._inertia_body = np.zeros((3, 3))
@@ -265,11 +265,11 @@ class Plant:
         """ρ (N,): cable wound per drum radian, riding cables on a second layer."""
         riding = self.faults.riding
         cached = self._rho
-        if cached is None or not np.array_equal(cached[0], riding):
+        if cached is None or cached[0] != riding.tobytes():
             r_w = winding_radius_m(self.drum_radius, self.diameter, riding.astype(float))
             rho = length_per_radian_m(r_w, self.pitch)
             rho.flags.writeable = False
-            cached = self._rho = (riding.copy(), rho)
+            cached = self._rho = (riding.tobytes(), rho)
         return cached[1]
 
     def _initial_state(self) -> PlantState:
@@ -351,6 +351,7 @@ class Plant:
         feed-forward, and stays; a newly enabled axis starts at the target, a disabled one
         holds where it is, without feed-forward."""
         n = self.model.n_cables
+        period = np.asarray(period_s, dtype=float)
         kn.command_axes(
             self.axes,
             self.flags,
@@ -358,7 +359,7 @@ class Plant:
             np.asarray(target_motor_rad, dtype=float),
             np.asarray(torque_ff_Nm, dtype=float),
             np.asarray(enabled, dtype=np.bool_),
-            np.broadcast_to(np.asarray(period_s, dtype=float), (n,)),
+            period if period.ndim else np.full(n, float(period)),
             np.full(n, self.state.time_s) if start_s is None else np.asarray(start_s, float),
         )
 
