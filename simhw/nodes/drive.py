@@ -11,6 +11,7 @@ heartbeat consumer that faults the drive when the gateway falls silent.
 from __future__ import annotations
 
 import collections
+import functools
 import operator
 import struct
 from dataclasses import dataclass
@@ -71,6 +72,7 @@ _RPDO_TARGETS = {
 }
 
 
+@functools.cache  # a pure function of few values, evaluated by every drive on every SYNC
 def next_state(state: PowerState, controlword: int, previous_cw: int) -> PowerState:
     """Slave side of the CiA 402 power state machine (CiA 402-2 §8.4.1, table 27)."""
     if state is PowerState.FAULT:
@@ -175,9 +177,11 @@ class DriveNode:
         if key != "OPERATIONAL":
             return
         self._rpdo = self._compile(Obj.RPDO1_COMM, Obj.RPDO1_MAP)
-        self._rpdo_targets = (
-            [_RPDO_TARGETS.get(o) for o in self._rpdo.objects] if self._rpdo else []
-        )
+        targets = [_RPDO_TARGETS.get(o) for o in self._rpdo.objects] if self._rpdo else []
+        self._rpdo_plain = [
+            (i, name) for i, name in enumerate(targets) if name not in (None, "controlword")
+        ]
+        self._controlword_at = targets.index("controlword") if "controlword" in targets else None
         self._tpdos = [
             p
             for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
@@ -255,15 +259,15 @@ class DriveNode:
         return self.sync_time_s + period + SYNC_LOCK_GAIN * late
 
     def _apply_rpdo(self, values: tuple[int, ...]) -> None:
-        for name, value in zip(self._rpdo_targets, values, strict=True):
-            if name == "controlword":
-                previous, self.controlword = self.controlword, value
-                before = self.state
-                self.state = next_state(self.state, value, previous)
-                if before is PowerState.FAULT and self.state is not PowerState.FAULT:
-                    self.reset_fault()
-            elif name is not None:
-                setattr(self, name, value)
+        for i, name in self._rpdo_plain:
+            setattr(self, name, values[i])
+        if self._controlword_at is not None:
+            value = values[self._controlword_at]
+            previous, self.controlword = self.controlword, value
+            before = self.state
+            self.state = next_state(before, value, previous)
+            if before is PowerState.FAULT and self.state is not PowerState.FAULT:
+                self.reset_fault()
 
     def _every_nth(self, pdo: _Pdo, counter: int) -> bool:
         """Whether a TPDO of transmission type n (2..240) is due: every n-th SYNC, from
