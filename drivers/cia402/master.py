@@ -336,6 +336,15 @@ class Cia402Master:
     def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
         """Clamp setpoints to their i32/i16 fields; a non-finite one keeps the axis at its
         last sent value. Both are reported, neither raises in the cycle."""
+        fits = (np.abs(counts) <= _I32_MAX) & (np.abs(torques) <= _I16_MAX)  # NaN fails
+        if np.count_nonzero(fits) < fits.size:
+            self._repair(counts, torques)
+        self._last_counts[:] = counts
+        self._last_torques[:] = torques
+
+    def _repair(self, counts: np.ndarray, torques: np.ndarray) -> None:
+        """In place: the last values for non-finite setpoints, the field's limit for
+        setpoints beyond it; each said as an event."""
         bad = ~(np.isfinite(counts) & np.isfinite(torques))
         if np.count_nonzero(bad):
             for k in np.flatnonzero(bad):
@@ -358,8 +367,6 @@ class Cia402Master:
                 )
             counts.clip(-_I32_MAX, _I32_MAX, out=counts)
             torques.clip(-_I16_MAX, _I16_MAX, out=torques)
-        self._last_counts[:] = counts
-        self._last_torques[:] = torques
 
     def _master_heartbeat(self, now: float) -> None:
         if now - self._last_master_hb < self.settings.heartbeat_period_s:
