@@ -99,9 +99,13 @@ def daemon(tmp_path: Path):
     try:
         yield child, f"tcp/127.0.0.1:{port}", key
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait(10)
+        if child.poll() is None:  # a stop as an operator's (a SIGKILL leaks its worker's)
+            child.send_signal(signal.SIGTERM)
+            try:
+                child.wait(15)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait(10)
 
 
 def test_daemon_over_zenoh(daemon) -> None:
