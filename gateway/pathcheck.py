@@ -107,7 +107,11 @@ def _start_worker(robot: Robot, headroom_N: float) -> None:
     parent = os.getppid()
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)
-    _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
+    checker = PoseChecker(model, headroom_N)
+    # numba loads (or, after an upgrade, compiles: seconds) the kinematics on first use:
+    # here, while the daemon starts, not in the first move's check
+    checker(model.home_pose, np.ones(model.n_cables, dtype=bool))
+    _worker = (checker, Planner(model.pattern.dof))
     atexit.register(_drop_worker)
 
 
