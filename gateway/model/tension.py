@@ -55,7 +55,7 @@ def box_margin(
     tensions_N: np.ndarray, t_min_N: np.ndarray, t_max_N: np.ndarray, active: np.ndarray
 ) -> float:
     """Distance (N) of the active tensions to the nearest bound of their box (< 0 outside;
-    NaN if one of them is NaN)."""
+    NaN if one of them is NaN, inf if no cable is active)."""
     margin = np.inf
     for i in range(tensions_N.shape[0]):
         if active[i]:
