@@ -100,6 +100,7 @@ class Emulator:
         self.winch_nodes = [
             DriveNode(self.networks[c.can.bus], c.can.node_id, eds, c.name) for c in robot.cables
         ]
+        self._indexed_winch_nodes = list(enumerate(self.winch_nodes))
         self.level_wind_nodes = [
             DriveNode(self.networks[c.can.bus], c.can.level_wind_node_id, eds, f"{c.name}.lw")
             for c in robot.cables
@@ -215,10 +216,11 @@ class Emulator:
         if np.count_nonzero(new):
             plant.command(target, ff, enabled, period, start, new)
         enabled_state = PowerState.OPERATION_ENABLED
-        while True:  # the next begun setpoint of every enabled axis, round by round
+        candidates = self._indexed_winch_nodes
+        while candidates:  # the next begun setpoint of every enabled axis, round by round
             due = [
                 (i, node)
-                for i, node in enumerate(self.winch_nodes)
+                for i, node in candidates
                 if node.setpoints and node.setpoints[0][0] <= now and node.state is enabled_state
             ]
             if not due:
@@ -233,6 +235,7 @@ class Emulator:
                 new[i] = True
             enabled[new] = True
             plant.command(target, ff, enabled, period, start, new)
+            candidates = [(i, node) for i, node in due if node.setpoints]  # the rest wait
         lw = [(n.sync_count, n.state) for n in self.level_wind_nodes]
         if lw != self._seen_level_wind:
             self._seen_level_wind = lw
