@@ -51,8 +51,11 @@ def auto_priority() -> tuple[int | None, str]:
     try:
         check_realtime(None, DEFAULT_PRIORITY)
     except RealtimeError as error:
-        reason = str(error).partition(": ")[2]
-        return None, f"--rt-priority auto: SCHED_FIFO {reason}; the cycle runs at ordinary priority"
+        reason = str(error).partition(": ")[2]  # "not permitted (what to grant)"
+        return None, (
+            f"--rt-priority auto: SCHED_FIFO {DEFAULT_PRIORITY} {reason}; the cycle runs at "
+            "ordinary priority"
+        )
     return DEFAULT_PRIORITY, ""
 
 

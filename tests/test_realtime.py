@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import threading
 from collections.abc import Callable
@@ -155,3 +156,30 @@ def test_scheduling_words_and_bad_priorities_on_the_command_line() -> None:
     )
     result = runner.invoke(app, ["run", "--rt-priority", "120", "--no-record"])
     assert result.exit_code == 1 and "--rt-priority 120: SCHED_FIFO takes 1..99" in result.stderr
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="without root the test above takes this branch")
+def test_auto_priority_falls_back_and_says_what_to_grant_when_not_permitted() -> None:
+    """A forked child that gives up root (uid/gid nobody) is refused SCHED_FIFO: auto falls
+    back to ordinary priority and says why, with the priority it asked for."""
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into pytest
+        try:
+            os.close(read)
+            os.setgid(65534)
+            os.setuid(65534)
+            os.write(write, json.dumps(auto_priority()).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as pipe:
+        said = pipe.read()
+    os.waitpid(pid, 0)
+    priority, note = json.loads(said)
+    assert priority is None
+    assert note.startswith(
+        f"--rt-priority auto: SCHED_FIFO {DEFAULT_PRIORITY} not permitted (SCHED_FIFO needs "
+        "CAP_SYS_NICE"
+    )
+    assert note.endswith("; the cycle runs at ordinary priority")
