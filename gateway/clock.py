@@ -20,21 +20,27 @@ T = TypeVar("T")
 
 class _LockstepSelector(selectors.DefaultSelector):
     """Polls real file descriptors without waiting, before the clock jumps (not on every
-    turn of the loop, which cost an epoll syscall each); waiting advances virtual time.
-    Callbacks from other threads are queued as ready by the loop itself."""
+    turn of the loop, which cost an epoll syscall each), and not at all while the loop's
+    own wake-up socket is the only one; waiting advances virtual time. Callbacks from
+    other threads are queued as ready by the loop itself (the wake-up byte is only needed
+    by a loop that blocks, and a full socket is readable, so it wakes that one too)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.now = 0.0
+        self.own_fd = -1
+        """The loop's wake-up socket (``LockstepLoop`` sets it)."""
 
     def select(self, timeout: float | None = None) -> list[Any]:
         if timeout == 0:  # callbacks are ready: run them; descriptors wait for the next jump
             return []
-        events = super().select(0)
-        if events:
-            return events
         if timeout is None:  # nothing scheduled: only another thread can wake us
             return super().select(None)
+        fds = self._fd_to_key
+        if len(fds) > 1 or (fds and self.own_fd not in fds):
+            events = super().select(0)
+            if events:
+                return events
         self.now += timeout
         return []
 
@@ -46,6 +52,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._lockstep = _LockstepSelector()
         self._lockstep.now = start_s
         super().__init__(selector=self._lockstep)
+        self._lockstep.own_fd = self._ssock.fileno()
         # timers due within this many seconds run now; keep it far below any tick
         self._clock_resolution = 1e-9
 

@@ -127,6 +127,7 @@ class Emulator:
         self._seen: list[PowerState | None] = [None] * len(winches)
         """Per winch node, the power state its command was last taken in."""
         self._seen_level_wind: list[tuple[int, PowerState]] = []
+        """Per level-wind node, the target and power state it was last commanded with."""
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
         self.fault_log: list[tuple[float, str, bool]] = []
@@ -236,11 +237,11 @@ class Emulator:
             enabled[new] = True
             plant.command(target, ff, enabled, period, start, new)
             candidates = [(i, node) for i, node in due if node.setpoints]  # the rest wait
-        lw = [(n.sync_count, n.state) for n in self.level_wind_nodes]
-        if lw != self._seen_level_wind:
+        lw = [(n.target, n.state) for n in self.level_wind_nodes]
+        if lw != self._seen_level_wind:  # a disabled axis holds where it was disabled
             self._seen_level_wind = lw
             enabled = np.array([state is PowerState.OPERATION_ENABLED for _, state in lw])
-            target = np.array([n.target for n in self.level_wind_nodes]) * self._lw_scale
+            target = np.array([target for target, _ in lw]) * self._lw_scale
             plant.command_level_wind(target, enabled)
 
     def _publish(self) -> None:

@@ -11,6 +11,8 @@ import asyncio
 import gc
 import time
 
+import numpy as np
+
 from gateway.clock import run_lockstep
 from gateway.profile.schema import Robot
 from simhw.lockstep import Rig, on_inproc_buses
@@ -27,12 +29,16 @@ def bench_sim(robot: Robot, seconds: float = 2.0, seed: int = 1) -> dict:
             ticks = round(seconds * robot.can.cycle_rate_hz)
             gc.collect()
             gc.freeze()
-            wall = time.perf_counter()
+            clock = time.perf_counter
+            spans = np.empty(ticks)
+            wall = clock()
             sim = loop.time()
             missing = 0
-            for _ in range(ticks):
+            for k in range(ticks):
+                begin = clock()
                 missing += (await rig.tick(hold)).missing_frames
-            wall = time.perf_counter() - wall
+                spans[k] = clock() - begin
+            wall = clock() - wall
             sim = loop.time() - sim
         finally:
             rig.close()
@@ -46,6 +52,8 @@ def bench_sim(robot: Robot, seconds: float = 2.0, seed: int = 1) -> dict:
             "physics_steps": rig.emulator.steps,
             "missing_frames": missing,
             "wall_us_per_tick": round(wall / ticks * 1e6, 1),
+            "wall_us_per_tick_median": round(float(np.median(spans)) * 1e6, 1),
+            "wall_us_per_tick_p99": round(float(np.percentile(spans, 99)) * 1e6, 1),
         }
 
     return run_lockstep(main())

@@ -4,8 +4,8 @@ The physics is the one :mod:`simhw.physics.plant` documents: unilateral Kelvin�
 cables, CSP servos with backlash, capstan friction, level-wind, slip, creep and motor
 heating, integrated by the linearised trapezoidal rule
 (M − h²/4·K − h/2·C) Δu = h·F + h²/2·K·u. The cable geometry (lengths, A^T) and the gravity
-wrench come in from the model's own vectorised code; everything else of a step runs here,
-writing the new state into the arrays it is given. In numpy the same step took ~165 µs of
+wrench are the model's own compiled functions, called here on the true anchors; the whole
+step runs here, writing the new state into the arrays it is given. In numpy the same step took ~165 µs of
 ~150 small array operations for 8 cables; compiled it takes a few µs
 (``cdpr-gateway bench sim``).
 """
@@ -16,6 +16,9 @@ import math
 
 import numpy as np
 from numba import njit
+
+from gateway.model.kinematics import cable_arrays
+from gateway.model.statics import gravity_arrays
 
 #: Motion-pattern codes of :func:`advance` (how the platform rotates).
 POINT, PLANAR, SPATIAL = 0, 1, 2
@@ -226,9 +229,10 @@ def advance(
     position: np.ndarray,
     rotation: np.ndarray,
     twist: np.ndarray,
-    lengths: np.ndarray,
-    at: np.ndarray,
-    gravity: np.ndarray,
+    base: np.ndarray,
+    platform: np.ndarray,
+    com: np.ndarray,
+    gravity_m_s2: np.ndarray,
     rho: np.ndarray,
     ea: np.ndarray,
     mass: np.ndarray,
@@ -241,13 +245,14 @@ def advance(
     scalars: np.ndarray,
 ) -> None:
     """One step of h seconds from plant time ``time_s``, all state written in place.
-    position (dim,), rotation
-    (dim, dim), twist (dof,) = [v; ω]; at the step's start on the true geometry: lengths
-    (N,), A^T (dof, N), the gravity wrench (dof,), ρ (N,) cable per drum radian and E·A (N,)
-    (N); mass (dof+N, dof+N) with the motor inertias on its diagonal (the platform block is
-    refreshed here for a rotating body)."""
-    dof, n = twist.shape[0], lengths.shape[0]
+    position (dim,), rotation (dim, dim), twist (dof,) = [v; ω]; the true anchors a_i
+    (N, dim) and b_i (N, dim), the COM (dim,) and g (dim,), at the step's start ρ (N,)
+    cable per drum radian and E·A (N,) (N); mass (dof+N, dof+N) with the motor inertias on
+    its diagonal (the platform block is refreshed here for a rotating body)."""
+    dof, n = twist.shape[0], base.shape[0]
     dim = position.shape[0]
+    lengths, _, _, at = cable_arrays(base, platform, position, rotation, dof)
+    gravity = gravity_arrays(rotation, scalars[MASS], com, gravity_m_s2, dof)
     size = dof + n
     # the drive's interpolator: each servo target where its CSP segment is at the step's end
     for i in range(n):

@@ -36,7 +36,6 @@ import numpy as np
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import MotionPattern, pose_frame
-from gateway.model.statics import gravity_wrench_at
 from gateway.robot import RobotModel
 from simhw.physics import kernel as kn
 from simhw.physics.truth import Truth
@@ -225,6 +224,7 @@ class Plant:
         }.get(self.pattern, kn.POINT)
         self.faults = Faults(self.axes, self.flags, np.zeros(self.pattern.dim))
         self._rho: tuple[bytes, np.ndarray] | None = None
+        self._ea: tuple[bytes, np.ndarray] | None = None
         self._mass = self._mass_matrix_platform()
         if self.pattern is not MotionPattern.P3R3T:
             self._inertia_body = np.zeros((3, 3))
@@ -307,10 +307,14 @@ class Plant:
 
     def _axial_stiffness(self) -> np.ndarray:
         """E(T°)·A (N,) of each cable (N), E linear in the cable temperature."""
-        modulus = self.modulus_ref + self.modulus_slope * (
-            self.cable_temperature_C - self.modulus_T_ref
-        )
-        return modulus * self.area
+        temperature = self.cable_temperature_C
+        cached = self._ea
+        if cached is None or cached[0] != temperature.tobytes():
+            modulus = self.modulus_ref + self.modulus_slope * (temperature - self.modulus_T_ref)
+            ea = modulus * self.area
+            ea.flags.writeable = False
+            cached = self._ea = (temperature.tobytes(), ea)
+        return cached[1]
 
     def stiffness(self) -> np.ndarray:
         """k (N,) = E(T°)·A / L0 of each cable (N/m)."""
@@ -380,11 +384,7 @@ class Plant:
 
     def _substep(self, h: float) -> None:
         s = self.state
-        cs = cable_state(self.truth.geometry, s.position, s.rotation)
-        model = self.model
-        gravity = gravity_wrench_at(
-            self.pattern, s.rotation, model.mass_kg, model.com_m, model.gravity_m_s2
-        )
+        geometry, model = self.truth.geometry, self.model
         kn.advance(
             h,
             s.time_s,
@@ -392,9 +392,10 @@ class Plant:
             s.position,
             s.rotation,
             s.twist,
-            cs.lengths_m,
-            cs.structure_matrix,
-            gravity,
+            geometry.base_anchors_m,
+            geometry.platform_anchors_m,
+            model.com_m,
+            model.gravity_m_s2,
             self.length_per_rad(),
             self._axial_stiffness(),
             self._full_mass,
