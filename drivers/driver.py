@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -91,8 +91,7 @@ class Setpoints:
         return cls(np.zeros(n_axes), np.zeros(n_axes))
 
 
-@dataclass(frozen=True, slots=True)
-class Feedback:
+class Feedback(NamedTuple):
     """One tick's view of every axis, arrays (M,). NaN where an axis has no such sensor.
 
     fresh: the main feedback frame arrived this tick; fresh_aux: the drum-encoder/load-cell

@@ -21,9 +21,10 @@ T = TypeVar("T")
 class _LockstepSelector(selectors.DefaultSelector):
     """Polls real file descriptors without waiting, before the clock jumps (not on every
     turn of the loop, which cost an epoll syscall each), and not at all while the loop's
-    own wake-up socket is the only one; waiting advances virtual time. Callbacks from
-    other threads are queued as ready by the loop itself (the wake-up byte is only needed
-    by a loop that blocks, and a full socket is readable, so it wakes that one too)."""
+    own wake-up socket is the only one and no signal handler waits on it; waiting advances
+    virtual time. Callbacks from other threads are queued as ready by the loop itself (the
+    wake-up byte is only needed by a loop that blocks, and a full socket is readable, so it
+    wakes that one too)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -53,6 +54,16 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._lockstep.now = start_s
         super().__init__(selector=self._lockstep)
         self._lockstep.own_fd = self._ssock.fileno()
+
+    def add_signal_handler(self, sig: int, callback: Any, *args: Any) -> None:
+        super().add_signal_handler(sig, callback, *args)
+        self._lockstep.own_fd = -1  # signals arrive as bytes on the wake-up socket: poll it
+
+    def remove_signal_handler(self, sig: int) -> bool:
+        removed = super().remove_signal_handler(sig)
+        if not self._signal_handlers and self._ssock is not None:
+            self._lockstep.own_fd = self._ssock.fileno()
+        return removed
         # timers due within this many seconds run now; keep it far below any tick
         self._clock_resolution = 1e-9
 

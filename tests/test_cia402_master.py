@@ -256,6 +256,38 @@ def test_fault_emcy_and_fault_reset() -> None:
     run(scenario())
 
 
+def test_a_drive_stuck_on_the_way_is_reported_once_and_watched_again_on_a_new_request() -> None:
+    """A drive held in FAULT (no reset asked) never reaches OPERATION_ENABLED: one
+    state_timeout after 0.5 s, although its statusword never changes; a new request is
+    followed again, to the target."""
+
+    async def scenario() -> None:
+        rig = Rig([WINCH])
+        loop = asyncio.get_running_loop()
+        try:
+            await rig.master.start_up(period_s=0.004, timeout_s=2.0)
+            rig.peers[3].fault(0x4310)
+            rig.master.request(PowerTarget.ENABLED)
+            asked = loop.time()
+            timeouts = []
+            while loop.time() - asked < 0.8:
+                await rig.tick(Setpoints.zeros(1), timeout=0.004)
+                await asyncio.sleep(0.004)
+                timeouts += [e for e in rig.master.drain_events() if e.kind == "state_timeout"]
+            assert len(timeouts) == 1
+            assert "stuck in FAULT" in timeouts[0].detail
+            assert "on the way to OPERATION_ENABLED" in timeouts[0].detail
+            assert timeouts[0].time_s - asked >= 0.5
+            rig.master.request(PowerTarget.ENABLED, reset_faults=True)
+            for _ in range(8):
+                fb = await rig.tick(Setpoints.zeros(1))
+            assert PowerState(fb.state[0]) is PowerState.OPERATION_ENABLED
+        finally:
+            rig.close()
+
+    run(scenario())
+
+
 def test_heartbeat_loss_is_reported_within_one_and_a_half_periods() -> None:
     """Reported at the first check after 1.5 producer periods of silence: the check before
     the report still saw a silence within the limit (wall clock, so no absolute latency is

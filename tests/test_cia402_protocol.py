@@ -91,13 +91,15 @@ def test_statuswords_the_emulator_reports_decode_to_their_state() -> None:
 def test_controlword_toward_the_target(
     state: PowerState, target: PowerTarget, expected: int
 ) -> None:
-    assert next_controlword(state, target, reset_faults=False, tick=0) == expected
+    assert next_controlword(state, target, reset_faults=False, odd_tick=False) == expected
 
 
 def test_fault_reset_is_a_rising_edge_of_bit_7() -> None:
-    words = [next_controlword(PowerState.FAULT, PowerTarget.ENABLED, True, t) for t in range(4)]
+    words = [
+        next_controlword(PowerState.FAULT, PowerTarget.ENABLED, True, t % 2 == 1) for t in range(4)
+    ]
     assert words == [0x0000, 0x0080, 0x0000, 0x0080]
-    assert next_controlword(PowerState.FAULT, PowerTarget.ENABLED, False, 1) == 0x0000
+    assert next_controlword(PowerState.FAULT, PowerTarget.ENABLED, False, True) == 0x0000
 
 
 def test_emcy_decoding() -> None:

@@ -24,6 +24,7 @@ from pathlib import Path
 import can
 import canopen
 import numpy as np
+from numba import njit
 
 from drivers.bus import BusPort
 from drivers.cia402.power import REACHED, next_controlword
@@ -57,6 +58,39 @@ class MasterSettings:
     """0: a tick waits for the TPDOs answering its own SYNC (until the deadline); 1: it
     takes those that answered the previous SYNC and does not wait, for links whose round
     trip does not fit in a period (python-can-remote: ~1–1.5 ms)."""
+
+
+@njit(cache=True)
+def _to_fields(
+    position: np.ndarray,
+    counts_per_unit: np.ndarray,
+    torque_ff_Nm: np.ndarray,
+    permille_per_Nm: np.ndarray,
+    last_counts: np.ndarray,
+    last_torques: np.ndarray,
+    counts: np.ndarray,
+    torques: np.ndarray,
+    raw: np.ndarray,
+) -> bool:
+    """The RPDO fields of M axes, in place: counts = rint(position·counts per unit) in i32,
+    torques = rint(τ_ff·1000/τ_rated) (‰) in i16, raw (2, M) those two before repair. A
+    non-finite pair keeps the axis' last values, a value beyond its field is clamped to it;
+    last_* become what is sent. True when nothing needed repair."""
+    clean = True
+    for k in range(position.size):
+        count = np.rint(position[k] * counts_per_unit[k])
+        torque = np.rint(torque_ff_Nm[k] * permille_per_Nm[k])
+        raw[0, k], raw[1, k] = count, torque
+        if not (math.isfinite(count) and math.isfinite(torque)):
+            clean = False
+            counts[k], torques[k] = last_counts[k], last_torques[k]
+            continue
+        if abs(count) > _I32_MAX or abs(torque) > _I16_MAX:
+            clean = False
+        counts[k] = int(min(max(count, -_I32_MAX), _I32_MAX))
+        torques[k] = int(min(max(torque, -_I16_MAX), _I16_MAX))
+        last_counts[k], last_torques[k] = counts[k], torques[k]
+    return clean
 
 
 def interpolation_period(period_s: float) -> tuple[int, int]:
@@ -119,11 +153,19 @@ class Cia402Master:
         self._tick = 0
         self._last_master_hb = -math.inf
         self._sync_time = -math.inf
+        self._decoded_words = b""
+        self._settled = False
+        """Every axis is at its target or reported stuck (as of the last decode)."""
+        self._next_heartbeat_deadline = -math.inf
         self._fb = FeedbackBuffers(len(specs), expected=sum(2 if s.winch else 1 for s in specs))
         # precomputed scaling
         self._per_unit = np.array([s.counts_per_unit for s in specs])
-        self._last_counts = np.zeros(len(specs))
-        self._last_torques = np.zeros(len(specs))
+        self._last_counts = np.zeros(len(specs), dtype=np.int64)
+        self._last_torques = np.zeros(len(specs), dtype=np.int64)
+        self._counts = np.zeros(len(specs), dtype=np.int64)
+        self._torques = np.zeros(len(specs), dtype=np.int64)
+        self._raw = np.zeros((2, len(specs)))
+        """This tick's rounded setpoints before any repair: counts, then torques (‰)."""
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
         # one reusable RPDO message per axis
         self._rpdo: list[tuple[can.Message, struct.Struct, bool]] = []
@@ -221,6 +263,7 @@ class Cia402Master:
                 if axis.nmt not in ("UNKNOWN", "LOST"):
                     self._event(k, "nmt_state", f"{axis.nmt} → {state}")
                 axis.nmt = state
+                self._next_heartbeat_deadline = -math.inf  # watched again from the next tick
 
         return handle
 
@@ -247,6 +290,7 @@ class Cia402Master:
             axis = self._axes[k]
             axis.target, axis.reset_faults = target, reset_faults
             axis.since, axis.timed_out = now, False
+        self._settled = False
 
     def reached(self, target: PowerTarget, axes: list[int] | None = None) -> bool:
         want = REACHED[target]
@@ -254,9 +298,16 @@ class Cia402Master:
         return all(self._axes[k].state is want for k in ks)
 
     def _update_states(self, now: float) -> None:
-        """Decode every statusword; report a drive stuck on the way to its target."""
-        for k, axis in enumerate(self._axes):
-            status = int(self._fb.statusword[k])
+        """Decode every statusword; report a drive stuck on the way to its target. Skipped
+        on a tick whose statuswords are those of the last while every axis is at its target
+        (or already reported stuck): nothing could change then."""
+        statusword = self._fb.statusword
+        words = statusword.tobytes()
+        if words == self._decoded_words and self._settled:
+            return
+        self._decoded_words = words
+        settled = True
+        for k, (axis, status) in enumerate(zip(self._axes, statusword.tolist(), strict=True)):
             state = proto.power_state(status)
             if axis.since is None:
                 axis.since = now
@@ -265,18 +316,18 @@ class Cia402Master:
                     self._event(k, "bad_statusword", f"0x{status:04X} matches no CiA 402 state")
                 axis.state, axis.since, axis.timed_out = state, now, False
             self._fb.state[k] = state
-            if (
-                state is not REACHED[axis.target]
-                and not axis.timed_out
-                and now - axis.since > STATE_TIMEOUT_S
-            ):
-                axis.timed_out = True
-                self._event(
-                    k,
-                    "state_timeout",
-                    f"stuck in {state.name} for "
-                    f"{now - axis.since:.2f} s on the way to {REACHED[axis.target].name}",
-                )
+            if state is not REACHED[axis.target] and not axis.timed_out:
+                if now - axis.since > STATE_TIMEOUT_S:
+                    axis.timed_out = True
+                    self._event(
+                        k,
+                        "state_timeout",
+                        f"stuck in {state.name} for "
+                        f"{now - axis.since:.2f} s on the way to {REACHED[axis.target].name}",
+                    )
+                else:
+                    settled = False
+        self._settled = settled
 
     # ---- cyclic exchange ---------------------------------------------------------------
 
@@ -305,18 +356,28 @@ class Cia402Master:
 
     def _send(self, setpoints: Setpoints, now: float) -> None:
         """This tick's RPDOs, then SYNC, then (when due) the master heartbeat."""
-        counts = np.rint(setpoints.position * self._per_unit)
-        torques = np.rint(setpoints.torque_ff_Nm * self._torque_scale)
-        self._check_range(counts, torques)
-        tick = self._tick
+        counts, torques = self._counts, self._torques
+        if not _to_fields(
+            setpoints.position,
+            self._per_unit,
+            setpoints.torque_ff_Nm,
+            self._torque_scale,
+            self._last_counts,
+            self._last_torques,
+            counts,
+            torques,
+            self._raw,
+        ):
+            self._report_repaired(counts, torques)
+        odd = bool(self._tick & 1)
         for axis, (msg, codec, winch), count, torque in zip(
             self._axes, self._rpdo, counts.tolist(), torques.tolist(), strict=True
         ):
-            cw = next_controlword(axis.state, axis.target, axis.reset_faults, tick)
+            cw = next_controlword(axis.state, axis.target, axis.reset_faults, odd)
             if winch:
-                codec.pack_into(msg.data, 0, cw, int(count), int(torque))
+                codec.pack_into(msg.data, 0, cw, count, torque)
             else:
-                codec.pack_into(msg.data, 0, cw, int(count))
+                codec.pack_into(msg.data, 0, cw, count)
         self._sync_counter = self._sync_counter % 240 + 1
         for msg in self._sync.values():
             msg.data[0] = self._sync_counter
@@ -333,40 +394,25 @@ class Cia402Master:
         self.missing_total += missing
         return self._fb.snapshot(sync_time, sync_counter, missing)
 
-    def _check_range(self, counts: np.ndarray, torques: np.ndarray) -> None:
-        """Clamp setpoints to their i32/i16 fields; a non-finite one keeps the axis at its
-        last sent value. Both are reported, neither raises in the cycle."""
-        fits = (np.abs(counts) <= _I32_MAX) & (np.abs(torques) <= _I16_MAX)  # NaN fails
-        if np.count_nonzero(fits) < fits.size:
-            self._repair(counts, torques)
-        self._last_counts[:] = counts
-        self._last_torques[:] = torques
-
-    def _repair(self, counts: np.ndarray, torques: np.ndarray) -> None:
-        """In place: the last values for non-finite setpoints, the field's limit for
-        setpoints beyond it; each said as an event."""
-        bad = ~(np.isfinite(counts) & np.isfinite(torques))
-        if np.count_nonzero(bad):
-            for k in np.flatnonzero(bad):
+    def _report_repaired(self, counts: np.ndarray, torques: np.ndarray) -> None:
+        """An event for each axis :func:`_to_fields` repaired: a non-finite setpoint (the
+        last value kept) or one beyond its i32/i16 field (clamped)."""
+        raw_counts, raw_torques = self._raw.tolist()
+        for k in range(counts.size):
+            position, torque = raw_counts[k], raw_torques[k]
+            if not (math.isfinite(position) and math.isfinite(torque)):
                 self._event(
-                    int(k),
+                    k,
                     "setpoint_invalid",
-                    f"non-finite setpoint (position "
-                    f"{counts[k]}, torque {torques[k]}): last value kept",
+                    f"non-finite setpoint (position {position}, torque {torque}): last value kept",
                 )
-            counts[bad] = self._last_counts[bad]
-            torques[bad] = self._last_torques[bad]
-        over = (np.abs(counts) > _I32_MAX) | (np.abs(torques) > _I16_MAX)
-        if np.count_nonzero(over):
-            for k in np.flatnonzero(over):
+            elif counts[k] != position or torques[k] != torque:
                 self._event(
-                    int(k),
+                    k,
                     "setpoint_saturated",
-                    f"position {counts[k]:.0f} counts, "
-                    f"torque {torques[k]:.0f} ‰ outside i32/i16: clamped",
+                    f"position {position:.0f} counts, "
+                    f"torque {torque:.0f} ‰ outside i32/i16: clamped",
                 )
-            counts.clip(-_I32_MAX, _I32_MAX, out=counts)
-            torques.clip(-_I16_MAX, _I16_MAX, out=torques)
 
     def _master_heartbeat(self, now: float) -> None:
         if now - self._last_master_hb < self.settings.heartbeat_period_s:
@@ -379,15 +425,25 @@ class Cia402Master:
             self.ports[name].send(msg)
 
     def _watch_heartbeats(self, now: float) -> None:
+        """Report each drive whose heartbeat is older than 1.5 periods. A heartbeat only
+        moves a deadline later, so nothing is looked at before the earliest one."""
+        if now <= self._next_heartbeat_deadline:
+            return
         limit = 1.5 * self.settings.heartbeat_period_s
+        earliest = math.inf
         for k, axis in enumerate(self._axes):
-            if axis.nmt not in ("UNKNOWN", "LOST") and now - axis.last_hb > limit:
+            if axis.nmt in ("UNKNOWN", "LOST"):
+                continue
+            if now - axis.last_hb > limit:
                 self._event(
                     k,
                     "heartbeat_lost",
                     f"no heartbeat for {now - axis.last_hb:.3f} s (limit {limit:.3f} s)",
                 )
                 axis.nmt = "LOST"
+            else:
+                earliest = min(earliest, axis.last_hb + limit)
+        self._next_heartbeat_deadline = earliest
 
     # ---- start-up and shutdown ---------------------------------------------------------
 

@@ -7,6 +7,8 @@ alternate ticks while a reset is requested.
 
 from __future__ import annotations
 
+import functools
+
 from drivers.driver import PowerTarget
 from drivers.protocol.cia402 import Command, PowerState
 
@@ -35,10 +37,13 @@ REACHED = {
 }
 
 
-def next_controlword(state: PowerState, target: PowerTarget, reset_faults: bool, tick: int) -> int:
+@functools.cache  # a pure function of few values, evaluated for every axis on every tick
+def next_controlword(
+    state: PowerState, target: PowerTarget, reset_faults: bool, odd_tick: bool
+) -> int:
     """Controlword that moves a drive in ``state`` one transition toward ``target``."""
     if state is PowerState.FAULT and reset_faults:
-        return Command.FAULT_RESET if tick % 2 else Command.DISABLE_VOLTAGE
+        return Command.FAULT_RESET if odd_tick else Command.DISABLE_VOLTAGE
     if target is PowerTarget.DISABLED:
         return Command.DISABLE_VOLTAGE
     if target is PowerTarget.QUICK_STOP:
