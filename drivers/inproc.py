@@ -142,7 +142,7 @@ class _Schedule:
             if routes:
                 routes[0][0](frame)
                 for deliver, _ in routes[1:]:
-                    deliver(_snapshot(frame, frame.channel, frame.timestamp))
+                    deliver(copy_frame(frame, frame.channel, frame.timestamp, frame.data))
         self._armed_for = math.inf
         if pending:
             self.arm(pending[0][0])
@@ -172,16 +172,21 @@ def untime_channel(channel: str) -> None:
             _schedules.pop(wire.schedule.loop, None)
 
 
-def _snapshot(msg: can.Message, channel: str, timestamp: float) -> can.Message:
+def copy_frame(
+    msg: can.Message, channel: str, timestamp: float, data: bytes | bytearray
+) -> can.Message:
+    """A received copy of ``msg`` on ``channel`` at ``timestamp``, carrying ``data`` (its
+    own bytearray; ``msg.data`` for a plain copy), without the checks of can.Message's
+    constructor (the sender's frame passed them, or was built to)."""
     copy = can.Message.__new__(can.Message)
     copy.timestamp = timestamp
     copy.arbitration_id = msg.arbitration_id
     copy.is_extended_id = msg.is_extended_id
-    copy.is_remote_frame = msg.is_remote_frame
+    copy.is_remote_frame = remote = msg.is_remote_frame
     copy.is_error_frame = msg.is_error_frame
     copy.channel = channel
-    copy.dlc = msg.dlc
-    copy.data = bytearray(msg.data)
+    copy.data = bytearray(data)
+    copy.dlc = msg.dlc if remote else len(data)
     copy.is_fd = msg.is_fd
     copy.is_rx = True
     copy.bitrate_switch = msg.bitrate_switch
@@ -230,8 +235,11 @@ class InProcessBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.send_batch((msg,))
 
-    def send_batch(self, msgs: Sequence[can.Message]) -> None:
-        """Send ``msgs`` in order: a cycle's frames on this bus in one call (DESIGN §5)."""
+    def send_batch(self, msgs: Sequence[can.Message], owned: bool = False) -> None:
+        """Send ``msgs`` in order: a cycle's frames on this bus in one call (DESIGN §5).
+        ``owned``: the caller hands the messages over, built for this channel
+        (:func:`copy_frame`) and never touched again, so a timed wire carries them as they
+        are instead of copies."""
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
         if self._can_protocol is can.CanProtocol.CAN_20 and any(m.is_fd for m in msgs):
@@ -239,12 +247,14 @@ class InProcessBus(can.BusABC):
         channel = self.channel
         wire = _timing.get(channel)
         if wire is not None:
-            wire.carry(self, [_snapshot(m, channel, 0.0) for m in msgs])
+            wire.carry(
+                self, list(msgs) if owned else [copy_frame(m, channel, 0.0, m.data) for m in msgs]
+            )
             return
         routes = self._routes_for(threading.get_ident(), False)
         for msg in msgs:
             for deliver, clock in routes:
-                deliver(_snapshot(msg, channel, clock()))
+                deliver(copy_frame(msg, channel, clock(), msg.data))
 
     def _routes_for(self, here: int, from_wire: bool) -> list[Route]:
         """How each other endpoint takes a frame sent from thread ``here``: its callback

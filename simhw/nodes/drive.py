@@ -14,6 +14,7 @@ import collections
 import functools
 import operator
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import canopen
@@ -114,6 +115,7 @@ class DriveNode:
         self.network, self.node_id, self.name = network, node_id, name
         self.node = canopen.LocalNode(node_id, eds)
         network.add_node(self.node)
+        network.subscribe(0x000, self._on_nmt)  # after canopen's NMT slave has taken it
         network.subscribe(0x080, self._on_sync)
         network.subscribe(0x200 + node_id, self._on_rpdo)
         self.state = PowerState.SWITCH_ON_DISABLED
@@ -123,8 +125,8 @@ class DriveNode:
         self._pending_rpdo: bytes | None = None
         self._rpdo: _Pdo | None = None
         self._tpdos: list[_Pdo] = []
-        self._every_sync: list[_Pdo] = []
-        """TPDOs sent on every SYNC (transmission type 0 or 1)."""
+        self._every_sync: list[tuple[int, Callable[..., bytes], Callable]] = []
+        """(COB-ID, pack, pick) of the TPDOs sent on every SYNC (transmission type 0 or 1)."""
         self._counted: list[_Pdo] = []
         """TPDOs sent on every n-th SYNC (2..240); above 240 none is sent on SYNC."""
         self._compiled_for = ""
@@ -148,6 +150,8 @@ class DriveNode:
         self._watched_producer: int | None = None
         network.send_message(0x700 + node_id, b"\x00")  # boot-up
         self.node.nmt.state = "PRE-OPERATIONAL"
+        self.nmt_state = self.node.nmt.state
+        """canopen's NMT state of the node, as of the last NMT command."""
 
     # ---- object dictionary helpers ------------------------------------------------------
 
@@ -173,7 +177,7 @@ class DriveNode:
 
     def _ensure_compiled(self) -> None:
         """Compile the PDO mappings the master wrote, once per entry into OPERATIONAL."""
-        key = self._compiled_for = self.node.nmt.state
+        key = self._compiled_for = self.nmt_state
         if key != "OPERATIONAL":
             return
         self._rpdo = self._compile(Obj.RPDO1_COMM, Obj.RPDO1_MAP)
@@ -187,7 +191,9 @@ class DriveNode:
             for p in (self._compile(Obj.TPDO1_COMM + k, Obj.TPDO1_MAP + k) for k in range(3))
             if p is not None
         ]
-        self._every_sync = [p for p in self._tpdos if p.trans_type <= 1]
+        self._every_sync = [
+            (p.cob_id, p.codec.pack, p.pick) for p in self._tpdos if p.trans_type <= 1
+        ]
         self._counted = [p for p in self._tpdos if 1 < p.trans_type <= 240]
         for pdo in self._tpdos:  # an object nothing measures is sent as 0
             for key in pdo.objects:
@@ -210,15 +216,18 @@ class DriveNode:
 
     # ---- bus handlers -------------------------------------------------------------------
 
+    def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self.nmt_state = self.node.nmt.state
+
     def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if self.node.nmt.state == "OPERATIONAL":
-            self._pending_rpdo = bytes(data)
+        if self.nmt_state == "OPERATIONAL":
+            self._pending_rpdo = data  # the received frame's own bytes, not reused
 
     def _on_master_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
         self.master_heartbeat_s = self.network.now()
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
-        nmt = self.node.nmt.state
+        nmt = self.nmt_state
         if nmt != self._compiled_for:
             self._ensure_compiled()
         if nmt != "OPERATIONAL":
@@ -226,23 +235,26 @@ class DriveNode:
         self.sync_count += 1
         self.sync_time_s = self._lock_sync(timestamp)
         pending = self._pending_rpdo
-        if pending is not None and self._rpdo is not None:
-            self._apply_rpdo(self._rpdo.codec.unpack_from(pending))
+        if pending is not None:
             self._pending_rpdo = None
-        if self.state is PowerState.OPERATION_ENABLED:
+            if self._rpdo is not None:
+                self._apply_rpdo(self._rpdo.codec.unpack_from(pending))
+        state = self.state
+        if state is PowerState.OPERATION_ENABLED:
             self.setpoints.append((self.sync_time_s, self.target, self.torque_offset))
         if self.silent:
             return
         values = self.values
-        values[_STATUSWORD] = STATUSWORD_OF[self.state]
+        values[_STATUSWORD] = STATUSWORD_OF[state]
         values[_ERROR_CODE] = self.error_code
         send = self.network.send_message
-        for pdo in self._every_sync:
-            send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
-        counter = data[0] if data else 0
-        for pdo in self._counted:
-            if self._every_nth(pdo, counter):
-                send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
+        for cob_id, pack, pick in self._every_sync:
+            send(cob_id, pack(*pick(values)))
+        if self._counted:
+            counter = data[0] if data else 0
+            for pdo in self._counted:
+                if self._every_nth(pdo, counter):
+                    send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
 
     def _lock_sync(self, arrival: float) -> float:
         """The SYNC's time on the drive's grid of interpolation periods (0x60C2), locked

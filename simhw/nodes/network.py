@@ -15,7 +15,7 @@ import canopen
 import numpy as np
 
 from drivers.bus import send_in_order
-from drivers.inproc import InProcessBus
+from drivers.inproc import InProcessBus, copy_frame
 
 
 class _Periodic:
@@ -50,8 +50,9 @@ class SimNetwork(canopen.Network):
         self.dropped = 0
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
-        self._outbox: dict[tuple[int, bool], can.Message] = {}
-        self._loop_stamps = isinstance(bus, InProcessBus)
+        self._templates: dict[tuple[int, bool], can.Message] = {}
+        self._owned = self._loop_stamps = isinstance(bus, InProcessBus)
+        self._channel = getattr(bus, "channel", None)
         self._batch: list[can.Message] | None = None
         """While a received frame is handled: what the handlers send, sent in one batch
         after them (a SYNC's TPDOs from every node on the bus)."""
@@ -67,34 +68,38 @@ class SimNetwork(canopen.Network):
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
             return
+        msg = self._frame(can_id, data, remote)
         if self.delay_s and self.loop is not None:
-            self.loop.call_later(self.delay_s, self.bus.send, self._message(can_id, data, remote))
+            self.loop.call_later(self.delay_s, self._send, [msg])
             return
-        # one message object per COB-ID, refilled: every bus copies a frame as it sends it
-        # (a second frame of that COB-ID in one batch gets its own)
-        msg = self._outbox.get((can_id, remote))
         batch = self._batch
-        if batch is not None and msg is not None and msg in batch:
-            msg = self._message(can_id, data, remote)
-        elif msg is None:
-            msg = self._outbox[(can_id, remote)] = self._message(can_id, data, remote)
-        else:
-            msg.data = bytearray(data)
-            msg.dlc = len(msg.data)
         if batch is not None:
             batch.append(msg)
         else:
-            self.bus.send(msg)
+            self._send([msg])
 
-    def _message(self, can_id: int, data: bytes, remote: bool) -> can.Message:
-        return can.Message(
-            arbitration_id=can_id,
-            data=data,
-            is_extended_id=False,
-            is_remote_frame=remote,
-            is_fd=self.fd,
-            bitrate_switch=self.fd,
-        )
+    def _frame(self, can_id: int, data: bytes | bytearray, remote: bool) -> can.Message:
+        """A new frame of this network's: its COB-ID's template with ``data``."""
+        template = self._templates.get((can_id, remote))
+        if template is None:
+            template = self._templates[(can_id, remote)] = can.Message(
+                arbitration_id=can_id,
+                is_extended_id=False,
+                is_remote_frame=remote,
+                is_fd=self.fd,
+                bitrate_switch=self.fd,
+            )
+        return copy_frame(template, self._channel, 0.0, data)
+
+    def _send(self, frames: list[can.Message]) -> None:
+        """Our own frames, in order: handed over to an in-process bus (no copy), else sent
+        one by one; a failure raises."""
+        if self._owned:
+            self.bus.send_batch(frames, owned=True)
+            return
+        _, error = send_in_order(self.bus, frames)
+        if error is not None:
+            raise error
 
     def go_bus_off(self) -> None:
         """The controller leaves the bus: one bus-off error frame, then silence both ways."""
@@ -125,14 +130,12 @@ class SimNetwork(canopen.Network):
         # handled late (the loop was busy) still counts from then; other buses stamp on
         # their own clocks (epoch), so their frames count from now
         timestamp = msg.timestamp if self._loop_stamps else self.now()
-        data, batch = bytes(msg.data), []
+        can_id, data, batch = msg.arbitration_id, msg.data, []  # the frame is ours alone
         self._batch = batch
         try:
             for callback in callbacks:
-                callback(msg.arbitration_id, data, timestamp)
+                callback(can_id, data, timestamp)
         finally:
             self._batch = None
         if batch:
-            _, error = send_in_order(self.bus, batch)
-            if error is not None:
-                raise error
+            self._send(batch)

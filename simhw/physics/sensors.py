@@ -49,6 +49,9 @@ READING_ROWS = (
 MOTOR, VELOCITY, DRUM, LOADCELL, TORQUE, TEMPERATURE, LEVEL_WIND = range(len(READING_ROWS))
 
 
+_NOISE_BLOCK = 256
+
+
 @dataclass(frozen=True, slots=True)
 class Readings:
     """One sample of every sensor: the table (7, N), rows :data:`READING_ROWS`."""
@@ -79,7 +82,8 @@ def _sample(
     motor, drum encoder zero (rad); faults rows: motor, drum jump (rad), load-cell offset
     (N), drift (N/s), drift since (s); stuck rows: load cell, motor, drum encoder, dead
     cell; scales rows: motor, drum, level-wind counts per unit, load-cell range (N),
-    torque noise (N·m), rated torque; noise (2, N) standard normal draws."""
+    torque noise (N·m), rated torque, load-cell noise (N); noise (2, N) standard normal
+    draws (load cell, torque)."""
     tau = 2.0 * math.pi
     for i in range(out.shape[1]):
         motor = axes[kn.MOTOR, i] + offsets[0, i] + faults[0, i]
@@ -88,7 +92,7 @@ def _sample(
         out[DRUM, i] = _wrap_i32(math.floor(drum * scales[1, i] / tau))
         out[VELOCITY, i] = round(axes[kn.MOTOR_RATE_MID, i] * scales[0, i] / tau)
         drift = faults[3, i] * max(time_s - faults[4, i], 0.0)
-        load = axes[kn.WINCH_TENSION, i] + faults[2, i] + drift + noise[0, i]
+        load = axes[kn.WINCH_TENSION, i] + faults[2, i] + drift + noise[0, i] * scales[6, i]
         load = min(max(load, -scales[3, i]), scales[3, i])
         out[LOADCELL, i] = 0 if stuck[3, i] else round(load * 1000.0)
         torque = axes[kn.MOTOR_TORQUE, i] + noise[1, i] * scales[4, i]
@@ -151,14 +155,23 @@ class Sensors:
                 self.loadcell_range,
                 self.torque_noise_Nm,
                 plant.rated_torque,
+                np.full(n, loadcell_noise_N),
             ]
         )
+        self._noise = np.empty((0, 2, n))
+        """Standard normal draws for the next samples, (S, 2, N), drawn S at a time (one
+        draw of a (2, N) array costs as much as one of a few hundred): the stream, and so
+        a seeded run, is the same as one draw per sample."""
+        self._drawn = 0
 
     def read(self) -> Readings:
         p = self.plant
         n = p.model.n_cables
-        noise = self.rng.standard_normal((2, n))
-        noise[0] *= self.loadcell_noise_N
+        if self._drawn == len(self._noise):
+            self._noise = self.rng.standard_normal((_NOISE_BLOCK, 2, n))
+            self._drawn = 0
+        noise = self._noise[self._drawn]
+        self._drawn += 1
         stuck = self._stuck
         if self._last is None:  # nothing to repeat yet
             stuck = stuck.copy()
