@@ -29,7 +29,9 @@ class FeedbackBuffers:
 
     Receive handlers call :meth:`mark_main` / :meth:`mark_aux` when an axis' main or
     auxiliary frame arrives; :meth:`gather` returns when all ``expected`` frames of the tick
-    are in or at the deadline, whichever is first.
+    are in or at the deadline, whichever is first. The measured values are rows of one
+    (5, M) table (one copy per snapshot); the marks are Python lists (a handler's check
+    and set cost less there than on a numpy array).
     """
 
     def __init__(self, n_axes: int, expected: int = 0) -> None:
@@ -38,31 +40,32 @@ class FeedbackBuffers:
         self._waiter: asyncio.Future[None] | None = None
         self.statusword = np.zeros(n_axes, dtype=np.uint16)
         self.state = np.zeros(n_axes, dtype=np.int8)
-        self.position = np.full(n_axes, np.nan)
-        self.torque = np.full(n_axes, np.nan)
-        self.drum = np.full(n_axes, np.nan)
-        self.tension = np.full(n_axes, np.nan)
-        self.velocity = np.full(n_axes, np.nan)
+        self._values = np.full((5, n_axes), np.nan)
+        self.position, self.torque, self.drum, self.tension, self.velocity = self._values
         self.error = np.zeros(n_axes, dtype=np.uint32)
-        self.fresh = np.zeros(n_axes, dtype=bool)
-        self.fresh_aux = np.zeros(n_axes, dtype=bool)
+        self._fresh = [False] * n_axes
+        self._fresh_aux = [False] * n_axes
         self.last_main = np.full(n_axes, -np.inf)
 
     def begin_tick(self) -> None:
-        self.fresh[:] = False
-        self.fresh_aux[:] = False
+        n = len(self._fresh)
+        self._fresh = [False] * n
+        self._fresh_aux = [False] * n
         self.received = 0
 
     def mark_main(self, k: int) -> None:
-        self._mark(self.fresh, k)
+        fresh = self._fresh
+        if not fresh[k]:
+            fresh[k] = True
+            self._count()
 
     def mark_aux(self, k: int) -> None:
-        self._mark(self.fresh_aux, k)
+        fresh = self._fresh_aux
+        if not fresh[k]:
+            fresh[k] = True
+            self._count()
 
-    def _mark(self, fresh: np.ndarray, k: int) -> None:
-        if fresh[k]:
-            return
-        fresh[k] = True
+    def _count(self) -> None:
         self.received = received = self.received + 1
         waiter = self._waiter
         if received == self.expected and waiter is not None and not waiter.done():
@@ -88,20 +91,22 @@ class FeedbackBuffers:
     def snapshot(self, now: float, sync_counter: int, missing: int) -> Feedback:
         """The tick's record; an axis whose main frame came is ``now`` old (the time of
         the SYNC it answered), the others as old as their last one."""
-        self.last_main[self.fresh] = now
+        fresh = np.array(self._fresh)
+        self.last_main[fresh] = now
+        position, torque, drum, tension, velocity = self._values.copy()
         return Feedback(
             time_s=now,
             sync_counter=sync_counter,
             statusword=self.statusword.copy(),
             state=self.state.copy(),
-            position=self.position.copy(),
-            torque_Nm=self.torque.copy(),
-            drum_angle_rad=self.drum.copy(),
-            tension_N=self.tension.copy(),
-            velocity=self.velocity.copy(),
+            position=position,
+            torque_Nm=torque,
+            drum_angle_rad=drum,
+            tension_N=tension,
+            velocity=velocity,
             error_code=self.error.copy(),
-            fresh=self.fresh.copy(),
-            fresh_aux=self.fresh_aux.copy(),
+            fresh=fresh,
+            fresh_aux=np.array(self._fresh_aux),
             age_s=np.maximum(now - self.last_main, 0.0),
             missing_frames=missing,
         )

@@ -105,6 +105,7 @@ class Emulator:
             DriveNode(self.networks[c.can.bus], c.can.level_wind_node_id, eds, f"{c.name}.lw")
             for c in robot.cables
         ]
+        self._all_nodes = self.winch_nodes + self.level_wind_nodes
         winches = [c.winch for c in robot.cables]
         self._lw_scale = np.array(
             [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
@@ -137,7 +138,7 @@ class Emulator:
 
     @property
     def nodes(self) -> list[DriveNode]:
-        return self.winch_nodes + self.level_wind_nodes
+        return list(self._all_nodes)
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         """Attach to the buses and start the physics timer (call from the loop's thread)."""
@@ -172,11 +173,13 @@ class Emulator:
         now = self.now()
         for network in self.networks.values():
             network.fire_due(now)
-        temperature = self.plant.state.temperature_C
-        for i, node in enumerate(self.nodes):
+        for node in self._all_nodes:
             node.update(now)
-            if i < len(self.winch_nodes) and temperature[i] > OVER_TEMPERATURE_C:
-                node.fault(0x4310, 0x09, b"\x00")
+        temperature = self.plant.state.temperature_C.tolist()
+        if max(temperature) > OVER_TEMPERATURE_C:
+            for node, degrees in zip(self.winch_nodes, temperature, strict=True):
+                if degrees > OVER_TEMPERATURE_C:
+                    node.fault(0x4310, 0x09, b"\x00")
         self._command(self._next)
         self.plant.step(self.dt)
         self._publish()

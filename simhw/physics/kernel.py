@@ -286,10 +286,20 @@ def advance(
     for j in range(dim):
         F[j] += external_force[j]
     if pattern == SPATIAL:
-        inertia = rotation @ inertia_body @ rotation.T
+        inertia = np.zeros((3, 3))  # R·I_body·Rᵀ
+        for a in range(3):
+            for b in range(3):
+                total = 0.0
+                for c in range(3):
+                    for d in range(3):
+                        total += rotation[a, c] * inertia_body[c, d] * rotation[b, d]
+                inertia[a, b] = total
         mass[3:6, 3:6] = inertia
         omega = twist[3:6]
-        spin = inertia @ omega
+        spin = np.zeros(3)
+        for a in range(3):
+            for b in range(3):
+                spin[a] += inertia[a, b] * omega[b]
         F[3] -= omega[1] * spin[2] - omega[2] * spin[1]
         F[4] -= omega[2] * spin[0] - omega[0] * spin[2]
         F[5] -= omega[0] * spin[1] - omega[1] * spin[0]
@@ -334,14 +344,19 @@ def advance(
     u[:dof] = twist
     u[dof:] = axes[MOTOR_RATE]
     lhs = mass - (h * h / 4.0) * K - (h / 2.0) * C
-    rhs = h * F + (h * h / 2.0) * (K @ u)
+    rhs = h * F
+    for a in range(size):
+        ku = 0.0
+        for b in range(size):
+            ku += K[a, b] * u[b]
+        rhs[a] += (h * h / 2.0) * ku
     for i in range(n):
         if not flags[ENABLED, i]:  # the brake holds a disabled drive's motor
             row_i = dof + i
             lhs[row_i, :] = 0.0
             lhs[row_i, row_i] = 1.0
             rhs[row_i] = -u[row_i]
-    du = np.linalg.solve(lhs, rhs)
+    du = solve_in_place(lhs, rhs)
     # stiff modes ring at the Nyquist rate in the end-of-step velocities; positions move
     # with the step-mid velocity, which is smooth
     mid = u + 0.5 * du
@@ -402,6 +417,38 @@ def advance(
         load = axes[MOTOR_TORQUE, i] / const[RATED_TORQUE, i]
         steady = scalars[AMBIENT] + scalars[COPPER_LOSS] * load * load * scalars[THERMAL_R]
         axes[TEMPERATURE, i] += (steady - axes[TEMPERATURE, i]) * (h / scalars[THERMAL_TAU])
+
+
+@njit(cache=True)
+def solve_in_place(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a·x = b (a (n, n), b (n,)), by Gaussian elimination with partial pivoting,
+    overwriting both; b is returned as x. For the step's ~14 unknowns this small loop runs
+    in a fraction of LAPACK's call (which copies, checks and allocates), and it stays in
+    cache between the steps. A singular a gives non-finite values."""
+    n = b.shape[0]
+    for col in range(n):
+        pivot = col
+        best = abs(a[col, col])
+        for r in range(col + 1, n):
+            if abs(a[r, col]) > best:
+                pivot, best = r, abs(a[r, col])
+        if pivot != col:
+            for c in range(col, n):
+                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
+            b[col], b[pivot] = b[pivot], b[col]
+        inverse = 1.0 / a[col, col]
+        for r in range(col + 1, n):
+            factor = a[r, col] * inverse
+            if factor != 0.0:
+                for c in range(col + 1, n):
+                    a[r, c] -= factor * a[col, c]
+                b[r] -= factor * b[col]
+    for col in range(n - 1, -1, -1):
+        total = b[col]
+        for c in range(col + 1, n):
+            total -= a[col, c] * b[c]
+        b[col] = total / a[col, col]
+    return b
 
 
 @njit(cache=True)
