@@ -62,6 +62,7 @@ from simhw.physics.truth import Truth
 #: Motor winding temperature at which a drive trips (EMCY 0x4310).
 OVER_TEMPERATURE_C = 120.0
 
+_ENABLED = PowerState.OPERATION_ENABLED
 _POSITION = (Obj.POSITION_ACTUAL, 0)
 _TORQUE = (Obj.TORQUE_ACTUAL, 0)
 _DRUM = (Obj.DRUM_ENCODER, 0)
@@ -198,28 +199,10 @@ class Emulator:
         plant_now = plant.state.time_s
         origin = now - self.dt - plant_now
         new, target, ff, enabled, period, start = self._commands
-        new[:] = False
-        for i, node in enumerate(self.winch_nodes):
-            state = node.state
-            if state is self._seen[i]:
-                continue
-            self._seen[i] = state
-            if state is PowerState.OPERATION_ENABLED:
-                self._hold[i] = None
-                continue  # its setpoints follow
-            node.setpoints.clear()  # targets of before are not for a later enable
-            if node.powered:  # quick stop or fault reaction: hold where it is
-                if self._hold[i] is not None:
-                    continue
-                self._hold[i] = target[i] = float(plant.state.motor_rad[i])
-                ff[i], enabled[i] = 0.0, True
-            else:
-                self._hold[i] = None
-                target[i], ff[i], enabled[i] = 0.0, 0.0, False
-            period[i], start[i], new[i] = self.dt, plant_now, True
-        if np.count_nonzero(new):
-            plant.command(target, ff, enabled, period, start, new)
-        enabled_state = PowerState.OPERATION_ENABLED
+        states = [node.state for node in self.winch_nodes]  # mostly those of the last step
+        if states != self._seen:
+            self._take_power_states(states, plant_now)
+        enabled_state = _ENABLED
         candidates = self._indexed_winch_nodes
         while candidates:  # the next begun setpoint of every enabled axis, round by round
             due = [
@@ -243,9 +226,35 @@ class Emulator:
         lw = [(n.target, n.state) for n in self.level_wind_nodes]
         if lw != self._seen_level_wind:  # a disabled axis holds where it was disabled
             self._seen_level_wind = lw
-            enabled = np.array([state is PowerState.OPERATION_ENABLED for _, state in lw])
+            enabled = np.array([state is _ENABLED for _, state in lw])
             target = np.array([target for target, _ in lw]) * self._lw_scale
             plant.command_level_wind(target, enabled)
+
+    def _take_power_states(self, states: list[PowerState], plant_now: float) -> None:
+        """The winch axes whose drive changed its power state: enabled ones follow their
+        setpoints, a quick stop or fault reaction holds where the motor is, a disabled
+        drive lets go (its brake holds)."""
+        plant = self.plant
+        new, target, ff, enabled, period, start = self._commands
+        new[:] = False
+        for i, (node, state) in enumerate(zip(self.winch_nodes, states, strict=True)):
+            if state is self._seen[i]:
+                continue
+            self._seen[i] = state
+            if state is _ENABLED:
+                self._hold[i] = None
+                continue  # its setpoints follow
+            node.setpoints.clear()  # targets of before are not for a later enable
+            if node.powered:  # quick stop or fault reaction: hold where it is
+                if self._hold[i] is not None:
+                    continue
+                self._hold[i] = target[i] = float(plant.state.motor_rad[i])
+                ff[i], enabled[i] = 0.0, True
+            else:
+                self._hold[i] = None
+                target[i], ff[i], enabled[i] = 0.0, 0.0, False
+            period[i], start[i], new[i] = self.dt, plant_now, True
+        plant.command(target, ff, enabled, period, start, new)
 
     def _publish(self) -> None:
         """Sensor readings into the objects the TPDOs carry."""

@@ -37,6 +37,10 @@ POWERED = (
     PowerState.QUICK_STOP_ACTIVE,
     PowerState.FAULT_REACTION_ACTIVE,
 )
+# members looked up once: an enum attribute access costs ~70 ns, on every SYNC of every node
+_ENABLED = PowerState.OPERATION_ENABLED
+_FAULT = PowerState.FAULT
+_REACTING = PowerState.FAULT_REACTION_ACTIVE
 #: Time the fault reaction (a quick stop) takes before the drive drops into FAULT.
 FAULT_REACTION_S = 0.05
 #: Share of a late SYNC's lateness the drive's SYNC lock follows per period.
@@ -240,7 +244,7 @@ class DriveNode:
             if self._rpdo is not None:
                 self._apply_rpdo(self._rpdo.codec.unpack_from(pending))
         state = self.state
-        if state is PowerState.OPERATION_ENABLED:
+        if state is _ENABLED:
             self.setpoints.append((self.sync_time_s, self.target, self.torque_offset))
         if self.silent:
             return
@@ -278,7 +282,7 @@ class DriveNode:
             previous, self.controlword = self.controlword, value
             before = self.state
             self.state = next_state(before, value, previous)
-            if before is PowerState.FAULT and self.state is not PowerState.FAULT:
+            if before is _FAULT and self.state is not _FAULT:
                 self.reset_fault()
 
     def _every_nth(self, pdo: _Pdo, counter: int) -> bool:
@@ -302,13 +306,14 @@ class DriveNode:
 
     def update(self, now: float) -> None:
         """Time-driven behaviour: finish a fault reaction, watch the gateway's heartbeat."""
-        consumer_timeout_s = self.consumer_timeout_s
+        state = self.state
         if (
-            self.state is PowerState.FAULT_REACTION_ACTIVE
+            state is _REACTING
             and self.fault_since is not None
             and now - self.fault_since >= FAULT_REACTION_S
         ):
-            self.state = PowerState.FAULT
+            self.state = _FAULT
+        consumer_timeout_s = self.consumer_timeout_s
         if (
             consumer_timeout_s
             and self.master_heartbeat_s is not None
