@@ -141,8 +141,9 @@ class _Schedule:
                 routes = sender._routes_for(here, True)
             if routes:
                 routes[0][0](frame)
-                for deliver, _ in routes[1:]:
-                    deliver(copy_frame(frame, frame.channel, frame.timestamp, frame.data))
+                if len(routes) > 1:  # the others get copies
+                    for deliver, _ in routes[1:]:
+                        deliver(copy_frame(frame, frame.channel, frame.timestamp, frame.data))
         self._armed_for = math.inf
         if pending:
             self.arm(pending[0][0])

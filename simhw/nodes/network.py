@@ -9,6 +9,7 @@ Received frames are fed with :meth:`canopen.Network.notify` from the bus callbac
 from __future__ import annotations
 
 import asyncio
+import math
 
 import can
 import canopen
@@ -24,6 +25,7 @@ class _Periodic:
         self.data = bytes(data)
         self.next_s = network.now() + period
         network.periodic.append(self)
+        network.next_due_s = -math.inf
 
     def update(self, data: bytes) -> None:
         self.data = bytes(data)
@@ -42,6 +44,8 @@ class SimNetwork(canopen.Network):
         self.fd = fd
         """On a CAN FD bus the drives send FD frames with bit-rate switching (CANopen FD)."""
         self.periodic: list[_Periodic] = []
+        self.next_due_s = -math.inf
+        """When the earliest periodic message is due (−∞: look again)."""
         self.muted: set[int] = set()
         """COB-IDs this network must not send (a silent node's heartbeat)."""
         self.drop_probability = 0.0
@@ -68,7 +72,8 @@ class SimNetwork(canopen.Network):
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
             return
-        msg = self._frame(can_id, data, remote)
+        template = self._templates.get((can_id, remote)) or self._template(can_id, remote)
+        msg = copy_frame(template, self._channel, 0.0, data)
         if self.delay_s and self.loop is not None:
             self.loop.call_later(self.delay_s, self._send, [msg])
             return
@@ -78,18 +83,16 @@ class SimNetwork(canopen.Network):
         else:
             self._send([msg])
 
-    def _frame(self, can_id: int, data: bytes | bytearray, remote: bool) -> can.Message:
-        """A new frame of this network's: its COB-ID's template with ``data``."""
-        template = self._templates.get((can_id, remote))
-        if template is None:
-            template = self._templates[(can_id, remote)] = can.Message(
-                arbitration_id=can_id,
-                is_extended_id=False,
-                is_remote_frame=remote,
-                is_fd=self.fd,
-                bitrate_switch=self.fd,
-            )
-        return copy_frame(template, self._channel, 0.0, data)
+    def _template(self, can_id: int, remote: bool) -> can.Message:
+        """The frame this network's messages of ``can_id`` are copies of."""
+        template = self._templates[(can_id, remote)] = can.Message(
+            arbitration_id=can_id,
+            is_extended_id=False,
+            is_remote_frame=remote,
+            is_fd=self.fd,
+            bitrate_switch=self.fd,
+        )
+        return template
 
     def _send(self, frames: list[can.Message]) -> None:
         """Our own frames, in order: handed over to an in-process bus (no copy), else sent
@@ -107,12 +110,18 @@ class SimNetwork(canopen.Network):
         self.bus_off = True
 
     def fire_due(self, now: float) -> None:
+        """Send the periodic messages that are due at ``now``."""
+        if now + 1e-12 < self.next_due_s:
+            return
+        earliest = math.inf
         for task in list(self.periodic):
             if now + 1e-12 >= task.next_s:
                 self.send_message(task.can_id, task.data)
                 task.next_s += task.period
                 if task.next_s <= now:  # we were late: no burst of old beats
                     task.next_s = now + task.period
+            earliest = min(earliest, task.next_s)
+        self.next_due_s = earliest
 
     def on_frame(self, msg: can.Message) -> None:
         """Bus callback: hand a received frame to canopen's subscribers (as
