@@ -44,7 +44,7 @@ from simhw.faults import (
     Snag,
     check_targets,
 )
-from simhw.nodes.drive import DriveNode
+from simhw.nodes.drive import DriveNode, od_key
 from simhw.nodes.network import SimNetwork
 from simhw.physics.plant import Plant, PlantParams
 from simhw.physics.sensors import (
@@ -63,12 +63,12 @@ from simhw.physics.truth import Truth
 OVER_TEMPERATURE_C = 120.0
 
 _ENABLED = PowerState.OPERATION_ENABLED
-_POSITION = (Obj.POSITION_ACTUAL, 0)
-_TORQUE = (Obj.TORQUE_ACTUAL, 0)
-_DRUM = (Obj.DRUM_ENCODER, 0)
-_LOAD = (Obj.LOAD_CELL_MN, 0)
-_VELOCITY = (Obj.VELOCITY_ACTUAL, 0)
-_TEMPERATURE = (Obj.MOTOR_TEMPERATURE, 0)
+_POSITION = od_key(Obj.POSITION_ACTUAL)
+_TORQUE = od_key(Obj.TORQUE_ACTUAL)
+_DRUM = od_key(Obj.DRUM_ENCODER)
+_LOAD = od_key(Obj.LOAD_CELL_MN)
+_VELOCITY = od_key(Obj.VELOCITY_ACTUAL)
+_TEMPERATURE = od_key(Obj.MOTOR_TEMPERATURE)
 
 
 class Emulator:

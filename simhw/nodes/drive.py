@@ -51,7 +51,8 @@ SYNC_LOCK_GAIN = 0.005
 class _Pdo:
     cob_id: int
     codec: struct.Struct
-    objects: list[tuple[int, int]]
+    objects: list[int]
+    """The mapped objects as :func:`od_key` keys, in order."""
     trans_type: int
     sync_start: int
 
@@ -66,14 +67,20 @@ class _Pdo:
             self.pick = operator.itemgetter(*self.objects)
 
 
-_STATUSWORD = (Obj.STATUSWORD, 0)
-_ERROR_CODE = (Obj.ERROR_CODE, 0)
+def od_key(index: int, sub: int = 0) -> int:
+    """An object dictionary entry as one int, index·256 + subindex: the key of a drive's
+    ``values`` (an int hashes at once; a tuple of two is hashed anew on every lookup)."""
+    return int(index) << 8 | sub
+
+
+_STATUSWORD = od_key(Obj.STATUSWORD)
+_ERROR_CODE = od_key(Obj.ERROR_CODE)
 
 #: RPDO objects a drive acts on, by the attribute that holds the received value.
 _RPDO_TARGETS = {
-    (Obj.CONTROLWORD, 0): "controlword",
-    (Obj.TARGET_POSITION, 0): "target",
-    (Obj.TORQUE_OFFSET, 0): "torque_offset",
+    od_key(Obj.CONTROLWORD): "controlword",
+    od_key(Obj.TARGET_POSITION): "target",
+    od_key(Obj.TORQUE_OFFSET): "torque_offset",
 }
 
 
@@ -135,7 +142,8 @@ class DriveNode:
         """TPDOs sent on every n-th SYNC (2..240); above 240 none is sent on SYNC."""
         self._compiled_for = ""
         """The NMT state the PDO mappings were compiled in."""
-        self.values: dict[tuple[int, int], int] = {}
+        self.values: dict[int, int] = {}
+        """Mapped objects' values by :func:`od_key`."""
         self.error_code = 0
         self.silent = False
         self.fault_since: float | None = None
@@ -175,7 +183,7 @@ class DriveNode:
             od = self.node.object_dictionary[index]
             var = od if not hasattr(od, "subindices") else od[sub]
             fmt += _STRUCT_OF[var.data_type]
-            entries.append((index, sub))
+            entries.append(od_key(index, sub))
         start = self._raw(comm, 6) if comm >= 0x1800 else 0
         return _Pdo(cob & 0x7FF, struct.Struct(fmt), entries, self._raw(comm, 2), start)
 
@@ -202,7 +210,7 @@ class DriveNode:
         for pdo in self._tpdos:  # an object nothing measures is sent as 0
             for key in pdo.objects:
                 self.values.setdefault(key, 0)
-        self.values[(Obj.MODES_DISPLAY, 0)] = self._raw(Obj.MODES_OF_OPERATION)
+        self.values[od_key(Obj.MODES_DISPLAY)] = self._raw(Obj.MODES_OF_OPERATION)
         ip_value = self._raw(Obj.INTERPOLATION_PERIOD, 1)
         ip_index = self._raw(Obj.INTERPOLATION_PERIOD, 2)
         if ip_index > 127:  # the i8 exponent as stored
