@@ -166,6 +166,8 @@ class Cia402Master:
         self._torques = np.zeros(len(specs), dtype=np.int64)
         self._raw = np.zeros((2, len(specs)))
         """This tick's rounded setpoints before any repair: counts, then torques (‰)."""
+        scratch = np.zeros(len(specs), dtype=np.int64)  # loads the compiled code now
+        _to_fields(*[np.zeros(len(specs))] * 4, scratch, scratch, scratch, scratch, self._raw)
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
         # one reusable RPDO message per axis
         self._rpdo: list[tuple[can.Message, struct.Struct, bool]] = []
