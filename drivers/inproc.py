@@ -217,6 +217,7 @@ class InProcessBus(can.BusABC):
         self._inbox_lock = threading.Lock()
         self._open = True
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        self._classic = not fd
         self._routes: dict[tuple[int, int, bool], list[Route]] = {}
         with _lock:
             _channels.setdefault(self.channel, []).append(self)
@@ -243,7 +244,7 @@ class InProcessBus(can.BusABC):
         are instead of copies."""
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
-        if self._can_protocol is can.CanProtocol.CAN_20 and any(m.is_fd for m in msgs):
+        if self._classic and any(m.is_fd for m in msgs):
             raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
         channel = self.channel
         wire = _timing.get(channel)

@@ -42,6 +42,7 @@ U8, I8, U16, U32 = (
 )
 _I16_MAX = 32767
 _I32_MAX = 2**31 - 1
+_FAULT = PowerState.FAULT
 #: Seconds a drive may stay in one power state on the way to its target.
 STATE_TIMEOUT_S = 0.5
 
@@ -154,6 +155,8 @@ class Cia402Master:
         self._last_master_hb = -math.inf
         self._sync_time = -math.inf
         self._decoded_words = b""
+        self._words: list[int] | None = None
+        """The controlwords of the last tick, while they hold (:meth:`_controlwords`)."""
         self._settled = False
         """Every axis is at its target or reported stuck (as of the last decode)."""
         self._next_heartbeat_deadline = -math.inf
@@ -293,6 +296,7 @@ class Cia402Master:
             axis.target, axis.reset_faults = target, reset_faults
             axis.since, axis.timed_out = now, False
         self._settled = False
+        self._words = None
 
     def reached(self, target: PowerTarget, axes: list[int] | None = None) -> bool:
         want = REACHED[target]
@@ -308,6 +312,7 @@ class Cia402Master:
         if words == self._decoded_words and self._settled:
             return
         self._decoded_words = words
+        self._words = None
         settled = True
         for k, (axis, status) in enumerate(zip(self._axes, statusword.tolist(), strict=True)):
             state = proto.power_state(status)
@@ -371,11 +376,9 @@ class Cia402Master:
             self._raw,
         ):
             self._report_repaired(counts, torques)
-        odd = bool(self._tick & 1)
-        for axis, (msg, codec, winch), count, torque in zip(
-            self._axes, self._rpdo, counts.tolist(), torques.tolist(), strict=True
+        for (msg, codec, winch), cw, count, torque in zip(
+            self._rpdo, self._controlwords(), counts.tolist(), torques.tolist(), strict=True
         ):
-            cw = next_controlword(axis.state, axis.target, axis.reset_faults, odd)
             if winch:
                 codec.pack_into(msg.data, 0, cw, count, torque)
             else:
@@ -395,6 +398,17 @@ class Cia402Master:
         missing = self._fb.missing
         self.missing_total += missing
         return self._fb.snapshot(sync_time, sync_counter, missing)
+
+    def _controlwords(self) -> list[int]:
+        """Each axis' controlword this tick: the last ones while no state or target
+        changed, except while a fault reset alternates its bit 7."""
+        words = self._words
+        if words is None:
+            odd = bool(self._tick & 1)
+            words = [next_controlword(a.state, a.target, a.reset_faults, odd) for a in self._axes]
+            resetting = any(a.reset_faults and a.state is _FAULT for a in self._axes)
+            self._words = None if resetting else words
+        return words
 
     def _report_repaired(self, counts: np.ndarray, torques: np.ndarray) -> None:
         """An event for each axis :func:`_to_fields` repaired: a non-finite setpoint (the
