@@ -219,42 +219,42 @@ class Cia402Master:
     def _on_tpdo1(self, k: int) -> Callable[[can.Message], None]:
         unpack = proto.TPDO1.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
-        torque = self.specs[k].rated_torque_Nm / 1000.0
+        per_permille = self.specs[k].rated_torque_Nm / 1000.0
         fb = self._fb
+        statusword, position, torque, mark = fb.statusword, fb.position, fb.torque, fb.mark_main
 
         def handle(msg: can.Message) -> None:
-            status, position, torque_pm = unpack(msg.data)
-            fb.statusword[k] = status
-            fb.position[k] = position * scale
-            fb.torque[k] = torque_pm * torque
-            fb.mark_main(k)
+            status, counts, torque_pm = unpack(msg.data)
+            statusword[k] = status
+            position[k] = counts * scale
+            torque[k] = torque_pm * per_permille
+            mark(k)
 
         return handle
 
     def _on_tpdo2(self, k: int) -> Callable[[can.Message], None]:
         unpack = proto.TPDO2.unpack_from
         scale = 1.0 / self.specs[k].drum_counts_per_rad
-
         fb = self._fb
+        drum, tension, mark = fb.drum, fb.tension, fb.mark_aux
 
         def handle(msg: can.Message) -> None:
-            drum, load_mN = unpack(msg.data)
-            fb.drum[k] = drum * scale
-            fb.tension[k] = load_mN * 1e-3
-            fb.mark_aux(k)
+            counts, load_mN = unpack(msg.data)
+            drum[k] = counts * scale
+            tension[k] = load_mN * 1e-3
+            mark(k)
 
         return handle
 
     def _on_tpdo3(self, k: int) -> Callable[[can.Message], None]:
         unpack = proto.TPDO3.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
-
-        fb = self._fb
+        velocity, error = self._fb.velocity, self._fb.error
 
         def handle(msg: can.Message) -> None:
-            velocity, _mode, error = unpack(msg.data)
-            fb.velocity[k] = velocity * scale
-            fb.error[k] = error
+            counts_s, _mode, code = unpack(msg.data)
+            velocity[k] = counts_s * scale
+            error[k] = code
 
         return handle
 
