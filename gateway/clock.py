@@ -77,12 +77,20 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         if self._ready:
             return False
         scheduled = self._scheduled
-        while scheduled and scheduled[0]._cancelled:  # as BaseEventLoop._run_once does
-            heapq.heappop(scheduled)._scheduled = False
-            self._timer_cancelled_count -= 1
-        if scheduled and scheduled[0].when() <= when:
-            return False
-        self._lockstep.now = max(self._lockstep.now, when)
+        if scheduled:
+            head = scheduled[0]
+            while head._cancelled:  # as BaseEventLoop._run_once does
+                heapq.heappop(scheduled)._scheduled = False
+                self._timer_cancelled_count -= 1
+                if not scheduled:
+                    break
+                head = scheduled[0]
+            else:
+                if head._when <= when:
+                    return False
+        selector = self._lockstep
+        if when > selector.now:
+            selector.now = when
         return True
 
 
