@@ -74,6 +74,10 @@ class PoseChecker:
         self.qp = QPDistributor(
             model.pattern.dof, model.t_min_N + headroom_N, model.t_max_N - headroom_N
         )
+        # the first check loads numba's kinematics (after an upgrade it compiles them:
+        # seconds) and sets the QP up, ~5 ms: here, while the daemon starts, not in the
+        # tick that takes the first move_to (an overrun) or in the first move's path check
+        self(model.home_pose, np.ones(model.n_cables, dtype=bool))
 
     def __call__(self, pose: np.ndarray, active: np.ndarray) -> FeasibilityResult:
         at = inverse_kinematics(self.model.geometry, pose).structure_matrix
@@ -107,11 +111,7 @@ def _start_worker(robot: Robot, headroom_N: float) -> None:
     parent = os.getppid()
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)
-    checker = PoseChecker(model, headroom_N)
-    # numba loads (or, after an upgrade, compiles: seconds) the kinematics on first use:
-    # here, while the daemon starts, not in the first move's check
-    checker(model.home_pose, np.ones(model.n_cables, dtype=bool))
-    _worker = (checker, Planner(model.pattern.dof))
+    _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
     atexit.register(_drop_worker)
 
 
