@@ -20,6 +20,7 @@ from urllib.parse import urlparse
 
 import can
 
+from drivers import frames
 from drivers.inproc import InProcessBus
 
 log = logging.getLogger(__name__)
@@ -141,7 +142,8 @@ class BusEvent:
     time_s: float
 
 
-FrameHandler = Callable[[can.Message], None]
+FrameHandler = Callable[[bytes | bytearray], None]
+"""Takes the data of a frame of its arbitration id."""
 
 #: Frames one readable event of a bus hands to the handlers at most.
 READ_BURST = 64
@@ -202,7 +204,6 @@ class BusPort:
     _ext_handlers: dict[int, FrameHandler] = field(default_factory=dict)
     _notifier: can.Notifier | None = None
     _reader: tuple[asyncio.AbstractEventLoop, int] | None = None
-    _monitor: FrameHandler | None = None
 
     def subscribe(self, arbitration_id: int, handler: FrameHandler, extended: bool = False) -> None:
         if extended:
@@ -216,10 +217,6 @@ class BusPort:
         else:
             self._handlers[arbitration_id] = None
 
-    def monitor(self, handler: FrameHandler | None) -> None:
-        """Also pass every received frame to ``handler`` (e.g. canopen during start-up)."""
-        self._monitor = handler
-
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         """Start the reader; handlers then run in ``loop``'s thread (call it from there).
 
@@ -227,7 +224,7 @@ class BusPort:
         frame that is in when it becomes readable (a tick's TPDOs in one wake-up); others
         get python-can's reader thread."""
         if isinstance(self.bus, InProcessBus):
-            self.bus.set_callback(self, loop)
+            self.bus.set_callback(self.on_raw, loop, raw=True)
             return
         fileno = _fileno(self.bus)
         if fileno is None:
@@ -272,8 +269,6 @@ class BusPort:
                 f"id=0x{msg.arbitration_id:X} data={bytes(msg.data).hex()}",
             )
             return
-        if self._monitor is not None:
-            self._monitor(msg)
         handler = (
             self._ext_handlers.get(msg.arbitration_id)
             if msg.is_extended_id
@@ -282,7 +277,22 @@ class BusPort:
         if handler is None:
             counters.unexpected_frames += 1
             return
-        handler(msg)
+        handler(msg.data)
+
+    def on_raw(self, arbitration_id: int, data: bytes, flags: int, timestamp: float) -> None:
+        """An in-process bus's plain frame (:mod:`drivers.frames`): a data frame with an
+        11-bit id straight to its handler, anything else as a message through
+        :meth:`__call__`."""
+        if flags & frames.SPECIAL:
+            self(frames.message(arbitration_id, data, flags, timestamp, self.name))
+            return
+        counters = self.counters
+        counters.rx_frames += 1
+        handler = self._handlers[arbitration_id]
+        if handler is None:
+            counters.unexpected_frames += 1
+            return
+        handler(data)
 
     def on_error(self, exc: Exception) -> None:
         """python-can reports a reader failure here (the reader thread then stops)."""
@@ -302,6 +312,20 @@ class BusPort:
             self._event("send_failure", f"id=0x{msgs[sent].arbitration_id:X}: {error}")
         self.counters.tx_frames += sent
         return sent
+
+    def send_frames(self, batch: list[frames.Frame]) -> int:
+        """:meth:`send_batch` of plain frames: as they are to an in-process bus, else as
+        messages."""
+        if isinstance(self.bus, InProcessBus):
+            try:
+                self.bus.send_frames(batch)
+            except can.CanError as error:
+                self.counters.send_failures += 1
+                self._event("send_failure", f"id=0x{batch[0][0]:X}: {error}")
+                return 0
+            self.counters.tx_frames += len(batch)
+            return len(batch)
+        return self.send_batch([frames.message(*frame, 0.0, self.name) for frame in batch])
 
     def _event(self, kind: str, detail: str) -> None:
         event = BusEvent(self.name, kind, detail, time.monotonic())

@@ -3,8 +3,11 @@
 Every endpoint opened on one channel sees the frames the others send, as on one wire. An
 endpoint either hands frames to a callback scheduled in an asyncio loop (``loop.call_soon``,
 FIFO, no threads: deterministic), or queues them for :meth:`recv` like any python-can bus.
-The sender's message is snapshotted on send (data copied), so a sender may reuse and mutate
-its message objects, as the CiA 402 master does. A channel may be given bit rates
+Inside, a frame is a plain ``(arbitration_id, data, flags)`` (:mod:`drivers.frames`): a
+sent message's data is copied into bytes, so a sender may reuse and mutate its message
+objects, as the CiA 402 master does; a sender of plain frames (:meth:`InProcessBus.send_frames`)
+and a receiver of them (``set_callback(..., raw=True)``) never make a ``can.Message``, and
+the others get their own. A channel may be given bit rates
 (:func:`time_channel`): then each frame occupies the wire for its worst-case time
 (:mod:`drivers.busload`) after the frames sent before it, and is delivered when it has
 been sent — first come, first served (identifier arbitration among frames pending at the
@@ -32,7 +35,9 @@ from typing import Any
 
 import can
 
+from drivers import frames
 from drivers.busload import FrameSpec, worst_case_time
+from drivers.frames import Frame
 
 _channels: dict[str, list[InProcessBus]] = {}
 _lock = threading.Lock()
@@ -44,11 +49,13 @@ def _changed() -> None:
     _version[0] += 1
 
 
-Route = tuple[Callable[[can.Message], None], Callable[[], float]]
+Deliver = Callable[[int, bytes, int, float], None]
+"""Takes a frame at a receiver: arbitration id, data, flags, arrival time."""
+Route = tuple[Deliver, Callable[[], float]]
 """Where a frame goes, and the clock that stamps its arrival there."""
-_InFlight = tuple[float, int, can.Message, list[Route], int, "InProcessBus"]
-"""A frame on a timed wire: arrival time, sequence, frame, where it goes (as of
-``version``), sender."""
+_InFlight = tuple[float, int, int, bytes, int, list[Route], int, "InProcessBus"]
+"""A frame on a timed wire: arrival time, sequence, arbitration id, data, flags, where it
+goes (as of ``version``), sender."""
 
 
 class _WireTiming:
@@ -57,12 +64,12 @@ class _WireTiming:
     def __init__(self, schedule: _Schedule, bitrate: int, data_bitrate: int | None) -> None:
         self.schedule, self.bitrate, self.data_bitrate = schedule, bitrate, data_bitrate
         self.busy_until = 0.0
-        self._cache: dict[tuple[int, int, bool, bool, bool, bool], float] = {}
+        self._cache: dict[tuple[int, int, int], float] = {}
         self.frames = 0
 
-    def carry(self, sender: InProcessBus, frames: list[can.Message]) -> None:
-        """Put ``frames`` on the wire in order, each for its worst-case time after the one
-        before it (or from now, when the wire is idle)."""
+    def carry(self, sender: InProcessBus, batch: Sequence[Frame]) -> None:
+        """Put the frames of ``batch`` on the wire in order, each for its worst-case time
+        after the one before it (or from now, when the wire is idle)."""
         schedule = self.schedule
         now = schedule.loop.time()
         busy = self.busy_until
@@ -72,28 +79,31 @@ class _WireTiming:
         routes = sender._routes_for(threading.get_ident(), True)
         version = _version[0]
         first = math.inf
-        for frame in frames:
-            key = (
-                frame.arbitration_id,
-                frame.dlc if frame.is_remote_frame else len(frame.data),
-                frame.is_extended_id,
-                frame.is_fd,
-                frame.bitrate_switch,
-                frame.is_remote_frame,
-            )
+        for arbitration_id, data, flags in batch:
+            key = (arbitration_id, len(data), flags)
             seconds = cache.get(key)
             if seconds is None:
-                seconds = cache[key] = worst_case_time(
-                    FrameSpec(*key), self.bitrate, self.data_bitrate
-                ).time_s
-            busy += seconds
-            frame.timestamp = busy  # received when its last bit is on the wire
+                seconds = cache[key] = self._time_of(*key)
+            busy += seconds  # received when its last bit is on the wire
             if first == math.inf:
                 first = busy
-            heapq.heappush(pending, (busy, next(count), frame, routes, version, sender))
+            heapq.heappush(
+                pending, (busy, next(count), arbitration_id, data, flags, routes, version, sender)
+            )
         self.busy_until = busy
-        self.frames += len(frames)
+        self.frames += len(batch)
         schedule.arm(first)
+
+    def _time_of(self, arbitration_id: int, length: int, flags: int) -> float:
+        spec = FrameSpec(
+            arbitration_id,
+            length,
+            extended=bool(flags & frames.EXTENDED),
+            fd=bool(flags & frames.FD),
+            brs=bool(flags & frames.BRS),
+            remote=bool(flags & frames.REMOTE),
+        )
+        return worst_case_time(spec, self.bitrate, self.data_bitrate).time_s
 
 
 class _Schedule:
@@ -136,14 +146,11 @@ class _Schedule:
                     now = loop.time()
                     if when > now:
                         break
-            _, _, frame, routes, version, sender = heapq.heappop(pending)
+            _, _, arbitration_id, data, flags, routes, version, sender = heapq.heappop(pending)
             if version != _version[0]:  # an endpoint came, went or changed its callback
                 routes = sender._routes_for(here, True)
-            if routes:
-                routes[0][0](frame)
-                if len(routes) > 1:  # the others get copies
-                    for deliver, _ in routes[1:]:
-                        deliver(copy_frame(frame, frame.channel, frame.timestamp, frame.data))
+            for deliver, _ in routes:
+                deliver(arbitration_id, data, flags, when)
         self._armed_for = math.inf
         if pending:
             self.arm(pending[0][0])
@@ -173,28 +180,6 @@ def untime_channel(channel: str) -> None:
             _schedules.pop(wire.schedule.loop, None)
 
 
-def copy_frame(
-    msg: can.Message, channel: str, timestamp: float, data: bytes | bytearray
-) -> can.Message:
-    """A received copy of ``msg`` on ``channel`` at ``timestamp``, carrying ``data`` (its
-    own bytearray; ``msg.data`` for a plain copy), without the checks of can.Message's
-    constructor (the sender's frame passed them, or was built to)."""
-    copy = can.Message.__new__(can.Message)
-    copy.timestamp = timestamp
-    copy.arbitration_id = msg.arbitration_id
-    copy.is_extended_id = msg.is_extended_id
-    copy.is_remote_frame = remote = msg.is_remote_frame
-    copy.is_error_frame = msg.is_error_frame
-    copy.channel = channel
-    copy.data = bytearray(data)
-    copy.dlc = msg.dlc if remote else len(data)
-    copy.is_fd = msg.is_fd
-    copy.is_rx = True
-    copy.bitrate_switch = msg.bitrate_switch
-    copy.error_state_indicator = msg.error_state_indicator
-    return copy
-
-
 class InProcessBus(can.BusABC):
     """One endpoint on an in-process channel (python-can ``interface="cdpr_inproc"``)."""
 
@@ -209,10 +194,11 @@ class InProcessBus(can.BusABC):
         self.channel_info = f"in-process channel {self.channel}"
         self._receive_own = receive_own_messages
         self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
-        self._callback: Callable[[can.Message], None] | None = None
+        self._callback: Callable[..., None] | None = None
+        self._deliver: Deliver = self._enqueue
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
-        self._inbox: collections.deque[can.Message] = collections.deque()
+        self._inbox: collections.deque[tuple[int, bytes, int, float]] = collections.deque()
         self._inbox_pending = False
         self._inbox_lock = threading.Lock()
         self._open = True
@@ -226,37 +212,42 @@ class InProcessBus(can.BusABC):
 
     def set_callback(
         self,
-        callback: Callable[[can.Message], None] | None,
+        callback: Callable[..., None] | None,
         loop: asyncio.AbstractEventLoop | None = None,
+        raw: bool = False,
     ) -> None:
-        """Deliver received frames to ``callback`` in ``loop`` instead of queueing them."""
+        """Deliver received frames to ``callback`` in ``loop`` instead of queueing them: as
+        a ``can.Message``, or ``raw`` as ``callback(arbitration_id, data, flags,
+        timestamp)`` (:mod:`drivers.frames`; ``data`` is bytes the callback may keep)."""
         self._callback, self._loop = callback, loop
         self._loop_thread = threading.get_ident() if loop is not None else None
+        if callback is None:
+            self._deliver = self._enqueue
+        else:
+            self._deliver = callback if raw else self._as_message
         _changed()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.send_batch((msg,))
 
-    def send_batch(self, msgs: Sequence[can.Message], owned: bool = False) -> None:
-        """Send ``msgs`` in order: a cycle's frames on this bus in one call (DESIGN §5).
-        ``owned``: the caller hands the messages over, built for this channel
-        (:func:`copy_frame`) and never touched again, so a timed wire carries them as they
-        are instead of copies."""
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
+        """Send ``msgs`` in order: a cycle's frames on this bus in one call (DESIGN §5)."""
+        self.send_frames([frames.frame_of(m) for m in msgs])
+
+    def send_frames(self, batch: Sequence[Frame]) -> None:
+        """Send plain frames (:mod:`drivers.frames`) in order, all or none."""
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
-        if self._classic and any(m.is_fd for m in msgs):
+        if self._classic and any(flags & frames.FD for _, _, flags in batch):
             raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
-        channel = self.channel
-        wire = _timing.get(channel)
+        wire = _timing.get(self.channel)
         if wire is not None:
-            wire.carry(
-                self, list(msgs) if owned else [copy_frame(m, channel, 0.0, m.data) for m in msgs]
-            )
+            wire.carry(self, batch)
             return
         routes = self._routes_for(threading.get_ident(), False)
-        for msg in msgs:
+        for arbitration_id, data, flags in batch:
             for deliver, clock in routes:
-                deliver(copy_frame(msg, channel, clock(), msg.data))
+                deliver(arbitration_id, data, flags, clock())
 
     def _routes_for(self, here: int, from_wire: bool) -> list[Route]:
         """How each other endpoint takes a frame sent from thread ``here``: its callback
@@ -273,24 +264,32 @@ class InProcessBus(can.BusABC):
         for peer in _channels.get(self.channel, ()):
             if peer is self and not self._receive_own:
                 continue
-            callback, loop = peer._callback, peer._loop
-            if callback is None:
-                routes.append((peer._queue.put, time.monotonic))
+            loop = peer._loop
+            if peer._callback is None:
+                routes.append((peer._enqueue, time.monotonic))
             elif here != peer._loop_thread:
                 routes.append((peer._post, time.monotonic))
             elif from_wire:
-                routes.append((callback, loop.time))
+                routes.append((peer._deliver, loop.time))
             else:
-                routes.append((functools.partial(loop.call_soon, callback), loop.time))
+                routes.append((functools.partial(loop.call_soon, peer._deliver), loop.time))
         if len(self._routes) > 8:  # versions gone by
             self._routes.clear()
         self._routes[key] = routes
         return routes
 
-    def _post(self, frame: can.Message) -> None:
-        """From another thread: queue ``frame`` for the callback, waking the loop only if
+    def _enqueue(self, arbitration_id: int, data: bytes, flags: int, timestamp: float) -> None:
+        self._queue.put(frames.message(arbitration_id, data, flags, timestamp, self.channel))
+
+    def _as_message(self, arbitration_id: int, data: bytes, flags: int, timestamp: float) -> None:
+        callback = self._callback
+        if callback is not None:
+            callback(frames.message(arbitration_id, data, flags, timestamp, self.channel))
+
+    def _post(self, arbitration_id: int, data: bytes, flags: int, timestamp: float) -> None:
+        """From another thread: queue the frame for the callback, waking the loop only if
         it is not already due to drain the inbox (one wake-up per burst, not per frame)."""
-        self._inbox.append(frame)
+        self._inbox.append((arbitration_id, data, flags, timestamp))
         with self._inbox_lock:
             if self._inbox_pending:
                 return
@@ -300,11 +299,9 @@ class InProcessBus(can.BusABC):
     def _drain(self) -> None:
         with self._inbox_lock:
             self._inbox_pending = False
-        inbox, callback = self._inbox, self._callback
+        inbox = self._inbox
         while inbox:
-            frame = inbox.popleft()
-            if callback is not None:
-                callback(frame)
+            self._deliver(*inbox.popleft())  # queued, if the callback was taken away
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:

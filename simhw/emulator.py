@@ -150,7 +150,7 @@ class Emulator:
             network.now = loop.time
             network.rng = np.random.default_rng([self.truth.seed, k])
             if isinstance(endpoint, InProcessBus):
-                endpoint.set_callback(network.on_frame, loop)
+                endpoint.set_callback(network.on_raw, loop, raw=True)
             else:
                 self._notifiers.append(can.Notifier(endpoint, [network.on_frame], loop=loop))
         self._publish()

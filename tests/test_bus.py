@@ -69,7 +69,7 @@ def test_port_dispatches_counts_and_reports_errors() -> None:
         port.start(asyncio.get_running_loop())
         peer = can.Bus(interface="virtual", channel="port-test")
         got: list[bytes] = []
-        port.subscribe(0x181, lambda msg: got.append(bytes(msg.data)))
+        port.subscribe(0x181, lambda data: got.append(bytes(data)))
         try:
             peer.send(can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False))
             peer.send(can.Message(arbitration_id=0x555, data=b"", is_extended_id=False))

@@ -122,7 +122,7 @@ def test_a_burst_larger_than_one_read_reaches_the_handler_in_full() -> None:
             port = BusPort("r", served.url, open_bus(served.url))
             got: list[int] = []
             for ident in range(0x100, 0x100 + 200):
-                port.subscribe(ident, lambda m: got.append(m.arbitration_id))
+                port.subscribe(ident, lambda data, ident=ident: got.append(ident))
             port.start(asyncio.get_running_loop())
             try:
                 frames = [

@@ -17,7 +17,7 @@ from __future__ import annotations
 import asyncio
 import math
 import struct
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +26,8 @@ import canopen
 import numpy as np
 from numba import njit
 
-from drivers.bus import BusPort
+from drivers import frames
+from drivers.bus import BusPort, FrameHandler
 from drivers.cia402.power import REACHED, next_controlword
 from drivers.cia402.sdo import SdoClient, SdoError
 from drivers.driver import DriveEvent, DriveSpec, Feedback, PowerTarget, Setpoints, StartupError
@@ -172,35 +173,23 @@ class Cia402Master:
         scratch = np.zeros(len(specs), dtype=np.int64)  # loads the compiled code now
         _to_fields(*[np.zeros(len(specs))] * 4, scratch, scratch, scratch, scratch, self._raw)
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
-        # one reusable RPDO message per axis
-        self._rpdo: list[tuple[can.Message, struct.Struct, bool]] = []
-        for spec in specs:
-            codec = proto.RPDO1 if spec.winch else proto.RPDO1_LEVEL_WIND
-            msg = can.Message(
-                arbitration_id=0x200 + spec.node_id,
-                data=bytearray(codec.size),
-                is_extended_id=False,
-                is_fd=ports[spec.bus].fd,
-                bitrate_switch=ports[spec.bus].fd,
+        flags = {name: frames.FD | frames.BRS if port.fd else 0 for name, port in ports.items()}
+        # each axis' RPDO as (COB-ID, codec, winch, flags), packed anew every tick
+        self._rpdo = [
+            (
+                0x200 + spec.node_id,
+                proto.RPDO1 if spec.winch else proto.RPDO1_LEVEL_WIND,
+                spec.winch,
+                flags[spec.bus],
             )
-            self._rpdo.append((msg, codec, spec.winch))
-        self._sync = {
-            name: can.Message(
-                arbitration_id=proto.SYNC_ID,
-                data=bytearray(1),
-                is_extended_id=False,
-                is_fd=port.fd,
-                bitrate_switch=port.fd,
-            )
-            for name, port in ports.items()
-            if any(s.bus == name for s in specs)
-        }
+            for spec in specs
+        ]
         # each bus's cycle: its axes' RPDOs, then its SYNC, in one batched send (DESIGN §5)
-        self._cycle_frames = {name: [] for name in self._sync}
-        for spec, (msg, _, _) in zip(specs, self._rpdo, strict=True):
-            self._cycle_frames[spec.bus].append(msg)
-        for name, msg in self._sync.items():
-            self._cycle_frames[name].append(msg)
+        self._sync = {name: flags[name] for name in ports if any(s.bus == name for s in specs)}
+        """The SYNC's flags on each bus that has axes."""
+        self._bus_axes = {
+            name: [k for k, s in enumerate(specs) if s.bus == name] for name in self._sync
+        }
         self._subscribe()
 
     # ---- receive side -------------------------------------------------------------------
@@ -216,15 +205,15 @@ class Cia402Master:
             port.subscribe(0x700 + n, self._on_heartbeat(k))
             port.subscribe(0x080 + n, self._on_emcy(k))
 
-    def _on_tpdo1(self, k: int) -> Callable[[can.Message], None]:
+    def _on_tpdo1(self, k: int) -> FrameHandler:
         unpack = proto.TPDO1.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
         per_permille = self.specs[k].rated_torque_Nm / 1000.0
         fb = self._fb
         statusword, position, torque, mark = fb.statusword, fb.position, fb.torque, fb.mark_main
 
-        def handle(msg: can.Message) -> None:
-            status, counts, torque_pm = unpack(msg.data)
+        def handle(data: bytes) -> None:
+            status, counts, torque_pm = unpack(data)
             statusword[k] = status
             position[k] = counts * scale
             torque[k] = torque_pm * per_permille
@@ -232,38 +221,38 @@ class Cia402Master:
 
         return handle
 
-    def _on_tpdo2(self, k: int) -> Callable[[can.Message], None]:
+    def _on_tpdo2(self, k: int) -> FrameHandler:
         unpack = proto.TPDO2.unpack_from
         scale = 1.0 / self.specs[k].drum_counts_per_rad
         fb = self._fb
         drum, tension, mark = fb.drum, fb.tension, fb.mark_aux
 
-        def handle(msg: can.Message) -> None:
-            counts, load_mN = unpack(msg.data)
+        def handle(data: bytes) -> None:
+            counts, load_mN = unpack(data)
             drum[k] = counts * scale
             tension[k] = load_mN * 1e-3
             mark(k)
 
         return handle
 
-    def _on_tpdo3(self, k: int) -> Callable[[can.Message], None]:
+    def _on_tpdo3(self, k: int) -> FrameHandler:
         unpack = proto.TPDO3.unpack_from
         scale = 1.0 / self.specs[k].counts_per_unit
         velocity, error = self._fb.velocity, self._fb.error
 
-        def handle(msg: can.Message) -> None:
-            counts_s, _mode, code = unpack(msg.data)
+        def handle(data: bytes) -> None:
+            counts_s, _mode, code = unpack(data)
             velocity[k] = counts_s * scale
             error[k] = code
 
         return handle
 
-    def _on_heartbeat(self, k: int) -> Callable[[can.Message], None]:
+    def _on_heartbeat(self, k: int) -> FrameHandler:
         axis = self._axes[k]
 
-        def handle(msg: can.Message) -> None:
+        def handle(data: bytes) -> None:
             axis.last_hb = self.clock()
-            state = proto.HEARTBEAT_STATES.get(msg.data[0] & 0x7F, f"0x{msg.data[0]:02X}")
+            state = proto.HEARTBEAT_STATES.get(data[0] & 0x7F, f"0x{data[0]:02X}")
             if state != axis.nmt:
                 if axis.nmt not in ("UNKNOWN", "LOST"):
                     self._event(k, "nmt_state", f"{axis.nmt} → {state}")
@@ -272,9 +261,9 @@ class Cia402Master:
 
         return handle
 
-    def _on_emcy(self, k: int) -> Callable[[can.Message], None]:
-        def handle(msg: can.Message) -> None:
-            self._event(k, "emcy", str(proto.decode_emcy(self.specs[k].node_id, msg.data)))
+    def _on_emcy(self, k: int) -> FrameHandler:
+        def handle(data: bytes) -> None:
+            self._event(k, "emcy", str(proto.decode_emcy(self.specs[k].node_id, data)))
 
         return handle
 
@@ -376,18 +365,18 @@ class Cia402Master:
             self._raw,
         ):
             self._report_repaired(counts, torques)
-        for (msg, codec, winch), cw, count, torque in zip(
-            self._rpdo, self._controlwords(), counts.tolist(), torques.tolist(), strict=True
-        ):
-            if winch:
-                codec.pack_into(msg.data, 0, cw, count, torque)
-            else:
-                codec.pack_into(msg.data, 0, cw, count)
+        rpdos = [
+            (cob_id, codec.pack(cw, count, torque) if winch else codec.pack(cw, count), flags)
+            for (cob_id, codec, winch, flags), cw, count, torque in zip(
+                self._rpdo, self._controlwords(), counts.tolist(), torques.tolist(), strict=True
+            )
+        ]
         self._sync_counter = self._sync_counter % 240 + 1
-        for msg in self._sync.values():
-            msg.data[0] = self._sync_counter
-        for name, frames in self._cycle_frames.items():
-            self.ports[name].send_batch(frames)
+        counter = bytes((self._sync_counter,))
+        for name, flags in self._sync.items():
+            batch = [rpdos[k] for k in self._bus_axes[name]]
+            batch.append((proto.SYNC_ID, counter, flags))
+            self.ports[name].send_frames(batch)
         self._sync_time = now
         self._master_heartbeat(now)
 

@@ -41,9 +41,9 @@ class SdoClient:
         self._pending: asyncio.Future[bytes] | None = None
         port.subscribe(0x580 + node_id, self._on_response)
 
-    def _on_response(self, msg: can.Message) -> None:
+    def _on_response(self, data: bytes) -> None:
         if self._pending is not None and not self._pending.done():
-            self._pending.set_result(bytes(msg.data))
+            self._pending.set_result(bytes(data))
 
     async def _transfer(self, request: bytes, index: int, sub: int, timeout: float) -> bytes:
         loop = asyncio.get_running_loop()

@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Callable
 
 import can
 import numpy as np
 
-from drivers.bus import BusPort
+from drivers.bus import BusPort, FrameHandler
 from drivers.driver import DriveEvent, DriveSpec, Feedback, PowerTarget, Setpoints, StartupError
 from drivers.feedback import EventLog, FeedbackBuffers, LoopClock
 from drivers.protocol import odrive as proto
@@ -125,9 +124,9 @@ class OdriveDriver:
 
     # ---- receive ----------------------------------------------------------------------
 
-    def _on_heartbeat(self, k: int) -> Callable[[can.Message], None]:
-        def handle(msg: can.Message) -> None:
-            error, state, _result, _done, _pad = proto.HEARTBEAT.unpack_from(msg.data)
+    def _on_heartbeat(self, k: int) -> FrameHandler:
+        def handle(data: bytes) -> None:
+            error, state, _result, _done, _pad = proto.HEARTBEAT.unpack_from(data)
             self._last_hb[k] = self.clock()
             if self._lost[k]:
                 self._lost[k] = False
@@ -139,31 +138,31 @@ class OdriveDriver:
 
         return handle
 
-    def _on_encoder(self, k: int) -> Callable[[can.Message], None]:
+    def _on_encoder(self, k: int) -> FrameHandler:
         scale = 1.0 / self.specs[k].motor_turns_per_unit
         fb = self._fb
 
-        def handle(msg: can.Message) -> None:
-            position, velocity = proto.ENCODER_ESTIMATES.unpack_from(msg.data)
+        def handle(data: bytes) -> None:
+            position, velocity = proto.ENCODER_ESTIMATES.unpack_from(data)
             fb.position[k] = position * scale
             fb.velocity[k] = velocity * scale
             fb.mark_main(k)
 
         return handle
 
-    def _on_torques(self, k: int) -> Callable[[can.Message], None]:
+    def _on_torques(self, k: int) -> FrameHandler:
         fb = self._fb
 
-        def handle(msg: can.Message) -> None:
-            _target, estimate = proto.TORQUES.unpack_from(msg.data)
+        def handle(data: bytes) -> None:
+            _target, estimate = proto.TORQUES.unpack_from(data)
             fb.torque[k] = estimate
             fb.mark_aux(k)
 
         return handle
 
-    def _on_error(self, k: int) -> Callable[[can.Message], None]:
-        def handle(msg: can.Message) -> None:
-            active, disarm = proto.GET_ERROR.unpack_from(msg.data)
+    def _on_error(self, k: int) -> FrameHandler:
+        def handle(data: bytes) -> None:
+            active, disarm = proto.GET_ERROR.unpack_from(data)
             if active or disarm:
                 self.events.add(
                     k,
@@ -173,9 +172,9 @@ class OdriveDriver:
 
         return handle
 
-    def _on_temperature(self, k: int) -> Callable[[can.Message], None]:
-        def handle(msg: can.Message) -> None:
-            _fet, motor = proto.TEMPERATURE.unpack_from(msg.data)
+    def _on_temperature(self, k: int) -> FrameHandler:
+        def handle(data: bytes) -> None:
+            _fet, motor = proto.TEMPERATURE.unpack_from(data)
             self.temperature_C[k] = motor
 
         return handle

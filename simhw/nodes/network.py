@@ -15,8 +15,10 @@ import can
 import canopen
 import numpy as np
 
+from drivers import frames
 from drivers.bus import send_in_order
-from drivers.inproc import InProcessBus, copy_frame
+from drivers.frames import Frame
+from drivers.inproc import InProcessBus
 
 
 class _Periodic:
@@ -54,10 +56,10 @@ class SimNetwork(canopen.Network):
         self.dropped = 0
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
-        self._templates: dict[tuple[int, bool], can.Message] = {}
-        self._owned = self._loop_stamps = isinstance(bus, InProcessBus)
-        self._channel = getattr(bus, "channel", None)
-        self._batch: list[can.Message] | None = None
+        self._flags = frames.FD | frames.BRS if fd else 0
+        self._plain = isinstance(bus, InProcessBus)
+        """An in-process bus takes and gives plain frames (:mod:`drivers.frames`)."""
+        self._batch: list[Frame] | None = None
         """While a received frame is handled: what the handlers send, sent in one batch
         after them (a SYNC's TPDOs from every node on the bus)."""
 
@@ -72,35 +74,27 @@ class SimNetwork(canopen.Network):
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
             return
-        template = self._templates.get((can_id, remote)) or self._template(can_id, remote)
-        msg = copy_frame(template, self._channel, 0.0, data)
+        if remote:  # no data: the length it asks for, as zero bytes (drivers.frames)
+            frame = (can_id, bytes(len(data)), self._flags | frames.REMOTE)
+        else:
+            frame = (can_id, data if type(data) is bytes else bytes(data), self._flags)
         if self.delay_s and self.loop is not None:
-            self.loop.call_later(self.delay_s, self._send, [msg])
+            self.loop.call_later(self.delay_s, self._send, [frame])
             return
         batch = self._batch
         if batch is not None:
-            batch.append(msg)
+            batch.append(frame)
         else:
-            self._send([msg])
+            self._send([frame])
 
-    def _template(self, can_id: int, remote: bool) -> can.Message:
-        """The frame this network's messages of ``can_id`` are copies of."""
-        template = self._templates[(can_id, remote)] = can.Message(
-            arbitration_id=can_id,
-            is_extended_id=False,
-            is_remote_frame=remote,
-            is_fd=self.fd,
-            bitrate_switch=self.fd,
-        )
-        return template
-
-    def _send(self, frames: list[can.Message]) -> None:
-        """Our own frames, in order: handed over to an in-process bus (no copy), else sent
+    def _send(self, batch: list[Frame]) -> None:
+        """Our own frames, in order: as they are to an in-process bus, else as messages
         one by one; a failure raises."""
-        if self._owned:
-            self.bus.send_batch(frames, owned=True)
+        if self._plain:
+            self.bus.send_frames(batch)
             return
-        _, error = send_in_order(self.bus, frames)
+        msgs = [frames.message(*frame, 0.0, None) for frame in batch]
+        _, error = send_in_order(self.bus, msgs)
         if error is not None:
             raise error
 
@@ -124,22 +118,26 @@ class SimNetwork(canopen.Network):
         self.next_due_s = earliest
 
     def on_frame(self, msg: can.Message) -> None:
+        """python-can listener (a bus other than in-process): :meth:`on_raw`, the frame
+        counted from now (such a bus stamps on its own clock)."""
+        self.on_raw(
+            msg.arbitration_id, msg.data, frames.ERROR if msg.is_error_frame else 0, self.now()
+        )
+
+    def on_raw(self, can_id: int, data: bytes, flags: int, timestamp: float) -> None:
         """Bus callback: hand a received frame to canopen's subscribers (as
         :meth:`canopen.Network.notify` does; no node scanner runs here), then send what
-        they answered in one batch."""
-        if self.bus_off or msg.is_error_frame:
+        they answered in one batch. ``timestamp`` is its arrival on the loop's clock: a
+        frame handled late (the loop was busy) still counts from then."""
+        if self.bus_off or flags & frames.ERROR:
             return
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
             return
-        callbacks = self.subscribers.get(msg.arbitration_id)
+        callbacks = self.subscribers.get(can_id)
         if not callbacks:
             return
-        # an in-process bus stamps a frame when it arrives, on the loop's clock: a frame
-        # handled late (the loop was busy) still counts from then; other buses stamp on
-        # their own clocks (epoch), so their frames count from now
-        timestamp = msg.timestamp if self._loop_stamps else self.now()
-        can_id, data, batch = msg.arbitration_id, msg.data, []  # the frame is ours alone
+        batch: list[Frame] = []
         self._batch = batch
         try:
             for callback in callbacks:
