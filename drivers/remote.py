@@ -36,10 +36,10 @@ from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
 from can_remote.websocket import WebSocket, get_accept_key
 
+from drivers import frames
 from drivers.bus import send_in_order
 
-# protocol flag bits (can_remote.protocol) and websocket opcodes (RFC 6455 §5.2)
-_EXTENDED, _REMOTE, _ERROR, _FD, _BRS, _ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
+# websocket opcodes (RFC 6455 §5.2); the protocol's flag bits are drivers.frames'
 _TEXT, _BINARY, _CLOSE, _PING, _PONG = 0x1, 0x2, 0x8, 0x9, 0xA
 _HEADER = BINARY_MSG_STRUCT.size + 1
 #: Bytes one ``recv`` takes at most (a few hundred frames).
@@ -53,20 +53,8 @@ class RemoteClosed(can.CanOperationError):
 def _message(payload: bytes | bytearray) -> can.Message:
     """The CAN frame of a binary protocol message (type byte already checked)."""
     timestamp, arbitration_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(payload, 1)
-    msg = can.Message.__new__(can.Message)
-    msg.timestamp = timestamp
-    msg.arbitration_id = arbitration_id
-    msg.is_extended_id = bool(flags & _EXTENDED)
-    msg.is_remote_frame = bool(flags & _REMOTE)
-    msg.is_error_frame = bool(flags & _ERROR)
-    msg.channel = None
-    msg.dlc = dlc
-    msg.data = bytearray(payload[_HEADER:])
-    msg.is_fd = bool(flags & _FD)
-    msg.is_rx = True
-    msg.bitrate_switch = bool(flags & _BRS)
-    msg.error_state_indicator = bool(flags & _ESI)
-    return msg
+    data = bytes(dlc) if flags & frames.REMOTE else payload[_HEADER:]
+    return frames.message(arbitration_id, data, flags, timestamp, None)
 
 
 class WireCodec:
@@ -86,14 +74,7 @@ class WireCodec:
         out = bytearray()
         key = random.getrandbits(32).to_bytes(4, "big") if self.masked else b""
         for msg in msgs:
-            flags = (
-                (_EXTENDED if msg.is_extended_id else 0)
-                | (_REMOTE if msg.is_remote_frame else 0)
-                | (_ERROR if msg.is_error_frame else 0)
-                | (_FD if msg.is_fd else 0)
-                | (_BRS if msg.bitrate_switch else 0)
-                | (_ESI if msg.error_state_indicator else 0)
-            )
+            flags = frames.flags_of(msg)
             payload = (
                 bytes((BINARY_MESSAGE_TYPE,))
                 + self._pack(msg.timestamp, msg.arbitration_id, msg.dlc, flags)

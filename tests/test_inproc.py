@@ -136,3 +136,23 @@ def test_timed_wires_interleave_with_the_loop_as_if_every_frame_had_its_own_time
         ("a182", 270.0),
         ("a281", 405.0),
     ]
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False),
+        can.Message(arbitration_id=0x1ABCDE, data=bytes(12), is_fd=True, bitrate_switch=True),
+        can.Message(arbitration_id=0x701, is_remote_frame=True, dlc=1, is_extended_id=False),
+        can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)),
+        can.Message(arbitration_id=0x2, data=b"\xff", is_fd=True, error_state_indicator=True),
+    ],
+)
+def test_a_plain_frame_gives_back_the_message_it_was_made_of(msg: can.Message) -> None:
+    """frame_of then message: the same frame (python-can's own comparison), its data a
+    bytearray of its own, a remote frame's requested length kept without data."""
+    from drivers.frames import frame_of, message
+
+    got = message(*frame_of(msg), 1.5, "wire")
+    assert got.equals(msg, timestamp_delta=None, check_channel=False, check_direction=False)
+    assert isinstance(got.data, bytearray) and got.dlc == msg.dlc and got.timestamp == 1.5

@@ -203,3 +203,27 @@ def test_a_frame_that_arrives_in_pieces_is_waited_for() -> None:
             writer.close()
             client._end.sock = client.socket
             client.shutdown()
+
+
+def test_the_plain_frame_flags_are_the_remote_protocols() -> None:
+    """drivers.frames' flag bits are python-can-remote's own (its protocol module), so one
+    set of bits serves the in-process wire and the websocket."""
+    import can_remote.protocol as protocol
+
+    from drivers import frames
+
+    assert (
+        frames.EXTENDED,
+        frames.REMOTE,
+        frames.ERROR,
+        frames.FD,
+        frames.BRS,
+        frames.ESI,
+    ) == (
+        protocol.IS_EXTENDED_ID,
+        protocol.IS_REMOTE_FRAME,
+        protocol.IS_ERROR_FRAME,
+        protocol.IS_FD,
+        protocol.IS_BRS,
+        protocol.IS_ESI,
+    )
