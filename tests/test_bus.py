@@ -63,25 +63,34 @@ def test_remote_without_a_server_says_how_to_start_one() -> None:
         open_bus(f"remote:ws://127.0.0.1:{port}/")
 
 
-def test_port_dispatches_counts_and_reports_errors() -> None:
+@pytest.mark.parametrize("scheme", ["virtual", "inproc"])
+def test_port_dispatches_counts_and_reports_errors(scheme: str) -> None:
+    """The same counters and events whether frames come as messages (python-can's virtual
+    bus, a reader) or as plain frames (the in-process bus, straight into the loop); an
+    extended id has its own table, an 11-bit handler does not see it."""
+
     async def scenario() -> None:
-        port = BusPort("can0", "virtual:port-test", open_bus("virtual:port-test"))
+        url = f"{scheme}:port-test-{scheme}"
+        port = BusPort("can0", url, open_bus(url))
         port.start(asyncio.get_running_loop())
-        peer = can.Bus(interface="virtual", channel="port-test")
+        peer = open_bus(url)
         got: list[bytes] = []
+        extended: list[bytes] = []
         port.subscribe(0x181, lambda data: got.append(bytes(data)))
+        port.subscribe(0x181, lambda data: extended.append(bytes(data)), extended=True)
         try:
             peer.send(can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False))
+            peer.send(can.Message(arbitration_id=0x181, data=b"\x03", is_extended_id=True))
             peer.send(can.Message(arbitration_id=0x555, data=b"", is_extended_id=False))
             peer.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8)))
             peer.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)))
             for _ in range(100):
-                if port.counters.rx_frames == 4:
+                if port.counters.rx_frames == 5:
                     break
                 await asyncio.sleep(0.005)
-            assert got == [b"\x01\x02"]
+            assert got == [b"\x01\x02"] and extended == [b"\x03"]
             c = port.counters
-            assert (c.rx_frames, c.unexpected_frames, c.error_frames, c.bus_off) == (4, 1, 2, 1)
+            assert (c.rx_frames, c.unexpected_frames, c.error_frames, c.bus_off) == (5, 1, 2, 1)
             kinds = [port.events.get_nowait().kind for _ in range(port.events.qsize())]
             assert kinds == ["error_frame", "bus_off"]
             assert port.send(can.Message(arbitration_id=0x201, data=b"\0", is_extended_id=False))
@@ -89,8 +98,9 @@ def test_port_dispatches_counts_and_reports_errors() -> None:
             assert not port.send(
                 can.Message(arbitration_id=0x201, data=b"\0", is_extended_id=False)
             )
-            assert port.counters.send_failures == 1 and port.counters.tx_frames == 1
-            assert port.events.get_nowait().kind == "send_failure"
+            assert not port.send_frames([(0x201, b"\0", 0)])
+            assert port.counters.send_failures == 2 and port.counters.tx_frames == 1
+            assert [port.events.get_nowait().kind for _ in range(2)] == ["send_failure"] * 2
         finally:
             peer.shutdown()
             port.close()
