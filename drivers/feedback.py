@@ -48,15 +48,7 @@ class FeedbackBuffers:
         self._fresh_aux = [False] * n_axes
         self.last_main = np.full(n_axes, -np.inf)
         # load (or compile) the snapshot's code now, not in a real-time run's first tick
-        _copies(
-            0.0,
-            self.statusword,
-            self.state,
-            self._values,
-            self.error,
-            np.array(self._fresh),
-            self.last_main,
-        )
+        _copies(0.0, self._values, np.array(self._fresh), self.last_main)
 
     def begin_tick(self) -> None:
         n = len(self._fresh)
@@ -103,53 +95,39 @@ class FeedbackBuffers:
         """The tick's record; an axis whose main frame came is ``now`` old (the time of
         the SYNC it answered), the others as old as their last one."""
         fresh = np.array(self._fresh)
-        statusword, state, values, error, age = _copies(
-            now, self.statusword, self.state, self._values, self.error, fresh, self.last_main
-        )
+        values, age = _copies(now, self._values, fresh, self.last_main)
         position, torque, drum, tension, velocity = values
-        return Feedback(
-            time_s=now,
-            sync_counter=sync_counter,
-            statusword=statusword,
-            state=state,
-            position=position,
-            torque_Nm=torque,
-            drum_angle_rad=drum,
-            tension_N=tension,
-            velocity=velocity,
-            error_code=error,
-            fresh=fresh,
-            fresh_aux=np.array(self._fresh_aux),
-            age_s=age,
-            missing_frames=missing,
+        return Feedback(  # positional: a named tuple's keywords cost twice as much
+            now,
+            sync_counter,
+            self.statusword.copy(),
+            self.state.copy(),
+            position,
+            torque,
+            drum,
+            tension,
+            velocity,
+            self.error.copy(),
+            fresh,
+            np.array(self._fresh_aux),
+            age,
+            missing,
         )
 
 
 @njit(cache=True)
 def _copies(
-    now: float,
-    statusword: np.ndarray,
-    state: np.ndarray,
-    values: np.ndarray,
-    error: np.ndarray,
-    fresh: np.ndarray,
-    last_main: np.ndarray,
-) -> tuple[np.ndarray, ...]:
-    """Copies of a tick's buffers (M,) and values (5, M), and the age (M,) of each axis'
-    main feedback, last_main (M,) set to ``now`` where ``fresh``: one compiled call for
-    what took eight numpy calls."""
+    now: float, values: np.ndarray, fresh: np.ndarray, last_main: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A copy of the tick's values (5, M) and the age (M,) of each axis' main feedback,
+    last_main (M,) set to ``now`` where ``fresh``: one compiled call for what took five
+    numpy calls."""
     age = np.empty(last_main.size)
     for k in range(last_main.size):
         if fresh[k]:
             last_main[k] = now
         age[k] = max(now - last_main[k], 0.0)
-    return (
-        statusword.copy(),
-        state.copy(),
-        values.copy(),
-        error.copy(),
-        age,
-    )
+    return values.copy(), age
 
 
 class EventLog:
