@@ -3,20 +3,21 @@
 Every endpoint opened on one channel sees the frames the others send, as on one wire. An
 endpoint either hands frames to a callback scheduled in an asyncio loop (``loop.call_soon``,
 FIFO, no threads: deterministic), or queues them for :meth:`recv` like any python-can bus.
-Inside, a frame is a plain ``(arbitration_id, data, flags)`` (:mod:`drivers.frames`): a
-sent message's data is copied into bytes, so a sender may reuse and mutate its message
-objects, as the CiA 402 master does; a sender of plain frames (:meth:`InProcessBus.send_frames`)
-and a receiver of them (``set_callback(..., raw=True)``) never make a ``can.Message``, and
-the others get their own. A channel may be given bit rates
-(:func:`time_channel`): then each frame occupies the wire for its worst-case time
-(:mod:`drivers.busload`) after the frames sent before it, and is delivered when it has
-been sent — first come, first served (identifier arbitration among frames pending at the
-same instant is not modelled). A frame's timestamp is when it was received: its arrival on
-a timed wire, else its send on the receiving loop's clock (the monotonic clock, asyncio's,
-when it crosses threads or is queued), so a receiver that handles it late knows when it
-came. Measured here against python-can's
-``virtual`` interface, which deep-copies every frame and needs a reader thread per bus:
-see ``cdpr-gateway bench can``.
+
+Inside, a frame is a plain ``(arbitration_id, data, flags)`` (:mod:`drivers.frames`). A sent
+message's data is copied into bytes, so a sender may reuse and mutate its message objects.
+A sender of plain frames (:meth:`InProcessBus.send_frames`) and a receiver of them
+(``set_callback(..., raw=True)``) never make a ``can.Message``; every other receiver gets
+one of its own.
+
+A channel may be given bit rates (:func:`time_channel`): then each frame occupies the wire
+for its worst-case time (:mod:`drivers.busload`) after the frames sent before it, and is
+delivered when it has been sent — first come, first served (identifier arbitration among
+frames pending at the same instant is not modelled). A frame's timestamp is when it was
+received: its arrival on a timed wire, else its send on the receiving loop's clock (the
+monotonic clock, asyncio's, when it crosses threads or is queued), so a receiver that
+handles it late knows when it came. Measured against python-can's ``virtual`` interface,
+which deep-copies every frame and needs a reader thread per bus: ``cdpr-gateway bench can``.
 """
 
 from __future__ import annotations

@@ -3,7 +3,9 @@
 canopen's NMT slave starts its heartbeat with ``network.send_periodic``; python-can would
 run that in a thread on wall-clock time. Here the task is a record the emulator fires from
 its own timer (:meth:`SimNetwork.fire_due`), so heartbeats follow simulated time.
-Received frames are fed with :meth:`canopen.Network.notify` from the bus callback.
+Received frames go to canopen's subscribers from the bus callback (:meth:`SimNetwork.on_raw`,
+plain frames of an in-process bus; :meth:`SimNetwork.on_frame` for other buses), and what
+the subscribers answer goes out in one batch.
 """
 
 from __future__ import annotations
