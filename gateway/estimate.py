@@ -23,7 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.driver import Feedback
-from gateway.model.cable import capstan_exponent, stretched_length_m, unstretched_length_m
+from gateway.model.cable import (
+    capstan_exponent,
+    capstan_gains,
+    stretched_length_m,
+    unstretched_length_m,
+)
 from gateway.model.forward import ForwardResult, forward_kinematics
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.robot import RobotModel
@@ -57,6 +62,7 @@ class WinchConstants:
         object.__setattr__(self, "torque_per_tension_m", rho / g)
         object.__setattr__(self, "rotor_per_accel_kg_m", self.inertia_kg_m2 * g / rho)
         object.__setattr__(self, "level_wind_per_rad_m", self.level_wind_pitch_m / (2 * np.pi))
+        self.capstan_gain(np.zeros_like(rho))  # loads the compiled gains now, not in a tick
 
     def level_wind_m(self, drum_rad: np.ndarray, ref_drum_rad: np.ndarray) -> np.ndarray:
         """Carriage travel (N,) from the reference: (θ − θ_ref)·p/2π, one pitch per turn."""
@@ -84,7 +90,7 @@ class WinchConstants:
 
     def capstan_gain(self, payout_rate_m_s: np.ndarray) -> np.ndarray:
         """Platform-side over winch-side tension, e^{tanh(v/1 mm/s)·μθ} (N,)."""
-        return np.exp(np.tanh(payout_rate_m_s / 1e-3) * self.capstan_exponent)
+        return capstan_gains(np.asarray(payout_rate_m_s, dtype=float), self.capstan_exponent)
 
     def rotor_torque_Nm(self, payout_accel_m_s2: np.ndarray) -> np.ndarray:
         """J·α of the rotor for a pay-out acceleration a: α = a·g/ρ (N,)."""

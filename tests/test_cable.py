@@ -53,13 +53,15 @@ def test_capstan_depends_on_the_direction_of_motion() -> None:
     # Two wraps: 90° at μ = 0.1 and 45° at μ = 0.2 → Σμθ = 0.1·π/2 + 0.2·π/4 = π/10.
     mu_theta = cable.capstan_exponent(np.array([math.pi / 2, math.pi / 4]), np.array([0.1, 0.2]))
     assert mu_theta == pytest.approx(math.pi / 10, rel=1e-12)
-    t = np.array([100.0, 100.0, 100.0])
-    v = np.array([-0.1, 0.0, 0.1])  # hauling in, at rest, paying out
-    winch = cable.winch_side_tension_N(t, mu_theta, v)
+    v = np.array([-0.1, 0.0, 0.1, 0.0005])  # hauling in, at rest, paying out, 0.5 mm/s
+    gains = cable.capstan_gains(v, np.full(4, mu_theta))
+    # 100 mm/s is far outside the ±1 mm/s band: e^{±Σμθ} to tanh(100) = 1 − 3e-87
     np.testing.assert_allclose(
-        winch, [100 * math.exp(math.pi / 10), 100.0, 100 * math.exp(-math.pi / 10)], rtol=1e-12
+        gains[:3], [math.exp(-math.pi / 10), 1.0, math.exp(math.pi / 10)], rtol=1e-12
     )
-    np.testing.assert_allclose(cable.platform_side_tension_N(winch, mu_theta, v), t, rtol=1e-12)
+    assert gains[3] == pytest.approx(math.exp(math.tanh(0.5) * math.pi / 10), rel=1e-12)
+    winch = 100.0 / gains  # the tension the winch sees for 100 N at the platform
+    assert winch[0] > 100.0 > winch[2]  # hauling in pulls more, paying out holds less
 
 
 def test_thermal_modulus() -> None:

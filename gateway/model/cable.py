@@ -9,7 +9,8 @@
   (close-packed rope layers), p = groove pitch.
 * Capstan (Euler–Eytelwein) along the routing: T_winch = T_platform·e^{−sign(v)·Σμθ}, v the
   pay-out rate (> 0 paying out: friction holds back the platform side), so hauling in needs
-  e^{Σμθ} more tension at the winch than arrives at the platform.
+  e^{Σμθ} more tension at the winch than arrives at the platform; sign(v) is entered as
+  tanh(v/1 mm/s), so the gain is 1 at rest and continuous through it.
 * Catenary sag of a cable of weight q = ρ·A·g (N/m) spanning horizontal distance s under
   horizontal tension H: sag = (H/q)(cosh(q s / 2H) − 1) ≈ q s² / (8 H).
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
 def cross_section_m2(diameter_m: float | np.ndarray) -> float | np.ndarray:
@@ -88,18 +90,16 @@ def capstan_exponent(wrap_angles_rad: np.ndarray, friction_coefficients: np.ndar
     return float(np.dot(friction_coefficients, wrap_angles_rad))
 
 
-def winch_side_tension_N(
-    platform_tension_N: np.ndarray, mu_theta: np.ndarray, payout_rate_m_s: np.ndarray
-) -> np.ndarray:
-    """T_winch = T_platform·e^{−sign(v)·Σμθ}; at rest (v = 0) no friction is assumed."""
-    return platform_tension_N * np.exp(-np.sign(payout_rate_m_s) * mu_theta)
-
-
-def platform_side_tension_N(
-    winch_tension_N: np.ndarray, mu_theta: np.ndarray, payout_rate_m_s: np.ndarray
-) -> np.ndarray:
-    """Inverse of :func:`winch_side_tension_N`: T_platform = T_winch·e^{sign(v)·Σμθ}."""
-    return winch_tension_N * np.exp(np.sign(payout_rate_m_s) * mu_theta)
+@njit(cache=True)
+def capstan_gains(payout_rate_m_s: np.ndarray, mu_theta: np.ndarray) -> np.ndarray:
+    """Platform-side over winch-side tension of each cable (N,), e^{tanh(v/1 mm/s)·Σμθ} for
+    pay-out rates v (N,) (capstan equation, Euler–Eytelwein; the friction band entered
+    smoothly around rest, where no friction is assumed): paying out the winch holds less
+    than the platform pulls, hauling in it pulls more."""
+    gains = np.empty(mu_theta.size)
+    for i in range(mu_theta.size):
+        gains[i] = math.exp(math.tanh(payout_rate_m_s[i] / 1e-3) * mu_theta[i])
+    return gains
 
 
 def catenary_sag_m(tension_N: float, span_m: np.ndarray, linear_weight_N_per_m: float) -> float:
