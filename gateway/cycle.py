@@ -439,7 +439,7 @@ class Cycle:
         """(N,) cables the trajectory holds still (the admittance's small corrections
         do not count): there the load cell and the torque view must agree."""
         if self.pose_mode:
-            moving = np.abs(self.pose_cmd.velocity).max() >= STILL_M_S
+            moving = max(map(abs, self.pose_cmd.velocity.tolist())) >= STILL_M_S
             return self._none_still if moving else self._all_still
         return np.abs(self.cable_cmd.velocity) < STILL_M_S
 
