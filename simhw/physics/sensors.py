@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -52,8 +53,7 @@ MOTOR, VELOCITY, DRUM, LOADCELL, TORQUE, TEMPERATURE, LEVEL_WIND = range(len(REA
 _NOISE_BLOCK = 256
 
 
-@dataclass(frozen=True, slots=True)
-class Readings:
+class Readings(NamedTuple):
     """One sample of every sensor: the table (7, N), rows :data:`READING_ROWS`."""
 
     table: np.ndarray
