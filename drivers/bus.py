@@ -325,7 +325,9 @@ class BusPort:
                 return 0
             self.counters.tx_frames += len(batch)
             return len(batch)
-        return self.send_batch([frames.message(*frame, 0.0, self.name) for frame in batch])
+        return self.send_batch(
+            [frames.message(*frame, 0.0, self.name, rx=False) for frame in batch]
+        )
 
     def _event(self, kind: str, detail: str) -> None:
         event = BusEvent(self.name, kind, detail, time.monotonic())

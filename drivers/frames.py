@@ -39,9 +39,15 @@ def frame_of(msg: can.Message) -> Frame:
 
 
 def message(
-    arbitration_id: int, data: bytes | bytearray, flags: int, timestamp: float, channel: object
+    arbitration_id: int,
+    data: bytes | bytearray,
+    flags: int,
+    timestamp: float,
+    channel: object,
+    rx: bool = True,
 ) -> can.Message:
-    """The received ``can.Message`` of a plain frame (its own bytearray of ``data``)."""
+    """The ``can.Message`` of a plain frame (its own bytearray of ``data``), received or
+    (``rx`` false) to be sent."""
     msg = can.Message.__new__(can.Message)
     msg.timestamp = timestamp
     msg.arbitration_id = arbitration_id
@@ -53,7 +59,7 @@ def message(
     else:
         msg.is_remote_frame, msg.dlc, msg.data = False, len(data), bytearray(data)
     msg.is_fd = bool(flags & FD)
-    msg.is_rx = True
+    msg.is_rx = rx
     msg.bitrate_switch = bool(flags & BRS)
     msg.error_state_indicator = bool(flags & ESI)
     return msg

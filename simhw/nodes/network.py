@@ -95,7 +95,7 @@ class SimNetwork(canopen.Network):
         if self._plain:
             self.bus.send_frames(batch)
             return
-        msgs = [frames.message(*frame, 0.0, None) for frame in batch]
+        msgs = [frames.message(*frame, 0.0, None, rx=False) for frame in batch]
         _, error = send_in_order(self.bus, msgs)
         if error is not None:
             raise error
