@@ -236,7 +236,8 @@ class InProcessBus(can.BusABC):
         self.send_frames([frames.frame_of(m) for m in msgs])
 
     def send_frames(self, batch: Sequence[Frame]) -> None:
-        """Send plain frames (:mod:`drivers.frames`) in order, all or none."""
+        """Send plain frames (:mod:`drivers.frames`) in order, all or none; their data
+        must be ``bytes``, which every receiver shares."""
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
         if self._classic and any(flags & frames.FD for _, _, flags in batch):
