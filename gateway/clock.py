@@ -54,6 +54,8 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._lockstep.now = start_s
         super().__init__(selector=self._lockstep)
         self._lockstep.own_fd = self._ssock.fileno()
+        # timers due within this many seconds run now; keep it far below any tick
+        self._clock_resolution = 1e-9
 
     def add_signal_handler(self, sig: int, callback: Any, *args: Any) -> None:
         super().add_signal_handler(sig, callback, *args)
@@ -64,8 +66,6 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         if not self._signal_handlers and self._ssock is not None:
             self._lockstep.own_fd = self._ssock.fileno()
         return removed
-        # timers due within this many seconds run now; keep it far below any tick
-        self._clock_resolution = 1e-9
 
     def time(self) -> float:
         return self._lockstep.now
