@@ -423,8 +423,8 @@ def advance(
 def solve_in_place(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x with a·x = b (a (n, n), b (n,)), by Gaussian elimination with partial pivoting,
     overwriting both; b is returned as x. For the step's ~14 unknowns this small loop runs
-    in a fraction of LAPACK's call (which copies, checks and allocates), and it stays in
-    cache between the steps. A singular a gives non-finite values."""
+    in a fraction of LAPACK's call (which copies, checks and allocates). A zero pivot (a
+    singular a) raises ZeroDivisionError, where LAPACK's solve raised LinAlgError."""
     n = b.shape[0]
     for col in range(n):
         pivot = col

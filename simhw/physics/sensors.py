@@ -127,7 +127,6 @@ class Sensors:
         self.lw_cpr = np.array([1 << w.level_wind_encoder_bits for w in winches], dtype=float)
         self.lw_lead = np.array([w.level_wind_lead_m for w in winches])
         self.loadcell_range = np.array([w.load_cell_range_N for w in winches])
-        self.loadcell_noise_N = loadcell_noise_N
         self.torque_noise_Nm = torque_noise_fraction * plant.rated_torque
         # the faults' arrays are rows of two tables, which the compiled sampler reads whole
         self._fault_values = values = np.zeros((5, n))
