@@ -307,27 +307,29 @@ class BusPort:
         """:func:`send_in_order`; returns how many went. A failure is counted and
         reported, never raised."""
         sent, error = send_in_order(self.bus, msgs)
-        if error is not None:
-            self.counters.send_failures += 1
-            self._event("send_failure", f"id=0x{msgs[sent].arbitration_id:X}: {error}")
-        self.counters.tx_frames += sent
-        return sent
+        failed_id = msgs[sent].arbitration_id if error is not None else 0
+        return self._count_sent(sent, error, failed_id)
 
     def send_frames(self, batch: list[frames.Frame]) -> int:
-        """:meth:`send_batch` of plain frames: as they are to an in-process bus, else as
-        messages."""
-        if isinstance(self.bus, InProcessBus):
-            try:
-                self.bus.send_frames(batch)
-            except can.CanError as error:
-                self.counters.send_failures += 1
-                self._event("send_failure", f"id=0x{batch[0][0]:X}: {error}")
-                return 0
-            self.counters.tx_frames += len(batch)
-            return len(batch)
-        return self.send_batch(
-            [frames.message(*frame, 0.0, self.name, rx=False) for frame in batch]
-        )
+        """:meth:`send_batch` of plain frames: as they are to an in-process bus (all or
+        none), else as messages."""
+        if not isinstance(self.bus, InProcessBus):
+            return self.send_batch(
+                [frames.message(*frame, 0.0, self.name, rx=False) for frame in batch]
+            )
+        try:
+            self.bus.send_frames(batch)
+        except can.CanError as error:
+            return self._count_sent(0, error, batch[0][0])
+        return self._count_sent(len(batch), None, 0)
+
+    def _count_sent(self, sent: int, error: Exception | None, failed_id: int) -> int:
+        """Count ``sent`` frames and, if ``error``, the failure at ``failed_id``."""
+        if error is not None:
+            self.counters.send_failures += 1
+            self._event("send_failure", f"id=0x{failed_id:X}: {error}")
+        self.counters.tx_frames += sent
+        return sent
 
     def _event(self, kind: str, detail: str) -> None:
         event = BusEvent(self.name, kind, detail, time.monotonic())
