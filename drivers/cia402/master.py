@@ -170,8 +170,18 @@ class Cia402Master:
         self._torques = np.zeros(len(specs), dtype=np.int64)
         self._raw = np.zeros((2, len(specs)))
         """This tick's rounded setpoints before any repair: counts, then torques (‰)."""
-        scratch = np.zeros(len(specs), dtype=np.int64)  # loads the compiled code now
-        _to_fields(*[np.zeros(len(specs))] * 4, scratch, scratch, scratch, scratch, self._raw)
+        zeros = np.zeros(len(specs))  # all-zero setpoints: loads the compiled code now
+        _to_fields(
+            zeros,
+            zeros,
+            zeros,
+            zeros,
+            self._last_counts,
+            self._last_torques,
+            self._counts,
+            self._torques,
+            self._raw,
+        )
         self._torque_scale = np.array([1000.0 / s.rated_torque_Nm for s in specs])
         flags = {name: frames.FD | frames.BRS if port.fd else 0 for name, port in ports.items()}
         # each axis' RPDO as (COB-ID, codec, winch, flags), packed anew every tick
@@ -185,11 +195,12 @@ class Cia402Master:
             for spec in specs
         ]
         # each bus's cycle: its axes' RPDOs, then its SYNC, in one batched send (DESIGN §5)
-        self._sync = {name: flags[name] for name in ports if any(s.bus == name for s in specs)}
-        """The SYNC's flags on each bus that has axes."""
-        self._bus_axes = {
-            name: [k for k, s in enumerate(specs) if s.bus == name] for name in self._sync
+        self._cycles = {
+            name: (flags[name], axes)
+            for name in ports
+            if (axes := [k for k, spec in enumerate(specs) if spec.bus == name])
         }
+        """Each bus with axes: its SYNC's flags and its axes, in the order of its RPDOs."""
         self._subscribe()
 
     # ---- receive side -------------------------------------------------------------------
@@ -373,8 +384,8 @@ class Cia402Master:
         ]
         self._sync_counter = self._sync_counter % 240 + 1
         counter = bytes((self._sync_counter,))
-        for name, flags in self._sync.items():
-            batch = [rpdos[k] for k in self._bus_axes[name]]
+        for name, (flags, axes) in self._cycles.items():
+            batch = [rpdos[k] for k in axes]
             batch.append((proto.SYNC_ID, counter, flags))
             self.ports[name].send_frames(batch)
         self._sync_time = now
@@ -426,7 +437,7 @@ class Cia402Master:
         msg = can.Message(
             arbitration_id=0x700 + self.settings.master_node_id, data=b"\x05", is_extended_id=False
         )
-        for name in self._sync:
+        for name in self._cycles:
             self.ports[name].send(msg)
 
     def _watch_heartbeats(self, now: float) -> None:
@@ -462,7 +473,7 @@ class Cia402Master:
             port.send(_nmt(proto.NmtCommand.PRE_OPERATIONAL, spec.node_id))
             await self._configure(SdoClient(port, spec.node_id), spec, info, period_s, value, index)
             self._axes[k].nmt = "UNKNOWN"
-        for name in self._sync:
+        for name in self._cycles:
             self.ports[name].send(_nmt(proto.NmtCommand.START, 0))
         await self._await_operational(timeout_s)
 
@@ -588,7 +599,7 @@ class Cia402Master:
                     )
                 ):
                     break
-        for name in self._sync:
+        for name in self._cycles:
             self.ports[name].send(_nmt(proto.NmtCommand.PRE_OPERATIONAL, 0))
 
 
