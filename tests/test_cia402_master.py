@@ -231,6 +231,14 @@ def test_with_a_tick_of_feedback_latency_the_exchange_returns_the_previous_answe
     run(scenario())
 
 
+async def _reset_to_enabled(rig: Rig) -> None:
+    """A fault reset toward OPERATION_ENABLED reaches it within 8 ticks (one axis)."""
+    rig.master.request(PowerTarget.ENABLED, reset_faults=True)
+    for _ in range(8):
+        fb = await rig.tick(Setpoints.zeros(1))
+    assert PowerState(fb.state[0]) is PowerState.OPERATION_ENABLED
+
+
 def test_fault_emcy_and_fault_reset() -> None:
     async def scenario() -> None:
         rig = Rig([WINCH])
@@ -246,10 +254,7 @@ def test_fault_emcy_and_fault_reset() -> None:
             emcy = [e for e in rig.master.drain_events() if e.kind == "emcy"]
             assert emcy and "0x4310 drive temperature too high" in emcy[0].detail
             assert "register 0x09" in emcy[0].detail and "vendor 0102030000" in emcy[0].detail
-            rig.master.request(PowerTarget.ENABLED, reset_faults=True)
-            for _ in range(8):
-                fb = await rig.tick(Setpoints.zeros(1))
-            assert PowerState(fb.state[0]) is PowerState.OPERATION_ENABLED
+            await _reset_to_enabled(rig)
         finally:
             rig.close()
 
@@ -278,10 +283,7 @@ def test_a_drive_stuck_on_the_way_is_reported_once_and_watched_again_on_a_new_re
             assert "stuck in FAULT" in timeouts[0].detail
             assert "on the way to OPERATION_ENABLED" in timeouts[0].detail
             assert timeouts[0].time_s - asked >= 0.5
-            rig.master.request(PowerTarget.ENABLED, reset_faults=True)
-            for _ in range(8):
-                fb = await rig.tick(Setpoints.zeros(1))
-            assert PowerState(fb.state[0]) is PowerState.OPERATION_ENABLED
+            await _reset_to_enabled(rig)
         finally:
             rig.close()
 
