@@ -13,7 +13,9 @@ import asyncio
 import heapq
 import selectors
 from collections.abc import Coroutine
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
+
+import numpy as np
 
 T = TypeVar("T")
 
@@ -103,3 +105,44 @@ def run_lockstep(main: Coroutine[Any, Any, T], start_s: float = 0.0) -> T:
     finally:
         asyncio.set_event_loop(None)
         loop.close()
+
+
+class TickCharge(Protocol):
+    """Simulated seconds one tick's compute takes on the lockstep clock, from the seconds
+    the gateway's own work (the tick without the exchange) took on this machine."""
+
+    def __call__(self, gateway_s: float) -> float: ...
+
+
+class Slowdown:
+    """A machine ``factor`` times slower than this one: each tick takes factor × its
+    measured compute of simulated time (overruns happen where they would there; the
+    measured time varies, so runs are as repeatable as the machine's timing)."""
+
+    def __init__(self, factor: float) -> None:
+        if not factor > 0:
+            raise ValueError(f"slowdown: factor must be > 0, got {factor}")
+        self.factor = factor
+
+    def __call__(self, gateway_s: float) -> float:
+        return self.factor * gateway_s
+
+
+class SeededOverruns:
+    """Deterministic tick costs: ``base`` of the period on every tick, and on a seeded
+    ``fraction`` of ticks 1 to ``longest`` periods more (a missed deadline and up to
+    ``longest`` skipped ones), whatever this machine measures."""
+
+    def __init__(
+        self, period_s: float, fraction: float, longest: int = 3, base: float = 0.3, seed: int = 0
+    ) -> None:
+        if not 0 <= fraction <= 1:
+            raise ValueError(f"fraction: must be in [0, 1], got {fraction}")
+        self.period_s, self.fraction, self.longest, self.base = period_s, fraction, longest, base
+        self._rng = np.random.default_rng(seed)
+
+    def __call__(self, gateway_s: float) -> float:
+        cost = self.base
+        if self._rng.random() < self.fraction:
+            cost += self._rng.uniform(1.0, self.longest)
+        return cost * self.period_s

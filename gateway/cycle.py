@@ -22,15 +22,15 @@ import asyncio
 import gc
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from drivers.bus import BusEvent, BusPort
 from drivers.driver import Feedback, PowerTarget, Setpoints, StartupError, WinchDriver
 from drivers.protocol.cia402 import PowerState
-from gateway.clock import LockstepLoop
+from gateway.clock import LockstepLoop, TickCharge
 from gateway.commands import Jog, MoveTo, Reply, parse
 from gateway.estimate import Estimator
 from gateway.model.cable import unstretched_length_m
@@ -40,6 +40,7 @@ from gateway.model.statics import pose_statics
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
+from gateway.records import STAGES, Event, TickRecord, Timing
 from gateway.robot import RobotModel
 from gateway.safety.comms import CommsMonitor, missing_fault_ticks
 from gateway.safety.creep import CreepEstimator
@@ -57,11 +58,8 @@ from gateway.safety.monitors import (
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 from gateway.state import AT_REST, POWERED, Mode, refusal
-from gateway.stats import summary_us
 from gateway.ticker import Ticker
 from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
-
-STAGES = ("exchange", "fk", "monitors", "trajectory", "td", "encode")
 
 #: States in which the cables are known to be tensioned (monitors of tension armed).
 TENSIONED = frozenset(
@@ -86,65 +84,11 @@ STILL_M_S = 0.005
 vs torque compared)."""
 
 
-@dataclass(frozen=True, slots=True)
-class Event:
-    """A state change, a command outcome or a monitor verdict, for telemetry and records."""
-
-    time_s: float
-    kind: str
-    """state | command | verdict"""
-    message: str
-    verdict: Verdict | None = None
-
-
-class TickRecord(NamedTuple):
-    """What one tick saw and did; arrays (N,) in cable order, poses (dof,)."""
-
-    index: int
-    time_s: float
-    mode: str
-    pose_command: np.ndarray
-    pose_velocity: np.ndarray
-    pose_estimate: np.ndarray
-    unstretched_command_m: np.ndarray
-    tension_desired_N: np.ndarray
-    tension_measured_N: np.ndarray
-    residual_m: np.ndarray
-    active: np.ndarray
-    degraded: np.ndarray
-    """(N,) the cable is in the distribution / its load cell is replaced by the torque view."""
-    progress: float
-    compute_s: float
-    lateness_s: float
-
-
 @dataclass
 class _PendingMove:
     request: PathRequest
     verdict: asyncio.Future[PathVerdict]
     reply: asyncio.Future[Reply]
-
-
-@dataclass
-class Timing:
-    """Per-stage durations (s) of the last ``history`` ticks."""
-
-    history: int = 100_000
-    stages: dict[str, np.ndarray] = field(default_factory=dict)
-    count: int = 0
-
-    def __post_init__(self) -> None:
-        self.stages = {name: np.zeros(self.history) for name in (*STAGES, "compute")}
-
-    def add(self, durations: dict[str, float]) -> None:
-        k = self.count % self.history
-        for name, value in durations.items():
-            self.stages[name][k] = value
-        self.count += 1
-
-    def stats_us(self) -> dict[str, dict[str, float]]:
-        n = min(self.count, self.history)
-        return {name: summary_us(values[:n]) for name, values in self.stages.items()}
 
 
 class Cycle:
@@ -286,8 +230,12 @@ class Cycle:
                 )
             await asyncio.sleep(self.period_s)
 
-    async def run(self, ticks: int | None = None) -> None:
-        """Tick on absolute deadlines until :meth:`request_stop` (or ``ticks`` ticks)."""
+    async def run(self, ticks: int | None = None, charge: TickCharge | None = None) -> None:
+        """Tick on absolute deadlines until :meth:`request_stop` (or ``ticks`` ticks);
+        ``charge`` (lockstep only) makes each tick take simulated time, as on a slower
+        machine."""
+        if charge is not None and not isinstance(asyncio.get_running_loop(), LockstepLoop):
+            raise ValueError("charge: simulated compute time needs the lockstep loop")
         self.ticker = ticker = Ticker(self.period_s)
         self._stop.clear()
         done = 0
@@ -297,7 +245,9 @@ class Cycle:
             if tick.missed:
                 self.overruns += 1
                 self._on_overrun(tick.missed)
-            await self.step(tick.deadline_s)
+            record = await self.step(tick.deadline_s)
+            if charge is not None:
+                await asyncio.sleep(charge(record.compute_s - self.timing.last("exchange")))
             done += 1
 
     def request_stop(self) -> None:

@@ -30,7 +30,8 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from gateway.cycle import Cycle, Event, TickRecord
+from gateway.cycle import Cycle
+from gateway.records import Event, TickRecord
 from gateway.telemetry import payloads
 
 _NUMBERS = {"type": "array", "items": {"type": ["number", "null"]}}

@@ -11,6 +11,7 @@ import numpy as np
 from drivers.bus import BusPort, open_ports
 from drivers.driver import Feedback, PowerTarget, Setpoints, WinchDriver
 from drivers.inproc import time_channel, untime_channel
+from gateway.clock import TickCharge
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver
 from gateway.profile.schema import Robot
@@ -87,18 +88,23 @@ class Rig:
             untime_channel(bus.url.removeprefix("inproc:"))
 
 
-async def ready_cycle(rig: Rig, timeout_s: float = 5.0) -> tuple[Cycle, asyncio.Task[None]]:
+async def ready_cycle(
+    rig: Rig, timeout_s: float = 5.0, charge: TickCharge | None = None
+) -> tuple[Cycle, asyncio.Task[None]]:
     """A :class:`Cycle` on the rig, configured, enabled and pretensioned (state ready), and
-    its running task; ``cycle.request_stop()`` then ``await task`` to end it."""
+    its running task (each tick charged ``charge``); ``cycle.request_stop()`` then
+    ``await task`` to end it."""
     cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
     await cycle.configure()
-    return cycle, await run_to_ready(cycle, timeout_s)
+    return cycle, await run_to_ready(cycle, timeout_s, charge)
 
 
-async def run_to_ready(cycle: Cycle, timeout_s: float) -> asyncio.Task[None]:
+async def run_to_ready(
+    cycle: Cycle, timeout_s: float, charge: TickCharge | None = None
+) -> asyncio.Task[None]:
     """Start a configured cycle's task and :func:`bring_to_ready`; on failure the task is
     stopped and the error raised."""
-    task = asyncio.create_task(cycle.run())
+    task = asyncio.create_task(cycle.run(charge=charge))
     try:
         await bring_to_ready(cycle, timeout_s)
     except RuntimeError:

@@ -12,7 +12,8 @@ import asyncio
 import numpy as np
 import pytest
 
-from gateway.cycle import Cycle, Event
+from gateway.cycle import Cycle
+from gateway.records import Event
 from gateway.state import Mode
 from simhw.lockstep import Rig
 from tests.cycle_rig import ROOM, run_ready

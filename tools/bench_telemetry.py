@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from gateway.cycle import TickRecord
 from gateway.recorder import Recorder
+from gateway.records import TickRecord
 from gateway.stats import summary_us
 from gateway.telemetry import payloads
 from gateway.telemetry.session import zenoh_config

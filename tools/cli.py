@@ -407,7 +407,7 @@ def bench_cycle_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Per-tick compute of the control cycle by stage, lockstep against the emulator."""
-    from gateway.cycle import STAGES
+    from gateway.records import STAGES
     from tools.bench_cycle import bench_cycle
 
     results = bench_cycle(_model(profile).profile, seconds, seed)
@@ -422,6 +422,53 @@ def bench_cycle_cmd(
     typer.echo(f"  {'gateway':10s} {_stats_line(results['gateway_us'])}  (compute − exchange)")
     for fault in results["faults"]:
         typer.echo(f"  fault: {fault}")
+
+
+@bench_app.command("tour")
+def bench_tour_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    moves: Annotated[int, typer.Option(min=1, max=10_000)] = 20,
+    seed: int = 1,
+    slowdown: Annotated[
+        float | None,
+        typer.Option(min=0.1, help="Charge each tick K× its measured compute (a slower machine)."),
+    ] = None,
+    rate: Annotated[
+        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+    ] = None,
+    max_angle: Annotated[float, typer.Option(min=0, max=1.0, help="± rad about home.")] = 0.1,
+    as_json: JsonOpt = False,
+) -> None:
+    """Random moves across the accepted workspace, lockstep: moves done, refusals, verdicts
+    (0 on a fault-free robot), true pose error, tension margins to the monitors' thresholds."""
+    from gateway.clock import Slowdown
+    from simhw.tour import run_tour
+
+    robot = _model(profile).profile
+    if rate is not None:
+        robot = robot.model_copy(
+            update={"can": robot.can.model_copy(update={"cycle_rate_hz": rate})}
+        )
+    charge = Slowdown(slowdown) if slowdown is not None else None
+    try:
+        summary = run_tour(robot, moves, seed, charge, max_angle).summary()
+    except RuntimeError as error:  # never reached ready
+        summary = {"profile": robot.name, "moves_done": 0, "verdicts": [str(error)]}
+    summary["slowdown"] = slowdown
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        log = summary.pop("move_log", [])
+        for m in log:
+            state = "done" if m["done"] else ("refused" if not m["accepted"] else "FAILED")
+            typer.echo(
+                f"  {state:8s} {m['target']} at {m['max_velocity']:g} m/s  "
+                f"error {m['position_error_m'] * 1e3:.2f} mm {m['angle_error_rad'] * 1e3:.2f} mrad"
+                + (f"  {m['reason']}" if m["reason"] else "")
+            )
+        _emit(summary, False)
+    if summary["verdicts"]:
+        raise typer.Exit(1)
 
 
 @bench_app.command("realtime")

@@ -56,14 +56,14 @@ class TensionBoundsMonitor:
         self.limits = limits
         n = len(limits.names)
         self._slack, self._over = Persistent(n, 1), Persistent(n, 1)
-        self._low_N = limits.t_min_N - limits.tension_margin_N
-        self._high_N = limits.t_max_N + limits.tension_margin_N
+        self.low_N = limits.t_min_N - limits.tension_margin_N
+        self.high_N = limits.t_max_N + limits.tension_margin_N
 
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, t = self.limits, views.tension_N(degraded)
         watch = views.judgeable(degraded, limits.loadcell_torque_N)
         out = []
-        for i in self._slack.update(watch & (t < self._low_N)):
+        for i in self._slack.update(watch & (t < self.low_N)):
             out.append(
                 Verdict(
                     "slack",
@@ -75,7 +75,7 @@ class TensionBoundsMonitor:
                     {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
                 )
             )
-        for i in self._over.update(watch & (t > self._high_N)):
+        for i in self._over.update(watch & (t > self.high_N)):
             out.append(
                 Verdict(
                     "over_tension",

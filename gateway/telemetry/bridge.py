@@ -23,7 +23,8 @@ from typing import Any
 import zenoh
 
 from gateway.commands import Reply
-from gateway.cycle import Cycle, Event, TickRecord
+from gateway.cycle import Cycle
+from gateway.records import Event, TickRecord
 from gateway.telemetry import payloads
 from gateway.telemetry.auth import Verifier
 

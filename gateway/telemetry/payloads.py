@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from gateway.commands import Reply
-from gateway.cycle import Event, TickRecord
+from gateway.records import Event, TickRecord
 
 VERSION = 1
 

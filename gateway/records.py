@@ -1,0 +1,72 @@
+"""What the cycle produces each tick, for telemetry and the recorder: the stage names, the
+tick record, events, and the per-stage timing history."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from gateway.safety.verdict import Verdict
+from gateway.stats import summary_us
+
+STAGES = ("exchange", "fk", "monitors", "trajectory", "td", "encode")
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """A state change, a command outcome or a monitor verdict, for telemetry and records."""
+
+    time_s: float
+    kind: str
+    """state | command | verdict"""
+    message: str
+    verdict: Verdict | None = None
+
+
+class TickRecord(NamedTuple):
+    """What one tick saw and did; arrays (N,) in cable order, poses (dof,)."""
+
+    index: int
+    time_s: float
+    mode: str
+    pose_command: np.ndarray
+    pose_velocity: np.ndarray
+    pose_estimate: np.ndarray
+    unstretched_command_m: np.ndarray
+    tension_desired_N: np.ndarray
+    tension_measured_N: np.ndarray
+    residual_m: np.ndarray
+    active: np.ndarray
+    degraded: np.ndarray
+    """(N,) the cable is in the distribution / its load cell is replaced by the torque view."""
+    progress: float
+    compute_s: float
+    lateness_s: float
+
+
+@dataclass
+class Timing:
+    """Per-stage durations (s) of the last ``history`` ticks."""
+
+    history: int = 100_000
+    stages: dict[str, np.ndarray] = field(default_factory=dict)
+    count: int = 0
+
+    def __post_init__(self) -> None:
+        self.stages = {name: np.zeros(self.history) for name in (*STAGES, "compute")}
+
+    def add(self, durations: dict[str, float]) -> None:
+        k = self.count % self.history
+        for name, value in durations.items():
+            self.stages[name][k] = value
+        self.count += 1
+
+    def last(self, stage: str) -> float:
+        """The last tick's duration (s) of ``stage``."""
+        return float(self.stages[stage][(self.count - 1) % self.history])
+
+    def stats_us(self) -> dict[str, dict[str, float]]:
+        n = min(self.count, self.history)
+        return {name: summary_us(values[:n]) for name, values in self.stages.items()}

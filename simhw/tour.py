@@ -1,0 +1,208 @@
+"""A tour of moves across the accepted workspace, scored against the emulator's truth.
+
+What a user does after ``make run``: pretension, then move to poses all over the workspace
+at the profile's velocities and at lower ones. Targets are drawn (seeded) uniformly in the
+profile's ``workspace.bounds_m`` and within ±``max_angle_rad`` of the home orientation; the
+cycle refuses what it cannot do (with its reason) and must carry out the rest without a
+single verdict. Each move is scored on the truth: where the platform ends up against the
+target, and how close the trusted tensions came to the slack and snag thresholds on the way.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from gateway.clock import TickCharge, run_lockstep
+from gateway.cycle import Cycle
+from gateway.profile.schema import Robot
+from gateway.records import Event, TickRecord
+from gateway.state import Mode
+from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+
+SETTLE_S = 0.3
+"""Time held at each target before the truth is read (the tension loop settles)."""
+
+
+@dataclass
+class MoveResult:
+    target: list[float]
+    max_velocity: float
+    accepted: bool
+    reason: str | None = None
+    done: bool = False
+    position_error_m: float = float("nan")
+    angle_error_rad: float = float("nan")
+    verdicts: list[str] = field(default_factory=list)
+
+
+@dataclass
+class TourResult:
+    profile: str
+    rate_hz: float
+    moves: list[MoveResult]
+    verdicts: list[str]
+    """Every verdict of the whole tour (pretension included): must be empty."""
+    overruns: int
+    ticks: int
+    min_slack_margin_N: float
+    """Smallest trusted tension above the slack threshold, over active cables and ticks."""
+    min_snag_margin_N: float
+    """Smallest distance of trusted − desired tension below the snag margin."""
+
+    def summary(self) -> dict:
+        accepted = [m for m in self.moves if m.accepted]
+        done = [m for m in accepted if m.done]
+        return {
+            "profile": self.profile,
+            "rate_hz": self.rate_hz,
+            "moves": len(self.moves),
+            "moves_done": len(done),
+            "moves_accepted": len(accepted),
+            "refused": [
+                {"target": m.target, "reason": m.reason} for m in self.moves if not m.accepted
+            ],
+            "verdicts": self.verdicts,
+            "max_position_error_m": max((m.position_error_m for m in done), default=None),
+            "max_angle_error_rad": max((m.angle_error_rad for m in done), default=None),
+            "min_slack_margin_N": round(self.min_slack_margin_N, 2),
+            "min_snag_margin_N": round(self.min_snag_margin_N, 2),
+            "overruns": self.overruns,
+            "ticks": self.ticks,
+            "overrun_percent": round(100 * self.overruns / max(1, self.ticks), 2),
+            "move_log": [asdict(m) for m in self.moves],
+        }
+
+
+def draw_targets(
+    cycle: Cycle, count: int, rng: np.random.Generator, max_angle_rad: float
+) -> list[np.ndarray]:
+    """``count`` poses (dof,) the cycle accepts as targets (wrench-feasible for the whole
+    wrench set): positions uniform in the workspace bounds, angles uniform within
+    ±max_angle_rad of home; candidates the cycle would refuse are drawn again."""
+    home = cycle.model.home_pose
+    dim = cycle.model.pattern.dim
+    bounds = np.array(cycle.robot.workspace.bounds_m, dtype=float)
+    out: list[np.ndarray] = []
+    for _ in range(1000 * count):
+        pose = home.copy()
+        pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
+        pose[dim:] += rng.uniform(-max_angle_rad, max_angle_rad, home.size - dim)
+        if cycle.paths.inline(pose, cycle.active).feasible:
+            out.append(pose)
+            if len(out) == count:
+                return out
+    raise RuntimeError(f"fewer than {count} feasible targets in 1000 draws each")
+
+
+class _Margins:
+    """Running minima of the tension margins from the cycle's tick records."""
+
+    def __init__(self, cycle: Cycle) -> None:
+        self.queue = cycle.subscribe(1 << 20)
+        self.slack_floor_N = cycle.bounds.low_N
+        self.snag_margin_N = cycle.limits.snag_margin_N
+        self.slack = self.snag = np.inf
+        self.verdicts: list[str] = []
+
+    def drain(self) -> None:
+        while not self.queue.empty():
+            item = self.queue.get_nowait()
+            if isinstance(item, Event):
+                if item.verdict is not None:
+                    self.verdicts.append(item.message)
+                continue
+            self._take(item)
+
+    def _take(self, r: TickRecord) -> None:
+        if r.mode not in ("ready", "moving", "holding", "planning"):
+            return
+        use = r.active & np.isfinite(r.tension_measured_N)
+        if not use.any():
+            return
+        t = r.tension_measured_N[use]
+        self.slack = min(self.slack, float(np.min(t - self.slack_floor_N[use])))
+        excess = t - r.tension_desired_N[use]
+        self.snag = min(self.snag, float(np.min(self.snag_margin_N[use] - excess)))
+
+
+async def tour(
+    rig: Rig, cycle: Cycle, targets: list[np.ndarray], margins: _Margins, timeout_s: float = 10
+) -> list[MoveResult]:
+    """Move to each target in turn, alternately at the profile's velocity and at half of
+    it; stop at the first move that does not end holding (within its planned duration +
+    ``timeout_s``)."""
+    loop = asyncio.get_running_loop()
+    full = float(cycle.pose_limits.velocity[0])
+    dim = cycle.model.pattern.dim
+    results = []
+    for k, target in enumerate(targets):
+        velocity = full if k % 2 == 0 else full / 2
+        first = len(margins.verdicts)
+        move = MoveResult(target.round(4).tolist(), velocity, accepted=False)
+        results.append(move)
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": velocity})
+        margins.drain()
+        if not reply.ok:
+            move.reason = reply.error
+            if cycle.mode not in (Mode.READY, Mode.HOLDING):
+                break
+            continue
+        move.accepted = True
+        end = loop.time() + reply.result["duration_s"] + timeout_s
+        while cycle.mode is Mode.MOVING and loop.time() < end:
+            await asyncio.sleep(0.02)
+            margins.drain()
+        await asyncio.sleep(SETTLE_S)
+        margins.drain()
+        error = rig.emulator.plant.pose - target
+        move.position_error_m = round(float(np.linalg.norm(error[:dim])), 6)
+        move.angle_error_rad = round(float(np.max(np.abs(error[dim:]), initial=0.0)), 6)
+        move.done = cycle.mode is Mode.HOLDING
+        move.verdicts = margins.verdicts[first:]
+        if not move.done:
+            move.reason = f"ended in {cycle.mode.value}"
+            break
+    return results
+
+
+def run_tour(
+    robot: Robot,
+    moves: int = 20,
+    seed: int = 1,
+    charge: TickCharge | None = None,
+    max_angle_rad: float = 0.1,
+) -> TourResult:
+    """Configure, enable, pretension and tour ``robot`` in lockstep on its emulator."""
+    robot = on_inproc_buses(robot)
+
+    async def main() -> TourResult:
+        rig = await Rig.start(robot, seed=seed, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig, charge=charge)
+            margins = _Margins(cycle)
+            margins.verdicts = [e.message for e in cycle.events if e.verdict is not None]
+            rng = np.random.default_rng(seed)
+            targets = draw_targets(cycle, moves, rng, max_angle_rad)
+            try:
+                results = await tour(rig, cycle, targets, margins)
+            finally:
+                cycle.request_stop()
+                await task
+            margins.drain()
+        finally:
+            rig.close()
+        return TourResult(
+            robot.name,
+            cycle.rate_hz,
+            results,
+            margins.verdicts,
+            cycle.overruns,
+            cycle.ticks,
+            margins.slack,
+            margins.snag,
+        )
+
+    return run_lockstep(main())
