@@ -122,13 +122,11 @@ class Cycle:
             np.array([x.jerk_m_s3 for x in cable_limits]),
         )
         self.pose_planner, self.cable_planner = Planner(self.dof), Planner(n)
-        headroom = self.control.tension_headroom_N
-        self.t_low_N, self.t_high_N = model.t_min_N + headroom, model.t_max_N - headroom
+        self.paths = PathChecker(model, self.limits)
+        self.t_low_N, self.t_high_N = self.paths.inline.t_low_N, self.paths.inline.t_high_N
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
         self._margin_due_s = -np.inf
         """When the WFW margin is next evaluated (loop time)."""
-        self._margin_qp = QPDistributor(self.dof, model.t_min_N, model.t_max_N)
-        self.paths = PathChecker(model, headroom)
         _load_compiled_kinematics(model)
         self._checker = self.paths.inline.qp
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
@@ -604,7 +602,7 @@ class Cycle:
             self.pose_cmd, np.zeros(self.dof), self.pose_limits, 0.0
         )
         rest = stop.at(stop.duration_s).position
-        return self._pose_check(rest).feasible
+        return self.paths.inline.why_not(self._pose_check(rest)) is None
 
     def _pose_check(self, pose: np.ndarray) -> Any:
         return self.paths.inline(pose, self.active)
@@ -639,11 +637,8 @@ class Cycle:
     # ---- tension distribution and setpoints -------------------------------------------
 
     def _wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
-        """w_ext (dof,) = gravity − m·a on the translation axes (d'Alembert, no rotor terms)."""
-        w = self._at_pose(pose)[1].copy()
-        dim = self.model.pattern.dim
-        w[:dim] -= self.model.mass_kg * acceleration[:dim]
-        return w
+        """w_ext (dof,) = gravity + the platform's d'Alembert wrench at q̈ (no rotor terms)."""
+        return self._at_pose(pose)[1] + self.model.inertial_wrench(pose, acceleration)
 
     def _distribute(self, views: Any) -> None:
         # until the pose is taken over (pretension) the targets hold the platform at the
@@ -666,7 +661,7 @@ class Cycle:
         self.td = td
         if self.pose_mode and (not td.feasible or self.now >= self._margin_due_s):
             self._margin_due_s = self.now + WFW_MARGIN_PERIOD_S
-            margin = self._wfw_margin(at, w) if td.feasible else float("nan")
+            margin = self._wfw_margin(pose, accel) if td.feasible else float("nan")
             self._react(self.wfw.update(self.now, td.feasible, margin, td.reason))
         if td.feasible:
             self.tension_desired_N = td.tensions_N
@@ -710,13 +705,13 @@ class Cycle:
         jac = jac * self.active[:, None]
         return np.diag(self.active.astype(float)) - jac @ np.linalg.pinv(jac)
 
-    def _wfw_margin(self, at: np.ndarray, w: np.ndarray) -> float:
-        """How far (N) the cables can stay from their limits while balancing w here: the
-        margin of the distribution aimed at the middle of [t_min, t_max] (the one the
-        workspace tests use). The running distribution's own margin says nothing: its
-        min-norm optimum sits on t_min + headroom by design."""
-        centre = self._margin_qp.solve(at, w, t_ref_N=self._margin_qp.mid_N, active=self.active)
-        return centre.margin_N if centre.feasible else 0.0
+    def _wfw_margin(self, pose: np.ndarray, acceleration: np.ndarray) -> float:
+        """How far (N) the cables can stay from their commanded box here, by the path
+        check's own definition (the whole wrench set with the inertial wrench, aimed at the
+        box middle). The running distribution's own margin says nothing: its min-norm
+        optimum sits on the commanded floor by design."""
+        result = self.paths.inline(pose, self.active, acceleration)
+        return result.margin_N if result.feasible else 0.0
 
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
         lengths = self._cable_state(pose).lengths_m
@@ -862,12 +857,12 @@ class Cycle:
                 )
             out[axes] = value / full[axes][0]
         move_limits = Limits(limits.velocity * scale, limits.acceleration * scale_a, limits.jerk)
-        check = self._pose_check(target)
-        if not check.feasible:
+        why = self.paths.inline.why_not(self._pose_check(target))
+        if why is not None:
             return Reply(
                 False,
-                f"move_to: target {target.tolist()} is outside the wrench-feasible workspace: "
-                f"the cables cannot balance wrench {np.round(check.worst_vertex, 2).tolist()}",
+                f"move_to: target {np.round(target, 4).tolist()} is outside the accepted "
+                f"wrench-feasible workspace: {why}",
             )
         request = PathRequest(self.pose_cmd, target, move_limits, self.period_s, self.active.copy())
         future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()

@@ -29,6 +29,7 @@ from gateway.model.workspace import FeasibilityResult, box_feasible
 from gateway.profile.schema import Robot
 from gateway.realtime import make_ordinary
 from gateway.robot import RobotModel
+from gateway.safety.limits import MonitorLimits
 from gateway.trajectory import Limits, Planner, Sample, sample_times
 
 
@@ -56,43 +57,74 @@ class PathVerdict:
     time_s: float = float("nan")
     pose: np.ndarray | None = None
     wrench: np.ndarray | None = None
+    why: str = ""
 
     def refusal(self) -> str:
-        assert self.pose is not None and self.wrench is not None
+        assert self.pose is not None
         return (
             f"move_to: path leaves the wrench-feasible workspace at t = {self.time_s:.3f} s "
-            f"of {self.duration_s:.3f} s, pose {np.round(self.pose, 4).tolist()}: the cables "
-            f"cannot balance wrench {np.round(self.wrench, 2).tolist()} within their tension box"
+            f"of {self.duration_s:.3f} s, pose {np.round(self.pose, 4).tolist()}: {self.why}"
         )
 
 
 class PoseChecker:
-    """Is a pose wrench-feasible for the robot's whole wrench set (box_feasible)?"""
+    """Is a pose in the accepted workspace: wrench-feasible for the robot's whole wrench set
+    (and the inertial wrench of the plan there) within the commanded tension box
+    [t_min + h, t_max − h], with at least the required margin (:mod:`gateway.safety.limits`)?
+    ``kin td``/``kin wfw`` and the cycle judge with this one definition."""
 
-    def __init__(self, model: RobotModel, headroom_N: float) -> None:
+    def __init__(self, model: RobotModel, limits: MonitorLimits | None = None) -> None:
+        limits = limits or MonitorLimits.from_profile(model.profile)
         self.model = model
-        self.qp = QPDistributor(
-            model.pattern.dof, model.t_min_N + headroom_N, model.t_max_N - headroom_N
-        )
+        self.t_low_N = model.t_min_N + limits.headroom_N
+        self.t_high_N = model.t_max_N - limits.headroom_N
+        self.qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
+        self.required_margin_N = limits.wfw_margin_warn_N
         # the first check loads numba's kinematics (after an upgrade it compiles them:
         # seconds) and sets the QP up, ~5 ms: here, while the daemon starts, not in the
         # tick that takes the first move_to (an overrun) or in the first move's path check
         self(model.home_pose, np.ones(model.n_cables, dtype=bool))
 
-    def __call__(self, pose: np.ndarray, active: np.ndarray) -> FeasibilityResult:
+    def __call__(
+        self, pose: np.ndarray, active: np.ndarray, acceleration: np.ndarray | None = None
+    ) -> FeasibilityResult:
         at = inverse_kinematics(self.model.geometry, pose).structure_matrix
-        return box_feasible(self.qp, at, self.model.wrench_set(pose), active)
+        return box_feasible(self.qp, at, self.model.wrench_set(pose, acceleration), active)
+
+    def why_not(self, result: FeasibilityResult) -> str | None:
+        """None when ``result`` is accepted, else the reason."""
+        if not result.feasible:
+            return (
+                f"the cables cannot balance wrench {np.round(result.worst_vertex, 2).tolist()} "
+                f"within their commanded tension box"
+            )
+        if result.margin_N < self.required_margin_N:
+            return (
+                f"tension margin {result.margin_N:.1f} N below the required "
+                f"{self.required_margin_N:g} N (control.wfw_margin_warn_N) at wrench "
+                f"{np.round(result.worst_vertex, 2).tolist()}"
+            )
+        return None
 
     def path(self, request: PathRequest, planner: Planner) -> PathVerdict:
-        """Check every tick pose of the ruckig plan of ``request``; stop at the first
-        infeasible one."""
+        """Check every tick pose of the ruckig plan of ``request`` with its acceleration;
+        stop at the first one refused."""
         plan = planner.to_position(request.start, request.target, request.limits, 0.0)
         times = sample_times(plan, request.period_s)
         for k, t in enumerate(times):
-            pose = plan.at(t).position
-            result = self(pose, request.active)
-            if not result.feasible:
-                return PathVerdict(False, k, plan.duration_s, float(t), pose, result.worst_vertex)
+            sample = plan.at(t)
+            result = self(sample.position, request.active, sample.acceleration)
+            why = self.why_not(result)
+            if why is not None:
+                return PathVerdict(
+                    False,
+                    k,
+                    plan.duration_s,
+                    float(t),
+                    sample.position,
+                    result.worst_vertex,
+                    why,
+                )
         return PathVerdict(True, int(times.size), plan.duration_s)
 
 
@@ -101,7 +133,7 @@ _worker: tuple[PoseChecker, Planner] | None = None
 WORKER_NICENESS = 10
 
 
-def _start_worker(robot: Robot, headroom_N: float) -> None:
+def _start_worker(robot: Robot) -> None:
     global _worker
     # Ctrl-C reaches the whole process group: the parent decides how to stop, not the worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -111,7 +143,7 @@ def _start_worker(robot: Robot, headroom_N: float) -> None:
     parent = os.getppid()
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)
-    _worker = (PoseChecker(model, headroom_N), Planner(model.pattern.dof))
+    _worker = (PoseChecker(model), Planner(model.pattern.dof))
     atexit.register(_drop_worker)
 
 
@@ -141,10 +173,10 @@ class PathChecker:
     Inline at submit until :meth:`start_worker` (real time) starts one worker process
     (spawned: no inherited threads or sockets)."""
 
-    def __init__(self, model: RobotModel, headroom_N: float) -> None:
-        self.inline = PoseChecker(model, headroom_N)
-        """Single poses (targets, jog stop points) and the break fallback's QP."""
-        self._headroom_N = headroom_N
+    def __init__(self, model: RobotModel, limits: MonitorLimits | None = None) -> None:
+        self.inline = PoseChecker(model, limits)
+        """Single poses (targets, jog stop points), the live WFW margin and the break
+        fallback's QP."""
         self._planner = Planner(model.pattern.dof)
         self._pool: ProcessPoolExecutor | None = None
 
@@ -155,7 +187,7 @@ class PathChecker:
                 max_workers=1,
                 mp_context=multiprocessing.get_context("spawn"),
                 initializer=_start_worker,
-                initargs=(self.inline.model.profile, self._headroom_N),
+                initargs=(self.inline.model.profile,),
             )
             self._pool.submit(int).result()
 

@@ -14,7 +14,7 @@ import numpy as np
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.model.pose import MotionPattern
-from gateway.model.statics import gravity_wrench
+from gateway.model.statics import gravity_wrench, inertial_wrench
 from gateway.model.tension import QPDistributor
 from gateway.model.workspace import FeasibilityResult, WrenchSet, wrench_feasible
 from gateway.profile.schema import Robot
@@ -42,6 +42,9 @@ class RobotModel:
     """(dof,)."""
     drum_length_per_rad_m: np.ndarray
     """(N,) cable wound per drum radian on the first layer (groove helix, m/rad)."""
+    inertia_kg_m2: np.ndarray
+    """Platform inertia about its origin, platform frame: (3, 3) 3R3T, (1, 1) Izz 1R2T,
+    (0, 0) point mass; unset in the profile: 0.1·m (3R3T) or 0.01·m (1R2T) kg·m²."""
     distributor: QPDistributor = field(repr=False)
 
     @classmethod
@@ -74,6 +77,7 @@ class RobotModel:
                     for c in robot.cables
                 ]
             ),
+            inertia_kg_m2=_inertia(pattern, robot.platform.mass_kg, robot.platform.inertia_kg_m2),
             distributor=QPDistributor(pattern.dof, limits[:, 0], limits[:, 1]),
         )
 
@@ -94,12 +98,28 @@ class RobotModel:
             w = w + gravity_wrench(self.pattern, pose, self.mass_kg, self.com_m, self.gravity_m_s2)
         return w
 
-    def wrench_set(self, pose: np.ndarray) -> WrenchSet:
-        """The profile's wrench set at ``pose``: gravity, ± payload, ± external box."""
+    def inertial_wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+        """The platform's d'Alembert wrench (dof,) at ``pose`` accelerating at q̈ (dof,)."""
+        return inertial_wrench(
+            self.pattern, pose, acceleration, self.mass_kg, self.com_m, self.inertia_kg_m2
+        )
+
+    def wrench_set(self, pose: np.ndarray, acceleration: np.ndarray | None = None) -> WrenchSet:
+        """The profile's wrench set at ``pose``: gravity, ± payload, ± external box, and
+        with ``acceleration`` q̈ (dof,) the d'Alembert wrench of the platform (and of the
+        payload's mass, as a point at the COM) moving so."""
         ws = self.profile.workspace
-        payload = gravity_wrench(self.pattern, pose, ws.payload_kg, self.com_m, self.gravity_m_s2)
+        accel = (
+            np.zeros(self.pattern.dim) if acceleration is None else acceleration[: self.pattern.dim]
+        )
+        payload = gravity_wrench(
+            self.pattern, pose, ws.payload_kg, self.com_m, self.gravity_m_s2 - accel
+        )
+        nominal = self.external_wrench(pose)
+        if acceleration is not None:
+            nominal = nominal + self.inertial_wrench(pose, acceleration)
         half = np.array(list(ws.force_range_N) + list(ws.moment_range_Nm), dtype=float)
-        return WrenchSet(self.external_wrench(pose), payload, half)
+        return WrenchSet(nominal, payload, half)
 
     def pose_feasible(
         self, pose: np.ndarray, active: np.ndarray | None = None
@@ -109,3 +129,15 @@ class RobotModel:
         return wrench_feasible(
             self.distributor, state.structure_matrix, self.wrench_set(pose).vertices(), active
         )
+
+
+def _inertia(
+    pattern: MotionPattern, mass_kg: float, inertia: list[float] | list[list[float]] | float | None
+) -> np.ndarray:
+    if pattern is MotionPattern.P3R3T:
+        if inertia is None:
+            return np.eye(3) * 0.1 * mass_kg
+        return np.diag(inertia) if np.ndim(inertia) == 1 else np.array(inertia, dtype=float)
+    if pattern is MotionPattern.P1R2T:
+        return np.array([[float(inertia) if inertia is not None else 0.01 * mass_kg]])
+    return np.zeros((0, 0))

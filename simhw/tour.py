@@ -90,7 +90,8 @@ def draw_targets(
         pose = home.copy()
         pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
         pose[dim:] += rng.uniform(-max_angle_rad, max_angle_rad, home.size - dim)
-        if cycle.paths.inline(pose, cycle.active).feasible:
+        checker = cycle.paths.inline
+        if checker.why_not(checker(pose, cycle.active)) is None:
             out.append(pose)
             if len(out) == count:
                 return out

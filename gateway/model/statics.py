@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from gateway.model.kinematics import CableState, Geometry, cable_arrays
-from gateway.model.pose import MotionPattern, pose_arrays, pose_frame
+from gateway.model.pose import MotionPattern, euler_rate_block, pose_arrays, pose_frame
 
 
 def gravity_wrench(
@@ -36,6 +36,29 @@ def gravity_wrench_at(
     return gravity_arrays(
         np.asarray(rotation, dtype=float), float(mass_kg), com_m, gravity_m_s2, pattern.dof
     )
+
+
+def inertial_wrench(
+    pattern: MotionPattern,
+    pose: np.ndarray,
+    acceleration: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    inertia_kg_m2: np.ndarray,
+) -> np.ndarray:
+    """d'Alembert wrench (dof,) of the platform accelerating at q̈ (pose coordinates,
+    (dof,)): the force −m·a at the COM with its moment (R c) × (−m·a) about r, and
+    −R·I·Rᵀ·α (3R3T, I (3, 3) in the platform frame, α = E(a, b)·q̈_rot; the Ė·q̇ and
+    ω × I·ω terms, ~|q̇|²·I, are left out) or −Izz·c̈ (1R2T, I (1, 1))."""
+    rotation = pose_frame(pattern, pose).rotation
+    dim = pattern.dim
+    w = gravity_arrays(rotation, float(mass_kg), com_m, -acceleration[:dim], pattern.dof)
+    if pattern is MotionPattern.P3R3T:
+        alpha = euler_rate_block(float(pose[3]), float(pose[4])) @ acceleration[3:]
+        w[3:] -= rotation @ inertia_kg_m2 @ rotation.T @ alpha
+    elif pattern is MotionPattern.P1R2T:
+        w[2] -= inertia_kg_m2[0, 0] * acceleration[2]
+    return w
 
 
 def pose_statics(

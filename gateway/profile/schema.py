@@ -66,6 +66,12 @@ class MonitorThresholds(Strict):
     encoder_disagreement_rad: Positive = 0.01
     fk_residual_m: Positive = 0.005
     layering_fraction_of_pitch: Positive = 0.5
+    load_cell_noise_N: NonNegative = 0.5
+    """1σ noise of the load cell (datasheet); the band takes 4σ."""
+    length_tracking_error_m: NonNegative = 1.5e-4
+    """Largest error of the cable length the cycle can hold in motion (servo following,
+    setpoint sampling, geometry errors the tension loop has not yet absorbed): times the
+    cable stiffness EA/L it is the stiffness part of the tension-tracking band."""
 
 
 class Winch(Strict):
@@ -186,17 +192,21 @@ class Control(Strict):
     """skip: a late tick skips the missed deadlines and goes on (counted), the running
     plan delayed by the time lost so that setpoints stay continuous; hold: it also stops a
     running move and holds."""
-    tension_headroom_N: NonNegative = 5.0
-    """The cycle distributes (and checks paths) within [t_min + headroom, t_max − headroom],
-    so that tracking errors and sensor noise stay inside the monitors' box."""
+    tension_headroom_N: NonNegative | None = None
+    """The cycle distributes (and checks paths, and ``kin td``/``wfw`` judge) within
+    [t_min + h, t_max − h] per cable, h = max(this, band − monitors.tension_margin_N): the
+    tension-tracking band (:mod:`gateway.safety.limits`) must fit between the commanded
+    floor and the slack threshold t_min − margin. Unset: the band alone decides."""
     pretension_tolerance_N: Positive = 5.0
     """Pretension is done when every cable is within this of its distributed tension."""
     pretension_gain_m_per_N_s: Positive = 2e-4
     """Cable velocity per newton of tension error while pretensioning."""
     pretension_timeout_s: Positive = 20.0
-    wfw_margin_warn_N: NonNegative = 5.0
-    """Warn when even the distribution aimed at the middle of the tension box comes closer
-    than this to a limit (the pose nears the edge of the wrench-feasible workspace)."""
+    wfw_margin_warn_N: NonNegative | None = None
+    """Every pose of an accepted path keeps the distribution aimed at the middle of the
+    commanded box this far from its limits, for the whole wrench set and the plan's
+    inertial wrench; the monitor warns when the live margin falls below half of it (no
+    accepted move gets there). Unset: min(5 N, 2 % of the narrowest tension box)."""
     jog_timeout_s: Positive = 0.5
     """A jog stops unless renewed within this time (dead man)."""
     creep_window_s: Positive = 60.0

@@ -1,4 +1,23 @@
-"""Monitor thresholds per cable, from the profile (``winch.monitors``) and tension boxes."""
+"""Monitor thresholds per cable, from the profile (``winch.monitors``), the tension boxes
+and the physics of the band the cycle cannot avoid (DESIGN §4).
+
+Tension-tracking band of cable i at tension t and length L (N):
+
+    band_i = (e^{Σμθ_i} − 1)·t + 4·σ_cell,i + (EA_i / L)·δL_i
+
+the capstan band of the routing (the load cell sits at the winch; near rest the friction's
+direction is unknown, Euler–Eytelwein), the load cell's noise, and the stiffness times the
+length error the cycle can hold in motion (``length_tracking_error_m``; only with more
+cables than degrees of freedom: with N = dof a length error moves the platform and the
+tensions follow statics). From it:
+
+* slack below t_min − tension_margin (fixed: the cable's floor), and the commanded floor
+  t_min + h_i with h_i = max(control.tension_headroom_N, band_i(t_min, L_home) − margin),
+  so that a tracking error within the band never reaches the slack threshold;
+* snag when t − t_desired > snag_margin + band_i(t_desired, L) (extra load beyond the band);
+* load cell vs torque view apart by more than disagreement + 2·(e^{Σμθ} − 1)·t_desired (the
+  two views sit on either side of the routing's friction band).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,6 +47,14 @@ class MonitorLimits:
     level_wind_error_m: np.ndarray
     """Largest level-wind following error: layering fraction × groove pitch."""
     wfw_margin_warn_N: float
+    capstan_fraction: np.ndarray
+    """e^{Σμθ} − 1 of each routing."""
+    noise_band_N: np.ndarray
+    """4σ of each load cell."""
+    stiffness_band_N_m: np.ndarray
+    """EA·δL (N·m): over the cable length L, the stiffness part of the band."""
+    headroom_N: np.ndarray
+    """h_i: the commanded box is [t_min + h, t_max − h]."""
 
     @classmethod
     def from_profile(cls, robot: Robot) -> MonitorLimits:
@@ -35,11 +64,34 @@ class MonitorLimits:
         def arr(values: list[float]) -> np.ndarray:
             return np.array(values, dtype=float)
 
+        model = RobotModel.from_profile(robot)
+        capstan = arr(
+            [
+                np.expm1(sum(g.wrap_angle_rad * g.friction_coefficient for g in c.winch.routing))
+                for c in cables
+            ]
+        )
+        noise = arr([4.0 * x.load_cell_noise_N for x in m])
+        # a length error stretches cables against each other only where they are redundant
+        # (N > dof); with N = dof it moves the platform and statics sets the tensions
+        redundant = model.n_cables > model.pattern.dof
+        stiffness = (
+            model.axial_stiffness_N * arr([x.length_tracking_error_m for x in m]) * redundant
+        )
+        home_length = inverse_kinematics(model.geometry, model.home_pose).lengths_m
+        t_min = model.t_min_N
+        band_at_floor = capstan * t_min + noise + stiffness / home_length
+        margins = arr([x.tension_margin_N for x in m])
+        headroom = np.maximum(robot.control.tension_headroom_N or 0.0, band_at_floor - margins)
+        wfw_margin = robot.control.wfw_margin_warn_N
+        if wfw_margin is None:
+            wfw_margin = min(5.0, 0.02 * float(np.min(model.t_max_N - t_min)))
+
         return cls(
             names=tuple(c.name for c in cables),
             t_min_N=arr([c.tension_limits_N[0] for c in cables]),
             t_max_N=arr([c.tension_limits_N[1] for c in cables]),
-            tension_margin_N=arr([x.tension_margin_N for x in m]),
+            tension_margin_N=margins,
             snag_margin_N=arr([x.snag_margin_N for x in m]),
             slip_m=arr([x.slip_m for x in m]),
             loadcell_torque_N=arr([x.loadcell_torque_disagreement_N for x in m]),
@@ -52,5 +104,25 @@ class MonitorLimits:
                     for c in cables
                 ]
             ),
-            wfw_margin_warn_N=robot.control.wfw_margin_warn_N,
+            wfw_margin_warn_N=wfw_margin,
+            capstan_fraction=capstan,
+            noise_band_N=noise,
+            stiffness_band_N_m=stiffness,
+            headroom_N=headroom,
         )
+
+    def band_N(self, tension_N: np.ndarray, length_m: np.ndarray) -> np.ndarray:
+        """Tension-tracking band (N,) at tensions t (N,) and cable lengths L (N,)."""
+        return (
+            self.capstan_fraction * np.abs(tension_N)
+            + self.noise_band_N
+            + (self.stiffness_band_N_m / length_m)
+        )
+
+    def snag_threshold_N(self, desired_N: np.ndarray, length_m: np.ndarray) -> np.ndarray:
+        """Excess over the desired tension (N,) beyond which a cable is snagged."""
+        return self.snag_margin_N + self.band_N(desired_N, length_m)
+
+    def agreement_N(self, desired_N: np.ndarray) -> np.ndarray:
+        """Largest load cell vs torque view gap (N,) of a sound load cell."""
+        return self.loadcell_torque_N + 2.0 * self.capstan_fraction * np.abs(desired_N)

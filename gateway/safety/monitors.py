@@ -61,7 +61,7 @@ class TensionBoundsMonitor:
 
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, t = self.limits, views.tension_N(degraded)
-        watch = views.judgeable(degraded, limits.loadcell_torque_N)
+        watch = views.judgeable(degraded, limits.agreement_N(views.tension_desired_N))
         out = []
         for i in self._slack.update(watch & (t < self.low_N)):
             out.append(
@@ -91,21 +91,28 @@ class TensionBoundsMonitor:
 
 
 def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list[Verdict]:
-    """Trusted tension above the distribution's by more than the snag margin (SkyCam-style
-    extra-load cut-out); disputed load cells wait (:meth:`CableViews.judgeable`)."""
-    excess = views.tension_N(degraded) - views.tension_desired_N
-    watch = views.judgeable(degraded, limits.loadcell_torque_N)
+    """Trusted tension above the distribution's by more than the snag margin beyond the
+    tension-tracking band (SkyCam-style extra-load cut-out,
+    :meth:`MonitorLimits.snag_threshold_N`); disputed load cells wait
+    (:meth:`CableViews.judgeable`)."""
+    desired = views.tension_desired_N
+    excess = views.tension_N(degraded) - desired
+    watch = views.judgeable(degraded, limits.agreement_N(desired))
+    over = watch & (excess > limits.snag_margin_N)
+    if not over.any():  # the nominal tick: the band is not needed
+        return []
+    threshold = limits.snag_threshold_N(desired, views.drum_length_m)
     return [
         Verdict(
             "snag",
             Severity.FAULT,
             limits.names[i],
-            f"{excess[i]:.1f} N above the desired {views.tension_desired_N[i]:.1f} N "
-            f"(margin {limits.snag_margin_N[i]:g} N)",
+            f"{excess[i]:.1f} N above the desired {desired[i]:.1f} N (threshold "
+            f"{threshold[i]:.1f} N: margin {limits.snag_margin_N[i]:g} N + tracking band)",
             views.time_s,
-            {"excess_N": float(excess[i])},
+            {"excess_N": float(excess[i]), "threshold_N": float(threshold[i])},
         )
-        for i in (watch & (excess > limits.snag_margin_N)).nonzero()[0]
+        for i in (over & (excess > threshold)).nonzero()[0]
     ]
 
 
@@ -239,7 +246,8 @@ def ewma_step(
 
 
 class LoadCellMonitor:
-    """Load cell vs the torque-derived tension: disagreeing for ``persist`` ticks → warn
+    """Load cell vs the torque-derived tension (beyond the routing's friction band,
+    :meth:`MonitorLimits.agreement_N`): disagreeing for ``persist`` ticks → warn
     (degrade to the torque view); saturated at its range → warn (once until it is back in
     range). The two are compared only
     where the cable is still (``still``): in motion the torque view carries the drive's
@@ -253,7 +261,8 @@ class LoadCellMonitor:
 
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
-        disagree = views.fresh & (np.abs(t - tq) > self.limits.loadcell_torque_N)
+        agreement = self.limits.agreement_N(views.tension_desired_N)
+        disagree = views.fresh & (np.abs(t - tq) > agreement)
         if still is not None:
             disagree &= still
         self._count = np.where(disagree, self._count + 1, 0)
@@ -398,8 +407,8 @@ class FkResidualMonitor:
 
 class WfwMonitor:
     """The distribution's distance to the tension box: infeasible → fault (the pose left
-    the WFW; said once until it is feasible again); closer than ``wfw_margin_warn_N`` →
-    warn once until it is 2× back."""
+    the WFW; said once until it is feasible again); closer than half ``wfw_margin_warn_N``
+    (the margin every pose of an accepted path keeps) → warn once until it is 2× back."""
 
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
@@ -417,7 +426,7 @@ class WfwMonitor:
                 )
             ]
         self._outside = False
-        warn = self.limits.wfw_margin_warn_N
+        warn = 0.5 * self.limits.wfw_margin_warn_N
         if margin_N < warn and not self._warned:
             self._warned = True
             return [

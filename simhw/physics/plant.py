@@ -247,18 +247,13 @@ class Plant:
     # ---- set-up ---------------------------------------------------------------------------
 
     def _mass_matrix_platform(self) -> np.ndarray:
-        robot = self.model.profile
         m = self.model.mass_kg
-        inertia = robot.platform.inertia_kg_m2
+        inertia = self.model.inertia_kg_m2
         if self.pattern is MotionPattern.P3R3T:
-            body = np.diag(inertia) if np.ndim(inertia) == 1 else np.array(inertia or np.eye(3))
-            if inertia is None:
-                body = np.eye(3) * 0.1 * m
-            self._inertia_body = np.asarray(body, dtype=float)
+            self._inertia_body = inertia.astype(float)
             return np.diag([m, m, m, 1.0, 1.0, 1.0])
         if self.pattern is MotionPattern.P1R2T:
-            izz = float(inertia) if inertia is not None else 0.01 * m
-            return np.diag([m, m, izz])
+            return np.diag([m, m, inertia[0, 0]])
         return np.eye(self.pattern.dim) * m
 
     def length_per_rad(self) -> np.ndarray:
