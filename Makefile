@@ -15,12 +15,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The daemon on the IPAnema profile with the embedded emulator, zenoh on loopback. 500 Hz:
-# gateway and emulator share one core in this process: the emulator with its drives' side of
-# the CAN traffic takes ~0.2 ms per 1 kHz tick (bench sim), the gateway's cycle as much
-# (bench cycle), and telemetry and recording come on top. Ctrl-C stops it in a controlled way.
+# The daemon on the IPAnema profile with the embedded emulator, zenoh on loopback. Gateway
+# and emulator share one core in this process: the daemon rehearses its tick first and runs
+# at the highest rate (the profile's or below) that leaves 40 % of the period free at p99
+# and that the profile's buses carry (the start line says which and why). Ctrl-C stops it
+# in a controlled way.
 run: install
-	$(BIN)/cdpr-gateway run --profile $(PROFILE) --rate 500 --state-every 5 \
+	$(BIN)/cdpr-gateway run --profile $(PROFILE) --state-every 5 \
 		--zenoh-listen tcp/127.0.0.1:7447
 
 lint: install

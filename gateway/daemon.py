@@ -60,6 +60,8 @@ class DaemonOptions:
     """Pin the cycle's thread to these CPUs (:mod:`gateway.realtime`)."""
     rt_priority: int | None = None
     """Run the cycle's thread SCHED_FIFO at this priority."""
+    rate_why: str = ""
+    """Why the cycle runs at ``rate_hz`` (the rate fit's measurement), for the start line."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -153,7 +155,9 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         where = ", ".join(options.listen + options.connect)
         source = ", ".join(options.can_urls) or "the embedded emulator"
         echo(
-            f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz ({scheduling}), {cycle.n} cables "
+            f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz"
+            + (f" ({options.rate_why})" if options.rate_why else "")
+            + f" ({scheduling}), {cycle.n} cables "
             f"on {source}; zenoh on {where}, key space cdpr/{robot.name}/; state "
             f"{cycle.mode.value}"
         )

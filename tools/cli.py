@@ -567,17 +567,24 @@ def run_cmd(
 
     from gateway.daemon import DaemonOptions, DaemonStartError, serve
     from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from tools.rate_fit import RateError, choose_rate
 
     profile_robot = _model(profile).profile
     if robot is not None:
         profile_robot = profile_robot.model_copy(update={"name": robot})
+    scheduling = _cycle_scheduling(cpus, rt_priority)
+    typer.echo(f"measuring this machine's tick on {profile_robot.name} (rate fit) ...")
+    try:
+        choice = choose_rate(profile_robot, rate, embedded=not can)
+    except RateError as error:
+        _fail(str(error), 2)
     listen = (
         zenoh_listen if zenoh_listen is not None else ([] if zenoh_connect else [DEFAULT_ENDPOINT])
     )
     options = DaemonOptions(
         profile_robot,
         can or [],
-        rate,
+        choice.rate_hz,
         listen,
         zenoh_connect or [],
         key_file,
@@ -586,7 +593,8 @@ def run_cmd(
         cables_every,
         duration,
         None if no_record else record,
-        *_cycle_scheduling(cpus, rt_priority),
+        *scheduling,
+        rate_why=choice.why,
     )
     try:
         code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
@@ -846,6 +854,8 @@ def can_serve(
 
 
 def main() -> None:
+    # one line at a time also into a pipe (a supervisor, a test reading the start line)
+    sys.stdout.reconfigure(line_buffering=True)  # type: ignore[union-attr]
     app(prog_name="cdpr-gateway")
 
 
