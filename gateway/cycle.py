@@ -861,8 +861,8 @@ class Cycle:
         if why is not None:
             return Reply(
                 False,
-                f"move_to: target {np.round(target, 4).tolist()} is outside the accepted "
-                f"wrench-feasible workspace: {why}",
+                f"move_to: target {np.round(target, 4).tolist()} is outside the "
+                f"wrench-feasible workspace (as accepted): {why}",
             )
         request = PathRequest(self.pose_cmd, target, move_limits, self.period_s, self.active.copy())
         future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()

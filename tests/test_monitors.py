@@ -88,16 +88,25 @@ def test_a_dead_load_cell_is_not_a_slack_cable() -> None:
     assert verdict.rule == "slack" and verdict.cable == "w3"
 
 
-def test_snag_is_measured_tension_above_the_distribution() -> None:
+def test_snag_is_measured_tension_above_the_distribution_beyond_the_band() -> None:
+    """Threshold by hand for ipanema1's w4 at 100 N desired, 2.5 m of cable: margin 50 N +
+    capstan (e^{0.02·1.57} − 1)·100 N = 3.19 N + 4·0.5 N cell noise + EA·δL/L =
+    45e9·π·0.002²·1e-4 / 2.5 = 22.62 N → 77.81 N."""
     desired = [100.0] * 8
+    drum = [2.5] * 8
+    band = math.expm1(0.02 * 1.57) * 100 + 2.0 + 45e9 * math.pi * 0.002**2 * 1e-4 / 2.5
     t = [100.0] * 8
-    t[3] = 151.0
-    (verdict,) = snag(views(t, desired=desired), LIMITS, np.zeros(8, bool))
+    t[3] = 100.0 + 50.0 + band - 0.1
+    assert snag(views(t, desired=desired, drum=drum), LIMITS, np.zeros(8, bool)) == []
+    t[3] = 100.0 + 50.0 + band + 0.1
+    (verdict,) = snag(views(t, desired=desired, drum=drum), LIMITS, np.zeros(8, bool))
     assert verdict.cable == "w4" and verdict.severity is Severity.FAULT
-    assert verdict.values["excess_N"] == pytest.approx(51.0)
+    assert verdict.values["threshold_N"] == pytest.approx(50.0 + band)
 
 
-def test_break_needs_the_other_cables_to_take_the_load() -> None:
+def test_break_needs_the_torque_view_to_agree() -> None:
+    """The others taking the load is not enough: a cable slackened by an upset moves them
+    too. Only the drum losing its load (the torque view) confirms a break."""
     monitor = BreakMonitor(LIMITS)
     base = np.full(8, 200.0)
     assert monitor.update(views(base)) == []
@@ -105,8 +114,8 @@ def test_break_needs_the_other_cables_to_take_the_load() -> None:
     dropped[2] = 0.3
     assert monitor.update(views(dropped, torque=base, time_s=0.001)) == []  # no 2nd view yet
     redistributed = dropped + np.where(np.arange(8) == 2, 0.0, 20.0)
-    (verdict,) = monitor.update(views(redistributed, torque=base, time_s=0.002))
-    assert verdict.rule == "break" and verdict.cable == "w3" and monitor.broken[2]
+    assert monitor.update(views(redistributed, torque=base, time_s=0.002)) == []
+    assert not monitor.broken[2]
     by_torque = BreakMonitor(LIMITS)  # the motor of the broken cable loses its load
     by_torque.update(views(base))
     torque = base.copy()

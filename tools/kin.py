@@ -9,6 +9,7 @@ import numpy as np
 from gateway.model.forward import forward_kinematics
 from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import closed_form_distribution
+from gateway.pathcheck import PoseChecker
 from gateway.robot import RobotModel
 
 
@@ -98,6 +99,20 @@ def td(
         "margin_N": _number(result.margin_N),
         "method": result.method,
         "reason": result.reason,
+        **accepted(model, pose, active),
+    }
+
+
+def accepted(model: RobotModel, pose: np.ndarray, active: np.ndarray) -> dict[str, Any]:
+    """The daemon's verdict on ``pose`` as a move target (its one definition of the accepted
+    workspace, :class:`gateway.pathcheck.PoseChecker`), with the box and margin it uses."""
+    checker = PoseChecker(model)
+    why = checker.why_not(checker(pose, active))
+    return {
+        "accepted": why is None,
+        "accepted_reason": why,
+        "commanded_box_N": [_floats(checker.t_low_N), _floats(checker.t_high_N)],
+        "required_margin_N": checker.required_margin_N,
     }
 
 
@@ -112,4 +127,5 @@ def wfw_point(model: RobotModel, pose: np.ndarray) -> dict[str, Any]:
         "margin_N": _number(result.margin_N),
         "wrench_vertices": len(vertices),
         "worst_wrench": _floats(result.worst_vertex),
+        **accepted(model, pose, np.ones(model.n_cables, dtype=bool)),
     }

@@ -10,6 +10,7 @@ from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.loader import Issue, ProfileError, load_profile
 from gateway.profile.sanity import home_sag_m, physical_issues
 from gateway.robot import RobotModel
+from gateway.safety.limits import MonitorLimits
 
 
 def check(path: str) -> tuple[dict[str, Any] | None, list[Issue]]:
@@ -46,6 +47,39 @@ def summary(model: RobotModel) -> dict[str, Any]:
             bus.name: [c.name for c in robot.cables if c.can.bus == bus.name]
             for bus in robot.can.buses
         },
+        "thresholds": thresholds(model, state.lengths_m, td.tensions_N if td.feasible else None),
+    }
+
+
+def thresholds(
+    model: RobotModel, lengths_m: np.ndarray, home_N: np.ndarray | None
+) -> dict[str, Any]:
+    """Each cable's monitor thresholds at the home pose and where they come from
+    (:mod:`gateway.safety.limits`)."""
+    limits = MonitorLimits.from_profile(model.profile)
+    t = home_N if home_N is not None else model.t_min_N
+    band = limits.band_N(t, lengths_m)
+    rows = {}
+    for i, name in enumerate(limits.names):
+        rows[name] = {
+            "band_N": round(float(band[i]), 2),
+            "capstan_N": round(float(limits.capstan_fraction[i] * t[i]), 2),
+            "noise_N": round(float(limits.noise_band_N[i]), 2),
+            "stiffness_N": round(float(limits.stiffness_band_N_m[i] / lengths_m[i]), 2),
+            "commanded_box_N": [
+                round(float(model.t_min_N[i] + limits.headroom_N[i]), 2),
+                round(float(model.t_max_N[i] - limits.headroom_N[i]), 2),
+            ],
+            "slack_below_N": round(float(limits.t_min_N[i] - limits.tension_margin_N[i]), 2),
+            "over_above_N": round(float(limits.t_max_N[i] + limits.tension_margin_N[i]), 2),
+            "snag_excess_N": round(float(limits.snag_threshold_N(t, lengths_m)[i]), 2),
+            "loadcell_gap_N": round(float(limits.agreement_N(t)[i]), 2),
+        }
+    return {
+        "at": "home pose, min-norm tensions",
+        "band": "(e^{Σμθ} − 1)·t + 4σ_cell + EA·δL/L (stiffness only with N > dof)",
+        "accepted_margin_N": limits.wfw_margin_warn_N,
+        "cables": rows,
     }
 
 
@@ -63,7 +97,19 @@ def render(summary_: dict[str, Any] | None, issues: list[Issue]) -> str:
             f"  home lengths m  {s['home_lengths_m']}",
             f"  home tensions N {s['home_tensions_N']} (min-norm)",
             f"  home sag m      {s['home_sag_m']} (catenary, at those tensions)",
+            f"  thresholds at {s['thresholds']['at']}; band = {s['thresholds']['band']}; "
+            f"accepted poses keep {s['thresholds']['accepted_margin_N']:g} N of margin",
+            "    cable  band = capstan + noise + stiffness   commanded box   slack <  "
+            "over >   snag excess >  cell gap >",
         ]
+        for name, r in s["thresholds"]["cables"].items():
+            lo, hi = r["commanded_box_N"]
+            lines.append(
+                f"    {name:6s} {r['band_N']:6.1f} = {r['capstan_N']:5.1f} + {r['noise_N']:4.1f} + "
+                f"{r['stiffness_N']:6.1f} N   [{lo:g}, {hi:g}] N   {r['slack_below_N']:g} N  "
+                f"{r['over_above_N']:g} N   {r['snag_excess_N']:.1f} N   "
+                f"{r['loadcell_gap_N']:.1f} N"
+            )
     lines += [str(issue) for issue in issues]
     errors = sum(issue.severity == "error" for issue in issues)
     warnings = len(issues) - errors

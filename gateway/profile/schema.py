@@ -68,7 +68,7 @@ class MonitorThresholds(Strict):
     layering_fraction_of_pitch: Positive = 0.5
     load_cell_noise_N: NonNegative = 0.5
     """1σ noise of the load cell (datasheet); the band takes 4σ."""
-    length_tracking_error_m: NonNegative = 1.5e-4
+    length_tracking_error_m: NonNegative = 1.0e-4
     """Largest error of the cable length the cycle can hold in motion (servo following,
     setpoint sampling, geometry errors the tension loop has not yet absorbed): times the
     cable stiffness EA/L it is the stiffness part of the tension-tracking band."""

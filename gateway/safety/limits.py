@@ -12,7 +12,7 @@ cables than degrees of freedom: with N = dof a length error moves the platform a
 tensions follow statics). From it:
 
 * slack below t_min − tension_margin (fixed: the cable's floor), and the commanded floor
-  t_min + h_i with h_i = max(control.tension_headroom_N, band_i(t_min, L_home) − margin),
+  t_min + h_i with h_i = max(control.tension_headroom_N, band_i(t_min + h_i, L_home) − margin),
   so that a tracking error within the band never reaches the slack threshold;
 * snag when t − t_desired > snag_margin + band_i(t_desired, L) (extra load beyond the band);
 * load cell vs torque view apart by more than disagreement + 2·(e^{Σμθ} − 1)·t_desired (the
@@ -80,9 +80,10 @@ class MonitorLimits:
         )
         home_length = inverse_kinematics(model.geometry, model.home_pose).lengths_m
         t_min = model.t_min_N
-        band_at_floor = capstan * t_min + noise + stiffness / home_length
         margins = arr([x.tension_margin_N for x in m])
-        headroom = np.maximum(robot.control.tension_headroom_N or 0.0, band_at_floor - margins)
+        # h + margin = band at the floor t_min + h: h = (c·t_min + 4σ + EA·δL/L − margin)/(1 − c)
+        needed = (capstan * t_min + noise + stiffness / home_length - margins) / (1.0 - capstan)
+        headroom = np.maximum(robot.control.tension_headroom_N or 0.0, needed)
         wfw_margin = robot.control.wfw_margin_warn_N
         if wfw_margin is None:
             wfw_margin = min(5.0, 0.02 * float(np.min(model.t_max_N - t_min)))

@@ -1,0 +1,69 @@
+"""Zero false verdicts in use: seeded tours of moves across the accepted workspace, in
+lockstep, scored on the emulator's truth; and one definition of the accepted workspace for
+the CLI and the daemon."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from gateway.pathcheck import PoseChecker
+from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
+from simhw.tour import run_tour
+from tests.conftest import PROFILES
+from tools.cli import app
+
+
+@pytest.mark.parametrize(("profile", "moves"), [("planar-2", 4), ("room-4x4x3", 3)])
+def test_a_tour_of_accepted_moves_raises_no_verdict(profile: str, moves: int) -> None:
+    """Targets drawn (seed 1) over the whole accepted workspace, at the profile's velocity
+    and half of it: every accepted move ends holding at its target, with no verdict at all
+    (pretension included), and the tensions stay clear of the slack threshold."""
+    result = run_tour(load_profile(PROFILES / f"{profile}.yaml"), moves=moves, seed=1)
+    summary = result.summary()
+    assert summary["verdicts"] == []
+    assert summary["moves_accepted"] == moves  # targets are drawn inside what is accepted
+    assert summary["moves_done"] == summary["moves_accepted"]
+    assert summary["min_slack_margin_N"] > 0
+    # the uncalibrated robot (seeded ±3 mm anchors, ±5 mm initial pose) ends within 3 cm
+    assert summary["max_position_error_m"] < 0.03
+
+
+def test_kin_td_and_the_daemon_judge_planar_2_alike() -> None:
+    """Seed example A: `kin td` at (0.2, 0.3) is feasible (7.79 and 8.94 N by hand:
+    t = A⁻ᵀ·(0, 9.81)) and the daemon's checker accepts it as a target; both state the
+    commanded box and the margin they require."""
+    runner = CliRunner()
+    out = runner.invoke(
+        app, ["kin", "td", "--profile", str(PROFILES / "planar-2.yaml"), "--pose=0.2,0.3", "--json"]
+    )
+    assert out.exit_code == 0, out.output
+    td = json.loads(out.output)
+    assert td["feasible"] and td["accepted"] and td["accepted_reason"] is None
+    assert td["tensions"] == pytest.approx([7.7877, 8.9384], abs=1e-3)
+    assert td["commanded_box_N"] == [[5.0, 5.0], [100.0, 100.0]]
+    model = RobotModel.from_profile(load_profile(PROFILES / "planar-2.yaml"))
+    checker = PoseChecker(model)
+    for pose in ([0.2, 0.3], [-0.2, 0.4], [0.0, 0.5], [0.0, 0.0]):
+        result = checker(np.array(pose), np.ones(2, bool))
+        assert checker.why_not(result) is None, pose
+
+
+def test_profile_check_prints_each_threshold_and_its_sources() -> None:
+    """ipanema1's w1 at home by hand: stiffness 45e9·π·0.002²·1e-4 / 2.4671 m = 22.92 N,
+    4σ = 2 N; slack below 30 − 2 N; the commanded floor keeps the band clear of it."""
+    runner = CliRunner()
+    out = runner.invoke(app, ["profile", "check", str(PROFILES / "ipanema1.yaml"), "--json"])
+    assert out.exit_code == 0, out.output
+    row = json.loads(out.output)["summary"]["thresholds"]["cables"]["w1"]
+    assert row["stiffness_N"] == pytest.approx(45e9 * np.pi * 0.002**2 * 1e-4 / 2.4671, abs=0.05)
+    assert row["noise_N"] == 2.0 and row["slack_below_N"] == 28.0
+    floor = row["commanded_box_N"][0]
+    band_at_floor = math.expm1(0.02 * 1.57) * floor + row["noise_N"] + row["stiffness_N"]
+    assert floor - row["slack_below_N"] >= band_at_floor - 0.02  # rounded to 0.01 N
+    assert row["snag_excess_N"] > 50.0
