@@ -79,6 +79,7 @@ def daemon(tmp_path: Path):
         [
             "--profile",
             str(PROFILES / f"{ROBOT}.yaml"),
+            "--no-rate-check",
             "--rate",
             "200",
             "--zenoh-listen",

@@ -54,6 +54,7 @@ def run_daemon(profile: Path, urls: list[str], endpoint: str, key: Path) -> subp
         [
             "--profile",
             str(profile),
+            "--no-rate-check",
             "--rate",
             str(RATE_HZ),
             *can,

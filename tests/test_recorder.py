@@ -72,6 +72,7 @@ def test_a_killed_daemon_loses_under_a_second(tmp_path: Path) -> None:
         [
             "--profile",
             str(PROFILES / "room-4x4x3.yaml"),
+            "--no-rate-check",
             "--rate",
             "200",
             "--zenoh-listen",

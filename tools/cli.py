@@ -561,6 +561,13 @@ def run_cmd(
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
     cpus: CpusOpt = "auto",
     rt_priority: RtPriorityOpt = "off",
+    rate_check: Annotated[
+        bool,
+        typer.Option(
+            help="Rehearse the tick and refuse (--rate) or lower the rate to leave 40 % free; "
+            "--no-rate-check keeps the rate as given (the bus budget still binds it)."
+        ),
+    ] = True,
 ) -> None:
     """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
     import asyncio
@@ -573,9 +580,10 @@ def run_cmd(
     if robot is not None:
         profile_robot = profile_robot.model_copy(update={"name": robot})
     scheduling = _cycle_scheduling(cpus, rt_priority)
-    typer.echo(f"measuring this machine's tick on {profile_robot.name} (rate fit) ...")
+    if rate_check:
+        typer.echo(f"measuring this machine's tick on {profile_robot.name} (rate fit) ...")
     try:
-        choice = choose_rate(profile_robot, rate, embedded=not can)
+        choice = choose_rate(profile_robot, rate, embedded=not can, rehearse=rate_check)
     except RateError as error:
         _fail(str(error), 2)
     listen = (

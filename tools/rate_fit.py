@@ -53,9 +53,11 @@ def tick_p99_s(robot: Robot, embedded: bool) -> float:
     return stats[key]["p99_us"] * 1e-6
 
 
-def choose_rate(robot: Robot, requested_hz: float | None, embedded: bool) -> RateChoice:
+def choose_rate(
+    robot: Robot, requested_hz: float | None, embedded: bool, rehearse: bool = True
+) -> RateChoice:
     """The requested rate if it fits (else RateError), or the highest of the profile's rate
-    and :data:`RATES_HZ` below it that fits."""
+    and :data:`RATES_HZ` below it that fits; without ``rehearse`` only the buses judge."""
     if requested_hz is not None:
         candidates = [requested_hz]
     else:
@@ -70,7 +72,13 @@ def choose_rate(robot: Robot, requested_hz: float | None, embedded: bool) -> Rat
                 raise RateError(f"--rate {rate:g}: {buses}")
             notes.append(f"{rate:g} Hz: buses do not fit")
             continue
-        p99 = tick_p99_s(at_rate, embedded)
+        if not rehearse:
+            return RateChoice(rate, "tick not rehearsed (--no-rate-check); buses fit")
+        try:
+            p99 = tick_p99_s(at_rate, embedded)
+        except RuntimeError as error:  # the rehearsal itself did not reach ready or move
+            notes.append(f"{rate:g} Hz: rehearsal failed ({error})")
+            continue
         period = 1.0 / rate
         if p99 <= (1.0 - FREE_SHARE) * period:
             measured = (
