@@ -299,7 +299,7 @@ def _feedback(time_s: float, fresh: list[bool], age_s: float) -> Feedback:
 def test_feedback_missing_faults_after_the_profile_timeout_in_whole_ticks(
     timeout_s: float, rate_hz: float, ticks: int
 ) -> None:
-    """Blind on an axis for can.feedback_timeout_s (15 ms default): 3 ticks at 200 Hz, 8 at
+    """Blind on an axis for can.feedback_timeout_s: 15 ms is 3 ticks at 200 Hz, 8 at
     500 Hz; never fewer than 2 (one late frame is a warning)."""
     from gateway.safety.comms import CommsMonitor, missing_fault_ticks
 
@@ -330,7 +330,7 @@ def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields
 ) -> None:
     from gateway.profile.loader import ProfileError
 
-    assert ROBOT.can.feedback_timeout_s == 0.015 and ROBOT.can.extrapolation_periods == 1
+    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_periods == 1
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         (PROFILES / "ipanema1.yaml")

@@ -140,9 +140,12 @@ class CanTopology(Strict):
     """Periods a drive runs its CSP target on at the last rate when no SYNC comes (then it
     holds; 0: it holds at once). The emulated drives do this; the cycle delays its plans
     after missed ticks by the rest, so that motion resumes where the drives are."""
-    feedback_timeout_s: Annotated[float, Field(gt=0, le=1)] = 0.015
+    feedback_timeout_s: Annotated[float, Field(gt=0, le=1)] = 0.05
     """An axis whose feedback frames stay away this long (in whole ticks, at least 2)
-    faults: the cycle is blind on it. The drives hold their last segment meanwhile."""
+    faults: the cycle is blind on it. The drives hold their last segment meanwhile. A
+    served link (python-can-remote over loopback, a loaded 2-core machine) delivers frames
+    15–30 ms late at times: that is a slow link, not a lost drive; a lost node is also
+    found by its heartbeat (1.5 × heartbeat_period_s)."""
     feedback_latency_ticks: Literal[0, 1] | None = None
     """0: each tick waits for the TPDOs answering its own SYNC; 1: it uses those that
     answered the previous SYNC (one period older, no wait), for links whose round trip does
