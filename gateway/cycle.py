@@ -182,6 +182,8 @@ class Cycle:
         self._planned_m: np.ndarray | None = None
         """Last L0 command without the admittance (None: pose mode just entered)."""
         self._planned_rate = np.zeros(n)
+        self._pose_cmd_tick_s = -np.inf
+        """The tick time of the last pose → cable command (its rates' time base)."""
         self.ticker: Ticker | None = None
         self._cmd_s = 0.0
         """The time the current pose/cable command samples are for (the last tick's
@@ -289,6 +291,7 @@ class Cycle:
         loop = asyncio.get_running_loop()
         self.now = now = loop.time() if deadline_s is None else deadline_s
         t0 = time.perf_counter()
+        self._catch_up(loop.time())
         fb = await self.driver.exchange(self.setpoints, now + 0.9 * self.period_s)
         self.feedback = fb
         t1 = time.perf_counter()
@@ -341,6 +344,19 @@ class Cycle:
         )
         self._publish(record)
         return record
+
+    def _catch_up(self, sync_s: float) -> None:
+        """The setpoints were made for ``_cmd_s`` (the SYNC they were meant to go with). A
+        SYNC that goes out later — a late tick, or missed deadlines the drives extrapolated
+        through — gets the cable command run on at its rate to ``sync_s`` (the plan's
+        first-order path), so that a drive which ran its target on is not sent back to a
+        stale one (at 0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables)."""
+        ahead = sync_s - self._cmd_s
+        if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
+            return
+        cmd = self.cable_cmd
+        self.cable_cmd = Sample(cmd.position + cmd.velocity * ahead, cmd.velocity, cmd.acceleration)
+        self._write_cable_setpoints(self.feedback)
 
     def _as_read(self, fb: Feedback) -> np.ndarray:
         """Unstretched lengths (N,) where the motor encoders say the drums are."""
@@ -732,13 +748,16 @@ class Cycle:
         # was taken for broken but is intact — slack in a fast move looks the same for two
         # ticks — it must not turn into a tether when the platform moves on without it
         target = planned + np.where(self.active, self.admittance_m, 0.0)
-        rate = (target - previous.position) / self.period_s
+        # over the time since the last command, not one period: after missed deadlines a
+        # difference over one period was a (1 + missed)× rate and a jump in the torque
+        # feed-forward J·g/ρ·a (tens of N on the cables and on the torque view)
+        dt = max(self.period_s, self.now - self._pose_cmd_tick_s)
+        self._pose_cmd_tick_s = self.now
+        rate = (target - previous.position) / dt
         planned_rate = (
-            np.zeros(self.n)
-            if self._planned_m is None
-            else (planned - self._planned_m) / self.period_s
+            np.zeros(self.n) if self._planned_m is None else (planned - self._planned_m) / dt
         )
-        accel = np.where(self.active, (planned_rate - self._planned_rate) / self.period_s, 0.0)
+        accel = np.where(self.active, (planned_rate - self._planned_rate) / dt, 0.0)
         self._planned_m, self._planned_rate = planned, planned_rate
         self.cable_cmd = Sample(target, rate, accel)
 

@@ -241,4 +241,5 @@ def test_an_overrun_delays_the_plan_instead_of_jumping() -> None:
         cycle._on_overrun(1)  # one missed deadline: the drives' extrapolation covered it
         np.testing.assert_allclose(cycle.plan.at(t + 4 * period).position, resumed, atol=1e-12)
 
-    run_ready(body)
+    one = ROOM.model_copy(update={"can": ROOM.can.model_copy(update={"extrapolation_periods": 1})})
+    run_ready(body, robot=one)

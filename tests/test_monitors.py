@@ -104,7 +104,9 @@ def test_snag_is_measured_tension_above_the_distribution_beyond_the_band() -> No
     assert verdict.values["threshold_N"] == pytest.approx(50.0 + band)
 
 
-def test_break_needs_the_other_cables_to_take_the_load() -> None:
+def test_break_needs_the_torque_view_to_agree() -> None:
+    """The others taking the load is not enough: a cable slackened by an upset moves them
+    as much. Only the drum losing its load (the torque view) confirms a break."""
     monitor = BreakMonitor(LIMITS)
     base = np.full(8, 200.0)
     assert monitor.update(views(base)) == []
@@ -112,8 +114,8 @@ def test_break_needs_the_other_cables_to_take_the_load() -> None:
     dropped[2] = 0.3
     assert monitor.update(views(dropped, torque=base, time_s=0.001)) == []  # no 2nd view yet
     redistributed = dropped + np.where(np.arange(8) == 2, 0.0, 20.0)
-    (verdict,) = monitor.update(views(redistributed, torque=base, time_s=0.002))
-    assert verdict.rule == "break" and verdict.cable == "w3" and monitor.broken[2]
+    assert monitor.update(views(redistributed, torque=base, time_s=0.002)) == []
+    assert not monitor.broken[2]
     by_torque = BreakMonitor(LIMITS)  # the motor of the broken cable loses its load
     by_torque.update(views(base))
     torque = base.copy()
@@ -330,7 +332,7 @@ def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields
 ) -> None:
     from gateway.profile.loader import ProfileError
 
-    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_periods == 1
+    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_periods == 3
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         (PROFILES / "ipanema1.yaml")

@@ -117,23 +117,24 @@ def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list
 
 
 class BreakMonitor:
-    """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and a
+    """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and the
     second, physical view agrees within ``confirm_ticks``: the tension its motor torque
     implies falls below its running mean by a quarter of the lost load, at least
     ``torque_fall_min_N`` and ``torque_sigmas`` standard deviations of that view (the drum
     suddenly has nothing to hold; the torque view is noisy, ~6 N rms on the emulated room
-    winches), or the other cables jump by ``jump_N`` (they take the load) — not within
-    ``settle_s`` of a break, whose own redistribution moves them all and may slacken a
-    cable for a few ticks. A load cell that reads ~0 while neither happens is a sensor
-    fault, and a cable the encoder monitor saw slip (``exclude``) went slack, not broken.
-    The torque view's mean and variance are exponential averages over ~``baseline_ticks``,
-    frozen for a cable while it is a candidate."""
+    winches). How far the other cables moved (they take the load) is reported, not judged:
+    a cable slackened by an upset (an overrun's transient, a redistribution) moves them as
+    much. Within ``settle_s`` of a break the others' movement is not reported (its own
+    redistribution). A load cell that reads ~0 while the torque view holds is a sensor
+    fault (the load cell monitor's), and a cable the encoder monitor saw slip
+    (``exclude``) went slack, not broken. The torque view's mean and variance are
+    exponential averages over ~``baseline_ticks``, frozen for a cable while it is a
+    candidate."""
 
     def __init__(
         self,
         limits: MonitorLimits,
         floor_N: float = 2.0,
-        jump_N: float = 5.0,
         confirm_ticks: int = 2,
         torque_fall_fraction: float = 0.25,
         torque_fall_min_N: float = 10.0,
@@ -141,7 +142,7 @@ class BreakMonitor:
         baseline_ticks: int = 20,
         settle_s: float = 0.5,
     ) -> None:
-        self.limits, self.floor_N, self.jump_N = limits, floor_N, jump_N
+        self.limits, self.floor_N = limits, floor_N
         self.settle_s = settle_s
         self._last_break_s = -np.inf
         self.confirm_ticks = confirm_ticks
@@ -190,7 +191,7 @@ class BreakMonitor:
                 self.torque_fall_min_N,
                 self.torque_sigmas * sigma,
             )
-            if torque_fall > needed or others > self.jump_N:
+            if torque_fall > needed:
                 self.broken[i] = True
                 self._last_break_s = views.time_s
                 del self._candidates[i]
