@@ -182,8 +182,8 @@ class Cycle:
         self._planned_m: np.ndarray | None = None
         """Last L0 command without the admittance (None: pose mode just entered)."""
         self._planned_rate = np.zeros(n)
-        self._pose_cmd_tick_s = -np.inf
-        """The tick time of the last pose → cable command (its rates' time base)."""
+        self._cable_cmd_s = -np.inf
+        """The time (``_cmd_s``) the last pose → cable command was made for."""
         self.ticker: Ticker | None = None
         self._cmd_s = 0.0
         """The time the current pose/cable command samples are for (the last tick's
@@ -291,7 +291,7 @@ class Cycle:
         loop = asyncio.get_running_loop()
         self.now = now = loop.time() if deadline_s is None else deadline_s
         t0 = time.perf_counter()
-        self._catch_up(loop.time())
+        self._catch_up(now)
         fb = await self.driver.exchange(self.setpoints, now + 0.9 * self.period_s)
         self.feedback = fb
         t1 = time.perf_counter()
@@ -346,16 +346,32 @@ class Cycle:
         return record
 
     def _catch_up(self, sync_s: float) -> None:
-        """The setpoints were made for ``_cmd_s`` (the SYNC they were meant to go with). A
-        SYNC that goes out later — a late tick, or missed deadlines the drives extrapolated
-        through — gets the cable command run on at its rate to ``sync_s`` (the plan's
-        first-order path), so that a drive which ran its target on is not sent back to a
-        stale one (at 0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables)."""
+        """The setpoints were made for ``_cmd_s``, the SYNC they were meant to go with (a
+        setpoint for time X goes out at X and is reached a period later). After missed
+        deadlines this tick's SYNC is on the grid again at ``sync_s`` (the drives re-lock
+        to it; a SYNC late by less than a period they keep on their grid, where the
+        setpoint was meant for), and the drives ran their targets on meanwhile: the command
+        is for ``sync_s`` instead — the running plan sampled there (its rate from the sample
+        a period before), else the command run on at its rate. A stale target would send
+        the drives back (at 0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables),
+        and a linear run-on during a ramp leaves ~9·a·T of rate to catch up in a period."""
         ahead = sync_s - self._cmd_s
         if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
             return
-        cmd = self.cable_cmd
-        self.cable_cmd = Sample(cmd.position + cmd.velocity * ahead, cmd.velocity, cmd.acceleration)
+        cmd, period = self.cable_cmd, self.period_s
+        if self.pose_mode and self.plan is not None and self._planned_m is not None:
+            planned = self._planned_at(self.plan.at(sync_s).position)
+            before = self._planned_at(self.plan.at(sync_s - period).position)
+            self._planned_m, self._planned_rate = planned, (planned - before) / period
+            target = planned + np.where(self.active, self.admittance_m, 0.0)
+            self.cable_cmd = Sample(target, self._planned_rate, cmd.acceleration)
+        elif not self.pose_mode and self.cable_plan is not None:
+            self.cable_cmd = self.cable_plan.at(sync_s)
+        else:
+            self.cable_cmd = Sample(
+                cmd.position + cmd.velocity * ahead, cmd.velocity, cmd.acceleration
+            )
+        self._cmd_s = self._cable_cmd_s = sync_s
         self._write_cable_setpoints(self.feedback)
 
     def _as_read(self, fb: Feedback) -> np.ndarray:
@@ -495,6 +511,7 @@ class Cycle:
             if plan is not None:
                 plan.start_s += lost
         self._cmd_s += lost
+        self._cable_cmd_s += lost
         if self.control.overrun_policy == "hold" and self.mode in (Mode.MOVING, Mode.JOGGING):
             self._stop_plans()
             self._after_stop = Mode.HOLDING
@@ -733,26 +750,31 @@ class Cycle:
         lengths = self._cable_state(pose).lengths_m
         return unstretched_length_m(lengths, tension_N, self.w.axial_stiffness_N)
 
+    def _planned_at(self, pose: np.ndarray) -> np.ndarray:
+        """L0 (N,) the plan asks for at ``pose``: l/(1 + t/EA) + offset − creep."""
+        return (
+            self._unstretched_for(pose, self.tension_desired_N)
+            + self.offset_m
+            - self.creep_offset_m
+        )
+
     def _pose_to_cables(self) -> None:
         """L0 command (N,) and its rate (finite differences) from the pose; the acceleration
         (torque feed-forward, torque view) from the planned part only — the admittance's
         own steps are a correction the servo smooths, and their second difference, ~2 m/s²
         per 50 µm step at 200 Hz, would put ~20 N of rotor-inertia noise on the views."""
-        planned = (
-            self._unstretched_for(self.pose_cmd.position, self.tension_desired_N)
-            + self.offset_m
-            - self.creep_offset_m
-        )
+        planned = self._planned_at(self.pose_cmd.position)
         previous = self.cable_cmd
         # a dropped cable follows the pose at zero tension (its desired tension is 0): if it
         # was taken for broken but is intact — slack in a fast move looks the same for two
         # ticks — it must not turn into a tether when the platform moves on without it
         target = planned + np.where(self.active, self.admittance_m, 0.0)
-        # over the time since the last command, not one period: after missed deadlines a
-        # difference over one period was a (1 + missed)× rate and a jump in the torque
-        # feed-forward J·g/ρ·a (tens of N on the cables and on the torque view)
-        dt = max(self.period_s, self.now - self._pose_cmd_tick_s)
-        self._pose_cmd_tick_s = self.now
+        # over the time between the two commands: a period, less what a late SYNC's
+        # catch-up already took of it
+        dt = self._cmd_s - self._cable_cmd_s
+        if not dt > 1e-6:
+            dt = self.period_s
+        self._cable_cmd_s = self._cmd_s
         rate = (target - previous.position) / dt
         planned_rate = (
             np.zeros(self.n) if self._planned_m is None else (planned - self._planned_m) / dt

@@ -4,6 +4,7 @@ the CLI and the daemon."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 
@@ -11,9 +12,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from gateway.clock import SeededOverruns, run_lockstep
 from gateway.pathcheck import PoseChecker
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
+from gateway.state import Mode
+from simhw import faults as F  # noqa: N812 - the fault types read as F.Snag
+from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.tour import run_tour
 from tests.conftest import PROFILES
 from tools.cli import app
@@ -67,3 +72,47 @@ def test_profile_check_prints_each_threshold_and_its_sources() -> None:
     band_at_floor = math.expm1(0.02 * 1.57) * floor + row["noise_N"] + row["stiffness_N"]
     assert floor - row["slack_below_N"] >= band_at_floor - 0.02  # rounded to 0.01 N
     assert row["snag_excess_N"] > 50.0
+
+
+def test_a_tour_through_overruns_raises_no_verdict() -> None:
+    """5 % of the ticks cost 1–3 periods more (seeded, as on a loaded machine): the drives
+    extrapolate through the missed deadlines, the late SYNCs carry commands run on to their
+    time, and nothing trips."""
+    robot = load_profile(PROFILES / "room-4x4x3.yaml")
+    charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.05, longest=3, seed=2)
+    summary = run_tour(robot, moves=3, seed=2, charge=charge).summary()
+    assert summary["overrun_percent"] >= 3.0  # the overruns did happen
+    assert summary["verdicts"] == []
+    assert summary["moves_done"] == summary["moves_accepted"] == 3
+
+
+def test_a_real_snag_during_overruns_is_still_found() -> None:
+    """A 300 N pull on the room platform in the middle of a move with 5 % overruns: the
+    snag (or the over-tension it causes) is a fault within 0.1 s, and the cycle stops."""
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+
+    async def main() -> list[str]:
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.05, longest=3, seed=3)
+        try:
+            cycle, task = await ready_cycle(rig, charge=charge)
+            target = cycle.pose_cmd.position.copy()
+            target[0] += 0.3
+            assert (await cycle.command("move_to", {"pose": target.tolist()})).ok
+            await asyncio.sleep(0.4)
+            assert cycle.mode is Mode.MOVING
+            injected = asyncio.get_running_loop().time()
+            rig.emulator.inject(F.Snag(kind="snag", force_N=[0.0, 300.0, 0.0]))
+            await asyncio.sleep(0.1)
+            found = [
+                e.verdict for e in cycle.events if e.verdict is not None and e.time_s >= injected
+            ]
+            assert cycle.mode is Mode.FAULT, [v.message for v in found]
+            cycle.request_stop()
+            await task
+            return [v.rule for v in found]
+        finally:
+            rig.close()
+
+    rules = run_lockstep(main())
+    assert rules and rules[0] in ("snag", "over_tension"), rules
