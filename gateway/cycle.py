@@ -79,6 +79,9 @@ WFW_MARGIN_PERIOD_S = 0.1
 """Time between evaluations of the WFW margin (a second QP, ~60 µs: every 10th tick put it
 in the tick's p99); a warning, it changes over a move, not a tick; an infeasible
 distribution is reported at once."""
+TENSION_SLEW_S = 0.2
+"""Time a distribution that comes back after infeasible poses takes at the least to cross
+a cable's whole box."""
 STILL_M_S = 0.005
 """A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
 vs torque compared)."""
@@ -111,7 +114,7 @@ class Cycle:
         self.period_s = 1.0 / self.rate_hz
         self.n = n = model.n_cables
         self.dof = model.pattern.dof
-        self.limits = MonitorLimits.from_profile(robot)
+        self.limits = MonitorLimits.from_profile(model, self.rate_hz)
         self.estimator = Estimator(model)
         self.w = self.estimator.winch
         self.pose_limits = Limits.for_pose(model.pattern, self.control.move_limits)
@@ -122,7 +125,7 @@ class Cycle:
             np.array([x.jerk_m_s3 for x in cable_limits]),
         )
         self.pose_planner, self.cable_planner = Planner(self.dof), Planner(n)
-        self.paths = PathChecker(model, self.limits)
+        self.paths = PathChecker(model, self.limits, self.rate_hz)
         self.t_low_N, self.t_high_N = self.paths.inline.t_low_N, self.paths.inline.t_high_N
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
         self._margin_due_s = -np.inf
@@ -155,6 +158,10 @@ class Cycle:
         self.plan: Plan | None = None
         self.cable_plan: Plan | None = None
         self.tension_desired_N = np.zeros(n)
+        self._tension_slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
+        """(N,) the fastest the desired tensions change back from a held distribution."""
+        self._slewing = False
+        """The distribution was infeasible: ramp it back in."""
         self.td: TensionResult | None = None
         self.setpoints = Setpoints.zeros(len(driver.specs))
         self.feedback: Feedback | None = None
@@ -346,31 +353,40 @@ class Cycle:
         return record
 
     def _catch_up(self, sync_s: float) -> None:
-        """The setpoints were made for ``_cmd_s``, the SYNC they were meant to go with (a
-        setpoint for time X goes out at X and is reached a period later). After missed
-        deadlines this tick's SYNC is on the grid again at ``sync_s`` (the drives re-lock
-        to it; a SYNC late by less than a period they keep on their grid, where the
-        setpoint was meant for), and the drives ran their targets on meanwhile: the command
-        is for ``sync_s`` instead — the running plan sampled there (its rate from the sample
-        a period before), else the command run on at its rate. A stale target would send
-        the drives back (at 0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables),
-        and a linear run-on during a ramp leaves ~9·a·T of rate to catch up in a period."""
+        """Resume after missed deadlines. The setpoints were made for ``_cmd_s``, the SYNC
+        they were meant to go with (a setpoint for time X goes out at X and is reached a
+        period later); this tick's SYNC is on the grid again at ``sync_s`` (the drives
+        re-lock to it; one late by less than a period they keep on their grid). Meanwhile
+        the drives ran their targets on at their last rate for up to
+        ``can.extrapolation_periods``, then held. The command starts from that state — run
+        on at its rate, at rest if they held — and the running plan is planned again from
+        it to its goal (ruckig, jerk-limited): a stale target would send the drives back
+        (0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables), and the old plan
+        resampled would ask for its curvature, ½·a·(m·T)², within one period (a kink that
+        rings the platform on stiff cables)."""
         ahead = sync_s - self._cmd_s
         if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
             return
-        cmd, period = self.cable_cmd, self.period_s
-        if self.pose_mode and self.plan is not None and self._planned_m is not None:
-            planned = self._planned_at(self.plan.at(sync_s).position)
-            before = self._planned_at(self.plan.at(sync_s - period).position)
-            self._planned_m, self._planned_rate = planned, (planned - before) / period
-            target = planned + np.where(self.active, self.admittance_m, 0.0)
-            self.cable_cmd = Sample(target, self._planned_rate, cmd.acceleration)
-        elif not self.pose_mode and self.cable_plan is not None:
-            self.cable_cmd = self.cable_plan.at(sync_s)
-        else:
-            self.cable_cmd = Sample(
-                cmd.position + cmd.velocity * ahead, cmd.velocity, cmd.acceleration
+        run_on = min(ahead, self.robot.can.extrapolation_periods * self.period_s)
+        held = ahead > run_on + 1e-9
+        cable = self.cable_cmd
+        cable_rate = np.zeros(self.n) if held else cable.velocity
+        if self.pose_mode:
+            pose = self.pose_cmd
+            velocity = np.zeros(self.dof) if held else pose.velocity
+            self.pose_cmd = Sample(
+                pose.position + pose.velocity * run_on, velocity, np.zeros(self.dof)
             )
+            if self.plan is not None:
+                self.plan = self.pose_planner.resume(self.plan, self.pose_cmd, sync_s)
+            if self._planned_m is not None:
+                self._planned_m = self._planned_at(self.pose_cmd.position)
+                self._planned_rate = np.zeros(self.n) if held else self._planned_rate
+        self.cable_cmd = Sample(
+            cable.position + cable.velocity * run_on, cable_rate, np.zeros(self.n)
+        )
+        if not self.pose_mode and self.cable_plan is not None:
+            self.cable_plan = self.cable_planner.resume(self.cable_plan, self.cable_cmd, sync_s)
         self._cmd_s = self._cable_cmd_s = sync_s
         self._write_cable_setpoints(self.feedback)
 
@@ -499,19 +515,9 @@ class Cycle:
         )
 
     def _on_overrun(self, missed: int) -> None:
-        """Missed deadlines: the drives ran their targets on for ``extrapolation_periods``
-        of them (as the plan would have), then held; the running plans are delayed by the
-        rest, so the next setpoint continues from where the drives are (a plan run on would
-        jump v·(missed − e)·T, 1.5 mm at 0.1 m/s and 200 Hz — 150 N on MN/m-class cables;
-        one delayed by all of it would hold the drives a period more); policy hold also
-        stops."""
+        """Missed deadlines (the next tick's :meth:`_catch_up` resumes the motion from where
+        the drives are); policy hold also stops."""
         self._event("verdict", f"overrun: {missed} deadline(s) skipped")
-        lost = max(0, missed - self.robot.can.extrapolation_periods) * self.period_s
-        for plan in (self.plan, self.cable_plan):
-            if plan is not None:
-                plan.start_s += lost
-        self._cmd_s += lost
-        self._cable_cmd_s += lost
         if self.control.overrun_policy == "hold" and self.mode in (Mode.MOVING, Mode.JOGGING):
             self._stop_plans()
             self._after_stop = Mode.HOLDING
@@ -696,9 +702,24 @@ class Cycle:
             self._margin_due_s = self.now + WFW_MARGIN_PERIOD_S
             margin = self._wfw_margin(pose, accel) if td.feasible else float("nan")
             self._react(self.wfw.update(self.now, td.feasible, margin, td.reason))
-        if td.feasible:
+        if td.feasible and self._slewing:
+            # a distribution that comes back after infeasible poses (on the way to the
+            # pose the cables left after a break can hold) may be 100s of N from the one
+            # held meanwhile: its stretch term Δt·L/EA (1.7 mm for 180 N on the room's
+            # cables) stepped into the lengths in one tick rang them to t_max; it is
+            # ramped in instead (a break's own redistribution is not: it holds the pose)
+            step = self._tension_slew_N * self.period_s
+            ramped = np.clip(
+                td.tensions_N, self.tension_desired_N - step, self.tension_desired_N + step
+            )
+            self._slewing = not np.array_equal(ramped, td.tensions_N)
+            self.tension_desired_N = ramped
+        elif td.feasible:
             self.tension_desired_N = td.tensions_N
-        else:  # best effort: the last feasible distribution, within the box of the active
+        else:
+            self._slewing = (
+                True  # best effort: the last feasible distribution, within the box of the active
+            )
             self.tension_desired_N = np.where(
                 self.active,
                 np.clip(self.tension_desired_N, self.t_low_N, self.t_high_N),

@@ -55,12 +55,22 @@ class Sample(NamedTuple):
 
 
 class Plan:
-    """One ruckig trajectory with its start time on the cycle clock."""
+    """One ruckig trajectory with its start time on the cycle clock, and its goal (a
+    position to rest at, or a velocity to reach, under ``limits``) to plan it again from
+    another state (:meth:`Planner.resume`)."""
 
-    def __init__(self, trajectory: Trajectory, start_s: float) -> None:
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        start_s: float,
+        limits: Limits,
+        target: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+    ) -> None:
         self.trajectory = trajectory
         self.start_s = start_s
         self.duration_s = float(trajectory.duration)
+        self.limits, self.target, self.velocity = limits, target, velocity
 
     def at(self, time_s: float) -> Sample:
         p, v, a = self.trajectory.at_time(max(0.0, time_s - self.start_s))
@@ -84,7 +94,14 @@ class Planner:
         self._otg = Ruckig(n)
         self._input = InputParameter(n)
 
-    def _calculate(self, start: Sample, limits: Limits, start_s: float) -> Plan:
+    def _calculate(
+        self,
+        start: Sample,
+        limits: Limits,
+        start_s: float,
+        target: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+    ) -> Plan:
         inp = self._input
         inp.current_position = start.position.tolist()
         inp.current_velocity = start.velocity.tolist()
@@ -96,7 +113,7 @@ class Planner:
         result = self._otg.calculate(inp, trajectory)
         if result not in (Result.Working, Result.Finished):
             raise PlanError(f"ruckig could not plan ({result.name})")
-        return Plan(trajectory, start_s)
+        return Plan(trajectory, start_s, limits, target, velocity)
 
     def to_position(
         self, start: Sample, target: np.ndarray, limits: Limits, start_s: float
@@ -104,10 +121,11 @@ class Planner:
         """Time-optimal, synchronised, to rest at ``target``."""
         inp = self._input
         inp.control_interface = ControlInterface.Position
-        inp.target_position = np.asarray(target, dtype=float).tolist()
+        goal = np.asarray(target, dtype=float)
+        inp.target_position = goal.tolist()
         inp.target_velocity = [0.0] * self.n
         inp.target_acceleration = [0.0] * self.n
-        return self._calculate(start, limits, start_s)
+        return self._calculate(start, limits, start_s, target=goal)
 
     def to_velocity(
         self, start: Sample, velocity: np.ndarray, limits: Limits, start_s: float
@@ -115,9 +133,17 @@ class Planner:
         """Reach ``velocity`` (a stop: zeros) as fast as the limits allow, then keep it."""
         inp = self._input
         inp.control_interface = ControlInterface.Velocity
-        inp.target_velocity = np.asarray(velocity, dtype=float).tolist()
+        goal = np.asarray(velocity, dtype=float)
+        inp.target_velocity = goal.tolist()
         inp.target_acceleration = [0.0] * self.n
-        return self._calculate(start, limits, start_s)
+        return self._calculate(start, limits, start_s, velocity=goal)
+
+    def resume(self, plan: Plan, start: Sample, start_s: float) -> Plan:
+        """``plan``'s goal under its limits, planned again from ``start`` at ``start_s``."""
+        if plan.target is not None:
+            return self.to_position(start, plan.target, plan.limits, start_s)
+        assert plan.velocity is not None
+        return self.to_velocity(start, plan.velocity, plan.limits, start_s)
 
 
 def hold_plan(planner: Planner, position: np.ndarray, start_s: float) -> Plan:

@@ -174,7 +174,7 @@ def run_tour(
     moves: int = 20,
     seed: int = 1,
     charge: TickCharge | None = None,
-    max_angle_rad: float = 0.1,
+    max_angle_rad: float = 0.05,
 ) -> TourResult:
     """Configure, enable, pretension and tour ``robot`` in lockstep on its emulator."""
     robot = on_inproc_buses(robot)

@@ -102,12 +102,6 @@ def test_a_move_tracks_the_plan_and_keeps_tensions_in_the_box() -> None:
     run_ready(body)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="regression of the issue-15 work, open: with the band-derived commanded box the "
-    "move to the nearest pose seven cables hold peaks at 440 N true tension (t_max 300 N); "
-    "detection (≤ 2 ticks) and the reaction's choice still hold",
-)
 def test_a_break_is_caught_in_two_ticks_and_the_platform_is_brought_to_rest() -> None:
     """A cuboid robot cannot balance its platform on seven cables anywhere near home (the
     model says so below), so after c5 breaks the cycle drops it and looks for the nearest
@@ -217,11 +211,11 @@ def test_a_silent_node_is_a_comms_fault_and_estop_reset_recovers() -> None:
     run_ready(body)
 
 
-def test_an_overrun_delays_the_plan_instead_of_jumping() -> None:
-    """Three deadlines missed mid-move (policy skip): the drives ran their targets on for
-    one of them (can.extrapolation_periods) and held; the tick after them (four periods
-    on) commands the pose the plan had two periods on — where the drives are, plus one
-    period: the motion resumes, it neither jumps nor holds a period more."""
+def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> None:
+    """Three deadlines missed mid-move with can.extrapolation_periods 1: the drives ran
+    their targets on for one period at their rate, then held. The tick after them starts
+    from there, at rest — in pose and in cable length — and the plan is planned again from
+    that state to the same target (no stale target, no jump to where the old plan got)."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
         target = cycle.pose_cmd.position.copy()
@@ -231,15 +225,43 @@ def test_an_overrun_delays_the_plan_instead_of_jumping() -> None:
         assert cycle.mode is Mode.MOVING and cycle.plan is not None
         assert cycle.robot.can.extrapolation_periods == 1
         t, period = cycle._cmd_s, cycle.period_s
-        resumed = cycle.plan.at(t + 2 * period).position
-        jumped = cycle.plan.at(t + 4 * period).position
-        cycle._on_overrun(3)  # what the ticker reports when it skips three deadlines
-        after = cycle.plan.at(t + 4 * period).position
-        np.testing.assert_allclose(after, resumed, atol=1e-12)
-        assert jumped[0] - resumed[0] == pytest.approx(2 * period * 0.1, rel=0.05)
-        assert cycle._cmd_s == pytest.approx(t + 2 * period)
-        cycle._on_overrun(1)  # one missed deadline: the drives' extrapolation covered it
-        np.testing.assert_allclose(cycle.plan.at(t + 4 * period).position, resumed, atol=1e-12)
+        pose, cable = cycle.pose_cmd, cycle.cable_cmd
+        assert pose.velocity[0] == pytest.approx(0.1, rel=0.01)
+        cycle._catch_up(t + 4 * period)  # the SYNC after three skipped deadlines
+        np.testing.assert_allclose(
+            cycle.pose_cmd.position, pose.position + pose.velocity * period, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            cycle.cable_cmd.position, cable.position + cable.velocity * period
+        )
+        assert not cycle.pose_cmd.velocity.any() and not cycle.cable_cmd.velocity.any()
+        plan = cycle.plan
+        assert plan.start_s == t + 4 * period and cycle._cmd_s == t + 4 * period
+        np.testing.assert_allclose(plan.at(plan.start_s).position, cycle.pose_cmd.position)
+        np.testing.assert_allclose(plan.at(plan.start_s + plan.duration_s).position, target)
 
     one = ROOM.model_copy(update={"can": ROOM.can.model_copy(update={"extrapolation_periods": 1})})
     run_ready(body, robot=one)
+
+
+def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
+    """Two deadlines missed with the default 3 periods of extrapolation: the command is the
+    last one run on at its rate, still moving, and the plan goes on from there."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        target = cycle.pose_cmd.position.copy()
+        target[0] += 0.1
+        assert (await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})).ok
+        await asyncio.sleep(0.6)
+        assert cycle.robot.can.extrapolation_periods == 3
+        t, period = cycle._cmd_s, cycle.period_s
+        pose, cable = cycle.pose_cmd, cycle.cable_cmd
+        cycle._catch_up(t + 2 * period)
+        np.testing.assert_allclose(
+            cycle.pose_cmd.position, pose.position + 2 * period * pose.velocity, atol=1e-12
+        )
+        np.testing.assert_allclose(cycle.pose_cmd.velocity, pose.velocity)
+        np.testing.assert_allclose(cycle.cable_cmd.velocity, cable.velocity)
+        assert cycle.plan is not None and cycle.plan.start_s == t + 2 * period
+
+    run_ready(body)

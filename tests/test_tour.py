@@ -60,13 +60,18 @@ def test_kin_td_and_the_daemon_judge_planar_2_alike() -> None:
 
 
 def test_profile_check_prints_each_threshold_and_its_sources() -> None:
-    """ipanema1's w1 at home by hand: stiffness 45e9·π·0.002²·1e-4 / 2.4671 m = 22.92 N,
-    4σ = 2 N; slack below 30 − 2 N; the commanded floor keeps the band clear of it."""
+    """ipanema1's w1 at home by hand: stiffness 45e9·π·0.002²·δL / 2.4671 m with δL = 0.1 mm
+    + ½·(1 + 0.2381)·(3 ms)² of overrun run-on = 24.20 N, 4σ = 2 N; slack below 30 − 2 N;
+    the commanded floor keeps the band clear of it."""
     runner = CliRunner()
     out = runner.invoke(app, ["profile", "check", str(PROFILES / "ipanema1.yaml"), "--json"])
     assert out.exit_code == 0, out.output
     row = json.loads(out.output)["summary"]["thresholds"]["cables"]["w1"]
-    assert row["stiffness_N"] == pytest.approx(45e9 * np.pi * 0.002**2 * 1e-4 / 2.4671, abs=0.05)
+    length_error = 1e-4 + 0.5 * (1.0 + math.sqrt(0.12**2 + 0.18**2 + 0.1**2)) * 0.003**2
+    assert row["length_error_m"] == pytest.approx(length_error, rel=1e-9)
+    assert row["stiffness_N"] == pytest.approx(
+        45e9 * np.pi * 0.002**2 * length_error / 2.4671, abs=0.05
+    )
     assert row["noise_N"] == 2.0 and row["slack_below_N"] == 28.0
     floor = row["commanded_box_N"][0]
     band_at_floor = math.expm1(0.02 * 1.57) * floor + row["noise_N"] + row["stiffness_N"]

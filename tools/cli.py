@@ -436,7 +436,7 @@ def bench_tour_cmd(
     rate: Annotated[
         float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
     ] = None,
-    max_angle: Annotated[float, typer.Option(min=0, max=1.0, help="± rad about home.")] = 0.1,
+    max_angle: Annotated[float, typer.Option(min=0, max=1.0, help="± rad about home.")] = 0.05,
     as_json: JsonOpt = False,
 ) -> None:
     """Random moves across the accepted workspace, lockstep: moves done, refusals, verdicts

@@ -56,7 +56,7 @@ def thresholds(
 ) -> dict[str, Any]:
     """Each cable's monitor thresholds at the home pose and where they come from
     (:mod:`gateway.safety.limits`)."""
-    limits = MonitorLimits.from_profile(model.profile)
+    limits = MonitorLimits.from_profile(model)
     t = home_N if home_N is not None else model.t_min_N
     band = limits.band_N(t, lengths_m)
     rows = {}
@@ -66,6 +66,7 @@ def thresholds(
             "capstan_N": round(float(limits.capstan_fraction[i] * t[i]), 2),
             "noise_N": round(float(limits.noise_band_N[i]), 2),
             "stiffness_N": round(float(limits.stiffness_band_N_m[i] / lengths_m[i]), 2),
+            "length_error_m": float(limits.length_error_m[i]),
             "commanded_box_N": [
                 round(float(model.t_min_N[i] + limits.headroom_N[i]), 2),
                 round(float(model.t_max_N[i] - limits.headroom_N[i]), 2),
@@ -77,7 +78,8 @@ def thresholds(
         }
     return {
         "at": "home pose, min-norm tensions",
-        "band": "(e^{Σμθ} − 1)·t + 4σ_cell + EA·δL/L (stiffness only with N > dof)",
+        "band": "(e^{Σμθ} − 1)·t + 4σ_cell + EA·δL/L, δL = tracking error + ½·a·(e·T)² "
+        "overrun run-on (stiffness only with N > dof)",
         "accepted_margin_N": limits.wfw_margin_warn_N,
         "cables": rows,
     }

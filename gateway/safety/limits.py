@@ -7,7 +7,8 @@ Tension-tracking band of cable i at tension t and length L (N):
 
 the capstan band of the routing (the load cell sits at the winch; near rest the friction's
 direction is unknown, Euler–Eytelwein), the load cell's noise, and the stiffness times the
-length error the cycle can hold in motion (``length_tracking_error_m``; only with more
+length error the cycle can hold in motion (``length_tracking_error_m``, plus the run-on of
+the drives through missed deadlines, :func:`overrun_length_m`; only with more
 cables than degrees of freedom: with N = dof a length error moves the platform and the
 tensions follow statics). From it:
 
@@ -26,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from gateway.model.kinematics import inverse_kinematics
-from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 
 
@@ -55,16 +55,20 @@ class MonitorLimits:
     """EA·δL (N·m): over the cable length L, the stiffness part of the band."""
     headroom_N: np.ndarray
     """h_i: the commanded box is [t_min + h, t_max − h]."""
+    length_error_m: np.ndarray
+    """δL_i: the tracking error plus the overrun run-on (:func:`overrun_length_m`)."""
 
     @classmethod
-    def from_profile(cls, robot: Robot) -> MonitorLimits:
+    def from_profile(cls, model: RobotModel, rate_hz: float | None = None) -> MonitorLimits:
+        """The limits of ``model``'s profile for a cycle at ``rate_hz`` (default the
+        profile's rate: the overrun part of the length error depends on the period)."""
+        robot = model.profile
         cables = robot.cables
         m = [c.winch.monitors for c in cables]
 
         def arr(values: list[float]) -> np.ndarray:
             return np.array(values, dtype=float)
 
-        model = RobotModel.from_profile(robot)
         capstan = arr(
             [
                 np.expm1(sum(g.wrap_angle_rad * g.friction_coefficient for g in c.winch.routing))
@@ -75,9 +79,10 @@ class MonitorLimits:
         # a length error stretches cables against each other only where they are redundant
         # (N > dof); with N = dof it moves the platform and statics sets the tensions
         redundant = model.n_cables > model.pattern.dof
-        stiffness = (
-            model.axial_stiffness_N * arr([x.length_tracking_error_m for x in m]) * redundant
+        length_error = arr([x.length_tracking_error_m for x in m]) + overrun_length_m(
+            model, rate_hz or robot.can.cycle_rate_hz
         )
+        stiffness = model.axial_stiffness_N * length_error * redundant
         home_length = inverse_kinematics(model.geometry, model.home_pose).lengths_m
         t_min = model.t_min_N
         margins = arr([x.tension_margin_N for x in m])
@@ -110,6 +115,7 @@ class MonitorLimits:
             noise_band_N=noise,
             stiffness_band_N_m=stiffness,
             headroom_N=headroom,
+            length_error_m=length_error,
         )
 
     def band_N(self, tension_N: np.ndarray, length_m: np.ndarray) -> np.ndarray:
@@ -127,3 +133,17 @@ class MonitorLimits:
     def agreement_N(self, desired_N: np.ndarray) -> np.ndarray:
         """Largest load cell vs torque view gap (N,) of a sound load cell."""
         return self.loadcell_torque_N + 2.0 * self.capstan_fraction * np.abs(desired_N)
+
+
+def overrun_length_m(model: RobotModel, rate_hz: float) -> float:
+    """Length error (m) a run of missed deadlines leaves: the drives run their targets on
+    at constant rate for up to e = ``can.extrapolation_periods`` periods while the plan
+    curves, ½·a·(e·T)², with a the cable acceleration of the fastest move (the linear limit,
+    plus the angular one times the farthest platform anchor)."""
+    limits = model.profile.control.move_limits
+    accel = limits.linear_acceleration_m_s2
+    if model.pattern.rotates:
+        reach = float(np.max(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
+        accel += limits.angular_acceleration_rad_s2 * reach
+    run_on_s = model.profile.can.extrapolation_periods / rate_hz
+    return 0.5 * accel * run_on_s**2
