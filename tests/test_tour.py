@@ -22,6 +22,7 @@ from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.tour import run_tour
 from tests.conftest import PROFILES
 from tools.cli import app
+from tools.rate_fit import choose_rate
 
 
 @pytest.mark.parametrize(("profile", "moves"), [("planar-2", 4), ("room-4x4x3", 3)])
@@ -121,3 +122,23 @@ def test_a_real_snag_during_overruns_is_still_found() -> None:
 
     rules = run_lockstep(main())
     assert rules and rules[0] in ("snag", "over_tension"), rules
+
+
+def test_run_refuses_a_rate_the_buses_cannot_carry_before_opening_anything() -> None:
+    """cogiro's two 1 Mbit/s buses carry at most ~249 Hz (busload): --rate 500 is refused
+    with the busload numbers, exit 2, embedded emulator or not."""
+    runner = CliRunner()
+    out = runner.invoke(
+        app, ["run", "--profile", str(PROFILES / "cogiro.yaml"), "--rate", "500", "--no-record"]
+    )
+    assert out.exit_code == 2, out.output
+    assert "--rate 500: bus can0 does not fit" in out.output and "max rate" in out.output
+
+
+def test_the_rate_fit_measures_the_tick_and_says_why() -> None:
+    """planar-2 at its 250 Hz: the rehearsal's p99 and the period are in the reason; the
+    rate chosen is the profile's or one below it that leaves 40 % free."""
+    robot = load_profile(PROFILES / "planar-2.yaml")
+    choice = choose_rate(robot, None, embedded=True)
+    assert choice.rate_hz <= 250.0
+    assert "tick p99" in choice.why and "limit 60 %" in choice.why

@@ -1,7 +1,8 @@
 """`cdpr-gateway bench cycle`: per-tick cost of the control cycle, by stage.
 
 Lockstep against the in-process emulator: the robot is pretensioned, then moves back and
-forth along x (0.1 m at 0.1 m/s) for the given simulated time. ``exchange`` includes the
+forth 0.05 m (along x, or the first position axis and direction it accepts) at 0.1 m/s for
+the given simulated time. ``exchange`` includes the
 emulated drives answering on the in-process wires (their CPU runs inside the await);
 ``compute`` is the whole tick and ``gateway_us`` the tick without the exchange.
 """
@@ -22,22 +23,32 @@ from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 
 
 async def shuttle(cycle: Cycle, seconds: float, stroke_m: float = 0.05) -> int:
-    """Move back and forth along x (± ``stroke_m`` about the start, 0.1 m/s) for
-    ``seconds`` on the loop clock; returns the number of moves."""
+    """Move back and forth (0.1 m/s) between the start and ``stroke_m`` away from it, along
+    the first position axis and direction (+x, −x, +y, ...) whose move the cycle accepts
+    (path check included), for ``seconds`` on the loop clock; returns the number of moves."""
     home = cycle.pose_cmd.position.copy()
+    candidates = []
+    for axis in range(cycle.model.pattern.dim):
+        for sign in (1.0, -1.0):
+            target = home.copy()
+            target[axis] += sign * stroke_m
+            candidates.append(target)
     loop = asyncio.get_running_loop()
     end = loop.time() + seconds
-    sign, moves = 1.0, 0
+    moves, away, refusals = 0, None, []
     while loop.time() < end:
-        target = home.copy()
-        target[0] += stroke_m * sign
+        target = (candidates[len(refusals)] if away is None else away) if moves % 2 == 0 else home
         reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
         if not reply.ok:
+            refusals.append(reply.error)
+            if away is None and len(refusals) < len(candidates):
+                continue
             faults = "; ".join(e.message for e in cycle.events if "→ fault" in e.message)
-            raise RuntimeError(f"{reply.error} ({faults or 'no fault'})")
+            raise RuntimeError(f"{'; '.join(refusals)} ({faults or 'no fault'})")
+        away = target if moves % 2 == 0 else away
         while cycle.mode is Mode.MOVING:
             await asyncio.sleep(cycle.period_s)
-        sign, moves = -sign, moves + 1
+        moves += 1
     return moves
 
 

@@ -211,7 +211,7 @@ class Control(Strict):
     """Every pose of an accepted path keeps the distribution aimed at the middle of the
     commanded box this far from its limits, for the whole wrench set and the plan's
     inertial wrench; the monitor warns when the live margin falls below half of it (no
-    accepted move gets there). Unset: min(5 N, 2 % of the narrowest tension box)."""
+    accepted move gets there). Unset: min(5 N, 1 % of the narrowest tension box)."""
     jog_timeout_s: Positive = 0.5
     """A jog stops unless renewed within this time (dead man)."""
     creep_window_s: Positive = 60.0

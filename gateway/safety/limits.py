@@ -91,7 +91,7 @@ class MonitorLimits:
         headroom = np.maximum(robot.control.tension_headroom_N or 0.0, needed)
         wfw_margin = robot.control.wfw_margin_warn_N
         if wfw_margin is None:
-            wfw_margin = min(5.0, 0.02 * float(np.min(model.t_max_N - t_min)))
+            wfw_margin = min(5.0, 0.01 * float(np.min(model.t_max_N - t_min)))
 
         return cls(
             names=tuple(c.name for c in cables),
