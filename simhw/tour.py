@@ -50,7 +50,8 @@ class TourResult:
     min_slack_margin_N: float
     """Smallest trusted tension above the slack threshold, over active cables and ticks."""
     min_snag_margin_N: float
-    """Smallest distance of trusted − desired tension below the snag margin."""
+    """Smallest distance of measured − desired tension below the snag threshold (margin +
+    tracking band at the commanded lengths)."""
 
     def summary(self) -> dict:
         accepted = [m for m in self.moves if m.accepted]
@@ -104,7 +105,7 @@ class _Margins:
     def __init__(self, cycle: Cycle) -> None:
         self.queue = cycle.subscribe(1 << 20)
         self.slack_floor_N = cycle.bounds.low_N
-        self.snag_margin_N = cycle.limits.snag_margin_N
+        self.limits = cycle.limits
         self.slack = self.snag = np.inf
         self.verdicts: list[str] = []
 
@@ -125,8 +126,12 @@ class _Margins:
             return
         t = r.tension_measured_N[use]
         self.slack = min(self.slack, float(np.min(t - self.slack_floor_N[use])))
-        excess = t - r.tension_desired_N[use]
-        self.snag = min(self.snag, float(np.min(self.snag_margin_N[use] - excess)))
+        desired = r.tension_desired_N
+        # the snag threshold at the commanded lengths (the cable lengths within mm)
+        threshold = self.limits.snag_threshold_N(desired, r.unstretched_command_m)
+        self.snag = min(
+            self.snag, float(np.min((threshold - (r.tension_measured_N - desired))[use]))
+        )
 
 
 async def tour(

@@ -85,3 +85,33 @@ def test_example_b_balance_and_box(room, pose: list[float]) -> None:
         assert np.max(np.abs(residual)) < 1e-9
         assert np.all(result.tensions_N >= 10.0 - 1e-9)
         assert np.all(result.tensions_N <= 300.0 + 1e-9)
+
+
+def test_the_inertial_wrench_is_dalembert_with_scipy_rotations() -> None:
+    """Oracle: scipy's XYZ rotation and ω = ȧ·x + ḃ·Rx(a)y + ċ·Rx(a)Ry(b)z written out; the
+    wrench is −m·a at the COM (moment (R c) × (−m·a)) and −R I Rᵀ α about r."""
+    from scipy.spatial.transform import Rotation
+
+    from gateway.model.pose import MotionPattern
+    from gateway.model.statics import inertial_wrench
+
+    rng = np.random.default_rng(4)
+    inertia = np.diag([0.25, 0.18, 0.3])
+    com = np.array([0.01, -0.02, 0.03])
+    for _ in range(20):
+        pose = np.concatenate((rng.normal(size=3), rng.uniform(-0.5, 0.5, 3)))
+        accel = rng.normal(size=6)
+        a, b, _ = pose[3:]
+        rot = Rotation.from_euler("XYZ", pose[3:]).as_matrix()
+        rx = Rotation.from_euler("X", a).as_matrix()
+        rxy = Rotation.from_euler("XY", [a, b]).as_matrix()
+        e = np.column_stack((np.eye(3)[:, 0], rx @ np.eye(3)[:, 1], rxy @ np.eye(3)[:, 2]))
+        force = -15.0 * accel[:3]
+        moment = np.cross(rot @ com, force) - rot @ inertia @ rot.T @ (e @ accel[3:])
+        got = inertial_wrench(MotionPattern.P3R3T, pose, accel, 15.0, com, inertia)
+        np.testing.assert_allclose(got, np.concatenate((force, moment)), atol=1e-12)
+    planar = inertial_wrench(
+        MotionPattern.P1R2T, np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 3.0]), 2.0,
+        np.zeros(2), np.array([[0.5]]),
+    )  # fmt: skip
+    np.testing.assert_allclose(planar, [-2.0, -4.0, -1.5])

@@ -50,13 +50,32 @@ def inertial_wrench(
     (dof,)): the force −m·a at the COM with its moment (R c) × (−m·a) about r, and
     −R·I·Rᵀ·α (3R3T, I (3, 3) in the platform frame, α = E(a, b)·q̈_rot; the Ė·q̇ and
     ω × I·ω terms, ~|q̇|²·I, are left out) or −Izz·c̈ (1R2T, I (1, 1))."""
-    rotation = pose_frame(pattern, pose).rotation
-    dim = pattern.dim
-    w = gravity_arrays(rotation, float(mass_kg), com_m, -acceleration[:dim], pattern.dof)
-    if pattern is MotionPattern.P3R3T:
-        alpha = euler_rate_block(float(pose[3]), float(pose[4])) @ acceleration[3:]
-        w[3:] -= rotation @ inertia_kg_m2 @ rotation.T @ alpha
-    elif pattern is MotionPattern.P1R2T:
+    return _inertial_arrays(
+        np.asarray(pose, dtype=float),
+        np.asarray(acceleration, dtype=float),
+        float(mass_kg),
+        com_m,
+        inertia_kg_m2,
+        pattern.dim,
+    )
+
+
+@njit(cache=True)
+def _inertial_arrays(
+    pose: np.ndarray,
+    acceleration: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    inertia_kg_m2: np.ndarray,
+    dim: int,
+) -> np.ndarray:
+    dof = pose.shape[0]
+    _, rotation = pose_arrays(pose, dim)
+    w = gravity_arrays(rotation, mass_kg, com_m, -acceleration[:dim], dof)
+    if dof == 6:
+        alpha = euler_rate_block(pose[3], pose[4]) @ acceleration[3:]
+        w[3:] -= rotation @ (inertia_kg_m2 @ (rotation.T @ alpha))
+    elif dof == 3 and dim == 2:
         w[2] -= inertia_kg_m2[0, 0] * acceleration[2]
     return w
 
