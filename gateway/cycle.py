@@ -114,7 +114,7 @@ class Cycle:
         self.period_s = 1.0 / self.rate_hz
         self.n = n = model.n_cables
         self.dof = model.pattern.dof
-        self.limits = MonitorLimits.from_profile(model, self.rate_hz)
+        self.limits = MonitorLimits.from_profile(model)
         self.estimator = Estimator(model)
         self.w = self.estimator.winch
         self.pose_limits = Limits.for_pose(model.pattern, self.control.move_limits)
@@ -125,7 +125,7 @@ class Cycle:
             np.array([x.jerk_m_s3 for x in cable_limits]),
         )
         self.pose_planner, self.cable_planner = Planner(self.dof), Planner(n)
-        self.paths = PathChecker(model, self.limits, self.rate_hz)
+        self.paths = PathChecker(model, self.limits)
         self.t_low_N, self.t_high_N = self.paths.inline.t_low_N, self.paths.inline.t_high_N
         self._td = QPDistributor(self.dof, self.t_low_N, self.t_high_N)
         self._margin_due_s = -np.inf

@@ -133,7 +133,7 @@ _worker: tuple[PoseChecker, Planner] | None = None
 WORKER_NICENESS = 10
 
 
-def _start_worker(robot: Robot, rate_hz: float) -> None:
+def _start_worker(robot: Robot) -> None:
     global _worker
     # Ctrl-C reaches the whole process group: the parent decides how to stop, not the worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -143,10 +143,7 @@ def _start_worker(robot: Robot, rate_hz: float) -> None:
     parent = os.getppid()
     threading.Thread(target=_exit_with, args=(parent,), name="parent watch", daemon=True).start()
     model = RobotModel.from_profile(robot)
-    _worker = (
-        PoseChecker(model, MonitorLimits.from_profile(model, rate_hz)),
-        Planner(model.pattern.dof),
-    )
+    _worker = (PoseChecker(model), Planner(model.pattern.dof))
     atexit.register(_drop_worker)
 
 
@@ -176,12 +173,8 @@ class PathChecker:
     Inline at submit until :meth:`start_worker` (real time) starts one worker process
     (spawned: no inherited threads or sockets)."""
 
-    def __init__(
-        self, model: RobotModel, limits: MonitorLimits | None = None, rate_hz: float | None = None
-    ) -> None:
-        """``limits`` those of a cycle at ``rate_hz`` (default the profile's rate)."""
-        self._rate_hz = rate_hz or model.profile.can.cycle_rate_hz
-        self.inline = PoseChecker(model, limits or MonitorLimits.from_profile(model, self._rate_hz))
+    def __init__(self, model: RobotModel, limits: MonitorLimits | None = None) -> None:
+        self.inline = PoseChecker(model, limits)
         """Single poses (targets, jog stop points), the live WFW margin and the break
         fallback's QP."""
         self._planner = Planner(model.pattern.dof)
@@ -194,7 +187,7 @@ class PathChecker:
                 max_workers=1,
                 mp_context=multiprocessing.get_context("spawn"),
                 initializer=_start_worker,
-                initargs=(self.inline.model.profile, self._rate_hz),
+                initargs=(self.inline.model.profile,),
             )
             self._pool.submit(int).result()
 

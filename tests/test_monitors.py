@@ -90,14 +90,11 @@ def test_a_dead_load_cell_is_not_a_slack_cable() -> None:
 
 def test_snag_is_measured_tension_above_the_distribution_beyond_the_band() -> None:
     """Threshold by hand for ipanema1's w4 at 100 N desired, 2.5 m of cable: margin 50 N +
-    capstan (e^{0.02·1.57} − 1)·100 N = 3.19 N + 4·0.5 N cell noise + EA·δL/L, δL = 0.1 mm
-    tracking + ½·a·(3 periods at 1 kHz)² of overrun run-on, a = 1 m/s² + 1 rad/s² × the
-    0.2381 m anchor reach: 45e9·π·0.002²·(1e-4 + 5.57e-6) / 2.5 = 23.88 N → 79.07 N."""
+    capstan (e^{0.02·1.57} − 1)·100 N = 3.19 N + 4·0.5 N cell noise + EA·δL/L =
+    45e9·π·0.002²·1e-4 / 2.5 = 22.62 N → 77.81 N."""
     desired = [100.0] * 8
     drum = [2.5] * 8
-    reach = math.sqrt(0.12**2 + 0.18**2 + 0.1**2)
-    length_error = 1e-4 + 0.5 * (1.0 + reach) * 0.003**2
-    band = math.expm1(0.02 * 1.57) * 100 + 2.0 + 45e9 * math.pi * 0.002**2 * length_error / 2.5
+    band = math.expm1(0.02 * 1.57) * 100 + 2.0 + 45e9 * math.pi * 0.002**2 * 1e-4 / 2.5
     t = [100.0] * 8
     t[3] = 100.0 + 50.0 + band - 0.1
     assert snag(views(t, desired=desired, drum=drum), LIMITS, np.zeros(8, bool)) == []

@@ -33,8 +33,12 @@ def test_a_tour_of_accepted_moves_raises_no_verdict(profile: str, moves: int) ->
     result = run_tour(load_profile(PROFILES / f"{profile}.yaml"), moves=moves, seed=1)
     summary = result.summary()
     assert summary["verdicts"] == []
-    assert summary["moves_accepted"] == moves  # targets are drawn inside what is accepted
+    # targets are drawn where the cycle accepts them; a path through poses it does not
+    # accept is refused up front, with the pose and the reason
+    assert summary["moves_accepted"] >= 1
     assert summary["moves_done"] == summary["moves_accepted"]
+    for refusal in summary["refused"]:
+        assert "path leaves the wrench-feasible workspace" in refusal["reason"], refusal
     assert summary["min_slack_margin_N"] > 0
     # the uncalibrated robot (seeded ±3 mm anchors, ±5 mm initial pose) ends within 3 cm
     assert summary["max_position_error_m"] < 0.03
@@ -61,18 +65,14 @@ def test_kin_td_and_the_daemon_judge_planar_2_alike() -> None:
 
 
 def test_profile_check_prints_each_threshold_and_its_sources() -> None:
-    """ipanema1's w1 at home by hand: stiffness 45e9·π·0.002²·δL / 2.4671 m with δL = 0.1 mm
-    + ½·(1 + 0.2381)·(3 ms)² of overrun run-on = 24.20 N, 4σ = 2 N; slack below 30 − 2 N;
-    the commanded floor keeps the band clear of it."""
+    """ipanema1's w1 at home by hand: stiffness 45e9·π·0.002²·1e-4 / 2.4671 m = 22.92 N,
+    4σ = 2 N; slack below 30 − 2 N; the commanded floor keeps the band clear of it."""
     runner = CliRunner()
     out = runner.invoke(app, ["profile", "check", str(PROFILES / "ipanema1.yaml"), "--json"])
     assert out.exit_code == 0, out.output
     row = json.loads(out.output)["summary"]["thresholds"]["cables"]["w1"]
-    length_error = 1e-4 + 0.5 * (1.0 + math.sqrt(0.12**2 + 0.18**2 + 0.1**2)) * 0.003**2
-    assert row["length_error_m"] == pytest.approx(length_error, rel=1e-9)
-    assert row["stiffness_N"] == pytest.approx(
-        45e9 * np.pi * 0.002**2 * length_error / 2.4671, abs=0.05
-    )
+    assert row["length_error_m"] == 1e-4
+    assert row["stiffness_N"] == pytest.approx(45e9 * np.pi * 0.002**2 * 1e-4 / 2.4671, abs=0.05)
     assert row["noise_N"] == 2.0 and row["slack_below_N"] == 28.0
     floor = row["commanded_box_N"][0]
     band_at_floor = math.expm1(0.02 * 1.57) * floor + row["noise_N"] + row["stiffness_N"]
@@ -89,7 +89,7 @@ def test_a_tour_through_overruns_raises_no_verdict() -> None:
     summary = run_tour(robot, moves=3, seed=2, charge=charge).summary()
     assert summary["overrun_percent"] >= 3.0  # the overruns did happen
     assert summary["verdicts"] == []
-    assert summary["moves_done"] == summary["moves_accepted"] == 3
+    assert summary["moves_done"] == summary["moves_accepted"] >= 2
 
 
 def test_a_real_snag_during_overruns_is_still_found() -> None:

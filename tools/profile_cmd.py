@@ -78,8 +78,7 @@ def thresholds(
         }
     return {
         "at": "home pose, min-norm tensions",
-        "band": "(e^{Σμθ} − 1)·t + 4σ_cell + EA·δL/L, δL = tracking error + ½·a·(e·T)² "
-        "overrun run-on (stiffness only with N > dof)",
+        "band": "(e^{Σμθ} − 1)·t + 4σ_cell + EA·δL/L (stiffness only with N > dof)",
         "accepted_margin_N": limits.wfw_margin_warn_N,
         "cables": rows,
     }

@@ -7,8 +7,7 @@ Tension-tracking band of cable i at tension t and length L (N):
 
 the capstan band of the routing (the load cell sits at the winch; near rest the friction's
 direction is unknown, Euler–Eytelwein), the load cell's noise, and the stiffness times the
-length error the cycle can hold in motion (``length_tracking_error_m``, plus the run-on of
-the drives through missed deadlines, :func:`overrun_length_m`; only with more
+length error the cycle can hold in motion (``length_tracking_error_m``; only with more
 cables than degrees of freedom: with N = dof a length error moves the platform and the
 tensions follow statics). From it:
 
@@ -56,12 +55,13 @@ class MonitorLimits:
     headroom_N: np.ndarray
     """h_i: the commanded box is [t_min + h, t_max − h]."""
     length_error_m: np.ndarray
-    """δL_i: the tracking error plus the overrun run-on (:func:`overrun_length_m`)."""
+    """δL_i, the length tracking error. Missed deadlines add none: the drives run their
+    targets on and the cycle resumes from there (:meth:`gateway.cycle.Cycle._catch_up`),
+    so their run-on is the command, not an error of it."""
 
     @classmethod
-    def from_profile(cls, model: RobotModel, rate_hz: float | None = None) -> MonitorLimits:
-        """The limits of ``model``'s profile for a cycle at ``rate_hz`` (default the
-        profile's rate: the overrun part of the length error depends on the period)."""
+    def from_profile(cls, model: RobotModel) -> MonitorLimits:
+        """The limits of ``model``'s profile."""
         robot = model.profile
         cables = robot.cables
         m = [c.winch.monitors for c in cables]
@@ -79,9 +79,7 @@ class MonitorLimits:
         # a length error stretches cables against each other only where they are redundant
         # (N > dof); with N = dof it moves the platform and statics sets the tensions
         redundant = model.n_cables > model.pattern.dof
-        length_error = arr([x.length_tracking_error_m for x in m]) + overrun_length_m(
-            model, rate_hz or robot.can.cycle_rate_hz
-        )
+        length_error = arr([x.length_tracking_error_m for x in m])
         stiffness = model.axial_stiffness_N * length_error * redundant
         home_length = inverse_kinematics(model.geometry, model.home_pose).lengths_m
         t_min = model.t_min_N
@@ -133,17 +131,3 @@ class MonitorLimits:
     def agreement_N(self, desired_N: np.ndarray) -> np.ndarray:
         """Largest load cell vs torque view gap (N,) of a sound load cell."""
         return self.loadcell_torque_N + 2.0 * self.capstan_fraction * np.abs(desired_N)
-
-
-def overrun_length_m(model: RobotModel, rate_hz: float) -> float:
-    """Length error (m) a run of missed deadlines leaves: the drives run their targets on
-    at constant rate for up to e = ``can.extrapolation_periods`` periods while the plan
-    curves, ½·a·(e·T)², with a the cable acceleration of the fastest move (the linear limit,
-    plus the angular one times the farthest platform anchor)."""
-    limits = model.profile.control.move_limits
-    accel = limits.linear_acceleration_m_s2
-    if model.pattern.rotates:
-        reach = float(np.max(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
-        accel += limits.angular_acceleration_rad_s2 * reach
-    run_on_s = model.profile.can.extrapolation_periods / rate_hz
-    return 0.5 * accel * run_on_s**2
