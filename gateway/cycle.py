@@ -58,6 +58,7 @@ from gateway.safety.monitors import (
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 from gateway.state import AT_REST, POWERED, Mode, refusal
+from gateway.supervision import Causes
 from gateway.ticker import Ticker
 from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
 
@@ -145,6 +146,7 @@ class Cycle:
         self.residuals = FkResidualMonitor(self.limits)
         self.wfw = WfwMonitor(self.limits)
         self.creep = CreepEstimator(self.limits, self.control.creep_window_s)
+        self.causes = Causes()
         self.mode = Mode.UNCONFIGURED
         self.active = np.ones(n, dtype=bool)
         self.degraded = np.zeros(n, dtype=bool)
@@ -442,14 +444,18 @@ class Cycle:
     def _react(self, verdicts: list[Verdict]) -> None:
         fault: Verdict | None = None
         for v in verdicts:
-            self._event("verdict", f"{v.rule} {v.cable or ''}: {v.message}", v)
+            v = self.causes.label(v)
+            of = f" (consequence of {v.cause})" if v.cause is not None else ""
+            self._event("verdict", f"{v.rule} {v.cable or ''}: {v.message}{of}", v)
             if v.rule == "loadcell_disagrees" and v.cable is not None:
                 self.degraded[self.limits.names.index(v.cable)] = True
             if v.rule == "break" and v.cable is not None:
+                self.causes.open(v)
                 self._on_break(self.limits.names.index(v.cable))
             elif v.severity is Severity.FAULT and fault is None:
                 fault = v
         if fault is not None and self.mode not in (Mode.FAULT, Mode.ESTOP):
+            self.causes.open(fault)
             self._fault_stop(f"{fault.rule} {fault.cable or ''}: {fault.message}")
 
     def _fault_stop(self, why: str) -> None:
@@ -1008,6 +1014,7 @@ class Cycle:
     def _cmd_reset(self, _: Any) -> Reply:
         assert self.feedback is not None
         self.comms.clear()
+        self.causes.clear()
         assert self.views is not None
         self.encoders.arm(self.views)
         self.breaks = BreakMonitor(self.limits)

@@ -16,7 +16,9 @@ from gateway.clock import SeededOverruns, run_lockstep
 from gateway.pathcheck import PoseChecker
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
+from gateway.safety.verdict import Severity, Verdict
 from gateway.state import Mode
+from gateway.supervision import CONSEQUENCES, Causes
 from simhw import faults as F  # noqa: N812 - the fault types read as F.Snag
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.tour import run_tour
@@ -94,7 +96,8 @@ def test_a_tour_through_overruns_raises_no_verdict() -> None:
 
 def test_a_real_snag_during_overruns_is_still_found() -> None:
     """A 300 N pull on the room platform in the middle of a move with 5 % overruns: the
-    snag (or the over-tension it causes) is a fault within 0.1 s, and the cycle stops."""
+    snag (or the over-tension it causes) is a fault within 0.1 s, the cycle stops, and the
+    verdicts that follow are reported as its consequences."""
     robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
 
     async def main() -> list[str]:
@@ -114,14 +117,23 @@ def test_a_real_snag_during_overruns_is_still_found() -> None:
                 e.verdict for e in cycle.events if e.verdict is not None and e.time_s >= injected
             ]
             assert cycle.mode is Mode.FAULT, [v.message for v in found]
+            await asyncio.sleep(0.5)
+            found = [
+                e.verdict for e in cycle.events if e.verdict is not None and e.time_s >= injected
+            ]
             cycle.request_stop()
             await task
-            return [v.rule for v in found]
+            return found
         finally:
             rig.close()
 
-    rules = run_lockstep(main())
-    assert rules and rules[0] in ("snag", "over_tension"), rules
+    found = run_lockstep(main())
+    first = found[0]
+    assert first.rule in ("snag", "over_tension") and first.cause is None, found
+    # what follows from it (the stop, the others slackening) is its consequence, named so
+    cause = f"{first.rule} {first.cable}"
+    for later in found[1:]:
+        assert later.cause == cause or later.rule not in CONSEQUENCES, later
 
 
 def test_run_refuses_a_rate_the_buses_cannot_carry_before_opening_anything() -> None:
@@ -142,3 +154,18 @@ def test_the_rate_fit_measures_the_tick_and_says_why() -> None:
     choice = choose_rate(robot, None, embedded=True)
     assert choice.rate_hz <= 250.0
     assert "tick p99" in choice.why and "limit 60 %" in choice.why
+
+
+def test_a_consequence_names_its_cause_and_a_second_real_fault_stays_a_fault() -> None:
+    causes = Causes(window_s=1.0)
+    snag = Verdict("snag", Severity.FAULT, "c2", "180 N above", 10.0)
+    assert causes.label(snag).cause is None  # nothing open yet
+    causes.open(snag)
+    slack = causes.label(Verdict("slack", Severity.FAULT, "c5", "3 N", 10.2))
+    assert slack.cause == "snag c2"
+    broke = causes.label(Verdict("break", Severity.FAULT, "c7", "0 N, torque fell", 10.3))
+    assert broke.cause is None  # the torque view confirmed it: a fault of its own
+    late = causes.label(Verdict("slack", Severity.FAULT, "c5", "3 N", 11.5))
+    assert late.cause is None  # past the window: judged on its own
+    causes.clear()
+    assert causes.label(Verdict("slack", Severity.FAULT, "c5", "3 N", 10.2)).cause is None

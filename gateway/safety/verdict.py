@@ -22,3 +22,5 @@ class Verdict:
     message: str
     time_s: float
     values: dict[str, float] = field(default_factory=dict)
+    cause: str | None = None
+    """The fault this verdict is a consequence of (:mod:`gateway.supervision`), else None."""

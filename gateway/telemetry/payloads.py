@@ -5,7 +5,8 @@
 ``cables`` {version, robot, tick, time_s, cables: [{name, active, degraded,
            unstretched_command_m, tension_desired_N, tension_measured_N, residual_m}]}
 ``events`` {version, robot, time_s, kind (state | command | verdict), message,
-           verdict: null | {rule, severity (ok | warn | fault), cable, values}}
+           verdict: null | {rule, severity (ok | warn | fault), cable, values,
+                            cause: null | the fault it is a consequence of}}
 ``diag/cycle`` {version, robot, ticks, overruns, dropped_records, missed_frames,
            dropped_telemetry, timing: {stage: {median_us, p99_us, max_us}}}
 ``info`` (a queryable) {version, robot, rate_hz, pose_names, cables: [{name, t_min_N,
@@ -89,6 +90,7 @@ def event(robot: str, e: Event) -> dict[str, Any]:
             "severity": v.severity.name.lower(),
             "cable": v.cable,
             "values": {k: (None if not math.isfinite(x) else x) for k, x in v.values.items()},
+            "cause": v.cause,
         },
     }
 
