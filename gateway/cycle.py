@@ -706,7 +706,7 @@ class Cycle:
         self.td = td
         if self.pose_mode and (not td.feasible or self.now >= self._margin_due_s):
             self._margin_due_s = self.now + WFW_MARGIN_PERIOD_S
-            margin = self._wfw_margin(pose, accel) if td.feasible else float("nan")
+            margin = self._wfw_margin(at, w) if td.feasible else float("nan")
             self._react(self.wfw.update(self.now, td.feasible, margin, td.reason))
         if td.feasible and self._slewing:
             # a distribution that comes back after infeasible poses (on the way to the
@@ -765,13 +765,16 @@ class Cycle:
         jac = jac * self.active[:, None]
         return np.diag(self.active.astype(float)) - jac @ np.linalg.pinv(jac)
 
-    def _wfw_margin(self, pose: np.ndarray, acceleration: np.ndarray) -> float:
-        """How far (N) the cables can stay from their commanded box here, by the path
-        check's own definition (the whole wrench set with the inertial wrench, aimed at the
-        box middle). The running distribution's own margin says nothing: its min-norm
-        optimum sits on the commanded floor by design."""
-        result = self.paths.inline(pose, self.active, acceleration)
-        return result.margin_N if result.feasible else 0.0
+    def _wfw_margin(self, at: np.ndarray, w: np.ndarray) -> float:
+        """How far (N) the cables can stay from their commanded box while balancing the
+        wrench acting now, w (dof,): the margin of the distribution aimed at the box middle,
+        the path check's measure. An accepted path keeps that margin for its whole wrench
+        set, of which w is one member, so no accepted move comes below it; one QP, not the
+        set's. The running distribution's own margin says nothing: its min-norm optimum sits
+        on the commanded floor by design."""
+        qp = self._checker
+        centre = qp.solve(at, w, t_ref_N=qp.mid_N, active=self.active)
+        return centre.margin_N if centre.feasible else 0.0
 
     def _unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
         lengths = self._cable_state(pose).lengths_m

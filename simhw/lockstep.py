@@ -40,11 +40,15 @@ class Rig:
     period_s: float
 
     @classmethod
-    async def start(cls, robot: Robot, seed: int = 0, start_up: bool = True) -> Rig:
+    async def start(
+        cls, robot: Robot, seed: int = 0, start_up: bool = True, timed: bool = True
+    ) -> Rig:
         """Emulator, ports and driver on the running loop; ``start_up`` configures the drives
-        (leave it to :meth:`gateway.cycle.Cycle.configure` when a cycle drives the rig)."""
+        (leave it to :meth:`gateway.cycle.Cycle.configure` when a cycle drives the rig);
+        ``timed``: frames take their bus time on the wires (lockstep; in real time the
+        loop's own latency is the wire's)."""
         loop = asyncio.get_running_loop()
-        for bus in robot.can.buses:
+        for bus in robot.can.buses if timed else ():
             time_channel(bus.url.removeprefix("inproc:"), loop, bus.bitrate, bus.data_bitrate)
         emulator = Emulator(robot, seed)
         emulator.start(loop)

@@ -180,12 +180,17 @@ def run_tour(
     seed: int = 1,
     charge: TickCharge | None = None,
     max_angle_rad: float = 0.05,
+    realtime: bool = False,
 ) -> TourResult:
-    """Configure, enable, pretension and tour ``robot`` in lockstep on its emulator."""
+    """Configure, enable, pretension and tour ``robot`` on its emulator: in lockstep, or
+    with ``realtime`` on a real clock in this process (the emulator embedded, as in
+    ``make run``)."""
+    if realtime and charge is not None:
+        raise ValueError("charge: simulated compute time needs the lockstep loop")
     robot = on_inproc_buses(robot)
 
     async def main() -> TourResult:
-        rig = await Rig.start(robot, seed=seed, start_up=False)
+        rig = await Rig.start(robot, seed=seed, start_up=False, timed=not realtime)
         try:
             cycle, task = await ready_cycle(rig, charge=charge)
             margins = _Margins(cycle)
@@ -211,4 +216,4 @@ def run_tour(
             margins.snag,
         )
 
-    return run_lockstep(main())
+    return asyncio.run(main()) if realtime else run_lockstep(main())

@@ -434,27 +434,38 @@ def bench_tour_cmd(
         typer.Option(min=0.1, help="Charge each tick K× its measured compute (a slower machine)."),
     ] = None,
     rate: Annotated[
-        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+        float | None,
+        typer.Option(
+            min=10, max=5000, help="Cycle rate, Hz (default: the one `run` would choose here)."
+        ),
     ] = None,
+    realtime: Annotated[
+        bool, typer.Option(help="On a real clock, the emulator embedded (as `make run`).")
+    ] = False,
     max_angle: Annotated[float, typer.Option(min=0, max=1.0, help="± rad about home.")] = 0.05,
     as_json: JsonOpt = False,
 ) -> None:
-    """Random moves across the accepted workspace, lockstep: moves done, refusals, verdicts
-    (0 on a fault-free robot), true pose error, tension margins to the monitors' thresholds."""
+    """Random moves across the accepted workspace (lockstep unless --realtime): moves done,
+    refusals, verdicts (0 on a fault-free robot), true pose error, tension margins to the
+    monitors' thresholds, overruns."""
     from gateway.clock import Slowdown
     from simhw.tour import run_tour
+    from tools.rate_fit import RateError, choose_rate, with_rate
 
+    if realtime and slowdown is not None:
+        _fail("--slowdown: a real-time tour runs at this machine's own speed", 2)
     robot = _model(profile).profile
-    if rate is not None:
-        robot = robot.model_copy(
-            update={"can": robot.can.model_copy(update={"cycle_rate_hz": rate})}
-        )
+    try:
+        choice = choose_rate(robot, rate, embedded=True, slowdown=slowdown or 1.0)
+    except RateError as error:
+        _fail(str(error), 2)
+    robot = with_rate(robot, choice.rate_hz)
     charge = Slowdown(slowdown) if slowdown is not None else None
     try:
-        summary = run_tour(robot, moves, seed, charge, max_angle).summary()
+        summary = run_tour(robot, moves, seed, charge, max_angle, realtime).summary()
     except RuntimeError as error:  # never reached ready
         summary = {"profile": robot.name, "moves_done": 0, "verdicts": [str(error)]}
-    summary["slowdown"] = slowdown
+    summary |= {"slowdown": slowdown, "realtime": realtime, "rate_why": choice.why}
     if as_json:
         typer.echo(json.dumps(summary))
     else:

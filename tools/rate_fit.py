@@ -2,7 +2,7 @@
 
 Before the daemon opens anything it rehearses its own tick on this machine: the cycle in
 lockstep on the embedded emulator (in-process buses), pretensioned and moving, for
-``REHEARSAL_S`` simulated seconds (:func:`tools.bench_cycle.bench_cycle`). A rate fits when
+``REHEARSAL_TICKS`` ticks (:func:`tools.bench_cycle.bench_cycle`). A rate fits when
 the tick's p99 leaves at least ``FREE_SHARE`` of the period free and every bus carries its
 frames (:mod:`drivers.busload`). With the embedded emulator the tick is the whole compute
 (the emulator answers inside it, on the same thread); against real drives it is the
@@ -19,7 +19,8 @@ from tools.bench_cycle import bench_cycle
 
 FREE_SHARE = 0.4
 """Share of the period that must stay free at the tick's p99."""
-REHEARSAL_S = 0.5
+REHEARSAL_TICKS = 300
+"""Ticks rehearsed (at least 0.5 s): enough for a p99 that is not the maximum."""
 RATES_HZ = (2000.0, 1000.0, 500.0, 400.0, 250.0, 200.0, 125.0, 100.0, 50.0, 25.0)
 """Rates tried below the profile's, highest first."""
 
@@ -46,24 +47,34 @@ def bus_refusal(robot: Robot) -> str | None:
     return "; ".join(f"bus {b.bus} {b.verdict()}" for b in bad)
 
 
-def tick_p99_s(robot: Robot, embedded: bool) -> float:
-    """p99 (s) of the tick rehearsed at the profile's rate."""
-    stats = bench_cycle(robot, REHEARSAL_S)
+def tick_p99_s(robot: Robot, embedded: bool, slowdown: float = 1.0) -> float:
+    """p99 (s) of the tick rehearsed at the profile's rate, on a machine ``slowdown`` times
+    slower than this one."""
+    stats = bench_cycle(robot, max(0.5, REHEARSAL_TICKS / robot.can.cycle_rate_hz))
     key = "compute" if embedded else "gateway_us"
-    return stats[key]["p99_us"] * 1e-6
+    return slowdown * stats[key]["p99_us"] * 1e-6
 
 
 def choose_rate(
-    robot: Robot, requested_hz: float | None, embedded: bool, rehearse: bool = True
+    robot: Robot,
+    requested_hz: float | None,
+    embedded: bool,
+    rehearse: bool = True,
+    slowdown: float = 1.0,
 ) -> RateChoice:
     """The requested rate if it fits (else RateError), or the highest of the profile's rate
-    and :data:`RATES_HZ` below it that fits; without ``rehearse`` only the buses judge."""
+    and :data:`RATES_HZ` below it that fits; without ``rehearse`` only the buses judge;
+    ``slowdown`` K: for a machine K times slower (``bench tour --slowdown``). The tick is
+    rehearsed once, at the highest rate the buses carry: its cost per tick hardly depends
+    on the rate (the emulator's physics steps run between ticks), so the same p99 judges
+    the rates below."""
     if requested_hz is not None:
         candidates = [requested_hz]
     else:
         top = robot.can.cycle_rate_hz
         candidates = [top, *(r for r in RATES_HZ if r < top)]
-    notes = []
+    notes: list[str] = []
+    p99: float | None = None
     for rate in candidates:
         at_rate = with_rate(robot, rate)
         buses = bus_refusal(at_rate)
@@ -74,19 +85,19 @@ def choose_rate(
             continue
         if not rehearse:
             return RateChoice(rate, "tick not rehearsed (--no-rate-check); buses fit")
-        try:
-            p99 = tick_p99_s(at_rate, embedded)
-        except RuntimeError as error:  # the rehearsal itself did not reach ready or move
-            notes.append(f"{rate:g} Hz: rehearsal failed ({error})")
-            continue
+        if p99 is None:
+            try:
+                p99 = tick_p99_s(at_rate, embedded, slowdown)
+            except RuntimeError as error:  # the rehearsal did not reach ready or move
+                raise RateError(f"the tick's rehearsal at {rate:g} Hz failed: {error}") from None
+            notes.append(f"rehearsed at {rate:g} Hz")
         period = 1.0 / rate
         if p99 <= (1.0 - FREE_SHARE) * period:
             measured = (
                 f"tick p99 {p99 * 1e6:.0f} µs of the {period * 1e6:.0f} µs period "
                 f"({100 * p99 / period:.0f} %, limit {100 * (1 - FREE_SHARE):.0f} %)"
             )
-            why = measured if not notes else f"{measured}; " + ", ".join(notes)
-            return RateChoice(rate, why)
+            return RateChoice(rate, f"{measured}; " + ", ".join(notes))
         if requested_hz is not None:
             raise RateError(
                 f"--rate {rate:g}: this machine's tick p99 is {p99 * 1e6:.0f} µs of the "
@@ -94,5 +105,5 @@ def choose_rate(
                 f"{100 * (1 - FREE_SHARE):.0f} % leaves {100 * FREE_SHARE:.0f} % free: give a "
                 f"lower rate or none (the daemon then picks one that fits)"
             )
-        notes.append(f"{rate:g} Hz: tick p99 {p99 * 1e6:.0f} µs of {period * 1e6:.0f} µs")
+        notes.append(f"{rate:g} Hz too fast ({100 * p99 * rate:.0f} % of the period)")
     raise RateError("no rate fits this machine: " + "; ".join(notes))
