@@ -51,9 +51,9 @@ from gateway.safety.monitors import (
     FkResidualMonitor,
     LevelWindMonitor,
     LoadCellMonitor,
+    SnagMonitor,
     TensionBoundsMonitor,
     WfwMonitor,
-    snag,
 )
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
@@ -139,6 +139,7 @@ class Cycle:
             axis_names, missing_fault_ticks(robot.can.feedback_timeout_s, self.rate_hz)
         )
         self.bounds = TensionBoundsMonitor(self.limits)
+        self.snags = SnagMonitor(self.limits)
         self.breaks = BreakMonitor(self.limits)
         self.encoders = EncoderMonitor(self.limits)
         self.loadcells = LoadCellMonitor(self.limits)
@@ -419,7 +420,7 @@ class Cycle:
             out += self.loadcells.update(views, self._still())
             out += self.residuals.update(views)
             if self.pose_mode and self._jog_cable is None:
-                out += snag(views, self.limits, self.degraded)
+                out += self.snags.update(views, self.degraded)
             if self.mode in AT_REST and self.creep.due(views.time_s):
                 best = views.tension_N(self.degraded)
                 # creep e: t = k(l − L0_cmd − e), t_d = k(l − L0_cmd + adm) → e = Δt/k − adm

@@ -17,8 +17,10 @@ import numpy as np
 
 from gateway.clock import TickCharge, run_lockstep
 from gateway.cycle import Cycle
+from gateway.pathcheck import PoseChecker
 from gateway.profile.schema import Robot
 from gateway.records import Event, TickRecord
+from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 
@@ -78,21 +80,25 @@ class TourResult:
 
 
 def draw_targets(
-    cycle: Cycle, count: int, rng: np.random.Generator, max_angle_rad: float
+    robot: Robot, count: int, rng: np.random.Generator, max_angle_rad: float
 ) -> list[np.ndarray]:
-    """``count`` poses (dof,) the cycle accepts as targets (wrench-feasible for the whole
-    wrench set): positions uniform in the workspace bounds, angles uniform within
-    ±max_angle_rad of home; candidates the cycle would refuse are drawn again."""
-    home = cycle.model.home_pose
-    dim = cycle.model.pattern.dim
-    bounds = np.array(cycle.robot.workspace.bounds_m, dtype=float)
+    """``count`` poses (dof,) the cycle accepts as targets (its own checker: wrench-feasible
+    for the whole wrench set, with the required margin): positions uniform in the workspace
+    bounds, angles uniform within ±max_angle_rad of home; candidates it would refuse are
+    drawn again. Drawn before the cycle runs (thousands of checks would stall a real-time
+    loop)."""
+    model = RobotModel.from_profile(robot)
+    checker = PoseChecker(model)
+    everyone = np.ones(model.n_cables, dtype=bool)
+    home = model.home_pose
+    dim = model.pattern.dim
+    bounds = np.array(robot.workspace.bounds_m, dtype=float)
     out: list[np.ndarray] = []
     for _ in range(1000 * count):
         pose = home.copy()
         pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
         pose[dim:] += rng.uniform(-max_angle_rad, max_angle_rad, home.size - dim)
-        checker = cycle.paths.inline
-        if checker.why_not(checker(pose, cycle.active)) is None:
+        if checker.why_not(checker(pose, everyone)) is None:
             out.append(pose)
             if len(out) == count:
                 return out
@@ -188,6 +194,7 @@ def run_tour(
     if realtime and charge is not None:
         raise ValueError("charge: simulated compute time needs the lockstep loop")
     robot = on_inproc_buses(robot)
+    targets = draw_targets(robot, moves, np.random.default_rng(seed), max_angle_rad)
 
     async def main() -> TourResult:
         rig = await Rig.start(robot, seed=seed, start_up=False, timed=not realtime)
@@ -195,8 +202,6 @@ def run_tour(
             cycle, task = await ready_cycle(rig, charge=charge)
             margins = _Margins(cycle)
             margins.verdicts = [e.message for e in cycle.events if e.verdict is not None]
-            rng = np.random.default_rng(seed)
-            targets = draw_targets(cycle, moves, rng, max_angle_rad)
             try:
                 results = await tour(rig, cycle, targets, margins)
             finally:

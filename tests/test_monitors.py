@@ -18,9 +18,9 @@ from gateway.safety.monitors import (
     BreakMonitor,
     EncoderMonitor,
     LoadCellMonitor,
+    SnagMonitor,
     TensionBoundsMonitor,
     ewma_step,
-    snag,
 )
 from gateway.safety.verdict import Severity
 from gateway.safety.views import CableViews
@@ -95,13 +95,20 @@ def test_snag_is_measured_tension_above_the_distribution_beyond_the_band() -> No
     desired = [100.0] * 8
     drum = [2.5] * 8
     band = math.expm1(0.02 * 1.57) * 100 + 2.0 + 45e9 * math.pi * 0.002**2 * 1e-4 / 2.5
+    monitor, none = SnagMonitor(LIMITS), np.zeros(8, bool)
     t = [100.0] * 8
     t[3] = 100.0 + 50.0 + band - 0.1
-    assert snag(views(t, desired=desired, drum=drum), LIMITS, np.zeros(8, bool)) == []
+    assert monitor.update(views(t, desired=desired, drum=drum), none) == []
     t[3] = 100.0 + 50.0 + band + 0.1
-    (verdict,) = snag(views(t, desired=desired, drum=drum), LIMITS, np.zeros(8, bool))
+    (verdict,) = monitor.update(views(t, desired=desired, drum=drum), none)
     assert verdict.cable == "w4" and verdict.severity is Severity.FAULT
     assert verdict.values["threshold_N"] == pytest.approx(50.0 + band)
+    # said once while it lasts (held in fault, a flood of the same verdict every tick)
+    assert monitor.update(views(t, desired=desired, drum=drum), none) == []
+    t[3] = 100.0
+    assert monitor.update(views(t, desired=desired, drum=drum), none) == []
+    t[3] = 100.0 + 50.0 + band + 0.1  # back over it after it cleared: said again
+    assert len(monitor.update(views(t, desired=desired, drum=drum), none)) == 1
 
 
 def test_break_needs_the_torque_view_to_agree() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import time
 
 import numpy as np
 
@@ -22,10 +23,11 @@ from gateway.stats import summary_us
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 
 
-async def shuttle(cycle: Cycle, seconds: float, stroke_m: float = 0.05) -> int:
+async def shuttle(cycle: Cycle, seconds: float, stroke_m: float = 0.05) -> tuple[int, float]:
     """Move back and forth (0.1 m/s) between the start and ``stroke_m`` away from it, along
     the first position axis and direction (+x, −x, +y, ...) whose move the cycle accepts
-    (path check included), for ``seconds`` on the loop clock; returns the number of moves."""
+    (path check included), for ``seconds`` on the loop clock; returns the number of moves
+    and the wall seconds their commands took (in lockstep the path check runs inline)."""
     home = cycle.pose_cmd.position.copy()
     candidates = []
     for axis in range(cycle.model.pattern.dim):
@@ -35,10 +37,12 @@ async def shuttle(cycle: Cycle, seconds: float, stroke_m: float = 0.05) -> int:
             candidates.append(target)
     loop = asyncio.get_running_loop()
     end = loop.time() + seconds
-    moves, away, refusals = 0, None, []
+    moves, away, refusals, commands_s = 0, None, [], 0.0
     while loop.time() < end:
         target = (candidates[len(refusals)] if away is None else away) if moves % 2 == 0 else home
+        begin = time.perf_counter()
         reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        commands_s += time.perf_counter() - begin
         if not reply.ok:
             refusals.append(reply.error)
             if away is None and len(refusals) < len(candidates):
@@ -49,7 +53,7 @@ async def shuttle(cycle: Cycle, seconds: float, stroke_m: float = 0.05) -> int:
         while cycle.mode is Mode.MOVING:
             await asyncio.sleep(cycle.period_s)
         moves += 1
-    return moves
+    return moves, commands_s
 
 
 def stage_stats(cycle: Cycle, start: int) -> dict:
@@ -74,12 +78,18 @@ def bench_cycle(robot: Robot, seconds: float = 4.0, seed: int = 1) -> dict:
             gc.collect()
             gc.freeze()
             start = cycle.timing.count
-            await shuttle(cycle, seconds)
+            wall = time.perf_counter()
+            _, commands_s = await shuttle(cycle, seconds)
+            wall = time.perf_counter() - wall - commands_s
+            ticks = cycle.timing.count - start
             cycle.request_stop()
             await task
         finally:
             rig.close()
         out = stage_stats(cycle, start)
+        # everything this process does per tick: the emulator's physics and drives beside
+        # the tick itself (not the moves' path checks: in real time a worker has them)
+        out["wall_us_per_tick"] = round(wall / max(1, ticks) * 1e6, 1)
         out["cables"] = len(robot.cables)
         out["cycle_rate_hz"] = robot.can.cycle_rate_hz
         out["faults"] = [e.message for e in cycle.events if "→ fault" in e.message]

@@ -68,7 +68,7 @@ async def _window(cycle: Cycle, task: asyncio.Task[None], seconds: float) -> dic
     t0 = loop.time()
     try:
         await bring_to_ready(cycle, timeout_s=30.0)
-        out["moves"] = await shuttle(cycle, seconds)
+        out["moves"], _ = await shuttle(cycle, seconds)
     except RuntimeError as error:  # measured anyway: the figures show why
         out["stopped"] = str(error)
     elapsed = loop.time() - t0

@@ -443,6 +443,9 @@ def bench_tour_cmd(
         bool, typer.Option(help="On a real clock, the emulator embedded (as `make run`).")
     ] = False,
     max_angle: Annotated[float, typer.Option(min=0, max=1.0, help="± rad about home.")] = 0.05,
+    rate_check: Annotated[
+        bool, typer.Option(help="--no-rate-check: run at --rate even if it does not fit here.")
+    ] = True,
     as_json: JsonOpt = False,
 ) -> None:
     """Random moves across the accepted workspace (lockstep unless --realtime): moves done,
@@ -456,7 +459,9 @@ def bench_tour_cmd(
         _fail("--slowdown: a real-time tour runs at this machine's own speed", 2)
     robot = _model(profile).profile
     try:
-        choice = choose_rate(robot, rate, embedded=True, slowdown=slowdown or 1.0)
+        choice = choose_rate(
+            robot, rate, embedded=True, rehearse=rate_check, slowdown=slowdown or 1.0
+        )
     except RateError as error:
         _fail(str(error), 2)
     robot = with_rate(robot, choice.rate_hz)

@@ -5,8 +5,9 @@ lockstep on the embedded emulator (in-process buses), pretensioned and moving, f
 ``REHEARSAL_TICKS`` ticks (:func:`tools.bench_cycle.bench_cycle`). A rate fits when
 the tick's p99 leaves at least ``FREE_SHARE`` of the period free and every bus carries its
 frames (:mod:`drivers.busload`). With the embedded emulator the tick is the whole compute
-(the emulator answers inside it, on the same thread); against real drives it is the
-gateway's own part (compute − exchange).
+(the emulator answers inside it) plus what the process does between ticks (the emulator's
+physics, on the same thread); against real drives it is the gateway's own part (compute −
+exchange).
 """
 
 from __future__ import annotations
@@ -48,11 +49,16 @@ def bus_refusal(robot: Robot) -> str | None:
 
 
 def tick_p99_s(robot: Robot, embedded: bool, slowdown: float = 1.0) -> float:
-    """p99 (s) of the tick rehearsed at the profile's rate, on a machine ``slowdown`` times
-    slower than this one."""
+    """The CPU time (s) a period needs at the tick's p99, rehearsed at the profile's rate,
+    on a machine ``slowdown`` times slower than this one: the gateway's own part against
+    real drives; with the embedded emulator the whole tick's p99 plus the mean of what
+    else the process does per tick (the emulator's physics steps run between ticks, on the
+    same thread)."""
     stats = bench_cycle(robot, max(0.5, REHEARSAL_TICKS / robot.can.cycle_rate_hz))
-    key = "compute" if embedded else "gateway_us"
-    return slowdown * stats[key]["p99_us"] * 1e-6
+    if not embedded:
+        return slowdown * stats["gateway_us"]["p99_us"] * 1e-6
+    between = max(0.0, stats["wall_us_per_tick"] - stats["mean_compute_us"])
+    return slowdown * (stats["compute"]["p99_us"] + between) * 1e-6
 
 
 def choose_rate(

@@ -90,30 +90,36 @@ class TensionBoundsMonitor:
         return out
 
 
-def snag(views: CableViews, limits: MonitorLimits, degraded: np.ndarray) -> list[Verdict]:
+class SnagMonitor:
     """Trusted tension above the distribution's by more than the snag margin beyond the
     tension-tracking band (SkyCam-style extra-load cut-out,
-    :meth:`MonitorLimits.snag_threshold_N`); disputed load cells wait
-    (:meth:`CableViews.judgeable`)."""
-    desired = views.tension_desired_N
-    excess = views.tension_N(degraded) - desired
-    watch = views.judgeable(degraded, limits.agreement_N(desired))
-    over = watch & (excess > limits.snag_margin_N)
-    if not over.any():  # the nominal tick: the band is not needed
-        return []
-    threshold = limits.snag_threshold_N(desired, views.drum_length_m)
-    return [
-        Verdict(
-            "snag",
-            Severity.FAULT,
-            limits.names[i],
-            f"{excess[i]:.1f} N above the desired {desired[i]:.1f} N (threshold "
-            f"{threshold[i]:.1f} N: margin {limits.snag_margin_N[i]:g} N + tracking band)",
-            views.time_s,
-            {"excess_N": float(excess[i]), "threshold_N": float(threshold[i])},
-        )
-        for i in (over & (excess > threshold)).nonzero()[0]
-    ]
+    :meth:`MonitorLimits.snag_threshold_N`); said once per cable until it is back under
+    the threshold; disputed load cells wait (:meth:`CableViews.judgeable`)."""
+
+    def __init__(self, limits: MonitorLimits) -> None:
+        self.limits = limits
+        self._over = Persistent(len(limits.names), 1)
+
+    def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
+        limits, desired = self.limits, views.tension_desired_N
+        excess = views.tension_N(degraded) - desired
+        watch = views.judgeable(degraded, limits.agreement_N(desired))
+        over = watch & (excess > limits.snag_margin_N)
+        if over.any():  # else the nominal tick: the band is not needed
+            threshold = limits.snag_threshold_N(desired, views.drum_length_m)
+            over &= excess > threshold
+        return [
+            Verdict(
+                "snag",
+                Severity.FAULT,
+                limits.names[i],
+                f"{excess[i]:.1f} N above the desired {desired[i]:.1f} N (threshold "
+                f"{threshold[i]:.1f} N: margin {limits.snag_margin_N[i]:g} N + tracking band)",
+                views.time_s,
+                {"excess_N": float(excess[i]), "threshold_N": float(threshold[i])},
+            )
+            for i in self._over.update(over)
+        ]
 
 
 class BreakMonitor:
