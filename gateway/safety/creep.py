@@ -7,8 +7,10 @@ loop (if on) reels in to restore it; the length error seen is therefore
 the length Jacobian J (N, dof) is indistinguishable from a pose offset — the platform
 settles where the other cables take the creep up — so only its parity part r = P ε,
 P = I − J(JᵀJ)⁻¹Jᵀ, is observable (N − dof dimensions). Samples are taken at rest only (a
-move changes the distribution faster than any creep), one per ``sample_s``; the slope ṙ is
-the least-squares trend over the last ``window_s``. A creep rate c on cable i alone makes
+move changes the distribution faster than any creep), from ``settle_s`` after a motion on,
+one per ``sample_s``; the slope ṙ is the least-squares trend over the last ``window_s``,
+and a creep is warned only when both halves of the window show it alike (a settling tail
+decays). A creep rate c on cable i alone makes
 ṙ = c·P[:, i]; the cable whose column explains ṙ best (parity-space isolation) is the
 creeping one, at c = P[:, i]·ṙ / P_ii, when that explains ≥ ``explained_min`` of |ṙ|².
 """
@@ -31,12 +33,14 @@ class CreepEstimator:
         sample_s: float = 0.1,
         min_span_s: float = 10.0,
         explained_min: float = 0.8,
+        settle_s: float = 10.0,
     ) -> None:
         self.limits, self.window_s, self.sample_s = limits, window_s, sample_s
+        self.settle_s = settle_s
         self.explained_min = explained_min
         self.min_span_s = min(min_span_s, window_s)
         self._samples: deque[tuple[float, np.ndarray]] = deque()
-        self._next_s = -np.inf
+        self._next_s: float | None = -np.inf
         n = len(limits.names)
         self.rate_m_per_s = np.zeros(n)
         self.since_reference_m = np.zeros(n)
@@ -44,19 +48,23 @@ class CreepEstimator:
         self._warned = np.zeros(n, dtype=bool)
 
     def restart(self) -> None:
-        """Motion or a new reference: the trend starts again (the total is kept)."""
+        """Motion or a new reference: the trend starts again (the total is kept), once
+        the rest after it has lasted ``settle_s`` (the servos' integrators and the tension
+        loop settle for seconds after a move: a decaying tail, not a creep)."""
         self._samples.clear()
-        self._next_s = -np.inf
+        self._next_s = None
 
     def due(self, time_s: float) -> bool:
         """A sample is due (the caller then builds ε and P for :meth:`update`)."""
+        if self._next_s is None:  # the first tick at rest after a motion
+            self._next_s = time_s + self.settle_s
         return time_s >= self._next_s
 
     def update(
         self, time_s: float, length_error_m: np.ndarray, parity: np.ndarray
     ) -> list[Verdict]:
         """``length_error_m`` (N,) ε this tick; ``parity`` (N, N) P at the pose."""
-        if time_s < self._next_s or not np.all(np.isfinite(length_error_m)):
+        if not self.due(time_s) or not np.all(np.isfinite(length_error_m)):
             return []
         self._next_s = time_s + self.sample_s
         residual = parity @ length_error_m
@@ -70,8 +78,7 @@ class CreepEstimator:
             return []
         t = np.array([s[0] for s in self._samples])
         r = np.array([s[1] for s in self._samples])
-        tc = t - t.mean()
-        slope = tc @ (r - r.mean(axis=0)) / (tc @ tc)
+        slope = _trend(t, r)
         diag = np.diagonal(parity)
         observable = diag > 1e-6
         safe = np.where(observable, diag, 1.0)
@@ -88,6 +95,13 @@ class CreepEstimator:
         self.since_reference_m = np.zeros_like(rates)
         self.since_reference_m[best] = float(parity[:, best] @ total) / diag[best]
         if rates[best] <= self.limits.creep_warn_m_per_s[best] or self._warned[best]:
+            return []
+        # a creep is steady: both halves of the window show it (a settling tail decays)
+        half = t.size // 2
+        early, late = (
+            parity[:, best] @ _trend(t[k], r[k]) for k in (slice(0, half), slice(half, None))
+        )
+        if not 0.5 <= late / early <= 2.0:
             return []
         self._warned[best] = True
         return [
@@ -107,3 +121,9 @@ class CreepEstimator:
                 },
             )
         ]
+
+
+def _trend(t: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Least-squares slope (N,) of samples r (K, N) at times t (K,)."""
+    tc = t - t.mean()
+    return tc @ (r - r.mean(axis=0)) / (tc @ tc)
