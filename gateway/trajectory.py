@@ -54,23 +54,24 @@ class Sample(NamedTuple):
     acceleration: np.ndarray
 
 
-class Plan:
-    """One ruckig trajectory with its start time on the cycle clock, and its goal (a
-    position to rest at, or a velocity to reach, under ``limits``) to plan it again from
-    another state (:meth:`Planner.resume`)."""
+@dataclass(frozen=True, slots=True)
+class Goal:
+    """What a plan is for: rest at ``target``, or reach ``velocity``, under ``limits``."""
 
-    def __init__(
-        self,
-        trajectory: Trajectory,
-        start_s: float,
-        limits: Limits,
-        target: np.ndarray | None = None,
-        velocity: np.ndarray | None = None,
-    ) -> None:
+    limits: Limits
+    target: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+
+
+class Plan:
+    """One ruckig trajectory with its start time on the cycle clock, and its goal (to plan
+    it again from another state, :meth:`Planner.resume`)."""
+
+    def __init__(self, trajectory: Trajectory, start_s: float, goal: Goal) -> None:
         self.trajectory = trajectory
         self.start_s = start_s
         self.duration_s = float(trajectory.duration)
-        self.limits, self.target, self.velocity = limits, target, velocity
+        self.goal = goal
 
     def at(self, time_s: float) -> Sample:
         p, v, a = self.trajectory.at_time(max(0.0, time_s - self.start_s))
@@ -94,26 +95,19 @@ class Planner:
         self._otg = Ruckig(n)
         self._input = InputParameter(n)
 
-    def _calculate(
-        self,
-        start: Sample,
-        limits: Limits,
-        start_s: float,
-        target: np.ndarray | None = None,
-        velocity: np.ndarray | None = None,
-    ) -> Plan:
+    def _calculate(self, start: Sample, start_s: float, goal: Goal) -> Plan:
         inp = self._input
         inp.current_position = start.position.tolist()
         inp.current_velocity = start.velocity.tolist()
         inp.current_acceleration = start.acceleration.tolist()
-        inp.max_velocity = limits.velocity.tolist()
-        inp.max_acceleration = limits.acceleration.tolist()
-        inp.max_jerk = limits.jerk.tolist()
+        inp.max_velocity = goal.limits.velocity.tolist()
+        inp.max_acceleration = goal.limits.acceleration.tolist()
+        inp.max_jerk = goal.limits.jerk.tolist()
         trajectory = Trajectory(self.n)
         result = self._otg.calculate(inp, trajectory)
         if result not in (Result.Working, Result.Finished):
             raise PlanError(f"ruckig could not plan ({result.name})")
-        return Plan(trajectory, start_s, limits, target, velocity)
+        return Plan(trajectory, start_s, goal)
 
     def to_position(
         self, start: Sample, target: np.ndarray, limits: Limits, start_s: float
@@ -125,7 +119,7 @@ class Planner:
         inp.target_position = goal.tolist()
         inp.target_velocity = [0.0] * self.n
         inp.target_acceleration = [0.0] * self.n
-        return self._calculate(start, limits, start_s, target=goal)
+        return self._calculate(start, start_s, Goal(limits, target=goal))
 
     def to_velocity(
         self, start: Sample, velocity: np.ndarray, limits: Limits, start_s: float
@@ -136,14 +130,15 @@ class Planner:
         goal = np.asarray(velocity, dtype=float)
         inp.target_velocity = goal.tolist()
         inp.target_acceleration = [0.0] * self.n
-        return self._calculate(start, limits, start_s, velocity=goal)
+        return self._calculate(start, start_s, Goal(limits, velocity=goal))
 
     def resume(self, plan: Plan, start: Sample, start_s: float) -> Plan:
         """``plan``'s goal under its limits, planned again from ``start`` at ``start_s``."""
-        if plan.target is not None:
-            return self.to_position(start, plan.target, plan.limits, start_s)
-        assert plan.velocity is not None
-        return self.to_velocity(start, plan.velocity, plan.limits, start_s)
+        goal = plan.goal
+        if goal.target is not None:
+            return self.to_position(start, goal.target, goal.limits, start_s)
+        assert goal.velocity is not None
+        return self.to_velocity(start, goal.velocity, goal.limits, start_s)
 
 
 def hold_plan(planner: Planner, position: np.ndarray, start_s: float) -> Plan:
