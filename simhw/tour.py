@@ -11,6 +11,7 @@ target, and how close the trusted tensions came to the slack and snag thresholds
 from __future__ import annotations
 
 import asyncio
+import gc
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -200,6 +201,8 @@ def run_tour(
         rig = await Rig.start(robot, seed=seed, start_up=False, timed=not realtime)
         try:
             cycle, task = await ready_cycle(rig, charge=charge)
+            gc.collect()
+            gc.freeze()  # as the daemon does once configured: no full collections in a tick
             margins = _Margins(cycle)
             margins.verdicts = [e.message for e in cycle.events if e.verdict is not None]
             try:
@@ -210,6 +213,7 @@ def run_tour(
             margins.drain()
         finally:
             rig.close()
+            gc.unfreeze()
         return TourResult(
             robot.name,
             cycle.rate_hz,
