@@ -40,6 +40,8 @@ from gateway.model.statics import pose_statics
 from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
+from gateway.procedures.base import Context, Outcome, Procedure
+from gateway.procedures.pretension import Pretension
 from gateway.records import STAGES, Event, TickRecord, Timing
 from gateway.robot import RobotModel
 from gateway.safety.comms import CommsMonitor, missing_fault_ticks
@@ -74,8 +76,6 @@ TENSIONED = frozenset(
         Mode.STOPPING,
     }
 )
-PRETENSION_LOOP_GAIN = 0.05
-"""Largest tension-loop gain per tick k·g·T while pretensioning (see _pretension_step)."""
 WFW_MARGIN_PERIOD_S = 0.1
 """Time between evaluations of the WFW margin (a second QP, ~60 µs: every 10th tick put it
 in the tick's p99); a warning, it changes over a move, not a tick; an infeasible
@@ -182,8 +182,9 @@ class Cycle:
         self._pending: _PendingMove | None = None
         self._jog_until = 0.0
         self._jog_cable: int | None = None
-        self._pretension_ok_since: float | None = None
-        self._pretension_started = 0.0
+        self.procedure: Procedure | None = None
+        """The running commissioning procedure (stepped while pretensioning)."""
+        self._pretension = Pretension(self.control, self.limits.names)
         self._after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
         self._ik: tuple[bytes, CableState, np.ndarray] | None = None
@@ -558,7 +559,7 @@ class Cycle:
             self.cable_cmd = self.cable_plan.at(t_next)
         self._cmd_s = t_next
         if mode is Mode.PRETENSIONING:
-            self._pretension_step(views)
+            self._procedure_step(views)
         elif self._jog_cable is not None:
             self._cable_jog_guard(views)
         plan = self.cable_plan
@@ -566,44 +567,34 @@ class Cycle:
             self.cable_plan = None
             self._set_mode(self._after_stop, "motion done")
 
-    def _pretension_step(self, views: Any) -> None:
-        """Per-cable velocity v = g·(t − t_des), within the cable limits, via ruckig;
-        done when every active cable is within tolerance for 0.2 s. The tension changes by
-        k·g·T·e per tick (k = EA/l): g is the profile's gain, capped so that k·g·T stays at
-        PRETENSION_LOOP_GAIN, which converges without ringing at every rate (measured:
-        ipanema1 at 250 Hz rang ±15 N and never settled at k·g·T = 0.18)."""
-        c = self.control
-        measured = views.tension_N(self.degraded)
-        error = np.where(self.active, measured - self.tension_desired_N, 0.0)
-        stiffness = self.w.axial_stiffness_N / views.drum_length_m
-        gain = np.minimum(
-            c.pretension_gain_m_per_N_s, PRETENSION_LOOP_GAIN / (stiffness * self.period_s)
-        )
-        velocity = np.clip(
-            gain * error,
-            -self.cable_limits.velocity,
+    def _procedure_context(self, views: CableViews) -> Context:
+        return Context(
+            self.now,
+            self.period_s,
+            views.tension_N(self.degraded),
+            self.tension_desired_N,
+            self.w.axial_stiffness_N / views.drum_length_m,
+            self.active,
             self.cable_limits.velocity,
         )
-        self.cable_plan = self.cable_planner.to_velocity(
-            self.cable_cmd, velocity, self.cable_limits, self._cmd_s
-        )
-        within = np.all(np.abs(error) < c.pretension_tolerance_N)
-        if not within:
-            self._pretension_ok_since = None
-        elif self._pretension_ok_since is None:
-            self._pretension_ok_since = self.now
-        if self._pretension_ok_since is not None and self.now - self._pretension_ok_since >= 0.2:
-            self._enter_pose_mode(views)
-            return
-        if self.now - self._pretension_started > c.pretension_timeout_s:
-            worst = int(np.argmax(np.abs(error)))
-            self._fault_stop(
-                f"pretension timed out after {c.pretension_timeout_s:g} s: cable "
-                f"{self.limits.names[worst]} at {measured[worst]:.1f} N, wants "
-                f"{self.tension_desired_N[worst]:.1f} N"
-            )
 
-    def _enter_pose_mode(self, views: Any) -> None:
+    def _procedure_step(self, views: CableViews) -> None:
+        """Step the running procedure: its cable velocities through ruckig (within the
+        cable limits), then its outcome — done: the pose is taken over; failed: fault."""
+        procedure = self.procedure
+        assert procedure is not None
+        step = procedure.step(self._procedure_context(views))
+        self.cable_plan = self.cable_planner.to_velocity(
+            self.cable_cmd, step.velocity_m_s, self.cable_limits, self._cmd_s
+        )
+        if step.outcome is Outcome.DONE:
+            self.procedure = None
+            self._enter_pose_mode(views, step.message)
+        elif step.outcome is Outcome.FAILED:
+            self.procedure = None
+            self._fault_stop(step.message)
+
+    def _enter_pose_mode(self, views: CableViews, why: str) -> None:
         fk = self.estimator.fk
         if fk is None or not fk.converged:
             self._fault_stop(f"pose estimate did not converge: {fk.reason if fk else 'none'}")
@@ -621,7 +612,7 @@ class Cycle:
             pose, self.tension_desired_N
         )
         self.encoders.arm(views)
-        self._set_mode(Mode.PRETENSIONED, "every cable at its distributed tension")
+        self._set_mode(Mode.PRETENSIONED, why)
         self._set_mode(
             Mode.READY,
             f"pose estimate {np.round(pose, 4).tolist()} (rms residual "
@@ -875,10 +866,14 @@ class Cycle:
         winches = fb.state[: self.n]
         if not np.all(winches[self.active] == PowerState.OPERATION_ENABLED):
             return Reply(False, "pretension: the winch drives are not all enabled yet")
+        if self.views is None:
+            return Reply(False, "pretension: no cable views yet (the cycle has not ticked)")
+        why = self._pretension.start(self._procedure_context(self.views))
+        if why is not None:
+            return Reply(False, f"pretension: {why}")
+        self.procedure = self._pretension
         self.pose_mode = False
         self.plan = None
-        self._pretension_started = self.now
-        self._pretension_ok_since = None
         self._set_mode(Mode.PRETENSIONING, "pretension: taking every cable to its distribution")
         return Reply(True)
 

@@ -1,0 +1,58 @@
+"""Pretension: take up the slack until every cable carries its distributed tension."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gateway.procedures.base import Context, Outcome, Step
+from gateway.profile.schema import Control
+
+LOOP_GAIN = 0.05
+"""Largest tension-loop gain per tick k·g·T (see :meth:`Pretension.step`)."""
+SETTLED_S = 0.2
+"""How long every cable must stay within tolerance."""
+
+
+class Pretension:
+    """Per-cable velocity v = g·(t − t_des), within the cable limits; done when every
+    active cable is within ``pretension_tolerance_N`` for :data:`SETTLED_S`, failed after
+    ``pretension_timeout_s``. The tension changes by k·g·T·e per tick (k = EA/l): g is the
+    profile's gain, capped so that k·g·T stays at :data:`LOOP_GAIN`, which converges
+    without ringing at every rate (ipanema1 at 250 Hz rang ±15 N and never settled at
+    k·g·T = 0.18)."""
+
+    name = "pretension"
+
+    def __init__(self, control: Control, names: tuple[str, ...]) -> None:
+        self.control, self.names = control, names
+        self._started_s = 0.0
+        self._within_since: float | None = None
+
+    def start(self, ctx: Context) -> str | None:
+        self._started_s, self._within_since = ctx.now_s, None
+        return None
+
+    def step(self, ctx: Context) -> Step:
+        c = self.control
+        error = np.where(ctx.active, ctx.tension_N - ctx.tension_desired_N, 0.0)
+        gain = np.minimum(
+            c.pretension_gain_m_per_N_s, LOOP_GAIN / (ctx.stiffness_N_m * ctx.period_s)
+        )
+        limit = ctx.velocity_limit_m_s
+        velocity = np.clip(gain * error, -limit, limit)
+        if not np.all(np.abs(error) < c.pretension_tolerance_N):
+            self._within_since = None
+        elif self._within_since is None:
+            self._within_since = ctx.now_s
+        if self._within_since is not None and ctx.now_s - self._within_since >= SETTLED_S:
+            return Step(velocity, Outcome.DONE, "every cable at its distributed tension")
+        if ctx.now_s - self._started_s > c.pretension_timeout_s:
+            worst = int(np.argmax(np.abs(error)))
+            return Step(
+                velocity,
+                Outcome.FAILED,
+                f"pretension timed out after {c.pretension_timeout_s:g} s: cable "
+                f"{self.names[worst]} at {ctx.tension_N[worst]:.1f} N, wants "
+                f"{ctx.tension_desired_N[worst]:.1f} N",
+            )
+        return Step(velocity)
