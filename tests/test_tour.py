@@ -27,7 +27,9 @@ from tools.cli import app
 from tools.rate_fit import choose_rate
 
 
-@pytest.mark.parametrize(("profile", "moves"), [("planar-2", 4), ("room-4x4x3", 3)])
+@pytest.mark.parametrize(
+    ("profile", "moves"), [("planar-2", 4), ("room-4x4x3", 3), ("ipanema1", 2), ("cogiro", 2)]
+)
 def test_a_tour_of_accepted_moves_raises_no_verdict(profile: str, moves: int) -> None:
     """Targets drawn (seed 1) over the whole accepted workspace, at the profile's velocity
     and half of it: every accepted move ends holding at its target, with no verdict at all
