@@ -24,10 +24,10 @@ from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
 from tools.sim_cmd import spawn_sim
 
-#: The cycle rate across processes (the remote buses' round trip is ~0.4 ms on an idle
-#: machine, `cdpr-gateway bench realtime`; 200 Hz leaves a loaded CI machine 15 ms, the
-#: feedback timeout, before a late drive is a fault).
-RATE_HZ = 200
+#: The cycle rate across processes: four processes (emulator, daemon, subscriber, test)
+#: share two cores, and the daemon's tick p99 there is ~3 ms on a slow machine; 100 Hz
+#: leaves it the 40 % of the period the rate fit asks for (`tools/rate_fit.py`).
+RATE_HZ = 100
 
 #: Counts cdpr/ROBOT/state for argv[2] seconds and prints what it saw as one JSON line.
 SUBSCRIBER = """
