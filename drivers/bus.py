@@ -211,6 +211,13 @@ class BusPort:
         else:
             self._handlers[arbitration_id] = handler
 
+    def drain_events(self) -> list[BusEvent]:
+        """Every event queued since the last call."""
+        out = []
+        while not self.events.empty():
+            out.append(self.events.get_nowait())
+        return out
+
     def unsubscribe(self, arbitration_id: int, extended: bool = False) -> None:
         if extended:
             self._ext_handlers.pop(arbitration_id, None)

@@ -7,6 +7,7 @@ carriage travel (m) for a level-wind. Drivers convert to and from counts.
 
 from __future__ import annotations
 
+import asyncio
 import math
 from dataclasses import dataclass
 from enum import StrEnum
@@ -147,3 +148,27 @@ class WinchDriver(Protocol):
     def drain_events(self) -> list[DriveEvent]: ...
 
     async def shutdown(self, timeout_s: float) -> None: ...
+
+
+async def first_feedback(
+    driver: WinchDriver, setpoints: Setpoints, n_winches: int, period_s: float, timeout_s: float
+) -> tuple[Feedback, float]:
+    """Exchange (``setpoints`` held) every period until every axis has reported its position
+    and each of the first ``n_winches`` its drum angle and tension: that feedback and the
+    loop time its exchange began. Raises StartupError naming the silent ones after
+    ``timeout_s``."""
+    loop = asyncio.get_running_loop()
+    n, end = n_winches, loop.time() + timeout_s
+    while True:
+        began = loop.time()
+        fb = await driver.exchange(setpoints, began + 0.9 * period_s)
+        seen = np.isfinite(fb.position)
+        seen[:n] &= np.isfinite(fb.drum_angle_rad[:n]) & np.isfinite(fb.tension_N[:n])
+        if seen.all():
+            return fb, began
+        if loop.time() > end:
+            names = [s.name for s, ok in zip(driver.specs, seen, strict=True) if not ok]
+            raise StartupError(
+                f"no feedback within {timeout_s:g} s from {', '.join(names)} after start-up"
+            )
+        await asyncio.sleep(period_s)

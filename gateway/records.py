@@ -3,6 +3,8 @@ tick record, events, and the per-stage timing history."""
 
 from __future__ import annotations
 
+import asyncio
+from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -70,3 +72,29 @@ class Timing:
     def stats_us(self) -> dict[str, dict[str, float]]:
         n = min(self.count, self.history)
         return {name: summary_us(values[:n]) for name, values in self.stages.items()}
+
+
+class Outbox:
+    """Bounded queues to every subscriber of the tick records and events, and the last
+    10,000 events; a full queue drops the item (counted), the tick never waits."""
+
+    def __init__(self, queue_size: int) -> None:
+        self.queue_size = queue_size
+        self.events: deque[Event] = deque(maxlen=10_000)
+        self._subscribers: list[asyncio.Queue[TickRecord | Event]] = []
+        self.dropped = 0
+
+    def subscribe(self, size: int | None = None) -> asyncio.Queue[TickRecord | Event]:
+        """A bounded queue of every tick record and event; when full, new items drop."""
+        queue: asyncio.Queue[TickRecord | Event] = asyncio.Queue(size or self.queue_size)
+        self._subscribers.append(queue)
+        return queue
+
+    def publish(self, item: TickRecord | Event) -> None:
+        if isinstance(item, Event):
+            self.events.append(item)
+        for queue in self._subscribers:
+            try:
+                queue.put_nowait(item)
+            except asyncio.QueueFull:
+                self.dropped += 1

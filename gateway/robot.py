@@ -12,9 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gateway.model.cable import cross_section_m2, length_per_radian_m, winding_radius_m
-from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.model.forward import forward_kinematics
+from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
 from gateway.model.pose import MotionPattern
-from gateway.model.statics import gravity_wrench, inertial_wrench
+from gateway.model.statics import gravity_wrench, inertial_wrench, pose_statics
 from gateway.model.tension import QPDistributor
 from gateway.model.workspace import FeasibilityResult, WrenchSet, wrench_feasible
 from gateway.profile.schema import Robot
@@ -120,6 +121,16 @@ class RobotModel:
             nominal = nominal + self.inertial_wrench(pose, acceleration)
         half = np.array(list(ws.force_range_N) + list(ws.moment_range_Nm), dtype=float)
         return WrenchSet(nominal, payload, half)
+
+    def load_compiled(self) -> None:
+        """Call each compiled kinematics routine once: numba loads it from its cache on the
+        first call (~5 ms each), which must not happen inside a real-time tick (the creep
+        monitor's first parity projector stalled one 5.3 ms)."""
+        home, geometry = self.home_pose, self.geometry
+        state = inverse_kinematics(geometry, home)
+        length_jacobian(geometry, home, state)
+        forward_kinematics(geometry, state.lengths_m, home)
+        pose_statics(geometry, home, self.mass_kg, self.com_m, self.gravity_m_s2)
 
     def pose_feasible(
         self, pose: np.ndarray, active: np.ndarray | None = None

@@ -9,13 +9,51 @@ already, so they stop nothing; a load cell the transient disputes is still set a
 Rules that a consequence cannot produce — a break the torque view confirms, slip and
 encoder faults, layering, comms, drive faults — stay faults of their own, so a second real
 fault is never hidden.
+
+:class:`MonitorSet` runs the monitors the state arms; :func:`reaction` turns their verdicts
+into what the state machine does.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
-from gateway.safety.verdict import Verdict
+import numpy as np
+
+from drivers.bus import BusEvent
+from drivers.driver import DriveEvent, Feedback
+from gateway.estimate import Estimator
+from gateway.safety.comms import CommsMonitor
+from gateway.safety.creep import CreepEstimator
+from gateway.safety.limits import MonitorLimits
+from gateway.safety.monitors import (
+    BreakMonitor,
+    EncoderMonitor,
+    FkResidualMonitor,
+    LevelWindMonitor,
+    LoadCellMonitor,
+    SnagMonitor,
+    TensionBoundsMonitor,
+    WfwMonitor,
+)
+from gateway.safety.verdict import Severity, Verdict
+from gateway.safety.views import CableViews
+from gateway.state import AT_REST, POWERED, Mode
+
+TENSIONED = frozenset(
+    {
+        Mode.PRETENSIONED,
+        Mode.READY,
+        Mode.PLANNING,
+        Mode.MOVING,
+        Mode.JOGGING,
+        Mode.HOLDING,
+        Mode.STOPPING,
+    }
+)
+"""States in which the cables are known to be tensioned (monitors of tension armed)."""
 
 CONSEQUENCES = frozenset(
     {
@@ -58,3 +96,119 @@ class Causes:
         ):
             return verdict
         return dataclasses.replace(verdict, cause=f"{cause.rule} {cause.cable or ''}".strip())
+
+
+@dataclass(slots=True)
+class Watch:
+    """What the cycle tells the monitors about itself this tick."""
+
+    mode: Mode
+    pose_mode: bool
+    cable_jog: bool
+    """A single cable is jogged (its tension is meant to leave the distribution)."""
+    still: np.ndarray
+    """(N,) cables the trajectory holds still (load cell vs torque view compared)."""
+    desired_N: np.ndarray
+    admittance_m: np.ndarray
+    active: np.ndarray
+    degraded: np.ndarray
+    parity: Callable[[], np.ndarray]
+    """P (N, N) at the commanded pose (asked for only when the creep monitor samples)."""
+
+
+class MonitorSet:
+    """Every redundancy monitor of DESIGN §4, armed by the state (ros2_control's
+    controller ``update()``: views in, verdicts out; what to do is :func:`reaction`'s)."""
+
+    def __init__(
+        self,
+        limits: MonitorLimits,
+        estimator: Estimator,
+        comms: CommsMonitor,
+        creep_window_s: float,
+    ) -> None:
+        self.limits = limits
+        self.estimator = estimator
+        self.comms = comms
+        self.bounds = TensionBoundsMonitor(limits)
+        self.snags = SnagMonitor(limits)
+        self.breaks = BreakMonitor(limits)
+        self.encoders = EncoderMonitor(limits)
+        self.loadcells = LoadCellMonitor(limits)
+        self.level_winds = LevelWindMonitor(limits)
+        self.residuals = FkResidualMonitor(limits)
+        self.wfw = WfwMonitor(limits)
+        self.creep = CreepEstimator(limits, creep_window_s)
+
+    def update(
+        self,
+        fb: Feedback,
+        views: CableViews,
+        drive_events: list[DriveEvent],
+        bus_events: list[BusEvent],
+        watch: Watch,
+    ) -> list[Verdict]:
+        out = self.comms.update(fb, drive_events, bus_events)
+        mode = watch.mode
+        if mode not in POWERED:
+            return out
+        out += self.encoders.update(views)
+        out += self.breaks.update(views, exclude=self.encoders.disagreeing)
+        ref, w, n = self.estimator.ref, self.estimator.winch, self.estimator.n
+        assert ref is not None
+        ideal = ref.level_wind_m + w.level_wind_m(fb.drum_angle_rad[:n], ref.drum_rad)
+        out += self.level_winds.update(fb.time_s, fb.position[n:] - ideal, fb.fresh[n:])
+        if not (mode in TENSIONED or (mode is Mode.FAULT and watch.pose_mode)):
+            return out
+        degraded = watch.degraded
+        out += self.bounds.update(views, degraded)
+        out += self.loadcells.update(views, watch.still)
+        out += self.residuals.update(views)
+        if watch.pose_mode and not watch.cable_jog:
+            out += self.snags.update(views, degraded)
+        if mode in AT_REST and self.creep.due(views.time_s):
+            # creep e: t = k(l − L0_cmd − e), t_d = k(l − L0_cmd + adm) → e = Δt/k − adm
+            k = w.axial_stiffness_N / views.drum_length_m
+            error = (watch.desired_N - views.tension_N(degraded)) / k - watch.admittance_m
+            out += self.creep.update(
+                views.time_s, np.where(watch.active, error, 0.0), watch.parity()
+            )
+        elif mode not in AT_REST:
+            self.creep.restart()
+        return out
+
+    def rearm(self, views: CableViews, active: np.ndarray) -> None:
+        """After a reset: encoders referenced again, breaks known only for dropped cables."""
+        self.comms.clear()
+        self.encoders.arm(views)
+        self.breaks = BreakMonitor(self.limits)
+        self.breaks.broken = ~active
+
+
+@dataclass(slots=True)
+class Reaction:
+    """What the state machine does about one tick's verdicts."""
+
+    reported: list[Verdict] = field(default_factory=list)
+    """Every verdict, labelled with its cause where it is a consequence."""
+    degrade: list[int] = field(default_factory=list)
+    """Cables whose load cell is set aside (the torque view is trusted)."""
+    broken: list[int] = field(default_factory=list)
+    fault: Verdict | None = None
+    """The first fault verdict that is no break (the cycle stops in fault)."""
+
+
+def reaction(verdicts: list[Verdict], causes: Causes, names: list[str]) -> Reaction:
+    """Verdicts → reaction; a break or a fault opens the cause its consequences name."""
+    out = Reaction()
+    for v in verdicts:
+        v = causes.label(v)
+        out.reported.append(v)
+        if v.rule == "loadcell_disagrees" and v.cable is not None:
+            out.degrade.append(names.index(v.cable))
+        if v.rule == "break" and v.cable is not None:
+            causes.open(v)
+            out.broken.append(names.index(v.cable))
+        elif v.severity is Severity.FAULT and out.fault is None:
+            out.fault = v
+    return out

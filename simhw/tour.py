@@ -111,7 +111,7 @@ class _Margins:
 
     def __init__(self, cycle: Cycle) -> None:
         self.queue = cycle.subscribe(1 << 20)
-        self.slack_floor_N = cycle.bounds.low_N
+        self.slack_floor_N = cycle.monitors.bounds.low_N
         self.limits = cycle.limits
         self.slack = self.snag = np.inf
         self.verdicts: list[str] = []
@@ -148,7 +148,7 @@ async def tour(
     it; stop at the first move that does not end holding (within its planned duration +
     ``timeout_s``)."""
     loop = asyncio.get_running_loop()
-    full = float(cycle.pose_limits.velocity[0])
+    full = float(cycle.motion.pose_limits.velocity[0])
     dim = cycle.model.pattern.dim
     results = []
     for k, target in enumerate(targets):

@@ -49,7 +49,7 @@ def test_an_unencodable_record_is_counted_and_publishing_goes_on(
             await asyncio.sleep(2 * cycle.period_s)
             record = await records.get()
             # a numpy integer where the payload wants an int: json cannot encode it
-            cycle._publish(record._replace(index=np.int64(record.index)))
+            cycle.outbox.publish(record._replace(index=np.int64(record.index)))
             await asyncio.sleep(5 * cycle.period_s)  # the publisher runs between ticks
             good = cycle.ticks
             with arrived:  # zenoh delivers on its own thread, in real time

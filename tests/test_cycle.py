@@ -224,7 +224,7 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
         await asyncio.sleep(0.6)
         assert cycle.mode is Mode.MOVING and cycle.plan is not None
         assert cycle.robot.can.extrapolation_periods == 1
-        t, period = cycle._cmd_s, cycle.period_s
+        t, period = cycle.motion.cmd_s, cycle.period_s
         pose, cable = cycle.pose_cmd, cycle.cable_cmd
         assert pose.velocity[0] == pytest.approx(0.1, rel=0.01)
         cycle._catch_up(t + 4 * period)  # the SYNC after three skipped deadlines
@@ -236,7 +236,7 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
         )
         assert not cycle.pose_cmd.velocity.any() and not cycle.cable_cmd.velocity.any()
         plan = cycle.plan
-        assert plan.start_s == t + 4 * period and cycle._cmd_s == t + 4 * period
+        assert plan.start_s == t + 4 * period and cycle.motion.cmd_s == t + 4 * period
         np.testing.assert_allclose(plan.at(plan.start_s).position, cycle.pose_cmd.position)
         np.testing.assert_allclose(plan.at(plan.start_s + plan.duration_s).position, target)
 
@@ -254,7 +254,7 @@ def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
         assert (await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})).ok
         await asyncio.sleep(0.6)
         assert cycle.robot.can.extrapolation_periods == 3
-        t, period = cycle._cmd_s, cycle.period_s
+        t, period = cycle.motion.cmd_s, cycle.period_s
         pose, cable = cycle.pose_cmd, cycle.cable_cmd
         cycle._catch_up(t + 2 * period)
         np.testing.assert_allclose(

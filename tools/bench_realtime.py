@@ -64,7 +64,7 @@ async def _window(cycle: Cycle, task: asyncio.Task[None], seconds: float) -> dic
     await asyncio.sleep(0.1)
     assert cycle.ticker is not None
     start, lateness_from = cycle.timing.count, cycle.ticker.count
-    missing_from = cycle.comms.ticks_with_missing
+    missing_from = cycle.monitors.comms.ticks_with_missing
     t0 = loop.time()
     try:
         await bring_to_ready(cycle, timeout_s=30.0)
@@ -81,7 +81,7 @@ async def _window(cycle: Cycle, task: asyncio.Task[None], seconds: float) -> dic
     out["overruns_per_min"] = round(cycle.overruns / elapsed * 60, 2)
     out["overrun_percent"] = round(100 * cycle.ticker.missed_total / max(1, out["ticks"]), 3)
     out["ticks_with_missing_frames_percent"] = round(
-        100 * (cycle.comms.ticks_with_missing - missing_from) / max(1, out["ticks"]), 2
+        100 * (cycle.monitors.comms.ticks_with_missing - missing_from) / max(1, out["ticks"]), 2
     )
     out["faults"] = [e.message for e in cycle.events if "→ fault" in e.message]
     return out

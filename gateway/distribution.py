@@ -1,0 +1,169 @@
+"""Desired cable tensions each tick (DESIGN §3.4): the distribution of the wrench acting
+at the commanded pose, its live WFW margin, the ramp back after infeasible poses, and the
+admittance that closes the tension loop on the lengths.
+
+The distribution solves Aᵀt = −w_ext with t in the commanded box [t_min + h, t_max − h]
+(min ‖t − t_ref‖, OSQP; or the closed form), w_ext = gravity + d'Alembert wrench at the
+commanded acceleration. The admittance integrates the tension error into a length
+correction, ΔL0 = k·(t − t_d)·T per tick, clipped to ±limit_m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
+from gateway.model.workspace import nearest_feasible_position
+from gateway.pathcheck import PoseChecker
+from gateway.poseframe import PoseFrame
+from gateway.profile.schema import Control
+from gateway.robot import RobotModel
+
+WFW_MARGIN_PERIOD_S = 0.1
+"""Time between evaluations of the WFW margin (a second QP, ~60 µs: every 10th tick put it
+in the tick's p99); a warning, it changes over a move, not a tick; an infeasible
+distribution is reported at once."""
+TENSION_SLEW_S = 0.2
+"""Time a distribution that comes back after infeasible poses takes at the least to cross
+a cable's whole box."""
+
+
+@dataclass(frozen=True, slots=True)
+class WfwSample:
+    """What the WFW monitor is told: is the wrench distributable now, with what margin."""
+
+    feasible: bool
+    margin_N: float
+    reason: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Refuge:
+    """Where to hold after a break: ``pose`` (None: nowhere near), and the margin (N) when it
+    is the pose the platform is at."""
+
+    pose: np.ndarray | None
+    margin_here_N: float | None
+
+
+class Distribution:
+    """The desired tensions (N,) and the admittance (N,) of the cycle."""
+
+    def __init__(
+        self,
+        model: RobotModel,
+        control: Control,
+        checker: PoseChecker,
+        frame: PoseFrame,
+        period_s: float,
+    ) -> None:
+        n = model.n_cables
+        self.control = control
+        self.frame = frame
+        self.period_s = period_s
+        self.t_low_N, self.t_high_N = checker.t_low_N, checker.t_high_N
+        self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
+        self._qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
+        self.checker = checker.qp
+        """The commanded-box QP the path check uses (margins, the hold test after a
+        break)."""
+        self.desired_N = np.zeros(n)
+        self.result: TensionResult | None = None
+        self.admittance_m = np.zeros(n)
+        self._slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
+        """(N,) the fastest the desired tensions change back from a held distribution."""
+        self._slewing = False
+        """The distribution was infeasible: ramp it back in."""
+        self._margin_due_s = -np.inf
+
+    def hold(self, measured_N: np.ndarray, active: np.ndarray) -> None:
+        """Nothing to distribute (drives off, cable mode before the pose is known): the
+        desired tensions are the measured ones."""
+        self.desired_N = np.where(active, np.nan_to_num(measured_N), 0.0)
+
+    def update(
+        self,
+        now_s: float,
+        pose: np.ndarray,
+        acceleration: np.ndarray,
+        active: np.ndarray,
+        sample_margin: bool,
+    ) -> WfwSample | None:
+        """Distribute the wrench at ``pose`` (dof,) and ``acceleration`` (dof,) over the
+        ``active`` cables; with ``sample_margin``, a :class:`WfwSample` when the margin is
+        due or the distribution is infeasible."""
+        at = self.frame.state(pose).structure_matrix
+        w = self.frame.wrench(pose, acceleration)
+        if self.control.distribution == "closed_form":
+            td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, active)
+        else:
+            td = self._qp.solve(at, w, t_ref_N=self.t_ref_N, active=active)
+        self.result = td
+        sample = None
+        if sample_margin and (not td.feasible or now_s >= self._margin_due_s):
+            self._margin_due_s = now_s + WFW_MARGIN_PERIOD_S
+            margin = self.margin_N(at, w, active) if td.feasible else float("nan")
+            sample = WfwSample(td.feasible, margin, td.reason)
+        if td.feasible and self._slewing:
+            # a distribution that comes back after infeasible poses (on the way to the
+            # pose the cables left after a break can hold) may be 100s of N from the one
+            # held meanwhile: its stretch term Δt·L/EA (1.7 mm for 180 N on the room's
+            # cables) stepped into the lengths in one tick rang them to t_max; it is
+            # ramped in instead (a break's own redistribution is not: it holds the pose)
+            step = self._slew_N * self.period_s
+            ramped = np.clip(td.tensions_N, self.desired_N - step, self.desired_N + step)
+            self._slewing = not np.array_equal(ramped, td.tensions_N)
+            self.desired_N = ramped
+        elif td.feasible:
+            self.desired_N = td.tensions_N
+        else:  # best effort: the last feasible distribution, within the box of the active
+            self._slewing = True
+            self.desired_N = np.where(
+                active, np.clip(self.desired_N, self.t_low_N, self.t_high_N), 0.0
+            )
+        return sample
+
+    def margin_N(self, at: np.ndarray, w: np.ndarray, active: np.ndarray) -> float:
+        """How far (N) the cables can stay from their commanded box while balancing the
+        wrench acting now, w (dof,): the margin of the distribution aimed at the box middle,
+        the path check's measure. An accepted path keeps that margin for its whole wrench
+        set, of which w is one member, so no accepted move comes below it; one QP, not the
+        set's. The running distribution's own margin says nothing: its min-norm optimum sits
+        on the commanded floor by design."""
+        qp = self.checker
+        centre = qp.solve(at, w, t_ref_N=qp.mid_N, active=active)
+        return centre.margin_N if centre.feasible else 0.0
+
+    def refuge(self, pose: np.ndarray, active: np.ndarray, toward: np.ndarray) -> Refuge:
+        """Where the ``active`` cables can hold the platform at rest after a break: here at
+        ``pose`` (dof,) if they balance it, else the nearest such pose (searched toward
+        ``toward``, (dim,)), else nowhere."""
+        at = self.frame.state(pose).structure_matrix
+        rest = np.zeros_like(pose)
+        here = self.checker.solve(at, self.frame.wrench(pose, rest), active=active)
+        if here.feasible:
+            return Refuge(pose, here.margin_N)
+        target = nearest_feasible_position(
+            self.checker,
+            self.frame.model.geometry,
+            pose,
+            lambda p: self.frame.wrench(p, rest),
+            active,
+            toward,
+        )
+        return Refuge(target, None)
+
+    def admit(self, measured_N: np.ndarray, closed: np.ndarray) -> None:
+        """One admittance step on the ``closed`` cables (N,) from the trusted tensions. No
+        loop on the torque view: friction and the capstan band make it too coarse (a
+        degraded cable keeps its correction)."""
+        gain = self.control.tension_feedback.gain_m_per_N_s
+        if gain <= 0:
+            return
+        error = measured_N - self.desired_N
+        closed = closed & np.isfinite(error)
+        step = np.where(closed, error, 0.0) * (gain * self.period_s)
+        limit = self.control.tension_feedback.limit_m
+        self.admittance_m = (self.admittance_m + step).clip(-limit, limit)

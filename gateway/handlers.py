@@ -1,0 +1,267 @@
+"""What each command does (DESIGN §5), once its payload is valid (:mod:`gateway.commands`)
+and its state accepts it (:mod:`gateway.state`), and what the state machine does on a
+fault, a break and a found pose. A command handler returns the reply, or for a move the
+future of the reply its path check will give; it never raises into the cycle.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from drivers.driver import Feedback, PowerTarget, WinchDriver
+from gateway.commands import Jog, MoveTo, Reply
+from gateway.distribution import Distribution
+from gateway.estimate import Estimator
+from gateway.motion import Motion
+from gateway.procedures.base import Procedure
+from gateway.profile.schema import Control
+from gateway.robot import RobotModel
+from gateway.safety.limits import MonitorLimits
+from gateway.safety.verdict import Verdict
+from gateway.safety.views import CableViews
+from gateway.setpoints import CableSetpoints
+from gateway.state import AT_REST, Mode
+from gateway.supervision import Causes, MonitorSet, reaction
+
+
+class Host(Protocol):
+    """The part of the cycle a handler works on."""
+
+    mode: Mode
+    now: float
+    n: int
+    model: RobotModel
+    control: Control
+    limits: MonitorLimits
+    driver: WinchDriver
+    estimator: Estimator
+    motion: Motion
+    tension: Distribution
+    lengths: CableSetpoints
+    monitors: MonitorSet
+    causes: Causes
+    feedback: Feedback | None
+    views: CableViews | None
+    active: np.ndarray
+    degraded: np.ndarray
+    pretension: Procedure
+    after_stop: Mode
+    """The state a stop (state stopping) ends in."""
+
+    def distribute(self, views: CableViews) -> None: ...
+
+    def event(self, kind: str, message: str, verdict: Verdict | None = None) -> None: ...
+
+    def set_mode(self, mode: Mode, why: str) -> None: ...
+
+    def begin_stop(self, why: str, then: Mode) -> None: ...
+
+    def start_procedure(self, procedure: Procedure, mode: Mode, why: str) -> str | None: ...
+
+    def as_read(self, fb: Feedback) -> np.ndarray: ...
+
+
+Result = Reply | asyncio.Future[Reply]
+
+
+def enable(host: Host, _: Any) -> Result:
+    assert host.feedback is not None
+    host.motion.hold_cables(host.as_read(host.feedback))
+    host.driver.request(PowerTarget.ENABLED)
+    host.set_mode(Mode.ENABLED, "enable: drives switched on, holding the lengths as read")
+    return Reply(True)
+
+
+def disable(host: Host, _: Any) -> Result:
+    host.driver.request(PowerTarget.DISABLED)
+    host.motion.pose_mode = False
+    host.motion.plan = host.motion.cable_plan = None
+    host.set_mode(Mode.CONFIGURED, "disable: drives off, brakes hold")
+    return Reply(True)
+
+
+def pretension(host: Host, _: Any) -> Result:
+    why = host.start_procedure(
+        host.pretension,
+        Mode.PRETENSIONING,
+        "pretension: taking every cable to its distribution",
+    )
+    return Reply(True) if why is None else Reply(False, f"pretension: {why}")
+
+
+def move_to(host: Host, cmd: MoveTo) -> Result:
+    reply = host.motion.request_move(cmd, host.active)
+    if isinstance(reply, str):
+        return Reply(False, reply)
+    target = np.asarray(cmd.pose, dtype=float).tolist()
+    host.set_mode(Mode.PLANNING, f"move_to {target}: checking the path")
+    return reply
+
+
+def jog(host: Host, cmd: Jog) -> Result:
+    why = host.motion.jog(cmd, host.now, host.control.jog_timeout_s)
+    if why is not None:
+        return Reply(False, why)
+    host.set_mode(Mode.JOGGING, f"jog {cmd.axis or cmd.cable} at {cmd.velocity:g}")
+    return Reply(True)
+
+
+def hold(host: Host, _: Any) -> Result:
+    return Reply(True) if host.mode in AT_REST else stop(host, None)
+
+
+def stop(host: Host, _: Any) -> Result:
+    motion = host.motion
+    motion.answer(Reply(False, "move_to: stopped before it started"))
+    if host.mode is Mode.PLANNING:
+        motion.stop()
+        host.set_mode(Mode.HOLDING, "stop: move not started")
+    else:
+        host.begin_stop("stop: coming to rest", Mode.HOLDING if motion.pose_mode else Mode.ENABLED)
+    return Reply(True)
+
+
+def estop(host: Host, _: Any) -> Result:
+    motion = host.motion
+    motion.answer(Reply(False, "move_to: estop"))
+    host.driver.request(PowerTarget.QUICK_STOP)
+    motion.plan = motion.cable_plan = None
+    motion.pose_mode = False
+    motion.jog_cable = None
+    host.set_mode(Mode.ESTOP, "estop: drive quick stop")
+    return Reply(True)
+
+
+def reset(host: Host, _: Any) -> Result:
+    assert host.feedback is not None and host.views is not None
+    host.causes.clear()
+    host.monitors.rearm(host.views, host.active)
+    host.driver.request(PowerTarget.ENABLED, reset_faults=True)
+    if host.motion.pose_mode and host.mode is Mode.FAULT:
+        host.motion.hold_here()
+        host.set_mode(Mode.HOLDING, "reset: faults cleared, holding")
+    else:
+        host.motion.hold_cables(host.as_read(host.feedback))
+        host.set_mode(Mode.ENABLED, "reset: drives re-enabled, pretension again")
+    names = host.limits.names
+    active = [n for n, a in zip(names, host.active, strict=True) if a]
+    return Reply(True, result={"active_cables": active})
+
+
+# ---- reactions and transitions ------------------------------------------------------
+
+
+def fault_stop(host: Host, why: str) -> None:
+    """Come to rest (ruckig, the profile's limits) and hold, in state fault."""
+    host.motion.answer(Reply(False, f"move aborted: {why}"))
+    host.motion.stop()
+    host.set_mode(Mode.FAULT, why)
+
+
+def on_break(host: Host, i: int) -> None:
+    """Drop cable i; hold on the rest if they balance the platform here, else go to the
+    nearest pose where they do."""
+    host.active[i] = False
+    name = host.limits.names[i]
+    motion = host.motion
+    motion.answer(Reply(False, f"move aborted: cable {name} broke"))
+    if not motion.pose_mode:
+        fault_stop(host, f"cable {name} broke before the pose was known")
+        return
+    pose = motion.pose_cmd.position
+    home = host.model.home_pose[: host.model.pattern.dim]
+    refuge = host.tension.refuge(pose, host.active, home)
+    if refuge.margin_here_N is not None:
+        why = f"holding on {int(host.active.sum())} cables (margin {refuge.margin_here_N:.1f} N)"
+        motion.stop()
+    elif refuge.pose is None:
+        why = "no pose within 0.4 m is feasible on the rest; stopped"
+        motion.stop()
+    else:
+        motion.jog_cable = None
+        motion.go_to(refuge.pose)
+        why = (
+            f"the rest cannot hold this pose; moving "
+            f"{np.linalg.norm(refuge.pose - pose) * 1e3:.0f} mm to "
+            f"{np.round(refuge.pose, 3).tolist()}"
+        )
+    host.set_mode(Mode.FAULT, f"cable {name} broke: {why}")
+
+
+def take_pose_over(host: Host, views: CableViews, why: str) -> None:
+    """Cable mode → pose mode at the FK estimate (a procedure found the pose), bumpless:
+    the length offsets absorb what the estimate got wrong; the encoders are armed."""
+    fk = host.estimator.fk
+    if fk is None or not fk.converged:
+        fault_stop(host, f"pose estimate did not converge: {fk.reason if fk else 'none'}")
+        return
+    pose = host.estimator.pose.copy()
+    host.motion.enter_pose(pose)
+    host.tension.admittance_m = np.zeros(host.n)
+    host.distribute(views)
+    host.lengths.take_over(host.motion.cable_cmd.position, pose, host.tension.desired_N)
+    host.monitors.encoders.arm(views)
+    host.set_mode(Mode.PRETENSIONED, why)
+    host.set_mode(
+        Mode.READY,
+        f"pose estimate {np.round(pose, 4).tolist()} (rms residual "
+        f"{fk.rms_residual_m * 1e3:.2f} mm)",
+    )
+
+
+def react(host: Host, verdicts: list[Verdict]) -> None:
+    """Report every verdict (with its cause), set disputed load cells aside, drop broken
+    cables, and stop in fault on the first other fault."""
+    if not verdicts:
+        return
+    act = reaction(verdicts, host.causes, host.limits.names)
+    for v in act.reported:
+        of = f" (consequence of {v.cause})" if v.cause is not None else ""
+        host.event("verdict", f"{v.rule} {v.cable or ''}: {v.message}{of}", v)
+    host.degraded[act.degrade] = True
+    for i in act.broken:
+        on_break(host, i)
+    fault = act.fault
+    if fault is not None and host.mode not in (Mode.FAULT, Mode.ESTOP):
+        host.causes.open(fault)
+        fault_stop(host, f"{fault.rule} {fault.cable or ''}: {fault.message}")
+
+
+def on_overrun(host: Host, missed: int) -> None:
+    """Missed deadlines (the next tick's :meth:`Cycle._catch_up` resumes the motion from where
+    the drives are); policy hold also stops."""
+    host.event("verdict", f"overrun: {missed} deadline(s) skipped")
+    if host.control.overrun_policy == "hold" and host.mode in (Mode.MOVING, Mode.JOGGING):
+        host.begin_stop("overrun (policy hold)", Mode.HOLDING)
+
+
+def check_path(host: Host) -> None:
+    """Start the move once its path check has answered (the check runs off the tick)."""
+    reply = host.motion.path_answer()
+    if reply is None:
+        return
+    if reply.ok:
+        host.after_stop = Mode.HOLDING
+        checked = reply.result["checked_poses"]
+        host.set_mode(Mode.MOVING, f"path checked at {checked} poses")
+    else:
+        host.set_mode(Mode.HOLDING, "move refused")
+    host.motion.answer(reply)
+
+
+HANDLERS: dict[str, Callable[[Host, Any], Result]] = {
+    "enable": enable,
+    "disable": disable,
+    "pretension": pretension,
+    "move_to": move_to,
+    "jog": jog,
+    "hold": hold,
+    "stop": stop,
+    "estop": estop,
+    "reset": reset,
+}
+"""One handler per command of :data:`gateway.commands.MODELS`."""

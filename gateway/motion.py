@@ -1,0 +1,298 @@
+"""The commanded motion (DESIGN §3.3): ruckig plans and the command samples they give, in
+pose space (moves, pose jogs, stops in pose mode) or in cable space (pretension,
+procedures, cable jogs, stops before the pose is known).
+
+Every command sample is for ``cmd_s``, the SYNC it goes out with (the last tick's time +
+one period): a plan that continues from it starts there, or it would jump a period.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.commands import Jog, MoveTo, Reply
+from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
+from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from gateway.safety.limits import MonitorLimits
+from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
+
+STILL_M_S = 0.005
+"""A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
+vs torque compared)."""
+
+
+@dataclass
+class _PendingMove:
+    request: PathRequest
+    verdict: asyncio.Future[PathVerdict]
+    reply: asyncio.Future[Reply]
+
+
+class Motion:
+    """Plans, command samples, the move whose path is being checked and the jog state."""
+
+    def __init__(
+        self, model: RobotModel, limits: MonitorLimits, paths: PathChecker, period_s: float
+    ) -> None:
+        self.model = model
+        self.paths = paths
+        self.period_s = period_s
+        self._pending: _PendingMove | None = None
+        self.robot: Robot = model.profile
+        self.limits = limits
+        self.n = n = model.n_cables
+        self.dof = dof = model.pattern.dof
+        self.pose_limits = Limits.for_pose(model.pattern, self.robot.control.move_limits)
+        winch = [c.winch.limits for c in self.robot.cables]
+        self.cable_limits = Limits(
+            np.array([x.velocity_m_s for x in winch]),
+            np.array([x.acceleration_m_s2 for x in winch]),
+            np.array([x.jerk_m_s3 for x in winch]),
+        )
+        self.pose_planner, self.cable_planner = Planner(dof), Planner(n)
+        self.pose_mode = False
+        self.pose_cmd = Sample(model.home_pose.copy(), np.zeros(dof), np.zeros(dof))
+        self.cable_cmd = Sample(np.zeros(n), np.zeros(n), np.zeros(n))
+        self.plan: Plan | None = None
+        self.cable_plan: Plan | None = None
+        self.cmd_s = 0.0
+        self.jog_cable: int | None = None
+        self.jog_until_s = 0.0
+        self._all_still, self._none_still = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        self._all_still.flags.writeable = self._none_still.flags.writeable = False
+
+    # ---- modes ------------------------------------------------------------------------
+
+    def hold_cables(self, lengths_m: np.ndarray) -> None:
+        """Cable mode, at rest at ``lengths_m`` (N,) (the lengths as read)."""
+        self.cable_cmd = Sample(lengths_m, np.zeros(self.n), np.zeros(self.n))
+        self.plan = self.cable_plan = None
+        self.pose_mode = False
+        self.jog_cable = None
+
+    def enter_pose(self, pose: np.ndarray) -> None:
+        """Pose mode, at rest at ``pose`` (dof,)."""
+        self.pose_cmd = Sample(pose, np.zeros(self.dof), np.zeros(self.dof))
+        self.plan = self.cable_plan = None
+        self.pose_mode = True
+
+    def cable_velocity(self, velocity_m_s: np.ndarray) -> None:
+        """Cable mode, going to ``velocity_m_s`` (N,) within the cable limits."""
+        self.pose_mode = False
+        self.plan = None
+        self.cable_plan = self.cable_planner.to_velocity(
+            self.cable_cmd, velocity_m_s, self.cable_limits, self.cmd_s
+        )
+
+    def stop(self) -> None:
+        """Come to rest within the profile's limits (ruckig, from the current sample)."""
+        self.jog_cable = None
+        if self.pose_mode:
+            self.plan = self.pose_planner.to_velocity(
+                self.pose_cmd, np.zeros(self.dof), self.pose_limits, self.cmd_s
+            )
+        else:
+            self.cable_plan = self.cable_planner.to_velocity(
+                self.cable_cmd, np.zeros(self.n), self.cable_limits, self.cmd_s
+            )
+
+    def hold_here(self) -> None:
+        """Pose mode: a plan that holds the commanded pose."""
+        self.plan = hold_plan(self.pose_planner, self.pose_cmd.position, self.cmd_s)
+
+    def go_to(self, target: np.ndarray, limits: Limits | None = None) -> None:
+        self.plan = self.pose_planner.to_position(
+            self.pose_cmd, target, limits or self.pose_limits, self.cmd_s
+        )
+
+    # ---- the tick ---------------------------------------------------------------------
+
+    def sample(self, t_next: float) -> None:
+        """The command samples for the SYNC at ``t_next``."""
+        if self.pose_mode:
+            if self.plan is not None:
+                self.pose_cmd = self.plan.at(t_next)
+        elif self.cable_plan is not None:
+            self.cable_cmd = self.cable_plan.at(t_next)
+        self.cmd_s = t_next
+
+    def resume(self, sync_s: float, run_on_s: float, held: bool) -> None:
+        """Resume after missed deadlines: the drives ran their targets on at their last
+        rate for ``run_on_s``, then (``held``) stopped; the command starts from that state
+        and the running plan is planned again from it to its goal (ruckig, jerk-limited):
+        the old plan resampled would ask for its curvature, ½·a·(m·T)², within one period
+        (a kink that rings the platform on stiff cables)."""
+        cable = self.cable_cmd
+        if self.pose_mode:
+            pose = self.pose_cmd
+            velocity = np.zeros(self.dof) if held else pose.velocity
+            self.pose_cmd = Sample(
+                pose.position + pose.velocity * run_on_s, velocity, np.zeros(self.dof)
+            )
+            if self.plan is not None:
+                self.plan = self.pose_planner.resume(self.plan, self.pose_cmd, sync_s)
+        self.cable_cmd = Sample(
+            cable.position + cable.velocity * run_on_s,
+            np.zeros(self.n) if held else cable.velocity,
+            np.zeros(self.n),
+        )
+        if not self.pose_mode and self.cable_plan is not None:
+            self.cable_plan = self.cable_planner.resume(self.cable_plan, self.cable_cmd, sync_s)
+        self.cmd_s = sync_s
+
+    def still(self) -> np.ndarray:
+        """(N,) cables the trajectory holds still (the admittance's small corrections do
+        not count): there the load cell and the torque view must agree."""
+        if self.pose_mode:
+            moving = max(map(abs, self.pose_cmd.velocity.tolist())) >= STILL_M_S
+            return self._none_still if moving else self._all_still
+        return np.abs(self.cable_cmd.velocity) < STILL_M_S
+
+    def rest_pose(self) -> np.ndarray:
+        """The pose (dof,) an immediate stop would rest at."""
+        stop = self.pose_planner.to_velocity(
+            self.pose_cmd, np.zeros(self.dof), self.pose_limits, 0.0
+        )
+        return stop.at(stop.duration_s).position
+
+    # ---- commands ---------------------------------------------------------------------
+
+    def why_not(self, pose: np.ndarray, active: np.ndarray) -> str | None:
+        """Why ``pose`` (dof,) is outside the accepted workspace of the ``active`` cables."""
+        inline = self.paths.inline
+        return inline.why_not(inline(pose, active))
+
+    def request_move(self, cmd: MoveTo, active: np.ndarray) -> asyncio.Future[Reply] | str:
+        """Check ``cmd`` against the profile and its target against the accepted
+        workspace, then submit its path check: the future of the reply it gets once the
+        check answers (:meth:`path_answer`), or why it is refused now."""
+        request = self._move_limits(cmd)
+        if isinstance(request, str):
+            return request
+        target, limits = request
+        why = self.why_not(target, active)
+        if why is not None:
+            return (
+                f"move_to: target {np.round(target, 4).tolist()} is outside the "
+                f"wrench-feasible workspace (as accepted): {why}"
+            )
+        path = PathRequest(self.pose_cmd, target, limits, self.period_s, active.copy())
+        reply: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
+        self._pending = _PendingMove(path, self.paths.submit(path), reply)
+        return reply
+
+    def path_answer(self) -> Reply | None:
+        """None while the path check runs; then its reply (not yet sent): ok — the move is
+        planned from the current sample — or the refusal."""
+        pending = self._pending
+        if pending is None or not pending.verdict.done():
+            return None
+        error = pending.verdict.exception()
+        if error is not None:
+            return Reply(False, f"move_to: path check failed: {error!r}")
+        verdict = pending.verdict.result()
+        if not verdict.feasible:
+            return Reply(False, verdict.refusal())
+        self.go_to(pending.request.target, pending.request.limits)
+        return Reply(
+            True, result={"duration_s": verdict.duration_s, "checked_poses": verdict.checked}
+        )
+
+    def answer(self, reply: Reply) -> None:
+        """Send ``reply`` to the move waiting for one (its path check is abandoned)."""
+        if self._pending is not None:
+            self._pending.reply.set_result(reply)
+            self._pending = None
+
+    def _move_limits(self, cmd: MoveTo) -> tuple[np.ndarray, Limits] | str:
+        """The target (dof,) and the limits of ``cmd`` (each a fraction of the profile's),
+        or why it is refused."""
+        target = np.asarray(cmd.pose, dtype=float)
+        if target.size != self.dof:
+            return (
+                f"move_to: pose has {target.size} numbers, the {self.model.pattern.value} "
+                f"pattern has {self.dof}"
+            )
+        bounds = self.robot.workspace.bounds_m
+        for k, (lo, hi) in enumerate(bounds or ()):
+            if not lo <= target[k] <= hi:
+                return (
+                    f"move_to: pose[{k}] = {target[k]:g} m outside the workspace bounds "
+                    f"[{lo:g}, {hi:g}] m"
+                )
+        full, dim = self.pose_limits, self.model.pattern.dim
+        scale, scale_a = np.ones(self.dof), np.ones(self.dof)
+        linear, angular = slice(0, dim), slice(dim, None)
+        for name, value, axes, limit, out in (
+            ("max_velocity", cmd.max_velocity, linear, full.velocity, scale),
+            ("max_acceleration", cmd.max_acceleration, linear, full.acceleration, scale_a),
+            ("max_angular_velocity", cmd.max_angular_velocity, angular, full.velocity, scale),
+            (
+                "max_angular_acceleration",
+                cmd.max_angular_acceleration,
+                angular,
+                full.acceleration,
+                scale_a,
+            ),
+        ):
+            if value is None or limit[axes].size == 0:
+                continue
+            if value > limit[axes][0]:
+                return f"move_to: {name} = {value:g} above the profile limit {limit[axes][0]:g}"
+            out[axes] = value / limit[axes][0]
+        return target, Limits(full.velocity * scale, full.acceleration * scale_a, full.jerk)
+
+    def jog(self, cmd: Jog, now_s: float, timeout_s: float) -> str | None:
+        """Start (or renew) the jog of ``cmd`` until ``now_s + timeout_s`` (dead man), or
+        say why not."""
+        if not np.isfinite(cmd.velocity):
+            return "jog: velocity must be finite"
+        names = self.limits.names
+        if cmd.cable is not None:
+            if cmd.cable not in names:
+                return f"jog: unknown cable {cmd.cable!r} (have {', '.join(names)})"
+            i = names.index(cmd.cable)
+            if abs(cmd.velocity) > self.cable_limits.velocity[i]:
+                return (
+                    f"jog: velocity {cmd.velocity:g} m/s above the cable limit "
+                    f"{self.cable_limits.velocity[i]:g} m/s"
+                )
+            velocity = np.zeros(self.n)
+            velocity[i] = cmd.velocity
+            self.cable_velocity(velocity)
+            self.jog_cable = i
+        else:
+            axes = list(self.model.pattern.pose_names)
+            if cmd.axis not in axes:
+                return f"jog: unknown axis {cmd.axis!r} (have {', '.join(axes)})"
+            k = axes.index(cmd.axis)
+            if abs(cmd.velocity) > self.pose_limits.velocity[k]:
+                return (
+                    f"jog: velocity {cmd.velocity:g} above the profile limit "
+                    f"{self.pose_limits.velocity[k]:g} on axis {cmd.axis}"
+                )
+            if not self.pose_mode:
+                return "jog: pose jog needs a known pose (pretension first)"
+            velocity = np.zeros(self.dof)
+            velocity[k] = cmd.velocity
+            self.jog_cable = None
+            self.plan = self.pose_planner.to_velocity(
+                self.pose_cmd, velocity, self.pose_limits, self.cmd_s
+            )
+        self.jog_until_s = now_s + timeout_s
+        return None
+
+    def cable_jog_limit(self, tension_N: np.ndarray) -> str | None:
+        """Why the jogged cable must stop (its load cell near the limit it moves to)."""
+        i = self.jog_cable
+        assert i is not None
+        t, v = tension_N[i], self.cable_cmd.velocity[i]
+        t_min, t_max = self.model.t_min_N[i], self.model.t_max_N[i]
+        margin = 2 * self.limits.tension_margin_N[i] + 0.02 * (t_max - t_min)
+        if (v < 0 and t > t_max - margin) or (v > 0 and t < t_min + margin):
+            return f"cable jog stopped at {t:.1f} N, near its limit"
+        return None

@@ -1,0 +1,49 @@
+"""The cable state and the external wrench at one commanded pose, computed once per pose.
+
+Distribution, setpoints and the creep monitor's parity projector each need the IK at the
+commanded pose in the same tick; one frame (kept while the pose bytes stay the same)
+serves them all.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gateway.model.kinematics import CableState, length_jacobian
+from gateway.model.statics import pose_statics
+from gateway.robot import RobotModel
+
+
+class PoseFrame:
+    """IK and gravity wrench at the last pose asked for."""
+
+    def __init__(self, model: RobotModel) -> None:
+        self.model = model
+        self._key: bytes | None = None
+        self._state: CableState | None = None
+        self._gravity = np.zeros(model.pattern.dof)
+
+    def _at(self, pose: np.ndarray) -> tuple[CableState, np.ndarray]:
+        key = pose.tobytes()
+        if key != self._key or self._state is None:
+            m = self.model
+            self._state, self._gravity = pose_statics(
+                m.geometry, pose, m.mass_kg, m.com_m, m.gravity_m_s2
+            )
+            self._key = key
+        return self._state, self._gravity
+
+    def state(self, pose: np.ndarray) -> CableState:
+        """IK at ``pose`` (dof,): lengths, unit vectors, structure matrix Aᵀ (dof, N)."""
+        return self._at(pose)[0]
+
+    def wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+        """w_ext (dof,) = gravity + the platform's d'Alembert wrench at q̈ (no rotor
+        terms)."""
+        return self._at(pose)[1] + self.model.inertial_wrench(pose, acceleration)
+
+    def parity(self, pose: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """P = I − J(JᵀJ)⁻¹Jᵀ (N, N) of the ``active`` cables at ``pose``: the length
+        errors no pose offset explains."""
+        jac = length_jacobian(self.model.geometry, pose, self.state(pose)) * active[:, None]
+        return np.diag(active.astype(float)) - jac @ np.linalg.pinv(jac)
