@@ -7,7 +7,7 @@ from typing import Any
 from drivers.busload import FD_LENGTHS, FrameSpec, frame_time, worst_case_time
 from gateway.profile.canplan import bus_budgets
 from gateway.profile.schema import Robot
-from tools.kin import UsageError
+from tools.cli.output import UsageError
 
 
 def parse_id(text: str) -> int:

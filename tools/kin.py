@@ -11,10 +11,7 @@ from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import closed_form_distribution
 from gateway.pathcheck import PoseChecker
 from gateway.robot import RobotModel
-
-
-class UsageError(ValueError):
-    """A command-line value that does not fit the profile; the message names the flag."""
+from tools.cli.output import UsageError
 
 
 def parse_vector(

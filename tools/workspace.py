@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from gateway.robot import RobotModel
-from tools.kin import UsageError
+from tools.cli.output import UsageError
 
 
 @dataclass(frozen=True, slots=True)

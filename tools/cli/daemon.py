@@ -1,0 +1,255 @@
+"""The processes and their clients: `run` (the gateway), `sim` (the emulator), `cmd`,
+`monitor`, `replay`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tools.cli.options import (
+    CpusOpt,
+    JsonOpt,
+    ProfileOpt,
+    RtPriorityOpt,
+    cpus_arg,
+    cycle_scheduling,
+    load_model,
+)
+from tools.cli.output import fail
+
+daemon_app = typer.Typer()
+"""Holds the top-level commands of this family (registered on the root app)."""
+
+
+@daemon_app.command("run")
+def run_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    can: Annotated[
+        list[str] | None,
+        typer.Option("--can", help="Bus URL per profile bus (default: the embedded emulator)."),
+    ] = None,
+    zenoh_listen: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to listen on [tcp/127.0.0.1:7447].")
+    ] = None,
+    zenoh_connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to connect to (a router).")
+    ] = None,
+    rate: Annotated[
+        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+    ] = None,
+    robot: Annotated[str | None, typer.Option(help="Robot name (default the profile's).")] = None,
+    key_file: Annotated[
+        Path | None, typer.Option(help="Command key (default ~/.config/cdpr-gateway/command.key).")
+    ] = None,
+    state_every: Annotated[int, typer.Option(min=1, help="Publish state every N ticks.")] = 1,
+    cables_every: Annotated[int, typer.Option(min=1, help="Publish cables every N ticks.")] = 10,
+    seed: Annotated[int, typer.Option(help="Embedded emulator seed.")] = 0,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+    record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
+    no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
+    cpus: CpusOpt = "auto",
+    rt_priority: RtPriorityOpt = "off",
+    rate_check: Annotated[
+        bool,
+        typer.Option(
+            help="Rehearse the tick and refuse (--rate) or lower the rate to leave 40 % free; "
+            "--no-rate-check keeps the rate as given (the bus budget still binds it)."
+        ),
+    ] = True,
+) -> None:
+    """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
+    import asyncio
+
+    from gateway.daemon import DaemonOptions, DaemonStartError, serve
+    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from tools.rate_fit import RateError, choose_rate
+
+    profile_robot = load_model(profile).profile
+    if robot is not None:
+        profile_robot = profile_robot.model_copy(update={"name": robot})
+    scheduling = cycle_scheduling(cpus, rt_priority)
+    if rate_check:
+        typer.echo(f"measuring this machine's tick on {profile_robot.name} (rate fit) ...")
+    try:
+        choice = choose_rate(profile_robot, rate, embedded=not can, rehearse=rate_check)
+    except RateError as error:
+        fail(str(error), 2)
+    listen = (
+        zenoh_listen if zenoh_listen is not None else ([] if zenoh_connect else [DEFAULT_ENDPOINT])
+    )
+    options = DaemonOptions(
+        profile_robot,
+        can or [],
+        choice.rate_hz,
+        listen,
+        zenoh_connect or [],
+        key_file,
+        seed,
+        state_every,
+        cables_every,
+        duration,
+        None if no_record else record,
+        *scheduling,
+        rate_why=choice.why,
+    )
+    try:
+        code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
+    except DaemonStartError as error:
+        fail(str(error), 1)
+    raise typer.Exit(code)
+
+
+@daemon_app.command("cmd")
+def cmd_cmd(
+    name: Annotated[str, typer.Argument(help="enable, pretension, move_to, jog, stop, ...")],
+    payload: Annotated[
+        str, typer.Argument(help="Arguments as JSON, e.g. '{\"pose\": [...]}'")
+    ] = "{}",
+    robot: Annotated[str, typer.Option(help="Robot name.")] = "ipanema1",
+    connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint of the gateway [tcp/127.0.0.1:7447].")
+    ] = None,
+    key_file: Annotated[
+        Path | None, typer.Option(help="Command key (default ~/.config/cdpr-gateway/command.key).")
+    ] = None,
+    timeout: Annotated[float, typer.Option(min=0.1, max=600)] = 30.0,
+) -> None:
+    """Send one authorized command; prints the reply JSON (exit 1 if refused)."""
+    from gateway.telemetry.auth import AuthError, default_key_path
+    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from tools.cmd_client import send_command
+
+    try:
+        args = json.loads(payload)
+    except json.JSONDecodeError as error:
+        fail(f"payload is not JSON: {error.msg} at char {error.pos}", 2)
+    if not isinstance(args, dict):
+        fail("payload must be a JSON object", 2)
+    try:
+        reply = send_command(
+            robot,
+            name,
+            args,
+            connect or [DEFAULT_ENDPOINT],
+            key_file or default_key_path(),
+            timeout,
+        )
+    except (AuthError, ValueError) as error:
+        fail(str(error), 2)
+    typer.echo(json.dumps(reply))
+    raise typer.Exit(0 if reply.get("ok") else 1)
+
+
+@daemon_app.command("replay")
+def replay_cmd(
+    file: Annotated[Path, typer.Argument(help="An MCAP file of `cdpr-gateway run`.")],
+    png: Annotated[Path | None, typer.Option(help="Plot tensions, lengths, pose here.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Summary of a recorded run (also of a killed one); --png plots it."""
+    from tools.replay import plot, summarize
+
+    if not file.is_file():
+        fail(f"{file}: no such file", 2)
+    summary = summarize(file)
+    if png is not None:
+        plot(file, png)
+        summary["png"] = str(png)
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    typer.echo(
+        f"{file}: {summary['duration_s']:.2f} s, messages {summary['messages']}, "
+        f"modes {' → '.join(summary['modes'])}"
+    )
+    for name in summary["tension_min_N"]:
+        typer.echo(
+            f"  {name}: tension {summary['tension_min_N'][name]:.1f} – "
+            f"{summary['tension_max_N'][name]:.1f} N"
+        )
+    typer.echo(
+        f"  max |pose command − estimate| {summary['max_command_estimate_gap_m'] * 1e3:.2f} mm"
+    )
+    for line in summary["faults"]:
+        typer.echo(f"  fault: {line}")
+    for line in summary["warnings"]:
+        typer.echo(f"  warning: {line}")
+
+
+@daemon_app.command("monitor")
+def monitor_cmd(
+    robot: Annotated[str, typer.Option(help="Robot name.")] = "ipanema1",
+    connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint of the gateway [tcp/127.0.0.1:7447].")
+    ] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+) -> None:
+    """Watch a running gateway (read-only): mode, pose, tension bars, events, timing."""
+    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from tools.monitor import run_monitor
+
+    try:
+        run_monitor(robot, connect or [DEFAULT_ENDPOINT], duration)
+    except (RuntimeError, ValueError) as error:
+        fail(str(error), 1)
+
+
+@daemon_app.command("sim")
+def sim_cmd(
+    profile: ProfileOpt,
+    can: Annotated[
+        list[str] | None,
+        typer.Option("--can", help="Bus URL per profile bus, in order (default the profile's)."),
+    ] = None,
+    serve: Annotated[bool, typer.Option(help="Serve the virtual buses on 127.0.0.1.")] = False,
+    zenoh_listen: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to listen on (tcp/127.0.0.1:PORT).")
+    ] = None,
+    zenoh_connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to connect to.")
+    ] = None,
+    seed: int = 0,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
+    rate: Annotated[
+        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+    ] = None,
+    cpus: Annotated[
+        str | None, typer.Option("--cpus", help="Pin the emulator (all its threads) to these CPUs.")
+    ] = None,
+    rt_priority: Annotated[
+        int | None,
+        typer.Option("--rt-priority", help="Run the emulator (all its threads) SCHED_FIFO."),
+    ] = None,
+) -> None:
+    """Run the emulator in real time as its own process (faults over zenoh)."""
+    import asyncio
+
+    from gateway.profile.canplan import with_rate, with_urls
+    from gateway.realtime import RealtimeError
+    from tools import sim_cmd as sim
+
+    robot = load_model(profile).profile
+    try:
+        if can:
+            robot = with_urls(robot, can)
+        if rate is not None:
+            robot = with_rate(robot, rate)
+        asyncio.run(
+            sim.run_sim(
+                robot,
+                seed,
+                serve,
+                zenoh_listen or [],
+                zenoh_connect or [],
+                duration,
+                lambda line: (typer.echo(line), sys.stdout.flush()),
+                cpus_arg(cpus),
+                rt_priority,
+            )
+        )
+    except (ValueError, RealtimeError) as error:
+        fail(str(error), 2)

@@ -1,0 +1,82 @@
+"""Options shared by several commands, and their parsing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from gateway.profile.loader import ProfileError, load_profile
+from gateway.robot import RobotModel
+from tools import kin as kin_cmd
+from tools.cli.output import fail
+
+ProfileOpt = Annotated[Path, typer.Option("--profile", "-p", help="Robot profile YAML.")]
+PoseOpt = Annotated[
+    str | None, typer.Option(help="Pose x,y,z,a,b,c (as many as the DOF); default the home pose.")
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+
+
+CpusOpt = Annotated[
+    str,
+    typer.Option(
+        "--cpus",
+        help="Pin the cycle's thread to these CPUs (e.g. 1 or 2-3); auto: the last CPU when "
+        "there are two or more; none.",
+    ),
+]
+RtPriorityOpt = Annotated[
+    str,
+    typer.Option(
+        "--rt-priority",
+        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: 50 when "
+        "permitted; off (the default: a spinning SCHED_FIFO thread starves whatever else "
+        "wakes on its core).",
+    ),
+]
+
+
+def cpus_arg(text: str | None) -> list[int] | None:
+    from gateway.realtime import RealtimeError, parse_cpus
+
+    if text is None:
+        return None
+    try:
+        return parse_cpus(text)
+    except RealtimeError as error:
+        fail(str(error), 2)
+
+
+def cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int | None]:
+    """The cycle's --cpus/--rt-priority (auto, none/off or values); a fallback is said."""
+    from gateway.realtime import RealtimeError, auto_cpus, auto_priority, parse_priority
+
+    pinned = auto_cpus() if cpus == "auto" else None if cpus == "none" else cpus_arg(cpus)
+    if rt_priority == "auto":
+        priority, note = auto_priority()
+        if note:
+            typer.echo(note)
+        return pinned, priority
+    if rt_priority == "off":
+        return pinned, None
+    try:
+        return pinned, parse_priority(rt_priority)
+    except RealtimeError as error:
+        fail(str(error), 2)
+
+
+def load_model(path: Path) -> RobotModel:
+    try:
+        return RobotModel.from_profile(load_profile(path))
+    except ProfileError as error:
+        fail(str(error), 1)
+        raise  # unreachable, for the type checker
+
+
+def pose_arg(model: RobotModel, text: str | None, flag: str = "--pose") -> np.ndarray:
+    if text is None:
+        return model.home_pose.copy()
+    return kin_cmd.parse_vector(flag, text, model.pattern.pose_names)
