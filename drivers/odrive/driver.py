@@ -21,6 +21,7 @@ from drivers.feedback import EventLog, FeedbackBuffers, LoopClock
 from drivers.protocol import odrive as proto
 from drivers.protocol.cia402 import PowerState
 from drivers.protocol.odrive import AxisState, Cmd, can_id
+from drivers.setpoint_fields import SetpointFields
 
 #: ODrive 0.6 ODriveError bits (odrive-interface.yaml), for readable events.
 ODRIVE_ERRORS = {
@@ -47,7 +48,6 @@ ODRIVE_ERRORS = {
     0x10000000: "THERMISTOR_DISCONNECTED",
     0x40000000: "CALIBRATION_ERROR",
 }
-_I16_MAX = 32767
 
 
 def error_names(bits: int) -> str:
@@ -103,9 +103,13 @@ class OdriveDriver:
         self.temperature_C = np.full(m, np.nan)
         self._poll_next = 0
         self._tick = 0
-        self._turns = np.array([s.motor_turns_per_unit for s in specs])
-        self._last_turns = np.zeros(m)
-        self._last_torque = np.zeros(m)
+        self._fields = SetpointFields(
+            np.array([s.motor_turns_per_unit for s in specs]),
+            np.full(m, 1.0 / proto.TORQUE_FF_SCALE),
+            self.events,
+            ("turns", "mN·m"),
+            integer_position=False,
+        )
         self._input_pos = [
             can.Message(
                 arbitration_id=can_id(s.node_id, Cmd.SET_INPUT_POS),
@@ -239,28 +243,9 @@ class OdriveDriver:
         self._tick += 1
         self._fb.begin_tick()
         self._apply_targets()
-        turns = setpoints.position * self._turns
-        torque = np.rint(setpoints.torque_ff_Nm / proto.TORQUE_FF_SCALE)
-        bad = ~(np.isfinite(turns) & np.isfinite(torque))
-        for k in np.flatnonzero(bad):
-            self.events.add(
-                int(k),
-                "setpoint_invalid",
-                f"non-finite setpoint (position "
-                f"{turns[k]} turns, torque {torque[k]}): last value kept",
-            )
-        turns[bad], torque[bad] = self._last_turns[bad], self._last_torque[bad]
-        self._last_turns[:], self._last_torque[:] = turns, torque
+        turns, torques = self._fields.encode(setpoints)
         for k, msg in enumerate(self._input_pos):
-            t = int(torque[k])
-            if abs(t) > _I16_MAX:
-                self.events.add(
-                    k,
-                    "setpoint_saturated",
-                    f"torque ff {setpoints.torque_ff_Nm[k]} N·m outside ±32.767 N·m: clamped",
-                )
-                t = max(-_I16_MAX, min(_I16_MAX, t))
-            proto.SET_INPUT_POS.pack_into(msg.data, 0, float(turns[k]), 0, t)
+            proto.SET_INPUT_POS.pack_into(msg.data, 0, turns[k], 0, torques[k])
             self.ports[self.specs[k].bus].send(msg)
         if self.specs:
             k = self._poll_next
