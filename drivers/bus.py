@@ -16,12 +16,12 @@ import socket
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 from urllib.parse import urlparse
 
 import can
 
 from drivers import frames
-from drivers.inproc import InProcessBus
 
 log = logging.getLogger(__name__)
 
@@ -145,6 +145,22 @@ class BusEvent:
 FrameHandler = Callable[[bytes | bytearray], None]
 """Takes the data of a frame of its arbitration id."""
 
+
+@runtime_checkable
+class FrameBus(Protocol):
+    """A bus that also sends and delivers plain frames (:mod:`drivers.frames`) without
+    building a ``can.Message`` (the in-process bus): the hot path skips the conversion."""
+
+    def set_callback(
+        self,
+        callback: Callable[..., None] | None,
+        loop: asyncio.AbstractEventLoop | None = None,
+        raw: bool = False,
+    ) -> None: ...
+
+    def send_frames(self, batch: Sequence[frames.Frame]) -> None: ...
+
+
 #: Frames one readable event of a bus hands to the handlers at most.
 READ_BURST = 64
 
@@ -204,6 +220,11 @@ class BusPort:
     _ext_handlers: dict[int, FrameHandler] = field(default_factory=dict)
     _notifier: can.Notifier | None = None
     _reader: tuple[asyncio.AbstractEventLoop, int] | None = None
+    _plain: bool = False
+    """The bus is a :class:`FrameBus` (decided once: a protocol check costs µs)."""
+
+    def __post_init__(self) -> None:
+        self._plain = isinstance(self.bus, FrameBus)
 
     def subscribe(self, arbitration_id: int, handler: FrameHandler, extended: bool = False) -> None:
         if extended:
@@ -230,8 +251,8 @@ class BusPort:
         A bus with a file descriptor (SocketCAN, remote) is read in the loop itself, every
         frame that is in when it becomes readable (a tick's TPDOs in one wake-up); others
         get python-can's reader thread."""
-        if isinstance(self.bus, InProcessBus):
-            self.bus.set_callback(self.on_raw, loop, raw=True)
+        if self._plain:
+            self.bus.set_callback(self.on_raw, loop, raw=True)  # type: ignore[attr-defined]
             return
         fileno = _fileno(self.bus)
         if fileno is None:
@@ -320,12 +341,12 @@ class BusPort:
     def send_frames(self, batch: list[frames.Frame]) -> int:
         """:meth:`send_batch` of plain frames: as they are to an in-process bus (all or
         none), else as messages."""
-        if not isinstance(self.bus, InProcessBus):
+        if not self._plain:
             return self.send_batch(
                 [frames.message(*frame, 0.0, self.name, rx=False) for frame in batch]
             )
         try:
-            self.bus.send_frames(batch)
+            self.bus.send_frames(batch)  # type: ignore[attr-defined]
         except can.CanError as error:
             return self._count_sent(0, error, batch[0][0])
         return self._count_sent(len(batch), None, 0)

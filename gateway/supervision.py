@@ -181,8 +181,7 @@ class MonitorSet:
         """After a reset: encoders referenced again, breaks known only for dropped cables."""
         self.comms.clear()
         self.encoders.arm(views)
-        self.breaks = BreakMonitor(self.limits)
-        self.breaks.broken = ~active
+        self.breaks.reset(~active)
 
 
 @dataclass(slots=True)

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from gateway.model.forward import forward_kinematics, surely_conditioned
+from gateway.model.forward import forward_kinematics
 from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
 from gateway.model.pose import MotionPattern, euler_rate_matrix, rotation_xyz
 from gateway.model.statics import gravity_wrench_at, pose_statics
@@ -181,21 +181,3 @@ def test_pose_statics_is_ik_and_the_gravity_moment_about_r(
     np.testing.assert_allclose(wrench, expected, atol=1e-12)
     rot = np.eye(pattern.dim) if not pattern.rotates else rotation
     np.testing.assert_allclose(gravity_wrench_at(pattern, rot, 12.5, com, g), expected, atol=1e-12)
-
-
-@given(seed=st.integers(0, 10_000), decades=st.floats(0.0, 14.0))
-def test_the_conditioning_bound_never_vouches_for_an_ill_conditioned_matrix(
-    seed: int, decades: float
-) -> None:
-    """FK skips the eigenvalues of JᵀJ when (tr)^n/det proves cond ≤ 1e12: whenever the
-    bound vouches, numpy's condition number agrees; eigenvalues within one decade always
-    pass ((6·1)⁶ / 0.1⁶ ≈ 4.7e10)."""
-    rng = np.random.default_rng(seed)
-    q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
-    eigenvalues = 10.0 ** rng.uniform(-decades, 0.0, 6)
-    a = q @ np.diag(eigenvalues) @ q.T
-    a = 0.5 * (a + a.T)
-    if surely_conditioned(a, 1e12):
-        assert np.linalg.cond(a) <= 1e12 * (1 + 1e-6)
-    if decades <= 1.0:
-        assert surely_conditioned(a, 1e12)

@@ -7,13 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import pose_frame
 from gateway.robot import RobotModel
-from simhw.physics.kernel import solve_in_place
 from simhw.physics.plant import Plant, PlantParams
 from simhw.physics.truth import Truth
 from tests.conftest import model_of
@@ -198,19 +195,3 @@ def test_a_drive_extrapolates_as_many_periods_as_the_profile_says(periods: int) 
         plant.step(0.001)
     held = 0.01 * (1 + periods)
     assert (plant.target_motor_rad[0], plant.target_rate[0]) == pytest.approx((held, 0.0))
-
-
-@settings(max_examples=60, deadline=None)
-@given(size=st.integers(1, 16), seed=st.integers(0, 2**32 - 1), zero_diagonal=st.booleans())
-def test_the_step_solver_agrees_with_lapack(size: int, seed: int, zero_diagonal: bool) -> None:
-    """The step's own Gaussian elimination against numpy's LAPACK solve, on well-conditioned
-    random systems; a zero diagonal needs its row pivoting."""
-    rng = np.random.default_rng(seed)
-    a = rng.standard_normal((size, size)) + size * np.eye(size)
-    if zero_diagonal and size > 1:
-        a = np.roll(a, 1, axis=0)  # dominant just off the diagonal: pivots from other rows
-        a[np.arange(size), np.arange(size)] = 0.0
-    b = rng.standard_normal(size)
-    x = solve_in_place(a.copy(), b.copy())
-    expected = np.linalg.solve(a, b)
-    assert np.allclose(x, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from gateway.model.kinematics import Geometry, jacobian_of, pose_lengths_at
+from gateway.model.linalg import cholesky_solve, surely_conditioned
 
 _LAMBDA_START = 1e-6
 _LAMBDA_MIN = 1e-12
@@ -86,60 +87,6 @@ CONVERGED, NO_CONVERGENCE, STALLED, RESIDUAL, SINGULAR = range(5)
 
 
 @njit(cache=True)
-def _cholesky(a: np.ndarray) -> tuple[np.ndarray, bool]:
-    """L (n, n) with a = L·Lᵀ for a symmetric (n, n); False when a is not positive
-    definite (LAPACK dpotrf's info ≠ 0)."""
-    n = a.shape[0]
-    low = np.zeros((n, n))
-    for j in range(n):
-        d = a[j, j] - np.dot(low[j, :j], low[j, :j])
-        if not d > 0.0:
-            return low, False
-        low[j, j] = np.sqrt(d)
-        for i in range(j + 1, n):
-            low[i, j] = (a[i, j] - np.dot(low[i, :j], low[j, :j])) / low[j, j]
-    return low, True
-
-
-@njit(cache=True)
-def surely_conditioned(a: np.ndarray, max_condition: float) -> bool:
-    """cond(a) ≤ max_condition, proven for a symmetric positive definite (n, n) without
-    its eigenvalues: λ_max ≤ tr a and det a = Π λ ≤ λ_min·λ_max^(n−1), so
-    cond = λ_max/λ_min ≤ (tr a)^n / det a, det a = Π L_ii² from Cholesky. False when the
-    bound does not prove it (or a is not positive definite)."""
-    n = a.shape[0]
-    low, ok = _cholesky(a)
-    if not ok:
-        return False
-    log_det = 0.0
-    trace = 0.0
-    for i in range(n):
-        log_det += 2.0 * np.log(low[i, i])
-        trace += a[i, i]
-    return n * np.log(trace) - log_det <= np.log(max_condition)
-
-
-@njit(cache=True)
-def _cholesky_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
-    """x of a·x = b for a symmetric (n, n), by Cholesky; False when a is not positive
-    definite (LAPACK dposv's info ≠ 0)."""
-    n = a.shape[0]
-    low, ok = _cholesky(a)
-    if not ok:
-        return b, False
-    y = np.empty(n)
-    for i in range(n):
-        y[i] = (b[i] - np.dot(low[i, :i], y[:i])) / low[i, i]
-    x = np.empty(n)
-    for i in range(n - 1, -1, -1):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc -= low[k, i] * x[k]
-        x[i] = acc / low[i, i]
-    return x, True
-
-
-@njit(cache=True)
 def _levenberg_marquardt(
     base: np.ndarray,
     platform: np.ndarray,
@@ -171,7 +118,7 @@ def _levenberg_marquardt(
         trial, trial_f, trial_at, trial_cost = pose, f, at, cost
         step = np.zeros_like(pose)
         while lam <= _LAMBDA_MAX:
-            step, ok = _cholesky_solve(jtj + np.diag(lam * damping), neg_grad)
+            step, ok = cholesky_solve(jtj + np.diag(lam * damping), neg_grad)
             if ok:
                 if lam <= _LAMBDA_START and np.abs(step).max() < linear_tol:
                     # A Gauss–Newton step this short lands within O(|δ|²/l) of the

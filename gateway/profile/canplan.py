@@ -2,33 +2,79 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 from drivers.bus import BusPort
-from drivers.busload import BusBudget, bus_budget
+from drivers.busload import BusBudget, FrameSpec, bus_budget
 from drivers.cia402.master import Cia402Master, MasterSettings
 from drivers.driver import DriveSpec, WinchDriver
 from drivers.odrive.driver import OdriveDriver
 from drivers.protocol import cia402, odrive
-from gateway.profile.schema import Robot
+from gateway.profile.schema import Cable, CanTopology, Robot
 
 #: ODrive heartbeats are sent every 100 ms by default.
 ODRIVE_HEARTBEAT_PERIOD_S = 0.1
 
 
+@dataclass(frozen=True, slots=True)
+class DriveProtocol:
+    """What the gateway needs of one drive protocol: the frames one cycle puts on a bus
+    (for its budget) and the driver that speaks it (like python-can's interfaces: one
+    interface, looked up by name)."""
+
+    cycle_frames: Callable[[CanTopology, list[Cable], bool], list[FrameSpec]]
+    """(topology, the bus's cables, FD) → the frames of one cycle on that bus."""
+    driver: Callable[[CanTopology, dict[str, BusPort], list[DriveSpec]], WinchDriver]
+
+
+def _cia402_frames(can: CanTopology, cables: list[Cable], fd: bool) -> list[FrameSpec]:
+    nodes = [cia402.NodePlan(c.can.node_id, True) for c in cables]
+    nodes += [cia402.NodePlan(c.can.level_wind_node_id, False) for c in cables]
+    return cia402.cycle_frames(nodes, fd, can.slow_status_every)
+
+
+def _cia402_driver(
+    can: CanTopology, ports: dict[str, BusPort], specs: list[DriveSpec]
+) -> WinchDriver:
+    latency = can.feedback_latency_ticks
+    if latency is None:
+        latency = int(any(p.url.startswith("remote:") for p in ports.values()))
+    settings = MasterSettings(
+        heartbeat_period_s=can.heartbeat_period_s,
+        slow_status_every=can.slow_status_every,
+        feedback_latency_ticks=latency,
+    )
+    return Cia402Master(ports, specs, can.eds, settings)
+
+
+def _odrive_frames(can: CanTopology, cables: list[Cable], fd: bool) -> list[FrameSpec]:
+    ids = [c.can.node_id for c in cables] + [c.can.level_wind_node_id for c in cables]
+    every = max(1, round(ODRIVE_HEARTBEAT_PERIOD_S * can.cycle_rate_hz))
+    return odrive.cycle_frames(ids, every)
+
+
+def _odrive_driver(
+    can: CanTopology, ports: dict[str, BusPort], specs: list[DriveSpec]
+) -> WinchDriver:
+    return OdriveDriver(ports, specs, heartbeat_period_s=can.heartbeat_period_s)
+
+
+PROTOCOLS: dict[str, DriveProtocol] = {
+    "cia402": DriveProtocol(_cia402_frames, _cia402_driver),
+    "odrive": DriveProtocol(_odrive_frames, _odrive_driver),
+}
+"""Every protocol a profile may name in ``can.protocol``."""
+
+
 def bus_budgets(robot: Robot) -> list[BusBudget]:
     """One budget per bus of a resolved profile (node ids and buses filled in)."""
     can = robot.can
+    protocol = PROTOCOLS[can.protocol]
     budgets = []
     for bus in can.buses:
         cables = [c for c in robot.cables if c.can.bus == bus.name]
-        fd = bus.data_bitrate is not None
-        if can.protocol == "cia402":
-            nodes = [cia402.NodePlan(c.can.node_id, True) for c in cables]
-            nodes += [cia402.NodePlan(c.can.level_wind_node_id, False) for c in cables]
-            frames = cia402.cycle_frames(nodes, fd, can.slow_status_every)
-        else:
-            ids = [c.can.node_id for c in cables] + [c.can.level_wind_node_id for c in cables]
-            every = max(1, round(ODRIVE_HEARTBEAT_PERIOD_S * can.cycle_rate_hz))
-            frames = odrive.cycle_frames(ids, every)
+        frames = protocol.cycle_frames(can, cables, bus.data_bitrate is not None)
         budgets.append(
             bus_budget(
                 bus.name,
@@ -72,19 +118,7 @@ def drive_specs(robot: Robot) -> list[DriveSpec]:
 
 def make_driver(robot: Robot, ports: dict[str, BusPort]) -> WinchDriver:
     """The driver of the profile's protocol over already opened ports (one per bus)."""
-    specs = drive_specs(robot)
-    can = robot.can
-    if can.protocol == "odrive":
-        return OdriveDriver(ports, specs, heartbeat_period_s=can.heartbeat_period_s)
-    latency = can.feedback_latency_ticks
-    if latency is None:
-        latency = int(any(p.url.startswith("remote:") for p in ports.values()))
-    settings = MasterSettings(
-        heartbeat_period_s=can.heartbeat_period_s,
-        slow_status_every=can.slow_status_every,
-        feedback_latency_ticks=latency,
-    )
-    return Cia402Master(ports, specs, can.eds, settings)
+    return PROTOCOLS[robot.can.protocol].driver(robot.can, ports, drive_specs(robot))
 
 
 def bus_list(robot: Robot) -> list[tuple[str, str, bool]]:

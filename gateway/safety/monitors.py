@@ -150,20 +150,24 @@ class BreakMonitor:
     ) -> None:
         self.limits, self.floor_N = limits, floor_N
         self.settle_s = settle_s
-        self._last_break_s = -np.inf
         self.confirm_ticks = confirm_ticks
         self.torque_fall_fraction = torque_fall_fraction
         self.torque_fall_min_N = torque_fall_min_N
         self.torque_sigmas = torque_sigmas
         self._alpha = 2.0 / (baseline_ticks + 1)
+        self.reset(np.zeros(len(limits.names), dtype=bool))
+        none = np.zeros(0)
+        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)  # load it now
+
+    def reset(self, broken: np.ndarray) -> None:
+        """Forget every history; ``broken`` (N,) the cables known to be dropped."""
+        self._last_break_s = -np.inf
         self._previous_t: np.ndarray | None = None
         self._tq_mean: np.ndarray | None = None
         self._tq_var: np.ndarray | None = None
         self._candidates: dict[int, tuple[int, np.ndarray, float, float]] = {}
         """cable → (age, load cells before, torque mean before, torque σ before)"""
-        self.broken = np.zeros(len(limits.names), dtype=bool)
-        none = np.zeros(0)
-        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)  # load it now
+        self.broken = broken.copy()
 
     def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N

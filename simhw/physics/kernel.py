@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from gateway.model.kinematics import cable_arrays
+from gateway.model.linalg import solve_in_place
 from gateway.model.statics import gravity_arrays
 
 #: Motion-pattern codes of :func:`advance` (how the platform rotates).
@@ -250,15 +251,39 @@ def advance(
     cable per drum radian and E·A (N,) (N); mass (dof+N, dof+N) with the motor inertias on
     its diagonal (the platform block is refreshed here for a rotating body)."""
     dof, n = twist.shape[0], base.shape[0]
-    dim = position.shape[0]
     lengths, _, _, at = cable_arrays(base, platform, position, rotation, dof)
     gravity = gravity_arrays(rotation, scalars[MASS], com, gravity_m_s2, dof)
-    size = dof + n
     # the drive's interpolator: each servo target where its CSP segment is at the step's end
     for i in range(n):
         axes[TARGET, i], axes[TARGET_RATE, i] = csp_target(axes, i, time_s + h)
+    F, ka, ca = _cable_forces(lengths, at, twist, rho, ea, axes, flags, const, scalars)
+    _platform_forces(
+        pattern, F, gravity, damping, external_force, rotation, inertia_body, twist, mass
+    )
+    K, C = _winch_forces(F, at, rho, ka, ca, damping, axes, flags, const, scalars)
+    u, du = _trapezoidal_step(h, mass, K, C, F, twist, axes, flags)
+    _move(h, pattern, u, du, twist, position, rotation)
+    _drums_after_step(h, u, du, rho, ea, axes, flags, const, scalars)
+
+
+@njit(cache=True)
+def _cable_forces(
+    lengths: np.ndarray,
+    at: np.ndarray,
+    twist: np.ndarray,
+    rho: np.ndarray,
+    ea: np.ndarray,
+    axes: np.ndarray,
+    flags: np.ndarray,
+    const: np.ndarray,
+    scalars: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Generalised forces F (dof + N,) of the cable tensions on the platform, and the
+    stiffness k and damping c (N,) of each taut cable; tensions and winch-side tensions
+    written to ``axes``."""
     # cable tensions T = max(0, k·e + c·ė), k = EA/L0, c = 2ζ√(k·m/N)
-    F = np.zeros(size)
+    n, dof = lengths.shape[0], at.shape[0]
+    F = np.zeros(dof + n)
     ka = np.zeros(n)
     ca = np.zeros(n)
     for i in range(n):
@@ -280,7 +305,24 @@ def advance(
         # capstan: kinetic friction once the cable slides, smoothed over ±1 mm/s
         slide = math.tanh(rho[i] * axes[MOTOR_RATE_MID, i] / gear / 1e-3)
         axes[WINCH_TENSION, i] = tension * math.exp(-slide * const[MU_THETA, i])
-    # platform: gravity, damping, external force, gyroscopic moment ω × Iω
+    return F, ka, ca
+
+
+@njit(cache=True)
+def _platform_forces(
+    pattern: int,
+    F: np.ndarray,
+    gravity: np.ndarray,
+    damping: np.ndarray,
+    external_force: np.ndarray,
+    rotation: np.ndarray,
+    inertia_body: np.ndarray,
+    twist: np.ndarray,
+    mass: np.ndarray,
+) -> None:
+    """Add gravity, damping, the external force and (spatial) the gyroscopic moment to F;
+    refresh the rotational block of ``mass`` (R·I_body·Rᵀ)."""
+    dof, dim = twist.shape[0], external_force.shape[0]
     for j in range(dof):
         F[j] += gravity[j] - damping[j] * twist[j]
     for j in range(dim):
@@ -303,6 +345,24 @@ def advance(
         F[3] -= omega[1] * spin[2] - omega[2] * spin[1]
         F[4] -= omega[2] * spin[0] - omega[0] * spin[2]
         F[5] -= omega[0] * spin[1] - omega[1] * spin[0]
+
+
+@njit(cache=True)
+def _winch_forces(
+    F: np.ndarray,
+    at: np.ndarray,
+    rho: np.ndarray,
+    ka: np.ndarray,
+    ca: np.ndarray,
+    damping: np.ndarray,
+    axes: np.ndarray,
+    flags: np.ndarray,
+    const: np.ndarray,
+    scalars: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The motor rows of F and the tangent stiffness K and damping C (dof + N, dof + N)."""
+    dof, n = at.shape
+    size = dof + n
     # winches: saturating CSP servo, cable load T_winch·ρ/g, Coulomb friction
     K = np.zeros((size, size))
     C = np.zeros((size, size))
@@ -339,7 +399,24 @@ def advance(
                     C[ia, ib] -= ca[i] * row[a] * row[b]
     for j in range(dof):
         C[j, j] -= damping[j]
-    # linearised trapezoidal step
+    return K, C
+
+
+@njit(cache=True)
+def _trapezoidal_step(
+    h: float,
+    mass: np.ndarray,
+    K: np.ndarray,
+    C: np.ndarray,
+    F: np.ndarray,
+    twist: np.ndarray,
+    axes: np.ndarray,
+    flags: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The velocities u (dof + N,) at the step's start and their change du over it:
+    (M − h²/4·K − h/2·C)·du = h·F + h²/2·K·u, a braked motor's row held at rest."""
+    dof, size = twist.shape[0], F.shape[0]
+    n = size - dof
     u = np.empty(size)
     u[:dof] = twist
     u[dof:] = axes[MOTOR_RATE]
@@ -357,6 +434,21 @@ def advance(
             lhs[row_i, row_i] = 1.0
             rhs[row_i] = -u[row_i]
     du = solve_in_place(lhs, rhs)
+    return u, du
+
+
+@njit(cache=True)
+def _move(
+    h: float,
+    pattern: int,
+    u: np.ndarray,
+    du: np.ndarray,
+    twist: np.ndarray,
+    position: np.ndarray,
+    rotation: np.ndarray,
+) -> None:
+    """The platform's twist at the step's end and its pose moved by the step-mid twist."""
+    dof, dim = twist.shape[0], position.shape[0]
     # stiff modes ring at the Nyquist rate in the end-of-step velocities; positions move
     # with the step-mid velocity, which is smooth
     mid = u + 0.5 * du
@@ -374,6 +466,25 @@ def advance(
         rotation[0, 1] = cos * r01 - sin * r11
         rotation[1, 0] = sin * r00 + cos * r10
         rotation[1, 1] = sin * r01 + cos * r11
+
+
+@njit(cache=True)
+def _drums_after_step(
+    h: float,
+    u: np.ndarray,
+    du: np.ndarray,
+    rho: np.ndarray,
+    ea: np.ndarray,
+    axes: np.ndarray,
+    flags: np.ndarray,
+    const: np.ndarray,
+    scalars: np.ndarray,
+) -> None:
+    """Motors, servo integrators, drums (backlash, creep, slip), level winds and motor
+    temperatures at the step's end."""
+    n = rho.shape[0]
+    dof = u.shape[0] - n
+    mid = u + 0.5 * du
     half = scalars[BACKLASH] / 2.0
     for i in range(n):
         axes[MOTOR_RATE, i] = u[dof + i] + du[dof + i]
@@ -417,38 +528,6 @@ def advance(
         load = axes[MOTOR_TORQUE, i] / const[RATED_TORQUE, i]
         steady = scalars[AMBIENT] + scalars[COPPER_LOSS] * load * load * scalars[THERMAL_R]
         axes[TEMPERATURE, i] += (steady - axes[TEMPERATURE, i]) * (h / scalars[THERMAL_TAU])
-
-
-@njit(cache=True)
-def solve_in_place(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x with a·x = b (a (n, n), b (n,)), by Gaussian elimination with partial pivoting,
-    overwriting both; b is returned as x. For the step's ~14 unknowns this small loop runs
-    in a fraction of LAPACK's call (which copies, checks and allocates). A zero pivot (a
-    singular a) raises ZeroDivisionError, where LAPACK's solve raised LinAlgError."""
-    n = b.shape[0]
-    for col in range(n):
-        pivot = col
-        best = abs(a[col, col])
-        for r in range(col + 1, n):
-            if abs(a[r, col]) > best:
-                pivot, best = r, abs(a[r, col])
-        if pivot != col:
-            for c in range(col, n):
-                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
-            b[col], b[pivot] = b[pivot], b[col]
-        inverse = 1.0 / a[col, col]
-        for r in range(col + 1, n):
-            factor = a[r, col] * inverse
-            if factor != 0.0:
-                for c in range(col + 1, n):
-                    a[r, c] -= factor * a[col, c]
-                b[r] -= factor * b[col]
-    for col in range(n - 1, -1, -1):
-        total = b[col]
-        for c in range(col + 1, n):
-            total -= a[col, c] * b[c]
-        b[col] = total / a[col, col]
-    return b
 
 
 @njit(cache=True)

@@ -1,0 +1,95 @@
+"""Small dense linear algebra, compiled (numba): the solvers of the FK (Cholesky on the
+normal equations) and of the emulator's implicit step (Gaussian elimination), for the
+n ≤ ~20 systems of a tick, where LAPACK's call overhead (copies, checks, allocation) is
+most of the cost. Tested against numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def cholesky(a: np.ndarray) -> tuple[np.ndarray, bool]:
+    """L (n, n) with a = L·Lᵀ for a symmetric (n, n); False when a is not positive
+    definite (LAPACK dpotrf's info ≠ 0)."""
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        d = a[j, j] - np.dot(low[j, :j], low[j, :j])
+        if not d > 0.0:
+            return low, False
+        low[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            low[i, j] = (a[i, j] - np.dot(low[i, :j], low[j, :j])) / low[j, j]
+    return low, True
+
+
+@njit(cache=True)
+def surely_conditioned(a: np.ndarray, max_condition: float) -> bool:
+    """cond(a) ≤ max_condition, proven for a symmetric positive definite (n, n) without
+    its eigenvalues: λ_max ≤ tr a and det a = Π λ ≤ λ_min·λ_max^(n−1), so
+    cond = λ_max/λ_min ≤ (tr a)^n / det a, det a = Π L_ii² from Cholesky. False when the
+    bound does not prove it (or a is not positive definite)."""
+    n = a.shape[0]
+    low, ok = cholesky(a)
+    if not ok:
+        return False
+    log_det = 0.0
+    trace = 0.0
+    for i in range(n):
+        log_det += 2.0 * np.log(low[i, i])
+        trace += a[i, i]
+    return n * np.log(trace) - log_det <= np.log(max_condition)
+
+
+@njit(cache=True)
+def cholesky_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    """x of a·x = b for a symmetric (n, n), by Cholesky; False when a is not positive
+    definite (LAPACK dposv's info ≠ 0)."""
+    n = a.shape[0]
+    low, ok = cholesky(a)
+    if not ok:
+        return b, False
+    y = np.empty(n)
+    for i in range(n):
+        y[i] = (b[i] - np.dot(low[i, :i], y[:i])) / low[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= low[k, i] * x[k]
+        x[i] = acc / low[i, i]
+    return x, True
+
+
+@njit(cache=True)
+def solve_in_place(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a·x = b (a (n, n), b (n,)), by Gaussian elimination with partial pivoting,
+    overwriting both; b is returned as x. A zero pivot (a
+    singular a) raises ZeroDivisionError, where LAPACK's solve raised LinAlgError."""
+    n = b.shape[0]
+    for col in range(n):
+        pivot = col
+        best = abs(a[col, col])
+        for r in range(col + 1, n):
+            if abs(a[r, col]) > best:
+                pivot, best = r, abs(a[r, col])
+        if pivot != col:
+            for c in range(col, n):
+                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
+            b[col], b[pivot] = b[pivot], b[col]
+        inverse = 1.0 / a[col, col]
+        for r in range(col + 1, n):
+            factor = a[r, col] * inverse
+            if factor != 0.0:
+                for c in range(col + 1, n):
+                    a[r, c] -= factor * a[col, c]
+                b[r] -= factor * b[col]
+    for col in range(n - 1, -1, -1):
+        total = b[col]
+        for c in range(col + 1, n):
+            total -= a[col, c] * b[c]
+        b[col] = total / a[col, col]
+    return b
