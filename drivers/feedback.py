@@ -120,8 +120,7 @@ def _copies(
     now: float, values: np.ndarray, fresh: np.ndarray, last_main: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """A copy of the tick's values (5, M) and the age (M,) of each axis' main feedback,
-    last_main (M,) set to ``now`` where ``fresh``: one compiled call for what took five
-    numpy calls."""
+    last_main (M,) set to ``now`` where ``fresh``: one compiled call."""
     age = np.empty(last_main.size)
     for k in range(last_main.size):
         if fresh[k]:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.model.tension import QPDistributor, TensionResult, closed_form_distribution
+from gateway.model.tension import TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PoseChecker
 from gateway.poseframe import PoseFrame
@@ -65,10 +65,9 @@ class Distribution:
         self.period_s = period_s
         self.t_low_N, self.t_high_N = checker.t_low_N, checker.t_high_N
         self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
-        self._qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
-        self.checker = checker.qp
-        """The commanded-box QP the path check uses (margins, the hold test after a
-        break)."""
+        self.qp = checker.qp
+        """The commanded-box QP, set up once and shared with the target check: the
+        distribution, its margin and the hold test after a break."""
         self.desired_N = np.zeros(n)
         self.result: TensionResult | None = None
         self.admittance_m = np.zeros(n)
@@ -99,7 +98,7 @@ class Distribution:
         if self.control.distribution == "closed_form":
             td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, active)
         else:
-            td = self._qp.solve(at, w, t_ref_N=self.t_ref_N, active=active)
+            td = self.qp.solve(at, w, t_ref_N=self.t_ref_N, active=active)
         self.result = td
         sample = None
         if sample_margin and (not td.feasible or now_s >= self._margin_due_s):
@@ -132,7 +131,7 @@ class Distribution:
         set, of which w is one member, so no accepted move comes below it; one QP, not the
         set's. The running distribution's own margin says nothing: its min-norm optimum sits
         on the commanded floor by design."""
-        qp = self.checker
+        qp = self.qp
         centre = qp.solve(at, w, t_ref_N=qp.mid_N, active=active)
         return centre.margin_N if centre.feasible else 0.0
 
@@ -142,11 +141,11 @@ class Distribution:
         ``toward``, (dim,)), else nowhere."""
         at = self.frame.state(pose).structure_matrix
         rest = np.zeros_like(pose)
-        here = self.checker.solve(at, self.frame.wrench(pose, rest), active=active)
+        here = self.qp.solve(at, self.frame.wrench(pose, rest), active=active)
         if here.feasible:
             return Refuge(pose, here.margin_N)
         target = nearest_feasible_position(
-            self.checker,
+            self.qp,
             self.frame.model.geometry,
             pose,
             lambda p: self.frame.wrench(p, rest),

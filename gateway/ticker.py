@@ -1,12 +1,12 @@
 """Fixed-rate ticks on absolute deadlines, for the control cycle.
 
 Deadlines are start + k·period on the event loop's clock, so the rate never drifts. In real
-time, asyncio timers are ~1 ms coarse on this kernel (epoll waits in whole ms; measured:
-sleeping to the deadline was 0.55 ms late at p50), so the ticker lets the loop sleep until
+time, asyncio timers are ~1 ms coarse (epoll waits in whole ms), so the ticker lets the
+loop sleep until
 ``early_s`` before the deadline, then sleeps the thread (``time.sleep``: a high-resolution
 timer, ~60 µs late) until ``spin_s`` before it, and spins on the monotonic clock for the
-rest. Spinning all of ``early_s`` held a core for 1.5 ms of every period — on a 2-core
-machine the emulator process then answered the SYNC up to ms later. The thread sleep blocks
+rest: spinning all of ``early_s`` would hold a core for most of every period, which on a
+2-core machine delays whatever else must run (the emulator's answer). The thread sleep blocks
 the loop for at most ``early_s``, between ticks only. On a
 :class:`gateway.clock.LockstepLoop` it sleeps exactly
 to the deadline (simulated time has no lateness). A tick that starts more than a period late

@@ -98,8 +98,7 @@ def _levenberg_marquardt(
     max_iterations: int,
     max_condition: float,
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
-    """The iteration of :func:`forward_kinematics`, compiled (one warm-started tracking
-    call: ~10 µs where the numpy form took ~90 µs for 8 cables). Returns the pose, the
+    """The iteration of :func:`forward_kinematics`, compiled. Returns the pose, the
     residuals, the iterations, a status code and its figure (rms or condition)."""
     n = lengths_m.shape[0]
     lengths, at = pose_lengths_at(base, platform, pose)

@@ -78,8 +78,8 @@ def cable_arrays(
     base: np.ndarray, platform: np.ndarray, position: np.ndarray, rotation: np.ndarray, dof: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """l (N,), u (N, dim), R·b (N, dim) and A^T (dof, N); dof > dim adds the moment rows
-    (R b) × u: all three in space, its z component in the plane. Compiled: ~2 µs where
-    the vectorised numpy form took ~17 µs of small-array calls for 8 cables."""
+    (R b) × u: all three in space, its z component in the plane. Compiled (small-array
+    numpy calls cost more than the arithmetic)."""
     n, dim = base.shape
     lengths = np.empty(n)
     unit = np.empty((n, dim))

@@ -5,9 +5,8 @@ cables, CSP servos with backlash, capstan friction, level-wind, slip, creep and 
 heating, integrated by the linearised trapezoidal rule
 (M − h²/4·K − h/2·C) Δu = h·F + h²/2·K·u. The cable geometry (lengths, A^T) and the gravity
 wrench are the model's own compiled functions, called here on the true anchors; the whole
-step runs here, writing the new state into the arrays it is given. In numpy the same step
-took ~165 µs of ~150 small array operations for 8 cables; compiled it takes a few µs
-(``cdpr-gateway bench sim``).
+step runs here, writing the new state into the arrays it is given (``cdpr-gateway bench
+sim`` measures it).
 """
 
 from __future__ import annotations
