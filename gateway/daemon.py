@@ -16,20 +16,25 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import zenoh
-
 from drivers.bus import BusPort, open_ports
 from drivers.driver import PowerTarget, WinchDriver
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_urls
-from gateway.profile.schema import Robot
+from gateway.profile.schema import Robot, ZenohSettings
 from gateway.realtime import RealtimeError, check_realtime, make_realtime
 from gateway.recorder import Recorder
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from gateway.telemetry.auth import Verifier, create_key, default_key_path, load_key
 from gateway.telemetry.bridge import ZenohBridge
-from gateway.telemetry.session import DEFAULT_ENDPOINT, zenoh_config
+from gateway.telemetry.endpoints import exposure_warnings
+from gateway.telemetry.session import (
+    DEFAULT_ENDPOINT,
+    SessionError,
+    listen_endpoints,
+    open_session,
+    zenoh_config,
+)
 
 STOP_TIMEOUT_S = 10.0
 MOTION = frozenset({Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING})
@@ -62,6 +67,8 @@ class DaemonOptions:
     """Run the cycle's thread SCHED_FIFO at this priority."""
     rate_why: str = ""
     """Why the cycle runs at ``rate_hz`` (the rate fit's measurement), for the start line."""
+    zenoh: ZenohSettings = field(default_factory=ZenohSettings)
+    """TLS, authentication, mode, zenoh's own config file (the profile's ``zenoh:``)."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -110,7 +117,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     """Run until a signal (or ``duration_s``); the exit code."""
     loop = asyncio.get_running_loop()
     robot = options.robot
-    if not options.listen and not options.connect:
+    if not options.listen and not options.connect and options.zenoh.config_file is None:
         raise DaemonStartError("zenoh: give an endpoint to listen on or to connect to")
     try:
         check_realtime(options.cpus, options.rt_priority)
@@ -121,11 +128,10 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     except (OSError, ValueError) as error:
         raise DaemonStartError(str(error)) from None
     try:
-        session = zenoh.open(zenoh_config(options.listen, options.connect))
-    except ValueError as error:
+        listening = listen_endpoints(zenoh_config(options.listen, options.connect, options.zenoh))
+        session = open_session(options.listen, options.connect, options.zenoh)
+    except (ValueError, SessionError) as error:  # a bad endpoint, a taken port, no router
         raise DaemonStartError(str(error)) from None
-    except Exception as error:  # zenoh raises its own ZError, e.g. for a taken port
-        raise DaemonStartError(f"zenoh on {options.listen + options.connect}: {error}") from None
     close_hardware: Callable[[], None] = lambda: None  # noqa: E731 - until opened
     try:
         try:
@@ -152,7 +158,9 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         # that must not inherit it (zenoh, the recorder) exist
         scheduling = make_realtime(options.cpus, options.rt_priority)
         task = asyncio.create_task(cycle.run(), name="cycle")
-        where = ", ".join(options.listen + options.connect)
+        for line in exposure_warnings(listening):
+            echo(line)
+        where = ", ".join(listening + options.connect) or f"{options.zenoh.config_file}"
         source = ", ".join(options.can_urls) or "the embedded emulator"
         echo(
             f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz"
@@ -161,7 +169,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             f"on {source}; zenoh on {where}, key space cdpr/{robot.name}/; state "
             f"{cycle.mode.value}"
         )
-        endpoint = (options.listen or options.connect)[0]
+        endpoint = (options.connect or listening or [DEFAULT_ENDPOINT])[0]
         echo(
             f"watch: cdpr-gateway monitor --robot {robot.name} --connect {endpoint}; command: "
             f"cdpr-gateway cmd enable --robot {robot.name} --connect {endpoint}"

@@ -121,6 +121,13 @@ class Recorder:
         """Hand one record or event to the writer thread (never blocks)."""
         self._queue.put((names, item))
 
+    def put_payload(self, topic: str, body: dict[str, Any]) -> None:
+        """Hand one payload as published on zenoh (``topic`` one of :data:`SCHEMAS`) to
+        the writer thread: a recorder on another machine writes the same file."""
+        if topic not in SCHEMAS:
+            raise ValueError(f"recorder: no channel {topic!r} (have {', '.join(SCHEMAS)})")
+        self._queue.put((topic, body))
+
     def start(self, cycle: Cycle) -> asyncio.Task[None]:
         """Record everything ``cycle`` publishes, from its loop."""
         names = cycle.limits.names
@@ -146,8 +153,9 @@ class Recorder:
             item = self._queue.get()
             if item is _STOP:
                 break
-            names, record = item
-            for topic, body in self._encode(names, record):
+            head, record = item
+            encoded = [(head, record)] if isinstance(head, str) else self._encode(head, record)
+            for topic, body in encoded:
                 log_ns = int(body["time_s"] * 1e9)
                 writer.add_message(channels[topic], log_ns, payloads.dumps(body).encode(), log_ns)
                 self.messages += 1

@@ -46,7 +46,7 @@ print(count, flush=True)
 """
 
 
-def _record(k: int, n: int = 8, dof: int = 6) -> TickRecord:
+def bench_record(k: int, n: int = 8, dof: int = 6) -> TickRecord:
     rng = np.random.default_rng(k)
     return TickRecord(
         k,
@@ -70,7 +70,7 @@ def _record(k: int, n: int = 8, dof: int = 6) -> TickRecord:
 def bench_telemetry(port: int, ticks: int = 5000, seconds: float = 3.0) -> dict:
     endpoint = f"tcp/127.0.0.1:{port}"
     names = tuple(f"w{i + 1}" for i in range(8))
-    records = [_record(k) for k in range(ticks)]
+    records = [bench_record(k) for k in range(ticks)]
     session = zenoh.open(zenoh_config([endpoint], []))
     child = subprocess.Popen(
         [sys.executable, "-c", _SUBSCRIBER, endpoint],

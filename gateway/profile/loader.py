@@ -17,7 +17,7 @@ import yaml
 from pydantic import ValidationError
 
 from gateway.model.pose import MotionPattern
-from gateway.profile.schema import Cable, CableCan, Robot
+from gateway.profile.schema import Cable, CableCan, Robot, ZenohSettings
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,6 +294,9 @@ def parse_profile(
         eds = _eds_path(robot, base_dir)
         if robot.can.protocol == "cia402" and not eds.is_file():
             issues.append(Issue("can.eds", f"no EDS file at {eds}", robot.can.eds))
+        for where, path in _zenoh_files(robot.zenoh, base_dir):
+            if not path.is_file():
+                issues.append(Issue(where, f"no file at {path}", str(path)))
     if issues:
         located = [
             Issue(i.path, i.rule, i.value, i.severity, _nearest_line(lines, i.path)) for i in issues
@@ -301,7 +304,34 @@ def parse_profile(
         raise ProfileError(source, located)
     resolved = _resolve(robot)
     can = resolved.can.model_copy(update={"eds": str(_eds_path(robot, base_dir))})
-    return resolved.model_copy(update={"can": can})
+    return resolved.model_copy(update={"can": can, "zenoh": _zenoh_resolved(robot, base_dir)})
+
+
+def _zenoh_files(settings: ZenohSettings, base_dir: Path | None) -> list[tuple[str, Path]]:
+    """(profile path, file) of every file the zenoh section names, relative ones taken from
+    the profile's folder."""
+    base = base_dir or Path.cwd()
+    out = []
+    for section, model in (("tls", settings.tls), ("auth", settings.auth)):
+        for key, value in (model.model_dump() if model is not None else {}).items():
+            if isinstance(value, Path):
+                out.append((f"zenoh.{section}.{key}", base / value))
+    if settings.config_file is not None:
+        out.append(("zenoh.config_file", base / settings.config_file))
+    return out
+
+
+def _zenoh_resolved(robot: Robot, base_dir: Path | None) -> ZenohSettings:
+    settings = robot.zenoh
+    update: dict[str, Any] = {}
+    for where, path in _zenoh_files(settings, base_dir):
+        parts = where.split(".")
+        if len(parts) == 2:
+            update[parts[1]] = path
+        else:
+            model = update.get(parts[1]) or getattr(settings, parts[1])
+            update[parts[1]] = model.model_copy(update={parts[2]: path})
+    return settings.model_copy(update=update)
 
 
 #: The folder of the shipped profiles (holds eds/winch-drive.eds).

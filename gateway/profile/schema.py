@@ -8,11 +8,13 @@ the one entry point that turns YAML into a :class:`Robot`.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gateway.model.pose import MotionPattern
+from gateway.telemetry.endpoints import check_endpoint
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -233,6 +235,73 @@ class Workspace(Strict):
     """[[min, max], ...] per position axis for workspace maps; default the anchor box."""
 
 
+class ZenohTls(Strict):
+    """zenoh's TLS link (its ``transport/link/tls`` settings): PEM files, relative to the
+    profile file."""
+
+    root_ca_certificate: Path | None = None
+    """The CA that signed the peer's certificate (a client checks its router with it; with
+    ``enable_mtls`` a listener checks its clients)."""
+    listen_certificate: Path | None = None
+    listen_private_key: Path | None = None
+    enable_mtls: bool = False
+    """Mutual TLS: a listener accepts only clients with a certificate of its CA."""
+    connect_certificate: Path | None = None
+    connect_private_key: Path | None = None
+    verify_name_on_connect: bool = True
+
+    @model_validator(mode="after")
+    def _pairs(self) -> ZenohTls:
+        for kind in ("listen", "connect"):
+            cert, key = getattr(self, f"{kind}_certificate"), getattr(self, f"{kind}_private_key")
+            if (cert is None) != (key is None):
+                raise ValueError(f"{kind}_certificate and {kind}_private_key go together")
+        if self.enable_mtls and self.root_ca_certificate is None:
+            raise ValueError("enable_mtls: needs root_ca_certificate (the CA of the clients)")
+        return self
+
+
+class ZenohAuth(Strict):
+    """zenoh's user/password authentication of sessions (``transport/auth/usrpwd``)."""
+
+    user: str | None = None
+    password_file: Path | None = None
+    """The password (one line), in a file only its owner reads."""
+    dictionary_file: Path | None = None
+    """A router's accepted ``user:password`` lines."""
+
+    @model_validator(mode="after")
+    def _user_has_password(self) -> ZenohAuth:
+        if (self.user is None) != (self.password_file is None):
+            raise ValueError("user and password_file go together")
+        return self
+
+
+class ZenohSettings(Strict):
+    """How this process joins zenoh; by default a peer on loopback (DESIGN §7)."""
+
+    mode: Literal["peer", "client", "router"] | None = None
+    """None: what zenoh's ``config_file`` says, else client when connecting to one endpoint
+    only (a router routes to its clients, not between peers), peer otherwise."""
+    listen: list[str] | None = None
+    """None: the command line's (default ``tcp/127.0.0.1:7447`` when nothing connects)."""
+    connect: list[str] | None = None
+    multicast_scouting: bool = False
+    """Off: every link is an endpoint someone wrote down (a config file cannot turn it on)."""
+    tls: ZenohTls | None = None
+    auth: ZenohAuth | None = None
+    config_file: Path | None = None
+    """zenoh's own JSON5 configuration, read first (these settings and the command line's
+    endpoints go over it)."""
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, value: list[str] | None) -> list[str] | None:
+        for endpoint in value or []:
+            check_endpoint(endpoint, "zenoh endpoint")
+        return value
+
+
 class Robot(Strict):
     name: str = Field(min_length=1)
     description: str = ""
@@ -244,6 +313,7 @@ class Robot(Strict):
     can: CanTopology = CanTopology()
     workspace: Workspace = Workspace()
     control: Control = Control()
+    zenoh: ZenohSettings = ZenohSettings()
 
     @model_validator(mode="before")
     @classmethod

@@ -301,3 +301,27 @@ def bench_ticker_cmd(
         f"lateness {stats_line(results['lateness'])}"
         f"   overruns {results['overruns']} / {results['ticks']} ticks"
     )
+
+
+@bench_app.command("router")
+def bench_router_cmd(
+    rate: Annotated[float, typer.Option(min=10, max=5000, help="Paced state rate, Hz.")] = 500.0,
+    seconds: Annotated[float, typer.Option(min=0.5, max=60)] = 3.0,
+    port: Annotated[int, typer.Option(help="First of two loopback ports.")] = 17497,
+    as_json: JsonOpt = False,
+) -> None:
+    """State through a zenoh router vs direct: delivery, latency p50/p99, messages/s."""
+    from tools.bench_router import bench_router
+
+    r = bench_router((port, port + 1), rate, seconds)
+    if as_json:
+        typer.echo(json.dumps(r))
+        return
+    for path in ("direct", "routed"):
+        p = r[path]
+        typer.echo(
+            f"  {path:7s} {p['paced_delivered']}/{p['paced_sent']} delivered at {rate:g} Hz, "
+            f"latency p50 {p['latency_p50_us']} µs p99 {p['latency_p99_us']} µs "
+            f"max {p['latency_max_us']} µs; flat out {p['flat_out_per_s']} msgs/s"
+        )
+    typer.echo(f"  routed / direct: {r['routed_over_direct']}")

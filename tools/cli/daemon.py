@@ -11,10 +11,14 @@ from typing import Annotated
 import typer
 
 from tools.cli.options import (
+    ClientRobotOpt,
+    ConnectOpt,
     CpusOpt,
     JsonOpt,
     ProfileOpt,
     RtPriorityOpt,
+    ZenohConfigOpt,
+    client_zenoh,
     cpus_arg,
     cycle_scheduling,
     load_model,
@@ -38,6 +42,7 @@ def run_cmd(
     zenoh_connect: Annotated[
         list[str] | None, typer.Option(help="zenoh endpoint to connect to (a router).")
     ] = None,
+    zenoh_config: ZenohConfigOpt = None,
     rate: Annotated[
         float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
     ] = None,
@@ -78,15 +83,21 @@ def run_cmd(
         choice = choose_rate(profile_robot, rate, embedded=not can, rehearse=rate_check)
     except RateError as error:
         fail(str(error), 2)
-    listen = (
-        zenoh_listen if zenoh_listen is not None else ([] if zenoh_connect else [DEFAULT_ENDPOINT])
-    )
+    settings = profile_robot.zenoh
+    if zenoh_config is not None:
+        if not zenoh_config.is_file():
+            fail(f"--zenoh-config: no file at {zenoh_config}", 2)
+        settings = settings.model_copy(update={"config_file": zenoh_config})
+    connect = zenoh_connect if zenoh_connect is not None else settings.connect or []
+    listen = zenoh_listen if zenoh_listen is not None else settings.listen
+    if listen is None:
+        listen = [] if connect or settings.config_file else [DEFAULT_ENDPOINT]
     options = DaemonOptions(
         profile_robot,
         can or [],
         choice.rate_hz,
         listen,
-        zenoh_connect or [],
+        connect,
         key_file,
         seed,
         state_every,
@@ -95,6 +106,7 @@ def run_cmd(
         None if no_record else record,
         *scheduling,
         rate_why=choice.why,
+        zenoh=settings,
     )
     try:
         code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
@@ -109,18 +121,18 @@ def cmd_cmd(
     payload: Annotated[
         str, typer.Argument(help="Arguments as JSON, e.g. '{\"pose\": [...]}'")
     ] = "{}",
-    robot: Annotated[str, typer.Option(help="Robot name.")] = "ipanema1",
-    connect: Annotated[
-        list[str] | None, typer.Option(help="zenoh endpoint of the gateway [tcp/127.0.0.1:7447].")
-    ] = None,
+    robot: ClientRobotOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
     key_file: Annotated[
         Path | None, typer.Option(help="Command key (default ~/.config/cdpr-gateway/command.key).")
     ] = None,
     timeout: Annotated[float, typer.Option(min=0.1, max=600)] = 30.0,
 ) -> None:
-    """Send one authorized command; prints the reply JSON (exit 1 if refused)."""
+    """Send one authorized command; prints the reply JSON (exit 1 if refused or no gateway
+    appears)."""
     from gateway.telemetry.auth import AuthError, default_key_path
-    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    from gateway.telemetry.discovery import NoGatewayError
     from tools.cmd_client import send_command
 
     try:
@@ -129,17 +141,15 @@ def cmd_cmd(
         fail(f"payload is not JSON: {error.msg} at char {error.pos}", 2)
     if not isinstance(args, dict):
         fail("payload must be a JSON object", 2)
+    endpoints, settings = client_zenoh(connect, zenoh_config)
     try:
         reply = send_command(
-            robot,
-            name,
-            args,
-            connect or [DEFAULT_ENDPOINT],
-            key_file or default_key_path(),
-            timeout,
+            robot, name, args, endpoints, key_file or default_key_path(), timeout, settings
         )
     except (AuthError, ValueError) as error:
         fail(str(error), 2)
+    except NoGatewayError as error:
+        fail(str(error), 1)
     typer.echo(json.dumps(reply))
     raise typer.Exit(0 if reply.get("ok") else 1)
 
@@ -182,19 +192,20 @@ def replay_cmd(
 
 @daemon_app.command("monitor")
 def monitor_cmd(
-    robot: Annotated[str, typer.Option(help="Robot name.")] = "ipanema1",
-    connect: Annotated[
-        list[str] | None, typer.Option(help="zenoh endpoint of the gateway [tcp/127.0.0.1:7447].")
-    ] = None,
+    robot: ClientRobotOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
 ) -> None:
-    """Watch a running gateway (read-only): mode, pose, tension bars, events, timing."""
-    from gateway.telemetry.session import DEFAULT_ENDPOINT
+    """Watch running gateways (read-only): mode, pose, tension bars, events, timing; keys
+    1-9 and n switch between the live robots."""
+    from gateway.telemetry.discovery import NoGatewayError
     from tools.monitor import run_monitor
 
+    endpoints, settings = client_zenoh(connect, zenoh_config)
     try:
-        run_monitor(robot, connect or [DEFAULT_ENDPOINT], duration)
-    except (RuntimeError, ValueError) as error:
+        run_monitor(robot, endpoints, duration, settings=settings)
+    except (RuntimeError, ValueError, NoGatewayError) as error:
         fail(str(error), 1)
 
 

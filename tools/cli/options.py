@@ -9,7 +9,9 @@ import numpy as np
 import typer
 
 from gateway.profile.loader import ProfileError, load_profile
+from gateway.profile.schema import ZenohSettings
 from gateway.robot import RobotModel
+from gateway.telemetry.endpoints import DEFAULT_ENDPOINT
 from tools import kin as kin_cmd
 from tools.cli.output import fail
 
@@ -80,3 +82,32 @@ def pose_arg(model: RobotModel, text: str | None, flag: str = "--pose") -> np.nd
     if text is None:
         return model.home_pose.copy()
     return kin_cmd.parse_vector(flag, text, model.pattern.pose_names)
+
+
+ZenohConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--zenoh-config",
+        help="zenoh's own JSON5 config (TLS, auth, endpoints): read first, flags go over it.",
+    ),
+]
+ConnectOpt = Annotated[
+    list[str] | None,
+    typer.Option(help="zenoh endpoint to connect to, e.g. a router [tcp/127.0.0.1:7447]."),
+]
+ClientRobotOpt = Annotated[
+    str | None, typer.Option(help="Robot name (default: the one live robot).")
+]
+
+
+def client_zenoh(
+    connect: list[str] | None, config_file: Path | None
+) -> tuple[list[str], ZenohSettings]:
+    """A client's endpoints and settings: --connect, else the config file's, else the
+    loopback default."""
+    if config_file is not None and not config_file.is_file():
+        fail(f"--zenoh-config: no file at {config_file}", 2)
+    settings = ZenohSettings(config_file=config_file)
+    if connect:
+        return connect, settings
+    return ([] if config_file is not None else [DEFAULT_ENDPOINT]), settings
