@@ -23,7 +23,7 @@ from drivers.serve import ServedBus
 from gateway.profile.canplan import with_urls
 from gateway.profile.schema import Robot
 from gateway.realtime import make_realtime
-from gateway.telemetry.session import zenoh_config
+from gateway.telemetry.session import open_session
 from simhw.emulator import Emulator
 from simhw.faults import ScenarioError, parse_fault
 from tools.spawn import spawn_cli
@@ -118,9 +118,7 @@ async def run_sim(
     gc.freeze()
     session = None
     if listen or connect:
-        import zenoh
-
-        session = zenoh.open(zenoh_config(listen, connect))
+        session = open_session(listen, connect)
         key = f"cdpr/{robot.name}/sim/fault"
         session.declare_queryable(key, fault_handler(emulator, loop))
         session.declare_queryable(f"cdpr/{robot.name}/sim/truth", truth_handler(emulator, loop))

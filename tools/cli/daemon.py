@@ -241,6 +241,7 @@ def sim_cmd(
 
     from gateway.profile.canplan import with_rate, with_urls
     from gateway.realtime import RealtimeError
+    from gateway.telemetry.session import SessionError
     from tools import sim_cmd as sim
 
     robot = load_model(profile).profile
@@ -264,3 +265,5 @@ def sim_cmd(
         )
     except (ValueError, RealtimeError) as error:
         fail(str(error), 2)
+    except SessionError as error:
+        fail(str(error), 1)
