@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import NamedTuple, Protocol
@@ -155,24 +156,28 @@ class WinchDriver(Protocol):
 
 
 async def first_feedback(
-    driver: WinchDriver, setpoints: Setpoints, n_winches: int, period_s: float, timeout_s: float
+    driver: WinchDriver,
+    setpoints: Setpoints,
+    n_winches: int,
+    next_sync: Callable[[], Awaitable[float]],
+    period_s: float,
+    timeout_s: float,
 ) -> tuple[Feedback, float]:
-    """Exchange (``setpoints`` held) every period until every axis has reported its position
-    and each of the first ``n_winches`` its drum angle and tension: that feedback and the
-    loop time its exchange began. Raises StartupError naming the silent ones after
-    ``timeout_s``."""
+    """Exchange (``setpoints`` held) at each time ``next_sync`` waits for, until every axis
+    has reported its position and each of the first ``n_winches`` its drum angle and
+    tension: that feedback and the time its exchange was for. Raises StartupError naming
+    the silent ones after ``timeout_s``."""
     loop = asyncio.get_running_loop()
     n, end = n_winches, loop.time() + timeout_s
     while True:
-        began = loop.time()
-        fb = await driver.exchange(setpoints, began + 0.9 * period_s)
+        sync_s = await next_sync()
+        fb = await driver.exchange(setpoints, sync_s + 0.9 * period_s)
         seen = np.isfinite(fb.position)
         seen[:n] &= np.isfinite(fb.drum_angle_rad[:n]) & np.isfinite(fb.tension_N[:n])
         if seen.all():
-            return fb, began
+            return fb, sync_s
         if loop.time() > end:
             names = [s.name for s, ok in zip(driver.specs, seen, strict=True) if not ok]
             raise StartupError(
                 f"no feedback within {timeout_s:g} s from {', '.join(names)} after start-up"
             )
-        await asyncio.sleep(period_s)

@@ -143,8 +143,14 @@ class Cycle:
         if realtime:
             gc.collect()
             gc.freeze()  # start-up objects never scanned again: no 20 ms full collections
+        # one SYNC grid from the first exchange on: the drives lock to its phase
+        ticker = self.ticker = Ticker(self.period_s)
+
+        async def next_sync() -> float:
+            return (await ticker.wait()).deadline_s
+
         fb, self.now = await first_feedback(
-            self.driver, self.setpoints, self.n, self.period_s, timeout_s
+            self.driver, self.setpoints, self.n, next_sync, self.period_s, timeout_s
         )
         self.feedback = fb
         self.motion.cmd_s = self.now
@@ -158,9 +164,11 @@ class Cycle:
         """Tick on absolute deadlines until :meth:`request_stop` (or ``ticks`` ticks);
         ``charge`` (lockstep only) makes each tick take simulated time, as on a slower
         machine."""
-        if charge is not None and not isinstance(asyncio.get_running_loop(), LockstepLoop):
+        loop = asyncio.get_running_loop()
+        if charge is not None and not isinstance(loop, LockstepLoop):
             raise ValueError("charge: simulated compute time needs the lockstep loop")
-        self.ticker = ticker = Ticker(self.period_s)
+        ticker = self.ticker = self.ticker or Ticker(self.period_s)
+        ticker.resume(loop.time())
         self._stop.clear()
         done = 0
         while not self._stop.is_set() and (ticks is None or done < ticks):

@@ -161,7 +161,7 @@ class MonitorSet:
         if not (mode in TENSIONED or (mode is Mode.FAULT and watch.pose_mode)):
             return out
         degraded = watch.degraded
-        out += self.bounds.update(views, degraded)
+        out += self.bounds.update(views, degraded, self.breaks.pending)
         out += self.loadcells.update(views, watch.still)
         out += self.residuals.update(views)
         if watch.pose_mode and not watch.cable_jog:

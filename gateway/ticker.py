@@ -17,6 +17,7 @@ queued, and counted; a tick less than a period late runs at once and reports its
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from dataclasses import dataclass
 
@@ -56,6 +57,14 @@ class Ticker:
         self.missed_total = 0
         self._lateness = np.zeros(history)
         self._count = 0
+
+    def resume(self, now: float) -> None:
+        """Go on from the first deadline at or after ``now``, on the same grid: a pause
+        (between start-up and the cycle), not an overrun. The SYNCs keep one phase, which
+        the drives' SYNC lock follows."""
+        if self._start is not None:
+            behind = math.ceil((now - self._start) / self.period_s - 1e-9) - 1
+            self._index = max(self._index, behind)
 
     async def wait(self) -> Tick:
         loop = asyncio.get_running_loop()

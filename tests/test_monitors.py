@@ -339,7 +339,7 @@ def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields
 ) -> None:
     from gateway.profile.loader import ProfileError
 
-    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_periods == 3
+    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_periods == 4
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         (PROFILES / "ipanema1.yaml")
@@ -366,3 +366,26 @@ def test_torque_baseline_is_the_textbook_exponential_mean_and_variance() -> None
         ewma_step(mean, var, x, track, alpha)
     np.testing.assert_allclose(mean, want_mean, rtol=1e-14)
     np.testing.assert_allclose(var, want_var, rtol=1e-13)
+
+
+def test_a_cable_slackened_by_an_external_load_is_a_snag_not_a_break() -> None:
+    """w3 falls from 60 N to 0.3 N and its drum loses the load (the torque view agrees):
+    with the others moving 10 N (its redistribution) it broke; with w6 up 151 N (more than
+    twice the 60 N lost and the 50 N snag margin) a pull slackened it — one snag verdict on
+    w6, naming w3, no break, and no slack of w3 meanwhile."""
+
+    def event(rise: float) -> list:
+        monitor, bounds = BreakMonitor(LIMITS), TensionBoundsMonitor(LIMITS)
+        base = np.full(8, 60.0)
+        monitor.update(views(base))
+        after = base.copy()
+        after[2], after[5] = 0.3, 60.0 + rise
+        seen = views(after, torque=after, desired=base)
+        out = monitor.update(seen)
+        assert bounds.update(seen, np.zeros(8, bool), monitor.pending) == []  # judged there
+        return out
+
+    (broke,) = event(10.0)
+    assert broke.rule == "break" and broke.cable == "w3"
+    (pull,) = event(151.0)
+    assert pull.rule == "snag" and pull.cable == "w6" and pull.values["slackened"] == ["w3"]

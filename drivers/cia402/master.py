@@ -59,6 +59,10 @@ class Cia402Master:
         self.drives = DriveStates(specs, self.events, self.clock, self.settings.heartbeat_period_s)
         self.missing_total = 0
         self._sync_counter = 0
+        self._slot = -1
+        """The grid slot of the last SYNC: (its time − the first SYNC's) / period."""
+        self._first_sync: float | None = None
+        self._period_s: float | None = None
         self._tick = 0
         self._last_master_hb = -math.inf
         self._sync_time = -math.inf
@@ -127,11 +131,24 @@ class Cia402Master:
     def _send(self, setpoints: Setpoints, now: float) -> None:
         """This tick's RPDOs, then SYNC, then (when due) the master heartbeat."""
         counts, torques = self._fields.encode(setpoints)
-        self._sync_counter = self._sync_counter % SYNC_OVERFLOW + 1
+        self._slot = self._slot_of(now)
+        self._sync_counter = self._slot % SYNC_OVERFLOW + 1
         words = self.drives.controlwords(bool(self._tick & 1))
         self._frames.send(words, counts, torques, self._sync_counter)
         self._sync_time = now
         self._master_heartbeat(now)
+
+    def _slot_of(self, now: float) -> int:
+        """The slot of the SYNC grid a SYNC sent at ``now`` is for, numbered from the
+        first: the cycle sends each at its deadline, late by less than a period (a later
+        tick skips to the next deadline), so the slot is the whole periods since the first
+        SYNC; never the same as the last one's. Its counter (1..240) lets a drive tell
+        lost SYNCs from late ones."""
+        if self._first_sync is None or self._period_s is None:
+            self._first_sync = now
+            return self._slot + 1
+        elapsed = math.floor((now - self._first_sync) / self._period_s + 1e-6)
+        return max(self._slot + 1, elapsed)
 
     def _feedback(self, sync_time: float, sync_counter: int) -> Feedback:
         """The gathered frames as the feedback of the SYNC sent at ``sync_time``."""
@@ -158,6 +175,7 @@ class Cia402Master:
         """Configure every drive over SDO, start them, and wait for OPERATIONAL heartbeats."""
         self.clock.bind(asyncio.get_running_loop())
         interpolation_period(period_s)  # refused before any drive is touched
+        self._period_s = period_s
         info = canopen.import_od(self.eds).device_information
         for axis, spec in zip(self.drives.axes, self.specs, strict=True):
             await configure_drive(

@@ -138,12 +138,13 @@ class CanTopology(Strict):
     """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
     heartbeat_period_s: Annotated[float, Field(gt=0, le=10)] = 0.1
     """Producer heartbeat of every drive; silence for 1.5× this is a lost node."""
-    extrapolation_periods: Annotated[int, Field(ge=0, le=10)] = 3
+    extrapolation_periods: Annotated[int, Field(ge=0, le=10)] = 4
     """Periods a drive runs its CSP target on at the last rate when no SYNC comes (then it
     holds; 0: it holds at once). The emulated drives do this; the cycle runs its command on
     to a late SYNC and delays its plans after missed ticks by the rest, so that motion
-    resumes where the drives are. 3 rides out the 1–3 period overruns of a loaded machine
-    without a hold (a hold on MN/m-class cables is k·v·T: tens of N per period)."""
+    resumes where the drives are. 4 rides out the 1–3 period overruns of a loaded machine
+    without a hold — the tick before an overrun may itself have been late by most of a
+    period — where a hold on MN/m-class cables is k·v·T: tens of N per period."""
     feedback_timeout_s: Annotated[float, Field(gt=0, le=1)] = 0.05
     """An axis whose feedback frames stay away this long (in whole ticks, at least 2)
     faults: the cycle is blind on it. The drives hold their last segment meanwhile. A

@@ -59,11 +59,18 @@ class TensionBoundsMonitor:
         self.low_N = limits.t_min_N - limits.tension_margin_N
         self.high_N = limits.t_max_N + limits.tension_margin_N
 
-    def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
+    def update(
+        self, views: CableViews, degraded: np.ndarray, pending: np.ndarray | None = None
+    ) -> list[Verdict]:
+        """``pending`` (N,): cables whose load cell just collapsed and that the break
+        monitor judges within its confirmation ticks — a break or slack, not both."""
         limits, t = self.limits, views.tension_N(degraded)
         watch = views.judgeable(degraded, limits.agreement_N(views.tension_desired_N))
         out = []
-        for i in self._slack.update(watch & (t < self.low_N)):
+        slack = watch & (t < self.low_N)
+        if pending is not None:
+            slack &= ~pending
+        for i in self._slack.update(slack):
             out.append(
                 Verdict(
                     "slack",
@@ -122,6 +129,14 @@ class SnagMonitor:
         ]
 
 
+EXTERNAL_RATIO = 2.0
+"""A break takes t_i off one cable: the others change by its redistribution, of the order
+of t_i (measured: 6 N after a 25 N cable, 51 N after a 308 N one). Others moving by more
+than this times the lost tension (and by more than the snag margin) is an external load
+that also slackened the cable (a 300 N pull: 151 N after 52 N) — the snag and slack
+monitors judge it: it is said as a snag on the cable that moved most."""
+
+
 class BreakMonitor:
     """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and the
     second, physical view agrees within ``confirm_ticks``: the tension its motor torque
@@ -168,6 +183,15 @@ class BreakMonitor:
         self._candidates: dict[int, tuple[int, np.ndarray, float, float]] = {}
         """cable → (age, load cells before, torque mean before, torque σ before)"""
         self.broken = broken.copy()
+        self._judged: list[int] = []
+
+    @property
+    def pending(self) -> np.ndarray:
+        """(N,) the cables this tick's update judged or is still confirming: broken, an
+        external load's, or candidates (their slack is no verdict of its own)."""
+        mask = np.zeros(self.broken.size, dtype=bool)
+        mask[list(self._candidates) + self._judged] = True
+        return mask
 
     def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
@@ -191,6 +215,8 @@ class BreakMonitor:
         # redistribution settles: the cable that broke has "moved" by all its tension
         carrying = views.active & ~self.broken
         settled = views.time_s - self._last_break_s >= self.settle_s
+        slackened: list[tuple[int, float, int, float]] = []
+        self._judged: list[int] = []
         for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
             moved = np.where(carrying, np.abs(t - before_t), 0.0)
             moved[i] = 0.0
@@ -201,7 +227,10 @@ class BreakMonitor:
                 self.torque_fall_min_N,
                 self.torque_sigmas * sigma,
             )
+            external = others > max(EXTERNAL_RATIO * before_t[i], self.limits.snag_margin_N[i])
             if torque_fall > needed:
+                self._judged.append(i)
+            if torque_fall > needed and not external:
                 self.broken[i] = True
                 self._last_break_s = views.time_s
                 del self._candidates[i]
@@ -221,10 +250,29 @@ class BreakMonitor:
                         },
                     )
                 )
+            elif torque_fall > needed:  # external: a snag that slackened this cable
+                del self._candidates[i]
+                slackened.append((i, float(before_t[i]), int(np.nanargmax(moved)), others))
             elif age + 1 >= self.confirm_ticks or t[i] >= self.floor_N:
                 del self._candidates[i]
             else:
                 self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+        if slackened:  # one external load, however many cables it slackened
+            names = self.limits.names
+            _, _, j, others = max(slackened, key=lambda c: c[3])
+            which = ", ".join(
+                f"{names[i]} ({was:.1f} → {t[i]:.1f} N)" for i, was, _, _ in slackened
+            )
+            out.append(
+                Verdict(
+                    "snag",
+                    Severity.FAULT,
+                    names[j],
+                    f"an external load: {which} went slack while {names[j]} moved {others:.1f} N",
+                    views.time_s,
+                    {"excess_N": others, "slackened": [names[i] for i, *_ in slackened]},
+                )
+            )
         self._track_torque(tq)
         self._previous_t = t.copy()
         return out

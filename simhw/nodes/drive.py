@@ -45,6 +45,8 @@ _REACTING = PowerState.FAULT_REACTION_ACTIVE
 FAULT_REACTION_S = 0.05
 #: Share of a late SYNC's lateness the drive's SYNC lock follows per period.
 SYNC_LOCK_GAIN = 0.005
+#: The SYNC counter runs 1..SYNC_OVERFLOW (0x1019 as the master writes it).
+SYNC_OVERFLOW = 240
 
 
 @dataclass
@@ -154,6 +156,8 @@ class DriveNode:
         """(SYNC time on the drive's grid, target, torque offset) of each SYNC in operation,
         oldest first, until the physics takes them (in order, as its time reaches them)."""
         self.sync_count = 0
+        self._sync_counter: int | None = None
+        """The counter of the last SYNC (None: it had none)."""
         self.sync_time_s = 0.0
         """Where the last SYNC falls on the drive's SYNC-locked time grid: the CSP target's
         interpolation starts there (:meth:`_lock_sync`)."""
@@ -245,7 +249,7 @@ class DriveNode:
         if nmt != "OPERATIONAL":
             return
         self.sync_count += 1
-        self.sync_time_s = self._lock_sync(timestamp)
+        self.sync_time_s = self._lock_sync(timestamp, data[0] if data else None)
         pending = self._pending_rpdo
         if pending is not None:
             self._pending_rpdo = None
@@ -268,19 +272,31 @@ class DriveNode:
                 if self._every_nth(pdo, counter):
                     send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
 
-    def _lock_sync(self, arrival: float) -> float:
+    def _lock_sync(self, arrival: float, counter: int | None = None) -> float:
         """The SYNC's time on the drive's grid of interpolation periods (0x60C2), locked
         to the SYNCs like a drive's PLL: a SYNC earlier than the grid expects moves the grid
-        to it; a later one (the wire's delay varies) moves it by ``SYNC_LOCK_GAIN`` of
-        the lateness, so the targets are interpolated on a steady time base; more than a
-        period late (a lost SYNC) it locks again."""
+        to it; a later one (the wire's delay varies) moves it by ``SYNC_LOCK_GAIN`` of its
+        lateness, so the targets are interpolated on a steady time base. The SYNC counter
+        (0x1019) says which slot of the grid a SYNC is for — the master numbers its grid's
+        slots, so a jump of the counter is SYNCs lost and the grid goes on (a flywheel;
+        re-locking to a SYNC late after a stall of the master put the drive's segments up
+        to a period off the master's: v·T of cable, 0.1–1 kN on ipanema1's cables). Without
+        a counter, a SYNC more than a period late locks the grid again."""
         period = self.interpolation_period_s
+        previous, self._sync_counter = self._sync_counter, counter
         if period is None or self.sync_count == 1:
             return arrival
-        late = arrival - (self.sync_time_s + period)
+        slots = 1
+        if counter is not None and previous is not None:
+            slots = (counter - previous) % SYNC_OVERFLOW or SYNC_OVERFLOW
+            # a gap of whole counter cycles: the time says how many
+            cycles = round(((arrival - self.sync_time_s) / period - slots) / SYNC_OVERFLOW)
+            slots += SYNC_OVERFLOW * max(0, cycles)
+        expected = self.sync_time_s + slots * period
+        late = arrival - expected
         if late < 0.0 or late > period:
             return arrival
-        return self.sync_time_s + period + SYNC_LOCK_GAIN * late
+        return expected + SYNC_LOCK_GAIN * late
 
     def _apply_rpdo(self, values: tuple[int, ...]) -> None:
         for i, name in self._rpdo_plain:
