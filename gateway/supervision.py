@@ -25,11 +25,11 @@ import numpy as np
 from drivers.bus import BusEvent
 from drivers.driver import DriveEvent, Feedback
 from gateway.estimate import Estimator
+from gateway.safety.breaks import BreakMonitor
 from gateway.safety.comms import CommsMonitor
 from gateway.safety.creep import CreepEstimator
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.monitors import (
-    BreakMonitor,
     EncoderMonitor,
     FkResidualMonitor,
     LevelWindMonitor,

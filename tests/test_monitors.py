@@ -13,14 +13,13 @@ from drivers.driver import Feedback
 from gateway.clock import run_lockstep
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
+from gateway.safety.breaks import BreakMonitor, ewma_step
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.monitors import (
-    BreakMonitor,
     EncoderMonitor,
     LoadCellMonitor,
     SnagMonitor,
     TensionBoundsMonitor,
-    ewma_step,
 )
 from gateway.safety.verdict import Severity
 from gateway.safety.views import CableViews

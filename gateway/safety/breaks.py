@@ -1,0 +1,185 @@
+"""The break monitor (DESIGN §4): a cable that loses its load, confirmed by the second,
+physical view (its motor's torque), told from a cable an external load slackened."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from gateway.safety.limits import MonitorLimits
+from gateway.safety.verdict import Severity, Verdict
+from gateway.safety.views import CableViews
+
+EXTERNAL_RATIO = 2.0
+"""A break takes t_i off one cable: the others change by its redistribution, of the order
+of t_i (measured: 6 N after a 25 N cable, 51 N after a 308 N one). Others moving by more
+than this times the lost tension (and by more than the snag margin) is an external load
+that also slackened the cable (a 300 N pull: 151 N after 52 N) — the snag and slack
+monitors judge it: it is said as a snag on the cable that moved most."""
+
+
+class BreakMonitor:
+    """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and the
+    second, physical view agrees within ``confirm_ticks``: the tension its motor torque
+    implies falls below its running mean by a quarter of the lost load, at least
+    ``torque_fall_min_N`` and ``torque_sigmas`` standard deviations of that view (the drum
+    suddenly has nothing to hold; the torque view is noisy, ~6 N rms on the emulated room
+    winches). How far the other cables moved (they take the load) is reported, not judged:
+    a cable slackened by an upset (an overrun's transient, a redistribution) moves them as
+    much. Within ``settle_s`` of a break the others' movement is not reported (its own
+    redistribution). A load cell that reads ~0 while the torque view holds is a sensor
+    fault (the load cell monitor's), and a cable the encoder monitor saw slip
+    (``exclude``) went slack, not broken. The torque view's mean and variance are
+    exponential averages over ~``baseline_ticks``, frozen for a cable while it is a
+    candidate."""
+
+    def __init__(
+        self,
+        limits: MonitorLimits,
+        floor_N: float = 2.0,
+        confirm_ticks: int = 2,
+        torque_fall_fraction: float = 0.25,
+        torque_fall_min_N: float = 10.0,
+        torque_sigmas: float = 4.0,
+        baseline_ticks: int = 20,
+        settle_s: float = 0.5,
+    ) -> None:
+        self.limits, self.floor_N = limits, floor_N
+        self.settle_s = settle_s
+        self.confirm_ticks = confirm_ticks
+        self.torque_fall_fraction = torque_fall_fraction
+        self.torque_fall_min_N = torque_fall_min_N
+        self.torque_sigmas = torque_sigmas
+        self._alpha = 2.0 / (baseline_ticks + 1)
+        self.reset(np.zeros(len(limits.names), dtype=bool))
+        none = np.zeros(0)
+        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)  # load it now
+
+    def reset(self, broken: np.ndarray) -> None:
+        """Forget every history; ``broken`` (N,) the cables known to be dropped."""
+        self._last_break_s = -np.inf
+        self._previous_t: np.ndarray | None = None
+        self._tq_mean: np.ndarray | None = None
+        self._tq_var: np.ndarray | None = None
+        self._candidates: dict[int, tuple[int, np.ndarray, float, float]] = {}
+        """cable → (age, load cells before, torque mean before, torque σ before)"""
+        self.broken = broken.copy()
+        self._judged: list[int] = []
+
+    @property
+    def pending(self) -> np.ndarray:
+        """(N,) the cables this tick's update judged or is still confirming: broken, an
+        external load's, or candidates (their slack is no verdict of its own)."""
+        mask = np.zeros(self.broken.size, dtype=bool)
+        mask[list(self._candidates) + self._judged] = True
+        return mask
+
+    def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
+        t, tq = views.tension_loadcell_N, views.tension_torque_N
+        out: list[Verdict] = []
+        if exclude is not None:
+            for i in exclude.nonzero()[0]:
+                self._candidates.pop(int(i), None)
+        low = t < self.floor_N
+        if self._previous_t is not None and np.count_nonzero(low):
+            assert self._tq_mean is not None and self._tq_var is not None
+            before_t = self._previous_t
+            dropped = views.active & ~self.broken & low & (before_t >= self.limits.t_min_N / 2)
+            if exclude is not None:
+                dropped &= ~exclude
+            for i in dropped.nonzero()[0]:
+                self._candidates.setdefault(
+                    int(i),
+                    (0, before_t.copy(), float(self._tq_mean[i]), float(np.sqrt(self._tq_var[i]))),
+                )
+        # only cables still carrying can take the load, and not while a break's own
+        # redistribution settles: the cable that broke has "moved" by all its tension
+        carrying = views.active & ~self.broken
+        settled = views.time_s - self._last_break_s >= self.settle_s
+        slackened: list[tuple[int, float, int, float]] = []
+        self._judged: list[int] = []
+        for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
+            moved = np.where(carrying, np.abs(t - before_t), 0.0)
+            moved[i] = 0.0
+            others = float(np.nanmax(moved)) if settled else 0.0
+            torque_fall = before_tq - float(tq[i])
+            needed = max(
+                self.torque_fall_fraction * before_t[i],
+                self.torque_fall_min_N,
+                self.torque_sigmas * sigma,
+            )
+            external = others > max(EXTERNAL_RATIO * before_t[i], self.limits.snag_margin_N[i])
+            if torque_fall > needed:
+                self._judged.append(i)
+            if torque_fall > needed and not external:
+                self.broken[i] = True
+                self._last_break_s = views.time_s
+                del self._candidates[i]
+                out.append(
+                    Verdict(
+                        "break",
+                        Severity.FAULT,
+                        self.limits.names[i],
+                        f"load cell {t[i]:.1f} N (was {before_t[i]:.1f} N); torque "
+                        f"view fell {torque_fall:.1f} N (needed {needed:.1f} N), others "
+                        f"moved up to {others:.1f} N",
+                        views.time_s,
+                        {
+                            "tension_N": float(t[i]),
+                            "torque_fall_N": torque_fall,
+                            "others_N": others,
+                        },
+                    )
+                )
+            elif torque_fall > needed:  # external: a snag that slackened this cable
+                del self._candidates[i]
+                slackened.append((i, float(before_t[i]), int(np.nanargmax(moved)), others))
+            elif age + 1 >= self.confirm_ticks or t[i] >= self.floor_N:
+                del self._candidates[i]
+            else:
+                self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+        if slackened:  # one external load, however many cables it slackened
+            names = self.limits.names
+            _, _, j, others = max(slackened, key=lambda c: c[3])
+            which = ", ".join(
+                f"{names[i]} ({was:.1f} → {t[i]:.1f} N)" for i, was, _, _ in slackened
+            )
+            out.append(
+                Verdict(
+                    "snag",
+                    Severity.FAULT,
+                    names[j],
+                    f"an external load: {which} went slack while {names[j]} moved {others:.1f} N",
+                    views.time_s,
+                    {"excess_N": others, "slackened": [names[i] for i, *_ in slackened]},
+                )
+            )
+        self._track_torque(tq)
+        self._previous_t = t.copy()
+        return out
+
+    def _track_torque(self, tq: np.ndarray) -> None:
+        """Running mean and variance of the torque view, where it is finite and the cable is
+        not a candidate (the baseline a break is judged against must predate it)."""
+        if self._tq_mean is None or self._tq_var is None:
+            self._tq_mean = np.where(np.isfinite(tq), tq, 0.0)
+            self._tq_var = np.zeros_like(self._tq_mean)
+            return
+        track = np.isfinite(tq)
+        for i in self._candidates:
+            track[i] = False
+        ewma_step(self._tq_mean, self._tq_var, tq, track, self._alpha)
+
+
+@njit(cache=True)
+def ewma_step(
+    mean: np.ndarray, var: np.ndarray, x: np.ndarray, track: np.ndarray, alpha: float
+) -> None:
+    """Exponentially weighted mean and variance (N,), in place where ``track``:
+    δ = x − m, m += α·δ, s² = (1 − α)·(s² + α·δ²) (Finch, "Incremental calculation of
+    weighted mean and variance", 2009)."""
+    for i in range(x.shape[0]):
+        if track[i]:
+            d = x[i] - mean[i]
+            mean[i] += alpha * d
+            var[i] = (1.0 - alpha) * (var[i] + alpha * d * d)
