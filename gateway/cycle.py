@@ -354,11 +354,15 @@ class Cycle:
         elif motion.jog_cable is not None:
             why = motion.cable_jog_limit(views.tension_loadcell_N)
             if why is not None:
-                self.begin_stop(why, Mode.HOLDING if motion.pose_mode else self.mode)
+                self.begin_stop(why, Mode.HOLDING)
         plan = motion.cable_plan
         if plan is not None and plan.done(t_next) and self.mode is Mode.STOPPING:
             motion.cable_plan = None
-            self.set_mode(self.after_stop, "motion done")
+            if self.after_stop is Mode.HOLDING:  # a cable jog from a known pose ended:
+                # the lengths moved the platform; the pose is found again (bumpless)
+                take_pose_over(self, views, "cable jog done")
+            else:
+                self.set_mode(self.after_stop, "motion done")
 
     def _procedure_context(self, views: CableViews) -> Context:
         return Context(

@@ -121,7 +121,9 @@ def stop(host: Host, _: Any) -> Result:
         motion.stop()
         host.set_mode(Mode.HOLDING, "stop: move not started")
     else:
-        host.begin_stop("stop: coming to rest", Mode.HOLDING if motion.pose_mode else Mode.ENABLED)
+        # a cable jog started from a known pose: it ends in one again (found anew)
+        known = motion.pose_mode or motion.jog_cable is not None
+        host.begin_stop("stop: coming to rest", Mode.HOLDING if known else Mode.ENABLED)
     return Reply(True)
 
 

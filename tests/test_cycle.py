@@ -265,3 +265,35 @@ def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
         assert cycle.plan is not None and cycle.plan.start_s == t + 2 * period
 
     run_ready(body)
+
+
+def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
+    """From ready, c1 is hauled in at 1 mm/s for the jog timeout (0.5 s, not renewed: the
+    dead man stops it): the cable lengths moved the platform, so the cycle finds the pose
+    again (FK, bumpless) and is ready in pose mode; a move then starts and ends holding.
+    (Before, the stop ended in a holding state still in cable mode, where a move never
+    advanced.)"""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        reply = await cycle.command("jog", {"cable": "c1", "velocity": -0.001})
+        assert reply.ok, reply.error
+        for _ in range(200):
+            await asyncio.sleep(cycle.period_s)
+            if cycle.mode is Mode.READY:
+                break
+        assert cycle.mode is Mode.READY and cycle.motion.pose_mode, [e.message for e in cycle.events][-6:]
+        states = [e.message for e in cycle.events if e.kind == "state"]
+        assert any("jog not renewed" in m for m in states), states
+        assert any("cable jog done" in m for m in states), states
+        target = cycle.pose_cmd.position.copy()
+        target[0] += 0.02
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        assert reply.ok, reply.error
+        for _ in range(300):
+            await asyncio.sleep(cycle.period_s)
+            if cycle.mode is Mode.HOLDING:
+                break
+        assert cycle.mode is Mode.HOLDING, [e.message for e in cycle.events][-5:]
+        assert not [e for e in cycle.events if e.verdict and e.verdict.severity.name == "FAULT"]
+
+    run_ready(body)
