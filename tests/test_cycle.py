@@ -281,7 +281,9 @@ def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
             await asyncio.sleep(cycle.period_s)
             if cycle.mode is Mode.READY:
                 break
-        assert cycle.mode is Mode.READY and cycle.motion.pose_mode, [e.message for e in cycle.events][-6:]
+        assert cycle.mode is Mode.READY and cycle.motion.pose_mode, [
+            e.message for e in cycle.events
+        ][-6:]
         states = [e.message for e in cycle.events if e.kind == "state"]
         assert any("jog not renewed" in m for m in states), states
         assert any("cable jog done" in m for m in states), states
