@@ -226,7 +226,7 @@ def test_endpoints_are_the_operators_and_bad_ones_are_named() -> None:
     for bad, rule in (
         ("tcp/127.0.0.1", "expected tcp/HOST:PORT"),
         ("tcp/127.0.0.1:99999", "port 0..65535"),
-        ("udp_multicast/1.2.3.4:1", "unknown protocol"),
+        ("can/1.2.3.4:1", "unknown protocol"),
         ("127.0.0.1:7447", "PROTOCOL/ADDRESS"),
     ):
         with pytest.raises(ValueError, match=rule) as error:
