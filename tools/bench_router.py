@@ -11,8 +11,6 @@ it; routed: both are clients of a router process (``cdpr-gateway router``).
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -20,7 +18,7 @@ import zenoh
 
 from gateway.telemetry import payloads
 from gateway.telemetry.session import open_session
-from tools.bench_telemetry import bench_record
+from tools.bench_telemetry import bench_record, start_subscriber
 from tools.spawn import spawn_cli
 
 _SUBSCRIBER = """
@@ -44,15 +42,9 @@ print(json.dumps({"latencies_ns": latencies, "flat": flat[0]}), flush=True)
 
 def _path(publisher: zenoh.Session, endpoint: str, rate_hz: float, seconds: float) -> dict:
     """One path's figures: paced delivery and latency, then flat-out messages/s."""
-    child = subprocess.Popen(
-        [sys.executable, "-c", _SUBSCRIBER, endpoint],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    child = start_subscriber(_SUBSCRIBER, endpoint)
     try:
         assert child.stdout is not None and child.stdin is not None
-        assert child.stdout.readline().strip() == "ready"
         drop = zenoh.CongestionControl.DROP
         state = publisher.declare_publisher("cdpr/bench/state", congestion_control=drop)
         time.sleep(1.0)  # the subscription is routed

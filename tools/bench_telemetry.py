@@ -67,20 +67,30 @@ def bench_record(k: int, n: int = 8, dof: int = 6) -> TickRecord:
     )
 
 
+def start_subscriber(script: str, endpoint: str) -> subprocess.Popen[str]:
+    """``python -c script endpoint`` as a child process, once it has said ``ready`` (its
+    subscription declared); it reads a line on stdin to stop and report."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", script, endpoint],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert child.stdout is not None and child.stdin is not None
+    if child.stdout.readline().strip() != "ready":
+        child.kill()
+        raise RuntimeError(f"the subscriber process on {endpoint} did not come up")
+    return child
+
+
 def bench_telemetry(port: int, ticks: int = 5000, seconds: float = 3.0) -> dict:
     endpoint = f"tcp/127.0.0.1:{port}"
     names = tuple(f"w{i + 1}" for i in range(8))
     records = [bench_record(k) for k in range(ticks)]
     session = zenoh.open(zenoh_config([endpoint], []))
-    child = subprocess.Popen(
-        [sys.executable, "-c", _SUBSCRIBER, endpoint],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    child = start_subscriber(_SUBSCRIBER, endpoint)
     try:
         assert child.stdout is not None and child.stdin is not None
-        assert child.stdout.readline().strip() == "ready"
         time.sleep(0.5)
         drop = zenoh.CongestionControl.DROP
         state = session.declare_publisher("cdpr/bench/state", congestion_control=drop)
