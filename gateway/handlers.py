@@ -179,11 +179,14 @@ def on_break(host: Host, i: int) -> None:
     refuge = host.tension.refuge(pose, host.active, home)
     if refuge.margin_here_N is not None:
         why = f"holding on {int(host.active.sum())} cables (margin {refuge.margin_here_N:.1f} N)"
+        host.event("load_shed", f"{name} dropped: {why}")
         motion.stop()
     elif refuge.pose is None:
+        host.monitors.breaks.unheld = True
         why = "no pose within 0.4 m is feasible on the rest; stopped"
         motion.stop()
     else:
+        host.monitors.breaks.unheld = True
         motion.jog_cable = None
         motion.go_to(refuge.pose)
         why = (
@@ -230,6 +233,7 @@ def react(host: Host, verdicts: list[Verdict]) -> None:
     fault = act.fault
     if fault is not None and host.mode not in (Mode.FAULT, Mode.ESTOP):
         host.causes.open(fault)
+        host.monitors.breaks.upset(fault.time_s)
         fault_stop(host, f"{fault.rule} {fault.cable or ''}: {fault.message}")
 
 

@@ -12,6 +12,10 @@ the JSON and the MCAP writing, so a chunk being compressed and written (measured
 (``chunk_size``, default 16 KiB: ~30 ms of a 500 Hz run) and the file is flushed every
 ``flush_s``, so a SIGKILL loses what was not yet in a finished chunk — well under a second.
 A killed file has no summary section: :func:`read_messages` reads it sequentially.
+
+Message log and publish times are wall-clock epoch nanoseconds (so Foxglove shows the day
+and two recordings line up); the payloads keep the cycle's own ``time_s``. The cycle time
+is mapped to the epoch once, when the recording starts (its clock is monotonic).
 """
 
 from __future__ import annotations
@@ -76,6 +80,16 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             },
         },
     },
+    "/faults": {
+        "title": "cdpr.InjectedFault",
+        "type": "object",
+        "properties": {
+            "time_s": {"type": "number"},
+            "kind": {"type": "string"},
+            "on": {"type": "boolean"},
+            "fault": {"type": "object"},
+        },
+    },
     "/events": {
         "title": "cdpr.Event",
         "type": "object",
@@ -116,6 +130,14 @@ class Recorder:
         self._thread.start()
         self.messages = 0
         self._task: asyncio.Task[None] | None = None
+        self._epoch_ns: int | None = None
+        """Epoch ns of cycle time 0 (set from the first clock reading or payload)."""
+
+    def align(self, cycle_time_s: float) -> None:
+        """The cycle's clock reads ``cycle_time_s`` now: from here on its times map to the
+        wall clock's epoch (the first call wins)."""
+        if self._epoch_ns is None:
+            self._epoch_ns = time.time_ns() - round(cycle_time_s * 1e9)
 
     def put(self, names: tuple[str, ...], item: TickRecord | Event) -> None:
         """Hand one record or event to the writer thread (never blocks)."""
@@ -126,12 +148,14 @@ class Recorder:
         the writer thread: a recorder on another machine writes the same file."""
         if topic not in SCHEMAS:
             raise ValueError(f"recorder: no channel {topic!r} (have {', '.join(SCHEMAS)})")
+        self.align(float(body["time_s"]))
         self._queue.put((topic, body))
 
     def start(self, cycle: Cycle) -> asyncio.Task[None]:
         """Record everything ``cycle`` publishes, from its loop."""
         names = cycle.limits.names
         source = cycle.subscribe()
+        self.align(asyncio.get_running_loop().time())
 
         async def forward() -> None:
             while True:
@@ -155,8 +179,9 @@ class Recorder:
                 break
             head, record = item
             encoded = [(head, record)] if isinstance(head, str) else self._encode(head, record)
+            epoch = self._epoch_ns or 0
             for topic, body in encoded:
-                log_ns = int(body["time_s"] * 1e9)
+                log_ns = epoch + round(body["time_s"] * 1e9)
                 writer.add_message(channels[topic], log_ns, payloads.dumps(body).encode(), log_ns)
                 self.messages += 1
             if time.monotonic() >= next_flush:

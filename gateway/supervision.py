@@ -71,10 +71,12 @@ CONSEQUENCES = frozenset(
 
 
 class Causes:
-    """The open cause (the first fault since the last reset) and its consequence window."""
+    """The open cause: the first fault since the last re-arm. Until the re-arm clears it,
+    the robot is stopped or held on what is left, and the verdicts of the rules its own
+    redistribution, sag and stop can raise (:data:`CONSEQUENCES`) are labelled its
+    consequences — still reported and reacted to, never hidden."""
 
-    def __init__(self, window_s: float = 1.0) -> None:
-        self.window_s = window_s
+    def __init__(self) -> None:
         self.cause: Verdict | None = None
 
     def open(self, verdict: Verdict) -> None:
@@ -89,11 +91,7 @@ class Causes:
     def label(self, verdict: Verdict) -> Verdict:
         """``verdict`` with its cause set when it is a consequence of the open cause."""
         cause = self.cause
-        if (
-            cause is None
-            or verdict.rule not in CONSEQUENCES
-            or verdict.time_s - cause.time_s > self.window_s
-        ):
+        if cause is None or verdict.rule not in CONSEQUENCES or verdict is cause:
             return verdict
         return dataclasses.replace(verdict, cause=f"{cause.rule} {cause.cable or ''}".strip())
 
@@ -198,16 +196,24 @@ class Reaction:
 
 
 def reaction(verdicts: list[Verdict], causes: Causes, names: list[str]) -> Reaction:
-    """Verdicts → reaction; a break or a fault opens the cause its consequences name."""
+    """Verdicts → reaction. A tick's faults of rules that are no consequence (a break, a
+    slip, a drive fault) come first: the first opens the cause, and what the same tick
+    raised of :data:`CONSEQUENCES` (the slipped cable's own slack) is labelled its
+    consequence."""
     out = Reaction()
-    for v in verdicts:
+    for v in sorted(verdicts, key=_consequence_last):
         v = causes.label(v)
         out.reported.append(v)
         if v.rule == "loadcell_disagrees" and v.cable is not None:
             out.degrade.append(names.index(v.cable))
-        if v.rule == "break" and v.cable is not None:
+        if v.severity is Severity.FAULT and v.rule not in CONSEQUENCES:
             causes.open(v)
+        if v.rule == "break" and v.cable is not None:
             out.broken.append(names.index(v.cable))
         elif v.severity is Severity.FAULT and out.fault is None:
             out.fault = v
     return out
+
+
+def _consequence_last(v: Verdict) -> bool:
+    return not (v.severity is Severity.FAULT and v.rule not in CONSEQUENCES)

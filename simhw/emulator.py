@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Sequence
 
 import can
 import numpy as np
@@ -38,7 +39,6 @@ from simhw.faults import (
     LoadCellStuck,
     MotorOverTemperature,
     NodeSilent,
-    Scenario,
     ScenarioError,
     Slip,
     Snag,
@@ -132,7 +132,8 @@ class Emulator:
         """Per level-wind node, the target and power state it was last commanded with."""
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
-        self.fault_log: list[tuple[float, str, bool]] = []
+        self.fault_log: list[tuple[float, Fault, bool]] = []
+        """(loop time, fault, applied or reverted) of every fault, in order."""
 
     def now(self) -> float:
         return self._loop.time() if self._loop is not None else 0.0
@@ -311,17 +312,19 @@ class Emulator:
                 f"{self.plant.pattern.value} platform has {dim} translation axes"
             )
 
-    def run_scenario(self, scenario: Scenario) -> None:
-        for fault in scenario.faults:  # all targets first, so nothing runs if one is wrong
+    def inject_all(self, faults: Sequence[Fault]) -> None:
+        """Check every fault's targets, then apply each on its schedule (nothing runs if
+        one is wrong)."""
+        for fault in faults:
             self.check_fault(fault)
-        for fault in scenario.faults:
+        for fault in faults:
             self.inject(fault)
 
     def _apply(self, fault: Fault, on: bool) -> None:
         names = [c.name for c in self.robot.cables]
         i = names.index(fault.cable) if hasattr(fault, "cable") else -1
         plant, pf, sf = self.plant, self.plant.faults, self.sensors.faults
-        self.fault_log.append((self.now(), fault.kind, on))
+        self.fault_log.append((self.now(), fault, on))
         match fault:
             case CableBreak():
                 pf.broken[i] = on

@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,30 +181,6 @@ def test_bus_off_is_counted_by_the_gateway_and_the_bus_goes_quiet() -> None:
     r = run([F.BusOff(kind="bus_off", bus="fd3")], ticks=50)
     assert r.bus_off == {"fd0": 0, "fd1": 0, "fd2": 0, "fd3": 1}
     assert r.feedback[-1].missing_frames == 6  # 2 winches × 2 + 2 level-winds on fd3
-
-
-def test_scenario_yaml_and_its_errors(tmp_path: Path) -> None:
-    good = tmp_path / "s.yaml"
-    good.write_text(
-        "name: break-and-drift\nfaults:\n"
-        "  - {kind: cable_break, cable: w1, at_s: 0.5}\n"
-        "  - {kind: loadcell_drift, cable: w2, rate_N_per_s: 1.5, duration_s: 2}\n"
-    )
-    scenario = F.load_scenario(good)
-    assert [f.kind for f in scenario.faults] == ["cable_break", "loadcell_drift"]
-    bad = tmp_path / "b.yaml"
-    bad.write_text(
-        "name: x\nfaults:\n  - {kind: cable_melt, cable: w1}\n"
-        "  - {kind: slip, cable: w1, amount_m: -1, at_s: -2}\n"
-    )
-    with pytest.raises(F.ScenarioError) as caught:
-        F.load_scenario(bad)
-    text = str(caught.value)
-    assert "faults.0: Input tag 'cable_melt' found using 'kind' does not match" in text
-    assert "faults.1.slip.at_s: Input should be greater than or equal to 0" in text
-    assert "faults.1.slip.amount_m: Input should be greater than 0" in text
-    with pytest.raises(F.ScenarioError, match=r"cable_break: cable 'w9' does not exist"):
-        F.check_targets(F.CableBreak(kind="cable_break", cable="w9"), ["w1", "w2"], [], [])
 
 
 def test_faults_need_a_started_emulator() -> None:

@@ -17,6 +17,7 @@ from drivers.protocol.cia402 import PowerState
 _FAULT = PowerState.FAULT
 #: Seconds a drive may stay in one power state on the way to its target.
 STATE_TIMEOUT_S = 0.5
+_FAULTED = (PowerState.FAULT, PowerState.FAULT_REACTION_ACTIVE)
 
 
 class _Axis:
@@ -96,7 +97,13 @@ class DriveStates:
             if state is not axis.state:
                 if state is PowerState.UNKNOWN:
                     self.events.add(k, "bad_statusword", f"0x{status:04X} matches no CiA 402 state")
-                axis.state, axis.since, axis.timed_out = state, now, False
+                # a drive that falls from its target into fault is reported by its fault
+                # (the comms monitor's drive_fault), not as stuck on a way it never began
+                was = axis.state
+                fell = state in _FAULTED and (
+                    was is REACHED[axis.target] or (was in _FAULTED and axis.timed_out)
+                )
+                axis.state, axis.since, axis.timed_out = state, now, fell
             states[k] = state
             if state is not REACHED[axis.target] and not axis.timed_out:
                 if now - axis.since > STATE_TIMEOUT_S:

@@ -8,7 +8,6 @@ the gateway never sees a ``None`` in them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,91 +16,14 @@ import yaml
 from pydantic import ValidationError
 
 from gateway.model.pose import MotionPattern
+from gateway.profile.issues import (
+    Issue,
+    ProfileError,
+    line_index,
+    nearest_line,
+    pydantic_issues,
+)
 from gateway.profile.schema import Cable, CableCan, Robot, ZenohSettings
-
-
-@dataclass(frozen=True, slots=True)
-class Issue:
-    """One finding about a profile: ``path`` in YAML notation, the rule and the value."""
-
-    path: str
-    rule: str
-    value: Any = None
-    severity: str = "error"
-    line: int | None = None
-
-    def __str__(self) -> str:
-        where = self.path or "<root>"
-        if self.line is not None:
-            where += f" (line {self.line})"
-        value = "" if self.value is None else f" [value: {_short(self.value)}]"
-        return f"{self.severity}: {where}: {self.rule}{value}"
-
-
-class ProfileError(ValueError):
-    """A profile that must not be used; ``issues`` lists every error found."""
-
-    def __init__(self, source: str, issues: list[Issue]) -> None:
-        self.source = source
-        self.issues = issues
-        lines = "\n".join(f"  {issue}" for issue in issues)
-        super().__init__(f"{source}: {len(issues)} error(s)\n{lines}")
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def format_path(loc: tuple[Any, ...]) -> str:
-    """('cables', 3, 'winch', 'drum_radius_m') → 'cables[3].winch.drum_radius_m'."""
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-def _line_index(text: str) -> dict[str, int]:
-    """YAML path → 1-based line of its key or item, from the composed node tree."""
-    index: dict[str, int] = {}
-
-    def walk(node: yaml.Node, path: str) -> None:
-        index.setdefault(path, node.start_mark.line + 1)
-        if isinstance(node, yaml.MappingNode):
-            for key, value in node.value:
-                child = f"{path}.{key.value}" if path else str(key.value)
-                index[child] = key.start_mark.line + 1
-                walk(value, child)
-        elif isinstance(node, yaml.SequenceNode):
-            for i, item in enumerate(node.value):
-                walk(item, f"{path}[{i}]")
-
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError:
-        return index
-    if root is not None:
-        walk(root, "")
-    return index
-
-
-def _pydantic_issues(error: ValidationError) -> list[Issue]:
-    issues = []
-    for item in error.errors(include_url=False):
-        loc = tuple(p for p in item["loc"] if not (isinstance(p, str) and p.startswith("function")))
-        kind = item["type"]
-        if kind == "extra_forbidden":
-            rule = "unknown key (not part of the profile schema)"
-        elif kind == "missing":
-            rule = "required field missing"
-        else:
-            rule = item["msg"]
-        value = None if kind == "missing" else item.get("input")
-        issues.append(Issue(format_path(loc), rule, value))
-    return issues
 
 
 def _expect_len(issues: list[Issue], path: str, value: list[Any] | None, n: int) -> None:
@@ -282,13 +204,13 @@ def parse_profile(
     Relative file names in the profile (the EDS) are taken from ``base_dir``, by default the
     shipped profiles folder.
     """
-    lines = _line_index(text) if text is not None else {}
+    lines = line_index(text) if text is not None else {}
     if not isinstance(data, dict):
         raise ProfileError(source, [Issue("", "expected a mapping at the top level", data)])
     try:
         robot = Robot.model_validate(data)
     except ValidationError as error:
-        issues = _pydantic_issues(error)
+        issues = pydantic_issues(error)
     else:
         issues = structural_issues(robot)
         eds = _eds_path(robot, base_dir)
@@ -299,7 +221,7 @@ def parse_profile(
                 issues.append(Issue(where, f"no file at {path}", str(path)))
     if issues:
         located = [
-            Issue(i.path, i.rule, i.value, i.severity, _nearest_line(lines, i.path)) for i in issues
+            Issue(i.path, i.rule, i.value, i.severity, nearest_line(lines, i.path)) for i in issues
         ]
         raise ProfileError(source, located)
     resolved = _resolve(robot)
@@ -344,15 +266,6 @@ def _eds_path(robot: Robot, base_dir: Path | None) -> Path:
         return path
     local = (base_dir or SHIPPED_PROFILES) / path
     return local if local.is_file() or base_dir is None else SHIPPED_PROFILES / path
-
-
-def _nearest_line(lines: dict[str, int], path: str) -> int | None:
-    while path:
-        if path in lines:
-            return lines[path]
-        cut = max(path.rfind("."), path.rfind("["))
-        path = path[:cut] if cut > 0 else ""
-    return None
 
 
 def load_profile(path: str | Path) -> Robot:

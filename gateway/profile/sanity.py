@@ -22,7 +22,7 @@ import numpy as np
 from gateway.model.cable import catenary_sag_m, cross_section_m2
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.canplan import bus_budgets
-from gateway.profile.loader import Issue
+from gateway.profile.issues import Issue
 from gateway.robot import RobotModel
 
 MIN_ANCHOR_DISTANCE_M = 1e-3

@@ -31,7 +31,14 @@ class BreakMonitor:
     fault (the load cell monitor's), and a cable the encoder monitor saw slip
     (``exclude``) went slack, not broken. The torque view's mean and variance are
     exponential averages over ~``baseline_ticks``, frozen for a cable while it is a
-    candidate."""
+    candidate. A cable that goes slack within ``settle_s`` of a break is that break's
+    consequence (the platform's jolt, the redistribution) while it lasts: it is a break
+    of its own only if it is still slack, with its torque view fallen, once the first
+    break has settled — a second break is found ``settle_s`` late, never a slack cable
+    dropped as broken. When the rest cannot hold the platform (:attr:`unheld`), a cable
+    that goes slack afterwards is left to the slack monitor (a consequence of the break)
+    until the re-arm: a platform sagging on too few cables slackens intact ones, which
+    its sensors cannot tell from a second break."""
 
     def __init__(
         self,
@@ -57,7 +64,7 @@ class BreakMonitor:
 
     def reset(self, broken: np.ndarray) -> None:
         """Forget every history; ``broken`` (N,) the cables known to be dropped."""
-        self._last_break_s = -np.inf
+        self._upset_s = -np.inf
         self._previous_t: np.ndarray | None = None
         self._tq_mean: np.ndarray | None = None
         self._tq_var: np.ndarray | None = None
@@ -65,6 +72,15 @@ class BreakMonitor:
         """cable → (age, load cells before, torque mean before, torque σ before)"""
         self.broken = broken.copy()
         self._judged: list[int] = []
+        self.unheld = False
+        """The cables left after a break cannot hold the platform (it sags to a refuge or
+        stops): until the re-arm, cables that go slack are that break's consequence."""
+
+    def upset(self, time_s: float) -> None:
+        """Another fault jolted the platform at ``time_s`` (a slip, a fault stop): a cable
+        that goes slack within ``settle_s`` is its consequence while it lasts, as after a
+        break."""
+        self._upset_s = max(self._upset_s, time_s)
 
     @property
     def pending(self) -> np.ndarray:
@@ -95,13 +111,23 @@ class BreakMonitor:
         # only cables still carrying can take the load, and not while a break's own
         # redistribution settles: the cable that broke has "moved" by all its tension
         carrying = views.active & ~self.broken
-        settled = views.time_s - self._last_break_s >= self.settle_s
+        settled = views.time_s - self._upset_s >= self.settle_s
         slackened: list[tuple[int, float, int, float]] = []
         self._judged: list[int] = []
         for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
+            if self.unheld:  # a slack cable of a platform the rest cannot hold: no break
+                del self._candidates[i]
+                continue
+            if not settled:  # slackened by a break's redistribution until it outlasts it
+                if t[i] >= self.floor_N:
+                    del self._candidates[i]
+                else:
+                    self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+                    self._judged.append(i)
+                continue
             moved = np.where(carrying, np.abs(t - before_t), 0.0)
             moved[i] = 0.0
-            others = float(np.nanmax(moved)) if settled else 0.0
+            others = float(np.nanmax(moved))
             torque_fall = before_tq - float(tq[i])
             needed = max(
                 self.torque_fall_fraction * before_t[i],
@@ -113,7 +139,7 @@ class BreakMonitor:
                 self._judged.append(i)
             if torque_fall > needed and not external:
                 self.broken[i] = True
-                self._last_break_s = views.time_s
+                self._upset_s = views.time_s
                 del self._candidates[i]
                 out.append(
                     Verdict(

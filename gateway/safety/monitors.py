@@ -128,19 +128,30 @@ class SnagMonitor:
         ]
 
 
+STUCK_NOISE_FLOOR_N = 0.05
+"""A load cell is judged stuck by repeated readings only where its stated noise
+(``load_cell_noise_N``) is at least this: 50 counts of the TPDO's 1 mN, so that two honest
+fresh readings agree to the count with odds of ~1/1000 and five in a row never."""
+
+
 class LoadCellMonitor:
     """Load cell vs the torque-derived tension (beyond the routing's friction band,
     :meth:`MonitorLimits.agreement_N`): disagreeing for ``persist`` ticks → warn
-    (degrade to the torque view); saturated at its range → warn (once until it is back in
-    range). The two are compared only
+    (degrade to the torque view); a reading repeated to the count for ``stuck_ticks`` fresh
+    ticks → the same warn (stuck); saturated at its range → warn (once until it is back in
+    range). The two views are compared only
     where the cable is still (``still``): in motion the torque view carries the drive's
     friction and servo transients."""
 
-    def __init__(self, limits: MonitorLimits, persist: int = 3) -> None:
-        self.limits, self.persist = limits, persist
-        self._count = np.zeros(len(limits.names), dtype=int)
-        self._saturated = Persistent(len(limits.names), 1)
-        self.degraded = np.zeros(len(limits.names), dtype=bool)
+    def __init__(self, limits: MonitorLimits, persist: int = 3, stuck_ticks: int = 5) -> None:
+        self.limits, self.persist, self.stuck_ticks = limits, persist, stuck_ticks
+        n = len(limits.names)
+        self._count = np.zeros(n, dtype=int)
+        self._same = np.zeros(n, dtype=int)
+        self._last = np.full(n, np.nan)
+        self._saturated = Persistent(n, 1)
+        self.degraded = np.zeros(n, dtype=bool)
+        self._noisy = limits.noise_band_N >= 4 * STUCK_NOISE_FLOOR_N
 
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
@@ -149,18 +160,33 @@ class LoadCellMonitor:
         if still is not None:
             disagree &= still
         self._count = np.where(disagree, self._count + 1, 0)
+        # a reading that repeats to the last count, fresh tick after fresh tick, from a
+        # cell whose noise spans many counts: stuck (in motion too, before it misleads the
+        # tension loop)
+        fresh = views.fresh
+        in_range = np.abs(t) < self.limits.loadcell_range_N
+        same = fresh & (t == self._last) & self._noisy & in_range
+        self._same = np.where(same, self._same + 1, np.where(fresh, 0, self._same))
+        self._last = np.where(fresh, t, self._last)
         out = []
         for i in ((self._count >= self.persist) & ~self.degraded).nonzero()[0]:
-            self.degraded[i] = True
             out.append(
-                Verdict(
-                    "loadcell_disagrees",
-                    Severity.WARN,
-                    self.limits.names[i],
-                    f"load cell {t[i]:.1f} N vs torque estimate {tq[i]:.1f} N for "
-                    f"{self.persist} ticks: using the torque estimate",
+                self._swap(
+                    i,
                     views.time_s,
+                    f"load cell {t[i]:.1f} N vs torque estimate {tq[i]:.1f} N for "
+                    f"{self.persist} ticks",
                     {"loadcell_N": float(t[i]), "torque_N": float(tq[i])},
+                )
+            )
+        for i in ((self._same >= self.stuck_ticks) & ~self.degraded).nonzero()[0]:
+            out.append(
+                self._swap(
+                    i,
+                    views.time_s,
+                    f"load cell stuck at {t[i]:.3f} N for {self._same[i]} fresh readings "
+                    f"(its noise is {self.limits.noise_band_N[i] / 4:g} N rms)",
+                    {"loadcell_N": float(t[i]), "stuck_readings": float(self._same[i])},
                 )
             )
         saturated = views.fresh & (np.abs(t) >= self.limits.loadcell_range_N)
@@ -176,6 +202,17 @@ class LoadCellMonitor:
                 )
             )
         return out
+
+    def _swap(self, i: int, time_s: float, why: str, values: dict[str, float]) -> Verdict:
+        self.degraded[i] = True
+        return Verdict(
+            "loadcell_disagrees",
+            Severity.WARN,
+            self.limits.names[i],
+            f"{why}: using the torque estimate",
+            time_s,
+            values,
+        )
 
 
 class EncoderMonitor:
