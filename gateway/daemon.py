@@ -2,7 +2,7 @@
 default: in-process buses in this loop, real time) or against real or served buses.
 
 Start-up failures (profile, bus, port, drive) end the process with a one-line reason and a
-non-zero code before anything moves. SIGINT/SIGTERM: a controlled stop — a moving platform
+non-zero code before anything moves. SIGINT/SIGTERM/SIGHUP: a controlled stop — a moving platform
 is brought to rest by ruckig and held (``stop``), the drives are disabled, zenoh closed,
 exit 0; a second signal during that is an estop (drive quick stop) and an immediate exit.
 """
@@ -36,6 +36,8 @@ from gateway.telemetry.session import (
     zenoh_config,
 )
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""A controlled stop: Ctrl-C, a supervisor's stop, the terminal closed."""
 STOP_TIMEOUT_S = 10.0
 MOTION = frozenset({Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING})
 """States a controlled stop waits out."""
@@ -133,6 +135,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     except (ValueError, SessionError) as error:  # a bad endpoint, a taken port, no router
         raise DaemonStartError(str(error)) from None
     close_hardware: Callable[[], None] = lambda: None  # noqa: E731 - until opened
+    recorder: Recorder | None = None
     try:
         try:
             ports, driver, close_hardware = _hardware(options, robot, loop)
@@ -148,7 +151,6 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             cycle, session, robot.name, verifier, options.state_every, options.cables_every
         )
         publisher = bridge.start()
-        recorder = None
         if options.record_dir is not None:
             stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
             recorder = Recorder(options.record_dir / f"{robot.name}-{stamp}.mcap", robot.name)
@@ -188,12 +190,13 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         bridge.close()
         await cycle.shutdown()
         if recorder is not None:
-            await asyncio.sleep(0)  # the forwarder takes the last events off the queue
             recorder.close()
             echo(f"recorded {recorder.messages} messages to {recorder.path}")
         echo(f"stopped after {cycle.ticks} ticks, {cycle.overruns} overruns")
         return code
     finally:
+        if recorder is not None:
+            recorder.close()  # finished whatever ended the run (idempotent)
         close_hardware()
         session.close()
 
@@ -202,7 +205,7 @@ async def _until_signal(
     loop: asyncio.AbstractEventLoop, duration_s: float | None, task: asyncio.Task[None]
 ) -> None:
     stop = asyncio.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         loop.add_signal_handler(sig, stop.set)
     waiters = [asyncio.create_task(stop.wait()), task]
     if duration_s is not None:
@@ -218,7 +221,7 @@ async def _controlled_stop(
     """Bring the platform to rest (``stop``) and disable the drives; a second signal, or
     no rest within STOP_TIMEOUT_S, is an estop instead."""
     forced = asyncio.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         loop.add_signal_handler(sig, forced.set)
     if refusal("stop", cycle.mode) is None:
         await cycle.command("stop")

@@ -130,6 +130,8 @@ class Recorder:
         self._thread.start()
         self.messages = 0
         self._task: asyncio.Task[None] | None = None
+        self._source: asyncio.Queue[TickRecord | Event] | None = None
+        self._names: tuple[str, ...] = ()
         self._epoch_ns: int | None = None
         """Epoch ns of cycle time 0 (set from the first clock reading or payload)."""
 
@@ -154,7 +156,8 @@ class Recorder:
     def start(self, cycle: Cycle) -> asyncio.Task[None]:
         """Record everything ``cycle`` publishes, from its loop."""
         names = cycle.limits.names
-        source = cycle.subscribe()
+        source = self._source = cycle.subscribe()
+        self._names = names
         self.align(asyncio.get_running_loop().time())
 
         async def forward() -> None:
@@ -165,8 +168,15 @@ class Recorder:
         return self._task
 
     def close(self) -> None:
+        """Finish the file with everything the cycle published until now (call from the
+        cycle's loop when recording a cycle); again: nothing."""
+        if not self._thread.is_alive():
+            return
         if self._task is not None:
             self._task.cancel()
+        if self._source is not None:
+            while not self._source.empty():
+                self.put(self._names, self._source.get_nowait())
         self._queue.put(_STOP)
         self._thread.join(timeout=10.0)
 

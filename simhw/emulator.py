@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import can
 import numpy as np
@@ -134,6 +134,8 @@ class Emulator:
         self.steps = 0
         self.fault_log: list[tuple[float, Fault, bool]] = []
         """(loop time, fault, applied or reverted) of every fault, in order."""
+        self.fault_observers: list[Callable[[float, Fault, bool], None]] = []
+        """Called with each entry of :attr:`fault_log` as it is made (e.g. a recorder)."""
 
     def now(self) -> float:
         return self._loop.time() if self._loop is not None else 0.0
@@ -324,7 +326,10 @@ class Emulator:
         names = [c.name for c in self.robot.cables]
         i = names.index(fault.cable) if hasattr(fault, "cable") else -1
         plant, pf, sf = self.plant, self.plant.faults, self.sensors.faults
-        self.fault_log.append((self.now(), fault, on))
+        now = self.now()
+        self.fault_log.append((now, fault, on))
+        for observer in self.fault_observers:
+            observer(now, fault, on)
         match fault:
             case CableBreak():
                 pf.broken[i] = on

@@ -283,7 +283,7 @@ def catalogue() -> list[dict[str, object]]:
                 }
             )
         target = next((t for t in _TARGETS if t in schema["properties"]), None)
-        doc = " ".join((model.__doc__ or "").split())
+        doc = " ".join((model.__doc__ or "").replace("``", "").split())
         out.append(
             {
                 "kind": kind,

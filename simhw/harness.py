@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import asyncio
 import gc
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,10 +25,12 @@ from gateway.clock import TickCharge, run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.schema import Robot
+from gateway.recorder import Recorder
 from gateway.records import Event
 from gateway.robot import RobotModel
 from gateway.state import Mode
-from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+from simhw.faults import Fault
+from simhw.lockstep import Rig, on_inproc_buses, run_to_ready
 from simhw.scenario import WARN_RULES, Case
 
 OPERATING = frozenset({Mode.READY, Mode.HOLDING, Mode.MOVING, Mode.PLANNING})
@@ -93,22 +95,30 @@ def run_case(
     seed: int = 1,
     charge: TickCharge | None = None,
     realtime: bool = False,
-    on_cycle: Callable[[Cycle], None] | None = None,
+    record: Path | None = None,
 ) -> Outcome:
     """Run ``case`` on ``robot`` (its rate as given) in lockstep, or with ``realtime`` on a
-    real clock with the emulator in this process; ``on_cycle`` is called with the configured
-    cycle (e.g. to attach a recorder)."""
+    real clock with the emulator in this process; ``record``: an MCAP file of the run, from
+    pretension on, with the injected faults on ``/faults`` beside the gateway's channels."""
     if realtime and charge is not None:
         raise ValueError("charge: simulated compute time needs the lockstep loop")
     robot = on_inproc_buses(robot)
 
     async def main() -> Outcome:
         rig = await Rig.start(robot, seed=seed, start_up=False, timed=not realtime)
+        cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
+        recorder = None if record is None else Recorder(record, robot.name)
         task = None
         try:
-            cycle, task = await ready_cycle(rig, charge=charge)
-            if on_cycle is not None:
-                on_cycle(cycle)
+            await cycle.configure()
+            if recorder is not None:
+                recorder.start(cycle)
+                rig.emulator.fault_observers.append(
+                    lambda t, fault, on: recorder.put_payload(
+                        "/faults", _fault_payload(t, fault, on)
+                    )
+                )
+            task = await run_to_ready(cycle, 5.0, charge)
             gc.collect()
             gc.freeze()
             return await _run(rig, cycle, case, seed)
@@ -116,6 +126,8 @@ def run_case(
             if task is not None:
                 cycle.request_stop()
                 await task
+            if recorder is not None:
+                recorder.close()
             rig.close()
             gc.unfreeze()
 
@@ -184,11 +196,12 @@ async def _run(rig: Rig, cycle: Cycle, case: Case, seed: int) -> Outcome:
         peak_tension_N=round(track.peak_N, 1),
         overruns=cycle.overruns,
         ticks=cycle.ticks,
-        injected=[
-            {"time_s": t, "kind": f.kind, "on": on, "fault": f.model_dump()}
-            for t, f, on in emulator.fault_log
-        ],
+        injected=[_fault_payload(t, f, on) for t, f, on in emulator.fault_log],
     )
+
+
+def _fault_payload(time_s: float, fault: Fault, on: bool) -> dict[str, Any]:
+    return {"time_s": time_s, "kind": fault.kind, "on": on, "fault": fault.model_dump()}
 
 
 async def _wait_moved(cycle: Cycle, timeout_s: float) -> None:

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -23,7 +22,7 @@ from tools.cli.options import (
     cycle_scheduling,
     load_model,
 )
-from tools.cli.output import fail
+from tools.cli.output import fail, say
 
 daemon_app = typer.Typer()
 """Holds the top-level commands of this family (registered on the root app)."""
@@ -109,7 +108,7 @@ def run_cmd(
         zenoh=settings,
     )
     try:
-        code = asyncio.run(serve(options, lambda line: (typer.echo(line), sys.stdout.flush())))
+        code = asyncio.run(serve(options, say))
     except DaemonStartError as error:
         fail(str(error), 1)
     raise typer.Exit(code)
@@ -184,6 +183,8 @@ def replay_cmd(
     typer.echo(
         f"  max |pose command − estimate| {summary['max_command_estimate_gap_m'] * 1e3:.2f} mm"
     )
+    for line in summary["injected"]:
+        typer.echo(f"  injected: {line}")
     for line in summary["faults"]:
         typer.echo(f"  fault: {line}")
     for line in summary["warnings"]:
@@ -258,7 +259,7 @@ def sim_cmd(
                 zenoh_listen or [],
                 zenoh_connect or [],
                 duration,
-                lambda line: (typer.echo(line), sys.stdout.flush()),
+                say,
                 cpus_arg(cpus),
                 rt_priority,
             )

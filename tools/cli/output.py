@@ -4,6 +4,8 @@ on stderr with the exit code (2 bad usage, 1 the answer is "no")."""
 from __future__ import annotations
 
 import json
+import os
+import sys
 from typing import Any, NoReturn
 
 import typer
@@ -48,3 +50,16 @@ def stats_line(s: dict[str, float]) -> str:
     return (
         f"median {s['median_us']:8.1f} µs   p99 {s['p99_us']:8.1f} µs   max {s['max_us']:8.1f} µs"
     )
+
+
+def say(line: str) -> None:
+    """A daemon's line on stdout, flushed at once. A stdout that went away (the reader of
+    its pipe left, ``| head``; the terminal closed) silences it instead of ending the run
+    before its record is finished: stdout then points at /dev/null."""
+    try:
+        typer.echo(line)
+        sys.stdout.flush()
+    except (OSError, ValueError):  # BrokenPipeError, EIO of a hung-up tty, closed file
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
