@@ -35,9 +35,10 @@ format: install
 test: install lint
 	$(BIN)/python -m pytest
 
-# The long false-positive soak (10 simulated minutes of nominal motion), not in make test.
+# The long false-positive soak (10 simulated minutes of nominal motion) and the slow fault
+# scenarios (creep over a minute), not in make test.
 soak: install
-	$(BIN)/python -m pytest -m long tests/test_soak.py
+	$(BIN)/python -m pytest -m long tests/test_soak.py tests/test_fault_library.py
 
 bench: install
 	$(BIN)/cdpr-gateway bench model --profile $(PROFILE)

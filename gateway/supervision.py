@@ -78,6 +78,9 @@ class Causes:
 
     def __init__(self) -> None:
         self.cause: Verdict | None = None
+        self._said: set[tuple[str, str | None]] = set()
+        self.repeated = 0
+        """Consequences not reported again (their rule and cable already were)."""
 
     def open(self, verdict: Verdict) -> None:
         """``verdict`` is a fault the cycle reacts to: what follows may be its consequence
@@ -87,6 +90,20 @@ class Causes:
 
     def clear(self) -> None:
         self.cause = None
+        self._said.clear()
+
+    def again(self, verdict: Verdict) -> bool:
+        """``verdict`` (labelled) is a consequence whose rule and cable were reported since
+        the cause opened: a held robot's monitors re-fire on the same slack or snag each
+        time their persistence runs out, which says nothing new."""
+        if verdict.cause is None:
+            return False
+        key = (verdict.rule, verdict.cable)
+        if key in self._said:
+            self.repeated += 1
+            return True
+        self._said.add(key)
+        return False
 
     def label(self, verdict: Verdict) -> Verdict:
         """``verdict`` with its cause set when it is a consequence of the open cause."""
@@ -158,9 +175,10 @@ class MonitorSet:
         out += self.level_winds.update(fb.time_s, fb.position[n:] - ideal, fb.fresh[n:])
         if not (mode in TENSIONED or (mode is Mode.FAULT and watch.pose_mode)):
             return out
-        degraded = watch.degraded
-        out += self.bounds.update(views, degraded, self.breaks.pending)
+        # the load cells first: a reading it is judging (or just set aside) is no slack
         out += self.loadcells.update(views, watch.still)
+        degraded = watch.degraded | self.loadcells.degraded
+        out += self.bounds.update(views, degraded, self.breaks.pending | self.loadcells.judging)
         out += self.residuals.update(views)
         if watch.pose_mode and not watch.cable_jog:
             out += self.snags.update(views, degraded)
@@ -199,10 +217,12 @@ def reaction(verdicts: list[Verdict], causes: Causes, names: list[str]) -> React
     """Verdicts → reaction. A tick's faults of rules that are no consequence (a break, a
     slip, a drive fault) come first: the first opens the cause, and what the same tick
     raised of :data:`CONSEQUENCES` (the slipped cable's own slack) is labelled its
-    consequence."""
+    consequence; a consequence already reported (same rule and cable) is not again."""
     out = Reaction()
     for v in sorted(verdicts, key=_consequence_last):
         v = causes.label(v)
+        if causes.again(v):
+            continue
         out.reported.append(v)
         if v.rule == "loadcell_disagrees" and v.cable is not None:
             out.degrade.append(names.index(v.cable))

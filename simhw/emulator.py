@@ -24,6 +24,7 @@ from gateway.robot import RobotModel
 from simhw.faults import (
     BusOff,
     CableBreak,
+    CableTemperature,
     Creep,
     DriveFault,
     EncoderJump,
@@ -308,9 +309,10 @@ class Emulator:
             list(self.buses),
         )
         dim = self.plant.pattern.dim
-        if isinstance(fault, Snag) and len(fault.force_N) != dim:
+        force = (fault.force_N or fault.force_weights) if isinstance(fault, Snag) else None
+        if force is not None and len(force) != dim:
             raise ScenarioError(
-                f"snag: force_N has {len(fault.force_N)} components, the "
+                f"snag: the force has {len(force)} components, the "
                 f"{self.plant.pattern.value} platform has {dim} translation axes"
             )
 
@@ -324,7 +326,8 @@ class Emulator:
 
     def _apply(self, fault: Fault, on: bool) -> None:
         names = [c.name for c in self.robot.cables]
-        i = names.index(fault.cable) if hasattr(fault, "cable") else -1
+        cable = getattr(fault, "cable", None)
+        i = names.index(cable) if cable is not None else -1
         plant, pf, sf = self.plant, self.plant.faults, self.sensors.faults
         now = self.now()
         self.fault_log.append((now, fault, on))
@@ -364,7 +367,9 @@ class Emulator:
             case LevelWindStall():
                 pf.level_wind_stalled[i] = on
             case Snag():
-                force = np.asarray(fault.force_N, dtype=float)
+                model = self.plant.model
+                g = float(np.linalg.norm(model.gravity_m_s2))
+                force = np.asarray(fault.force(model.mass_kg, g), dtype=float)
                 pf.external_force_N = pf.external_force_N + (force if on else -force)
             case MotorOverTemperature():
                 if on:
@@ -381,6 +386,13 @@ class Emulator:
                 self.networks[fault.bus].drop_probability = fault.probability if on else 0.0
             case FrameDelay():
                 self.networks[fault.bus].delay_s = fault.delay_s if on else 0.0
+            case CableTemperature():
+                temperature = fault.temperature_C if on else plant.params.ambient_C
+                if fault.cable is None:
+                    plant.cable_temperature_C = np.full(len(names), temperature)
+                else:
+                    plant.cable_temperature_C = plant.cable_temperature_C.copy()
+                    plant.cable_temperature_C[i] = temperature
             case BusOff():
                 network = self.networks[fault.bus]
                 if on:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 
 class _Fault(BaseModel):
@@ -109,7 +109,22 @@ class Snag(_Fault):
     translation axes): a snag on an obstacle, a person pulling, an unplanned payload."""
 
     kind: Literal["snag"]
-    force_N: list[Annotated[float, Field(allow_inf_nan=False)]]
+    force_N: list[Annotated[float, Field(allow_inf_nan=False)]] | None = None
+    force_weights: list[Annotated[float, Field(allow_inf_nan=False)]] | None = None
+    """The force in platform weights (m·|g| each): portable across robots of any size."""
+
+    @model_validator(mode="after")
+    def _one_force(self) -> Snag:
+        if (self.force_N is None) == (self.force_weights is None):
+            raise ValueError("give exactly one of force_N and force_weights")
+        return self
+
+    def force(self, mass_kg: float, gravity_m_s2: float) -> list[float]:
+        """The force (N, world axes)."""
+        if self.force_N is not None:
+            return list(self.force_N)
+        assert self.force_weights is not None
+        return [w * mass_kg * gravity_m_s2 for w in self.force_weights]
 
 
 class MotorOverTemperature(_Fault):
@@ -151,6 +166,16 @@ class FrameDelay(_Fault):
     delay_s: Annotated[float, Field(gt=0, le=1.0)]
 
 
+class CableTemperature(_Fault):
+    """The cables (or one) are at ``temperature_C``: their modulus follows E(T) (the
+    profile's dE_dT, e.g. HMPE −0.3 GPa/K, −20 % between 0 and 40 °C outdoors)."""
+
+    kind: Literal["cable_temperature"]
+    temperature_C: Annotated[float, Field(ge=-40, le=80)]
+    cable: str | None = None
+    """None: every cable."""
+
+
 class BusOff(_Fault):
     """The bus' controller goes bus-off: nothing is sent or received."""
 
@@ -176,7 +201,8 @@ Fault = Annotated[
     | NodeSilent
     | FrameDrop
     | FrameDelay
-    | BusOff,
+    | BusOff
+    | CableTemperature,
     Field(discriminator="kind"),
 ]
 FAULT = TypeAdapter(Fault)
@@ -231,11 +257,13 @@ CATCHES: dict[str, tuple[str, ...]] = {
     "frame_drop": ("feedback_missing",),
     "frame_delay": ("feedback_missing",),
     "bus_off": ("bus_off",),
+    "cable_temperature": (),
 }
 """The verdict rules meant to catch each fault kind (DESIGN §4's table). A drum-encoder
 jump is an encoder fault; a motor-encoder jump moves the cable (the servo follows the false
 reading) and is seen as a slip. A frame delay within the feedback timeout is a slow link
-and is meant to raise nothing."""
+and is meant to raise nothing; so is a cable temperature within the profile's E(T) (the
+tension loop compensates the modulus)."""
 
 _UNITS = {
     "_s": "s",

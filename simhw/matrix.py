@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from gateway.profile.schema import Robot
+from simhw.faults import ScenarioError
 from simhw.harness import Outcome, run_case
 from simhw.scenario import Case, ScenarioFile
 
@@ -23,11 +24,17 @@ class Cell:
     case: str
     profile: str
     outcome: Outcome | None
+    why_not: str = "not written for this robot"
 
     def row(self) -> dict[str, Any]:
         o = self.outcome
         if o is None:
-            return {"scenario": self.scenario, "case": self.case, "profile": self.profile}
+            return {
+                "scenario": self.scenario,
+                "case": self.case,
+                "profile": self.profile,
+                "not_run": self.why_not,
+            }
         latencies = [v for v in o.latency_ms.values() if v is not None]
         return {
             "scenario": self.scenario,
@@ -66,7 +73,11 @@ def run_matrix(
     cells = []
     for robot in robots:
         for f in files:
-            cases = f.cases(robot)
+            try:
+                cases = f.cases(robot)
+            except ScenarioError as error:  # written for other robots: said, not run
+                cells.append(Cell(f.scenario.name, f.scenario.name, robot.name, None, str(error)))
+                continue
             if not cases:
                 cells.append(Cell(f.scenario.name, f.scenario.name, robot.name, None))
             for case in cases:
@@ -97,7 +108,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     lines = []
     for r in rows:
         if "passed" not in r:
-            lines.append(f"| {r['case']} | {r['profile']} | n/a | | | | | | not for this robot |")
+            why = r["not_run"].splitlines()[-1].strip()
+            lines.append(f"| {r['case']} | {r['profile']} | n/a | | | | | | {why} |")
             continue
         latency = (
             "—" if r["latency_ms"] is None else f"{r['latency_ms']:.1f} ({r['latency_ticks']:g})"

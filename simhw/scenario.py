@@ -289,13 +289,10 @@ class ScenarioFile:
                     )
                 )
         for i, fault in enumerate(s.faults_for(robot.name)):
-            if isinstance(fault, Snag) and len(fault.force_N) != pattern.dim:
+            force = (fault.force_N or fault.force_weights) if isinstance(fault, Snag) else None
+            if force is not None and len(force) != pattern.dim:
                 problems.append(
-                    Issue(
-                        f"faults[{i}].force_N",
-                        f"expected {pattern.dim} components ({robot.name})",
-                        fault.force_N,
-                    )
+                    Issue(f"faults[{i}]", f"expected {pattern.dim} force components", force)
                 )
         if problems:
             raise ScenarioError(self._report(problems, f"not for {robot.name}"))

@@ -66,8 +66,9 @@ def test_slack_and_over_tension() -> None:
     t[1], t[5] = 27.9, 1502.5  # below 30 − 2, above 1500 + 2
     none = np.zeros(8, bool)
     monitor = TensionBoundsMonitor(LIMITS)
-    rules = {(v.rule, v.cable) for v in monitor.update(views(t), none)}
-    assert rules == {("slack", "w2"), ("over_tension", "w6")}
+    first = {(v.rule, v.cable) for v in monitor.update(views(t), none)}
+    assert first == {("over_tension", "w6")}  # slack needs a second tick (a dead cell's 0 N)
+    assert {(v.rule, v.cable) for v in monitor.update(views(t), none)} == {("slack", "w2")}
     assert monitor.update(views(t), none) == []  # said once while it lasts
     assert TensionBoundsMonitor(LIMITS).update(views([28.5] + [100.0] * 7), none) == []
 
@@ -82,7 +83,8 @@ def test_a_dead_load_cell_is_not_a_slack_cable() -> None:
     degraded = np.zeros(8, bool)
     degraded[2] = True
     assert monitor.update(views(t, torque=torque), degraded) == []
-    torque[2] = 0.0  # the motor unloads too: the cable is slack
+    torque[2] = 0.0  # the motor unloads too: the cable is slack (for two ticks)
+    assert monitor.update(views(t, torque=torque), np.zeros(8, bool)) == []
     (verdict,) = monitor.update(views(t, torque=torque), np.zeros(8, bool))
     assert verdict.rule == "slack" and verdict.cable == "w3"
 

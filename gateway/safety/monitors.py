@@ -54,7 +54,9 @@ class TensionBoundsMonitor:
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
         n = len(limits.names)
-        self._slack, self._over = Persistent(n, 1), Persistent(n, 1)
+        # slack for two ticks: a dead load cell's first reading of 0.000 N is not yet a
+        # repeat (:attr:`LoadCellMonitor.judging` masks it from the second on)
+        self._slack, self._over = Persistent(n, 2), Persistent(n, 1)
         self.low_N = limits.t_min_N - limits.tension_margin_N
         self.high_N = limits.t_max_N + limits.tension_margin_N
 
@@ -202,6 +204,12 @@ class LoadCellMonitor:
                 )
             )
         return out
+
+    @property
+    def judging(self) -> np.ndarray:
+        """(N,) cells disagreeing with their torque view, or repeating their reading, but
+        not yet for long enough: their slack is no verdict until judged."""
+        return (self._count > 0) | (self._same >= 1)
 
     def _swap(self, i: int, time_s: float, why: str, values: dict[str, float]) -> Verdict:
         self.degraded[i] = True

@@ -513,8 +513,10 @@ def _drums_after_step(
             axes[UNSTRETCHED, i] += rho[i] * slip
             axes[SLIP_TOTAL, i] += slip
             axes[PENDING_SLIP, i] = 0.0
-        # level-wind carriage: first-order lag; a stall freezes it, a drift moves it away
-        # from where its encoder says; off the groove by half a pitch the cable rides
+        # level-wind carriage: first-order lag; a stall freezes it, a drift (a slipping belt
+        # between its servo and the carriage) moves it away from where its servo puts it —
+        # the carriage's own scale, which the TPDO carries, sees it; off the groove by half
+        # a pitch the cable rides
         if not flags[STALLED, i]:
             lag = scalars[LW_LAG]
             axes[LEVEL_WIND, i] += (axes[LEVEL_WIND_TARGET, i] - axes[LEVEL_WIND, i]) * (h / lag)

@@ -98,7 +98,8 @@ def _sample(
         torque = axes[kn.MOTOR_TORQUE, i] + noise[1, i] * scales[4, i]
         out[TORQUE, i] = min(max(round(torque / scales[5, i] * 1000.0), -32767), 32767)
         out[TEMPERATURE, i] = round(axes[kn.TEMPERATURE, i] * 10.0)
-        out[LEVEL_WIND, i] = math.floor(axes[kn.LEVEL_WIND, i] * scales[2, i])
+        carriage = axes[kn.LEVEL_WIND, i] + axes[kn.LEVEL_WIND_OFFSET, i]  # its linear scale
+        out[LEVEL_WIND, i] = math.floor(carriage * scales[2, i])
         if stuck[0, i]:
             out[LOADCELL, i] = last[LOADCELL, i]
         if stuck[1, i]:

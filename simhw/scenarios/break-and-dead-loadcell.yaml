@@ -5,13 +5,13 @@ description: >
   and not taken for a second break.
 min_redundancy: 1
 duration_s: 1.5
-start: {state: holding, toward: [0.15, -0.15, 0.15]}
+start: {state: holding, toward: [0.1, -0.1, -0.1]}
 faults:
-  - {kind: cable_break, cable: "#8", at_s: 0.2}
+  - {kind: cable_break, cable: "#1", at_s: 0.2}
   - {kind: loadcell_dead, cable: "#3", at_s: 0.25}
 expect:
   detect:
-    - {rule: break, cable: "#8", within_ms: 30}
+    - {rule: break, cable: "#1", within_ms: 30}
     - {rule: loadcell_disagrees, cable: "#3", within_ms: 150}
   reaction: load_shed
   max_deviation_m: 0.1

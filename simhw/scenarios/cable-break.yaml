@@ -7,7 +7,7 @@ description: >
 for_each_cable: true
 min_redundancy: 1
 duration_s: 1.5
-start: {state: holding, toward: [0.15, -0.15, 0.15]}
+start: {state: holding, toward: [0.1, -0.1, -0.1]}
 faults:
   - {kind: cable_break, cable: $cable, at_s: 0.2}
 expect:

@@ -1,7 +1,7 @@
 name: drum-encoder-stuck
 description: The drum encoder sticks during a move; an encoder fault, not a slip.
 duration_s: 3.0
-start: {state: moving, toward: [-0.3, 0.3, 0.2]}
+start: {state: moving, toward: [-0.2, 0.2, -0.3]}
 faults:
   - {kind: encoder_stuck, cable: "#6", encoder: drum, at_s: 0.1}
 expect:

@@ -3,7 +3,7 @@ description: >
   A level-wind carriage stalls while its drum winds (a layering error: the cable piles up,
   the drum's radius grows); layering once it is half a pitch behind, the winding stops.
 duration_s: 6.0
-start: {state: moving, toward: [-0.4, -0.4, 0.2]}
+start: {state: moving, toward: [-0.2, -0.2, -0.3]}
 faults:
   - {kind: level_wind_stall, cable: "#2", at_s: 0.05}
 expect:

@@ -4,7 +4,7 @@ description: >
   noise says it cannot, so it is swapped for the torque view within a few ticks, before its
   frozen value misleads the tension loop for the rest of the move.
 duration_s: 4.0
-start: {state: moving, toward: [-0.4, 0.4, 0.2]}
+start: {state: moving, toward: [-0.2, 0.2, -0.3]}
 faults:
   - {kind: loadcell_stuck, cable: "#1", at_s: 0.1}
 expect:

@@ -3,7 +3,7 @@ description: >
   The motor encoder sticks during a move: the drive's loop runs away on a frozen reading,
   the drum encoder sees the cable move that the motor does not report.
 duration_s: 3.0
-start: {state: moving, toward: [0.3, -0.3, 0.2]}
+start: {state: moving, toward: [0.2, -0.2, -0.2]}
 faults:
   - {kind: encoder_stuck, cable: "#2", encoder: motor, at_s: 0.1}
 expect:

@@ -4,7 +4,7 @@ description: >
   Both must be named, the slip as a fault of its own and not as a consequence.
 min_redundancy: 1
 duration_s: 1.5
-start: {state: holding, toward: [0.15, -0.15, 0.15]}
+start: {state: holding, toward: [0.1, -0.1, -0.1]}
 faults:
   - {kind: cable_break, cable: "#1", at_s: 0.2}
   - {kind: slip, cable: "#2", amount_m: 0.01, at_s: 0.21}

@@ -1,7 +1,7 @@
 name: slip
 description: A capstan slips 5 mm on one cable at rest; a slip fault, hold, mm reported.
 duration_s: 1.0
-start: {state: holding, toward: [-0.15, 0.15, 0.0]}
+start: {state: holding, toward: [-0.1, 0.1, 0.0]}
 faults:
   - {kind: slip, cable: "#3", amount_m: 0.005, at_s: 0.2}
 expect:

@@ -6,7 +6,7 @@ description: >
   it slackens are its consequences.
 duration_s: 1.5
 faults:
-  - {kind: snag, force_N: [0.0, 0.0, -2000.0], at_s: 0.2}
+  - {kind: snag, force_weights: [0.0, 0.0, -4.0], at_s: 0.2}
 expect:
   detect:
     - {rule: snag, within_ms: 100}
