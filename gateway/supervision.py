@@ -65,9 +65,14 @@ CONSEQUENCES = frozenset(
         "loadcell_disagrees",
         "loadcell_saturated",
         "fk_residual",
+        "feedback_missing",
+        "heartbeat_lost",
+        "drive_fault",
     }
 )
-"""Rules whose verdicts a fault's own redistribution and stop can raise."""
+"""Rules whose verdicts a fault's own redistribution and stop can raise — and a comms or
+drive fault's: the nodes of a bus that went off stop answering, a drive's EMCY is followed
+by its fault state."""
 
 
 class Causes:

@@ -5,7 +5,8 @@ the harness: detection rate, false-alarm rate (with Wilson 95 % intervals) and t
 distribution.
 
 A run with a fault is *detected* when a verdict of a rule meant to catch its kind
-(:data:`simhw.faults.CATCHES`) fires within the kind's bound; a fault-free run raises a
+(:data:`simhw.faults.CATCHES`) fires within the kind's bound, and *caught* when any verdict
+does (the fault stopped the robot under another name); a fault-free run raises a
 *false alarm* when it raises any verdict at all. Kinds a robot at rest cannot show (a stuck
 encoder or load cell needs motion) are drawn only during moves.
 """
@@ -96,6 +97,17 @@ class Run:
         return self.latency_ms is not None
 
     @property
+    def caught(self) -> bool:
+        """Some verdict, of any rule, followed the fault within its kind's bound (a fault
+        named by another rule: e.g. a load-cell offset inside the torque view's band read
+        as a snag)."""
+        o = self.outcome
+        if o is None or self.kind is None:
+            return False
+        bound = RANGES[self.kind].within_ms
+        return any(v.after_fault_ms is not None and v.after_fault_ms <= bound for v in o.verdicts)
+
+    @property
     def false_alarm(self) -> bool:
         return self.kind is None and self.outcome is not None and bool(self.outcome.verdicts)
 
@@ -114,9 +126,12 @@ class CampaignResult:
         alarms = sum(r.false_alarm for r in clean)
         by_kind: dict[str, dict[str, int]] = {}
         for r in faulty:
-            k = by_kind.setdefault(str(r.kind), {"runs": 0, "detected": 0, "passed": 0})
+            k = by_kind.setdefault(
+                str(r.kind), {"runs": 0, "detected": 0, "caught": 0, "passed": 0}
+            )
             k["runs"] += 1
             k["detected"] += r.detected
+            k["caught"] += r.caught
             k["passed"] += bool(r.outcome and r.outcome.passed)
         return {
             "profile": self.profile,
@@ -126,6 +141,7 @@ class CampaignResult:
             "fault_free_runs": len(clean),
             "with_overruns": sum(r.overruns for r in self.runs),
             "detection_rate": _rate(detected, len(faulty)),
+            "caught_rate": _rate(sum(r.caught for r in faulty), len(faulty)),
             "false_alarm_rate": _rate(alarms, len(clean)),
             "expectations_met": _rate(
                 sum(bool(r.outcome and r.outcome.passed) for r in self.runs), len(self.runs)

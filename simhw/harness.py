@@ -175,7 +175,7 @@ async def _run(rig: Rig, cycle: Cycle, case: Case, seed: int) -> Outcome:
     if len(cycle.events) == cycle.events.maxlen:
         failures.append(f"over {cycle.events.maxlen} events: the log lost some verdicts")
     events = list(cycle.events)[before:]
-    seen = _verdicts(events, track.since)
+    seen = _verdicts(events, track.since, cycle.period_s)
     reaction = _reaction(cycle, events, seen)
     expected = case.expect.reaction
     if expected == "load_shed" and track.pose_at_fault is not None:
@@ -212,13 +212,17 @@ async def _wait_moved(cycle: Cycle, timeout_s: float) -> None:
     await asyncio.sleep(0.3)  # settle
 
 
-def _verdicts(events: list[Event], since: float | None) -> list[Seen]:
+def _verdicts(events: list[Event], since: float | None, period_s: float) -> list[Seen]:
+    """The run's verdicts; a verdict of the tick during which the first fault was applied
+    (stamped with the tick's start, up to a period before it) counts as 0 ms after it."""
     out = []
     for e in events:
         if e.verdict is None:
             continue
         v = e.verdict
-        after = None if since is None or v.time_s < since else round((v.time_s - since) * 1e3, 2)
+        after = None
+        if since is not None and v.time_s > since - period_s:
+            after = round(max(v.time_s - since, 0.0) * 1e3, 2)
         out.append(Seen(v.rule, v.cable, v.severity.name.lower(), e.message, after, v.cause))
     return out
 

@@ -383,3 +383,35 @@ def test_feedback_latency_defaults_to_a_tick_on_remote_buses_only() -> None:
                 assert master.settings.feedback_latency_ticks == latency, url
             finally:
                 port.close()
+
+
+def test_a_drive_that_falls_into_fault_is_reported_by_its_fault_not_as_stuck() -> None:
+    """Enabled, then EMCY 0x4310 and FAULT: no state_timeout in 0.8 s (the comms monitor's
+    drive_fault and EMCY say it); the enable asked after it is watched again."""
+
+    async def scenario() -> None:
+        rig = Rig([WINCH])
+        try:
+            await rig.master.start_up(period_s=0.004, timeout_s=2.0)
+            rig.master.request(PowerTarget.ENABLED)  # no fault reset asked
+            for _ in range(6):
+                await rig.tick(Setpoints.zeros(1))
+            assert rig.master.reached(PowerTarget.ENABLED)
+            rig.master.drain_events()
+            rig.peers[3].fault(0x4310)
+            kinds = []
+            for _ in range(200):
+                await rig.tick(Setpoints.zeros(1), timeout=0.004)
+                await asyncio.sleep(0.004)
+                kinds += [e.kind for e in rig.master.drain_events()]
+            assert "emcy" in kinds and "state_timeout" not in kinds, kinds
+            rig.master.request(PowerTarget.ENABLED)  # asked again, no reset: stuck, said once
+            for _ in range(200):
+                await rig.tick(Setpoints.zeros(1), timeout=0.004)
+                await asyncio.sleep(0.004)
+                kinds += [e.kind for e in rig.master.drain_events()]
+            assert kinds.count("state_timeout") == 1, kinds
+        finally:
+            rig.close()
+
+    run(scenario())

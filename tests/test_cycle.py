@@ -299,3 +299,23 @@ def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
         assert not [e for e in cycle.events if e.verdict and e.verdict.severity.name == "FAULT"]
 
     run_ready(body)
+
+
+def test_a_tick_names_its_root_cause_first_and_repeats_no_consequence() -> None:
+    """One tick raises slack w3 and slip w3 (the slip slackened it): the slip opens the
+    cause, the slack is its labelled consequence; the same slack again is not reported."""
+    from gateway.safety.verdict import Severity, Verdict
+    from gateway.supervision import Causes, reaction
+
+    names = ["w1", "w2", "w3"]
+    causes = Causes()
+    slack = Verdict("slack", Severity.FAULT, "w3", "0.2 N below t_min", 1.0)
+    slip = Verdict("slip", Severity.FAULT, "w3", "5.0 mm", 1.0)
+    first = reaction([slack, slip], causes, names)
+    assert [v.rule for v in first.reported] == ["slip", "slack"]
+    assert first.fault is not None and first.fault.rule == "slip"
+    assert first.reported[1].cause == "slip w3" and causes.cause is first.fault
+    again = reaction([slack], causes, names)
+    assert again.reported == [] and causes.repeated == 1
+    causes.clear()
+    assert [v.cause for v in reaction([slack], causes, names).reported] == [None]

@@ -3,6 +3,7 @@ seen through the real master (lockstep)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -390,3 +391,63 @@ def test_a_cable_slackened_by_an_external_load_is_a_snag_not_a_break() -> None:
     assert broke.rule == "break" and broke.cable == "w3"
     (pull,) = event(151.0)
     assert pull.rule == "snag" and pull.cable == "w6" and pull.values["slackened"] == ["w3"]
+
+
+def test_a_stuck_load_cell_is_its_repeated_reading() -> None:
+    """Readings with 0.3 N rms noise in mN counts (the emulated cells, seed 2): 2,000 ticks,
+    no verdict; then w2 repeats its last count: set aside on the 5th repeat, at rest or in
+    motion. A profile that says its cells have no noise never judges a repeat."""
+    rng = np.random.default_rng(2)
+
+    def reading() -> np.ndarray:
+        return np.round(200.0 + rng.normal(scale=0.3, size=8), 3)
+
+    monitor = LoadCellMonitor(LIMITS)
+    moving = np.zeros(8, bool)
+    for _ in range(2000):
+        t = reading()
+        assert monitor.update(views(t, torque=t), moving) == []
+    frozen = t[1]
+    for k in range(1, 6):
+        t = reading()
+        t[1] = frozen
+        out = monitor.update(views(t, torque=t), moving)
+        assert (out == []) == (k < 5), (k, out)
+    (verdict,) = out
+    assert verdict.rule == "loadcell_disagrees" and verdict.cable == "w2"
+    assert "stuck at" in verdict.message and monitor.degraded[1]
+    silent = LoadCellMonitor(dataclasses.replace(LIMITS, noise_band_N=np.zeros(8)))
+    flat = np.full(8, 200.0)
+    assert all(silent.update(views(flat), moving) == [] for _ in range(50))
+
+
+def test_after_an_unholdable_break_a_slack_cable_is_no_second_break() -> None:
+    """w3 broke and the rest cannot hold the platform (:attr:`BreakMonitor.unheld`): w6
+    goes slack with its motor unloaded, for a second — left to the slack monitor."""
+    monitor = BreakMonitor(LIMITS, settle_s=0.5)
+    base = np.full(8, 200.0)
+    monitor.update(views(base, time_s=0.0))
+    monitor.unheld = True
+    slack = base.copy()
+    slack[5] = 0.2
+    for k in range(1, 1000):
+        assert monitor.update(views(slack, torque=slack, time_s=k * 1e-3)) == []
+    assert not monitor.broken.any() and not monitor.pending.any()
+
+
+def test_a_cable_slack_after_an_upset_is_a_break_only_if_it_outlasts_the_settle() -> None:
+    """Another fault upset the platform at 0 s (:meth:`BreakMonitor.upset`): w6 reads ~0 with
+    its motor unloaded. Recovered within 0.5 s: nothing; still slack at 0.5 s: a break."""
+    for recovers, said in ((True, []), (False, ["w6"])):
+        monitor = BreakMonitor(LIMITS, settle_s=0.5)
+        base = np.full(8, 200.0)
+        monitor.update(views(base, time_s=-0.001))
+        monitor.upset(0.0)
+        slack = base.copy()
+        slack[5] = 0.2
+        out = []
+        for k in range(1, 700):
+            now = slack if not (recovers and k > 300) else base
+            out += monitor.update(views(now, torque=now, time_s=k * 1e-3))
+        assert [v.cable for v in out] == said
+        assert all(v.time_s >= 0.5 for v in out)
