@@ -87,20 +87,25 @@ class Start(_Strict):
     mass)."""
 
     state: Literal["ready", "holding", "moving"] = "ready"
+    pose: list[Annotated[float, Field(allow_inf_nan=False)]] | None = None
+    """Or the target as a pose of one robot (DESIGN §2, as many numbers as its DOF)."""
     toward: Annotated[list[_Fraction], Field(min_length=3, max_length=3)] | None = None
     angles_rad: Annotated[list[_Angle], Field(min_length=3, max_length=3)] = [0.0, 0.0, 0.0]
     max_velocity: _Positive | None = None
 
     @model_validator(mode="after")
     def _target_needs_a_move(self) -> Start:
-        if self.state == "ready" and self.toward is not None:
-            raise ValueError("toward: a 'ready' start is at home; use state holding or moving")
-        if self.state != "ready" and self.toward is None:
-            raise ValueError(f"toward: state {self.state!r} needs the move's target")
+        given = (self.toward is not None) + (self.pose is not None)
+        if self.state == "ready" and given:
+            raise ValueError("a 'ready' start is at home; use state holding or moving")
+        if self.state != "ready" and given != 1:
+            raise ValueError(f"state {self.state!r} needs the move's target: toward or pose")
         return self
 
     def target(self, robot: Robot) -> np.ndarray | None:
         """The move's target pose (dof,) on ``robot``, or None for a ready start."""
+        if self.pose is not None:
+            return np.array(self.pose, dtype=float)
         if self.toward is None:
             return None
         pattern = robot.platform.motion_pattern
@@ -262,6 +267,10 @@ class ScenarioFile:
         if len(cables) - pattern.dof < s.min_redundancy:
             return []
         problems: list[Issue] = []
+        if s.start.pose is not None and len(s.start.pose) != pattern.dof:
+            problems.append(
+                Issue("start.pose", f"expected {pattern.dof} numbers ({robot.name})", s.start.pose)
+            )
         choices = cables if s.for_each_cable else [None]
         out = []
         for k, cable in enumerate(choices):

@@ -154,10 +154,10 @@ def test_a_fault_free_scenario_is_scored_from_its_start() -> None:
 
 
 def test_wilson_intervals_are_those_of_the_formula() -> None:
-    """0 of 10: upper bound z²/(n + z²) = 3.8416/13.8416 = 0.27754; 5 of 10: 0.5 ± 0.3."""
+    """0 of 10: upper bound z²/(n + z²) = 3.8416/13.8416 = 0.27754; 5 of 10: 0.5 ± 1.96·√(0.025 + 0.009604)/1.38416 = 0.5 ± 0.26341."""
     assert wilson(0, 10) == pytest.approx((0.0, 0.277540), abs=1e-6)
     low, high = wilson(5, 10)
-    assert low == pytest.approx(0.236593, abs=1e-6) and high == pytest.approx(0.763407, abs=1e-6)
+    assert low == pytest.approx(0.236590, abs=1e-6) and high == pytest.approx(0.763410, abs=1e-6)
 
 
 def test_a_small_campaign_has_no_false_alarm_and_finds_its_faults() -> None:
@@ -167,3 +167,17 @@ def test_a_small_campaign_has_no_false_alarm_and_finds_its_faults() -> None:
     assert summary["false_alarm_rate"]["k"] == 0, summary["false_alarms"]
     assert summary["fault_free_runs"] >= 1 and summary["fault_runs"] >= 1
     assert summary["detection_rate"]["k"] == summary["fault_runs"], summary["missed"]
+
+
+def test_a_start_pose_must_fit_the_robot(tmp_path: Path) -> None:
+    text = _bad(
+        tmp_path,
+        "name: x\nstart: {state: holding, pose: [0.1, 0.2, 1.0]}\nexpect:\n  reaction: none\n",
+    )
+    assert "start.pose (line 2): expected 6 numbers (ipanema1)" in text, text
+    text = _bad(
+        tmp_path,
+        "name: x\nstart: {state: holding, pose: [0, 0, 1, 0, 0, 0], toward: [0, 0, 0]}\n"
+        "expect:\n  reaction: none\n",
+    )
+    assert "needs the move's target: toward or pose" in text, text

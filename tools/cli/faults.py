@@ -21,7 +21,11 @@ ProfilesOpt = Annotated[
 ]
 RateOpt = Annotated[
     float | None,
-    typer.Option(min=10, max=5000, help="Cycle rate, Hz (default: the profile's)."),
+    typer.Option(
+        min=10,
+        max=5000,
+        help="Cycle rate, Hz (default: the profile's; in real time the one `run` would choose).",
+    ),
 ]
 ReportOpt = Annotated[
     Path | None, typer.Option(help="Write the report (JSON, Markdown, PNG) into this directory.")
@@ -43,17 +47,27 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def _robots(profiles: list[Path], rate: float | None) -> list[Any]:
-    from tools.rate_fit import bus_refusal, with_rate
+def _robots(profiles: list[Path], rate: float | None, realtime: bool = False) -> list[Any]:
+    """The profiles at ``rate`` (default theirs); in real time at the rate `run` would
+    choose on this machine (a --rate that does not fit is refused, exit 2)."""
+    from tools.rate_fit import RateError, bus_refusal, choose_rate, with_rate
 
     robots = []
     for path in profiles:
         robot = load_model(path).profile
-        if rate is not None:
-            robot = with_rate(robot, rate)
+        if realtime:
+            try:
+                choice = choose_rate(robot, rate, embedded=True)
+            except RateError as error:
+                fail(f"{robot.name}: {error}", 2)
+            typer.echo(f"{robot.name}: {choice.rate_hz:g} Hz ({choice.why})", err=True)
+            rate_hz = choice.rate_hz
+        else:
+            rate_hz = rate if rate is not None else robot.can.cycle_rate_hz
+        robot = with_rate(robot, rate_hz)
         refusal = bus_refusal(robot)
         if refusal is not None:
-            fail(f"--rate {robot.can.cycle_rate_hz:g} on {robot.name}: {refusal}", 2)
+            fail(f"--rate {rate_hz:g} on {robot.name}: {refusal}", 2)
         robots.append(robot)
     return robots
 
@@ -128,7 +142,7 @@ def run_cmd(
     if realtime and slowdown is not None:
         fail("--slowdown: a real-time run goes at this machine's own speed", 2)
     files = _scenarios(scenarios)
-    robots = _robots(profile, rate)
+    robots = _robots(profile, rate, realtime)
     cells, failed = [], 0
     for robot in robots:
         for f in files:
