@@ -34,6 +34,9 @@ from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.robot import RobotModel
 from gateway.safety.views import CableViews
 
+FEED_FORWARD_RATED = 2.0
+"""Largest rotor-inertia feed-forward, in rated torques (see :attr:`WinchConstants.
+accel_limit_m_s2`)."""
 LINEAR_TOL = 1e-4
 """FK's last-step length (m, rad) per tick: what it leaves (~|δ|²/l, ≤ 1e-8 m) is far
 below the length noise of the views (µm), and the warm start is then one iteration."""
@@ -50,18 +53,24 @@ class WinchConstants:
     inertia_kg_m2: np.ndarray
     level_wind_pitch_m: np.ndarray
     axial_stiffness_N: np.ndarray
+    rated_torque_Nm: np.ndarray
     torque_per_tension_m: np.ndarray = field(init=False)
     """ρ/g: motor torque (N·m) per newton of cable pull on the drum."""
     rotor_per_accel_kg_m: np.ndarray = field(init=False)
     """J·g/ρ: motor torque (N·m) per m/s² of pay-out acceleration (the rotor's inertia)."""
     level_wind_per_rad_m: np.ndarray = field(init=False)
     """p/2π: carriage travel per drum radian (one groove pitch p per turn)."""
+    accel_limit_m_s2: np.ndarray = field(init=False)
+    """The pay-out acceleration whose rotor torque J·α is FEED_FORWARD_RATED × rated: the
+    most a feed-forward asks (a servo's peak is 2–3× rated)."""
 
     def __post_init__(self) -> None:
         rho, g = self.length_per_rad_m, self.gear_ratio
         object.__setattr__(self, "torque_per_tension_m", rho / g)
         object.__setattr__(self, "rotor_per_accel_kg_m", self.inertia_kg_m2 * g / rho)
         object.__setattr__(self, "level_wind_per_rad_m", self.level_wind_pitch_m / (2 * np.pi))
+        limit = FEED_FORWARD_RATED * self.rated_torque_Nm / self.rotor_per_accel_kg_m
+        object.__setattr__(self, "accel_limit_m_s2", limit)
         self.capstan_gain(np.zeros_like(rho))  # loads the compiled gains now, not in a tick
 
     def level_wind_m(self, drum_rad: np.ndarray, ref_drum_rad: np.ndarray) -> np.ndarray:
@@ -86,6 +95,7 @@ class WinchConstants:
             np.array([w.inertia_kg_m2 for w in winches]),
             np.array([w.level_wind_pitch_m for w in winches]),
             model.axial_stiffness_N,
+            np.array([w.rated_torque_Nm for w in winches]),
         )
 
     def capstan_gain(self, payout_rate_m_s: np.ndarray) -> np.ndarray:

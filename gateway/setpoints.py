@@ -89,7 +89,12 @@ class CableSetpoints:
         planned_rate = (
             np.zeros_like(planned) if self._planned_m is None else (planned - self._planned_m) / dt
         )
-        accel = np.where(active, (planned_rate - self._planned_rate) / dt, 0.0)
+        # a step of the distribution (a break's redistribution moves L0 by ~1 mm in a
+        # tick: 1,000 m/s² at 1 kHz) asks the rotor only what a servo can give
+        limit = self.w.accel_limit_m_s2
+        accel = np.where(
+            active, ((planned_rate - self._planned_rate) / dt).clip(-limit, limit), 0.0
+        )
         self._planned_m, self._planned_rate = planned, planned_rate
         return Sample(target, rate, accel)
 

@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from gateway.clock import SeededOverruns
+from gateway.pathcheck import PoseChecker
 from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
 from simhw.faults import CATCHES, FAULT
 from simhw.harness import Outcome, run_case
 from simhw.scenario import Case, Detect, Expect, Scenario, Start
@@ -186,9 +188,10 @@ def _quantiles(x: np.ndarray) -> dict[str, float | None]:
     return {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]), "max": float(x.max())}
 
 
-def draw(robot: Robot, index: int, rng: np.random.Generator) -> Run:
+def draw(robot: Robot, index: int, rng: np.random.Generator, checker: PoseChecker) -> Run:
     """One run: no fault (a quarter) or a kind of :data:`RANGES` on a random target, at a
-    random time in 0.1–0.5 s of a 1.5 s run, from a random start."""
+    random time in 0.1–0.5 s of a 1.5 s run, from a random start: at home, or a move toward
+    a pose the robot accepts (``checker``, its own definition), drawn again until it does."""
     cables = [c.name for c in robot.cables]
     buses = [b.name for b in robot.can.buses]
     dim = robot.platform.motion_pattern.dim
@@ -196,10 +199,14 @@ def draw(robot: Robot, index: int, rng: np.random.Generator) -> Run:
     spec = RANGES[kind] if kind else None
     states = ["moving"] if spec and spec.moving else ["ready", "holding", "moving"]
     state = str(rng.choice(states))
-    start = Start(
-        state=state,  # type: ignore[arg-type]
-        toward=None if state == "ready" else rng.uniform(-0.4, 0.4, 3).round(3).tolist(),
-    )
+    start = Start()
+    everyone = np.ones(len(cables), dtype=bool)
+    for _ in range(1000 if state != "ready" else 0):
+        start = Start(state=state, toward=rng.uniform(-0.4, 0.4, 3).round(3).tolist())  # type: ignore[arg-type]
+        target = start.target(robot)
+        assert target is not None
+        if checker.why_not(checker(target, everyone)) is None:
+            break
     at = round(float(rng.uniform(0.1, 0.5)), 3)
     faults, detect = [], []
     if kind is not None and spec is not None:
@@ -242,8 +249,9 @@ def run_campaign(
     rng = np.random.default_rng(seed)
     result = CampaignResult(robot.name, seed)
     period = 1.0 / robot.can.cycle_rate_hz
+    checker = PoseChecker(RobotModel.from_profile(robot))
     for k in range(runs):
-        run = draw(robot, k, rng)
+        run = draw(robot, k, rng, checker)
         charge = (
             SeededOverruns(period, OVERRUN_FRACTION, seed=seed * 100_003 + k)
             if run.overruns

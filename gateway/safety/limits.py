@@ -54,6 +54,8 @@ class MonitorLimits:
     """EA·δL (N·m): over the cable length L, the stiffness part of the band."""
     headroom_N: np.ndarray
     """h_i: the commanded box is [t_min + h, t_max − h]."""
+    axial_stiffness_N: np.ndarray
+    """EA_i (N): a length step δ of a cable of length L changes its tension by EA·δ/L."""
     length_error_m: np.ndarray
     """δL_i, the length tracking error. Missed deadlines add none: the drives run their
     targets on and the cycle resumes from there (:meth:`gateway.cycle.Cycle._catch_up`),
@@ -113,6 +115,7 @@ class MonitorLimits:
             noise_band_N=noise,
             stiffness_band_N_m=stiffness,
             headroom_N=headroom,
+            axial_stiffness_N=np.asarray(model.axial_stiffness_N, dtype=float),
             length_error_m=length_error,
         )
 

@@ -227,7 +227,9 @@ class EncoderMonitor:
     """Drum encoder vs motor encoder (through the gear) as paid-out lengths, relative to
     their difference when armed. A disagreement of ``slip_m`` or more is a slip when the
     load cell shows a tension transient within ``window`` ticks around it (the cable jumped
-    on the drum), else an encoder fault. ``disagreeing`` marks such cables at once (for the
+    on the drum: its tension changes by EA·|d|/L or it goes slack — a transient is half of
+    that, capped at the load-cell agreement, above the cell's noise), else an encoder
+    fault. ``disagreeing`` marks such cables at once (for the
     break monitor); the verdict follows when the transient is seen or the window ends."""
 
     def __init__(self, limits: MonitorLimits, window: int = 3) -> None:
@@ -259,9 +261,16 @@ class EncoderMonitor:
             self.disagreeing[i] = True
             self._pending[int(i)] = (0, float(self._recent[0][i]))
         out = []
+        limits = self.limits
         for i, (age, before) in list(self._pending.items()):
             change = float(np.nanmax([abs(past[i] - before) for past in self._recent]))
-            transient = change > self.limits.loadcell_torque_N[i]
+            # a cable that really moved d changes by EA·|d|/L, or goes slack: half of
+            # that (at most the load-cell agreement, at least the cell's noise) is a slip
+            expected = min(
+                abs(before), limits.axial_stiffness_N[i] * abs(d[i]) / views.drum_length_m[i]
+            )
+            needed = max(limits.noise_band_N[i], min(limits.loadcell_torque_N[i], 0.5 * expected))
+            transient = change > needed
             if not transient and age + 1 < self.window:
                 self._pending[i] = (age + 1, before)
                 continue
