@@ -249,4 +249,5 @@ class Estimator:
             residuals,
             feedback.fresh[:n] & feedback.fresh_aux[:n],
             active,
+            feedback.tension_N[:n],
         )

@@ -24,6 +24,7 @@ import numpy as np
 from gateway.clock import TickCharge, run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.kinematics import inverse_kinematics
+from gateway.pathcheck import PoseChecker
 from gateway.profile.schema import Robot
 from gateway.recorder import Recorder
 from gateway.records import Event
@@ -243,15 +244,16 @@ def _reaction(cycle: Cycle, events: list[Event], seen: list[Seen]) -> str:
 
 def _shed_or_stop(model: RobotModel, pose: np.ndarray, case: Case) -> str:
     """``load_shed`` where the cables left after the break balance the platform's weight at
-    ``pose`` within the profile's tension limits (the robot's own OSQP distributor, not the
-    cycle's commanded-box QP), else ``fault`` (a controlled stop)."""
+    ``pose`` within the commanded tension box [t_min + h, t_max − h] (the accepted
+    workspace's own box, :class:`~gateway.pathcheck.PoseChecker`), else ``fault`` (a
+    controlled stop)."""
     names = [c.name for c in model.profile.cables]
     active = np.ones(model.n_cables, dtype=bool)
     for d in case.detect:
         if d.rule == "break" and d.cable in names:
             active[names.index(d.cable)] = False
     at = inverse_kinematics(model.geometry, pose).structure_matrix
-    rest = model.distributor.solve(at, model.external_wrench(pose), active=active)
+    rest = PoseChecker(model).qp.solve(at, model.external_wrench(pose), active=active)
     return "load_shed" if rest.feasible else "fault"
 
 

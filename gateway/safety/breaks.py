@@ -13,9 +13,11 @@ from gateway.safety.views import CableViews
 EXTERNAL_RATIO = 2.0
 """A break takes t_i off one cable: the others change by its redistribution, of the order
 of t_i (measured: 6 N after a 25 N cable, 51 N after a 308 N one). Others moving by more
-than this times the lost tension (and by more than the snag margin) is an external load
-that also slackened the cable (a 300 N pull: 151 N after 52 N) — the snag and slack
-monitors judge it: it is said as a snag on the cable that moved most."""
+than this times the lost tension (and by more than twice the load cells' noise band) is an
+external load that also slackened the cable (a 300 N pull: 151 N after 52 N; on the 5 kg
+room robot a 74 N pull: 17 N after 13 N... and 32 N after 12 N) — it is said as a snag on
+the cable that moved most. So are two cables slackened in one tick: two breaks at once
+are one load."""
 
 
 class BreakMonitor:
@@ -113,6 +115,7 @@ class BreakMonitor:
         carrying = views.active & ~self.broken
         settled = views.time_s - self._upset_s >= self.settle_s
         slackened: list[tuple[int, float, int, float]] = []
+        confirmed: list[tuple[int, float, float, float, float, bool, np.ndarray]] = []
         self._judged: list[int] = []
         for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
             if self.unheld:  # a slack cable of a platform the rest cannot hold: no break
@@ -134,36 +137,39 @@ class BreakMonitor:
                 self.torque_fall_min_N,
                 self.torque_sigmas * sigma,
             )
-            external = others > max(EXTERNAL_RATIO * before_t[i], self.limits.snag_margin_N[i])
             if torque_fall > needed:
                 self._judged.append(i)
-            if torque_fall > needed and not external:
-                self.broken[i] = True
-                self._upset_s = views.time_s
+                floor = 2.0 * self.limits.noise_band_N[i]
+                external = others > max(EXTERNAL_RATIO * before_t[i], floor)
+                confirmed.append((i, before_t[i], torque_fall, needed, others, external, moved))
                 del self._candidates[i]
-                out.append(
-                    Verdict(
-                        "break",
-                        Severity.FAULT,
-                        self.limits.names[i],
-                        f"load cell {t[i]:.1f} N (was {before_t[i]:.1f} N); torque "
-                        f"view fell {torque_fall:.1f} N (needed {needed:.1f} N), others "
-                        f"moved up to {others:.1f} N",
-                        views.time_s,
-                        {
-                            "tension_N": float(t[i]),
-                            "torque_fall_N": torque_fall,
-                            "others_N": others,
-                        },
-                    )
-                )
-            elif torque_fall > needed:  # external: a snag that slackened this cable
-                del self._candidates[i]
-                slackened.append((i, float(before_t[i]), int(np.nanargmax(moved)), others))
             elif age + 1 >= self.confirm_ticks or t[i] >= self.floor_N:
                 del self._candidates[i]
             else:
                 self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+        together = len(confirmed) > 1  # two cables at once: one load, not two breaks
+        for i, was, torque_fall, needed, others, external, moved in confirmed:
+            if external or together:
+                slackened.append((i, float(was), int(np.nanargmax(moved)), others))
+                continue
+            self.broken[i] = True
+            self._upset_s = views.time_s
+            out.append(
+                Verdict(
+                    "break",
+                    Severity.FAULT,
+                    self.limits.names[i],
+                    f"load cell {t[i]:.1f} N (was {was:.1f} N); torque "
+                    f"view fell {torque_fall:.1f} N (needed {needed:.1f} N), others "
+                    f"moved up to {others:.1f} N",
+                    views.time_s,
+                    {
+                        "tension_N": float(t[i]),
+                        "torque_fall_N": torque_fall,
+                        "others_N": others,
+                    },
+                )
+            )
         if slackened:  # one external load, however many cables it slackened
             names = self.limits.names
             _, _, j, others = max(slackened, key=lambda c: c[3])

@@ -166,10 +166,11 @@ class LoadCellMonitor:
         # cell whose noise spans many counts: stuck (in motion too, before it misleads the
         # tension loop)
         fresh = views.fresh
-        in_range = np.abs(t) < self.limits.loadcell_range_N
-        same = fresh & (t == self._last) & self._noisy & in_range
+        raw = t if views.loadcell_reading_N is None else views.loadcell_reading_N
+        in_range = np.abs(raw) < self.limits.loadcell_range_N
+        same = fresh & (raw == self._last) & self._noisy & in_range
         self._same = np.where(same, self._same + 1, np.where(fresh, 0, self._same))
-        self._last = np.where(fresh, t, self._last)
+        self._last = np.where(fresh, raw, self._last)
         out = []
         for i in ((self._count >= self.persist) & ~self.degraded).nonzero()[0]:
             out.append(

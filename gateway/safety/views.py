@@ -28,6 +28,9 @@ class CableViews:
     """The drive's feedback of this cable arrived this tick."""
     active: np.ndarray
     """The cable is part of the tension distribution (not dropped after a break)."""
+    loadcell_reading_N: np.ndarray | None = None
+    """The load cells' own readings, before the routing's capstan gain (which changes with
+    the pay-out rate); None: the same as :attr:`tension_loadcell_N`."""
     _memo: dict[tuple[str, bytes], np.ndarray] = field(
         default_factory=dict, repr=False, compare=False
     )

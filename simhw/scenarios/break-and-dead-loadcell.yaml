@@ -17,3 +17,4 @@ expect:
   max_deviation_m: 0.1
 by_profile:
   cogiro: {max_deviation_m: 0.3}
+  skycam-4: {max_deviation_m: 3.0}

@@ -17,3 +17,4 @@ expect:
   max_deviation_m: 0.1
 by_profile:
   cogiro: {max_deviation_m: 0.3}  # suspended: a break the rest cannot hold swings it
+  skycam-4: {max_deviation_m: 3.0}  # 3 of 4 cables 100 m long: the camera swings down

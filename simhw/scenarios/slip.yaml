@@ -9,3 +9,5 @@ expect:
     - {rule: slip, cable: "#3", within_ms: 60}
   reaction: fault
   max_deviation_m: 0.01
+by_profile:
+  skycam-4: {max_deviation_m: 0.03}  # 100 m cables: 5 mm of one moves the camera more

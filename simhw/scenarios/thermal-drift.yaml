@@ -11,3 +11,5 @@ faults:
 expect:
   reaction: none
   max_deviation_m: 0.003
+by_profile:
+  skycam-4: {max_deviation_m: 0.006}  # 100 m cables stretch 12 % more before the loop catches up

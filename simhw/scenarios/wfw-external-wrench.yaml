@@ -11,4 +11,4 @@ expect:
   detect:
     - {rule: snag, within_ms: 100}
   reaction: fault
-  allow: [wfw_exit, slack]
+  allow: [wfw_exit, slack, loadcell_disagrees]  # the drums are shock-loaded
