@@ -250,7 +250,7 @@ def _shed_or_stop(model: RobotModel, pose: np.ndarray, case: Case) -> str:
     names = [c.name for c in model.profile.cables]
     active = np.ones(model.n_cables, dtype=bool)
     for d in case.detect:
-        if d.rule == "break" and d.cable in names:
+        if "break" in d.rules and d.cable in names:
             active[names.index(d.cable)] = False
     at = inverse_kinematics(model.geometry, pose).structure_matrix
     rest = PoseChecker(model).qp.solve(at, model.external_wrench(pose), active=active)
@@ -269,11 +269,11 @@ def _score(
     latency: dict[str, float | None] = {}
     matched: set[int] = set()
     for d in case.detect:
-        key = f"{d.rule} {d.cable or ''}".strip()
+        key = d.key
         hits = [
             k
             for k, v in enumerate(seen)
-            if v.rule == d.rule
+            if v.rule in d.rules
             and (d.cable is None or v.cable == d.cable)
             and v.after_fault_ms is not None
         ]
@@ -286,7 +286,7 @@ def _score(
                 f"detect {key}: after {seen[hits[0]].after_fault_ms:.1f} ms "
                 f"> within_ms {d.within_ms:g}"
             )
-    causes = {d.rule for d in case.detect}
+    causes = {r for d in case.detect for r in d.rules}
     for k, v in enumerate(seen):
         if k in matched or v.rule in expect.allow:
             continue

@@ -56,7 +56,11 @@ class Cell:
 
 
 def _expected(o: Outcome, rule: str, cable: str | None) -> bool:
-    return any(key == rule or key == f"{rule} {cable}" for key in o.latency_ms)
+    for key in o.latency_ms:
+        rules, _, on = key.partition(" ")
+        if rule in rules.split("|") and on in ("", cable):
+            return True
+    return False
 
 
 def cases_for(files: Iterable[ScenarioFile], robot: Robot) -> list[tuple[ScenarioFile, Case]]:

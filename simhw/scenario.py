@@ -123,17 +123,30 @@ class Start(_Strict):
 
 
 class Detect(_Strict):
-    """A verdict that must fire: its rule, on which cable or axis (optional), and at most
+    """A verdict that must fire: its rule (or any of several, e.g. a pull caught as a snag
+    or as the slack of the cable opposite), on which cable or axis (optional), and at most
     ``within_ms`` after the first fault is applied."""
 
-    rule: str
+    rule: str | list[str]
     cable: str | None = None
     within_ms: _Positive
 
+    @property
+    def rules(self) -> tuple[str, ...]:
+        return (self.rule,) if isinstance(self.rule, str) else tuple(self.rule)
+
+    @property
+    def key(self) -> str:
+        """How reports name it: ``break w3``, ``snag|slack``."""
+        return f"{'|'.join(self.rules)} {self.cable or ''}".strip()
+
     @model_validator(mode="after")
     def _known_rule(self) -> Detect:
-        if self.rule not in RULES:
-            raise ValueError(f"rule {self.rule!r} is not a verdict rule (have {sorted(RULES)})")
+        for rule in self.rules:
+            if rule not in RULES:
+                raise ValueError(f"rule {rule!r} is not a verdict rule (have {sorted(RULES)})")
+        if not self.rules:
+            raise ValueError("rule: name at least one verdict rule")
         return self
 
 
@@ -154,16 +167,18 @@ class Expect(_Strict):
         for rule in self.allow:
             if rule not in RULES:
                 raise ValueError(f"allow: {rule!r} is not a verdict rule")
-        both = {d.rule for d in self.detect} & set(self.allow)
+        both = {r for d in self.detect for r in d.rules} & set(self.allow)
         if both:
             raise ValueError(f"allow: {sorted(both)} are also under detect")
-        faults = [d.rule for d in self.detect if d.rule in FAULT_RULES]
+        faults = [r for d in self.detect for r in d.rules if r in FAULT_RULES]
         if self.reaction in ("warn", "none", "view_swapped") and faults:
             raise ValueError(
                 f"reaction {self.reaction!r} contradicts detect {faults}: "
                 "those rules stop the cycle"
             )
-        if self.reaction == "load_shed" and "break" not in {d.rule for d in self.detect}:
+        if self.reaction == "load_shed" and "break" not in {
+            r for d in self.detect for r in d.rules
+        }:
             raise ValueError("reaction 'load_shed' needs a 'break' under detect")
         if self.reaction == "none" and self.detect:
             raise ValueError("reaction 'none' contradicts a verdict under detect")

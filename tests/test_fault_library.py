@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from gateway.profile.loader import load_profile
@@ -154,7 +155,8 @@ def test_a_fault_free_scenario_is_scored_from_its_start() -> None:
 
 
 def test_wilson_intervals_are_those_of_the_formula() -> None:
-    """0 of 10: upper bound z²/(n + z²) = 3.8416/13.8416 = 0.27754; 5 of 10: 0.5 ± 1.96·√(0.025 + 0.009604)/1.38416 = 0.5 ± 0.26341."""
+    """0 of 10: upper bound z²/(n + z²) = 3.8416/13.8416 = 0.27754; 5 of 10:
+    0.5 ± 1.96·√(0.025 + 0.009604)/1.38416 = 0.5 ± 0.26341."""
     assert wilson(0, 10) == pytest.approx((0.0, 0.277540), abs=1e-6)
     low, high = wilson(5, 10)
     assert low == pytest.approx(0.236590, abs=1e-6) and high == pytest.approx(0.763410, abs=1e-6)
@@ -181,3 +183,13 @@ def test_a_start_pose_must_fit_the_robot(tmp_path: Path) -> None:
         "expect:\n  reaction: none\n",
     )
     assert "needs the move's target: toward or pose" in text, text
+
+
+def test_the_readme_example_is_a_valid_scenario() -> None:
+    """The one full example of the format (README "Fault scenarios") parses and resolves."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = readme.split("## Fault scenarios", 1)[1].split("```yaml\n", 1)[1].split("```", 1)[0]
+    scenario = parse_scenario(yaml.safe_load(block), "README", block)
+    (case,) = scenario.cases(ROBOTS["cogiro"])
+    assert [d.key for d in case.detect] == ["break c1", "slip c2", "snag|slack"]
+    assert case.expect.max_deviation_m == 0.3

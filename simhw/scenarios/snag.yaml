@@ -1,7 +1,8 @@
 name: snag
 description: >
-  Something pulls the platform sideways with 1.5 times its weight (a snag on an obstacle): a snag on the
-  cable that takes it, the move stops.
+  Something pulls the platform sideways with 1.5 times its weight (a snag on an obstacle):
+  caught as a snag on the cable that takes it or, where the cable opposite goes slack
+  before the others pass the snag threshold, as that slack; the robot stops.
 duration_s: 1.5
 start: {state: holding, toward: [0.0, 0.2, -0.2]}
 faults:
@@ -14,7 +15,6 @@ by_profile:
   skycam-4:
     faults: [{kind: snag, force_weights: [5.0, 0.0, 0.0], at_s: 0.2}]
 expect:
-  detect:
-    - {rule: snag, within_ms: 100}
+  detect:  # a snag, or the slack of the cable opposite where it goes first
+    - {rule: [snag, slack], within_ms: 100}
   reaction: fault
-  allow: [slack]  # the pull slackens the cables opposite before the snag is confirmed
