@@ -41,7 +41,9 @@ class Cell:
             "case": self.case,
             "profile": self.profile,
             "passed": o.passed,
-            "detected": all(v is not None for v in o.latency_ms.values()),
+            "detected": (
+                all(v is not None for v in o.latency_ms.values()) if o.latency_ms else None
+            ),
             "latency_ms": max(latencies) if latencies else None,
             "latency_ticks": (round(max(latencies) * 1e-3 * o.rate_hz, 1) if latencies else None),
             "max_deviation_m": o.max_deviation_m,
@@ -107,7 +109,8 @@ def write_matrix(cells: list[Cell], directory: Path) -> list[Path]:
 def markdown(rows: list[dict[str, Any]]) -> str:
     head = (
         "| case | profile | detected | latency ms (ticks) | max deviation mm | peak N "
-        "| reaction | extra verdicts | result |\n|---|---|---|---|---|---|---|---|---|\n"
+        "| reaction | other verdicts (consequences) | result |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
@@ -123,11 +126,15 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             reaction += f" (expected {r['expected_reaction']})"
         result = "pass" if r["passed"] else "FAIL: " + "; ".join(r["failures"])[:200]
         lines.append(
-            f"| {r['case']} | {r['profile']} | {'yes' if r['detected'] else 'no'} | {latency} "
+            f"| {r['case']} | {r['profile']} | {_yes(r['detected'])} | {latency} "
             f"| {r['max_deviation_m'] * 1e3:.2f} | {r['peak_tension_N']:.0f} | {reaction} "
-            f"| {len(r['extra_verdicts'])} | {result} |"
+            f"| {len(r['extra_verdicts'])} ({r['consequences']}) | {result} |"
         )
     return head + "\n".join(lines) + "\n"
+
+
+def _yes(flag: bool | None) -> str:
+    return "—" if flag is None else "yes" if flag else "no"
 
 
 def heat_map(rows: list[dict[str, Any]], path: Path) -> None:
