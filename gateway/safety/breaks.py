@@ -20,11 +20,20 @@ the cable that moved most. So are two cables slackened in one tick: two breaks a
 are one load."""
 
 
+WEAK_FRACTION = 0.8
+WEAK_CONFIRM_TICKS = 8
+"""A cable whose torque view's 4σ exceeds 0.8 of its load (a 12 N cable on a winch whose
+torque view has 6 N rms) cannot show its break in one tick: the mean over up to 8 ticks
+(noise / √8) can."""
+
+
 class BreakMonitor:
     """Break: the load cell of a cable falls below ``floor`` from at least t_min/2, and the
-    second, physical view agrees within ``confirm_ticks``: the tension its motor torque
-    implies falls below its running mean by a quarter of the lost load, at least
-    ``torque_fall_min_N`` and ``torque_sigmas`` standard deviations of that view (the drum
+    second, physical view agrees within ``confirm_ticks`` (:data:`WEAK_CONFIRM_TICKS` for
+    a cable lighter than that view's noise): the tension its motor torque implies, averaged
+    over the candidate's ticks, falls below its running mean by a quarter of the lost
+    load, at least ``torque_fall_min_N`` and ``torque_sigmas`` standard deviations of that
+    mean (the drum
     suddenly has nothing to hold; the torque view is noisy, ~6 N rms on the emulated room
     winches). How far the other cables moved (they take the load) is reported, not judged:
     a cable slackened by an upset (an overrun's transient, a redistribution) moves them as
@@ -70,8 +79,9 @@ class BreakMonitor:
         self._previous_t: np.ndarray | None = None
         self._tq_mean: np.ndarray | None = None
         self._tq_var: np.ndarray | None = None
-        self._candidates: dict[int, tuple[int, np.ndarray, float, float]] = {}
-        """cable → (age, load cells before, torque mean before, torque σ before)"""
+        self._candidates: dict[int, tuple[int, np.ndarray, float, float, float]] = {}
+        """cable → (age, load cells before, torque mean before, torque σ before, Σ torque
+        view since)"""
         self.broken = broken.copy()
         self._judged: list[int] = []
         self.unheld = False
@@ -108,7 +118,13 @@ class BreakMonitor:
             for i in dropped.nonzero()[0]:
                 self._candidates.setdefault(
                     int(i),
-                    (0, before_t.copy(), float(self._tq_mean[i]), float(np.sqrt(self._tq_var[i]))),
+                    (
+                        0,
+                        before_t.copy(),
+                        float(self._tq_mean[i]),
+                        float(np.sqrt(self._tq_var[i])),
+                        0.0,
+                    ),
                 )
         # only cables still carrying can take the load, and not while a break's own
         # redistribution settles: the cable that broke has "moved" by all its tension
@@ -117,36 +133,43 @@ class BreakMonitor:
         slackened: list[tuple[int, float, int, float]] = []
         confirmed: list[tuple[int, float, float, float, float, bool, np.ndarray]] = []
         self._judged: list[int] = []
-        for i, (age, before_t, before_tq, sigma) in list(self._candidates.items()):
+        for i, (age, before_t, before_tq, sigma, sum_tq) in list(self._candidates.items()):
             if self.unheld:  # a slack cable of a platform the rest cannot hold: no break
                 del self._candidates[i]
                 continue
+            sum_tq += float(tq[i])
+            k = age + 1
             if not settled:  # slackened by a break's redistribution until it outlasts it
                 if t[i] >= self.floor_N:
                     del self._candidates[i]
                 else:
-                    self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+                    self._candidates[i] = (k, before_t, before_tq, sigma, sum_tq)
                     self._judged.append(i)
                 continue
             moved = np.where(carrying, np.abs(t - before_t), 0.0)
             moved[i] = 0.0
             others = float(np.nanmax(moved))
+            # this tick's torque view, or its mean over the candidate's ticks (its noise
+            # falls as 1/√k): either confirms
+            floor_fall = max(self.torque_fall_fraction * before_t[i], self.torque_fall_min_N)
             torque_fall = before_tq - float(tq[i])
-            needed = max(
-                self.torque_fall_fraction * before_t[i],
-                self.torque_fall_min_N,
-                self.torque_sigmas * sigma,
-            )
+            needed = max(floor_fall, self.torque_sigmas * sigma)
+            if torque_fall <= needed and k > 1:
+                torque_fall = before_tq - sum_tq / k
+                needed = max(floor_fall, self.torque_sigmas * sigma / np.sqrt(k))
+            # a cable lighter than its torque view's noise is watched for longer
+            weak = self.torque_sigmas * sigma > WEAK_FRACTION * before_t[i]
+            window = WEAK_CONFIRM_TICKS if weak else self.confirm_ticks
             if torque_fall > needed:
                 self._judged.append(i)
                 floor = 2.0 * self.limits.noise_band_N[i]
                 external = others > max(EXTERNAL_RATIO * before_t[i], floor)
                 confirmed.append((i, before_t[i], torque_fall, needed, others, external, moved))
                 del self._candidates[i]
-            elif age + 1 >= self.confirm_ticks or t[i] >= self.floor_N:
+            elif k >= window or t[i] >= self.floor_N:
                 del self._candidates[i]
             else:
-                self._candidates[i] = (age + 1, before_t, before_tq, sigma)
+                self._candidates[i] = (k, before_t, before_tq, sigma, sum_tq)
         together = len(confirmed) > 1  # two cables at once: one load, not two breaks
         for i, was, torque_fall, needed, others, external, moved in confirmed:
             if external or together:
