@@ -159,7 +159,9 @@ def test_the_rate_fit_measures_the_tick_and_says_why() -> None:
 
 
 def test_a_consequence_names_its_cause_and_a_second_real_fault_stays_a_fault() -> None:
-    causes = Causes(window_s=1.0)
+    """Until the re-arm, what a stopped robot's monitors say of the rules a fault brings is
+    its consequence; a break (confirmed by the torque view) is a fault of its own."""
+    causes = Causes()
     snag = Verdict("snag", Severity.FAULT, "c2", "180 N above", 10.0)
     assert causes.label(snag).cause is None  # nothing open yet
     causes.open(snag)
@@ -167,7 +169,7 @@ def test_a_consequence_names_its_cause_and_a_second_real_fault_stays_a_fault() -
     assert slack.cause == "snag c2"
     broke = causes.label(Verdict("break", Severity.FAULT, "c7", "0 N, torque fell", 10.3))
     assert broke.cause is None  # the torque view confirmed it: a fault of its own
-    late = causes.label(Verdict("slack", Severity.FAULT, "c5", "3 N", 11.5))
-    assert late.cause is None  # past the window: judged on its own
+    late = causes.label(Verdict("slack", Severity.FAULT, "c5", "3 N", 71.5))
+    assert late.cause == "snag c2"  # a minute later, still held after the snag
     causes.clear()
     assert causes.label(Verdict("slack", Severity.FAULT, "c5", "3 N", 10.2)).cause is None
