@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import queue
 import threading
 import time
@@ -102,6 +103,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     },
 }
 _STOP = object()
+log = logging.getLogger(__name__)
 
 
 class Recorder:
@@ -129,6 +131,8 @@ class Recorder:
         self._thread = threading.Thread(target=self._write, name="mcap recorder", daemon=True)
         self._thread.start()
         self.messages = 0
+        self.skipped = 0
+        """Records that could not be encoded (logged once); the file goes on."""
         self._task: asyncio.Task[None] | None = None
         self._source: asyncio.Queue[TickRecord | Event] | None = None
         self._names: tuple[str, ...] = ()
@@ -188,11 +192,20 @@ class Recorder:
             if item is _STOP:
                 break
             head, record = item
-            encoded = [(head, record)] if isinstance(head, str) else self._encode(head, record)
-            epoch = self._epoch_ns or 0
-            for topic, body in encoded:
-                log_ns = epoch + round(body["time_s"] * 1e9)
-                writer.add_message(channels[topic], log_ns, payloads.dumps(body).encode(), log_ns)
+            try:
+                encoded = [(head, record)] if isinstance(head, str) else self._encode(head, record)
+                epoch = self._epoch_ns or 0
+                bodies = [
+                    (topic, epoch + round(body["time_s"] * 1e9), payloads.dumps(body).encode())
+                    for topic, body in encoded
+                ]
+            except (TypeError, ValueError, KeyError) as error:  # one bad record, not the file
+                self.skipped += 1
+                if self.skipped == 1:
+                    log.error("recorder: skipped a record it cannot encode: %r", error)
+                continue
+            for topic, log_ns, data in bodies:
+                writer.add_message(channels[topic], log_ns, data, log_ns)
                 self.messages += 1
             if time.monotonic() >= next_flush:
                 self._file.flush()

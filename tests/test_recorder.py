@@ -105,3 +105,22 @@ def test_a_killed_daemon_loses_under_a_second(tmp_path: Path) -> None:
     ticks = [b["tick"] for t, b in read_messages(recording) if t == "/state"]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # nothing torn inside
     assert tick_at_kill - ticks[-1] < 200, (tick_at_kill, ticks[-1])  # < 1 s at 200 Hz
+
+
+def test_a_record_it_cannot_encode_is_skipped_and_the_file_goes_on(tmp_path: Path) -> None:
+    """A verdict whose values hold a list (not a number) once killed the writer thread and
+    left the file without its end: now it is skipped (counted) and the rest is written."""
+    from gateway.records import Event
+    from gateway.safety.verdict import Severity, Verdict
+
+    path = tmp_path / "r.mcap"
+    recorder = Recorder(path, "room-4x4x3")
+    recorder.align(0.0)
+    bad = Verdict("snag", Severity.FAULT, "c2", "pull", 1.0, {"slackened": ["c5", "c6"]})
+    good = Verdict("snag", Severity.FAULT, "c2", "pull", 1.1, {"excess_N": 60.0})
+    recorder.put(("c1",), Event(1.0, "verdict", "snag c2", bad))
+    recorder.put(("c1",), Event(1.1, "verdict", "snag c2", good))
+    recorder.close()
+    assert recorder.skipped == 1 and recorder.messages == 1
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == 1

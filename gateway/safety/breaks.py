@@ -206,7 +206,7 @@ class BreakMonitor:
                     names[j],
                     f"an external load: {which} went slack while {names[j]} moved {others:.1f} N",
                     views.time_s,
-                    {"excess_N": others, "slackened": [names[i] for i, *_ in slackened]},
+                    {"excess_N": others, "slackened": float(len(slackened))},
                 )
             )
         self._track_torque(tq)
