@@ -390,7 +390,8 @@ def test_a_cable_slackened_by_an_external_load_is_a_snag_not_a_break() -> None:
     (broke,) = event(10.0)
     assert broke.rule == "break" and broke.cable == "w3"
     (pull,) = event(151.0)
-    assert pull.rule == "snag" and pull.cable == "w6" and pull.values["slackened"] == ["w3"]
+    assert pull.rule == "snag" and pull.cable == "w6" and pull.values["slackened"] == 1.0
+    assert "w3 (60.0 → " in pull.message
 
 
 def test_a_stuck_load_cell_is_its_repeated_reading() -> None:
