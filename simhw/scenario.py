@@ -259,7 +259,8 @@ class Case:
     faults: list[Fault]
     detect: list[Detect]
     expect: Expect
-    """The scenario's expectations for this robot (``detect`` resolved below)."""
+    """The scenario's expectations for this robot (its ``by_profile`` changes applied);
+    their detections with targets resolved are :attr:`detect`."""
     target: np.ndarray | None
     """(dof,) the start's move target, or None (ready at home)."""
 
@@ -272,8 +273,8 @@ class ScenarioFile:
 
     def cases(self, robot: Robot) -> list[Case]:
         """The cases this scenario runs on ``robot``; ScenarioError naming the file, the
-        field, its line and the reason for a target the robot does not have or an offset
-        of the wrong size; [] when the scenario is not meant for this robot."""
+        field, its line and the reason for a target the robot does not have, or a start
+        pose or force of the wrong size; [] when the scenario is not meant for this robot."""
         s = self.scenario
         if s.profiles is not None and robot.name not in s.profiles:
             return []
@@ -338,9 +339,9 @@ class ScenarioFile:
             if not isinstance(name, str):
                 continue
             resolved = _place(subs.get(name, name), cables, buses)
-            if resolved is None:
+            if resolved is None:  # said once: the checks below would name it again
                 problems.append(Issue(f"{path}.{key}", f"no such place on {robot.name}", name))
-                continue
+                return item
             item[key] = resolved
         kind = item.get("kind")
         if kind is not None:
