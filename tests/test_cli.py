@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from tests.conftest import PROFILES
+from gateway.model.kinematics import inverse_kinematics
+from tests.conftest import PROFILES, model_of
 from tests.test_statics_examples import hand_tensions
 from tools.cli import app
 
@@ -67,7 +68,10 @@ def test_td_methods_exclusion_and_targets() -> None:
     base = ["kin", "td", "--profile", IPANEMA, "--pose", "1.5,0.9,1.3,0,0,0"]
     cf = run_json(*base, "--method", "closed-form")
     mid = run_json(*base, "--target", "middle")
-    assert cf["method"] == "closed_form" and mid["method"] == "osqp"
+    alone = run_json(*base, "--target", "middle", "--method", "osqp")
+    assert cf["method"] == "closed_form" and mid["method"] == "dual_newton"
+    assert alone["method"] == "osqp"
+    np.testing.assert_allclose(alone["tensions"], mid["tensions"], atol=1e-5)
     broken = run_json(*base, "--exclude", "w5")
     assert broken["feasible"] is True and broken["tensions"][4] == 0.0
 
@@ -90,7 +94,7 @@ def test_td_methods_exclusion_and_targets() -> None:
         (["kin", "td", "--profile", IPANEMA, "--exclude", "w9"], "--exclude: no cable 'w9'"),
         (
             ["kin", "td", "--profile", IPANEMA, "--method", "simplex"],
-            "--method: expected osqp or closed-form, got 'simplex'",
+            "--method: expected qp, osqp or closed-form, got 'simplex'",
         ),
         (
             ["kin", "fk", "--profile", IPANEMA, "--lengths", "1,2,3"],
@@ -145,7 +149,34 @@ def test_wfw_point_and_map_against_the_hand_solution(tmp_path: Path) -> None:
 
 def test_bench_model_prints_the_metric_shape() -> None:
     out = run_json("bench", "model", "--profile", IPANEMA, "--samples", "200")
-    assert set(out) == {"ik", "fk", "td_osqp", "td_closed_form"}
+    assert set(out) == {"ik", "fk", "td", "td_osqp", "td_closed_form"}
     for stats in out.values():
         assert set(stats) == {"median_us", "p99_us", "max_us"}
         assert 0 < stats["median_us"] <= stats["p99_us"] <= stats["max_us"]
+
+
+def test_bench_peer_times_a_peer_that_computes_what_the_project_does() -> None:
+    """The peer tick is a real one: its IK, LM FK and OSQP distribution give the project's
+    lengths, pose and tensions (to OSQP's 1e-7), so the ratios compare equal work."""
+    from tools.bench import model_path
+    from tools.bench_peer import PeerTick
+
+    model = model_of("ipanema1")
+    poses = model_path(model, 20, 3)
+    peer = PeerTick(model, poses[0], poses[-1])
+    for pose in poses[1:]:
+        lengths, unit, lever = peer.ik(pose)
+        state = inverse_kinematics(model.geometry, pose)
+        np.testing.assert_allclose(lengths, state.lengths_m, atol=1e-12)
+        at = peer.structure_matrix(unit, lever)
+        np.testing.assert_allclose(at, state.structure_matrix, atol=1e-12)
+        np.testing.assert_allclose(peer.fk(lengths), pose, atol=1e-9)
+        w = model.external_wrench(pose)
+        exact = model.distributor.solve(state.structure_matrix, w).tensions_N
+        np.testing.assert_allclose(peer.td(at, w), exact, atol=1e-4)
+    out = run_json("bench", "peer", "--profile", IPANEMA, "--samples", "200")
+    for stage in ("ik", "fk", "td", "trajectory", "tick"):
+        assert 0 < out[stage]["median_us"] <= out[stage]["p99_us"]
+    assert out["fk_error_m"] < 1e-9
+    result = runner.invoke(app, ["bench", "peer", "--profile", PLANAR])
+    assert result.exit_code == 2 and "6-DoF" in result.output

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import quadprog
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
@@ -177,20 +177,70 @@ def test_excluding_too_many_cables_is_infeasible(ipanema) -> None:
     assert "fewer than 6" in cf.reason
 
 
-def test_osqp_iteration_limit_falls_back_to_the_exact_dual_newton(ipanema) -> None:
-    """An OSQP that stops early is not trusted: the dual Newton solver answers, says so, and
-    finds the same optimum as quadprog."""
+def test_an_osqp_that_stops_early_is_not_trusted(ipanema) -> None:
+    """OSQP stopped after one iteration gives no distribution (it says why); the exact dual
+    Newton, which the distributor asks first, finds quadprog's optimum."""
     starved = QPDistributor(6, ipanema.t_min_N, ipanema.t_max_N, max_iter=1)
     state = inverse_kinematics(ipanema.geometry, ipanema.home_pose)
     w = ipanema.external_wrench(ipanema.home_pose)
+    alone = starved.osqp(state.structure_matrix, w)
+    assert not alone.feasible and "OSQP_MAX_ITER_REACHED" in alone.reason
     result = starved.solve(state.structure_matrix, w)
-    assert result.method == "dual_newton"
-    assert "OSQP_MAX_ITER_REACHED" in result.reason
-    assert result.feasible
+    assert result.method == "dual_newton" and result.feasible
     oracle = quadprog_tensions(
         state.structure_matrix, w, ipanema.t_min_N, ipanema.t_max_N, np.zeros(8)
     )
     np.testing.assert_allclose(result.tensions_N, oracle, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["ipanema1", "cogiro", "room-4x4x3", "skycam-4"])
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 100_000))
+def test_warm_started_along_a_path_it_is_exact_in_a_few_steps(name: str, seed: int) -> None:
+    """Along a path (120 poses, the distribution's t_ref, a cable excluded half way, out of
+    the WFW and back) the warm-started dual Newton answers every feasible pose, equal to
+    quadprog to 1e-6 N, in a median of ≤ 2 Newton steps (≤ 25 at the WFW's border, where
+    λ reaches 1e7); OSQP, its oracle, agrees where it certifies an answer."""
+    model = model_of(name)
+    rng = np.random.default_rng(seed)
+    dim, dof = model.pattern.dim, model.pattern.dof
+    spread = 20.0 if name == "skycam-4" else 0.4
+    start, end = model.home_pose.copy(), model.home_pose.copy()
+    start[:dim] += rng.uniform(-spread, spread, dim)
+    end[:dim] += rng.uniform(-spread, spread, dim)
+    end[dim:] += rng.uniform(-0.05, 0.05, dof - dim)
+    lo, hi = model.t_min_N, model.t_max_N
+    t_ref = lo + 0.1 * (hi - lo)
+    distributor = QPDistributor(dof, lo, hi)
+    steps = 120
+    active = np.ones(model.n_cables, dtype=bool)
+    warm, warm_steps = 0, []
+    for k, s in enumerate(np.linspace(0.0, 1.0, steps)):
+        if k == steps // 2:
+            active = active.copy()
+            active[int(rng.integers(model.n_cables))] = False
+        pose = start + s * (end - start)
+        at = inverse_kinematics(model.geometry, pose).structure_matrix
+        w = model.external_wrench(pose)
+        result = distributor.solve(at, w, t_ref_N=t_ref, active=active)
+        # the oracles see the active cables only (a 0 ≤ t ≤ 0 box is degenerate for them)
+        box = at[:, active], w, lo[active], hi[active]
+        assert result.feasible == lp_feasible(*box)
+        if not result.feasible:
+            warm = 0
+            continue
+        oracle = quadprog_tensions(*box, t_ref[active])
+        assert oracle is not None
+        np.testing.assert_allclose(result.tensions_N[active], oracle, atol=1e-6)
+        assert np.all(result.tensions_N[~active] == 0.0)
+        osqp_answer = distributor.osqp(at, w, t_ref_N=t_ref, active=active)
+        if osqp_answer.feasible:
+            np.testing.assert_allclose(osqp_answer.tensions_N[active], oracle, atol=1e-5)
+        assert result.method == "dual_newton"
+        if warm and k != steps // 2:
+            warm_steps.append(result.iterations)
+        warm += 1
+    assert not warm_steps or (np.median(warm_steps) <= 2 and max(warm_steps) <= 25)
 
 
 @pytest.mark.parametrize("name", ["ipanema1", "cogiro", "room-4x4x3"])
@@ -209,12 +259,16 @@ def test_dual_newton_agrees_with_quadprog_and_lp(name: str, seed: int) -> None:
 
 
 def test_warm_start_survives_an_infeasible_call(planar) -> None:
+    """The dual Newton answers the feasible poses, OSQP says which are not; neither's warm
+    state spoils the next answer."""
     good, bad = np.array([0.0, 0.0]), np.array([0.95, 0.0])
     for pose, feasible in [(good, True), (bad, False), (good, True), (bad, False), (good, True)]:
         at = inverse_kinematics(planar.geometry, pose).structure_matrix
         result = planar.distributor.solve(at, planar.external_wrench(pose))
         assert result.feasible is feasible
-        assert result.method == "osqp"
+        assert result.method == ("dual_newton" if feasible else "osqp")
+        if not feasible:
+            assert result.reason == "wrench not feasible within the box"
 
 
 @given(seed=st.integers(0, 10_000))

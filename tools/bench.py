@@ -60,9 +60,15 @@ def bench_model(model: RobotModel, samples: int = 3000, seed: int = 1) -> dict[s
                     for k in range(samples)
                 ]
             ),
-            "td_osqp": _time(
+            "td": _time(
                 [
                     lambda s=s, w=w: model.distributor.solve(s.structure_matrix, w)
+                    for s, w in zip(states[1:], wrenches[1:], strict=True)
+                ]
+            ),
+            "td_osqp": _time(
+                [
+                    lambda s=s, w=w: model.distributor.osqp(s.structure_matrix, w)
                     for s, w in zip(states[1:], wrenches[1:], strict=True)
                 ]
             ),

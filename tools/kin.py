@@ -85,7 +85,8 @@ def td(
         )
     else:
         t_ref = 0.5 * (model.t_min_N + model.t_max_N) if target == "middle" else None
-        result = model.distributor.solve(state.structure_matrix, w, t_ref, active)
+        solve = model.distributor.osqp if method == "osqp" else model.distributor.solve
+        result = solve(state.structure_matrix, w, t_ref, active)
     return {
         "cables": list(model.cable_names),
         "pose": _floats(pose),

@@ -2,16 +2,16 @@
 
 Two methods over the same contract (a :class:`TensionResult`):
 
-* :class:`QPDistributor` — min ‖t − t_ref‖² subject to the balance and the box, solved by
-  OSQP (Stellato et al. 2020) set up once per robot and updated in place each call (warm start,
-  solution polishing). t_ref = 0 gives the min-2-norm distribution.
-* :func:`dual_newton_distribution` — the same QP solved exactly by a semismooth Newton method
-  on its dual: with A = (A^T)ᵀ, t(λ) = clip(t_ref + A λ, t_min, t_max) minimises the
-  Lagrangian over the box, and the dual gradient is −(A^T t(λ) + w); Newton steps with the
-  generalised Hessian A^T D A (D = free cables) and an Armijo line search on the concave dual
-  find the λ where the balance holds, and t(λ) is then the exact optimum (Qi & Sun 1993;
-  the projection onto box ∩ affine set). The distributor falls back on it when OSQP stops
-  without a certified answer.
+* :func:`dual_newton` — min ‖t − t_ref‖² subject to the balance and the box, solved exactly
+  by a semismooth Newton method on its dual (compiled): with A = (A^T)ᵀ,
+  t(λ) = clip(t_ref + A λ, t_min, t_max) minimises the Lagrangian over the box, and the dual
+  gradient is −(A^T t(λ) + w); Newton steps with the generalised Hessian A^T D A (D = free
+  cables) and an Armijo line search on the concave dual find the λ where the balance holds,
+  and t(λ) is then the exact optimum (Qi & Sun 1993; the projection onto box ∩ affine set).
+  t_ref = 0 gives the min-2-norm distribution.
+* :class:`QPDistributor` — that QP for one robot: the dual Newton warm-started from the last
+  call's multipliers, and OSQP (Stellato et al. 2020), set up once per robot and updated in
+  place, when it gives no certified answer (infeasible wrenches), and as its oracle.
 * :func:`closed_form_distribution` — Pott's improved closed form (Pott, "An improved force
   distribution algorithm for over-constrained cable-driven parallel robots", 2014): the
   minimum-norm correction around the box middle t_m, t = t_m − A^{T+}(w + A^T t_m); a cable
@@ -32,8 +32,13 @@ import osqp
 import scipy.sparse as sp
 from numba import njit
 
+from gateway.model.linalg import cholesky_solve
+
 #: Tolerance on the balance residual ‖A^T t + w‖∞ (N) and on box violation (N).
 FEASIBILITY_TOL_N = 1e-6
+WARM_ITERATIONS = 50
+"""Dual Newton steps before OSQP decides: a feasible QP converges in finitely many (the
+free set is found in a handful, ≤ 10 seen cold on the shipped robots)."""
 
 
 class TensionResult(NamedTuple):
@@ -91,11 +96,12 @@ def _as_active(active: np.ndarray | None, n: int) -> np.ndarray:
 
 
 class QPDistributor:
-    """OSQP tension distribution for one robot, set up once, updated and solved per call.
+    """The tension-distribution QP of one robot, set up once, solved per call: exactly by
+    the warm-started dual Newton, with OSQP as its fallback and oracle.
 
     Problem: min ½‖t‖² − t_refᵀt  s.t.  −w ≤ A^T t ≤ −w,  t_min ≤ t ≤ t_max (excluded
-    cables: 0 ≤ t ≤ 0). The constraint matrix [A^T; I], shape (dof + N, N), keeps a dense
-    sparsity pattern so that only its values change between calls.
+    cables: 0 ≤ t ≤ 0). OSQP's constraint matrix [A^T; I], shape (dof + N, N), keeps a
+    dense sparsity pattern so that only its values change between calls.
     """
 
     def __init__(
@@ -126,7 +132,12 @@ class QPDistributor:
         self._upper = np.concatenate((np.zeros(dof), self.t_max_N))
         self._zeros = np.zeros(n)
         self._t_ref: np.ndarray | None = None
-        """t_ref of the q in the solver; None forces an update."""
+        """The last t_ref (N,) asked for; None forces the masked reference and q anew."""
+        self._ref_masked = self._zeros
+        self._q_stale = True
+        """OSQP's q = −t_ref (masked) is behind the last reference."""
+        self._multipliers: dict[bytes, np.ndarray] = {}
+        """The dual Newton's λ (dof,) of the last certified answer, per masked t_ref."""
         self._all_active = np.ones(n, dtype=bool)
         self._active = self._all_active
         self._solver = osqp.OSQP()
@@ -145,10 +156,28 @@ class QPDistributor:
             verbose=False,
         )
         self._ext = self._solver._solver
-        # numba loads the compiled checks on their first call (~ms): not in a real-time tick
+        # numba loads the compiled code on its first call (~ms): not in a real-time tick
         box_margin(self.mid_N, self.t_min_N, self.t_max_N, self._all_active)
         balance_error(np.zeros((dof, n)), self.mid_N, np.zeros(dof))
+        dual_newton_distribution(np.zeros((dof, n)), np.zeros(dof), self.t_min_N, self.t_max_N)
         self._ax_flat = self._ax.ravel()  # a view: writes to _ax reach it
+
+    def _masked(self, t_ref_N: np.ndarray | None, active: np.ndarray | None) -> np.ndarray:
+        """Bring the boxes and the reference to ``active`` (excluded cables: 0 ≤ t ≤ 0,
+        t_ref 0); returns the masked t_ref (N,), the same object while neither changes."""
+        dof = self.dof
+        act = self._all_active if active is None else active
+        if act is not self._active and act.tobytes() != self._active.tobytes():
+            self._active = self._all_active if act.all() else np.array(act, dtype=bool)
+            self._lower[dof:] = np.where(self._active, self.t_min_N, 0.0)
+            self._upper[dof:] = np.where(self._active, self.t_max_N, 0.0)
+            self._t_ref = None  # q depends on the active set
+        ref = self._zeros if t_ref_N is None else t_ref_N
+        if self._t_ref is None or ref.tobytes() != self._t_ref.tobytes():
+            self._t_ref = np.array(ref, dtype=float)
+            self._ref_masked = np.where(self._active, self._t_ref, 0.0)
+            self._q_stale = True
+        return self._ref_masked
 
     def solve(
         self,
@@ -159,24 +188,58 @@ class QPDistributor:
     ) -> TensionResult:
         """Distribute for A^T (dof, N) and w_ext (dof,); t_ref (N,) default 0 (min norm).
 
-        Hot path: the OSQP extension object is updated and solved directly (the Python
-        wrapper's update/solve add ~15 µs of copies and result objects per call)."""
+        The exact dual Newton (:func:`dual_newton`) from the multipliers of the last call
+        with this t_ref answers in one or two steps along a trajectory; when it gives no
+        certified answer (an infeasible wrench, a jump), OSQP decides (:meth:`osqp`)."""
+        ref = self._masked(t_ref_N, active)
+        act = self._active
+        key = ref.tobytes()
+        lam = self._multipliers.get(key)
+        if lam is None:
+            lam = unconstrained_multipliers(structure_matrix, wrench, ref)
         dof = self.dof
-        act = self._all_active if active is None else active
-        if act is not self._active and act.tobytes() != self._active.tobytes():
-            self._active = self._all_active if act.all() else np.array(act, dtype=bool)
-            self._lower[dof:] = np.where(self._active, self.t_min_N, 0.0)
-            self._upper[dof:] = np.where(self._active, self.t_max_N, 0.0)
-            self._t_ref = None  # q depends on the active set
+        t, iterations, status = dual_newton(
+            structure_matrix,
+            wrench,
+            self._lower[dof:],
+            self._upper[dof:],
+            ref,
+            lam,
+            WARM_ITERATIONS,
+        )
+        if status != 2:
+            margin = box_margin(t, self.t_min_N, self.t_max_N, act)
+            if balance_error(structure_matrix, t, wrench) <= FEASIBILITY_TOL_N and (
+                margin >= -FEASIBILITY_TOL_N
+            ):
+                self._multipliers[key] = lam
+                return TensionResult(t, True, margin, "dual_newton", iterations, "")
+        self._multipliers.pop(key, None)
+        result = self.osqp(structure_matrix, wrench, t_ref_N, active)
+        return result._replace(iterations=result.iterations + iterations)
+
+    def osqp(
+        self,
+        structure_matrix: np.ndarray,
+        wrench: np.ndarray,
+        t_ref_N: np.ndarray | None = None,
+        active: np.ndarray | None = None,
+    ) -> TensionResult:
+        """The same QP by OSQP alone, certified (balance and box within FEASIBILITY_TOL_N)
+        or not taken: the fallback of :meth:`solve`, and its oracle.
+
+        The OSQP extension object is updated and solved directly (the Python wrapper's
+        update/solve add ~15 µs of copies and result objects per call)."""
+        dof = self.dof
+        self._masked(t_ref_N, active)
         act = self._active
         self._ax[:, :dof] = structure_matrix.T
         np.negative(wrench, out=self._lower[:dof])
         self._upper[:dof] = self._lower[:dof]
         q = None
-        ref = self._zeros if t_ref_N is None else np.asarray(t_ref_N, dtype=float)
-        if self._t_ref is None or ref.tobytes() != self._t_ref.tobytes():
-            self._t_ref = ref.copy()
-            q = -np.where(act, self._t_ref, 0.0)
+        if self._q_stale:
+            self._q_stale = False
+            q = -self._ref_masked
         ext = self._ext
         ext.update_data_vec(q=q, l=self._lower, u=self._upper)
         ext.update_data_mat(P_x=None, P_i=None, A_x=self._ax_flat, A_i=None)
@@ -197,19 +260,11 @@ class QPDistributor:
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
         ):
             return _infeasible(self.n, "osqp", iters, "wrench not feasible within the box")
-        fallback = dual_newton_distribution(
-            structure_matrix, wrench, self.t_min_N, self.t_max_N, t_ref_N, act
-        )
-        reason = (
-            f"osqp {osqp.SolverStatus(status).name}; dual Newton: {fallback.reason or 'solved'}"
-        )
-        return TensionResult(
-            fallback.tensions_N,
-            fallback.feasible,
-            fallback.margin_N,
-            fallback.method,
-            iters + fallback.iterations,
-            reason,
+        return _infeasible(
+            self.n,
+            "osqp",
+            iters,
+            f"no certified distribution (osqp {osqp.SolverStatus(status).name})",
         )
 
 
@@ -254,6 +309,145 @@ def closed_form_distribution(
         free[cable] = False
 
 
+@njit(cache=True)
+def _dual_value(
+    structure_matrix: np.ndarray,
+    wrench: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    ref: np.ndarray,
+    lam: np.ndarray,
+    t: np.ndarray,
+    residual: np.ndarray,
+) -> float:
+    """g(λ) = ½‖t(λ) − t_ref‖² − λ·(A^T t(λ) + w) with t(λ) = clip(t_ref + A λ, lo, hi);
+    writes t(λ) (N,) and the balance residual (dof,)."""
+    dof, n = structure_matrix.shape
+    value = 0.0
+    for j in range(n):
+        z = ref[j]
+        for i in range(dof):
+            z += structure_matrix[i, j] * lam[i]
+        tj = min(max(z, lo[j]), hi[j])
+        t[j] = tj
+        value += 0.5 * (tj - ref[j]) ** 2
+    for i in range(dof):
+        r = wrench[i]
+        for j in range(n):
+            r += structure_matrix[i, j] * t[j]
+        residual[i] = r
+        value -= lam[i] * r
+    return value
+
+
+@njit(cache=True)
+def unconstrained_multipliers(
+    structure_matrix: np.ndarray, wrench: np.ndarray, ref: np.ndarray
+) -> np.ndarray:
+    """λ (dof,) of the optimum without the box, A^T (t_ref + A λ) = −w; zeros when A^T A
+    is singular (the Newton steps then start from the reference)."""
+    dof, n = structure_matrix.shape
+    gram = np.zeros((dof, dof))
+    rhs = np.empty(dof)
+    for a in range(dof):
+        r = wrench[a]
+        for j in range(n):
+            r += structure_matrix[a, j] * ref[j]
+            for b in range(dof):
+                gram[a, b] += structure_matrix[a, j] * structure_matrix[b, j]
+        rhs[a] = -r
+    lam, ok = cholesky_solve(gram, rhs)
+    return lam if ok else np.zeros(dof)
+
+
+@njit(cache=True)
+def dual_newton(
+    structure_matrix: np.ndarray,
+    wrench: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    ref: np.ndarray,
+    lam: np.ndarray,
+    max_iterations: int,
+) -> tuple[np.ndarray, int, int]:
+    """Semismooth Newton on the dual of min ½‖t − t_ref‖² s.t. A^T t + w = 0, lo ≤ t ≤ hi
+    (A^T (dof, N), boxes and t_ref (N,)), from the multipliers λ (dof,), updated in place:
+    a warm start from the last tick's λ is one or two steps (the dual is piecewise
+    quadratic, and exact once the free set is right). Returns t (N,), the Newton steps, and
+    0 (balanced to 1e-12 relative: t is the optimum, its KKT conditions hold by
+    construction), 1 (the dual is flat to rounding with the balance within
+    FEASIBILITY_TOL_N relative) or 2 (no answer: infeasible, or not converged)."""
+    dof, n = structure_matrix.shape
+    scale = 1.0
+    for i in range(dof):
+        scale = max(scale, abs(wrench[i]))
+    t = np.empty(n)
+    residual = np.empty(dof)
+    trial_t = np.empty(n)
+    trial_residual = np.empty(dof)
+    trial_lam = np.empty(dof)
+    hessian = np.empty((dof, dof))
+    value = _dual_value(structure_matrix, wrench, lo, hi, ref, lam, t, residual)
+    for iteration in range(1, max_iterations + 1):
+        worst = 0.0
+        for i in range(dof):
+            worst = max(worst, abs(residual[i]))
+        if worst <= 1e-12 * scale:
+            return t, iteration - 1, 0
+        # generalised Hessian A^T D A over the free cables (D = 1 inside the box)
+        hessian[:, :] = 0.0
+        for j in range(n):
+            z = ref[j]
+            for i in range(dof):
+                z += structure_matrix[i, j] * lam[i]
+            if lo[j] < z < hi[j]:
+                for a in range(dof):
+                    for b in range(dof):
+                        hessian[a, b] += structure_matrix[a, j] * structure_matrix[b, j]
+        trace = 0.0
+        for a in range(dof):
+            trace += hessian[a, a]
+        for a in range(dof):
+            hessian[a, a] += 1e-12 * max(1.0, trace)
+        step_dir, ok = cholesky_solve(hessian, residual)
+        slope = 0.0
+        if ok:
+            for i in range(dof):
+                step_dir[i] = -step_dir[i]
+                slope -= residual[i] * step_dir[i]
+        if not ok or slope <= 0.0:  # steepest ascent of the dual, ∇g = −residual
+            step_dir = -residual.copy()
+            slope = 0.0
+            for i in range(dof):
+                slope += residual[i] * residual[i]
+        step = 1.0
+        accepted = False
+        trial_value = value
+        while step > 1e-14:
+            for i in range(dof):
+                trial_lam[i] = lam[i] + step * step_dir[i]
+            trial_value = _dual_value(
+                structure_matrix, wrench, lo, hi, ref, trial_lam, trial_t, trial_residual
+            )
+            # Armijo on the concave dual, with slack for rounding where the dual is flat
+            if trial_value >= value + 1e-4 * step * slope - 1e-13 * abs(value):
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            return t, iteration, 1 if worst <= FEASIBILITY_TOL_N * scale else 2
+        biggest = 0.0
+        for i in range(dof):
+            lam[i] = trial_lam[i]
+            biggest = max(biggest, abs(lam[i]))
+        value = trial_value
+        t[:] = trial_t
+        residual[:] = trial_residual
+        if biggest > 1e12:
+            break
+    return t, max_iterations, 2
+
+
 def dual_newton_distribution(
     structure_matrix: np.ndarray,
     wrench: np.ndarray,
@@ -264,63 +458,23 @@ def dual_newton_distribution(
     *,
     max_iterations: int = 100,
 ) -> TensionResult:
-    """Exact min ½‖t − t_ref‖² s.t. A^T t + w = 0, box; A^T (dof, N), w (dof,), boxes (N,)."""
-    dof, n = structure_matrix.shape
+    """Exact min ½‖t − t_ref‖² s.t. A^T t + w = 0, box; A^T (dof, N), w (dof,), boxes (N,),
+    cold: from the unconstrained optimum A^T (t_ref + A λ) = −w."""
+    n = structure_matrix.shape[1]
     act = _as_active(active, n)
     lo = np.where(act, t_min_N, 0.0)
     hi = np.where(act, t_max_N, 0.0)
     ref = np.zeros(n) if t_ref_N is None else np.where(act, t_ref_N, 0.0)
-    A = structure_matrix.T
-    scale = max(1.0, float(np.abs(wrench).max()))
-    width = max(float((hi - lo).max()), 1.0)
-    # start at the unconstrained optimum: A^T (t_ref + A λ) = −w
-    try:
-        lam = np.linalg.solve(structure_matrix @ A, -(wrench + structure_matrix @ ref))
-    except np.linalg.LinAlgError:
-        lam = np.zeros(dof)
-
-    def dual(lam_: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        z = ref + A @ lam_
-        t_ = np.clip(z, lo, hi)
-        residual_ = structure_matrix @ t_ + wrench
-        value = 0.5 * float((t_ - ref) @ (t_ - ref)) - float(lam_ @ residual_)
-        return value, t_, residual_
-
-    value, t, residual = dual(lam)
-    for iteration in range(1, max_iterations + 1):
-        if np.abs(residual).max() <= 1e-12 * scale:
-            margin = box_margin(t, lo, hi, act)
-            return TensionResult(t, True, margin, "dual_newton", iteration, "")
-        z = ref + A @ lam
-        free = (z > lo) & (z < hi)
-        hessian = structure_matrix[:, free] @ A[free]
-        hessian += (1e-12 * max(1.0, float(np.trace(hessian)))) * np.eye(dof)
-        direction = -np.linalg.solve(hessian, residual)
-        slope = float(residual @ -direction)  # ∇g·δ with ∇g = −residual
-        if slope <= 0.0:
-            direction, slope = -residual, float(residual @ residual)
-        # no cable's unclipped tension needs to move by more than the widest box in one step
-        step = min(1.0, width / max(float(np.abs(A @ direction).max()), 1e-300))
-        while step > 1e-14:
-            trial_value, trial_t, trial_residual = dual(lam + step * direction)
-            # Armijo on the concave dual, with slack for rounding where the dual is flat
-            if trial_value >= value + 1e-4 * step * slope - 1e-13 * abs(value):
-                break
-            step *= 0.5
-        else:
-            # the dual is flat to rounding: accept a balance good to the verification tolerance
-            if np.abs(residual).max() <= FEASIBILITY_TOL_N * scale:
-                return TensionResult(
-                    t, True, box_margin(t, lo, hi, act), "dual_newton", iteration, ""
-                )
-            break
-        lam = lam + step * direction
-        value, t, residual = trial_value, trial_t, trial_residual
-        if np.abs(lam).max() > 1e12:
-            break
-    return _infeasible(
-        n,
-        "dual_newton",
-        max_iterations,
-        f"no balancing tensions in the box (balance residual {np.abs(residual).max():.2e})",
+    lam = unconstrained_multipliers(structure_matrix, np.asarray(wrench, dtype=float), ref)
+    t, iterations, status = dual_newton(
+        structure_matrix, np.asarray(wrench, dtype=float), lo, hi, ref, lam, max_iterations
     )
+    if status == 2:
+        residual = np.abs(structure_matrix @ t + wrench).max()
+        return _infeasible(
+            n,
+            "dual_newton",
+            iterations,
+            f"no balancing tensions in the box (balance residual {residual:.2e})",
+        )
+    return TensionResult(t, True, box_margin(t, lo, hi, act), "dual_newton", iterations, "")

@@ -30,7 +30,7 @@ def bench_model_cmd(
     seed: int = 1,
     as_json: JsonOpt = False,
 ) -> None:
-    """Median/p99/max µs of IK+A, FK warm start, TD with OSQP and TD closed form."""
+    """Median/p99/max µs of IK+A, FK warm start, TD (exact, warm), TD by OSQP alone, closed form."""
     results = bench_model(load_model(profile), samples, seed)
     if as_json:
         typer.echo(json.dumps(results))
@@ -82,6 +82,44 @@ def bench_sim_cmd(
         f"({results['wall_us_per_tick']:.0f} µs wall per tick, "
         f"{results['missing_frames']} missing frames)"
     )
+
+
+@bench_app.command("peer")
+def bench_peer_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    samples: Annotated[int, typer.Option(min=100, max=1_000_000)] = 2000,
+    seed: int = 1,
+    compare: Annotated[
+        bool,
+        typer.Option(
+            help="Also run bench model, cycle and sim now and give the project/peer ratios."
+        ),
+    ] = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """The tick a user would write with the same libraries (numpy IK, scipy LM FK, OSQP,
+    ruckig), per stage: the yardstick for the project's figures on this machine."""
+    from tools.bench_peer import STAGES, bench_peer
+    from tools.bench_peer import compare as compare_all
+
+    model = load_model(profile)
+    try:
+        results = (
+            compare_all(model, samples, seed=seed) if compare else bench_peer(model, samples, seed)
+        )
+    except ValueError as error:
+        fail(str(error), 2)
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    peer = results["peer"] if compare else results
+    for stage in (*STAGES, "tick"):
+        typer.echo(f"  peer {stage:10s} {stats_line(peer[stage])}")
+    for name, row in results.get("ratios", {}).items():
+        typer.echo(
+            f"  {name:22s} project {row['project_us']:9.1f} µs  peer {row['peer_us']:9.1f} µs"
+            f"  ratio {row['ratio']:.3f}"
+        )
 
 
 @bench_app.command("cycle")

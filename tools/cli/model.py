@@ -86,8 +86,10 @@ def kin_td(
         str | None, typer.Option(help="Applied wrench (fx,fy,fz,mx,my,mz; as many as the DOF).")
     ] = None,
     no_gravity: Annotated[bool, typer.Option("--no-gravity")] = False,
-    method: Annotated[str, typer.Option(help="osqp | closed-form")] = "osqp",
-    target: Annotated[str, typer.Option(help="min-norm | middle (OSQP objective)")] = "min-norm",
+    method: Annotated[
+        str, typer.Option(help="qp (exact, OSQP fallback) | osqp (alone) | closed-form")
+    ] = "qp",
+    target: Annotated[str, typer.Option(help="min-norm | middle (QP objective)")] = "min-norm",
     exclude: Annotated[list[str] | None, typer.Option(help="Cable to leave out (repeat).")] = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -95,8 +97,8 @@ def kin_td(
     model = load_model(profile)
 
     def run() -> None:
-        if method not in ("osqp", "closed-form"):
-            raise UsageError(f"--method: expected osqp or closed-form, got {method!r}")
+        if method not in ("qp", "osqp", "closed-form"):
+            raise UsageError(f"--method: expected qp, osqp or closed-form, got {method!r}")
         if target not in ("min-norm", "middle"):
             raise UsageError(f"--target: expected min-norm or middle, got {target!r}")
         w = (
