@@ -27,6 +27,7 @@ import numpy as np
 
 from gateway.model.kinematics import inverse_kinematics
 from gateway.robot import RobotModel
+from gateway.safety.kernels import agreement
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,5 +133,13 @@ class MonitorLimits:
         return self.snag_margin_N + self.band_N(desired_N, length_m)
 
     def agreement_N(self, desired_N: np.ndarray) -> np.ndarray:
-        """Largest load cell vs torque view gap (N,) of a sound load cell."""
-        return self.loadcell_torque_N + 2.0 * self.capstan_fraction * np.abs(desired_N)
+        """Largest load cell vs torque view gap (N,) of a sound load cell at the desired
+        tensions (N,): :func:`~gateway.safety.kernels.agreement` per cable."""
+        return np.array(
+            [
+                agreement(float(base), float(capstan), float(t))
+                for base, capstan, t in zip(
+                    self.loadcell_torque_N, self.capstan_fraction, desired_N, strict=True
+                )
+            ]
+        )

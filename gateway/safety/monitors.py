@@ -12,6 +12,7 @@ from collections import deque
 
 import numpy as np
 
+from gateway.safety.kernels import excess, loadcell_step, outside
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
@@ -59,6 +60,7 @@ class TensionBoundsMonitor:
         self._slack, self._over = Persistent(n, 2), Persistent(n, 1)
         self.low_N = limits.t_min_N - limits.tension_margin_N
         self.high_N = limits.t_max_N + limits.tension_margin_N
+        self._none = np.zeros(n, dtype=bool)
 
     def update(
         self, views: CableViews, degraded: np.ndarray, pending: np.ndarray | None = None
@@ -66,11 +68,11 @@ class TensionBoundsMonitor:
         """``pending`` (N,): cables whose load cell just collapsed and that the break
         monitor judges within its confirmation ticks — a break or slack, not both."""
         limits, t = self.limits, views.tension_N(degraded)
-        watch = views.judgeable(degraded, limits.agreement_N(views.tension_desired_N))
+        watch = views.judgeable(degraded, limits)
         out = []
-        slack = watch & (t < self.low_N)
-        if pending is not None:
-            slack &= ~pending
+        slack, over = outside(
+            t, watch, self.low_N, self.high_N, self._none if pending is None else pending
+        )
         for i in self._slack.update(slack):
             out.append(
                 Verdict(
@@ -83,7 +85,7 @@ class TensionBoundsMonitor:
                     {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
                 )
             )
-        for i in self._over.update(watch & (t > self.high_N)):
+        for i in self._over.update(over):
             out.append(
                 Verdict(
                     "over_tension",
@@ -110,21 +112,20 @@ class SnagMonitor:
 
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, desired = self.limits, views.tension_desired_N
-        excess = views.tension_N(degraded) - desired
-        watch = views.judgeable(degraded, limits.agreement_N(desired))
-        over = watch & (excess > limits.snag_margin_N)
+        watch = views.judgeable(degraded, limits)
+        above, over = excess(views.tension_N(degraded), desired, watch, limits.snag_margin_N)
         if over.any():  # else the nominal tick: the band is not needed
             threshold = limits.snag_threshold_N(desired, views.drum_length_m)
-            over &= excess > threshold
+            over &= above > threshold
         return [
             Verdict(
                 "snag",
                 Severity.FAULT,
                 limits.names[i],
-                f"{excess[i]:.1f} N above the desired {desired[i]:.1f} N (threshold "
+                f"{above[i]:.1f} N above the desired {desired[i]:.1f} N (threshold "
                 f"{threshold[i]:.1f} N: margin {limits.snag_margin_N[i]:g} N + tracking band)",
                 views.time_s,
-                {"excess_N": float(excess[i]), "threshold_N": float(threshold[i])},
+                {"excess_N": float(above[i]), "threshold_N": float(threshold[i])},
             )
             for i in self._over.update(over)
         ]
@@ -154,23 +155,29 @@ class LoadCellMonitor:
         self._saturated = Persistent(n, 1)
         self.degraded = np.zeros(n, dtype=bool)
         self._noisy = limits.noise_band_N >= 4 * STUCK_NOISE_FLOOR_N
+        self._all_still = np.ones(n, dtype=bool)
 
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
-        agreement = self.limits.agreement_N(views.tension_desired_N)
-        disagree = views.fresh & (np.abs(t - tq) > agreement)
-        if still is not None:
-            disagree &= still
-        self._count = np.where(disagree, self._count + 1, 0)
-        # a reading that repeats to the last count, fresh tick after fresh tick, from a
-        # cell whose noise spans many counts: stuck (in motion too, before it misleads the
-        # tension loop)
-        fresh = views.fresh
-        raw = t if views.loadcell_reading_N is None else views.loadcell_reading_N
-        in_range = np.abs(raw) < self.limits.loadcell_range_N
-        same = fresh & (raw == self._last) & self._noisy & in_range
-        self._same = np.where(same, self._same + 1, np.where(fresh, 0, self._same))
-        self._last = np.where(fresh, raw, self._last)
+        # disagreement only where the cable is still: in motion the torque view carries
+        # the drive's friction and servo transients; stuck in motion too, before the
+        # repeated reading misleads the tension loop
+        limits = self.limits
+        saturated = loadcell_step(
+            t,
+            tq,
+            t if views.loadcell_reading_N is None else views.loadcell_reading_N,
+            views.tension_desired_N,
+            views.fresh,
+            self._all_still if still is None else still,
+            limits.loadcell_torque_N,
+            limits.capstan_fraction,
+            limits.loadcell_range_N,
+            self._noisy,
+            self._count,
+            self._same,
+            self._last,
+        )
         out = []
         for i in ((self._count >= self.persist) & ~self.degraded).nonzero()[0]:
             out.append(
@@ -192,7 +199,6 @@ class LoadCellMonitor:
                     {"loadcell_N": float(t[i]), "stuck_readings": float(self._same[i])},
                 )
             )
-        saturated = views.fresh & (np.abs(t) >= self.limits.loadcell_range_N)
         for i in self._saturated.update(saturated):
             out.append(
                 Verdict(

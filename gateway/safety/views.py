@@ -9,8 +9,14 @@ the drum encoder and by the motor encoder through the gear, and the FK residual.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from gateway.safety.kernels import judgeable
+
+if TYPE_CHECKING:
+    from gateway.safety.limits import MonitorLimits
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,7 +41,7 @@ class CableViews:
         default_factory=dict, repr=False, compare=False
     )
     """What :meth:`tension_N` and :meth:`judgeable` gave this tick, by their inputs (several
-    monitors and the distribution ask for the same); read-only arrays."""
+    monitors and the distribution ask for the same; one robot's limits); read-only arrays."""
 
     def tension_N(self, degraded: np.ndarray) -> np.ndarray:
         """The tension the cycle trusts (N,): the torque view where the load cell is
@@ -49,17 +55,26 @@ class CableViews:
             out.flags.writeable = False
         return out
 
-    def judgeable(self, degraded: np.ndarray, agreement_N: np.ndarray) -> np.ndarray:
+    def judgeable(self, degraded: np.ndarray, limits: MonitorLimits) -> np.ndarray:
         """(N,) cables whose trusted tension a limit may be judged on: active, fresh, finite,
         and not disputed — a load cell not yet degraded that disagrees with the torque view
-        by more than ``agreement_N`` (N,) is for the load cell monitor to decide first (a
-        dead cell reads 0 N like a slack cable; a slack cable unloads the motor as well)."""
-        key = ("judgeable", degraded.tobytes() + agreement_N.tobytes())
+        by more than :func:`~gateway.safety.kernels.agreement` is for the load cell monitor
+        to decide first (a dead cell reads 0 N like a slack cable; a slack cable unloads
+        the motor as well)."""
+        key = ("judgeable", degraded.tobytes())
         out = self._memo.get(key)
         if out is None:
-            gap = np.abs(self.tension_loadcell_N - self.tension_torque_N)
-            disputed = ~degraded & (gap > agreement_N)
-            out = self.active & self.fresh & np.isfinite(self.tension_N(degraded)) & ~disputed
-            out.flags.writeable = False
+            trusted, out = judgeable(
+                self.tension_loadcell_N,
+                self.tension_torque_N,
+                self.tension_desired_N,
+                degraded,
+                self.active,
+                self.fresh,
+                limits.loadcell_torque_N,
+                limits.capstan_fraction,
+            )
+            out.flags.writeable = trusted.flags.writeable = False
             self._memo[key] = out
+            self._memo.setdefault(("tension", key[1]), trusted)
         return out

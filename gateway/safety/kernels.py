@@ -1,0 +1,117 @@
+"""The per-cable arithmetic of the tension monitors, compiled (numba): on a nominal tick
+they compare eight numbers per rule, which a dozen small numpy calls made cost ~100 µs.
+
+Each kernel is the element-wise form of the rule its monitor's docstring states; NaN views
+fail every comparison, as in numpy, so a missing view raises nothing by itself. The
+monitors (:mod:`gateway.safety.monitors`) keep the state machine of persistence and the
+verdicts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def agreement(base_N: float, capstan: float, desired_N: float) -> float:
+    """Largest load cell vs torque view gap (N) of a sound cell: the friction band plus
+    twice the capstan band of the desired tension (:meth:`MonitorLimits.agreement_N`)."""
+    return base_N + 2.0 * capstan * abs(desired_N)
+
+
+@njit(cache=True)
+def loadcell_step(
+    t: np.ndarray,
+    tq: np.ndarray,
+    raw: np.ndarray,
+    desired: np.ndarray,
+    fresh: np.ndarray,
+    still: np.ndarray,
+    base_N: np.ndarray,
+    capstan: np.ndarray,
+    range_N: np.ndarray,
+    noisy: np.ndarray,
+    count: np.ndarray,
+    same: np.ndarray,
+    last: np.ndarray,
+) -> np.ndarray:
+    """One tick of the load-cell rules over (N,) arrays, ``count``/``same``/``last``
+    updated in place: ticks in a row a fresh, still cable's cell disagrees with its torque
+    view beyond :func:`agreement`; fresh readings in a row repeating the last to the count
+    (a noisy cell in range); the last fresh reading. Returns (N,) saturated: a fresh
+    reading at the cell's range."""
+    n = t.shape[0]
+    saturated = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        gap = abs(t[i] - tq[i])
+        if fresh[i] and still[i] and gap > agreement(base_N[i], capstan[i], desired[i]):
+            count[i] += 1
+        else:
+            count[i] = 0
+        if fresh[i]:
+            r = raw[i]
+            if noisy[i] and r == last[i] and abs(r) < range_N[i]:
+                same[i] += 1
+            else:
+                same[i] = 0
+            last[i] = r
+            saturated[i] = abs(t[i]) >= range_N[i]
+    return saturated
+
+
+@njit(cache=True)
+def judgeable(
+    t_loadcell: np.ndarray,
+    t_torque: np.ndarray,
+    desired: np.ndarray,
+    degraded: np.ndarray,
+    active: np.ndarray,
+    fresh: np.ndarray,
+    base_N: np.ndarray,
+    capstan: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The trusted tension (N,) (the torque view where the cell is degraded) and the
+    cables a limit may be judged on (:meth:`CableViews.judgeable`): active, fresh, finite,
+    and no sound cell disputed by its torque view."""
+    n = t_loadcell.shape[0]
+    trusted = np.empty(n)
+    watch = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        trusted[i] = t_torque[i] if degraded[i] else t_loadcell[i]
+        disputed = not degraded[i] and abs(t_loadcell[i] - t_torque[i]) > agreement(
+            base_N[i], capstan[i], desired[i]
+        )
+        watch[i] = active[i] and fresh[i] and np.isfinite(trusted[i]) and not disputed
+    return trusted, watch
+
+
+@njit(cache=True)
+def outside(
+    t: np.ndarray, watch: np.ndarray, low: np.ndarray, high: np.ndarray, excluded: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) slack (t < low, not ``excluded``) and over-tension (t > high) of the watched
+    cables."""
+    n = t.shape[0]
+    slack = np.zeros(n, dtype=np.bool_)
+    over = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        if watch[i]:
+            slack[i] = t[i] < low[i] and not excluded[i]
+            over[i] = t[i] > high[i]
+    return slack, over
+
+
+@njit(cache=True)
+def excess(
+    t: np.ndarray, desired: np.ndarray, watch: np.ndarray, margin: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) the trusted tension's excess over the desired one (N), and the watched cables
+    where it passes ``margin`` (N,)."""
+    n = t.shape[0]
+    above = np.empty(n)
+    over = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        above[i] = t[i] - desired[i]
+        over[i] = watch[i] and above[i] > margin[i]
+    return above, over
