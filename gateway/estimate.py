@@ -21,12 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from drivers.driver import Feedback
 from gateway.model.cable import (
     capstan_exponent,
+    capstan_gain,
     capstan_gains,
-    stretched_length_m,
     unstretched_length_m,
 )
 from gateway.model.forward import ForwardResult, forward_kinematics
@@ -40,6 +41,41 @@ accel_limit_m_s2`)."""
 LINEAR_TOL = 1e-4
 """FK's last-step length (m, rad) per tick: what it leaves (~|δ|²/l, ≤ 1e-8 m) is far
 below the length noise of the views (µm), and the warm start is then one iteration."""
+
+
+@njit(cache=True)
+def view_arrays(
+    cell_N: np.ndarray,
+    torque_Nm: np.ndarray,
+    drum_rad: np.ndarray,
+    motor_rad: np.ndarray,
+    payout_rate_m_s: np.ndarray,
+    payout_accel_m_s2: np.ndarray,
+    use_torque: np.ndarray,
+    constants: np.ndarray,
+    reference: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The module docstring's per-cable equations in one pass over (N,) feedback:
+    platform-side load-cell and torque tensions, unstretched lengths from the drum and
+    the motor encoder, and the drum length stretched by the trusted tension (the torque
+    view where ``use_torque`` or the cell is not finite; unstretched where neither is).
+    ``constants`` (6, N): :attr:`WinchConstants.packed`;
+    ``reference`` (3, N): L0, θ_drum, θ_motor at homing."""
+    n = cell_N.shape[0]
+    cell, torque = np.empty(n), np.empty(n)
+    drum, motor, measured = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        gain = capstan_gain(payout_rate_m_s[i], constants[0, i])
+        cell[i] = cell_N[i] * gain
+        rotor = constants[1, i] * payout_accel_m_s2[i]
+        torque[i] = (rotor - torque_Nm[i]) / constants[2, i] * gain
+        drum[i] = reference[0, i] + constants[3, i] * (drum_rad[i] - reference[1, i])
+        motor[i] = reference[0, i] + constants[3, i] * (motor_rad[i] - reference[2, i])
+        best = torque[i] if use_torque[i] or not np.isfinite(cell[i]) else cell[i]
+        if not np.isfinite(best):
+            best = 0.0
+        measured[i] = drum[i] * (1.0 + best / constants[4, i])
+    return cell, torque, drum, motor, measured
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +99,9 @@ class WinchConstants:
     accel_limit_m_s2: np.ndarray = field(init=False)
     """The pay-out acceleration whose rotor torque J·α is FEED_FORWARD_RATED × rated: the
     most a feed-forward asks (a servo's peak is 2–3× rated)."""
+    packed: np.ndarray = field(init=False)
+    """(6, N) μθ, J·g/ρ, ρ/g, ρ, EA, p/2π: the constants of the compiled views
+    (:func:`view_arrays`) and setpoints (:func:`gateway.setpoints.drive_setpoints`)."""
 
     def __post_init__(self) -> None:
         rho, g = self.length_per_rad_m, self.gear_ratio
@@ -71,7 +110,21 @@ class WinchConstants:
         object.__setattr__(self, "level_wind_per_rad_m", self.level_wind_pitch_m / (2 * np.pi))
         limit = FEED_FORWARD_RATED * self.rated_torque_Nm / self.rotor_per_accel_kg_m
         object.__setattr__(self, "accel_limit_m_s2", limit)
-        self.capstan_gain(np.zeros_like(rho))  # loads the compiled gains now, not in a tick
+        packed = np.vstack(
+            (
+                self.capstan_exponent,
+                self.rotor_per_accel_kg_m,
+                self.torque_per_tension_m,
+                rho,
+                self.axial_stiffness_N,
+                self.level_wind_per_rad_m,
+            )
+        ).astype(float)
+        object.__setattr__(self, "packed", packed)
+        # numba loads the compiled code on its first call: now, not in a tick
+        self.capstan_gain(np.zeros_like(rho))
+        zeros, mask = np.zeros(rho.size), np.zeros(rho.size, dtype=bool)
+        view_arrays(zeros, zeros, zeros, zeros, zeros, zeros, mask, packed, packed[:3])
 
     def level_wind_m(self, drum_rad: np.ndarray, ref_drum_rad: np.ndarray) -> np.ndarray:
         """Carriage travel (N,) from the reference: (θ − θ_ref)·p/2π, one pitch per turn."""
@@ -126,6 +179,12 @@ class Reference:
     motor_rad: np.ndarray
     level_wind_m: np.ndarray
     unstretched_m: np.ndarray
+    packed: np.ndarray = field(init=False)
+    """(3, N) L0, θ_drum, θ_motor: the reference of :func:`view_arrays`."""
+
+    def __post_init__(self) -> None:
+        packed = np.vstack((self.unstretched_m, self.drum_rad, self.motor_rad)).astype(float)
+        object.__setattr__(self, "packed", packed)
 
 
 class Estimator:
@@ -201,15 +260,18 @@ class Estimator:
 
         The two encoder lengths differ, after homing, by slip, backlash or an encoder
         fault."""
-        n, w = self.n, self.winch
-        gain = w.capstan_gain(payout_rate_m_s)
-        cell = feedback.tension_N[:n] * gain
-        torque = w.winch_tension_N(feedback.torque_Nm[:n], payout_accel_m_s2) * gain
-        drum = self.unstretched_m(feedback.drum_angle_rad[:n])
-        motor = self.motor_unstretched_m(feedback.position[:n])
-        best = np.where(use_torque | ~np.isfinite(cell), torque, cell)
-        measured = stretched_length_m(
-            drum, np.where(np.isfinite(best), best, 0.0), w.axial_stiffness_N
+        n, ref = self.n, self.ref
+        assert ref is not None, "reference() first"
+        cell, torque, drum, motor, measured = view_arrays(
+            feedback.tension_N[:n],
+            feedback.torque_Nm[:n],
+            feedback.drum_angle_rad[:n],
+            feedback.position[:n],
+            payout_rate_m_s,
+            payout_accel_m_s2,
+            use_torque,
+            self.winch.packed,
+            ref.packed,
         )
         start = 2.0 * self.pose - self._previous_pose  # constant-velocity prediction
         count, dof = np.count_nonzero(active), self.model.pattern.dof

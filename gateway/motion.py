@@ -63,7 +63,6 @@ class Motion:
         self.jog_cable: int | None = None
         self.jog_until_s = 0.0
         self._all_still, self._none_still = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
-        self._all_still.flags.writeable = self._none_still.flags.writeable = False
 
     # ---- modes ------------------------------------------------------------------------
 

@@ -22,6 +22,9 @@ class PoseFrame:
         self._key: bytes | None = None
         self._state: CableState | None = None
         self._gravity = np.zeros(model.pattern.dof)
+        # numba loads the compiled code on its first call: now, not in a tick
+        self.wrench(model.home_pose.copy(), np.zeros(model.pattern.dof))
+        self._key = None
 
     def _at(self, pose: np.ndarray) -> tuple[CableState, np.ndarray]:
         key = pose.tobytes()

@@ -10,12 +10,72 @@ level-wind position of that drum angle.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from drivers.driver import Setpoints
 from gateway.estimate import Estimator
-from gateway.model.cable import unstretched_length_m
+from gateway.model.cable import capstan_gain, unstretched_length_m
 from gateway.poseframe import PoseFrame
 from gateway.trajectory import Sample
+
+
+@njit(cache=True)
+def command_rates(
+    planned: np.ndarray,
+    admittance_m: np.ndarray,
+    active: np.ndarray,
+    previous_m: np.ndarray,
+    planned_last: np.ndarray,
+    planned_rate_last: np.ndarray,
+    has_last: bool,
+    dt: float,
+    accel_limit: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per cable (N,): the L0 target (the plan plus the admittance of an active cable),
+    its rate since ``previous_m`` over ``dt``, the plan's own rate, and the plan's
+    acceleration clipped at ``accel_limit`` (0 for a dropped cable)."""
+    n = planned.shape[0]
+    target, rate = np.empty(n), np.empty(n)
+    planned_rate, accel = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        target[i] = planned[i] + (admittance_m[i] if active[i] else 0.0)
+        rate[i] = (target[i] - previous_m[i]) / dt
+        if has_last:
+            planned_rate[i] = (planned[i] - planned_last[i]) / dt
+        if active[i]:
+            a = (planned_rate[i] - planned_rate_last[i]) / dt
+            accel[i] = min(max(a, -accel_limit[i]), accel_limit[i])
+    return target, rate, planned_rate, accel
+
+
+@njit(cache=True)
+def drive_setpoints(
+    position_m: np.ndarray,
+    velocity_m_s: np.ndarray,
+    accel_m_s2: np.ndarray,
+    desired_N: np.ndarray,
+    active: np.ndarray,
+    constants: np.ndarray,
+    reference: np.ndarray,
+    level_wind_ref_m: np.ndarray,
+    position_out: np.ndarray,
+    torque_out: np.ndarray,
+) -> None:
+    """Into the setpoint arrays (M,), winches then level winds: the motor-side drum angle
+    θ = θ_ref + (L0 − L0_ref)/ρ, the feed-forward τ = J·g/ρ·a − (t_d/g_capstan(v))·ρ/g
+    (0 for a dropped cable), the carriage at its homing place + (θ − θ_ref)·p/2π.
+    ``constants``/``reference``: :attr:`WinchConstants.packed`, :attr:`Reference.packed`."""
+    n = position_m.shape[0]
+    for i in range(n):
+        drum = reference[2, i] + (position_m[i] - reference[0, i]) / constants[3, i]
+        position_out[i] = drum
+        t_winch = desired_N[i] / capstan_gain(velocity_m_s[i], constants[0, i])
+        torque_out[i] = constants[1, i] * accel_m_s2[i] - t_winch * constants[2, i]
+        if not active[i]:
+            torque_out[i] = 0.0
+        if n + i < position_out.shape[0]:
+            position_out[n + i] = level_wind_ref_m[i] + (drum - reference[2, i]) * constants[5, i]
+            torque_out[n + i] = 0.0
 
 
 class CableSetpoints:
@@ -35,6 +95,22 @@ class CableSetpoints:
         self._planned_rate = np.zeros(n)
         self.command_s = -np.inf
         """The time the last pose → cable command was made for."""
+        # numba loads the compiled code on its first call: now, not in a tick
+        zeros, mask = np.zeros(n), np.zeros(n, dtype=bool)
+        command_rates(zeros, zeros, mask, zeros, zeros, zeros, False, period_s, zeros)
+        out = np.zeros(2 * n)
+        drive_setpoints(
+            zeros,
+            zeros,
+            zeros,
+            zeros,
+            mask,
+            self.w.packed,
+            self.w.packed[:3],
+            zeros,
+            out,
+            out.copy(),
+        )
 
     def unstretched_for(self, pose: np.ndarray, tension_N: np.ndarray) -> np.ndarray:
         """L0 (N,) of cables at ``pose`` carrying ``tension_N``: l/(1 + t/EA)."""
@@ -77,23 +153,26 @@ class CableSetpoints:
         planned = self.planned_at(pose, desired_N)
         # a dropped cable follows the pose at zero tension (its desired tension is 0): if it
         # was taken for broken but is intact — slack in a fast move looks the same for two
-        # ticks — it must not turn into a tether when the platform moves on without it
-        target = planned + np.where(active, admittance_m, 0.0)
-        # over the time between the two commands: a period, less what a late SYNC's
-        # catch-up already took of it
+        # ticks — it must not turn into a tether when the platform moves on without it.
+        # Rates over the time between the two commands: a period, less what a late SYNC's
+        # catch-up already took of it. A step of the distribution (a break's redistribution
+        # moves L0 by ~1 mm in a tick: 1,000 m/s² at 1 kHz) asks the rotor only what a
+        # servo can give.
         dt = command_s - self.command_s
         if not dt > 1e-6:
             dt = self.period_s
         self.command_s = command_s
-        rate = (target - previous.position) / dt
-        planned_rate = (
-            np.zeros_like(planned) if self._planned_m is None else (planned - self._planned_m) / dt
-        )
-        # a step of the distribution (a break's redistribution moves L0 by ~1 mm in a
-        # tick: 1,000 m/s² at 1 kHz) asks the rotor only what a servo can give
-        limit = self.w.accel_limit_m_s2
-        accel = np.where(
-            active, ((planned_rate - self._planned_rate) / dt).clip(-limit, limit), 0.0
+        last = self._planned_m
+        target, rate, planned_rate, accel = command_rates(
+            planned,
+            admittance_m,
+            active,
+            previous.position,
+            planned if last is None else last,
+            self._planned_rate,
+            last is not None,
+            dt,
+            self.w.accel_limit_m_s2,
         )
         self._planned_m, self._planned_rate = planned, planned_rate
         return Sample(target, rate, accel)
@@ -103,10 +182,15 @@ class CableSetpoints:
         next SYNC (winches first, then their level winds)."""
         ref = self.estimator.ref
         assert ref is not None
-        n, w = desired_N.size, self.w
-        drum = self.estimator.motor_angle_for(cmd.position)
-        t_winch = desired_N / w.capstan_gain(cmd.velocity)
-        sp.position[:n] = drum
-        sp.torque_ff_Nm[:n] = np.where(active, w.winch_torque_Nm(t_winch, cmd.acceleration), 0.0)
-        sp.position[n:] = ref.level_wind_m + w.level_wind_m(drum, ref.motor_rad)
-        sp.torque_ff_Nm[n:] = 0.0
+        drive_setpoints(
+            cmd.position,
+            cmd.velocity,
+            cmd.acceleration,
+            desired_N,
+            active,
+            self.w.packed,
+            ref.packed,
+            ref.level_wind_m,
+            sp.position,
+            sp.torque_ff_Nm,
+        )

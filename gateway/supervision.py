@@ -25,6 +25,7 @@ import numpy as np
 from drivers.bus import BusEvent
 from drivers.driver import DriveEvent, Feedback
 from gateway.estimate import Estimator
+from gateway.safety import kernels
 from gateway.safety.breaks import BreakMonitor
 from gateway.safety.comms import CommsMonitor
 from gateway.safety.creep import CreepEstimator
@@ -150,6 +151,7 @@ class MonitorSet:
         self.limits = limits
         self.estimator = estimator
         self.comms = comms
+        kernels.load(len(limits.names))
         self.bounds = TensionBoundsMonitor(limits)
         self.snags = SnagMonitor(limits)
         self.breaks = BreakMonitor(limits)

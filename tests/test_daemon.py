@@ -60,7 +60,11 @@ class Watcher:
                 return self.last()
             time.sleep(0.05)
         with self._lock:
-            said = [e["message"] for e in self.events if e["kind"] != "command"][:12]
+            said = [
+                e["message"]
+                for e in self.events
+                if e["kind"] != "command" and not e["message"].startswith("overrun")
+            ][-12:]
         raise AssertionError(f"not {mode} within {timeout_s} s: {self.last()['mode']}; {said}")
 
 

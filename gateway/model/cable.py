@@ -98,8 +98,14 @@ def capstan_gains(payout_rate_m_s: np.ndarray, mu_theta: np.ndarray) -> np.ndarr
     than the platform pulls, hauling in it pulls more."""
     gains = np.empty(mu_theta.size)
     for i in range(mu_theta.size):
-        gains[i] = math.exp(math.tanh(payout_rate_m_s[i] / 1e-3) * mu_theta[i])
+        gains[i] = capstan_gain(payout_rate_m_s[i], mu_theta[i])
     return gains
+
+
+@njit(cache=True)
+def capstan_gain(payout_rate_m_s: float, mu_theta: float) -> float:
+    """One cable's :func:`capstan_gains`."""
+    return math.exp(math.tanh(payout_rate_m_s / 1e-3) * mu_theta)
 
 
 def catenary_sag_m(tension_N: float, span_m: np.ndarray, linear_weight_N_per_m: float) -> float:

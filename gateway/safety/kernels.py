@@ -115,3 +115,29 @@ def excess(
         above[i] = t[i] - desired[i]
         over[i] = watch[i] and above[i] > margin[i]
     return above, over
+
+
+def load(n: int) -> None:
+    """Compile or load every kernel here for N cables with the types the monitors pass
+    (float64 views, bool masks, int64 counters): numba compiles on a kernel's first call
+    (seconds when its cache is cold), which must not happen in a real-time tick."""
+    zeros, mask = np.zeros(n), np.zeros(n, dtype=np.bool_)
+    counts = np.zeros(n, dtype=np.int64)
+    loadcell_step(
+        zeros,
+        zeros,
+        zeros,
+        zeros,
+        mask,
+        mask,
+        zeros,
+        zeros,
+        zeros,
+        mask,
+        counts,
+        counts.copy(),
+        zeros.copy(),
+    )
+    trusted, watch = judgeable(zeros, zeros, zeros, mask, mask, mask, zeros, zeros)
+    outside(trusted, watch, zeros, zeros, mask)
+    excess(trusted, zeros, watch, zeros)

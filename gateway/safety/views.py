@@ -41,7 +41,9 @@ class CableViews:
         default_factory=dict, repr=False, compare=False
     )
     """What :meth:`tension_N` and :meth:`judgeable` gave this tick, by their inputs (several
-    monitors and the distribution ask for the same; one robot's limits); read-only arrays."""
+    monitors and the distribution ask for the same; one robot's limits): shared, so never
+    changed in place (they stay writable: a read-only array is another type to the compiled
+    kernels, compiled anew in the tick)."""
 
     def tension_N(self, degraded: np.ndarray) -> np.ndarray:
         """The tension the cycle trusts (N,): the torque view where the load cell is
@@ -52,7 +54,6 @@ class CableViews:
             out = self._memo[key] = np.where(
                 degraded, self.tension_torque_N, self.tension_loadcell_N
             )
-            out.flags.writeable = False
         return out
 
     def judgeable(self, degraded: np.ndarray, limits: MonitorLimits) -> np.ndarray:
@@ -74,7 +75,6 @@ class CableViews:
                 limits.loadcell_torque_N,
                 limits.capstan_fraction,
             )
-            out.flags.writeable = trusted.flags.writeable = False
             self._memo[key] = out
             self._memo.setdefault(("tension", key[1]), trusted)
         return out
