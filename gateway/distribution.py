@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from gateway.model.tension import TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
@@ -48,6 +49,24 @@ class Refuge:
     margin_here_N: float | None
 
 
+@njit(cache=True)
+def admit(
+    admittance_m: np.ndarray,
+    measured_N: np.ndarray,
+    desired_N: np.ndarray,
+    closed: np.ndarray,
+    gain_m_per_N: float,
+    limit_m: float,
+) -> None:
+    """ΔL0 = k·T·(t − t_d) on each closed cable with a finite error, the sum clipped to
+    ±limit (m); (N,) arrays, ``admittance_m`` in place."""
+    for i in range(admittance_m.shape[0]):
+        error = measured_N[i] - desired_N[i]
+        if closed[i] and np.isfinite(error):
+            value = admittance_m[i] + error * gain_m_per_N
+            admittance_m[i] = min(max(value, -limit_m), limit_m)
+
+
 class Distribution:
     """The desired tensions (N,) and the admittance (N,) of the cycle."""
 
@@ -71,6 +90,7 @@ class Distribution:
         self.desired_N = np.zeros(n)
         self.result: TensionResult | None = None
         self.admittance_m = np.zeros(n)
+        admit(self.admittance_m, self.desired_N, self.desired_N, np.zeros(n, bool), 0.0, 0.0)
         self._slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
         """(N,) the fastest the desired tensions change back from a held distribution."""
         self._slewing = False
@@ -161,8 +181,11 @@ class Distribution:
         gain = self.control.tension_feedback.gain_m_per_N_s
         if gain <= 0:
             return
-        error = measured_N - self.desired_N
-        closed = closed & np.isfinite(error)
-        step = np.where(closed, error, 0.0) * (gain * self.period_s)
-        limit = self.control.tension_feedback.limit_m
-        self.admittance_m = (self.admittance_m + step).clip(-limit, limit)
+        admit(
+            self.admittance_m,
+            measured_N,
+            self.desired_N,
+            closed,
+            gain * self.period_s,
+            self.control.tension_feedback.limit_m,
+        )

@@ -109,7 +109,7 @@ class PeerTick:
         lower = np.concatenate((-wrench, self.t_min))
         upper = np.concatenate((-wrench, self.t_max))
         self.solver.update(l=lower, u=upper, Ax=ax)
-        return self.solver.solve().x
+        return self.solver.solve(raise_error=False).x
 
     def trajectory(self) -> None:
         self.otg.update(self.inp, self.out)

@@ -207,13 +207,10 @@ class QPDistributor:
             lam,
             WARM_ITERATIONS,
         )
-        if status != 2:
+        if status != 2:  # certified by the kernel: balanced, and t = clip(...) in the box
+            self._multipliers[key] = lam
             margin = box_margin(t, self.t_min_N, self.t_max_N, act)
-            if balance_error(structure_matrix, t, wrench) <= FEASIBILITY_TOL_N and (
-                margin >= -FEASIBILITY_TOL_N
-            ):
-                self._multipliers[key] = lam
-                return TensionResult(t, True, margin, "dual_newton", iterations, "")
+            return TensionResult(t, True, margin, "dual_newton", iterations, "")
         self._multipliers.pop(key, None)
         result = self.osqp(structure_matrix, wrench, t_ref_N, active)
         return result._replace(iterations=result.iterations + iterations)

@@ -35,14 +35,19 @@ def loadcell_step(
     count: np.ndarray,
     same: np.ndarray,
     last: np.ndarray,
-) -> np.ndarray:
+    degraded: np.ndarray,
+    persist: int,
+    stuck: int,
+) -> tuple[np.ndarray, bool]:
     """One tick of the load-cell rules over (N,) arrays, ``count``/``same``/``last``
     updated in place: ticks in a row a fresh, still cable's cell disagrees with its torque
     view beyond :func:`agreement`; fresh readings in a row repeating the last to the count
-    (a noisy cell in range); the last fresh reading. Returns (N,) saturated: a fresh
-    reading at the cell's range."""
+    (a noisy cell in range); the last fresh reading. Returns (N,) saturated (a fresh
+    reading at the cell's range), and whether a cell not yet ``degraded`` has disagreed
+    ``persist`` ticks or repeated ``stuck`` readings (a verdict is due)."""
     n = t.shape[0]
     saturated = np.zeros(n, dtype=np.bool_)
+    due = False
     for i in range(n):
         gap = abs(t[i] - tq[i])
         if fresh[i] and still[i] and gap > agreement(base_N[i], capstan[i], desired[i]):
@@ -57,7 +62,9 @@ def loadcell_step(
                 same[i] = 0
             last[i] = r
             saturated[i] = abs(t[i]) >= range_N[i]
-    return saturated
+        if not degraded[i] and (count[i] >= persist or same[i] >= stuck):
+            due = True
+    return saturated, due
 
 
 @njit(cache=True)
@@ -137,6 +144,9 @@ def load(n: int) -> None:
         counts,
         counts.copy(),
         zeros.copy(),
+        mask,
+        3,
+        5,
     )
     trusted, watch = judgeable(zeros, zeros, zeros, mask, mask, mask, zeros, zeros)
     outside(trusted, watch, zeros, zeros, mask)

@@ -163,7 +163,7 @@ class LoadCellMonitor:
         # the drive's friction and servo transients; stuck in motion too, before the
         # repeated reading misleads the tension loop
         limits = self.limits
-        saturated = loadcell_step(
+        saturated, due = loadcell_step(
             t,
             tq,
             t if views.loadcell_reading_N is None else views.loadcell_reading_N,
@@ -177,7 +177,26 @@ class LoadCellMonitor:
             self._count,
             self._same,
             self._last,
+            self.degraded,
+            self.persist,
+            self.stuck_ticks,
         )
+        out = self._verdicts(views, t, tq) if due else []
+        for i in self._saturated.update(saturated):
+            out.append(
+                Verdict(
+                    "loadcell_saturated",
+                    Severity.WARN,
+                    self.limits.names[i],
+                    f"load cell at its {self.limits.loadcell_range_N[i]:g} N range",
+                    views.time_s,
+                    {"loadcell_N": float(t[i])},
+                )
+            )
+        return out
+
+    def _verdicts(self, views: CableViews, t: np.ndarray, tq: np.ndarray) -> list[Verdict]:
+        """The disagreement and stuck verdicts that are due (each swaps to the torque view)."""
         out = []
         for i in ((self._count >= self.persist) & ~self.degraded).nonzero()[0]:
             out.append(
@@ -197,17 +216,6 @@ class LoadCellMonitor:
                     f"load cell stuck at {t[i]:.3f} N for {self._same[i]} fresh readings "
                     f"(its noise is {self.limits.noise_band_N[i] / 4:g} N rms)",
                     {"loadcell_N": float(t[i]), "stuck_readings": float(self._same[i])},
-                )
-            )
-        for i in self._saturated.update(saturated):
-            out.append(
-                Verdict(
-                    "loadcell_saturated",
-                    Severity.WARN,
-                    self.limits.names[i],
-                    f"load cell at its {self.limits.loadcell_range_N[i]:g} N range",
-                    views.time_s,
-                    {"loadcell_N": float(t[i])},
                 )
             )
         return out
