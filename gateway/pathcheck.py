@@ -80,10 +80,11 @@ class PoseChecker:
         self.t_high_N = model.t_max_N - limits.headroom_N
         self.qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
         self.required_margin_N = limits.wfw_margin_warn_N
-        # the first check loads numba's kinematics (after an upgrade it compiles them:
-        # seconds) and sets the QP up, ~5 ms: here, while the daemon starts, not in the
-        # tick that takes the first move_to (an overrun) or in the first move's path check
-        self(model.home_pose, np.ones(model.n_cables, dtype=bool))
+        # the first check loads numba's kinematics and the plan's inertial wrench (after
+        # an upgrade it compiles them: seconds) and sets the QP up, ~5 ms: here, while the
+        # daemon starts, not in the tick that takes the first move_to (an overrun) or in
+        # the first move's path check (its worker beside the cycle on two cores)
+        self(model.home_pose, np.ones(model.n_cables, dtype=bool), np.zeros(model.pattern.dof))
 
     def __call__(
         self, pose: np.ndarray, active: np.ndarray, acceleration: np.ndarray | None = None
