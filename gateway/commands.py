@@ -46,6 +46,24 @@ class Jog(_Command):
         return self
 
 
+class Calibrate(_Command):
+    """Geometric self-calibration: ``poses`` rest poses (default the profile's
+    ``commissioning.calibration_poses``) chosen inside the WFW (``seed``), within ±
+    ``angle_rad`` of the home orientation; ``platform``: identify the platform anchors too."""
+
+    poses: Annotated[int, Field(ge=1, le=500)] | None = None
+    seed: Annotated[int, Field(ge=0)] = 0
+    angle_rad: Annotated[float, Field(ge=0, le=1.0)] | None = None
+    platform: bool = False
+
+
+class LoadCells(_Command):
+    """Load-cell calibration at ``poses`` rest poses (default ``commissioning.loadcell_poses``)."""
+
+    poses: Annotated[int, Field(ge=1, le=500)] | None = None
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
 MODELS: dict[str, type[_Command]] = {
     "enable": NoArguments,
     "disable": NoArguments,
@@ -56,6 +74,10 @@ MODELS: dict[str, type[_Command]] = {
     "stop": NoArguments,
     "estop": NoArguments,
     "reset": NoArguments,
+    "home": NoArguments,
+    "calibrate": Calibrate,
+    "loadcells": LoadCells,
+    "retension": NoArguments,
 }
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import json
 import time
 from collections import deque
 from typing import Any
@@ -42,7 +43,7 @@ from gateway.handlers import (
 from gateway.motion import Motion
 from gateway.pathcheck import PathChecker
 from gateway.poseframe import PoseFrame
-from gateway.procedures.base import Context, Outcome, Procedure
+from gateway.procedures.base import Context, Found, Outcome, Procedure, Progress
 from gateway.procedures.pretension import Pretension
 from gateway.records import STAGES, Event, Outbox, TickRecord, Timing
 from gateway.robot import RobotModel
@@ -51,7 +52,7 @@ from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Verdict
 from gateway.safety.views import CableViews
 from gateway.setpoints import CableSetpoints
-from gateway.state import Mode, refusal
+from gateway.state import PROCEDURES, Mode, refusal
 from gateway.supervision import Causes, MonitorSet, Watch
 from gateway.ticker import Ticker
 from gateway.trajectory import Plan, Sample
@@ -108,9 +109,17 @@ class Cycle:
         self.timing = Timing()
         self.outbox = Outbox(queue_size)
         self.procedure: Procedure | None = None
-        """The running commissioning procedure (stepped in cable mode)."""
+        """The running procedure (pretension, commissioning)."""
+        self.held_pose: np.ndarray | None = None
+        """Where a cable-mode procedure holds the platform (the distribution's pose)."""
+        self.cumulative_creep_m = np.zeros(n)
+        """Creep since the geometric calibration (the calibration record's last entry)."""
+        self.reports: deque[dict[str, Any]] = deque(maxlen=16)
+        """The reports of the last procedures, newest last."""
         self.pretension = Pretension(self.control, self.limits.names)
+        self.procedure_limits = self.motion.pose_limits.scaled(robot.commissioning.speed_fraction)
         self.after_stop = Mode.HOLDING
+        self._progress: Progress | None = None
         self._stop = asyncio.Event()
         self.ticker: Ticker | None = None
         """The running (or last) ticker: lateness and overruns of the deadlines."""
@@ -152,6 +161,7 @@ class Cycle:
         fb, self.now = await first_feedback(
             self.driver, self.setpoints, self.n, next_sync, self.period_s, timeout_s
         )
+        self.estimator.tare(fb)
         self.feedback = fb
         self.motion.cmd_s = self.now
         self.estimator.reference(fb, self.model.home_pose)
@@ -221,6 +231,7 @@ class Cycle:
         t0 = time.perf_counter()
         self._catch_up(now)
         fb = await self.driver.exchange(self.setpoints, now + 0.9 * self.period_s)
+        self.estimator.tare(fb)
         self.feedback = fb
         t1 = time.perf_counter()
         motion = self.motion
@@ -336,6 +347,11 @@ class Cycle:
         if mode is Mode.JOGGING and self.now > motion.jog_until_s:
             self.begin_stop("jog not renewed (dead man)", Mode.HOLDING)
         motion.sample(t_next)
+        if mode in PROCEDURES and self.procedure is not None:
+            if motion.pose_mode and motion.plan is not None and motion.plan.done(t_next):
+                motion.plan = None
+            self._procedure_step(views)
+            return
         if motion.pose_mode:
             if motion.plan is None:
                 return
@@ -349,9 +365,7 @@ class Cycle:
                 if self.mode in (Mode.MOVING, Mode.STOPPING):
                     self.set_mode(self.after_stop, "motion done")
             return
-        if mode is Mode.PRETENSIONING:
-            self._procedure_step(views)
-        elif motion.jog_cable is not None:
+        if motion.jog_cable is not None:
             why = motion.cable_jog_limit(views.tension_loadcell_N)
             if why is not None:
                 self.begin_stop(why, Mode.HOLDING)
@@ -365,29 +379,70 @@ class Cycle:
                 self.set_mode(self.after_stop, "motion done")
 
     def _procedure_context(self, views: CableViews) -> Context:
+        fb, motion = self.feedback, self.motion
+        assert fb is not None
         return Context(
             self.now,
             self.period_s,
             views.tension_N(self.degraded),
             self.tension.desired_N,
+            views.tension_loadcell_N,
             self.estimator.winch.axial_stiffness_N / views.drum_length_m,
             self.active,
-            self.motion.cable_limits.velocity,
+            motion.cable_limits.velocity,
+            self.estimator.winch.length_per_rad_m * fb.drum_angle_rad[: self.n],
+            views.drum_length_m,
+            self.estimator.pose,
+            motion.pose_cmd.position,
+            self._distribution_pose(),
+            motion.plan is None,
+            self.paths.run,
         )
 
     def _procedure_step(self, views: CableViews) -> None:
         """Step the running procedure: its cable velocities through ruckig (within the
         cable limits), then its outcome — done: the pose is taken over; failed: fault."""
-        procedure = self.procedure
+        procedure, motion = self.procedure, self.motion
         assert procedure is not None
         step = procedure.step(self._procedure_context(views))
-        self.motion.cable_velocity(step.velocity_m_s)
-        if step.outcome is Outcome.DONE:
-            self.procedure = None
-            take_pose_over(self, views, step.message)
-        elif step.outcome is Outcome.FAILED:
-            self.procedure = None
+        if step.goto is not None:
+            motion.go_to(step.goto, self.procedure_limits)
+        elif step.velocity_m_s is not None and not motion.pose_mode:
+            motion.cable_velocity(step.velocity_m_s)
+        if step.pose is not None:
+            self.held_pose = step.pose
+        if step.progress is not None and step.progress != self._progress:
+            self._progress = p = step.progress
+            self.event("progress", f"{procedure.name}: step {p.step} of {p.of}: {p.what}")
+        if step.outcome is Outcome.RUNNING:
+            return
+        self.procedure = None
+        if step.report:
+            self.reports.append(step.report)
+            self.event("report", json.dumps(step.report))
+        if step.outcome is Outcome.FAILED:
             fault_stop(self, step.message)
+        elif step.found is not None:
+            self._found(views, step.found, step.message)
+        elif motion.pose_mode:
+            motion.hold_here()
+            self.set_mode(Mode.READY, step.message)
+        else:
+            take_pose_over(self, views, step.message)
+
+    def _found(self, views: CableViews, found: Found, why: str) -> None:
+        """Reference the lengths on what a procedure found (bumpless: the drives keep their
+        setpoints, re-expressed on the new reference), then take that pose over."""
+        fb = self.feedback
+        assert fb is not None
+        motion = self.motion
+        setpoint_rad = self.estimator.motor_angle_for(motion.cable_cmd.position)
+        self.estimator.found(fb, found.pose, found.offsets_m)
+        motion.cable_cmd = motion.cable_cmd._replace(
+            position=self.estimator.motor_unstretched_m(setpoint_rad)
+        )
+        self.monitors.creep.restart()
+        take_pose_over(self, views, why, found.pose)
 
     def start_procedure(self, procedure: Procedure, mode: Mode, why: str) -> str | None:
         """Run ``procedure`` in cable mode (state ``mode``), or say why it cannot start."""
@@ -399,8 +454,9 @@ class Cycle:
         refused = procedure.start(self._procedure_context(views))
         if refused is not None:
             return refused
-        self.procedure = procedure
-        self.motion.pose_mode = False
+        self.procedure, self.held_pose, self._progress = procedure, None, None
+        if not procedure.pose_mode:
+            self.motion.pose_mode = False
         self.motion.plan = None
         self.set_mode(mode, why)
         return None
@@ -416,10 +472,8 @@ class Cycle:
         if self.mode in _DRIVES_OFF:
             tension.hold(views.tension_N(self.degraded), self.active)
             return
-        ref = self.estimator.ref
-        assert ref is not None
         pose_mode = motion.pose_mode
-        pose = motion.pose_cmd.position if pose_mode else ref.pose
+        pose = self._distribution_pose()
         accel = motion.pose_cmd.acceleration if pose_mode else np.zeros(self.dof)
         sample = tension.update(self.now, pose, accel, self.active, pose_mode)
         if sample is not None:
@@ -427,6 +481,18 @@ class Cycle:
             react(self, wfw.update(self.now, sample.feasible, sample.margin_N, sample.reason))
         if pose_mode:
             tension.admit(views.tension_N(self.degraded), self.active & ~self.degraded)
+
+    def _distribution_pose(self) -> np.ndarray:
+        """The commanded pose in pose mode; in cable mode where the procedure holds the
+        platform, else the reference pose (until the pose is taken over, pretension holds
+        the platform at the homing pose)."""
+        if self.motion.pose_mode:
+            return self.motion.pose_cmd.position
+        if self.held_pose is not None:
+            return self.held_pose
+        ref = self.estimator.ref
+        assert ref is not None
+        return ref.pose
 
     def _write_setpoints(self) -> None:
         m = self.motion

@@ -24,7 +24,7 @@ from gateway.profile.schema import Robot, ZenohSettings
 from gateway.realtime import RealtimeError, check_realtime, make_realtime
 from gateway.recorder import Recorder
 from gateway.robot import RobotModel
-from gateway.state import Mode, refusal
+from gateway.state import PROCEDURES, Mode, refusal
 from gateway.telemetry.auth import Verifier, create_key, default_key_path, load_key
 from gateway.telemetry.bridge import ZenohBridge
 from gateway.telemetry.endpoints import exposure_warnings
@@ -39,7 +39,7 @@ from gateway.telemetry.session import (
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """A controlled stop: Ctrl-C, a supervisor's stop, the terminal closed."""
 STOP_TIMEOUT_S = 10.0
-MOTION = frozenset({Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING})
+MOTION = PROCEDURES | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING}
 """States a controlled stop waits out."""
 
 

@@ -200,6 +200,12 @@ class Estimator:
         """The estimate one tick earlier (the warm start extrapolates from the two)."""
         self.fk: ForwardResult | None = None
         self._subsets: dict[bytes, Geometry] = {}
+        winches = [c.winch for c in model.profile.cables]
+        offset = np.array([w.load_cell_offset_N for w in winches])
+        gain = np.array([w.load_cell_gain for w in winches])
+        calibrated = np.any(offset != 0.0) or np.any(gain != 1.0)
+        self._cells = (offset, gain) if calibrated else None
+        """The load cells' offsets and gains (None: all 0 and 1, nothing to do)."""
 
     def _geometry_of(self, active: np.ndarray) -> Geometry:
         """The geometry of the active cables (a dropped cable has no length to fit)."""
@@ -225,6 +231,29 @@ class Estimator:
         )
         self.pose = self._previous_pose = self.ref.pose.copy()
         return self.ref
+
+    def found(self, feedback: Feedback, pose: np.ndarray, offsets_m: np.ndarray) -> Reference:
+        """Take the platform to be at ``pose`` now with each cable's unstretched length at
+        drum angle 0 ``offsets_m`` (N,) (homing found both): L0 = c + ρ·θ_drum."""
+        n = self.n
+        drum = feedback.drum_angle_rad[:n].copy()
+        self.ref = Reference(
+            np.asarray(pose, float).copy(),
+            drum,
+            feedback.position[:n].copy(),
+            feedback.position[n:].copy(),
+            np.asarray(offsets_m, dtype=float) + self.winch.length_per_rad_m * drum,
+        )
+        self.pose = self._previous_pose = self.ref.pose.copy()
+        return self.ref
+
+    def tare(self, feedback: Feedback) -> None:
+        """The load cells' calibration, in place on this tick's copy: t = (m − o)/g (N,)."""
+        if self._cells is not None:
+            offset, gain = self._cells
+            cells = feedback.tension_N[: self.n]
+            cells -= offset
+            cells /= gain
 
     def unstretched_m(self, drum_rad: np.ndarray) -> np.ndarray:
         """L0 (N,) for drum angles (N,) on the reference."""

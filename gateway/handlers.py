@@ -13,11 +13,17 @@ from typing import Any, Protocol
 import numpy as np
 
 from drivers.driver import Feedback, PowerTarget, WinchDriver
-from gateway.commands import Jog, MoveTo, Reply
+from gateway.commands import Calibrate, Jog, LoadCells, MoveTo, Reply
 from gateway.distribution import Distribution
 from gateway.estimate import Estimator
 from gateway.motion import Motion
+from gateway.pathcheck import PathChecker
 from gateway.procedures.base import Procedure
+from gateway.procedures.calibrate import Calibrate as CalibrateProcedure
+from gateway.procedures.calibrate import CalibrationRequest, plan_calibration
+from gateway.procedures.calibrate import LoadCells as LoadCellsProcedure
+from gateway.procedures.home import Home, Retension
+from gateway.procedures.poses import PoseRequest
 from gateway.profile.schema import Control
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
@@ -49,6 +55,9 @@ class Host(Protocol):
     active: np.ndarray
     degraded: np.ndarray
     pretension: Procedure
+    paths: PathChecker
+    cumulative_creep_m: np.ndarray
+    """(N,) creep since the geometric calibration (re-tension adds to it in place)."""
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
 
@@ -93,6 +102,95 @@ def pretension(host: Host, _: Any) -> Result:
     return Reply(True) if why is None else Reply(False, f"pretension: {why}")
 
 
+def home(host: Host, _: Any) -> Result:
+    procedure = Home(host.model, host.control, host.model.profile.commissioning)
+    return _started(host, procedure, Mode.HOMING, "home: tensioned excursions to find the pose")
+
+
+def retension(host: Host, _: Any) -> Result:
+    procedure = Retension(
+        host.model, host.control, host.model.profile.commissioning, host.cumulative_creep_m
+    )
+    return _started(
+        host, procedure, Mode.RETENSIONING, "retension: measuring the creep of every cable"
+    )
+
+
+def calibrate(host: Host, cmd: Calibrate) -> Result:
+    c = host.model.profile.commissioning
+    count = cmd.poses if cmd.poses is not None else c.calibration_poses
+    angle = cmd.angle_rad if cmd.angle_rad is not None else c.calibration_angle_rad
+    request = CalibrationRequest(
+        PoseRequest(host.motion.pose_cmd.position.copy(), count, angle, cmd.seed),
+        platform=cmd.platform,
+    )
+
+    def make(route: np.ndarray) -> Procedure:
+        return CalibrateProcedure(host.model, host.control, c, route, platform=cmd.platform)
+
+    return _planned(host, request, make, "calibrate")
+
+
+def loadcells(host: Host, cmd: LoadCells) -> Result:
+    c = host.model.profile.commissioning
+    count = cmd.poses if cmd.poses is not None else c.loadcell_poses
+    request = CalibrationRequest(
+        PoseRequest(
+            host.motion.pose_cmd.position.copy(),
+            count,
+            c.calibration_angle_rad,
+            cmd.seed,
+            design=False,
+        ),
+        geometric=False,
+    )
+
+    def make(route: np.ndarray) -> Procedure:
+        return LoadCellsProcedure(host.model, host.control, c, route)
+
+    return _planned(host, request, make, "loadcells")
+
+
+def _started(host: Host, procedure: Procedure, mode: Mode, why: str) -> Reply:
+    refused = host.start_procedure(procedure, mode, why)
+    return Reply(True) if refused is None else Reply(False, f"{procedure.name}: {refused}")
+
+
+def _planned(
+    host: Host,
+    request: CalibrationRequest,
+    make: Callable[[np.ndarray], Procedure],
+    name: str,
+) -> asyncio.Future[Reply]:
+    """Plan the route off the tick, then start the tour (state calibrating); the reply says
+    how many rest poses, or why not (a parameter the poses cannot identify, too few poses
+    inside the WFW, the robot no longer at rest)."""
+    planned = host.paths.run(plan_calibration, request)
+
+    async def start() -> Reply:
+        try:
+            plan = await planned
+        except Exception as error:  # the planner failed: refuse with its reason
+            return Reply(False, f"{name}: planning failed: {error}")
+        if plan.refused:
+            return Reply(False, f"{name}: {plan.refused}")
+        if host.mode not in AT_REST:
+            return Reply(
+                False,
+                f"{name}: the robot left rest ({host.mode.value}) while the poses were planned",
+            )
+        reply = _started(
+            host, make(plan.poses), Mode.CALIBRATING, f"{name}: {len(plan.poses)} rest poses"
+        )
+        if reply.ok:
+            return Reply(
+                True, result={"rest_poses": len(plan.poses), "poses": plan.poses.round(5).tolist()}
+            )
+        return reply
+
+    return asyncio.ensure_future(start())
+
+
 def move_to(host: Host, cmd: MoveTo) -> Result:
     reply = host.motion.request_move(cmd, host.active)
     if isinstance(reply, str):
@@ -121,8 +219,9 @@ def stop(host: Host, _: Any) -> Result:
         motion.stop()
         host.set_mode(Mode.HOLDING, "stop: move not started")
     else:
-        # a cable jog started from a known pose: it ends in one again (found anew)
-        known = motion.pose_mode or motion.jog_cable is not None
+        # a cable jog or re-tension started from a known pose ends in one again (found
+        # anew); an interrupted homing leaves the pose unknown (enabled: home again)
+        known = motion.pose_mode or motion.jog_cable is not None or host.mode is Mode.RETENSIONING
         host.begin_stop("stop: coming to rest", Mode.HOLDING if known else Mode.ENABLED)
     return Reply(True)
 
@@ -197,25 +296,30 @@ def on_break(host: Host, i: int) -> None:
     host.set_mode(Mode.FAULT, f"cable {name} broke: {why}")
 
 
-def take_pose_over(host: Host, views: CableViews, why: str) -> None:
-    """Cable mode → pose mode at the FK estimate (a procedure found the pose), bumpless:
-    the length offsets absorb what the estimate got wrong; the encoders are armed."""
+def take_pose_over(
+    host: Host, views: CableViews, why: str, found: np.ndarray | None = None
+) -> None:
+    """Cable mode → pose mode at the FK estimate, or at the pose a procedure ``found``
+    (dof,), bumpless: the length offsets absorb what the estimate got wrong; the encoders
+    are armed."""
     fk = host.estimator.fk
-    if fk is None or not fk.converged:
+    if found is None and (fk is None or not fk.converged):
         fault_stop(host, f"pose estimate did not converge: {fk.reason if fk else 'none'}")
         return
-    pose = host.estimator.pose.copy()
+    pose = host.estimator.pose.copy() if found is None else found.copy()
     host.motion.enter_pose(pose)
     host.tension.admittance_m = np.zeros(host.n)
     host.distribute(views)
     host.lengths.take_over(host.motion.cable_cmd.position, pose, host.tension.desired_N)
     host.monitors.encoders.arm(views)
     host.set_mode(Mode.PRETENSIONED, why)
-    host.set_mode(
-        Mode.READY,
-        f"pose estimate {np.round(pose, 4).tolist()} (rms residual "
-        f"{fk.rms_residual_m * 1e3:.2f} mm)",
+    where = (
+        f"pose found {np.round(pose, 4).tolist()}"
+        if found is not None or fk is None
+        else f"pose estimate {np.round(pose, 4).tolist()} (rms residual "
+        f"{fk.rms_residual_m * 1e3:.2f} mm)"
     )
+    host.set_mode(Mode.READY, where)
 
 
 def react(host: Host, verdicts: list[Verdict]) -> None:
@@ -269,5 +373,9 @@ HANDLERS: dict[str, Callable[[Host, Any], Result]] = {
     "stop": stop,
     "estop": estop,
     "reset": reset,
+    "home": home,
+    "calibrate": calibrate,
+    "loadcells": loadcells,
+    "retension": retension,
 }
 """One handler per command of :data:`gateway.commands.MODELS`."""

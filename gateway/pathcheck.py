@@ -18,8 +18,10 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -162,6 +164,11 @@ def _exit_with(parent: int) -> None:
     os._exit(0)
 
 
+def _call_in_worker(fn: Callable[[PoseChecker, Any], Any], arg: Any) -> Any:
+    assert _worker is not None, "worker not started"
+    return fn(_worker[0], arg)
+
+
 def _check_in_worker(request: PathRequest) -> PathVerdict:
     assert _worker is not None, "worker not started"
     checker, planner = _worker
@@ -200,6 +207,20 @@ class PathChecker:
             return future
         submitted: Future[PathVerdict] = self._pool.submit(_check_in_worker, request)
         return asyncio.wrap_future(submitted, loop=loop)
+
+    def run(self, fn: Callable[[PoseChecker, Any], Any], arg: Any) -> asyncio.Future[Any]:
+        """fn(checker, arg) off the tick (a procedure's planning or fit): in the worker,
+        or inline (lockstep: deterministic) before it is started; ``fn`` a module-level
+        function and ``arg`` picklable."""
+        loop = asyncio.get_running_loop()
+        if self._pool is None:
+            future: asyncio.Future[Any] = loop.create_future()
+            try:
+                future.set_result(fn(self.inline, arg))
+            except Exception as error:  # the procedure reads it from the future
+                future.set_exception(error)
+            return future
+        return asyncio.wrap_future(self._pool.submit(_call_in_worker, fn, arg), loop=loop)
 
     def close(self) -> None:
         if self._pool is not None:

@@ -6,6 +6,9 @@ state and the reason, and changes nothing. Monitor verdicts move the machine on 
 
     unconfigured ─configure→ configured ─enable→ enabled ─pretension→ pretensioning
       → pretensioned → ready ─move_to→ moving ─(done)→ holding ─move_to→ moving …
+      enabled/ready/holding ─home→ homing ─(found)→ ready
+      ready/holding ─retension→ retensioning ─(found)→ ready
+      ready/holding ─calibrate|loadcells→ calibrating ─(report)→ ready
       ready/holding ─jog→ jogging;  moving/jogging/pretensioning ─stop|hold→ stopping → holding
       any powered state ─fault verdict→ fault (stop, hold);  ─estop→ estop (drive quick stop)
       fault/estop ─reset→ enabled;  enabled…holding ─disable→ configured
@@ -29,6 +32,12 @@ class Mode(StrEnum):
     JOGGING = "jogging"
     HOLDING = "holding"
     STOPPING = "stopping"
+    HOMING = "homing"
+    """The homing procedure: tensioned excursions in cable mode, then the pose is found."""
+    CALIBRATING = "calibrating"
+    """A calibration tour of rest poses (geometry or load cells) in pose mode."""
+    RETENSIONING = "retensioning"
+    """Re-tension: homing again, the creep since the last reference measured."""
     FAULT = "fault"
     ESTOP = "estop"
 
@@ -39,6 +48,9 @@ POWERED = frozenset(Mode) - {Mode.UNCONFIGURED, Mode.CONFIGURED}
 AT_REST = frozenset({Mode.READY, Mode.HOLDING})
 """Tensioned, pose known, not moving: where moves and jogs may start."""
 
+PROCEDURES = frozenset({Mode.PRETENSIONING, Mode.HOMING, Mode.CALIBRATING, Mode.RETENSIONING})
+"""States in which a procedure object runs (DESIGN §8)."""
+
 ACCEPTS: dict[str, frozenset[Mode]] = {
     "enable": frozenset({Mode.CONFIGURED}),
     "disable": frozenset(
@@ -47,10 +59,12 @@ ACCEPTS: dict[str, frozenset[Mode]] = {
     "pretension": frozenset({Mode.ENABLED, Mode.PRETENSIONED, Mode.READY, Mode.HOLDING}),
     "move_to": AT_REST,
     "jog": AT_REST | {Mode.JOGGING},
-    "hold": frozenset(
-        {Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.READY, Mode.HOLDING}
-    ),
-    "stop": frozenset({Mode.PRETENSIONING, Mode.PLANNING, Mode.MOVING, Mode.JOGGING}),
+    "home": AT_REST | {Mode.ENABLED},
+    "calibrate": AT_REST,
+    "loadcells": AT_REST,
+    "retension": AT_REST,
+    "hold": PROCEDURES | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.READY, Mode.HOLDING},
+    "stop": PROCEDURES | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING},
     "estop": POWERED - {Mode.ESTOP},
     "reset": frozenset({Mode.FAULT, Mode.ESTOP}),
 }
@@ -61,6 +75,10 @@ _WHY = {
     "pretension": "the drives must be enabled and the platform at rest",
     "move_to": "a move starts only from ready or holding",
     "jog": "a jog starts only from ready, holding or jogging",
+    "home": "homing starts from enabled, or at rest (ready or holding)",
+    "calibrate": "a calibration starts at rest from a known pose (ready or holding)",
+    "loadcells": "a load-cell calibration starts at rest from a known pose (ready or holding)",
+    "retension": "re-tension starts at rest from a known pose (ready or holding)",
     "hold": "nothing to hold",
     "stop": "nothing is moving",
     "estop": "the drives are not powered",

@@ -52,6 +52,9 @@ TENSIONED = frozenset(
         Mode.JOGGING,
         Mode.HOLDING,
         Mode.STOPPING,
+        Mode.HOMING,
+        Mode.CALIBRATING,
+        Mode.RETENSIONING,
     }
 )
 """States in which the cables are known to be tensioned (monitors of tension armed)."""

@@ -47,6 +47,10 @@ class Limits:
             axes(limits.linear_jerk_m_s3, limits.angular_jerk_rad_s3),
         )
 
+    def scaled(self, fraction: float) -> Limits:
+        """Every limit times ``fraction`` (a slower, gentler move)."""
+        return Limits(self.velocity * fraction, self.acceleration * fraction, self.jerk * fraction)
+
 
 class Sample(NamedTuple):
     position: np.ndarray

@@ -18,6 +18,7 @@ from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.emulator import Emulator
+from simhw.physics.truth import Truth
 
 _runs = itertools.count()
 
@@ -41,16 +42,22 @@ class Rig:
 
     @classmethod
     async def start(
-        cls, robot: Robot, seed: int = 0, start_up: bool = True, timed: bool = True
+        cls,
+        robot: Robot,
+        seed: int = 0,
+        start_up: bool = True,
+        timed: bool = True,
+        truth: Truth | None = None,
     ) -> Rig:
         """Emulator, ports and driver on the running loop; ``start_up`` configures the drives
         (leave it to :meth:`gateway.cycle.Cycle.configure` when a cycle drives the rig);
         ``timed``: frames take their bus time on the wires (lockstep; in real time the
-        loop's own latency is the wire's)."""
+        loop's own latency is the wire's); ``truth``: the emulator's hidden robot (default
+        drawn from ``seed``)."""
         loop = asyncio.get_running_loop()
         for bus in robot.can.buses if timed else ():
             time_channel(bus.url.removeprefix("inproc:"), loop, bus.bitrate, bus.data_bitrate)
-        emulator = Emulator(robot, seed)
+        emulator = Emulator(robot, seed, truth)
         emulator.start(loop)
         ports = open_ports(bus_list(robot))
         for port in ports.values():

@@ -94,6 +94,10 @@ class Winch(Strict):
     """Winch motor rated torque: the unit (‰) of CiA 402 torque objects."""
     level_wind_rated_torque_Nm: Positive = 0.5
     load_cell_range_N: Positive = 3000.0
+    load_cell_offset_N: float = 0.0
+    """The cell reads m = gain·t + offset (a calibration file sets both, see
+    :mod:`gateway.profile.calibration`); the gateway uses t = (m − offset)/gain."""
+    load_cell_gain: Positive = 1.0
     inertia_kg_m2: Positive = 2.2e-4
     """Motor rotor plus drum reflected through the gear (J_m + J_d/g²), for the torque
     feed-forward and the torque-derived tension."""
@@ -236,6 +240,34 @@ class Workspace(Strict):
     """[[min, max], ...] per position axis for workspace maps; default the anchor box."""
 
 
+class Commissioning(Strict):
+    """How the commissioning procedures move and measure (DESIGN §8)."""
+
+    homing_box_m: Positive = 0.1
+    """At power-on the platform rests within ± this of the home position (per axis)."""
+    homing_box_rad: Positive = 0.05
+    """… and within ± this of the home orientation (per angle)."""
+    excursion_m: Positive = 0.03
+    """Homing's tensioned excursions: ± this along each position axis from where it rests."""
+    excursion_rad: Positive = 0.03
+    """… and ± this about each rotation axis."""
+    settle_s: Positive = 0.6
+    """Time at rest (tensions within the pretension tolerance) before a pose is measured."""
+    average_s: Positive = 0.4
+    """Time over which each rest measurement is averaged."""
+    calibration_poses: int = Field(default=24, ge=1)
+    """Rest poses of a geometric calibration (chosen inside the WFW)."""
+    calibration_angle_rad: NonNegative = 0.05
+    """Orientation range of the calibration poses around the home orientation (± per angle)."""
+    loadcell_poses: int = Field(default=8, ge=1)
+    speed_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
+    """Moves between measurement poses at this fraction of the profile's move limits."""
+    loadcell_gain_tolerance: Positive = 0.05
+    """A load cell whose identified gain is off 1 by more than this is flagged bad."""
+    creep_inspect_fraction: Positive = 0.005
+    """Cumulative creep beyond this fraction of a cable's length: inspect or replace it."""
+
+
 class ZenohTls(Strict):
     """zenoh's TLS link (its ``transport/link/tls`` settings): PEM files, relative to the
     profile file."""
@@ -314,6 +346,7 @@ class Robot(Strict):
     can: CanTopology = CanTopology()
     workspace: Workspace = Workspace()
     control: Control = Control()
+    commissioning: Commissioning = Commissioning()
     zenoh: ZenohSettings = ZenohSettings()
 
     @model_validator(mode="before")

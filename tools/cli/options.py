@@ -8,8 +8,10 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from gateway.profile.calibration import Calibration
+from gateway.profile.calibration import load_calibrated as load_calibrated_profile
 from gateway.profile.loader import ProfileError, load_profile
-from gateway.profile.schema import ZenohSettings
+from gateway.profile.schema import Robot, ZenohSettings
 from gateway.robot import RobotModel
 from gateway.telemetry.endpoints import DEFAULT_ENDPOINT
 from tools import kin as kin_cmd
@@ -70,12 +72,20 @@ def cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int
         fail(str(error), 2)
 
 
-def load_model(path: Path) -> RobotModel:
+def load_calibrated(
+    path: Path, calibration: Path | None = None
+) -> tuple[Robot, Calibration | None]:
+    """The profile merged with its calibration record (``calibration``, or the
+    ``<profile>.calibration.yaml`` beside it when there is one); exit 1 on a bad file."""
     try:
-        return RobotModel.from_profile(load_profile(path))
+        return load_calibrated_profile(path, load_profile(path), calibration)
     except ProfileError as error:
         fail(str(error), 1)
         raise  # unreachable, for the type checker
+
+
+def load_model(path: Path, calibration: Path | None = None) -> RobotModel:
+    return RobotModel.from_profile(load_calibrated(path, calibration)[0])
 
 
 def pose_arg(model: RobotModel, text: str | None, flag: str = "--pose") -> np.ndarray:

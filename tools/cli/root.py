@@ -12,6 +12,7 @@ import typer
 
 from tools.cli.bench import bench_app
 from tools.cli.can import can_app
+from tools.cli.commission import commission_app
 from tools.cli.daemon import daemon_app
 from tools.cli.faults import faults_app
 from tools.cli.model import busload_app, kin_app, profile_app
@@ -28,6 +29,7 @@ app.add_typer(bench_app, name="bench")
 app.add_typer(busload_app, name="busload")
 app.add_typer(can_app, name="can")
 app.add_typer(faults_app, name="faults")
+app.add_typer(commission_app, name="commission")
 app.registered_commands += daemon_app.registered_commands + site_app.registered_commands
 
 

@@ -1,0 +1,280 @@
+"""Homing (initial-pose self-calibration) and re-tension: find the pose and every cable's
+length offset from small tensioned excursions (DESIGN §8).
+
+At power-on the platform rests somewhere in the homing box and the drum encoders know
+lengths only up to an offset each. From where it rests, the platform is moved in cable space
+by ± ``excursion`` along each pose axis (the length changes that the profile's geometry
+predicts at the first estimate), with the tension loop of pretension on top, so that every
+cable stays at the distribution of the pose it is meant to be at; at each rest pose the
+drum lengths ρθ and tensions are averaged. K = 2·dof + 2 rest poses give K·N length
+equations for N offsets and K·dof pose coordinates (:func:`gateway.model.identify.identify`
+with the anchors fixed) — determined when K·(N − dof) ≥ N, so a robot with no more cables
+than pose coordinates cannot home this way (refused). Re-tension is the same measurement:
+the offsets found minus those in use are each cable's creep since the last reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum, auto
+from typing import Any
+
+import numpy as np
+
+from gateway.model.identify import Fit, RestSample, UnidentifiableError, identify
+from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.procedures.base import Context, Found, Outcome, Progress, Step
+from gateway.procedures.pretension import tension_loop
+from gateway.procedures.rest import RestMeter
+from gateway.profile.schema import Commissioning, Control
+from gateway.robot import RobotModel
+
+SHORTEST_LEG_S = 0.5
+
+
+@dataclass(frozen=True)
+class HomeProblem:
+    """What the fit needs (picklable: it runs in the path-check worker)."""
+
+    geometry: Geometry
+    samples: list[RestSample]
+    stiffness_N: np.ndarray
+    names: tuple[str, ...]
+    axes: tuple[str, ...]
+
+
+def solve_home(_checker: Any, problem: HomeProblem) -> Fit:
+    return identify(
+        problem.geometry,
+        problem.samples,
+        problem.stiffness_N,
+        problem.names,
+        problem.axes,
+        base=False,
+    )
+
+
+class _Phase(Enum):
+    MEASURE = auto()
+    LEG = auto()
+    SOLVE = auto()
+
+
+def excursions(model: RobotModel, commissioning: Commissioning) -> np.ndarray:
+    """(K, dof) pose offsets from the start: 0, then ± along each axis, then 0 again."""
+    dof, dim = model.pattern.dof, model.pattern.dim
+    rows = [np.zeros(dof)]
+    for axis in range(dof):
+        step = commissioning.excursion_m if axis < dim else commissioning.excursion_rad
+        for sign in (1.0, -1.0):
+            row = np.zeros(dof)
+            row[axis] = sign * step
+            rows.append(row)
+    rows.append(np.zeros(dof))
+    return np.array(rows)
+
+
+class Home:
+    """Cable mode: measure at rest, leg, measure … then fit (off the tick) and report where
+    the platform is; the cycle references its lengths on what was found. The excursions are
+    about the pose the tensions are distributed for (the homing pose when it starts right
+    after enable: its first rest measurement is then the pretension)."""
+
+    name = "home"
+    pose_mode = False
+
+    def __init__(self, model: RobotModel, control: Control, commissioning: Commissioning) -> None:
+        self.model, self.control, self.commissioning = model, control, commissioning
+        self.offsets = excursions(model, commissioning)
+        self.meter = RestMeter(
+            commissioning.settle_s, commissioning.average_s, control.pretension_tolerance_N
+        )
+        self._phase = _Phase.MEASURE
+        self._origin = model.home_pose.copy()
+        self._samples: list[RestSample] = []
+        self._future: Any = None
+        self._leg: tuple[float, float, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def count(self) -> int:
+        return len(self.offsets)
+
+    def _target(self, j: int) -> np.ndarray:
+        return self._origin + self.offsets[min(j, self.count - 1)]
+
+    def start(self, ctx: Context) -> str | None:
+        n, dof, k = self.model.n_cables, self.model.pattern.dof, self.count
+        if k * n < n + k * dof:
+            return (
+                f"{n} cables cannot home {dof} pose coordinates from lengths: {k} rest "
+                f"poses give {k * n} equations for {n + k * dof} unknowns (the robot needs "
+                f"more cables than pose coordinates)"
+            )
+        if not np.all(ctx.active):
+            return "every cable must be active (a dropped cable has no length to fit)"
+        self._origin = ctx.held_pose.copy()
+        self._samples, self._future, self._leg = [], None, None
+        self._phase = _Phase.MEASURE
+        self.meter.begin(ctx.now_s)
+        return None
+
+    def step(self, ctx: Context) -> Step:
+        loop, _ = tension_loop(ctx, self.control)
+        j = len(self._samples)
+        if self._phase is _Phase.LEG:
+            return self._leg_step(ctx, loop)
+        if self._phase is _Phase.SOLVE:
+            return self._solve_step(ctx, loop)
+        target = self._target(j)
+        sample = self.meter.update(ctx, target)
+        progress = Progress(j + 1, self.count, "measuring at rest")
+        if sample is None:
+            if self.meter.timed_out(ctx.now_s):
+                worst, by = self.meter.worst(ctx)
+                return self._hold(
+                    ctx,
+                    loop,
+                    target,
+                    Outcome.FAILED,
+                    f"{self.name}: cable {self.model.cable_names[worst]} not steady "
+                    f"({by:.1f} N from its desired) at rest pose {j + 1}",
+                )
+            return self._hold(ctx, loop, target, progress=progress)
+        self._samples.append(sample)
+        if len(self._samples) == self.count:
+            self._phase = _Phase.SOLVE
+            self._future = ctx.offload(solve_home, self._problem())
+            return self._hold(
+                ctx, loop, target, progress=Progress(self.count, self.count, "fitting")
+            )
+        self._begin_leg(ctx, target, self._target(j + 1))
+        return self._hold(ctx, loop, target, progress=progress)
+
+    def _problem(self) -> HomeProblem:
+        m = self.model
+        return HomeProblem(
+            m.geometry, self._samples, m.axial_stiffness_N, m.cable_names, m.pattern.pose_names
+        )
+
+    def _begin_leg(self, ctx: Context, start: np.ndarray, end: np.ndarray) -> None:
+        """A raised-cosine leg: Δl(s) = Δl·(1 − cos πs)/2, peak speed πΔl/2T within the
+        commissioning share of the cable limits."""
+        g = self.model.geometry
+        delta = inverse_kinematics(g, end).lengths_m - inverse_kinematics(g, start).lengths_m
+        speed = self.commissioning.speed_fraction * ctx.velocity_limit_m_s
+        duration = max(SHORTEST_LEG_S, float(np.max(np.pi * np.abs(delta) / (2 * speed))))
+        self._leg = (ctx.now_s, duration, delta, start, end)
+        self._phase = _Phase.LEG
+
+    def _leg_step(self, ctx: Context, loop: np.ndarray) -> Step:
+        assert self._leg is not None
+        begun, duration, delta, start, end = self._leg
+        s = min(1.0, (ctx.now_s - begun) / duration)
+        if s >= 1.0:
+            self._phase = _Phase.MEASURE
+            self.meter.begin(ctx.now_s)
+            return self._hold(ctx, loop, end)
+        feed = delta * (np.pi / (2 * duration)) * np.sin(np.pi * s)
+        pose = start + 0.5 * (1.0 - np.cos(np.pi * s)) * (end - start)
+        return self._hold(ctx, loop + feed, pose)
+
+    def _solve_step(self, ctx: Context, loop: np.ndarray) -> Step:
+        target = self._target(self.count)
+        if not self._future.done():
+            return self._hold(ctx, loop, target)
+        try:
+            fit: Fit = self._future.result()
+        except UnidentifiableError as error:
+            return self._hold(ctx, loop, target, Outcome.FAILED, f"{self.name}: {error}")
+        found = Found(fit.poses[-1].copy(), fit.offsets_m.copy())
+        return self._hold(
+            ctx, loop, target, Outcome.DONE, self.summary(fit), report=self.report(fit), found=found
+        )
+
+    def _hold(
+        self,
+        ctx: Context,
+        velocity: np.ndarray,
+        pose: np.ndarray,
+        outcome: Outcome = Outcome.RUNNING,
+        message: str = "",
+        progress: Progress | None = None,
+        report: dict[str, Any] | None = None,
+        found: Found | None = None,
+    ) -> Step:
+        limit = ctx.velocity_limit_m_s
+        return Step(
+            np.clip(velocity, -limit, limit),
+            pose,
+            outcome=outcome,
+            message=message,
+            progress=progress,
+            report=report or {},
+            found=found,
+        )
+
+    def summary(self, fit: Fit) -> str:
+        return (
+            f"{self.name}: pose {np.round(fit.poses[-1], 4).tolist()} from {self.count} rest "
+            f"poses (rms residual {fit.residual_rms_m * 1e6:.1f} µm)"
+        )
+
+    def report(self, fit: Fit) -> dict[str, Any]:
+        names, axes = self.model.cable_names, self.model.pattern.pose_names
+        last = self.count - 1
+        return {
+            "procedure": self.name,
+            "pose": fit.poses[-1].tolist(),
+            "pose_std": {a: fit.std[f"pose{last}.{a}"] for a in axes},
+            "offsets_m": dict(zip(names, fit.offsets_m.tolist(), strict=True)),
+            "rest_poses": self.count,
+            "residual_rms_m": fit.residual_rms_m,
+            "residual_before_rms_m": float(np.sqrt(np.mean(fit.residual_before_m**2))),
+            "condition": fit.condition,
+            "iterations": fit.iterations,
+        }
+
+
+class Retension(Home):
+    """Homing again from where the platform holds: the offsets found minus those in use
+    are each cable's creep (m, + longer) since the last reference; adding them to the
+    cumulative creep since the calibration, a cable past ``creep_inspect_fraction`` of its
+    length is named in ``inspect``."""
+
+    name = "retension"
+
+    def __init__(
+        self,
+        model: RobotModel,
+        control: Control,
+        commissioning: Commissioning,
+        cumulative_m: np.ndarray | None = None,
+    ) -> None:
+        super().__init__(model, control, commissioning)
+        n = model.n_cables
+        self.cumulative_m = np.zeros(n) if cumulative_m is None else cumulative_m
+        """(N,) creep since the geometric calibration, updated in place on each report."""
+        self._in_use = np.zeros(n)
+
+    def start(self, ctx: Context) -> str | None:
+        self._in_use = ctx.unstretched_m - ctx.drum_length_m
+        return super().start(ctx)
+
+    def report(self, fit: Fit) -> dict[str, Any]:
+        out = super().report(fit)
+        names = self.model.cable_names
+        creep = fit.offsets_m - self._in_use
+        total = self.cumulative_m + creep
+        length = inverse_kinematics(self.model.geometry, fit.poses[-1]).lengths_m
+        limit = self.commissioning.creep_inspect_fraction * length
+        self.cumulative_m[:] = total  # the cycle's running sum, for the next re-tension
+        out["creep_m"] = dict(zip(names, creep.tolist(), strict=True))
+        out["cumulative_creep_m"] = dict(zip(names, total.tolist(), strict=True))
+        out["inspect"] = [
+            f"{name}: creep {t * 1e3:.1f} mm is {100 * t / lv:.2f} % of its {lv:.2f} m "
+            f"(limit {100 * self.commissioning.creep_inspect_fraction:g} %): inspect or "
+            f"replace the cable"
+            for name, t, lv, lim in zip(names, total, length, limit, strict=True)
+            if abs(t) > lim
+        ]
+        return out

@@ -1,0 +1,82 @@
+"""A measurement at rest: wait until the tensions have settled, then average (DESIGN §8)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gateway.model.identify import RestSample
+from gateway.procedures.base import Context
+
+SETTLE_TIMEOUT_S = 15.0
+STEADY_FRACTION = 0.005
+"""Share of a cable's tension it may still move by and count as steady (kN cables creep
+along with the admittance by a few N per second)."""
+SMOOTHING_S = 0.05
+"""Time constant of the tension smoothing for the steadiness test (load-cell noise)."""
+"""A pose whose tensions do not settle within this (after arriving) fails the procedure."""
+
+
+class RestMeter:
+    """Settled: for ``settle_s`` every active cable's tension has been within
+    ``tolerance_N`` of its desired one, or (smoothed over :data:`SMOOTHING_S`) has not moved
+    more than ``tolerance_N``/2 + :data:`STEADY_FRACTION` of itself (steady where the
+    admittance leaves an offset);
+    then the drum lengths ρθ and the tensions are averaged over ``average_s`` (the
+    load-cell noise σ falls as 1/√(ticks))."""
+
+    def __init__(self, settle_s: float, average_s: float, tolerance_N: float) -> None:
+        self.settle_s, self.average_s, self.tolerance_N = settle_s, average_s, tolerance_N
+        self._begun_s = self._within_s = 0.0
+        self._settled = False
+        self._sums: list[np.ndarray] = []
+        self._count = 0
+        self._window: np.ndarray | None = None
+        self._smooth: np.ndarray | None = None
+
+    def begin(self, now_s: float) -> None:
+        self._begun_s, self._within_s, self._settled = now_s, now_s, False
+        self._sums, self._count, self._window, self._smooth = [], 0, None, None
+
+    def timed_out(self, now_s: float) -> bool:
+        return not self._settled and now_s - self._begun_s > SETTLE_TIMEOUT_S
+
+    def update(self, ctx: Context, pose_cmd: np.ndarray) -> RestSample | None:
+        """The averaged sample once it is complete, else None."""
+        if not self._settled:
+            t = ctx.tension_N
+            if self._smooth is None:
+                self._smooth = t.copy()
+            smooth = self._smooth
+            smooth += min(1.0, ctx.period_s / SMOOTHING_S) * (t - smooth)
+            window, active = self._window, ctx.active
+            near = np.all(np.abs(t - ctx.tension_desired_N)[active] < self.tolerance_N)
+            steady = window is not None and np.all(
+                (np.abs(smooth - window) < 0.5 * self.tolerance_N + STEADY_FRACTION * smooth)[
+                    active
+                ]
+            )
+            if not steady:
+                self._window = smooth.copy()
+            if not (near or steady):
+                self._within_s = ctx.now_s
+            elif ctx.now_s - self._within_s >= self.settle_s:
+                self._settled, self._begun_s = True, ctx.now_s
+                self._sums = [np.zeros_like(v) for v in self._values(ctx)]
+            return None
+        for total, value in zip(self._sums, self._values(ctx), strict=True):
+            total += value
+        self._count += 1
+        if ctx.now_s - self._begun_s < self.average_s:
+            return None
+        drum, tension, estimate, cell = (s / self._count for s in self._sums)
+        return RestSample(drum, tension, np.asarray(pose_cmd, dtype=float).copy(), estimate, cell)
+
+    @staticmethod
+    def _values(ctx: Context) -> tuple[np.ndarray, ...]:
+        return ctx.drum_length_m, ctx.tension_N, ctx.pose_estimate, ctx.tension_cell_N
+
+    def worst(self, ctx: Context) -> tuple[int, float]:
+        """The cable furthest from its desired tension and by how much (N)."""
+        error = np.where(ctx.active, np.abs(ctx.tension_N - ctx.tension_desired_N), 0.0)
+        worst = int(np.argmax(error))
+        return worst, float(error[worst])

@@ -1,0 +1,228 @@
+"""`cdpr-gateway commission {home,calibrate,loadcells,retension}`: run a procedure against the
+embedded emulator in lockstep (fast, deterministic), update the calibration record beside the
+profile, and write the report (JSON, Markdown, PNG).
+
+The session is what an integrator does on the real robot: enable, pretension, home (the pose
+is unknown until then), then the procedure. The emulator starts (seeded) anywhere in the
+profile's homing box; its truth is read only to score the result (``truth`` in the summary),
+never by the gateway.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from gateway.clock import run_lockstep
+from gateway.cycle import Cycle
+from gateway.model.identify import gauge_basis
+from gateway.profile.calibration import Calibration, CreepEntry, LoadCell
+from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from gateway.state import PROCEDURES, Mode
+from simhw.emulator import Emulator
+from simhw.faults import Creep
+from simhw.lockstep import Rig, on_inproc_buses
+from simhw.physics.truth import Truth
+
+PROCEDURE_NAMES = ("home", "calibrate", "loadcells", "retension")
+
+
+class CommissionError(RuntimeError):
+    """A procedure that was refused or failed (its reason)."""
+
+
+@dataclass
+class Session:
+    """What one commissioning run did: reports in order, timings, truth scores."""
+
+    robot: str
+    reports: list[dict[str, Any]] = field(default_factory=list)
+    timings: dict[str, dict[str, float]] = field(default_factory=dict)
+    truth: dict[str, Any] = field(default_factory=dict)
+    verdicts: list[str] = field(default_factory=list)
+
+
+def emulator_truth(robot: Robot, seed: int) -> Truth:
+    """The emulator's hidden robot: seeded anchor errors, and the platform resting anywhere
+    in the profile's homing box."""
+    box = robot.commissioning
+    return Truth.draw(
+        RobotModel.from_profile(robot),
+        seed,
+        pose_error_m=box.homing_box_m,
+        angle_error_rad=box.homing_box_rad,
+    )
+
+
+async def run_procedure(
+    cycle: Cycle,
+    name: str,
+    payload: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
+    timeout_s: float = 3600.0,
+) -> dict[str, Any]:
+    """Send ``name`` and wait until its procedure ends; its report, or CommissionError."""
+    loop = asyncio.get_running_loop()
+    seen = len(cycle.reports)
+    events = cycle.subscribe(1 << 16)
+    reply = await cycle.command(name, payload)
+    if not reply.ok:
+        raise CommissionError(reply.error)
+    end = loop.time() + timeout_s
+    while cycle.mode in PROCEDURES and loop.time() < end:
+        await asyncio.sleep(0.1)
+        while progress is not None and not events.empty():
+            item = events.get_nowait()
+            if getattr(item, "kind", None) == "progress":
+                progress(item.message)
+    if cycle.mode is not Mode.READY or len(cycle.reports) == seen:
+        last = [e.message for e in list(cycle.events)[-4:]]
+        raise CommissionError(f"{name} ended in {cycle.mode.value}: {'; '.join(last)}")
+    return cycle.reports[-1]
+
+
+def commission(
+    robot: Robot,
+    procedure: str,
+    seed: int = 1,
+    payload: dict[str, Any] | None = None,
+    creep_m_per_h: float = 0.0,
+    creep_hold_s: float = 0.0,
+    progress: Callable[[str], None] | None = None,
+    cumulative_creep_m: np.ndarray | None = None,
+) -> Session:
+    """Lockstep session: enable, home (its first rest measurement pretensions), then
+    ``procedure`` (home alone for ``home``). For
+    ``retension``, ``creep_m_per_h`` > 0 makes every cable creep (the emulator's creep
+    model) at that rate for ``creep_hold_s`` of holding first."""
+    if procedure not in PROCEDURE_NAMES:
+        raise ValueError(f"procedure {procedure!r}: one of {', '.join(PROCEDURE_NAMES)}")
+    robot = on_inproc_buses(robot)
+    session = Session(robot.name)
+
+    async def main() -> Session:
+        loop = asyncio.get_running_loop()
+        rig = await Rig.start(robot, seed=seed, start_up=False, truth=emulator_truth(robot, seed))
+        try:
+            cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
+            if cumulative_creep_m is not None:
+                cycle.cumulative_creep_m[:] = cumulative_creep_m
+            await cycle.configure()
+            task = asyncio.create_task(cycle.run())
+            try:
+                await asyncio.sleep(0.1)
+                reply = await cycle.command("enable")
+                if not reply.ok:
+                    raise CommissionError(reply.error)
+                await asyncio.sleep(0.1)
+                session.truth["before"] = score(cycle, rig.emulator)
+                steps = ["home"] if procedure == "home" else ["home", procedure]
+                for name in steps:
+                    if name == "retension" and creep_m_per_h > 0:
+                        await creep_for(rig.emulator, creep_m_per_h, creep_hold_s)
+                        session.truth["creep_m"] = creep_m_per_h * creep_hold_s / 3600.0
+                    t0, w0 = loop.time(), time.perf_counter()
+                    args = payload if name == procedure else None
+                    session.reports.append(await run_procedure(cycle, name, args, progress))
+                    session.timings[name] = {
+                        "simulated_s": round(loop.time() - t0, 3),
+                        "wall_s": round(time.perf_counter() - w0, 3),
+                    }
+                    session.truth[f"after_{name}"] = score(cycle, rig.emulator)
+                if procedure == "calibrate":
+                    names = cycle.model.cable_names
+                    session.truth["anchors"] = anchor_errors(
+                        session.reports[-1], rig.emulator.truth, names
+                    )
+            finally:
+                cycle.request_stop()
+                await task
+            session.verdicts = [e.message for e in cycle.events if e.verdict is not None]
+        finally:
+            rig.close()
+        return session
+
+    return run_lockstep(main())
+
+
+async def creep_for(emulator: Emulator, rate_m_per_h: float, hold_s: float) -> None:
+    """Every cable creeps at ``rate_m_per_h`` for ``hold_s`` (simulated), then stops."""
+    for name in emulator.model.cable_names:
+        emulator.inject(Creep(kind="creep", cable=name, rate_m_per_h=rate_m_per_h), 0.0, hold_s)
+    await asyncio.sleep(hold_s + 0.1)
+
+
+def score(cycle: Cycle, emulator: Emulator) -> dict[str, Any]:
+    """The gateway's pose estimate against the true pose (the emulator's truth)."""
+    dim = cycle.model.pattern.dim
+    error = cycle.estimator.pose - emulator.plant.pose
+    return {
+        "position_error_m": float(np.linalg.norm(error[:dim])),
+        "angle_error_rad": float(np.max(np.abs(error[dim:]), initial=0.0)),
+    }
+
+
+def anchor_errors(report: dict[str, Any], truth: Truth, names: tuple[str, ...]) -> dict:
+    """RMS anchor error (m) of the calibrated and the nominal anchors against the truth,
+    raw and with the rigid gauge removed (lengths cannot see it: DESIGN §8)."""
+    true = truth.geometry.base_anchors_m
+    nominal = np.array([report["nominal_base_anchors_m"][c] for c in names])
+    basis = gauge_basis(nominal)
+    out = {}
+    for label in ("base_anchors_m", "nominal_base_anchors_m"):
+        e = (np.array([report[label][c] for c in names]) - true).ravel()
+        free = e - basis @ (basis.T @ e)
+        key = "calibrated" if label == "base_anchors_m" else "nominal"
+        out[key] = {
+            "rms_m": float(np.sqrt(np.mean(e**2))),
+            "rms_gauge_free_m": float(np.sqrt(np.mean(free**2))),
+        }
+    return out
+
+
+def update_record(record: Calibration | None, robot: Robot, report: dict[str, Any]) -> Calibration:
+    """The calibration record with ``report`` merged in (anchors, load cells composed with
+    the ones in use, or a creep entry), version and timestamps kept."""
+    record = record or Calibration.new(robot)
+    now = datetime.now(UTC)
+    update: dict[str, Any] = {"updated": now}
+    kind = report["procedure"]
+    if kind == "calibrate":
+        update["base_anchors_m"] = report["base_anchors_m"]
+        if "platform_anchors_m" in report:
+            update["platform_anchors_m"] = report["platform_anchors_m"]
+        update["creep"] = []  # the calibration is the new zero of creep
+    elif kind == "loadcells":
+        cells = {}
+        for cable in robot.cables:
+            w = cable.winch  # composed: m = g_old·(g_new·t + o_new) + o_old
+            gain, offset = report["gain"][cable.name], report["offset_N"][cable.name]
+            cells[cable.name] = LoadCell(
+                offset_N=w.load_cell_offset_N + w.load_cell_gain * offset,
+                gain=w.load_cell_gain * gain,
+            )
+        update["loadcells"] = cells
+    elif kind == "retension":
+        entry = CreepEntry(
+            time=now, creep_m=report["creep_m"], cumulative_m=report["cumulative_creep_m"]
+        )
+        update["creep"] = [*record.creep, entry]
+    summary = {k: v for k, v in report.items() if not isinstance(v, list)}
+    update["reports"] = {**record.reports, kind: json.loads(json.dumps(summary))}
+    return record.model_copy(update=update)
+
+
+def cumulative_creep(record: Calibration | None, names: tuple[str, ...]) -> np.ndarray:
+    """(N,) the creep since the calibration, from the record's last re-tension."""
+    if record is None or not record.creep:
+        return np.zeros(len(names))
+    last = record.creep[-1].cumulative_m
+    return np.array([last.get(c, 0.0) for c in names])
