@@ -112,6 +112,8 @@ class Cycle:
         """The running procedure (pretension, commissioning)."""
         self.held_pose: np.ndarray | None = None
         """Where a cable-mode procedure holds the platform (the distribution's pose)."""
+        self.homed = False
+        """The lengths are referenced on a found pose (homing), not the assumed home."""
         self.cumulative_creep_m = np.zeros(n)
         """Creep since the geometric calibration (the calibration record's last entry)."""
         self.reports: deque[dict[str, Any]] = deque(maxlen=16)
@@ -220,6 +222,8 @@ class Cycle:
     def set_mode(self, mode: Mode, why: str) -> None:
         if mode is not self.mode:
             self.event("state", f"{self.mode.value} → {mode.value}: {why}")
+            if mode not in PROCEDURES:  # stopped, faulted or done: the procedure ends
+                self.procedure = None
             self.mode = mode
 
     # ---- the tick -----------------------------------------------------------------------
@@ -396,6 +400,7 @@ class Cycle:
             motion.pose_cmd.position,
             self._distribution_pose(),
             motion.plan is None,
+            self.homed,
             self.paths.run,
         )
 
@@ -438,6 +443,7 @@ class Cycle:
         motion = self.motion
         setpoint_rad = self.estimator.motor_angle_for(motion.cable_cmd.position)
         self.estimator.found(fb, found.pose, found.offsets_m)
+        self.homed = True
         motion.cable_cmd = motion.cable_cmd._replace(
             position=self.estimator.motor_unstretched_m(setpoint_rad)
         )

@@ -121,7 +121,9 @@ def calibrate(host: Host, cmd: Calibrate) -> Result:
     count = cmd.poses if cmd.poses is not None else c.calibration_poses
     angle = cmd.angle_rad if cmd.angle_rad is not None else c.calibration_angle_rad
     request = CalibrationRequest(
-        PoseRequest(host.motion.pose_cmd.position.copy(), count, angle, cmd.seed),
+        PoseRequest(
+            host.motion.pose_cmd.position.copy(), count, angle, cmd.seed, platform=cmd.platform
+        ),
         platform=cmd.platform,
     )
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
@@ -28,7 +28,7 @@ from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from gateway.state import PROCEDURES, Mode
 from simhw.emulator import Emulator
-from simhw.faults import Creep
+from simhw.faults import Creep, Fault
 from simhw.lockstep import Rig, on_inproc_buses
 from simhw.physics.truth import Truth
 
@@ -98,6 +98,9 @@ def commission(
     creep_hold_s: float = 0.0,
     progress: Callable[[str], None] | None = None,
     cumulative_creep_m: np.ndarray | None = None,
+    truth: Truth | None = None,
+    faults: Sequence[Fault] = (),
+    surveyed: Robot | None = None,
 ) -> Session:
     """Lockstep session: enable, home (its first rest measurement pretensions), then
     ``procedure`` (home alone for ``home``). For
@@ -110,7 +113,8 @@ def commission(
 
     async def main() -> Session:
         loop = asyncio.get_running_loop()
-        rig = await Rig.start(robot, seed=seed, start_up=False, truth=emulator_truth(robot, seed))
+        hidden = truth if truth is not None else emulator_truth(surveyed or robot, seed)
+        rig = await Rig.start(robot, seed=seed, start_up=False, truth=hidden)
         try:
             cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
             if cumulative_creep_m is not None:
@@ -122,6 +126,7 @@ def commission(
                 reply = await cycle.command("enable")
                 if not reply.ok:
                     raise CommissionError(reply.error)
+                rig.emulator.inject_all(faults)
                 await asyncio.sleep(0.1)
                 session.truth["before"] = score(cycle, rig.emulator)
                 steps = ["home"] if procedure == "home" else ["home", procedure]

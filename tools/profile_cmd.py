@@ -7,21 +7,34 @@ from typing import Any
 import numpy as np
 
 from gateway.model.kinematics import inverse_kinematics
+from gateway.profile.calibration import calibration_path, changes, load_calibrated
 from gateway.profile.loader import Issue, ProfileError, load_profile
 from gateway.profile.sanity import home_sag_m, physical_issues
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
 
 
-def check(path: str) -> tuple[dict[str, Any] | None, list[Issue]]:
-    """Summary (None when unusable) and every issue, errors first."""
+def check(path: str, calibration: str | None = None) -> tuple[dict[str, Any] | None, list[Issue]]:
+    """Summary (None when unusable) and every issue, errors first; the calibration record
+    (``calibration``, or the one beside the profile) merged, and what it changed shown."""
     try:
         robot = load_profile(path)
+        merged, record = load_calibrated(path, robot, calibration)
     except ProfileError as error:
         return None, error.issues
-    model = RobotModel.from_profile(robot)
+    model = RobotModel.from_profile(merged)
     issues = sorted(physical_issues(model), key=lambda i: i.severity != "error")
-    return summary(model), issues
+    out = summary(model)
+    if record is not None:
+        out["calibration"] = {
+            "file": str(calibration or calibration_path(path)),
+            "created": record.created.isoformat(),
+            "updated": record.updated.isoformat(),
+            "changes": changes(robot, record),
+            "retensions": len(record.creep),
+            "cumulative_creep_m": record.creep[-1].cumulative_m if record.creep else None,
+        }
+    return out, issues
 
 
 def summary(model: RobotModel) -> dict[str, Any]:
@@ -111,6 +124,24 @@ def render(summary_: dict[str, Any] | None, issues: list[Issue]) -> str:
                 f"{r['over_above_N']:g} N   {r['snag_excess_N']:.1f} N   "
                 f"{r['loadcell_gap_N']:.1f} N"
             )
+        cal = s.get("calibration")
+        if cal is not None:
+            lines.append(f"  calibration {cal['file']} (updated {cal['updated']}):")
+            for name, row in cal["changes"].items():
+                parts = [
+                    f"{key} {v['profile']} → {v['calibrated']} ({v['shift_mm']:.2f} mm)"
+                    for key, v in row.items()
+                    if key != "load_cell"
+                ]
+                if "load_cell" in row:
+                    cell = row["load_cell"]
+                    parts.append(f"load cell offset {cell['offset_N']:g} N gain {cell['gain']:g}")
+                lines.append(f"    {name:6s} " + "; ".join(parts))
+            if cal["retensions"]:
+                lines.append(
+                    f"    {cal['retensions']} re-tension(s); creep since calibration (m) "
+                    f"{cal['cumulative_creep_m']}"
+                )
     lines += [str(issue) for issue in issues]
     errors = sum(issue.severity == "error" for issue in issues)
     warnings = len(issues) - errors

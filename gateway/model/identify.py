@@ -32,6 +32,9 @@ from scipy.optimize import least_squares
 from gateway.model.kinematics import Geometry, inverse_kinematics, jacobian_of
 from gateway.model.pose import pose_frame
 
+MAX_DESIGN_CONDITION = 1e5
+"""A pose set whose identification Jacobian (column-scaled) is worse conditioned than this
+is refused before any motion: its weakest parameter would be known to centimetres."""
 RANK_TOL = 1e-9
 """Smallest singular value of the column-scaled identification Jacobian, relative to the
 largest, below which a parameter counts as unidentifiable."""
@@ -263,7 +266,7 @@ def design_condition(
         geometry, samples, stiffness_N, names, axes, True, platform
     )
     jac = problem.jacobian(p0)
-    check_identifiable(jac, param_names, lay, names)
+    check_identifiable(jac, param_names, lay, names, 1.0 / MAX_DESIGN_CONDITION)
     return _condition(jac)
 
 
@@ -334,13 +337,17 @@ def _condition(jac: np.ndarray) -> float:
 
 
 def check_identifiable(
-    jac: np.ndarray, param_names: list[str], lay: _Layout, cables: tuple[str, ...]
+    jac: np.ndarray,
+    param_names: list[str],
+    lay: _Layout,
+    cables: tuple[str, ...],
+    tol: float = RANK_TOL,
 ) -> None:
-    """:class:`UnidentifiableError` naming the parameter that dominates the weakest direction of
-    the column-scaled Jacobian, when that direction is (numerically) unobserved."""
+    """:class:`UnidentifiableError` naming the parameter that dominates the weakest direction
+    of the column-scaled Jacobian, when its singular value is below ``tol`` of the largest."""
     scaled = _scaled(jac)
     _, s, vt = np.linalg.svd(scaled, full_matrices=False)
-    if s.size and s[-1] > RANK_TOL * s[0]:
+    if s.size and s[-1] > tol * s[0]:
         return
     weak = vt[-1]
     worst = int(np.argmax(np.abs(weak)))
@@ -356,8 +363,8 @@ def check_identifiable(
             label = "platform_anchor"
         name = _coordinate_names(cables, lay.dim, label)[int(np.argmax(np.abs(coords)))]
     raise UnidentifiableError(
-        f"{name} is not identifiable from these poses (smallest singular value "
-        f"{s[-1]:.2e} of {s[0]:.2e}); choose poses that move it"
+        f"{name} is not identifiable from these poses (condition "
+        f"{s[0] / max(s[-1], 1e-300):.3g}, limit {1 / tol:.3g}); choose poses that move it"
     )
 
 
@@ -391,13 +398,18 @@ def _standard_deviations(
 
 
 def information(
-    geometry: Geometry, pose: np.ndarray, stiffness_N: np.ndarray, tension_N: np.ndarray
+    geometry: Geometry,
+    pose: np.ndarray,
+    stiffness_N: np.ndarray,
+    tension_N: np.ndarray,
+    platform: bool = False,
 ) -> np.ndarray:
     """What one rest pose tells about the anchors and offsets once its own pose is fitted:
     F = J_θᵀ(I − J_q J_q⁺)J_θ, θ = (gauge-free anchor corrections, offsets); (p, p)."""
     sample = RestSample(np.zeros(geometry.n_cables), tension_N, pose)
     n, dim = geometry.base_anchors_m.shape
-    lay = _Layout(n, dim, geometry.dof, 1, _complement(gauge_basis(geometry.base_anchors_m)), None)
+    moves = _complement(gauge_basis(geometry.platform_anchors_m)) if platform else None
+    lay = _Layout(n, dim, geometry.dof, 1, _complement(gauge_basis(geometry.base_anchors_m)), moves)
     p = np.zeros(lay.size)
     p[lay.pose(0)] = pose
     jac = _Problem(geometry, [sample], stiffness_N, lay).jacobian(p)

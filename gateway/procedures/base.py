@@ -61,6 +61,8 @@ class Context:
     else where the running procedure holds the platform (the reference pose at first)."""
     arrived: bool
     """Pose mode: no move running (the last goto is done)."""
+    homed: bool
+    """The lengths are referenced on a pose a procedure found, not on an assumed one."""
     offload: Offload
 
 

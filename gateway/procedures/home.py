@@ -257,6 +257,11 @@ class Retension(Home):
         self._in_use = np.zeros(n)
 
     def start(self, ctx: Context) -> str | None:
+        if not ctx.homed:
+            return (
+                "the lengths were referenced at the assumed home pose, never found: home "
+                "first (creep is measured against a found reference)"
+            )
         self._in_use = ctx.unstretched_m - ctx.drum_length_m
         return super().start(ctx)
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from gateway.model.identify import information
 from gateway.pathcheck import PoseChecker
+from gateway.robot import RobotModel
 
 LEG_STEP_M = 0.01
 LEG_STEP_RAD = 0.01
@@ -33,6 +34,8 @@ class PoseRequest:
     seed: int
     design: bool = True
     """Choose D-optimally for the geometry; False: the first feasible draws (load cells)."""
+    platform: bool = False
+    """The design is for the platform anchors too."""
 
 
 @dataclass(frozen=True)
@@ -81,14 +84,23 @@ def plan_poses(checker: PoseChecker, request: PoseRequest) -> PosePlan:
             f"only {len(candidates)} of {request.count} poses found inside the WFW in "
             f"{200 * wanted} draws within workspace.bounds_m",
         )
-    chosen = _d_optimal(model, candidates, request.count) if request.design else candidates
+    chosen = (
+        _d_optimal(model, candidates, request.count, request.platform)
+        if request.design
+        else candidates
+    )
     return PosePlan(_route(checker, request.start, chosen, active))
 
 
-def _d_optimal(model, candidates: list[np.ndarray], count: int) -> list[np.ndarray]:
+def _d_optimal(
+    model: RobotModel, candidates: list[np.ndarray], count: int, platform: bool
+) -> list[np.ndarray]:
     """Greedy: each step adds the candidate that maximises log det(Σ F + εI)."""
     tension = model.t_min_N + 0.25 * (model.t_max_N - model.t_min_N)
-    infos = [information(model.geometry, q, model.axial_stiffness_N, tension) for q in candidates]
+    infos = [
+        information(model.geometry, q, model.axial_stiffness_N, tension, platform)
+        for q in candidates
+    ]
     size = infos[0].shape[0]
     eps = 1e-9 * max(float(np.trace(f)) for f in infos) / size
     total = eps * np.eye(size)

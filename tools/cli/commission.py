@@ -12,7 +12,7 @@ import typer
 
 from gateway.profile.calibration import calibration_path, write_calibration
 from gateway.profile.canplan import with_rate
-from tools.cli.options import ConnectOpt, JsonOpt, ProfileOpt, load_calibrated
+from tools.cli.options import ConnectOpt, JsonOpt, ProfileOpt, load_calibrated, load_model
 from tools.cli.output import fail
 
 commission_app = typer.Typer(
@@ -68,9 +68,13 @@ def _run(
         commission_fn = commission_remote
     else:
         commission_fn = None
-    robot, record = load_calibrated(profile, calibration)
+    surveyed = load_model(profile, calibrated=False).profile
+    if calibration is not None and not calibration.exists():
+        robot, record = surveyed, None  # a new record
+    else:
+        robot, record = load_calibrated(profile, calibration)
     if rate is not None:
-        robot = with_rate(robot, rate)
+        robot, surveyed = with_rate(robot, rate), with_rate(surveyed, rate)
     console = Console(stderr=True, quiet=as_json)
     with Progress(
         TextColumn("{task.description}"),
@@ -102,6 +106,7 @@ def _run(
                     creep_hold_s,
                     progress,
                     cumulative_creep(record, tuple(c.name for c in robot.cables)),
+                    surveyed=surveyed,
                 )
         except CommissionError as error:
             fail(f"{procedure}: {error}", 1)
@@ -197,6 +202,12 @@ def calibrate_cmd(
     poses: Annotated[int | None, typer.Option(min=1, max=500, help="Rest poses.")] = None,
     pose_seed: Annotated[int, typer.Option(help="Seed of the pose choice.")] = 0,
     platform: Annotated[bool, typer.Option(help="Identify the platform anchors too.")] = False,
+    angle: Annotated[
+        float | None,
+        typer.Option(
+            min=0, max=1, help="± rad of the poses' orientations (default the profile's)."
+        ),
+    ] = None,
     calibration: CalibrationOpt = None,
     report: ReportOpt = Path("runs/commission"),
     write: WriteOpt = True,
@@ -206,6 +217,8 @@ def calibrate_cmd(
     payload: dict[str, Any] = {"seed": pose_seed, "platform": platform}
     if poses is not None:
         payload["poses"] = poses
+    if angle is not None:
+        payload["angle_rad"] = angle
     _run(
         "calibrate", sim, rate, profile, calibration, seed, report, write, as_json, connect, payload
     )

@@ -20,9 +20,17 @@ busload_app = typer.Typer(help="CAN bus load: frame lengths, per-bus budget of a
 
 
 @profile_app.command("check")
-def profile_check(file: Path, as_json: JsonOpt = False) -> None:
-    """Validate FILE (schema and physics) and print a summary; exit 1 if invalid."""
-    summary, issues = profile_cmd.check(str(file))
+def profile_check(
+    file: Path,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="Calibration record (default <profile>.calibration.yaml beside it)."),
+    ] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Validate FILE (schema and physics) and its calibration record, and print a summary
+    (what the calibration changed included); exit 1 if invalid."""
+    summary, issues = profile_cmd.check(str(file), str(calibration) if calibration else None)
     errors = [i for i in issues if i.severity == "error"]
     if as_json:
         typer.echo(

@@ -84,7 +84,13 @@ def load_calibrated(
         raise  # unreachable, for the type checker
 
 
-def load_model(path: Path, calibration: Path | None = None) -> RobotModel:
+def load_model(path: Path, calibration: Path | None = None, calibrated: bool = True) -> RobotModel:
+    """The profile's model, its calibration merged unless ``calibrated`` is False."""
+    if not calibrated:
+        try:
+            return RobotModel.from_profile(load_profile(path))
+        except ProfileError as error:
+            fail(str(error), 1)
     return RobotModel.from_profile(load_calibrated(path, calibration)[0])
 
 

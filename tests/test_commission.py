@@ -1,0 +1,167 @@
+"""Commissioning procedures against the emulator in lockstep, scored on its hidden truth
+(which the gateway never reads): homing from anywhere in the homing box, the geometric
+calibration's anchors, load-cell offsets, re-tension after creep; and what is refused."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from gateway.clock import run_lockstep
+from gateway.profile.calibration import Calibration, apply
+from gateway.profile.canplan import with_rate
+from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
+from gateway.state import Mode
+from simhw.faults import FAULT
+from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+from simhw.physics.truth import Truth
+from tools.commission import CommissionError, commission, run_procedure, update_record
+
+FAST = {"settle_s": 0.4, "average_s": 0.3}
+"""Shorter rest measurements than the profile's (the tests' time, not their accuracy)."""
+
+
+def robot_for(name: str, rate: float, **commissioning):
+    robot = with_rate(load_profile(f"profiles/{name}.yaml"), rate)
+    c = robot.commissioning.model_copy(update={**FAST, **commissioning})
+    return robot.model_copy(update={"commissioning": c})
+
+
+def exact_truth(robot, seed: int) -> Truth:
+    """The profile's geometry exactly, but the platform anywhere in the homing box and the
+    encoders at unknown offsets: what homing alone must find."""
+    box = robot.commissioning
+    return Truth.draw(
+        RobotModel.from_profile(robot),
+        seed,
+        anchor_error_m=0.0,
+        platform_error_m=0.0,
+        pose_error_m=box.homing_box_m,
+        angle_error_rad=box.homing_box_rad,
+    )
+
+
+def test_home_finds_the_pose_from_anywhere_in_the_homing_box() -> None:
+    robot = robot_for("ipanema1", 250)
+    session = commission(robot, "home", seed=3, truth=exact_truth(robot, 3))
+    before, after = session.truth["before"], session.truth["after_home"]
+    assert before["position_error_m"] > 0.02  # the homing box is ±0.1 m, ±0.05 rad
+    assert after["position_error_m"] < 1e-3
+    assert after["angle_error_rad"] < 1e-3
+    assert session.verdicts == []
+    report = session.reports[-1]
+    assert report["procedure"] == "home" and report["rest_poses"] == 14
+    assert max(report["pose_std"].values()) < 1e-3
+
+
+def test_calibrate_identifies_the_anchors_and_the_calibration_serves_the_next_start(
+    tmp_path,
+) -> None:
+    """ipanema1 with the emulator's ±3 mm anchor errors: the anchors within 0.5 mm RMS of
+    the truth (rigid gauge removed), then homing on the calibrated geometry at the next
+    start finds the pose far better than on the profile's."""
+    robot = robot_for("ipanema1", 250)
+    session = commission(robot, "calibrate", seed=1, payload={"poses": 20})
+    assert session.verdicts == []
+    anchors = session.truth["anchors"]
+    assert anchors["calibrated"]["rms_gauge_free_m"] < 5e-4
+    assert anchors["calibrated"]["rms_gauge_free_m"] < 0.4 * anchors["nominal"]["rms_gauge_free_m"]
+    record = update_record(None, robot, session.reports[-1])
+    assert isinstance(record, Calibration) and record.base_anchors_m is not None
+    calibrated = apply(robot, record)
+    nominal = session.truth["after_home"]
+    again = commission(calibrated, "home", seed=1, surveyed=robot)
+    assert again.verdicts == []
+    assert again.truth["after_home"]["position_error_m"] < 1e-3
+    assert again.truth["after_home"]["position_error_m"] < nominal["position_error_m"]
+
+
+def test_loadcells_find_the_injected_offsets() -> None:
+    robot = robot_for("ipanema1", 250)
+    offsets = {"w2": 12.0, "w5": -8.0}
+    faults = [
+        FAULT.validate_python({"kind": "loadcell_offset", "cable": c, "offset_N": v})
+        for c, v in offsets.items()
+    ]
+    session = commission(robot, "loadcells", seed=2, truth=exact_truth(robot, 2), faults=faults)
+    report = session.reports[-1]
+    for cable in robot.cables:
+        expected = offsets.get(cable.name, 0.0)
+        assert report["offset_N"][cable.name] == pytest.approx(expected, abs=2.0), cable.name
+    assert report["bad"] == []
+    assert report["residual_rms_N"] < report["residual_before_rms_N"]
+
+
+def test_retension_measures_the_creep_and_restores_the_pose() -> None:
+    """Every cable creeps 1.0 mm (240 mm/h for 15 s: hours of fibre creep, shortened);
+    re-tension measures it and references the lengths anew."""
+    robot = robot_for("ipanema1", 250)
+    session = commission(
+        robot,
+        "retension",
+        seed=4,
+        creep_m_per_h=0.24,
+        creep_hold_s=15.0,
+        truth=exact_truth(robot, 4),
+    )
+    report = session.reports[-1]
+    creep = np.array(list(report["creep_m"].values()))
+    assert creep == pytest.approx(np.full(8, 1e-3), abs=2e-4)
+    assert report["cumulative_creep_m"] == report["creep_m"]
+    assert report["inspect"] == []
+    assert session.truth["after_retension"]["position_error_m"] < 1e-3
+    # the creep itself is a real fault the creep monitor reports (warn); nothing else is
+    assert all(v.startswith("creep") for v in session.verdicts), session.verdicts
+
+
+def test_homing_a_robot_with_no_more_cables_than_coordinates_is_refused() -> None:
+    robot = robot_for("planar-2", 250)
+    with pytest.raises(CommissionError, match="2 cables cannot home 2 pose coordinates"):
+        commission(robot, "home", seed=1)
+
+
+def test_procedures_refuse_bad_requests_and_stop_on_command() -> None:
+    robot = on_inproc_buses(robot_for("ipanema1", 250))
+
+    async def main() -> None:
+        rig = await Rig.start(robot, seed=5, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            try:
+                never = await cycle.command("retension")
+                assert not never.ok and "home first" in never.error
+                few = await cycle.command("calibrate", {"poses": 5})
+                assert not few.ok and "need at least 13 poses" in few.error
+                bad = await cycle.command("calibrate", {"poses": 0})
+                assert not bad.ok and "poses" in bad.error
+                reply = await cycle.command("move_to", {"pose": [0.3, 0.2, 1.1, 0, 0, 0]})
+                assert reply.ok
+                moving = await cycle.command("home")
+                assert not moving.ok and "home refused in state moving" in moving.error
+                while cycle.mode is Mode.MOVING:
+                    await asyncio.sleep(0.05)
+                await run_procedure(cycle, "home")
+                started = await cycle.command("calibrate", {"poses": 16})
+                assert started.ok and started.result["rest_poses"] >= 16
+                assert cycle.mode is Mode.CALIBRATING
+                await asyncio.sleep(1.0)
+                assert (await cycle.command("stop")).ok
+                while cycle.mode is Mode.STOPPING:
+                    await asyncio.sleep(0.05)
+                assert cycle.mode is Mode.HOLDING
+                assert cycle.procedure is None
+                report = await run_procedure(cycle, "retension")
+                assert report["procedure"] == "retension"
+                # no creep; on the profile's geometry (±3 mm anchor errors) the offsets
+                # found at two rest poses differ by what the anchor errors make of them
+                assert max(abs(v) for v in report["creep_m"].values()) < 1e-3
+            finally:
+                cycle.request_stop()
+                await task
+        finally:
+            rig.close()
+
+    run_lockstep(main())
