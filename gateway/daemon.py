@@ -19,6 +19,7 @@ from pathlib import Path
 from drivers.bus import BusPort, open_ports
 from drivers.driver import PowerTarget, WinchDriver
 from gateway.cycle import Cycle
+from gateway.profile.calibration import Calibration
 from gateway.profile.canplan import bus_list, make_driver, with_urls
 from gateway.profile.schema import Robot, ZenohSettings
 from gateway.realtime import RealtimeError, check_realtime, make_realtime
@@ -71,6 +72,11 @@ class DaemonOptions:
     """Why the cycle runs at ``rate_hz`` (the rate fit's measurement), for the start line."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
     """TLS, authentication, mode, zenoh's own config file (the profile's ``zenoh:``)."""
+    calibration: Calibration | None = None
+    """The calibration record merged into ``robot`` (its creep history continues)."""
+    surveyed: Robot | None = None
+    """The profile without the calibration: what the embedded emulator builds (the real
+    robot does not change when it is calibrated). None: ``robot``."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -99,9 +105,11 @@ def _hardware(
         return ports, make_driver(robot, ports), close
     from simhw.emulator import Emulator
     from simhw.lockstep import on_inproc_buses
+    from simhw.physics.truth import Truth
 
     robot = on_inproc_buses(robot, tag=f"daemon-{robot.name}")
-    emulator = Emulator(robot, options.seed)
+    surveyed = RobotModel.from_profile(options.surveyed or options.robot)
+    emulator = Emulator(robot, options.seed, Truth.draw(surveyed, options.seed))
     emulator.start(loop)
     ports = open_ports(bus_list(robot))
     for port in ports.values():
@@ -142,6 +150,10 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         except Exception as error:
             raise DaemonStartError(f"buses: {error}") from None
         cycle = Cycle(RobotModel.from_profile(robot), driver, ports, options.rate_hz)
+        record = options.calibration
+        if record is not None and record.creep:
+            last = record.creep[-1].cumulative_m
+            cycle.cumulative_creep_m[:] = [last.get(c, 0.0) for c in cycle.model.cable_names]
         try:
             await cycle.configure(timeout_s=5.0)
         except Exception as error:
@@ -170,6 +182,11 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             + f" ({scheduling}), {cycle.n} cables "
             f"on {source}; zenoh on {where}, key space cdpr/{robot.name}/; state "
             f"{cycle.mode.value}"
+            + (
+                f"; calibration of {record.updated:%Y-%m-%d %H:%M} UTC merged"
+                if record is not None
+                else "; uncalibrated (commission calibrate writes one)"
+            )
         )
         endpoint = (options.connect or listening or [DEFAULT_ENDPOINT])[0]
         echo(

@@ -106,7 +106,7 @@ def draw_targets(
     raise RuntimeError(f"fewer than {count} feasible targets in 1000 draws each")
 
 
-class _Margins:
+class Margins:
     """Running minima of the tension margins from the cycle's tick records."""
 
     def __init__(self, cycle: Cycle) -> None:
@@ -142,7 +142,7 @@ class _Margins:
 
 
 async def tour(
-    rig: Rig, cycle: Cycle, targets: list[np.ndarray], margins: _Margins, timeout_s: float = 10
+    rig: Rig, cycle: Cycle, targets: list[np.ndarray], margins: Margins, timeout_s: float = 10
 ) -> list[MoveResult]:
     """Move to each target in turn, alternately at the profile's velocity and at half of
     it; stop at the first move that does not end holding (within its planned duration +
@@ -203,7 +203,7 @@ def run_tour(
             cycle, task = await ready_cycle(rig, charge=charge)
             gc.collect()
             gc.freeze()  # as the daemon does once configured: no full collections in a tick
-            margins = _Margins(cycle)
+            margins = Margins(cycle)
             margins.verdicts = [e.message for e in cycle.events if e.verdict is not None]
             try:
                 results = await tour(rig, cycle, targets, margins)

@@ -31,6 +31,7 @@ from simhw.emulator import Emulator
 from simhw.faults import Creep, Fault
 from simhw.lockstep import Rig, on_inproc_buses
 from simhw.physics.truth import Truth
+from simhw.tour import Margins, tour
 
 PROCEDURE_NAMES = ("home", "calibrate", "loadcells", "retension")
 
@@ -69,7 +70,8 @@ async def run_procedure(
     progress: Callable[[str], None] | None = None,
     timeout_s: float = 3600.0,
 ) -> dict[str, Any]:
-    """Send ``name`` and wait until its procedure ends; its report, or CommissionError."""
+    """Send ``name`` and wait until its procedure ends in ready; its report (empty for
+    pretension, which has none), or CommissionError."""
     loop = asyncio.get_running_loop()
     seen = len(cycle.reports)
     events = cycle.subscribe(1 << 16)
@@ -83,10 +85,10 @@ async def run_procedure(
             item = events.get_nowait()
             if getattr(item, "kind", None) == "progress":
                 progress(item.message)
-    if cycle.mode is not Mode.READY or len(cycle.reports) == seen:
+    if cycle.mode is not Mode.READY or (name != "pretension" and len(cycle.reports) == seen):
         last = [e.message for e in list(cycle.events)[-4:]]
         raise CommissionError(f"{name} ended in {cycle.mode.value}: {'; '.join(last)}")
-    return cycle.reports[-1]
+    return cycle.reports[-1] if len(cycle.reports) > seen else {}
 
 
 def commission(
@@ -101,6 +103,8 @@ def commission(
     truth: Truth | None = None,
     faults: Sequence[Fault] = (),
     surveyed: Robot | None = None,
+    held_out: list[np.ndarray] | None = None,
+    home_first: bool = True,
 ) -> Session:
     """Lockstep session: enable, home (its first rest measurement pretensions), then
     ``procedure`` (home alone for ``home``). For
@@ -130,18 +134,24 @@ def commission(
                 await asyncio.sleep(0.1)
                 session.truth["before"] = score(cycle, rig.emulator)
                 steps = ["home"] if procedure == "home" else ["home", procedure]
+                if not home_first:
+                    steps = ["pretension", *steps[1:]]
                 for name in steps:
                     if name == "retension" and creep_m_per_h > 0:
                         await creep_for(rig.emulator, creep_m_per_h, creep_hold_s)
                         session.truth["creep_m"] = creep_m_per_h * creep_hold_s / 3600.0
                     t0, w0 = loop.time(), time.perf_counter()
                     args = payload if name == procedure else None
-                    session.reports.append(await run_procedure(cycle, name, args, progress))
+                    report = await run_procedure(cycle, name, args, progress)
+                    if report:
+                        session.reports.append(report)
                     session.timings[name] = {
                         "simulated_s": round(loop.time() - t0, 3),
                         "wall_s": round(time.perf_counter() - w0, 3),
                     }
                     session.truth[f"after_{name}"] = score(cycle, rig.emulator)
+                if held_out:
+                    session.truth["held_out"] = await score_tour(rig, cycle, held_out)
                 if procedure == "calibrate":
                     names = cycle.model.cable_names
                     session.truth["anchors"] = anchor_errors(
@@ -163,6 +173,28 @@ async def creep_for(emulator: Emulator, rate_m_per_h: float, hold_s: float) -> N
     for name in emulator.model.cable_names:
         emulator.inject(Creep(kind="creep", cable=name, rate_m_per_h=rate_m_per_h), 0.0, hold_s)
     await asyncio.sleep(hold_s + 0.1)
+
+
+async def score_tour(rig: Rig, cycle: Cycle, targets: list[np.ndarray]) -> dict[str, Any]:
+    """Move to each target and score where the platform truly ends up."""
+    margins = Margins(cycle)
+    moves = await tour(rig, cycle, targets, margins)
+    position = [m.position_error_m for m in moves if m.done]
+    angle = [m.angle_error_rad for m in moves if m.done]
+
+    def stats(values: list[float]) -> dict[str, float] | None:
+        return (
+            {"median": float(np.median(values)), "max": float(np.max(values))} if values else None
+        )
+
+    return {
+        "moves": len(targets),
+        "done": len(position),
+        "position_error_m": stats(position),
+        "angle_error_rad": stats(angle),
+        "verdicts": margins.verdicts,
+        "stopped": next((m.reason for m in moves if not m.done and m.accepted), None),
+    }
 
 
 def score(cycle: Cycle, emulator: Emulator) -> dict[str, Any]:

@@ -31,7 +31,7 @@ def bench_model_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Median/p99/max µs of IK+A, FK warm start, TD (exact, warm), TD by OSQP alone, closed form."""
-    results = bench_model(load_model(profile), samples, seed)
+    results = bench_model(load_model(profile, calibrated=False), samples, seed)
     if as_json:
         typer.echo(json.dumps(results))
         return
@@ -72,7 +72,7 @@ def bench_sim_cmd(
     """Simulated seconds per wall second: master + emulated drives + physics, lockstep."""
     from tools.bench_sim import bench_sim
 
-    results = bench_sim(load_model(profile).profile, seconds, seed)
+    results = bench_sim(load_model(profile, calibrated=False).profile, seconds, seed)
     if as_json:
         typer.echo(json.dumps(results))
         return
@@ -133,7 +133,7 @@ def bench_cycle_cmd(
     from gateway.records import STAGES
     from tools.bench_cycle import bench_cycle
 
-    results = bench_cycle(load_model(profile).profile, seconds, seed)
+    results = bench_cycle(load_model(profile, calibrated=False).profile, seconds, seed)
     if as_json:
         typer.echo(json.dumps(results))
         return
@@ -180,7 +180,7 @@ def bench_tour_cmd(
 
     if realtime and slowdown is not None:
         fail("--slowdown: a real-time tour runs at this machine's own speed", 2)
-    robot = load_model(profile).profile
+    robot = load_model(profile, calibrated=False).profile
     try:
         choice = choose_rate(
             robot, rate, embedded=True, rehearse=rate_check, slowdown=slowdown or 1.0
@@ -244,7 +244,7 @@ def bench_realtime_cmd(
     except RealtimeError as error:
         fail(str(error), 2)
     results = bench_realtime(
-        load_model(profile).profile,
+        load_model(profile, calibrated=False).profile,
         str(profile),
         rate or [500.0, 1000.0],
         seconds,
@@ -363,3 +363,33 @@ def bench_router_cmd(
             f"max {p['latency_max_us']} µs; flat out {p['flat_out_per_s']} msgs/s"
         )
     typer.echo(f"  routed / direct: {r['routed_over_direct']}")
+
+
+@bench_app.command("commission")
+def bench_commission_cmd(
+    profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
+    seed: int = 1,
+    rate: Annotated[
+        float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
+    ] = None,
+    held_out: Annotated[
+        int, typer.Option(min=0, max=500, help="Held-out poses visited before and after.")
+    ] = 50,
+    as_json: JsonOpt = False,
+) -> None:
+    """Every commissioning procedure in lockstep: wall and simulated time, errors vs truth."""
+    from gateway.profile.canplan import with_rate
+    from tools.bench_commission import bench_commission
+    from tools.commission import CommissionError
+
+    robot = load_model(profile, calibrated=False).profile
+    if rate is not None:
+        robot = with_rate(robot, rate)
+    try:
+        results = bench_commission(robot, seed, held_out)
+    except CommissionError as error:
+        fail(f"bench commission: {error}", 1)
+    if as_json:
+        typer.echo(json.dumps(results))
+        return
+    typer.echo(json.dumps(results, indent=2))

@@ -20,6 +20,7 @@ from tools.cli.options import (
     client_zenoh,
     cpus_arg,
     cycle_scheduling,
+    load_calibrated,
     load_model,
 )
 from tools.cli.output import fail, say
@@ -64,6 +65,10 @@ def run_cmd(
             "--no-rate-check keeps the rate as given (the bus budget still binds it)."
         ),
     ] = True,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="Calibration record (default <profile>.calibration.yaml beside it)."),
+    ] = None,
 ) -> None:
     """The gateway daemon: the cycle on zenoh (embedded emulator unless --can)."""
     import asyncio
@@ -72,9 +77,11 @@ def run_cmd(
     from gateway.telemetry.session import DEFAULT_ENDPOINT
     from tools.rate_fit import RateError, choose_rate
 
-    profile_robot = load_model(profile).profile
+    profile_robot, record = load_calibrated(profile, calibration)
+    surveyed = load_model(profile, calibrated=False).profile
     if robot is not None:
         profile_robot = profile_robot.model_copy(update={"name": robot})
+        surveyed = surveyed.model_copy(update={"name": robot})
     scheduling = cycle_scheduling(cpus, rt_priority)
     if rate_check:
         typer.echo(f"measuring this machine's tick on {profile_robot.name} (rate fit) ...")
@@ -106,6 +113,8 @@ def run_cmd(
         *scheduling,
         rate_why=choice.why,
         zenoh=settings,
+        calibration=record,
+        surveyed=surveyed,
     )
     try:
         code = asyncio.run(serve(options, say))
@@ -245,7 +254,7 @@ def sim_cmd(
     from gateway.telemetry.session import SessionError
     from tools import sim_cmd as sim
 
-    robot = load_model(profile).profile
+    robot = load_model(profile, calibrated=False).profile  # the robot as built, not as calibrated
     try:
         if can:
             robot = with_urls(robot, can)

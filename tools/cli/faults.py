@@ -54,7 +54,7 @@ def _robots(profiles: list[Path], rate: float | None, realtime: bool = False) ->
 
     robots = []
     for path in profiles:
-        robot = load_model(path).profile
+        robot = load_model(path, calibrated=False).profile
         if realtime:
             try:
                 choice = choose_rate(robot, rate, embedded=True)
