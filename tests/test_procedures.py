@@ -7,22 +7,32 @@ import pytest
 
 from gateway.procedures.base import Context, Outcome
 from gateway.procedures.pretension import LOOP_GAIN, Pretension
+from gateway.procedures.rest import SETTLE_TIMEOUT_S, RestMeter
 from gateway.profile.loader import load_profile
 from tests.conftest import PROFILES
 
 ROBOT = load_profile(PROFILES / "ipanema1.yaml")  # tolerance 15 N, gain 2e-4, timeout 20 s
 
 
-def context(now_s: float, tension: float, desired: float = 200.0) -> Context:
+def context(now_s: float, tension: float, desired: float = 200.0, drum_m: float = 1.0) -> Context:
     n = 8
     return Context(
         now_s,
         0.004,
         np.full(n, tension),
         np.full(n, desired),
+        np.full(n, tension),
         np.full(n, 226e3),  # EA/L of 565 kN over 2.5 m
         np.ones(n, bool),
         np.full(n, 2.0),
+        np.full(n, drum_m),
+        np.full(n, 2.5),
+        np.zeros(6),
+        np.zeros(6),
+        np.zeros(6),
+        True,
+        False,
+        lambda fn, arg: fn(None, arg),
     )
 
 
@@ -49,3 +59,33 @@ def test_pretension_that_never_gets_there_fails_naming_the_cable() -> None:
     assert step.message == "pretension timed out after 20 s: cable w1 at 100.0 N, wants 200.0 N"
     assert np.all(np.abs(step.velocity_m_s) <= 2.0)
     assert step.velocity_m_s[0] == pytest.approx(LOOP_GAIN / (226e3 * 0.004) * -100.0)
+
+
+def test_a_rest_measurement_waits_until_settled_then_averages() -> None:
+    """Settled once within 5 N of the desired tension for 0.4 s since the last tick out of
+    it (0 s); then ρθ and the tensions are averaged over 0.3 s (ticks alternating ±1 µm
+    and ±0.5 N average to the middle)."""
+    meter = RestMeter(settle_s=0.4, average_s=0.3, tolerance_N=5.0)
+    meter.begin(0.0)
+    pose = np.zeros(6)
+    assert meter.update(context(0.0, 150.0), pose) is None  # 50 N off: not settled
+    t, sample, k = 0.1, None, 0
+    while sample is None and t < 2.0:
+        sign = 1.0 if k % 2 else -1.0
+        sample = meter.update(context(t, 198.0 + 0.5 * sign, drum_m=1.0 + 1e-6 * sign), pose)
+        t, k = t + 0.004, k + 1
+    assert sample is not None
+    assert 0.7 <= t < 0.71  # 0.4 s settled + 0.3 s averaged
+    np.testing.assert_allclose(sample.tension_N, 198.0, atol=0.01)
+    np.testing.assert_allclose(sample.drum_length_m, 1.0, atol=2e-8)
+
+
+def test_a_rest_measurement_that_never_settles_times_out() -> None:
+    meter = RestMeter(settle_s=0.4, average_s=0.3, tolerance_N=5.0)
+    meter.begin(0.0)
+    ticks = int((SETTLE_TIMEOUT_S + 0.2) / 0.004)
+    for k in range(ticks):  # drifting away from 200 N at 20 N/s: never within, never steady
+        t = 0.004 * k
+        assert meter.update(context(t, 210.0 + 20.0 * t), np.zeros(6)) is None
+    assert meter.timed_out(SETTLE_TIMEOUT_S + 0.2)
+    assert meter.worst(context(0.0, 230.0)) == (0, 30.0)
