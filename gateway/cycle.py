@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import gc
-import json
 import time
 from collections import deque
 from typing import Any
@@ -27,7 +26,6 @@ import numpy as np
 
 from drivers.bus import BusPort
 from drivers.driver import Feedback, Setpoints, WinchDriver, first_feedback
-from drivers.protocol.cia402 import PowerState
 from gateway.clock import LockstepLoop, TickCharge
 from gateway.commands import Reply, parse
 from gateway.distribution import Distribution
@@ -35,7 +33,6 @@ from gateway.estimate import Estimator
 from gateway.handlers import (
     HANDLERS,
     check_path,
-    fault_stop,
     on_overrun,
     react,
     take_pose_over,
@@ -43,8 +40,8 @@ from gateway.handlers import (
 from gateway.motion import Motion
 from gateway.pathcheck import PathChecker
 from gateway.poseframe import PoseFrame
-from gateway.procedures.base import Context, Found, Outcome, Procedure, Progress
 from gateway.procedures.pretension import Pretension
+from gateway.procedures.runner import ProcedureRunner
 from gateway.records import STAGES, Event, Outbox, TickRecord, Timing
 from gateway.robot import RobotModel
 from gateway.safety.comms import CommsMonitor, missing_fault_ticks
@@ -108,20 +105,10 @@ class Cycle:
         self.overruns = 0
         self.timing = Timing()
         self.outbox = Outbox(queue_size)
-        self.procedure: Procedure | None = None
-        """The running procedure (pretension, commissioning)."""
-        self.held_pose: np.ndarray | None = None
-        """Where a cable-mode procedure holds the platform (the distribution's pose)."""
-        self.homed = False
-        """The lengths are referenced on a found pose (homing), not the assumed home."""
-        self.cumulative_creep_m = np.zeros(n)
-        """Creep since the geometric calibration (the calibration record's last entry)."""
-        self.reports: deque[dict[str, Any]] = deque(maxlen=16)
-        """The reports of the last procedures, newest last."""
+        self.procedures = ProcedureRunner(self)
+        """The running procedure (pretension, commissioning) and what procedures left."""
         self.pretension = Pretension(self.control, self.limits.names)
-        self.procedure_limits = self.motion.pose_limits.scaled(robot.commissioning.speed_fraction)
         self.after_stop = Mode.HOLDING
-        self._progress: Progress | None = None
         self._stop = asyncio.Event()
         self.ticker: Ticker | None = None
         """The running (or last) ticker: lateness and overruns of the deadlines."""
@@ -223,7 +210,7 @@ class Cycle:
         if mode is not self.mode:
             self.event("state", f"{self.mode.value} → {mode.value}: {why}")
             if mode not in PROCEDURES:  # stopped, faulted or done: the procedure ends
-                self.procedure = None
+                self.procedures.active = None
             self.mode = mode
 
     # ---- the tick -----------------------------------------------------------------------
@@ -351,10 +338,8 @@ class Cycle:
         if mode is Mode.JOGGING and self.now > motion.jog_until_s:
             self.begin_stop("jog not renewed (dead man)", Mode.HOLDING)
         motion.sample(t_next)
-        if mode in PROCEDURES and self.procedure is not None:
-            if motion.pose_mode and motion.plan is not None and motion.plan.done(t_next):
-                motion.plan = None
-            self._procedure_step(views)
+        if mode in PROCEDURES and self.procedures.active is not None:
+            self.procedures.step(views, t_next)
             return
         if motion.pose_mode:
             if motion.plan is None:
@@ -382,91 +367,6 @@ class Cycle:
             else:
                 self.set_mode(self.after_stop, "motion done")
 
-    def _procedure_context(self, views: CableViews) -> Context:
-        fb, motion = self.feedback, self.motion
-        assert fb is not None
-        return Context(
-            self.now,
-            self.period_s,
-            views.tension_N(self.degraded),
-            self.tension.desired_N,
-            views.tension_loadcell_N,
-            self.estimator.winch.axial_stiffness_N / views.drum_length_m,
-            self.active,
-            motion.cable_limits.velocity,
-            self.estimator.winch.length_per_rad_m * fb.drum_angle_rad[: self.n],
-            views.drum_length_m,
-            self.estimator.pose,
-            motion.pose_cmd.position,
-            self._distribution_pose(),
-            motion.plan is None,
-            self.homed,
-            self.paths.run,
-        )
-
-    def _procedure_step(self, views: CableViews) -> None:
-        """Step the running procedure: its cable velocities through ruckig (within the
-        cable limits), then its outcome — done: the pose is taken over; failed: fault."""
-        procedure, motion = self.procedure, self.motion
-        assert procedure is not None
-        step = procedure.step(self._procedure_context(views))
-        if step.goto is not None:
-            motion.go_to(step.goto, self.procedure_limits)
-        elif step.velocity_m_s is not None and not motion.pose_mode:
-            motion.cable_velocity(step.velocity_m_s)
-        if step.pose is not None:
-            self.held_pose = step.pose
-        if step.progress is not None and step.progress != self._progress:
-            self._progress = p = step.progress
-            self.event("progress", f"{procedure.name}: step {p.step} of {p.of}: {p.what}")
-        if step.outcome is Outcome.RUNNING:
-            return
-        self.procedure = None
-        if step.report:
-            self.reports.append(step.report)
-            self.event("report", json.dumps(step.report))
-        if step.outcome is Outcome.FAILED:
-            fault_stop(self, step.message)
-        elif step.found is not None:
-            self._found(views, step.found, step.message)
-        elif motion.pose_mode:
-            motion.hold_here()
-            self.set_mode(Mode.READY, step.message)
-        else:
-            take_pose_over(self, views, step.message)
-
-    def _found(self, views: CableViews, found: Found, why: str) -> None:
-        """Reference the lengths on what a procedure found (bumpless: the drives keep their
-        setpoints, re-expressed on the new reference), then take that pose over."""
-        fb = self.feedback
-        assert fb is not None
-        motion = self.motion
-        setpoint_rad = self.estimator.motor_angle_for(motion.cable_cmd.position)
-        self.estimator.found(fb, found.pose, found.offsets_m)
-        self.homed = True
-        motion.cable_cmd = motion.cable_cmd._replace(
-            position=self.estimator.motor_unstretched_m(setpoint_rad)
-        )
-        self.monitors.creep.restart()
-        take_pose_over(self, views, why, found.pose)
-
-    def start_procedure(self, procedure: Procedure, mode: Mode, why: str) -> str | None:
-        """Run ``procedure`` in cable mode (state ``mode``), or say why it cannot start."""
-        fb, views = self.feedback, self.views
-        if fb is None or views is None:
-            return "no cable views yet (the cycle has not ticked)"
-        if not np.all(fb.state[: self.n][self.active] == PowerState.OPERATION_ENABLED):
-            return "the winch drives are not all enabled yet"
-        refused = procedure.start(self._procedure_context(views))
-        if refused is not None:
-            return refused
-        self.procedure, self.held_pose, self._progress = procedure, None, None
-        if not procedure.pose_mode:
-            self.motion.pose_mode = False
-        self.motion.plan = None
-        self.set_mode(mode, why)
-        return None
-
     # ---- tension distribution and setpoints -------------------------------------------
 
     def distribute(self, views: CableViews) -> None:
@@ -479,7 +379,7 @@ class Cycle:
             tension.hold(views.tension_N(self.degraded), self.active)
             return
         pose_mode = motion.pose_mode
-        pose = self._distribution_pose()
+        pose = self.procedures.distribution_pose()
         accel = motion.pose_cmd.acceleration if pose_mode else np.zeros(self.dof)
         sample = tension.update(self.now, pose, accel, self.active, pose_mode)
         if sample is not None:
@@ -487,18 +387,6 @@ class Cycle:
             react(self, wfw.update(self.now, sample.feasible, sample.margin_N, sample.reason))
         if pose_mode:
             tension.admit(views.tension_N(self.degraded), self.active & ~self.degraded)
-
-    def _distribution_pose(self) -> np.ndarray:
-        """The commanded pose in pose mode; in cable mode where the procedure holds the
-        platform, else the reference pose (until the pose is taken over, pretension holds
-        the platform at the homing pose)."""
-        if self.motion.pose_mode:
-            return self.motion.pose_cmd.position
-        if self.held_pose is not None:
-            return self.held_pose
-        ref = self.estimator.ref
-        assert ref is not None
-        return ref.pose
 
     def _write_setpoints(self) -> None:
         m = self.motion

@@ -153,7 +153,9 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         record = options.calibration
         if record is not None and record.creep:
             last = record.creep[-1].cumulative_m
-            cycle.cumulative_creep_m[:] = [last.get(c, 0.0) for c in cycle.model.cable_names]
+            cycle.procedures.cumulative_creep_m[:] = [
+                last.get(c, 0.0) for c in cycle.model.cable_names
+            ]
         try:
             await cycle.configure(timeout_s=5.0)
         except Exception as error:

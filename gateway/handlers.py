@@ -24,6 +24,7 @@ from gateway.procedures.calibrate import CalibrationRequest, plan_calibration
 from gateway.procedures.calibrate import LoadCells as LoadCellsProcedure
 from gateway.procedures.home import Home, Retension
 from gateway.procedures.poses import PoseRequest
+from gateway.procedures.runner import ProcedureRunner
 from gateway.profile.schema import Control
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
@@ -56,8 +57,8 @@ class Host(Protocol):
     degraded: np.ndarray
     pretension: Procedure
     paths: PathChecker
-    cumulative_creep_m: np.ndarray
-    """(N,) creep since the geometric calibration (re-tension adds to it in place)."""
+    procedures: ProcedureRunner
+    period_s: float
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
 
@@ -68,8 +69,6 @@ class Host(Protocol):
     def set_mode(self, mode: Mode, why: str) -> None: ...
 
     def begin_stop(self, why: str, then: Mode) -> None: ...
-
-    def start_procedure(self, procedure: Procedure, mode: Mode, why: str) -> str | None: ...
 
     def as_read(self, fb: Feedback) -> np.ndarray: ...
 
@@ -94,7 +93,7 @@ def disable(host: Host, _: Any) -> Result:
 
 
 def pretension(host: Host, _: Any) -> Result:
-    why = host.start_procedure(
+    why = host.procedures.start(
         host.pretension,
         Mode.PRETENSIONING,
         "pretension: taking every cable to its distribution",
@@ -109,7 +108,10 @@ def home(host: Host, _: Any) -> Result:
 
 def retension(host: Host, _: Any) -> Result:
     procedure = Retension(
-        host.model, host.control, host.model.profile.commissioning, host.cumulative_creep_m
+        host.model,
+        host.control,
+        host.model.profile.commissioning,
+        host.procedures.cumulative_creep_m,
     )
     return _started(
         host, procedure, Mode.RETENSIONING, "retension: measuring the creep of every cable"
@@ -154,7 +156,7 @@ def loadcells(host: Host, cmd: LoadCells) -> Result:
 
 
 def _started(host: Host, procedure: Procedure, mode: Mode, why: str) -> Reply:
-    refused = host.start_procedure(procedure, mode, why)
+    refused = host.procedures.start(procedure, mode, why)
     return Reply(True) if refused is None else Reply(False, f"{procedure.name}: {refused}")
 
 

@@ -152,7 +152,7 @@ def test_procedures_refuse_bad_requests_and_stop_on_command() -> None:
                 while cycle.mode is Mode.STOPPING:
                     await asyncio.sleep(0.05)
                 assert cycle.mode is Mode.HOLDING
-                assert cycle.procedure is None
+                assert cycle.procedures.active is None
                 report = await run_procedure(cycle, "retension")
                 assert report["procedure"] == "retension"
                 # no creep; on the profile's geometry (±3 mm anchor errors) the offsets

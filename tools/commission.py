@@ -73,7 +73,7 @@ async def run_procedure(
     """Send ``name`` and wait until its procedure ends in ready; its report (empty for
     pretension, which has none), or CommissionError."""
     loop = asyncio.get_running_loop()
-    seen = len(cycle.reports)
+    seen = len(cycle.procedures.reports)
     events = cycle.subscribe(1 << 16)
     reply = await cycle.command(name, payload)
     if not reply.ok:
@@ -85,10 +85,12 @@ async def run_procedure(
             item = events.get_nowait()
             if getattr(item, "kind", None) == "progress":
                 progress(item.message)
-    if cycle.mode is not Mode.READY or (name != "pretension" and len(cycle.reports) == seen):
+    if cycle.mode is not Mode.READY or (
+        name != "pretension" and len(cycle.procedures.reports) == seen
+    ):
         last = [e.message for e in list(cycle.events)[-4:]]
         raise CommissionError(f"{name} ended in {cycle.mode.value}: {'; '.join(last)}")
-    return cycle.reports[-1] if len(cycle.reports) > seen else {}
+    return cycle.procedures.reports[-1] if len(cycle.procedures.reports) > seen else {}
 
 
 def commission(
@@ -122,7 +124,7 @@ def commission(
         try:
             cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
             if cumulative_creep_m is not None:
-                cycle.cumulative_creep_m[:] = cumulative_creep_m
+                cycle.procedures.cumulative_creep_m[:] = cumulative_creep_m
             await cycle.configure()
             task = asyncio.create_task(cycle.run())
             try:

@@ -1,0 +1,147 @@
+"""The cycle's room for procedures (DESIGN §8): start the one asked for, step it every tick
+with a :class:`~gateway.procedures.base.Context`, carry out what its step asks (cable
+velocities, a hold pose, a move to a rest pose), publish its progress and report, and at
+its end reference the lengths on what it found and take the pose over — or fault with its
+reason. It knows the procedure interface, not any procedure's insides."""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from drivers.protocol.cia402 import PowerState
+from gateway.procedures.base import Context, Found, Outcome, Procedure, Progress
+from gateway.safety.views import CableViews
+from gateway.state import Mode
+
+if TYPE_CHECKING:
+    from gateway.handlers import Host
+
+
+class ProcedureRunner:
+    """The running procedure of one cycle and what procedures leave behind."""
+
+    def __init__(self, host: Host) -> None:
+        self.host = host
+        self.active: Procedure | None = None
+        self.held_pose: np.ndarray | None = None
+        """Where a cable-mode procedure holds the platform (the distribution's pose)."""
+        self.homed = False
+        """The lengths are referenced on a found pose (homing), not the assumed home."""
+        self.cumulative_creep_m = np.zeros(host.n)
+        """(N,) creep since the geometric calibration (re-tension adds to it in place)."""
+        self.reports: deque[dict[str, Any]] = deque(maxlen=16)
+        """The reports of the last procedures, newest last."""
+        robot = host.model.profile
+        self.limits = host.motion.pose_limits.scaled(robot.commissioning.speed_fraction)
+        """Moves between rest poses: the commissioning share of the move limits."""
+        self._progress: Progress | None = None
+
+    def context(self, views: CableViews) -> Context:
+        host = self.host
+        fb, motion, winch = host.feedback, host.motion, host.estimator.winch
+        assert fb is not None
+        return Context(
+            host.now,
+            host.period_s,
+            views.tension_N(host.degraded),
+            host.tension.desired_N,
+            views.tension_loadcell_N,
+            winch.axial_stiffness_N / views.drum_length_m,
+            host.active,
+            motion.cable_limits.velocity,
+            winch.length_per_rad_m * fb.drum_angle_rad[: host.n],
+            views.drum_length_m,
+            host.estimator.pose,
+            motion.pose_cmd.position,
+            self.distribution_pose(),
+            motion.plan is None,
+            self.homed,
+            host.paths.run,
+        )
+
+    def distribution_pose(self) -> np.ndarray:
+        """The commanded pose in pose mode; in cable mode where the procedure holds the
+        platform, else the reference pose (until the pose is taken over, pretension holds
+        the platform at the homing pose)."""
+        motion = self.host.motion
+        if motion.pose_mode:
+            return motion.pose_cmd.position
+        if self.held_pose is not None:
+            return self.held_pose
+        ref = self.host.estimator.ref
+        assert ref is not None
+        return ref.pose
+
+    def start(self, procedure: Procedure, mode: Mode, why: str) -> str | None:
+        """Run ``procedure`` (state ``mode``), or say why it cannot start."""
+        host = self.host
+        fb, views = host.feedback, host.views
+        if fb is None or views is None:
+            return "no cable views yet (the cycle has not ticked)"
+        if not np.all(fb.state[: host.n][host.active] == PowerState.OPERATION_ENABLED):
+            return "the winch drives are not all enabled yet"
+        refused = procedure.start(self.context(views))
+        if refused is not None:
+            return refused
+        self.active, self.held_pose, self._progress = procedure, None, None
+        if not procedure.pose_mode:
+            host.motion.pose_mode = False
+        host.motion.plan = None
+        host.set_mode(mode, why)
+        return None
+
+    def step(self, views: CableViews, t_next: float) -> None:
+        """Step the running procedure and carry out its step; at its end: done — the pose
+        it found is referenced and taken over (cable mode) or held (pose mode); failed —
+        fault with its message."""
+        from gateway.handlers import fault_stop, take_pose_over
+
+        host, procedure = self.host, self.active
+        motion = host.motion
+        assert procedure is not None
+        if motion.pose_mode and motion.plan is not None and motion.plan.done(t_next):
+            motion.plan = None
+        step = procedure.step(self.context(views))
+        if step.goto is not None:
+            motion.go_to(step.goto, self.limits)
+        elif step.velocity_m_s is not None and not motion.pose_mode:
+            motion.cable_velocity(step.velocity_m_s)
+        if step.pose is not None:
+            self.held_pose = step.pose
+        if step.progress is not None and step.progress != self._progress:
+            self._progress = p = step.progress
+            host.event("progress", f"{procedure.name}: step {p.step} of {p.of}: {p.what}")
+        if step.outcome is Outcome.RUNNING:
+            return
+        self.active = None
+        if step.report:
+            self.reports.append(step.report)
+            host.event("report", json.dumps(step.report))
+        if step.outcome is Outcome.FAILED:
+            fault_stop(host, step.message)
+        elif step.found is not None:
+            self._found(views, step.found)
+            take_pose_over(host, views, step.message, step.found.pose)
+        elif motion.pose_mode:
+            motion.hold_here()
+            host.set_mode(Mode.READY, step.message)
+        else:
+            take_pose_over(host, views, step.message)
+
+    def _found(self, views: CableViews, found: Found) -> None:
+        """Reference the lengths on what a procedure found, bumpless: the drives keep their
+        setpoints, re-expressed on the new reference."""
+        host = self.host
+        fb, motion, estimator = host.feedback, host.motion, host.estimator
+        assert fb is not None
+        setpoint_rad = estimator.motor_angle_for(motion.cable_cmd.position)
+        estimator.found(fb, found.pose, found.offsets_m)
+        self.homed = True
+        motion.cable_cmd = motion.cable_cmd._replace(
+            position=estimator.motor_unstretched_m(setpoint_rad)
+        )
+        host.monitors.creep.restart()
