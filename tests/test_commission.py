@@ -165,3 +165,34 @@ def test_procedures_refuse_bad_requests_and_stop_on_command() -> None:
             rig.close()
 
     run_lockstep(main())
+
+
+def test_the_aligned_pose_error_removes_exactly_the_rigid_parts_of_the_anchor_errors() -> None:
+    """A true base moved rigidly (1 mrad about z, 2 mm along x) and a platform whose anchors
+    are turned 2 mrad about x: the estimate the lengths give is off as it is, yet aligned
+    it is exact."""
+    from scipy.spatial.transform import Rotation
+
+    from gateway.model.kinematics import Geometry
+    from gateway.model.pose import pose_frame
+    from tools.commission import aligned_error
+
+    model = RobotModel.from_profile(load_profile("profiles/ipanema1.yaml"))
+    g, n = model.geometry, model.n_cables
+    r_b = Rotation.from_rotvec([0.0, 0.0, 1e-3]).as_matrix()
+    d_b = np.array([2e-3, 0.0, 0.0])
+    r_p = Rotation.from_rotvec([2e-3, 0.0, 0.0]).as_matrix()
+    true_geometry = Geometry(
+        g.pattern, g.base_anchors_m @ r_b.T + d_b, g.platform_anchors_m @ r_p.T
+    )
+    zeros = np.zeros((n, 3))
+    truth = Truth(0, true_geometry, zeros, zeros, np.zeros(n), np.zeros(n), np.zeros(6))
+    true_pose = np.array([0.2, -0.1, 1.1, 0.01, -0.02, 0.03])
+    frame = pose_frame(g.pattern, true_pose)
+    rotation = r_b.T @ frame.rotation @ r_p  # what the lengths see, in the profile's frames
+    estimate = np.concatenate(
+        (r_b.T @ (frame.position - d_b), Rotation.from_matrix(rotation).as_euler("XYZ"))
+    )
+    position, angle = aligned_error(model, truth, estimate, true_pose)
+    assert position < 1e-12 and angle < 1e-9
+    assert np.linalg.norm(estimate[:3] - true_pose[:3]) > 1e-3

@@ -19,10 +19,12 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.identify import gauge_basis
+from gateway.model.pose import pose_frame
 from gateway.profile.calibration import Calibration, CreepEntry, LoadCell
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
@@ -200,13 +202,54 @@ async def score_tour(rig: Rig, cycle: Cycle, targets: list[np.ndarray]) -> dict[
 
 
 def score(cycle: Cycle, emulator: Emulator) -> dict[str, Any]:
-    """The gateway's pose estimate against the true pose (the emulator's truth)."""
-    dim = cycle.model.pattern.dim
-    error = cycle.estimator.pose - emulator.plant.pose
+    """The gateway's pose estimate against the true pose (the emulator's truth): as it is,
+    and ``aligned`` — without the rigid parts of the true anchor errors, which no length
+    measurement can see (:func:`aligned_error`)."""
+    pattern = cycle.model.pattern
+    dim = pattern.dim
+    estimate, true = cycle.estimator.pose, emulator.plant.pose
+    error = estimate - true
+    position, angle = aligned_error(emulator.model, emulator.truth, estimate, true)
     return {
         "position_error_m": float(np.linalg.norm(error[:dim])),
         "angle_error_rad": float(np.max(np.abs(error[dim:]), initial=0.0)),
+        "aligned_position_error_m": position,
+        "aligned_angle_error_rad": angle,
     }
+
+
+def rigid_fit(nominal: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, d) minimising Σ|R·x_i + d − y_i|² for point sets (N, dim) (Kabsch, SVD)."""
+    cx, cy = nominal.mean(axis=0), true.mean(axis=0)
+    u, _, vt = np.linalg.svd((true - cy).T @ (nominal - cx))
+    sign = np.ones(nominal.shape[1])
+    sign[-1] = np.sign(np.linalg.det(u @ vt))
+    rotation = u @ np.diag(sign) @ vt
+    return rotation, cy - rotation @ cx
+
+
+def aligned_error(
+    model: RobotModel, truth: Truth, estimate: np.ndarray, true: np.ndarray
+) -> tuple[float, float]:
+    """Position (m) and rotation (rad) error of a pose estimate after removing the rigid
+    parts of the true anchor errors: the world frame moved as the true base anchors are
+    moved from the profile's (R_b, d_b), the platform frame as its anchors (R_p, d_p); the
+    estimate's anchor i maps to R_b(p̂ + R̂b_i) + d_b, the truth's to p + R(R_p b_i + d_p)."""
+    pattern = model.pattern
+    r_b, d_b = rigid_fit(model.geometry.base_anchors_m, truth.geometry.base_anchors_m)
+    dim = pattern.dim
+    if pattern.rotates:
+        r_p, d_p = rigid_fit(model.geometry.platform_anchors_m, truth.geometry.platform_anchors_m)
+    else:
+        r_p, d_p = np.eye(dim), np.zeros(dim)
+    got, want = pose_frame(pattern, estimate), pose_frame(pattern, true)
+    position = r_b @ got.position + d_b - want.position - want.rotation @ d_p
+    residual = (want.rotation @ r_p).T @ r_b @ got.rotation
+    if dim == 3:
+        angle = float(Rotation.from_matrix(residual).magnitude())
+    else:
+        angle = float(abs(np.arctan2(residual[1, 0], residual[0, 0])))
+    return float(np.linalg.norm(position)), angle
 
 
 def anchor_errors(report: dict[str, Any], truth: Truth, names: tuple[str, ...]) -> dict:
