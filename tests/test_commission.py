@@ -196,3 +196,40 @@ def test_the_aligned_pose_error_removes_exactly_the_rigid_parts_of_the_anchor_er
     position, angle = aligned_error(model, truth, estimate, true_pose)
     assert position < 1e-12 and angle < 1e-9
     assert np.linalg.norm(estimate[:3] - true_pose[:3]) > 1e-3
+
+
+@pytest.mark.long
+@pytest.mark.parametrize(("name", "rate"), [("ipanema1", 250), ("cogiro", 200)])
+def test_home_within_1_mm_and_1_mrad_for_20_seeds(name: str, rate: float) -> None:
+    robot = robot_for(name, rate)
+    for seed in range(1, 21):
+        session = commission(robot, "home", seed=seed, truth=exact_truth(robot, seed))
+        after = session.truth["after_home"]
+        assert after["position_error_m"] < 1e-3, (seed, after)
+        assert after["angle_error_rad"] < 1e-3, (seed, after)
+        assert session.verdicts == [], (seed, session.verdicts)
+
+
+@pytest.mark.long
+def test_calibration_makes_held_out_poses_more_accurate() -> None:
+    """ipanema1 with every hidden error of the emulator: 50 held-out moves, before (parked
+    near home, taken to be there) and after calibrating the base and platform anchors and
+    homing on them; the error commissioning can reach (rigid gauge removed) at least 5×
+    smaller, the raw error smaller too."""
+    from simhw.tour import draw_targets
+
+    robot = robot_for("ipanema1", 250)
+    targets = draw_targets(robot, 50, np.random.default_rng(1001), 0.05)
+    parked = Truth.draw(RobotModel.from_profile(robot), 1)
+    before = commission(robot, "home", 1, home_first=False, held_out=targets, truth=parked)
+    cal = commission(
+        robot, "calibrate", 1, payload={"poses": 40, "angle_rad": 0.15, "platform": True}
+    )
+    calibrated = apply(robot, update_record(None, robot, cal.reports[-1]))
+    after = commission(calibrated, "home", 1, surveyed=robot, held_out=targets)
+    b, a = before.truth["held_out"], after.truth["held_out"]
+    assert a["done"] == b["done"] == 50
+    assert a["verdicts"] == [] and b["verdicts"] == []
+    assert a["position_error_m"]["median"] < b["position_error_m"]["median"] / 2
+    assert after.truth["after_home"]["aligned_position_error_m"] < 2e-4
+    assert after.truth["after_home"]["aligned_angle_error_rad"] < 5e-4

@@ -203,3 +203,23 @@ def test_monitor_draws_a_live_daemon_headless(daemon) -> None:
     for k in range(1, 9):
         assert f"c{k} " in text
     assert text.count("[") >= 8  # the tension bars
+
+
+def test_commission_home_on_the_running_daemon(daemon) -> None:
+    """`commission home --connect`: the procedure on the daemon over zenoh, its progress and
+    its report on cdpr/<robot>/events, the daemon ready at the pose it found."""
+    from gateway.profile.loader import load_profile
+    from tools.commission_remote import commission_remote
+
+    _child, endpoint, key = daemon
+    robot = load_profile(PROFILES / f"{ROBOT}.yaml")
+    reply = send_command(ROBOT, "enable", {}, [endpoint], key, 20.0)
+    assert reply["ok"], reply
+    said: list[str] = []
+    session = commission_remote(robot, "home", [endpoint], None, said.append, key, 120.0)
+    (report,) = session.reports
+    assert report["procedure"] == "home" and report["rest_poses"] == 14
+    assert report["residual_rms_m"] < 1e-4
+    assert any(m.startswith("home: step 14 of 14") for m in said), said[-3:]
+    refused = send_command(ROBOT, "retension", {}, [endpoint], None, 20.0)
+    assert not refused["ok"] and "unauthorized" in refused["error"]

@@ -12,6 +12,7 @@ import json
 import queue
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from gateway.profile.schema import Robot
@@ -29,9 +30,11 @@ def commission_remote(
     connect: list[str],
     payload: dict[str, Any] | None,
     progress: Callable[[str], None] | None = None,
+    key_file: Path | None = None,
     timeout_s: float = REPORT_TIMEOUT_S,
 ) -> Session:
-    """Run ``procedure`` on the daemon of ``robot`` reachable at ``connect``; its report."""
+    """Run ``procedure`` on the daemon of ``robot`` reachable at ``connect`` (commands signed
+    with ``key_file``, default the user's command key); its report."""
     events: queue.Queue[dict[str, Any]] = queue.Queue()
     session = open_session([], connect, robot.zenoh)
     subscriber = session.declare_subscriber(
@@ -40,7 +43,13 @@ def commission_remote(
     started = time.monotonic()
     try:
         reply = send_command(
-            robot.name, procedure, payload or {}, connect, default_key_path(), 60.0, robot.zenoh
+            robot.name,
+            procedure,
+            payload or {},
+            connect,
+            key_file or default_key_path(),
+            60.0,
+            robot.zenoh,
         )
         if not reply.get("ok"):
             raise CommissionError(reply.get("error", "refused"))
