@@ -39,6 +39,8 @@ class MoveResult:
     position_error_m: float = float("nan")
     angle_error_rad: float = float("nan")
     verdicts: list[str] = field(default_factory=list)
+    true_pose: list[float] = field(default_factory=list)
+    """Where the platform truly ended (the emulator's truth)."""
 
 
 @dataclass
@@ -170,7 +172,9 @@ async def tour(
             margins.drain()
         await asyncio.sleep(SETTLE_S)
         margins.drain()
-        error = rig.emulator.plant.pose - target
+        true = rig.emulator.plant.pose
+        move.true_pose = true.round(7).tolist()
+        error = true - target
         move.position_error_m = round(float(np.linalg.norm(error[:dim])), 6)
         move.angle_error_rad = round(float(np.max(np.abs(error[dim:]), initial=0.0)), 6)
         move.done = cycle.mode is Mode.HOLDING

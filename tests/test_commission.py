@@ -231,5 +231,6 @@ def test_calibration_makes_held_out_poses_more_accurate() -> None:
     assert a["done"] == b["done"] == 50
     assert a["verdicts"] == [] and b["verdicts"] == []
     assert a["position_error_m"]["median"] < b["position_error_m"]["median"] / 2
-    assert after.truth["after_home"]["aligned_position_error_m"] < 2e-4
-    assert after.truth["after_home"]["aligned_angle_error_rad"] < 5e-4
+    aligned = "aligned_position_error_m"
+    assert a[aligned]["median"] < b[aligned]["median"] / 5
+    assert a["aligned_angle_error_rad"]["median"] < b["aligned_angle_error_rad"]["median"] / 5

@@ -32,8 +32,15 @@ def _timing(session: Session) -> dict[str, Any]:
     return {"timings": session.timings, "verdicts": session.verdicts}
 
 
-def bench_commission(robot: Robot, seed: int = 1, held_out: int = 50) -> dict[str, Any]:
-    """The figures of every procedure on ``robot`` (the profile as surveyed)."""
+PLATFORM_DESIGN = {"poses": 40, "angle_rad": 0.15, "platform": True}
+"""The calibration with the platform anchors: more poses, larger rotations."""
+
+
+def bench_commission(
+    robot: Robot, seed: int = 1, held_out: int = 50, platform: bool = False
+) -> dict[str, Any]:
+    """The figures of every procedure on ``robot`` (the profile as surveyed); ``platform``:
+    the calibration identifies the platform anchors too (:data:`PLATFORM_DESIGN`)."""
     targets = draw_targets(robot, held_out, np.random.default_rng(seed + 1000), 0.05)
     out: dict[str, Any] = {"profile": robot.name, "rate_hz": robot.can.cycle_rate_hz}
     out["seed"], out["held_out_poses"] = seed, held_out
@@ -43,7 +50,7 @@ def bench_commission(robot: Robot, seed: int = 1, held_out: int = 50) -> dict[st
         out["held_out_assumed_home"] = baseline.truth["held_out"]
     home = commission(robot, "home", seed, held_out=targets or None)
     out["home"] = {**_timing(home), "truth": home.truth}
-    cal = commission(robot, "calibrate", seed)
+    cal = commission(robot, "calibrate", seed, payload=PLATFORM_DESIGN if platform else None)
     out["calibrate"] = {
         **_timing(cal),
         "anchors": cal.truth["anchors"],

@@ -183,8 +183,15 @@ async def score_tour(rig: Rig, cycle: Cycle, targets: list[np.ndarray]) -> dict[
     """Move to each target and score where the platform truly ends up."""
     margins = Margins(cycle)
     moves = await tour(rig, cycle, targets, margins)
-    position = [m.position_error_m for m in moves if m.done]
-    angle = [m.angle_error_rad for m in moves if m.done]
+    done = [m for m in moves if m.done]
+    position = [m.position_error_m for m in done]
+    angle = [m.angle_error_rad for m in done]
+    aligned = [
+        aligned_error(
+            rig.emulator.model, rig.emulator.truth, np.array(m.target), np.array(m.true_pose)
+        )
+        for m in done
+    ]
 
     def stats(values: list[float]) -> dict[str, float] | None:
         return (
@@ -196,6 +203,8 @@ async def score_tour(rig: Rig, cycle: Cycle, targets: list[np.ndarray]) -> dict[
         "done": len(position),
         "position_error_m": stats(position),
         "angle_error_rad": stats(angle),
+        "aligned_position_error_m": stats([p for p, _ in aligned]),
+        "aligned_angle_error_rad": stats([a for _, a in aligned]),
         "verdicts": margins.verdicts,
         "stopped": next((m.reason for m in moves if not m.done and m.accepted), None),
     }

@@ -375,6 +375,9 @@ def bench_commission_cmd(
     held_out: Annotated[
         int, typer.Option(min=0, max=500, help="Held-out poses visited before and after.")
     ] = 50,
+    platform: Annotated[
+        bool, typer.Option(help="Calibrate the platform anchors too (40 poses, ±0.15 rad).")
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Every commissioning procedure in lockstep: wall and simulated time, errors vs truth."""
@@ -386,7 +389,7 @@ def bench_commission_cmd(
     if rate is not None:
         robot = with_rate(robot, rate)
     try:
-        results = bench_commission(robot, seed, held_out)
+        results = bench_commission(robot, seed, held_out, platform)
     except CommissionError as error:
         fail(f"bench commission: {error}", 1)
     if as_json:
