@@ -187,9 +187,9 @@ class Home:
         except UnidentifiableError as error:
             return self._hold(ctx, loop, target, Outcome.FAILED, f"{self.name}: {error}")
         found = Found(fit.poses[-1].copy(), fit.offsets_m.copy())
-        return self._hold(
-            ctx, loop, target, Outcome.DONE, self.summary(fit), report=self.report(fit), found=found
-        )
+        report = self.report(fit)  # once: re-tension adds its creep to the running sum
+        message = self.summary(fit, report)
+        return self._hold(ctx, loop, target, Outcome.DONE, message, report=report, found=found)
 
     def _hold(
         self,
@@ -213,7 +213,7 @@ class Home:
             found=found,
         )
 
-    def summary(self, fit: Fit) -> str:
+    def summary(self, fit: Fit, report: dict[str, Any]) -> str:
         return (
             f"{self.name}: pose {np.round(fit.poses[-1], 4).tolist()} from {self.count} rest "
             f"poses (rms residual {fit.residual_rms_m * 1e6:.1f} µm)"
@@ -264,6 +264,11 @@ class Retension(Home):
             )
         self._in_use = ctx.unstretched_m - ctx.drum_length_m
         return super().start(ctx)
+
+    def summary(self, fit: Fit, report: dict[str, Any]) -> str:
+        creep = max(report["creep_m"].values(), key=abs)
+        text = f"{super().summary(fit, report)}; creep up to {creep * 1e3:.2f} mm"
+        return text + "".join(f"; {line}" for line in report["inspect"])
 
     def report(self, fit: Fit) -> dict[str, Any]:
         out = super().report(fit)
