@@ -78,6 +78,7 @@ MODELS: dict[str, type[_Command]] = {
     "calibrate": Calibrate,
     "loadcells": LoadCells,
     "retension": NoArguments,
+    "reload_calibration": NoArguments,
 }
 
 

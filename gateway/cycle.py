@@ -20,6 +20,7 @@ import asyncio
 import gc
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,7 @@ from gateway.pathcheck import PathChecker
 from gateway.poseframe import PoseFrame
 from gateway.procedures.pretension import Pretension
 from gateway.procedures.runner import ProcedureRunner
+from gateway.profile.schema import Robot
 from gateway.records import STAGES, Event, Outbox, TickRecord, Timing
 from gateway.robot import RobotModel
 from gateway.safety.comms import CommsMonitor, missing_fault_ticks
@@ -78,19 +80,11 @@ class Cycle:
         self.period_s = 1.0 / self.rate_hz
         self.n = n = model.n_cables
         self.dof = model.pattern.dof
-        self.limits = MonitorLimits.from_profile(model)
-        self.estimator = Estimator(model)
-        self.paths = PathChecker(model, self.limits)
-        model.load_compiled()
-        frame = self.frame = PoseFrame(model)
-        self.motion = Motion(model, self.limits, self.paths, self.period_s)
-        self.tension = Distribution(model, self.control, self.paths.inline, frame, self.period_s)
-        self.lengths = CableSetpoints(self.estimator, frame, self.period_s)
-        comms = CommsMonitor(
+        self.comms = CommsMonitor(
             [s.name for s in driver.specs],
             missing_fault_ticks(robot.can.feedback_timeout_s, self.rate_hz),
         )
-        self.monitors = MonitorSet(self.limits, self.estimator, comms, self.control.creep_window_s)
+        self._furnish(model)
         self.causes = Causes()
         self.mode = Mode.UNCONFIGURED
         self.active = np.ones(n, dtype=bool)
@@ -107,11 +101,52 @@ class Cycle:
         self.outbox = Outbox(queue_size)
         self.procedures = ProcedureRunner(self)
         """The running procedure (pretension, commissioning) and what procedures left."""
-        self.pretension = Pretension(self.control, self.limits.names)
+        self.calibration_source: Callable[[], Robot] | None = None
+        """Reads the profile merged with its calibration record again (reload_calibration);
+        None: this cycle was not started from a profile file."""
         self.after_stop = Mode.HOLDING
         self._stop = asyncio.Event()
         self.ticker: Ticker | None = None
         """The running (or last) ticker: lateness and overruns of the deadlines."""
+
+    def _furnish(self, model: RobotModel, paths: PathChecker | None = None) -> None:
+        """The rooms that hold the robot's geometry and calibration: built here, and again
+        by :meth:`recalibrate`."""
+        self.model = model
+        self.limits = MonitorLimits.from_profile(model)
+        self.estimator = Estimator(model)
+        self.paths = paths if paths is not None else PathChecker(model, self.limits)
+        model.load_compiled()
+        frame = self.frame = PoseFrame(model)
+        self.motion = Motion(model, self.limits, self.paths, self.period_s)
+        self.tension = Distribution(model, self.control, self.paths.inline, frame, self.period_s)
+        self.lengths = CableSetpoints(self.estimator, frame, self.period_s)
+        self.monitors = MonitorSet(
+            self.limits, self.estimator, self.comms, self.control.creep_window_s
+        )
+        self.pretension = Pretension(self.control, self.limits.names)
+
+    def recalibrate(self, model: RobotModel, paths: PathChecker) -> np.ndarray:
+        """At rest: the robot as calibrated from now on (``model``: its geometry and load
+        cells; ``paths`` checks on it, its worker started). The reference's unstretched
+        lengths are the cables' own — no geometry in them — so they stay, and the drives
+        keep their setpoints; the pose is found again by FK on the new geometry and taken
+        over, bumpless (the length offsets absorb the difference). The pose found (dof,)."""
+        old_estimator, old_motion, old_paths = self.estimator, self.motion, self.paths
+        fb = self.feedback
+        assert fb is not None and old_estimator.ref is not None
+        self._furnish(model, paths)
+        old_paths.close()
+        estimator = self.estimator
+        estimator.ref = old_estimator.ref
+        estimator.pose = estimator._previous_pose = old_estimator.pose.copy()
+        self.motion.cable_cmd, self.motion.cmd_s = old_motion.cable_cmd, old_motion.cmd_s
+        still = np.zeros(self.n)
+        views = self.views = estimator.views(
+            fb, still, still, self.tension.desired_N, self.active, self.degraded
+        )
+        take_pose_over(self, views, "calibration reloaded")
+        return estimator.pose.copy()
 
     @property
     def pose_cmd(self) -> Sample:

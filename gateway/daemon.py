@@ -77,6 +77,9 @@ class DaemonOptions:
     surveyed: Robot | None = None
     """The profile without the calibration: what the embedded emulator builds (the real
     robot does not change when it is calibrated). None: ``robot``."""
+    calibration_source: Callable[[], Robot] | None = None
+    """Reads the profile and its calibration record again (the reload_calibration command);
+    raises :class:`~gateway.profile.issues.ProfileError` on a bad file."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -150,6 +153,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         except Exception as error:
             raise DaemonStartError(f"buses: {error}") from None
         cycle = Cycle(RobotModel.from_profile(robot), driver, ports, options.rate_hz)
+        cycle.calibration_source = options.calibration_source
         record = options.calibration
         if record is not None and record.creep:
             last = record.creep[-1].cumulative_m

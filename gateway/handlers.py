@@ -13,6 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from drivers.driver import Feedback, PowerTarget, WinchDriver
+from gateway.clock import LockstepLoop
 from gateway.commands import Calibrate, Jog, LoadCells, MoveTo, Reply
 from gateway.distribution import Distribution
 from gateway.estimate import Estimator
@@ -25,7 +26,8 @@ from gateway.procedures.calibrate import LoadCells as LoadCellsProcedure
 from gateway.procedures.home import Home, Retension
 from gateway.procedures.poses import PoseRequest
 from gateway.procedures.runner import ProcedureRunner
-from gateway.profile.schema import Control
+from gateway.profile.issues import ProfileError
+from gateway.profile.schema import Control, Robot
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Verdict
@@ -59,6 +61,7 @@ class Host(Protocol):
     paths: PathChecker
     procedures: ProcedureRunner
     period_s: float
+    calibration_source: Callable[[], Robot] | None
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
 
@@ -69,6 +72,8 @@ class Host(Protocol):
     def set_mode(self, mode: Mode, why: str) -> None: ...
 
     def begin_stop(self, why: str, then: Mode) -> None: ...
+
+    def recalibrate(self, model: RobotModel, paths: PathChecker) -> np.ndarray: ...
 
     def as_read(self, fb: Feedback) -> np.ndarray: ...
 
@@ -153,6 +158,34 @@ def loadcells(host: Host, cmd: LoadCells) -> Result:
         return LoadCellsProcedure(host.model, host.control, c, route)
 
     return _planned(host, request, make, "loadcells")
+
+
+def reload_calibration(host: Host, _: Any) -> Result:
+    """Read the profile and its calibration record again and take them over at rest; a bad
+    record is refused (with its field) and nothing changes."""
+    source = host.calibration_source
+    if source is None:
+        return Reply(False, "reload_calibration: this gateway was not started from a profile")
+    try:
+        robot = source()
+    except ProfileError as error:
+        return Reply(False, f"reload_calibration: {error}")
+    if [c.name for c in robot.cables] != list(host.limits.names):
+        return Reply(False, "reload_calibration: the profile's cables changed: restart")
+    model = RobotModel.from_profile(robot)
+    paths = PathChecker(model, MonitorLimits.from_profile(model))
+
+    async def swap() -> Reply:
+        loop = asyncio.get_running_loop()
+        if not isinstance(loop, LockstepLoop):  # the worker's spawn: off the tick
+            await loop.run_in_executor(None, paths.start_worker)
+        if host.mode not in AT_REST:
+            paths.close()
+            return Reply(False, f"reload_calibration: the robot left rest ({host.mode.value})")
+        pose = host.recalibrate(model, paths)
+        return Reply(True, result={"pose": pose.round(6).tolist()})
+
+    return asyncio.ensure_future(swap())
 
 
 def _started(host: Host, procedure: Procedure, mode: Mode, why: str) -> Reply:
@@ -381,5 +414,6 @@ HANDLERS: dict[str, Callable[[Host, Any], Result]] = {
     "calibrate": calibrate,
     "loadcells": loadcells,
     "retension": retension,
+    "reload_calibration": reload_calibration,
 }
 """One handler per command of :data:`gateway.commands.MODELS`."""

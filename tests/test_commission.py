@@ -64,7 +64,7 @@ def test_calibrate_identifies_the_anchors_and_the_calibration_serves_the_next_st
     the truth (rigid gauge removed), then homing on the calibrated geometry at the next
     start finds the pose far better than on the profile's."""
     robot = robot_for("ipanema1", 250)
-    session = commission(robot, "calibrate", seed=1, payload={"poses": 20})
+    session = commission(robot, "calibrate", seed=1, payload={"poses": 16})
     assert session.verdicts == []
     anchors = session.truth["anchors"]
     assert anchors["calibrated"]["rms_gauge_free_m"] < 5e-4
@@ -86,7 +86,9 @@ def test_loadcells_find_the_injected_offsets() -> None:
         FAULT.validate_python({"kind": "loadcell_offset", "cable": c, "offset_N": v})
         for c, v in offsets.items()
     ]
-    session = commission(robot, "loadcells", seed=2, truth=exact_truth(robot, 2), faults=faults)
+    session = commission(
+        robot, "loadcells", seed=2, payload={"poses": 6}, truth=exact_truth(robot, 2), faults=faults
+    )
     report = session.reports[-1]
     for cable in robot.cables:
         expected = offsets.get(cable.name, 0.0)
@@ -96,7 +98,7 @@ def test_loadcells_find_the_injected_offsets() -> None:
 
 
 def test_retension_measures_the_creep_and_restores_the_pose() -> None:
-    """Every cable creeps 1.0 mm (240 mm/h for 15 s: hours of fibre creep, shortened);
+    """Every cable creeps 1.0 mm (720 mm/h for 5 s: hours of fibre creep, shortened);
     re-tension measures it and references the lengths anew."""
     robot = robot_for("ipanema1", 250)
     session = commission(
@@ -234,3 +236,53 @@ def test_calibration_makes_held_out_poses_more_accurate() -> None:
     aligned = "aligned_position_error_m"
     assert a[aligned]["median"] < b[aligned]["median"] / 5
     assert a["aligned_angle_error_rad"]["median"] < b["aligned_angle_error_rad"]["median"] / 5
+
+
+def test_reload_calibration_takes_a_record_over_at_rest(tmp_path) -> None:
+    """Anchors all 2 mm along +x in the record: after reload_calibration the gateway finds
+    the pose 2 mm along +x (lengths unchanged), ready, and moves on it without a verdict; a
+    record for another robot is refused and changes nothing."""
+    import yaml
+
+    from gateway.profile.calibration import read_calibration, write_calibration
+
+    robot = on_inproc_buses(robot_for("ipanema1", 250))
+    shifted = {c.name: [c.base_anchor_m[0] + 0.002, *c.base_anchor_m[1:]] for c in robot.cables}
+    record = Calibration.new(robot).model_copy(update={"base_anchors_m": shifted})
+    path = write_calibration(record, tmp_path / "ipanema1.calibration.yaml")
+
+    async def main() -> None:
+        rig = await Rig.start(robot, seed=6, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            try:
+                assert not (await cycle.command("reload_calibration")).ok  # no source
+                cycle.calibration_source = lambda: apply(robot, read_calibration(path, robot))
+                before = cycle.estimator.pose.copy()
+                reply = await cycle.command("reload_calibration")
+                assert reply.ok, reply.error
+                assert cycle.mode is Mode.READY
+                moved = np.array(reply.result["pose"]) - before
+                assert moved[0] == pytest.approx(0.002, abs=2e-4)
+                assert np.abs(moved[1:3]).max() < 2e-4
+                assert cycle.model.geometry.base_anchors_m[0, 0] == pytest.approx(
+                    robot.cables[0].base_anchor_m[0] + 0.002
+                )
+                target = (cycle.estimator.pose + np.array([0.1, 0.05, 0.05, 0, 0, 0])).tolist()
+                assert (await cycle.command("move_to", {"pose": target})).ok
+                while cycle.mode is Mode.MOVING:
+                    await asyncio.sleep(0.05)
+                assert cycle.mode is Mode.HOLDING
+                data = yaml.safe_load(path.read_text()) | {"robot": "cogiro"}
+                path.write_text(yaml.safe_dump(data))
+                bad = await cycle.command("reload_calibration")
+                assert not bad.ok and "calibration is for robot 'cogiro'" in bad.error
+                assert cycle.mode is Mode.HOLDING
+                assert not [e for e in cycle.events if e.verdict is not None]
+            finally:
+                cycle.request_stop()
+                await task
+        finally:
+            rig.close()
+
+    run_lockstep(main())

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from gateway.profile.schema import Robot
 from tools.cli.options import (
     ClientRobotOpt,
     ConnectOpt,
@@ -115,12 +116,22 @@ def run_cmd(
         zenoh=settings,
         calibration=record,
         surveyed=surveyed,
+        calibration_source=lambda: _reread(profile, calibration, robot),
     )
     try:
         code = asyncio.run(serve(options, say))
     except DaemonStartError as error:
         fail(str(error), 1)
     raise typer.Exit(code)
+
+
+def _reread(profile: Path, calibration: Path | None, name: str | None) -> Robot:
+    """The profile merged with its calibration record, read again (reload_calibration)."""
+    from gateway.profile.calibration import load_calibrated as merge
+    from gateway.profile.loader import load_profile
+
+    merged, _ = merge(profile, load_profile(profile), calibration)
+    return merged if name is None else merged.model_copy(update={"name": name})
 
 
 @daemon_app.command("cmd")
