@@ -105,8 +105,8 @@ def test_retension_measures_the_creep_and_restores_the_pose() -> None:
         robot,
         "retension",
         seed=4,
-        creep_m_per_h=0.24,
-        creep_hold_s=15.0,
+        creep_m_per_h=0.72,
+        creep_hold_s=5.0,
         truth=exact_truth(robot, 4),
     )
     report = session.reports[-1]
