@@ -78,7 +78,7 @@ def run_cmd(
     from gateway.telemetry.session import DEFAULT_ENDPOINT
     from tools.rate_fit import RateError, choose_rate
 
-    profile_robot, record = load_calibrated(profile, calibration)
+    profile_robot, calibration_record = load_calibrated(profile, calibration)
     surveyed = load_model(profile, calibrated=False).profile
     if robot is not None:
         profile_robot = profile_robot.model_copy(update={"name": robot})
@@ -114,7 +114,7 @@ def run_cmd(
         *scheduling,
         rate_why=choice.why,
         zenoh=settings,
-        calibration=record,
+        calibration=calibration_record,
         surveyed=surveyed,
         calibration_source=lambda: _reread(profile, calibration, robot),
     )
