@@ -64,7 +64,7 @@ def test_calibrate_identifies_the_anchors_and_the_calibration_serves_the_next_st
     the truth (rigid gauge removed), then homing on the calibrated geometry at the next
     start finds the pose far better than on the profile's."""
     robot = robot_for("ipanema1", 250)
-    session = commission(robot, "calibrate", seed=1, payload={"poses": 16})
+    session = commission(robot, "calibrate", seed=1, payload={"poses": 20})
     assert session.verdicts == []
     anchors = session.truth["anchors"]
     assert anchors["calibrated"]["rms_gauge_free_m"] < 5e-4
