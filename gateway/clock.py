@@ -96,6 +96,13 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         return True
 
 
+    def stall(self, seconds: float) -> None:
+        """The loop's thread blocked for ``seconds`` (a page fault, a collection, another
+        process on the core), from inside a callback: the clock jumps, and everything that
+        fell due meanwhile runs late, in order, at the new time — as after a real stall."""
+        self._lockstep.now += seconds
+
+
 def run_lockstep(main: Coroutine[Any, Any, T], start_s: float = 0.0) -> T:
     """``asyncio.run`` on a fresh :class:`LockstepLoop`."""
     loop = LockstepLoop(start_s)

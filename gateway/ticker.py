@@ -12,6 +12,8 @@ the loop for at most ``early_s``, between ticks only. On a
 to the deadline (simulated time has no lateness). A tick that starts more than a period late
 is an overrun: the missed deadlines are skipped up to the next one still ahead, never
 queued, and counted; a tick less than a period late runs at once and reports its lateness.
+A sleep that ends more than a period late (the loop stalled meanwhile) skips the deadlines
+it slept through too: the tick runs at once as the latest one passed.
 """
 
 from __future__ import annotations
@@ -91,7 +93,19 @@ class Ticker:
                 time.sleep(fine)
             while time.monotonic() < deadline:
                 pass
-        lateness = max(0.0, loop.time() - deadline)
+        woke = loop.time()
+        if woke > deadline + self.period_s:  # the loop stalled while it slept: the deadlines
+            # it slept through are missed too, and the tick is the latest one passed (its
+            # SYNC goes out now: a tick on an older deadline would command the drives back
+            # to where they were before they extrapolated through the stall)
+            late = int((woke - deadline) // self.period_s)
+            self._index += late
+            deadline += late * self.period_s
+            if missed == 0:
+                self.overruns += 1
+            missed += late
+            self.missed_total += late
+        lateness = max(0.0, woke - deadline)
         self._lateness[self._count % self._lateness.size] = lateness
         self._count += 1
         return Tick(self._index, deadline, lateness, missed)

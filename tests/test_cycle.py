@@ -245,7 +245,7 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
 
 
 def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
-    """Two deadlines missed with the default 4 periods of extrapolation: the command is the
+    """Two deadlines missed with the default 10 periods of extrapolation: the command is the
     last one run on at its rate, still moving, and the plan goes on from there."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
@@ -253,7 +253,7 @@ def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
         target[0] += 0.1
         assert (await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})).ok
         await asyncio.sleep(0.6)
-        assert cycle.robot.can.extrapolation_periods == 4
+        assert cycle.robot.can.extrapolation_periods == 10
         t, period = cycle.motion.cmd_s, cycle.period_s
         pose, cable = cycle.pose_cmd, cycle.cable_cmd
         cycle._catch_up(t + 2 * period)

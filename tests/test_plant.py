@@ -159,24 +159,24 @@ def test_capstan_friction_depends_on_the_direction() -> None:
 
 def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> None:
     """The drive moves its target 0 → 0.01 rad over the 10 ms interpolation period, on at
-    the same rate for four more periods (the default can.extrapolation_periods) while no
+    the same rate for ten more periods (the default can.extrapolation_periods) while no
     new SYNC comes, then holds where that got it: the segment is a function of time,
     whatever the physics step."""
     plant = Plant(model_of("ipanema1"))
-    assert plant.model.profile.can.extrapolation_periods == 4
+    assert plant.model.profile.can.extrapolation_periods == 10
     only_0, zeros = np.arange(8) == 0, np.zeros(8)
     plant.command(zeros, zeros, only_0, 0.01, new=only_0)  # enabled, at rest at 0
     plant.command(zeros + 0.01, zeros, only_0, 0.01, new=only_0)
     seen = {}
-    for k in range(1, 61):
+    for k in range(1, 121):
         plant.step(0.001)
         seen[k] = (plant.target_motor_rad[0], plant.target_rate[0])
     assert seen[5] == pytest.approx((0.005, 1.0))
     assert seen[10] == pytest.approx((0.01, 1.0))
     assert seen[15] == pytest.approx((0.015, 1.0))  # the next SYNC is late: extrapolated
-    assert seen[35] == pytest.approx((0.035, 1.0))
-    assert seen[45] == pytest.approx((0.045, 1.0))
-    assert seen[55] == pytest.approx((0.05, 0.0)) and seen[60] == seen[55]  # held
+    assert seen[65] == pytest.approx((0.065, 1.0))
+    assert seen[105] == pytest.approx((0.105, 1.0))
+    assert seen[115] == pytest.approx((0.11, 0.0)) and seen[120] == seen[115]  # held
 
 
 @pytest.mark.parametrize("periods", [0, 2])

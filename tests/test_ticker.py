@@ -41,6 +41,30 @@ def test_an_overrun_skips_the_missed_deadlines_and_is_counted() -> None:
     assert ticker.overruns == 1 and ticker.missed_total == 3
 
 
+def test_a_stall_while_waiting_skips_the_deadlines_it_slept_through() -> None:
+    """The loop stalls 3.7 ms while the ticker sleeps towards the 2 ms deadline (at 1.2 ms):
+    it wakes at 4.9 ms, and the tick is the 4 ms one, 0.9 ms late, with the 2 and 3 ms
+    deadlines missed — not the 2 ms one 2.9 ms late, whose SYNC (sent now) would command
+    the drives back to where they were before the stall."""
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        ticker = Ticker(0.001)
+        await ticker.wait()  # 1 ms
+        loop.call_at(0.0012, loop.stall, 0.0037)
+        late = await ticker.wait()
+        woke = loop.time()
+        after = await ticker.wait()
+        return late, woke, after, ticker
+
+    late, woke, after, ticker = run_lockstep(main())
+    assert woke == pytest.approx(0.0049)
+    assert late.index == 4 and late.deadline_s == pytest.approx(0.004)
+    assert late.missed == 2 and late.lateness_s == pytest.approx(0.0009)
+    assert after.index == 5 and after.missed == 0
+    assert ticker.overruns == 1 and ticker.missed_total == 2
+
+
 def test_real_time_ticks_complete_and_report_lateness() -> None:
     """Wall-clock smoke test only: the figures are measured by `bench ticker`."""
 

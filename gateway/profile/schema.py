@@ -142,13 +142,15 @@ class CanTopology(Strict):
     """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
     heartbeat_period_s: Annotated[float, Field(gt=0, le=10)] = 0.1
     """Producer heartbeat of every drive; silence for 1.5× this is a lost node."""
-    extrapolation_periods: Annotated[int, Field(ge=0, le=10)] = 4
+    extrapolation_periods: Annotated[int, Field(ge=0, le=100)] = 10
     """Periods a drive runs its CSP target on at the last rate when no SYNC comes (then it
     holds; 0: it holds at once). The emulated drives do this; the cycle runs its command on
     to a late SYNC and delays its plans after missed ticks by the rest, so that motion
-    resumes where the drives are. 4 rides out the 1–3 period overruns of a loaded machine
-    without a hold — the tick before an overrun may itself have been late by most of a
-    period — where a hold on MN/m-class cables is k·v·T: tens of N per period."""
+    resumes where the drives are. A hold mid-move stops every motor at once while the
+    platform moves on: k·v·T on stiff cables, 100–250 N on room-4x4x3 after a 25 ms stall
+    at 0.5 m/s. 10 (50 ms at 200 Hz, 10 ms at 1 kHz) rides out the stalls of a loaded
+    machine (a collection, another process on the core) without a hold; a gateway that is
+    gone leaves the drives running on this long before they hold."""
     feedback_timeout_s: Annotated[float, Field(gt=0, le=1)] = 0.05
     """An axis whose feedback frames stay away this long (in whole ticks, at least 2)
     faults: the cycle is blind on it. The drives hold their last segment meanwhile. A
