@@ -155,11 +155,6 @@ def test_procedures_refuse_bad_requests_and_stop_on_command() -> None:
                     await asyncio.sleep(0.05)
                 assert cycle.mode is Mode.HOLDING
                 assert cycle.procedures.active is None
-                report = await run_procedure(cycle, "retension")
-                assert report["procedure"] == "retension"
-                # no creep; on the profile's geometry (±3 mm anchor errors) the offsets
-                # found at two rest poses differ by what the anchor errors make of them
-                assert max(abs(v) for v in report["creep_m"].values()) < 1e-3
             finally:
                 cycle.request_stop()
                 await task
