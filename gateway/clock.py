@@ -95,7 +95,6 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             selector.now = when
         return True
 
-
     def stall(self, seconds: float) -> None:
         """The loop's thread blocked for ``seconds`` (a page fault, a collection, another
         process on the core), from inside a callback: the clock jumps, and everything that

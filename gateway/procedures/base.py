@@ -95,6 +95,9 @@ class Step:
     progress: Progress | None = None
     report: dict[str, Any] = field(default_factory=dict)
     found: Found | None = None
+    taut: bool = True
+    """Every cable carries tension now: a procedure started from slack cables (enabled)
+    runs in state pretensioning, its tension monitors unarmed, until it says so."""
 
 
 class Procedure(Protocol):

@@ -211,6 +211,7 @@ class Home:
             progress=progress,
             report=report or {},
             found=found,
+            taut=bool(self._samples),  # the first rest measurement took the slack up
         )
 
     def summary(self, fit: Fit, report: dict[str, Any]) -> str:

@@ -39,6 +39,8 @@ class ProcedureRunner:
         self.limits = host.motion.pose_limits.scaled(robot.commissioning.speed_fraction)
         """Moves between rest poses: the commissioning share of the move limits."""
         self._progress: Progress | None = None
+        self._then: Mode | None = None
+        """The procedure's state once its cables are taut (it started from slack ones)."""
 
     def context(self, views: CableViews) -> Context:
         host = self.host
@@ -91,7 +93,9 @@ class ProcedureRunner:
         if not procedure.pose_mode:
             host.motion.pose_mode = False
         host.motion.plan = None
-        host.set_mode(mode, why)
+        slack = host.mode is Mode.ENABLED and mode is not Mode.PRETENSIONING
+        self._then = mode if slack else None
+        host.set_mode(Mode.PRETENSIONING if slack else mode, why)
         return None
 
     def step(self, views: CableViews, t_next: float) -> None:
@@ -112,6 +116,9 @@ class ProcedureRunner:
             motion.cable_velocity(step.velocity_m_s)
         if step.pose is not None:
             self.held_pose = step.pose
+        if self._then is not None and step.taut:
+            host.set_mode(self._then, f"{procedure.name}: every cable taut")
+            self._then = None
         if step.progress is not None and step.progress != self._progress:
             self._progress = p = step.progress
             host.event("progress", f"{procedure.name}: step {p.step} of {p.of}: {p.what}")
