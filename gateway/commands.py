@@ -58,10 +58,12 @@ class Calibrate(_Command):
 
 
 class LoadCells(_Command):
-    """Load-cell calibration at ``poses`` rest poses (default ``commissioning.loadcell_poses``)."""
+    """Load-cell calibration at ``poses`` rest poses (default ``commissioning.loadcell_poses``);
+    ``gains``: each cell's gain too (needs poses whose tensions span the cells' range)."""
 
     poses: Annotated[int, Field(ge=1, le=500)] | None = None
     seed: Annotated[int, Field(ge=0)] = 0
+    gains: bool = False
 
 
 MODELS: dict[str, type[_Command]] = {

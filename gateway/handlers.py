@@ -155,7 +155,7 @@ def loadcells(host: Host, cmd: LoadCells) -> Result:
     )
 
     def make(route: np.ndarray) -> Procedure:
-        return LoadCellsProcedure(host.model, host.control, c, route)
+        return LoadCellsProcedure(host.model, host.control, c, route, gains=cmd.gains)
 
     return _planned(host, request, make, "loadcells")
 

@@ -219,12 +219,18 @@ def test_load_cells_offset_and_gain_from_equilibrium() -> None:
         structure.append(at)
         wrench.append(w)
         measured.append(gain * t + offset)
-    fit = identify_loadcells(structure, wrench, measured)
+    fit = identify_loadcells(structure, wrench, measured, gains=True)
     assert np.abs(fit.offset_N - offset).max() < 1e-6
     assert np.abs(fit.gain - gain).max() < 1e-9
     assert fit.residual_rms_N < 1e-6 < fit.residual_before_N
     with pytest.raises(UnidentifiableError, match="need at least 3 poses"):
-        identify_loadcells(structure[:2], wrench[:2], measured[:2])
+        identify_loadcells(structure[:2], wrench[:2], measured[:2], gains=True)
+    cells = [(m - offset) / gain + offset for m in measured]  # the same cells at gain 1
+    alone = identify_loadcells(structure, wrench, cells)
+    assert np.abs(alone.offset_N - offset).max() < 1e-6
+    assert np.all(alone.gain == 1.0) and np.all(alone.gain_std == 0.0)
+    with pytest.raises(UnidentifiableError, match="need at least 2 poses"):
+        identify_loadcells(structure[:1], wrench[:1], cells[:1])
 
 
 def test_the_route_stays_inside_the_wfw_and_returns_to_the_start() -> None:

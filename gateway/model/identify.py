@@ -432,22 +432,30 @@ class LoadCellFit:
 
 
 def identify_loadcells(
-    structure: list[np.ndarray], wrench: list[np.ndarray], measured: list[np.ndarray]
+    structure: list[np.ndarray],
+    wrench: list[np.ndarray],
+    measured: list[np.ndarray],
+    gains: bool = False,
 ) -> LoadCellFit:
-    """Solve Σ_i A^T_ki (β_i m_ki − γ_i) = −w_k for β = 1/g, γ = o/g (linear least squares
-    over the K poses; A^T_k (dof, N), w_k (dof,), m_k (N,)). Gains are identified only
-    with enough poses: K·dof ≥ 2N; else :class:`UnidentifiableError`."""
+    """Static equilibrium at K rest poses (A^T_k (dof, N), w_k (dof,), m_k (N,)):
+    offsets only, Σ_i A^T_ki·o_i = A^T_k·m_k + w_k (gains 1: tensions span too little of
+    a cell's range at rest to tell a gain from an offset, which then absorbs the error);
+    with ``gains``, Σ_i A^T_ki(β_i m_ki − γ_i) = −w_k for β = 1/g, γ = o/g. Linear least
+    squares; :class:`UnidentifiableError` with too few poses (K·dof ≥ N, or 2N) or poses
+    whose cable directions do not change enough."""
     k = len(structure)
     dof, n = structure[0].shape
-    if k * dof < 2 * n:
+    unknowns = 2 * n if gains else n
+    if k * dof < unknowns:
+        what = "an offset and a gain per cell" if gains else "an offset per cell"
         raise UnidentifiableError(
-            f"{k} rest poses give {k * dof} equilibrium equations for {2 * n} unknowns "
-            f"(an offset and a gain per cell); need at least {-(-2 * n // dof)} poses"
+            f"{k} rest poses give {k * dof} equilibrium equations for {unknowns} unknowns "
+            f"({what}); need at least {-(-unknowns // dof)} poses"
         )
     rows, rhs = [], []
     for at, w, m in zip(structure, wrench, measured, strict=True):
-        rows.append(np.hstack((at * m, -at)))
-        rhs.append(-w)
+        rows.append(np.hstack((at * m, -at)) if gains else at)
+        rhs.append(-w if gains else at @ m + w)
     a, b = np.vstack(rows), np.concatenate(rhs)
     scale = np.linalg.norm(a, axis=0)
     s = np.linalg.svd(a / scale, compute_uv=False)
@@ -460,12 +468,16 @@ def identify_loadcells(
     r = a @ x - b
     sigma2 = float(r @ r) / max(1, a.shape[0] - a.shape[1])
     cov = sigma2 * np.linalg.inv(a.T @ a)
-    beta, gamma = x[:n], x[n:]
-    gain, offset = 1.0 / beta, gamma / beta
-    # first-order propagation: g = 1/β, o = γ/β
-    var_b, var_g, cov_bg = np.diag(cov)[:n], np.diag(cov)[n:], np.diag(cov[:n, n:])
-    gain_std = np.sqrt(var_b) / beta**2
-    offset_var = var_g / beta**2 + gamma**2 * var_b / beta**4 - 2 * gamma * cov_bg / beta**3
+    if gains:
+        beta, gamma = x[:n], x[n:]
+        gain, offset = 1.0 / beta, gamma / beta
+        # first-order propagation: g = 1/β, o = γ/β
+        var_b, var_g, cov_bg = np.diag(cov)[:n], np.diag(cov)[n:], np.diag(cov[:n, n:])
+        gain_std = np.sqrt(var_b) / beta**2
+        offset_var = var_g / beta**2 + gamma**2 * var_b / beta**4 - 2 * gamma * cov_bg / beta**3
+    else:
+        gain, offset = np.ones(n), x
+        gain_std, offset_var = np.zeros(n), np.diag(cov)
     before = np.concatenate(
         [at @ m + w for at, w, m in zip(structure, wrench, measured, strict=True)]
     )

@@ -7,9 +7,9 @@ Both run in pose mode from a known pose along a route chosen inside the WFW
   the N length offsets, from the drum-encoder lengths and tensions
   (:func:`gateway.model.identify.identify`). The route is refused before any motion when the
   poses leave a parameter unidentifiable (named).
-* ``loadcells``: each cell's offset and gain from static equilibrium Aᵀt = −w_g at the
-  estimated poses (:func:`gateway.model.identify.identify_loadcells`); a cell whose gain is
-  off 1 by more than ``loadcell_gain_tolerance`` is flagged bad.
+* ``loadcells``: each cell's offset (and with ``gains`` its gain) from static equilibrium
+  Aᵀt = −w_g at the estimated poses (:func:`gateway.model.identify.identify_loadcells`); a
+  cell whose gain is off 1 by more than ``loadcell_gain_tolerance`` is flagged bad.
 """
 
 from __future__ import annotations
@@ -242,17 +242,24 @@ class LoadCells:
     pose_mode = True
 
     def __init__(
-        self, model: RobotModel, control: Control, commissioning: Commissioning, route: np.ndarray
+        self,
+        model: RobotModel,
+        control: Control,
+        commissioning: Commissioning,
+        route: np.ndarray,
+        gains: bool = False,
     ) -> None:
         self.model, self.route, self.commissioning = model, route, commissioning
+        self.gains = gains
         self.tour = RestTour(control, commissioning, self.name)
 
     def start(self, ctx: Context) -> str | None:
         n, dof, k = self.model.n_cables, self.model.pattern.dof, len(self.route)
-        if k * dof < 2 * n:
+        unknowns = 2 * n if self.gains else n
+        if k * dof < unknowns:
             return (
-                f"{k} rest poses give {k * dof} equilibrium equations for {2 * n} unknowns "
-                f"(an offset and a gain per cell): give at least {-(-2 * n // dof)} poses"
+                f"{k} rest poses give {k * dof} equilibrium equations for {unknowns} "
+                f"unknowns: give at least {-(-unknowns // dof)} poses"
             )
         if not np.all(ctx.active):
             return "every cable must be active"
@@ -269,7 +276,9 @@ class LoadCells:
         structure = [inverse_kinematics(m.geometry, q).structure_matrix for q in poses]
         wrench = [m.external_wrench(q) for q in poses]
         try:
-            fit = identify_loadcells(structure, wrench, [s.cell_N for s in samples])
+            fit = identify_loadcells(
+                structure, wrench, [s.cell_N for s in samples], gains=self.gains
+            )
         except UnidentifiableError as error:
             return Step(outcome=Outcome.FAILED, message=f"{self.name}: {error}")
         report = self.report(fit)

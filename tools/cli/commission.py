@@ -232,13 +232,16 @@ def loadcells_cmd(
     seed: SeedOpt = 1,
     rate: RateOpt = None,
     poses: Annotated[int | None, typer.Option(min=1, max=500, help="Rest poses.")] = None,
+    gains: Annotated[bool, typer.Option(help="Identify each cell's gain too.")] = False,
     calibration: CalibrationOpt = None,
     report: ReportOpt = Path("runs/commission"),
     write: WriteOpt = True,
     as_json: JsonOpt = False,
 ) -> None:
-    """Each load cell's offset and gain from static equilibrium at rest poses."""
-    payload = {} if poses is None else {"poses": poses}
+    """Each load cell's offset (and gain) from static equilibrium at rest poses."""
+    payload: dict[str, Any] = {"gains": gains}
+    if poses is not None:
+        payload["poses"] = poses
     _run(
         "loadcells", sim, rate, profile, calibration, seed, report, write, as_json, connect, payload
     )
