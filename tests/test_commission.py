@@ -87,7 +87,12 @@ def test_loadcells_find_the_injected_offsets() -> None:
         for c, v in offsets.items()
     ]
     session = commission(
-        robot, "loadcells", seed=2, payload={"poses": 6}, truth=exact_truth(robot, 2), faults=faults
+        robot,
+        "loadcells",
+        seed=2,
+        payload={"poses": 12},
+        truth=exact_truth(robot, 2),
+        faults=faults,
     )
     report = session.reports[-1]
     for cable in robot.cables:

@@ -261,7 +261,7 @@ class Commissioning(Strict):
     """Rest poses of a geometric calibration (chosen inside the WFW)."""
     calibration_angle_rad: NonNegative = 0.05
     """Orientation range of the calibration poses around the home orientation (± per angle)."""
-    loadcell_poses: int = Field(default=8, ge=1)
+    loadcell_poses: int = Field(default=12, ge=1)
     speed_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
     """Moves between measurement poses at this fraction of the profile's move limits."""
     loadcell_gain_tolerance: Positive = 0.05
