@@ -36,9 +36,11 @@ test: install lint
 	$(BIN)/python -m pytest
 
 # The long false-positive soak (10 simulated minutes of nominal motion) and the slow fault
-# scenarios (creep over a minute), not in make test.
+# scenarios (creep over a minute), homing over 20 seeds and the held-out poses before and
+# after a calibration, not in make test.
 soak: install
-	$(BIN)/python -m pytest -m long tests/test_soak.py tests/test_fault_library.py
+	$(BIN)/python -m pytest -m long tests/test_soak.py tests/test_fault_library.py \
+		tests/test_commission.py
 
 bench: install
 	$(BIN)/cdpr-gateway bench model --profile $(PROFILE)
