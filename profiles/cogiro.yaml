@@ -52,3 +52,8 @@ control:
   # the capstan band of the routing (e^{±μθ}, μθ = 0.047) is ±5 %: ±25 N at 500 N
   pretension_tolerance_N: 30.0
   tension_headroom_N: 15.0
+commissioning:
+  # a 15 m frame whose anchors all sit at the top: ±3 cm excursions fix the pose to only
+  # ~1.3 mm (σ of the homing fit); ±10 cm / ±0.05 rad to 0.7–1.0 mm
+  excursion_m: 0.1
+  excursion_rad: 0.05
