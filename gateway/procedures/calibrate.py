@@ -25,14 +25,13 @@ from gateway.model.identify import (
     RestSample,
     UnidentifiableError,
     design_condition,
-    identify,
     identify_loadcells,
 )
-from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.model.kinematics import inverse_kinematics
 from gateway.pathcheck import PoseChecker
 from gateway.procedures.base import Context, Outcome, Progress, Step
 from gateway.procedures.poses import PosePlan, PoseRequest, plan_poses
-from gateway.procedures.rest import RestMeter
+from gateway.procedures.rest import FitRequest, RestMeter, solve
 from gateway.profile.schema import Commissioning, Control
 from gateway.robot import RobotModel
 
@@ -65,28 +64,6 @@ def plan_calibration(checker: PoseChecker, request: CalibrationRequest) -> PoseP
     except UnidentifiableError as error:
         return PosePlan(plan.poses, str(error))
     return plan
-
-
-@dataclass(frozen=True)
-class CalibrationProblem:
-    geometry: Geometry
-    samples: list[RestSample]
-    stiffness_N: np.ndarray
-    names: tuple[str, ...]
-    axes: tuple[str, ...]
-    platform: bool
-
-
-def solve_calibration(_checker: Any, problem: CalibrationProblem) -> Fit:
-    return identify(
-        problem.geometry,
-        problem.samples,
-        problem.stiffness_N,
-        problem.names,
-        problem.axes,
-        base=True,
-        platform=problem.platform,
-    )
 
 
 class RestTour:
@@ -173,15 +150,8 @@ class Calibrate:
             step = self.tour.step(ctx, m.cable_names)
             if not self.tour.done or step.outcome is not Outcome.RUNNING:
                 return step
-            problem = CalibrationProblem(
-                m.geometry,
-                self.tour.samples,
-                m.axial_stiffness_N,
-                m.cable_names,
-                m.pattern.pose_names,
-                self.platform,
-            )
-            self._future = ctx.offload(solve_calibration, problem)
+            request = FitRequest.of(m, self.tour.samples, True, self.platform)
+            self._future = ctx.offload(solve, request)
         if not self._future.done():
             return Step(progress=Progress(len(self.route), len(self.route), "fitting"))
         try:

@@ -15,43 +15,20 @@ the offsets found minus those in use are each cable's creep since the last refer
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import Enum, auto
 from typing import Any
 
 import numpy as np
 
-from gateway.model.identify import Fit, RestSample, UnidentifiableError, identify
-from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.model.identify import Fit, RestSample, UnidentifiableError
+from gateway.model.kinematics import inverse_kinematics
 from gateway.procedures.base import Context, Found, Outcome, Progress, Step
 from gateway.procedures.pretension import tension_loop
-from gateway.procedures.rest import RestMeter
+from gateway.procedures.rest import FitRequest, RestMeter, solve
 from gateway.profile.schema import Commissioning, Control
 from gateway.robot import RobotModel
 
 SHORTEST_LEG_S = 0.5
-
-
-@dataclass(frozen=True)
-class HomeProblem:
-    """What the fit needs (picklable: it runs in the path-check worker)."""
-
-    geometry: Geometry
-    samples: list[RestSample]
-    stiffness_N: np.ndarray
-    names: tuple[str, ...]
-    axes: tuple[str, ...]
-
-
-def solve_home(_checker: Any, problem: HomeProblem) -> Fit:
-    return identify(
-        problem.geometry,
-        problem.samples,
-        problem.stiffness_N,
-        problem.names,
-        problem.axes,
-        base=False,
-    )
 
 
 class _Phase(Enum):
@@ -143,18 +120,12 @@ class Home:
         self._samples.append(sample)
         if len(self._samples) == self.count:
             self._phase = _Phase.SOLVE
-            self._future = ctx.offload(solve_home, self._problem())
+            self._future = ctx.offload(solve, FitRequest.of(self.model, self._samples, False))
             return self._hold(
                 ctx, loop, target, progress=Progress(self.count, self.count, "fitting")
             )
         self._begin_leg(ctx, target, self._target(j + 1))
         return self._hold(ctx, loop, target, progress=progress)
-
-    def _problem(self) -> HomeProblem:
-        m = self.model
-        return HomeProblem(
-            m.geometry, self._samples, m.axial_stiffness_N, m.cable_names, m.pattern.pose_names
-        )
 
     def _begin_leg(self, ctx: Context, start: np.ndarray, end: np.ndarray) -> None:
         """A raised-cosine leg: Δl(s) = Δl·(1 − cos πs)/2, peak speed πΔl/2T within the

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
-from gateway.model.identify import RestSample
+from gateway.model.identify import Fit, RestSample, identify
+from gateway.model.kinematics import Geometry
 from gateway.procedures.base import Context
+from gateway.robot import RobotModel
 
 SETTLE_TIMEOUT_S = 15.0
 STEADY_FRACTION = 0.005
@@ -80,3 +85,43 @@ class RestMeter:
         error = np.where(ctx.active, np.abs(ctx.tension_N - ctx.tension_desired_N), 0.0)
         worst = int(np.argmax(error))
         return worst, float(error[worst])
+
+
+@dataclass(frozen=True)
+class FitRequest:
+    """A fit of rest samples (:func:`gateway.model.identify.identify`) to run off the tick:
+    picklable, the path-check worker runs it (:func:`solve`)."""
+
+    geometry: Geometry
+    samples: list[RestSample]
+    stiffness_N: np.ndarray
+    names: tuple[str, ...]
+    axes: tuple[str, ...]
+    base: bool
+    platform: bool = False
+
+    @classmethod
+    def of(
+        cls, model: RobotModel, samples: list[RestSample], base: bool, platform: bool = False
+    ) -> FitRequest:
+        return cls(
+            model.geometry,
+            samples,
+            model.axial_stiffness_N,
+            model.cable_names,
+            model.pattern.pose_names,
+            base,
+            platform,
+        )
+
+
+def solve(_checker: Any, request: FitRequest) -> Fit:
+    return identify(
+        request.geometry,
+        request.samples,
+        request.stiffness_N,
+        request.names,
+        request.axes,
+        base=request.base,
+        platform=request.platform,
+    )
