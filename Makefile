@@ -32,8 +32,11 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
+# The lockstep tests (simulated clock, deterministic) on two workers, then the ones on a
+# real clock (daemons, sockets, latency) alone, so that no worker steals their core.
 test: install lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 -m 'not long and not realtime'
+	$(BIN)/python -m pytest -m 'realtime and not long'
 
 # The long false-positive soak (10 simulated minutes of nominal motion) and the slow fault
 # scenarios (creep over a minute), homing over 20 seeds and the held-out poses before and

@@ -24,6 +24,8 @@ from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from tests.conftest import PROFILES
 from tests.test_sim_process import free_port
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 
 def test_an_unencodable_record_is_counted_and_publishing_goes_on(
     caplog: pytest.LogCaptureFixture,

@@ -14,6 +14,8 @@ import pytest
 from drivers.bus import BusOpenError, BusPort, BusUrl, kernel_has_can, open_bus
 from drivers.serve import ServedBus
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 
 @pytest.mark.parametrize(
     "url, message",

@@ -16,6 +16,8 @@ from drivers.driver import DriveSpec, PowerTarget, Setpoints, StartupError
 from drivers.protocol.cia402 import PowerState
 from tests.cia402_peer import EDS, Peer
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 _channels = itertools.count()
 WINCH = DriveSpec.for_winch(
     "w1", "can0", 3, motor_bits=20, gear_ratio=10.0, drum_bits=21, rated_torque_Nm=4.0

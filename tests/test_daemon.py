@@ -27,6 +27,8 @@ from tools.cmd_client import send_command
 from tools.monitor import render, run_monitor
 from tools.spawn import spawn_cli
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 ROBOT = "room-4x4x3"
 
 
@@ -120,15 +122,16 @@ def test_daemon_over_zenoh(daemon) -> None:
     try:
         watch = Watcher(session)
         time.sleep(1.5)
-        # state at the configured rate: every 4th tick of 200 Hz = 50 per second
         first, count = watch.last(), len(watch.states)
         assert first["version"] == 1 and first["mode"] == "configured"
-        time.sleep(1.0)
+        # every 4th tick is published: the rate a loaded 2-core machine keeps varies (CI's
+        # kept 60 of 200 Hz while the path worker started), so count 200 ticks, not a second
+        deadline = time.monotonic() + 20.0
+        while watch.last()["tick"] - first["tick"] < 200 and time.monotonic() < deadline:
+            time.sleep(0.05)
         ticks = watch.last()["tick"] - first["tick"]
         messages = len(watch.states) - count
-        # every 4th tick is published (the rate a loaded 2-core machine keeps varies: the
-        # tick counter says how many ticks there were, overruns included)
-        assert abs(messages - ticks / 4) <= 2 and ticks > 100, (ticks, messages)
+        assert abs(messages - ticks / 4) <= 2 and ticks >= 200, (ticks, messages)
         alive = list(session.liveliness().get(f"cdpr/{ROBOT}/alive", timeout=5.0))
         assert [str(r.ok.key_expr) for r in alive if r.ok is not None] == [f"cdpr/{ROBOT}/alive"]
 

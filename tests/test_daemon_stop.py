@@ -7,11 +7,15 @@ import asyncio
 import os
 import signal
 
+import pytest
+
 from gateway.cycle import Cycle
 from gateway.daemon import _controlled_stop
 from gateway.state import Mode
 from simhw.lockstep import Rig
 from tests.cycle_rig import ROOM, run_ready, with_control
+
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
 
 SLOW = with_control(
     ROOM,

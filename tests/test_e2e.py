@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 
 from gateway.telemetry.auth import create_key
@@ -24,6 +25,8 @@ from tests.test_sim_process import free_port
 from tools.cmd_client import send_command
 from tools.sim_cmd import spawn_sim
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 #: The cycle rate across processes: four processes (emulator, daemon, subscriber, test)
 #: share two cores, and the daemon's tick p99 there is ~3 ms on a slow machine; 100 Hz
 #: leaves it the 40 % of the period the rate fit asks for (`tools/rate_fit.py`).
@@ -32,6 +35,7 @@ RATE_HZ = 100
 #: Counts cdpr/ROBOT/state for argv[2] seconds and prints what it saw as one JSON line.
 SUBSCRIBER = """
 import json, sys, time, zenoh
+
 conf = zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))

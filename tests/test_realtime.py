@@ -24,6 +24,8 @@ from gateway.realtime import (
 )
 from tools.cli import app
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 
 def on_thread(body: Callable[[], Any]) -> Any:
     """``body``'s result (or exception) on a fresh thread, so nothing here changes the test

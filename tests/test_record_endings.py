@@ -17,6 +17,8 @@ from tests.conftest import PROFILES
 from tests.test_sim_process import free_port
 from tools.spawn import spawn_cli
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 
 @pytest.mark.parametrize(
     ("sig", "close_stdout"),

@@ -10,6 +10,7 @@ import signal
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 from mcap.reader import make_reader
 
@@ -24,6 +25,8 @@ from tests.cycle_rig import run_ready
 from tests.test_daemon import start_daemon
 from tests.test_sim_process import free_port
 from tools.replay import summarize
+
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
 
 
 def test_a_recorded_move_has_every_tick_and_event(tmp_path: Path) -> None:

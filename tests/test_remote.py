@@ -17,6 +17,8 @@ from drivers.bus import BusPort, open_bus, send_in_order
 from drivers.remote import WireCodec, _xor
 from drivers.serve import ServedBus
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 _channels = itertools.count()
 
 

@@ -11,6 +11,7 @@ import socket
 import time
 
 import numpy as np
+import pytest
 import zenoh
 
 from drivers.bus import open_ports
@@ -20,6 +21,8 @@ from gateway.profile.loader import load_profile
 from gateway.telemetry.session import zenoh_config
 from tests.conftest import PROFILES
 from tools.sim_cmd import spawn_sim
+
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
 
 
 def free_port() -> int:

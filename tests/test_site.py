@@ -31,6 +31,8 @@ from tools.monitor import run_monitor
 from tools.record_cmd import RemoteRecorder
 from tools.spawn import spawn_cli
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 ROBOTS = ("room-4x4x3", "planar-2")
 RATE_HZ = 100
 

@@ -9,6 +9,8 @@ import pytest
 from gateway.clock import run_lockstep
 from gateway.ticker import Ticker
 
+pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+
 
 def test_deadlines_are_an_exact_grid_in_lockstep() -> None:
     async def main() -> list:
