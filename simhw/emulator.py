@@ -18,7 +18,7 @@ import numpy as np
 
 from drivers.bus import open_bus
 from drivers.inproc import InProcessBus
-from drivers.protocol.cia402 import Obj, PowerState
+from drivers.protocol.cia402 import SYNC_ID, Obj, PowerState
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from simhw.faults import (
@@ -97,7 +97,9 @@ class Emulator:
             fd = bus.data_bitrate is not None
             endpoint = open_bus(bus.url, fd=fd)
             self.buses[bus.name] = endpoint
-            self.networks[bus.name] = SimNetwork(endpoint, self.now, fd)
+            network = SimNetwork(endpoint, self.now, fd)
+            network.subscribe(SYNC_ID, self._on_sync)  # before the nodes: the world first
+            self.networks[bus.name] = network
         eds = robot.can.eds
         self.winch_nodes = [
             DriveNode(self.networks[c.can.bus], c.can.node_id, eds, c.name) for c in robot.cables
@@ -172,25 +174,40 @@ class Emulator:
     # ---- the physics tick ---------------------------------------------------------------
 
     def _tick(self) -> None:
-        # heartbeats and the drives' timers run on the loop's clock; the physics on its own
-        # grid: in real time the loop runs the timer late (~1 ms, or a burst of steps after
-        # a stall), and a command that came after a step's grid time belongs to the next
+        self._advance(self.now())
+        self._timer = self._loop.call_at(self._next, self._tick)
+
+    def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        """Before the drives answer a SYNC: the physics up to its arrival. A busy process
+        runs the physics timer late (a real-time loop shared with the cycle); without this
+        the drives would answer from a world that lags, and their setpoints would pile up
+        for it. In lockstep every step before the SYNC has run: nothing to do."""
+        if self._loop is not None and self._next < timestamp:
+            self._advance(timestamp - 1e-9)
+
+    def _advance(self, until: float) -> None:
+        """Every physics step whose grid time is at or before ``until``, then the readings.
+        Heartbeats and the drives' timers run on the loop's clock, the physics on its own
+        grid: a command that came after a step's grid time belongs to the next step."""
         now = self.now()
         for network in self.networks.values():
             network.fire_due(now)
         for node in self._all_nodes:
             node.update(now)
-        temperature = self.plant.state.temperature_C.tolist()
-        if max(temperature) > OVER_TEMPERATURE_C:
-            for node, degrees in zip(self.winch_nodes, temperature, strict=True):
-                if degrees > OVER_TEMPERATURE_C:
-                    node.fault(0x4310, 0x09, b"\x00")
-        self._command(self._next)
-        self.plant.step(self.dt)
-        self._publish()
-        self.steps += 1
-        self._next += self.dt
-        self._timer = self._loop.call_at(self._next, self._tick)
+        stepped = False
+        while self._next <= until:
+            temperature = self.plant.state.temperature_C.tolist()
+            if max(temperature) > OVER_TEMPERATURE_C:
+                for node, degrees in zip(self.winch_nodes, temperature, strict=True):
+                    if degrees > OVER_TEMPERATURE_C:
+                        node.fault(0x4310, 0x09, b"\x00")
+            self._command(self._next)
+            self.plant.step(self.dt)
+            self.steps += 1
+            self._next += self.dt
+            stepped = True
+        if stepped:
+            self._publish()
 
     def _command(self, now: float) -> None:
         """Each winch node's CSP targets, handed to the plant in order as its time reaches
