@@ -24,7 +24,7 @@ from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.tour import run_tour
 from tests.conftest import PROFILES
 from tools.cli import app
-from tools.rate_fit import choose_rate
+from tools.rate_fit import RateError, choose_rate
 
 
 @pytest.mark.parametrize(
@@ -156,6 +156,31 @@ def test_the_rate_fit_measures_the_tick_and_says_why() -> None:
     choice = choose_rate(robot, None, embedded=True)
     assert choice.rate_hz <= 250.0
     assert "tick p99" in choice.why and "limit 60 %" in choice.why
+
+
+@pytest.mark.realtime  # on a real clock: run alone, not beside other workers
+def test_the_daemon_rate_fit_confirms_its_rate_on_a_real_clock() -> None:
+    """`run`'s fit: a rate the lockstep tick passes is rehearsed in real time (enable,
+    pretension, shuttling) and kept only if its real-time p99 leaves 40 % free; a rate
+    asked for that does not fit is refused with the measured p99 and the period."""
+    robot = load_profile(PROFILES / "planar-2.yaml")
+    choice = choose_rate(robot, None, embedded=True, realtime=True)
+    assert choice.rate_hz <= 250.0
+    assert "real-time tick p99" in choice.why and "lockstep p99" in choice.why
+    share = float(choice.why.split("period (")[1].split(" %")[0])
+    assert share <= 60.0
+
+
+def test_a_rate_asked_for_that_the_tick_cannot_hold_is_refused_with_the_numbers() -> None:
+    """On a machine 1000× slower (lockstep charges 1000× the tick), planar-2's 250 Hz, which
+    its bus carries, is refused naming the measured p99, the period and the limit."""
+    robot = load_profile(PROFILES / "planar-2.yaml")
+    with pytest.raises(
+        RateError,
+        match=r"--rate 250: 250 Hz too fast \(lockstep tick p99 \d+ µs of the 4000 µs "
+        r"period .*at most 60 %",
+    ):
+        choose_rate(robot, 250.0, embedded=True, slowdown=1000.0)
 
 
 def test_a_consequence_names_its_cause_and_a_second_real_fault_stays_a_fault() -> None:

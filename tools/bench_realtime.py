@@ -87,8 +87,8 @@ async def _window(cycle: Cycle, task: asyncio.Task[None], seconds: float) -> dic
     return out
 
 
-async def _embedded(
-    robot: Robot, rate_hz: float, seconds: float, seed: int, scheduling: Scheduling
+async def measure_embedded(
+    robot: Robot, rate_hz: float, seconds: float, seed: int, scheduling: Scheduling = (None, None)
 ) -> dict:
     """:func:`_measure` with the emulator in this process and loop, as `make run` has it."""
     robot = on_inproc_buses(robot)
@@ -123,7 +123,7 @@ def bench_realtime(
     for rate in rates_hz:
         if embedded:
             results["rates"][f"{rate:g}"] = asyncio.run(
-                _embedded(with_rate(robot, rate), rate, seconds, seed, scheduling)
+                measure_embedded(with_rate(robot, rate), rate, seconds, seed, scheduling)
             )
             continue
         child, urls = spawn_sim(

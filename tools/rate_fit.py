@@ -1,27 +1,40 @@
 """The rate that fits this machine and the profile's buses, for `cdpr-gateway run`.
 
-Before the daemon opens anything it rehearses its own tick on this machine: the cycle in
-lockstep on the embedded emulator (in-process buses), pretensioned and moving, for
-``REHEARSAL_TICKS`` ticks (:func:`tools.bench_cycle.bench_cycle`). A rate fits when
-the tick's p99 leaves at least ``FREE_SHARE`` of the period free and every bus carries its
-frames (:mod:`drivers.busload`). With the embedded emulator the tick is the whole compute
-(the emulator answers inside it) plus what the process does between ticks (the emulator's
-physics, on the same thread); against real drives it is the gateway's own part (compute −
-exchange).
+Before the daemon opens anything it rehearses its own tick on this machine, twice:
+
+1. in lockstep on the embedded emulator (in-process buses), pretensioned and moving, for
+   ``REHEARSAL_TICKS`` ticks (:func:`tools.bench_cycle.bench_cycle`): a quick lower bound
+   that rules out the rates far too fast;
+2. in real time at the highest rate left (:func:`tools.bench_realtime.measure_embedded`:
+   the absolute-deadline ticker, the emulator in the same loop, enable, pretension and
+   ``REALTIME_S`` of shuttling), and lower while it does not fit. On a real clock the same
+   tick costs 1.5–2.5× its lockstep figure (caches and frequency after each sleep, the
+   physics steps between SYNCs landing inside the exchange): the lockstep figure alone
+   chose rates that then overran (compute p99 4.1 ms on a 4 ms period).
+
+A rate fits when the tick's p99 leaves at least ``FREE_SHARE`` of the period free and every
+bus carries its frames (:mod:`drivers.busload`). With the embedded emulator the tick is the
+whole compute (the emulator answers inside it); against real drives it is the gateway's own
+part (compute − exchange).
 """
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass
 
 from gateway.profile.canplan import bus_budgets
 from gateway.profile.schema import Robot
 from tools.bench_cycle import bench_cycle
+from tools.bench_realtime import Scheduling, measure_embedded
 
 FREE_SHARE = 0.4
 """Share of the period that must stay free at the tick's p99."""
 REHEARSAL_TICKS = 300
-"""Ticks rehearsed (at least 0.5 s): enough for a p99 that is not the maximum."""
+"""Ticks rehearsed in lockstep (at least 0.5 s): enough for a p99 that is not the maximum."""
+REALTIME_S = 1.5
+"""Seconds of shuttling in the real-time rehearsal (after enable and pretension): at 100 Hz
+150 ticks (p99 the second highest), at 500 Hz 750."""
 RATES_HZ = (2000.0, 1000.0, 500.0, 400.0, 250.0, 200.0, 125.0, 100.0, 50.0, 25.0)
 """Rates tried below the profile's, highest first."""
 
@@ -61,24 +74,47 @@ def tick_p99_s(robot: Robot, embedded: bool, slowdown: float = 1.0) -> float:
     return slowdown * (stats["compute"]["p99_us"] + between) * 1e-6
 
 
+def realtime_p99_s(robot: Robot, embedded: bool, scheduling: Scheduling) -> float:
+    """The tick's p99 (s) on a real clock at the profile's rate (the whole compute with the
+    emulator embedded, else the gateway's own part); RuntimeError if the rehearsal did not
+    reach ready, or faulted (the rate is then too fast for this machine to hold)."""
+    rate = robot.can.cycle_rate_hz
+    stats = asyncio.run(measure_embedded(robot, rate, REALTIME_S, 1, scheduling))
+    if "stopped" in stats or stats["faults"]:
+        why = stats.get("stopped") or "; ".join(stats["faults"])
+        raise RuntimeError(f"the rehearsal faulted ({why[:200]})")
+    return (stats["compute"] if embedded else stats["gateway_us"])["p99_us"] * 1e-6
+
+
+def _share(p99: float, period: float) -> str:
+    return f"{p99 * 1e6:.0f} µs of the {period * 1e6:.0f} µs period ({100 * p99 / period:.0f} %)"
+
+
 def choose_rate(
     robot: Robot,
     requested_hz: float | None,
     embedded: bool,
     rehearse: bool = True,
     slowdown: float = 1.0,
+    realtime: bool = False,
+    scheduling: Scheduling = (None, None),
 ) -> RateChoice:
     """The requested rate if it fits (else RateError), or the highest of the profile's rate
     and :data:`RATES_HZ` below it that fits; without ``rehearse`` only the buses judge;
-    ``slowdown`` K: for a machine K times slower (``bench tour --slowdown``). The tick is
-    rehearsed once, at the highest rate the buses carry: its cost per tick hardly depends
-    on the rate (the emulator's physics steps run between ticks), so the same p99 judges
-    the rates below."""
+    ``slowdown`` K: for a machine K times slower (lockstep only: ``bench tour --slowdown``);
+    ``realtime``: a rate the lockstep rehearsal passes must also hold on a real clock
+    (``scheduling``: the cycle thread's CPUs and priority, as the daemon will run it). The
+    lockstep tick is rehearsed once, at the highest rate the buses carry, and judges the
+    rates below with the same p99 (a lower bound there: more physics steps fall in each
+    tick); the real-time rehearsal runs at each rate it tries."""
+    if realtime and slowdown != 1.0:
+        raise ValueError("slowdown: a real-time rehearsal runs at this machine's own speed")
     if requested_hz is not None:
         candidates = [requested_hz]
     else:
         top = robot.can.cycle_rate_hz
         candidates = [top, *(r for r in RATES_HZ if r < top)]
+    limit = f"limit {100 * (1 - FREE_SHARE):.0f} %"
     notes: list[str] = []
     p99: float | None = None
     for rate in candidates:
@@ -98,18 +134,29 @@ def choose_rate(
                 raise RateError(f"the tick's rehearsal at {rate:g} Hz failed: {error}") from None
             notes.append(f"rehearsed at {rate:g} Hz")
         period = 1.0 / rate
-        if p99 <= (1.0 - FREE_SHARE) * period:
-            measured = (
-                f"tick p99 {p99 * 1e6:.0f} µs of the {period * 1e6:.0f} µs period "
-                f"({100 * p99 / period:.0f} %, limit {100 * (1 - FREE_SHARE):.0f} %)"
-            )
-            return RateChoice(rate, f"{measured}; " + ", ".join(notes))
+        budget = (1.0 - FREE_SHARE) * period
+        if p99 > budget:
+            verdict = f"{rate:g} Hz too fast (lockstep tick p99 {_share(p99, period)})"
+        elif not realtime:
+            return RateChoice(rate, f"tick p99 {_share(p99, period)}, {limit}; " + ", ".join(notes))
+        else:
+            try:
+                held = realtime_p99_s(at_rate, embedded, scheduling)
+            except RuntimeError as error:
+                verdict = f"{rate:g} Hz in real time: {error}"
+            else:
+                if held <= budget:
+                    return RateChoice(
+                        rate,
+                        f"real-time tick p99 {_share(held, period)}, {limit}; lockstep "
+                        f"p99 {p99 * 1e6:.0f} µs; " + ", ".join(notes),
+                    )
+                verdict = f"{rate:g} Hz too fast in real time (tick p99 {_share(held, period)})"
         if requested_hz is not None:
             raise RateError(
-                f"--rate {rate:g}: this machine's tick p99 is {p99 * 1e6:.0f} µs of the "
-                f"{period * 1e6:.0f} µs period ({100 * p99 / period:.0f} %); at most "
-                f"{100 * (1 - FREE_SHARE):.0f} % leaves {100 * FREE_SHARE:.0f} % free: give a "
-                f"lower rate or none (the daemon then picks one that fits)"
+                f"--rate {rate:g}: {verdict}; at most {100 * (1 - FREE_SHARE):.0f} % leaves "
+                f"{100 * FREE_SHARE:.0f} % free: give a lower rate or none (the daemon then "
+                f"picks one that fits)"
             )
-        notes.append(f"{rate:g} Hz too fast ({100 * p99 * rate:.0f} % of the period)")
+        notes.append(verdict)
     raise RateError("no rate fits this machine: " + "; ".join(notes))

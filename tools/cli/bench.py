@@ -183,7 +183,12 @@ def bench_tour_cmd(
     robot = load_model(profile, calibrated=False).profile
     try:
         choice = choose_rate(
-            robot, rate, embedded=True, rehearse=rate_check, slowdown=slowdown or 1.0
+            robot,
+            rate,
+            embedded=True,
+            rehearse=rate_check,
+            slowdown=slowdown or 1.0,
+            realtime=realtime,
         )
     except RateError as error:
         fail(str(error), 2)

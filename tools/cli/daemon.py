@@ -85,9 +85,19 @@ def run_cmd(
         surveyed = surveyed.model_copy(update={"name": robot})
     scheduling = cycle_scheduling(cpus, rt_priority)
     if rate_check:
-        typer.echo(f"measuring this machine's tick on {profile_robot.name} (rate fit) ...")
+        say(
+            f"measuring this machine's tick on {profile_robot.name} (rate fit: lockstep, "
+            "then real time) ..."
+        )
     try:
-        choice = choose_rate(profile_robot, rate, embedded=not can, rehearse=rate_check)
+        choice = choose_rate(
+            profile_robot,
+            rate,
+            embedded=not can,
+            rehearse=rate_check,
+            realtime=True,
+            scheduling=scheduling,
+        )
     except RateError as error:
         fail(str(error), 2)
     settings = profile_robot.zenoh

@@ -57,7 +57,7 @@ def _robots(profiles: list[Path], rate: float | None, realtime: bool = False) ->
         robot = load_model(path, calibrated=False).profile
         if realtime:
             try:
-                choice = choose_rate(robot, rate, embedded=True)
+                choice = choose_rate(robot, rate, embedded=True, realtime=True)
             except RateError as error:
                 fail(f"{robot.name}: {error}", 2)
             typer.echo(f"{robot.name}: {choice.rate_hz:g} Hz ({choice.why})", err=True)
