@@ -394,7 +394,13 @@ def check_path(host: Host) -> None:
     if reply.ok:
         host.after_stop = Mode.HOLDING
         checked = reply.result["checked_poses"]
-        host.set_mode(Mode.MOVING, f"path checked at {checked} poses")
+        scale = reply.result.get("inertial_scale")
+        gentler = (
+            ""
+            if scale is None
+            else f" (inertial wrench at {100 * scale:g} %: slower near the edge)"
+        )
+        host.set_mode(Mode.MOVING, f"path checked at {checked} poses{gentler}")
     else:
         host.set_mode(Mode.HOLDING, "move refused")
     host.motion.answer(reply)

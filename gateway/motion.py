@@ -196,10 +196,12 @@ class Motion:
         verdict = pending.verdict.result()
         if not verdict.feasible:
             return Reply(False, verdict.refusal())
-        self.go_to(pending.request.target, pending.request.limits)
-        return Reply(
-            True, result={"duration_s": verdict.duration_s, "checked_poses": verdict.checked}
-        )
+        assert verdict.limits is not None
+        self.go_to(pending.request.target, verdict.limits)
+        result = {"duration_s": verdict.duration_s, "checked_poses": verdict.checked}
+        if verdict.scale != 1.0:  # the faster plan's inertial wrench did not fit
+            result["inertial_scale"] = verdict.scale
+        return Reply(True, result=result)
 
     def answer(self, reply: Reply) -> None:
         """Send ``reply`` to the move waiting for one (its path check is abandoned)."""

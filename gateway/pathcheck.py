@@ -60,12 +60,21 @@ class PathVerdict:
     pose: np.ndarray | None = None
     wrench: np.ndarray | None = None
     why: str = ""
+    limits: Limits | None = None
+    """The limits of the plan judged: the request's, or gentler by ``scale`` where the
+    inertial wrench of the faster plan did not fit."""
+    scale: float = 1.0
 
     def refusal(self) -> str:
         assert self.pose is not None
         return (
             f"move_to: path leaves the wrench-feasible workspace at t = {self.time_s:.3f} s "
             f"of {self.duration_s:.3f} s, pose {np.round(self.pose, 4).tolist()}: {self.why}"
+            + (
+                ""
+                if self.scale == 1.0
+                else f" (with the inertial wrench at {100 * self.scale:g} %)"
+            )
         )
 
 
@@ -110,26 +119,49 @@ class PoseChecker:
         return None
 
     def path(self, request: PathRequest, planner: Planner) -> PathVerdict:
-        """Check every tick pose of the ruckig plan of ``request`` with its acceleration;
-        stop at the first one refused."""
-        plan = planner.to_position(request.start, request.target, request.limits, 0.0)
-        times = sample_times(plan, request.period_s)
-        for k, t in enumerate(times):
-            sample = plan.at(t)
-            result = self(sample.position, request.active, sample.acceleration)
-            why = self.why_not(result)
-            if why is not None:
-                return PathVerdict(
+        """Check every tick pose of the ruckig plan of ``request`` with its acceleration.
+        Where a pose that holds at rest does not hold with the plan's inertial wrench
+        (m·a, I·α + ω×Iω: a move that starts or ends near the edge of the workspace), the
+        plan is made again with its inertial wrench scaled by each of :data:`SLOWER_SCALES` in
+        turn (:meth:`Limits.gentler`); the verdict is the first plan that holds, or the
+        refusal of the last one tried (or of a pose that does not hold even at rest)."""
+        checked = 0
+        for scale in (1.0, *SLOWER_SCALES):
+            limits = request.limits.gentler(scale)
+            plan = planner.to_position(request.start, request.target, limits, 0.0)
+            times = sample_times(plan, request.period_s)
+            for k, t in enumerate(times):
+                sample = plan.at(t)
+                result = self(sample.position, request.active, sample.acceleration)
+                why = self.why_not(result)
+                if why is None:
+                    continue
+                checked += k
+                refusal = PathVerdict(
                     False,
-                    k,
+                    checked,
                     plan.duration_s,
                     float(t),
                     sample.position,
                     result.worst_vertex,
                     why,
+                    limits,
+                    scale,
                 )
-        return PathVerdict(True, int(times.size), plan.duration_s)
+                at_rest = self.why_not(self(sample.position, request.active))
+                if at_rest is not None:
+                    return refusal  # no slower plan helps where the pose cannot hold
+                break
+            else:
+                return PathVerdict(
+                    True, checked + int(times.size), plan.duration_s, limits=limits, scale=scale
+                )
+        return refusal
 
+
+SLOWER_SCALES = (0.5, 0.25, 0.1)
+"""The inertial-wrench scales a path check tries after the profile's (or the command's)
+limits (:meth:`PoseChecker.path`)."""
 
 _worker: tuple[PoseChecker, Planner] | None = None
 #: How much lower the worker's scheduling priority is than the daemon's (nice(2) steps).

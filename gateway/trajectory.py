@@ -47,6 +47,13 @@ class Limits:
             axes(limits.linear_jerk_m_s3, limits.angular_jerk_rad_s3),
         )
 
+    def gentler(self, fraction: float) -> Limits:
+        """Acceleration and jerk times ``fraction``, velocity times its square root: every
+        term of the platform's inertial wrench (m·a, I·α, ω×Iω) scales by ``fraction``."""
+        return Limits(
+            self.velocity * math.sqrt(fraction), self.acceleration * fraction, self.jerk * fraction
+        )
+
     def scaled(self, fraction: float) -> Limits:
         """Every limit times ``fraction`` (a slower, gentler move)."""
         return Limits(self.velocity * fraction, self.acceleration * fraction, self.jerk * fraction)

@@ -41,6 +41,9 @@ class MoveResult:
     verdicts: list[str] = field(default_factory=list)
     true_pose: list[float] = field(default_factory=list)
     """Where the platform truly ended (the emulator's truth)."""
+    estimate_position_error_m: float = float("nan")
+    estimate_angle_error_rad: float = float("nan")
+    """How far the cycle's own pose estimate (FK of the measured lengths) is from the truth."""
 
 
 @dataclass
@@ -73,6 +76,12 @@ class TourResult:
             "verdicts": self.verdicts,
             "max_position_error_m": max((m.position_error_m for m in done), default=None),
             "max_angle_error_rad": max((m.angle_error_rad for m in done), default=None),
+            "max_estimate_position_error_m": max(
+                (m.estimate_position_error_m for m in done), default=None
+            ),
+            "max_estimate_angle_error_rad": max(
+                (m.estimate_angle_error_rad for m in done), default=None
+            ),
             "min_slack_margin_N": round(self.min_slack_margin_N, 2),
             "min_snag_margin_N": round(self.min_snag_margin_N, 2),
             "overruns": self.overruns,
@@ -177,6 +186,9 @@ async def tour(
         error = true - target
         move.position_error_m = round(float(np.linalg.norm(error[:dim])), 6)
         move.angle_error_rad = round(float(np.max(np.abs(error[dim:]), initial=0.0)), 6)
+        seen = cycle.estimator.pose - true
+        move.estimate_position_error_m = round(float(np.linalg.norm(seen[:dim])), 6)
+        move.estimate_angle_error_rad = round(float(np.max(np.abs(seen[dim:]), initial=0.0)), 6)
         move.done = cycle.mode is Mode.HOLDING
         move.verdicts = margins.verdicts[first:]
         if not move.done:
