@@ -43,6 +43,7 @@ from gateway.pathcheck import PathChecker
 from gateway.poseframe import PoseFrame
 from gateway.procedures.pretension import Pretension
 from gateway.procedures.runner import ProcedureRunner
+from gateway.profile.canplan import answer_window_s
 from gateway.profile.schema import Robot
 from gateway.records import STAGES, Event, Outbox, TickRecord, Timing
 from gateway.robot import RobotModel
@@ -78,6 +79,7 @@ class Cycle:
         self.ports = ports or {}
         self.rate_hz = rate_hz or robot.can.cycle_rate_hz
         self.period_s = 1.0 / self.rate_hz
+        self.answer_window_s = answer_window_s(robot, self.period_s)
         self.n = n = model.n_cables
         self.dof = model.pattern.dof
         self.comms = CommsMonitor(
@@ -256,7 +258,8 @@ class Cycle:
         self.now = now = loop.time() if deadline_s is None else deadline_s
         t0 = time.perf_counter()
         self._catch_up(now)
-        fb = await self.driver.exchange(self.setpoints, now + 0.9 * self.period_s)
+        answers = max(now + 0.9 * self.period_s, loop.time() + self.answer_window_s)
+        fb = await self.driver.exchange(self.setpoints, answers)
         self.estimator.tare(fb)
         self.feedback = fb
         t1 = time.perf_counter()

@@ -25,6 +25,16 @@ STILL_M_S = 0.005
 vs torque compared)."""
 
 
+def _run_on(sample: Sample, run_on_s: float, held: bool) -> Sample:
+    """Where a drive that ran its target on at its last rate for ``run_on_s`` is: moving on
+    with the sample's velocity and acceleration, or (``held``) stopped there."""
+    position = sample.position + sample.velocity * run_on_s
+    if held:
+        rest = np.zeros_like(position)
+        return Sample(position, rest, rest.copy())
+    return Sample(position, sample.velocity, sample.acceleration)
+
+
 @dataclass
 class _PendingMove:
     request: PathRequest
@@ -124,21 +134,18 @@ class Motion:
         rate for ``run_on_s``, then (``held``) stopped; the command starts from that state
         and the running plan is planned again from it to its goal (ruckig, jerk-limited):
         the old plan resampled would ask for its curvature, ½·a·(m·T)², within one period
-        (a kink that rings the platform on stiff cables)."""
+        (a kink that rings the platform on stiff cables). The plan keeps its acceleration
+        (unless held): restarting from zero dropped the plan's inertial wrench m·a from the
+        distribution at once, a step of the desired tensions and so of L0 (0.9 N, 3.8 µm
+        on ipanema1 at 1 kHz), which the drum inertia turned into ±60–90 N on the torque
+        view and a false load-cell disagreement."""
         cable = self.cable_cmd
         if self.pose_mode:
             pose = self.pose_cmd
-            velocity = np.zeros(self.dof) if held else pose.velocity
-            self.pose_cmd = Sample(
-                pose.position + pose.velocity * run_on_s, velocity, np.zeros(self.dof)
-            )
+            self.pose_cmd = _run_on(pose, run_on_s, held)
             if self.plan is not None:
                 self.plan = self.pose_planner.resume(self.plan, self.pose_cmd, sync_s)
-        self.cable_cmd = Sample(
-            cable.position + cable.velocity * run_on_s,
-            np.zeros(self.n) if held else cable.velocity,
-            np.zeros(self.n),
-        )
+        self.cable_cmd = _run_on(cable, run_on_s, held)
         if not self.pose_mode and self.cable_plan is not None:
             self.cable_plan = self.cable_planner.resume(self.cable_plan, self.cable_cmd, sync_s)
         self.cmd_s = sync_s

@@ -225,9 +225,11 @@ class Reaction:
 
 def reaction(verdicts: list[Verdict], causes: Causes, names: list[str]) -> Reaction:
     """Verdicts → reaction. A tick's faults of rules that are no consequence (a break, a
-    slip, a drive fault) come first: the first opens the cause, and what the same tick
-    raised of :data:`CONSEQUENCES` (the slipped cable's own slack) is labelled its
-    consequence; a consequence already reported (same rule and cable) is not again."""
+    slip, a drive fault) come first: the first fault opens the cause (else the tick's
+    first fault of a consequence rule, a snag, does), and what the same tick raised of
+    :data:`CONSEQUENCES` after it (the slipped cable's own slack, the snag's other cables)
+    is labelled its consequence; a consequence already reported (same rule and cable) is
+    not again."""
     out = Reaction()
     for v in sorted(verdicts, key=_consequence_last):
         v = causes.label(v)
@@ -236,8 +238,8 @@ def reaction(verdicts: list[Verdict], causes: Causes, names: list[str]) -> React
         out.reported.append(v)
         if v.rule == "loadcell_disagrees" and v.cable is not None:
             out.degrade.append(names.index(v.cable))
-        if v.severity is Severity.FAULT and v.rule not in CONSEQUENCES:
-            causes.open(v)
+        if v.severity is Severity.FAULT and v.cause is None:
+            causes.open(v)  # the first fault; a snag's own tick raises more of it
         if v.rule == "break" and v.cable is not None:
             out.broken.append(names.index(v.cable))
         elif v.severity is Severity.FAULT and out.fault is None:

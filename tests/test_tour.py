@@ -84,16 +84,46 @@ def test_profile_check_prints_each_threshold_and_its_sources() -> None:
     assert row["snag_excess_N"] > 50.0
 
 
-def test_a_tour_through_overruns_raises_no_verdict() -> None:
+@pytest.mark.parametrize(("profile", "moves"), [("room-4x4x3", 3), ("ipanema1", 2)])
+def test_a_tour_through_overruns_raises_no_verdict(profile: str, moves: int) -> None:
     """5 % of the ticks cost 1–3 periods more (seeded, as on a loaded machine): the drives
     extrapolate through the missed deadlines, the late SYNCs carry commands run on to their
-    time, and nothing trips."""
-    robot = load_profile(PROFILES / "room-4x4x3.yaml")
+    time (the plan keeps its acceleration, so the distribution's inertial wrench and L0 go
+    on without a step), and nothing trips — ipanema1 at its 1 kHz too, where a restarted
+    acceleration put ±60–90 N on the torque view of a still cable."""
+    robot = load_profile(PROFILES / f"{profile}.yaml")
     charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.05, longest=3, seed=2)
-    summary = run_tour(robot, moves=3, seed=2, charge=charge).summary()
+    summary = run_tour(robot, moves=moves, seed=2, charge=charge).summary()
     assert summary["overrun_percent"] >= 3.0  # the overruns did happen
     assert summary["verdicts"] == []
     assert summary["moves_done"] == summary["moves_accepted"] >= 2
+
+
+def test_a_tick_that_starts_late_still_hears_every_drive() -> None:
+    """Every tick costs 1.2 periods (a machine a little too slow for 1 kHz): each starts
+    later than the last until one is skipped. The wait for the answers runs from the SYNC
+    actually sent, not from the deadline, so no frame goes missing (the level winds' are
+    the last on the wire: a window counted from the deadline lost them tick after tick
+    until feedback_missing)."""
+    robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))
+
+    async def main() -> tuple[int, int, int]:
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.0, base=1.2)
+        try:
+            cycle, task = await ready_cycle(rig, charge=charge)
+            before = cycle.comms.missed_frames, cycle.overruns
+            await asyncio.sleep(1.0)
+            cycle.request_stop()
+            await task
+            verdicts = [e for e in cycle.events if e.verdict is not None]
+            return cycle.comms.missed_frames - before[0], cycle.overruns - before[1], len(verdicts)
+        finally:
+            rig.close()
+
+    missed, overruns, verdicts = run_lockstep(main())
+    assert overruns >= 100  # about one tick in six is skipped
+    assert missed == 0 and verdicts == 0
 
 
 def test_a_real_snag_during_overruns_is_still_found() -> None:

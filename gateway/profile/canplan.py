@@ -88,6 +88,21 @@ def bus_budgets(robot: Robot) -> list[BusBudget]:
     return budgets
 
 
+ANSWER_MARGIN = 1.25
+"""The wait for a SYNC's answers covers this many times the worst-case wire time of one
+cycle's frames on the busiest bus (RPDOs, SYNC and answers back to back, plus the drives'
+turnaround)."""
+
+
+def answer_window_s(robot: Robot, period_s: float) -> float:
+    """How long after it sends its SYNC a tick waits at least for the answers (s): a tick
+    that starts late still hears every drive (a window measured from the deadline alone
+    shrank to nothing on a slow machine, and the last frames on the wire — the level winds'
+    — went missing tick after tick until ``feedback_missing``); at most 0.9 of the period."""
+    wire = max((b.time_per_cycle_s for b in bus_budgets(robot)), default=0.0)
+    return min(0.9 * period_s, ANSWER_MARGIN * wire)
+
+
 def drive_specs(robot: Robot) -> list[DriveSpec]:
     """Winch axes in cable order, then level-wind axes in cable order (resolved profile)."""
     winches = [
