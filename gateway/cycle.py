@@ -39,6 +39,7 @@ from gateway.handlers import (
     take_pose_over,
 )
 from gateway.motion import Motion
+from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
 from gateway.poseframe import PoseFrame
 from gateway.procedures.pretension import Pretension
@@ -80,6 +81,7 @@ class Cycle:
         self.rate_hz = rate_hz or robot.can.cycle_rate_hz
         self.period_s = 1.0 / self.rate_hz
         self.answer_window_s = answer_window_s(robot, self.period_s)
+        self.overload = OverloadWatch(self.period_s, robot.control.overload_share)
         self.n = n = model.n_cables
         self.dof = model.pattern.dof
         self.comms = CommsMonitor(
@@ -334,6 +336,7 @@ class Cycle:
         run_on = min(ahead, self.robot.can.extrapolation_periods * self.period_s)
         held = ahead > run_on + 1e-9
         motion.resume(sync_s, run_on, held)
+        self.tension.run_on(run_on / self.period_s)
         if motion.pose_mode:
             self.lengths.resume(motion.pose_cmd.position, self.tension.desired_N, held)
         self.lengths.command_s = sync_s

@@ -90,6 +90,8 @@ class Distribution:
         self.desired_N = np.zeros(n)
         self.result: TensionResult | None = None
         self.admittance_m = np.zeros(n)
+        self._admitted_m = np.zeros(n)
+        """(N,) the last admittance step: the drives run it on through missed deadlines."""
         admit(self.admittance_m, self.desired_N, self.desired_N, np.zeros(n, bool), 0.0, 0.0)
         self._slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
         """(N,) the fastest the desired tensions change back from a held distribution."""
@@ -181,6 +183,8 @@ class Distribution:
         gain = self.control.tension_feedback.gain_m_per_N_s
         if gain <= 0:
             return
+        before = self._admitted_m
+        before[:] = self.admittance_m
         admit(
             self.admittance_m,
             measured_N,
@@ -189,3 +193,15 @@ class Distribution:
             gain * self.period_s,
             self.control.tension_feedback.limit_m,
         )
+        np.subtract(self.admittance_m, before, out=before)
+
+    def run_on(self, periods: float) -> None:
+        """After missed deadlines: the drives ran their last segment on for ``periods``
+        periods, its admittance step with it — taken as made, so that the next L0 goes
+        on from where the drives are. (Left out, the next command took the run-on back
+        within one period, a reversal the next gap ran on again: with the admittance
+        loop on stiff cables, 30 % overruns at rest rang room's cables to 0 and 450 N.)"""
+        limit = self.control.tension_feedback.limit_m
+        self.admittance_m += periods * self._admitted_m
+        np.clip(self.admittance_m, -limit, limit, out=self.admittance_m)
+        self._admitted_m[:] = 0.0

@@ -18,6 +18,7 @@ from gateway.commands import Calibrate, Jog, LoadCells, MoveTo, Reply
 from gateway.distribution import Distribution
 from gateway.estimate import Estimator
 from gateway.motion import Motion
+from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
 from gateway.procedures.base import Procedure
 from gateway.procedures.calibrate import Calibrate as CalibrateProcedure
@@ -30,7 +31,7 @@ from gateway.profile.issues import ProfileError
 from gateway.profile.schema import Control, Robot
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
-from gateway.safety.verdict import Verdict
+from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 from gateway.setpoints import CableSetpoints
 from gateway.state import AT_REST, Mode
@@ -64,6 +65,7 @@ class Host(Protocol):
     calibration_source: Callable[[], Robot] | None
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
+    overload: OverloadWatch
 
     def distribute(self, views: CableViews) -> None: ...
 
@@ -228,7 +230,16 @@ def _planned(
     return asyncio.ensure_future(start())
 
 
+def _overloaded(host: Host, name: str) -> str | None:
+    """Why a move may not start now: the machine misses too many deadlines."""
+    share = host.overload.share(host.now)
+    return f"{name}: {host.overload.why(share)}" if host.overload.over(share) else None
+
+
 def move_to(host: Host, cmd: MoveTo) -> Result:
+    why = _overloaded(host, "move_to")
+    if why is not None:
+        return Reply(False, why)
     reply = host.motion.request_move(cmd, host.active)
     if isinstance(reply, str):
         return Reply(False, reply)
@@ -238,7 +249,7 @@ def move_to(host: Host, cmd: MoveTo) -> Result:
 
 
 def jog(host: Host, cmd: Jog) -> Result:
-    why = host.motion.jog(cmd, host.now, host.control.jog_timeout_s)
+    why = _overloaded(host, "jog") or host.motion.jog(cmd, host.now, host.control.jog_timeout_s)
     if why is not None:
         return Reply(False, why)
     host.set_mode(Mode.JOGGING, f"jog {cmd.axis or cmd.cable} at {cmd.velocity:g}")
@@ -380,10 +391,19 @@ def react(host: Host, verdicts: list[Verdict]) -> None:
 
 def on_overrun(host: Host, missed: int) -> None:
     """Missed deadlines (the next tick's :meth:`Cycle._catch_up` resumes the motion from where
-    the drives are); policy hold also stops."""
+    the drives are); policy hold also stops, and so does an overload (too many missed over
+    the last second, :mod:`gateway.overload`)."""
     host.event("verdict", f"overrun: {missed} deadline(s) skipped")
-    if host.control.overrun_policy == "hold" and host.mode in (Mode.MOVING, Mode.JOGGING):
+    share = host.overload.missed(host.now, missed)
+    if host.mode not in (Mode.MOVING, Mode.JOGGING):
+        return
+    if host.control.overrun_policy == "hold":
         host.begin_stop("overrun (policy hold)", Mode.HOLDING)
+    elif host.overload.over(share):
+        why = host.overload.why(share) + "; holding (restart `run` without --rate to fit it)"
+        verdict = Verdict("overload", Severity.WARN, None, why, host.now)
+        host.event("verdict", f"overload: {why}", verdict)
+        host.begin_stop("overload: coming to rest", Mode.HOLDING)
 
 
 def check_path(host: Host) -> None:

@@ -55,6 +55,7 @@ WARN_RULES = frozenset(
         "send_failure",
         "reader_error",
         "error_frame",
+        "overload",
     }
 )
 RULES = FAULT_RULES | WARN_RULES

@@ -126,6 +126,58 @@ def test_a_tick_that_starts_late_still_hears_every_drive() -> None:
     assert missed == 0 and verdicts == 0
 
 
+def test_a_machine_that_no_longer_holds_the_rate_stops_the_move_and_says_so() -> None:
+    """15 % of the ticks cost 1–2 periods more (another process took the core): more than
+    20 % of the last second's deadlines are missed, so the move comes to rest and holds
+    with one warning that names the share, the rate and the remedy — no fault. At rest
+    even 30 % of 1–3 periods raise nothing (the drives' run-on of the admittance step is
+    taken as made), and a new move is refused while it lasts; once the machine keeps up
+    again, moves are accepted."""
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+    period = 1 / robot.can.cycle_rate_hz
+
+    class Load:
+        def __init__(self) -> None:
+            self.now: SeededOverruns | None = None
+
+        def __call__(self, gateway_s: float) -> float:
+            return 0.3 * period if self.now is None else self.now(gateway_s)
+
+    async def main() -> tuple[list[Verdict], Mode, str, bool]:
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        load = Load()
+        try:
+            cycle, task = await ready_cycle(rig, charge=load)
+            target = cycle.pose_cmd.position.copy()
+            target[0] += 0.3
+            assert (await cycle.command("move_to", {"pose": target.tolist()})).ok
+            await asyncio.sleep(0.2)
+            load.now = SeededOverruns(period, 0.15, longest=2, seed=4)
+            await asyncio.sleep(2.0)
+            mode = cycle.mode
+            load.now = SeededOverruns(period, 0.3, longest=3, seed=5)  # worse, at rest
+            await asyncio.sleep(1.0)
+            refused = await cycle.command("move_to", {"pose": target.tolist()})
+            load.now = None
+            await asyncio.sleep(1.5)
+            accepted = await cycle.command("move_to", {"pose": target.tolist()})
+            cycle.request_stop()
+            await task
+            found = [e.verdict for e in cycle.events if e.verdict is not None]
+            return found, mode, refused.error, accepted.ok
+        finally:
+            rig.close()
+
+    found, mode, refused, accepted = run_lockstep(main())
+    assert [v.rule for v in found] == ["overload"], [v.message for v in found]
+    assert found[0].severity is Severity.WARN
+    assert "of the deadlines of the last 1 s missed" in found[0].message
+    assert "does not hold 200 Hz" in found[0].message and "without --rate" in found[0].message
+    assert mode is Mode.HOLDING
+    assert refused.startswith("move_to: ") and "control.overload_share 20 %" in refused
+    assert accepted
+
+
 def test_a_real_snag_during_overruns_is_still_found() -> None:
     """A 300 N pull on the room platform in the middle of a move with 5 % overruns: the
     snag (or the over-tension it causes) is a fault within 0.1 s, the cycle stops, and the
