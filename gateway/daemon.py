@@ -19,6 +19,7 @@ from pathlib import Path
 from drivers.bus import BusPort, open_ports
 from drivers.driver import PowerTarget, WinchDriver
 from gateway.cycle import Cycle
+from gateway.linkcheck import LinkCheck, check_link
 from gateway.profile.calibration import Calibration
 from gateway.profile.canplan import bus_list, make_driver, with_urls
 from gateway.profile.schema import Robot, ZenohSettings
@@ -45,7 +46,12 @@ MOTION = PROCEDURES | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING}
 
 
 class DaemonStartError(RuntimeError):
-    """Why the daemon could not start (one line)."""
+    """Why the daemon could not start (one line); ``code`` the exit code (2: a flag value
+    that does not fit, e.g. a ``--rate`` the link cannot carry)."""
+
+    def __init__(self, message: str, code: int = 1) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 @dataclass
@@ -80,6 +86,12 @@ class DaemonOptions:
     calibration_source: Callable[[], Robot] | None = None
     """Reads the profile and its calibration record again (the reload_calibration command);
     raises :class:`~gateway.profile.issues.ProfileError` on a bad file."""
+    link_check: bool = True
+    """Against ``can_urls``: tick the configured drives first and keep a rate only if the
+    link carries it (:mod:`gateway.linkcheck`)."""
+    lower_rates_hz: list[float] = field(default_factory=list)
+    """Rates to fall back to, highest first, when the link does not carry ``rate_hz``
+    (empty: ``--rate`` was given, a rate the link cannot carry is refused)."""
 
 
 def _key(options: DaemonOptions, echo: Callable[[str], None]) -> bytes:
@@ -126,6 +138,31 @@ def _hardware(
     return ports, make_driver(robot, ports), close_embedded
 
 
+async def _configured(
+    options: DaemonOptions, loop: asyncio.AbstractEventLoop, rate_hz: float | None
+) -> tuple[Cycle, Callable[[], None]]:
+    """The buses opened and the drives configured for ``rate_hz``; the second item closes
+    what this opened."""
+    robot = options.robot
+    try:
+        ports, driver, close_hardware = _hardware(options, robot, loop)
+    except Exception as error:
+        raise DaemonStartError(f"buses: {error}") from None
+    cycle = Cycle(RobotModel.from_profile(robot), driver, ports, rate_hz)
+    cycle.calibration_source = options.calibration_source
+    record = options.calibration
+    if record is not None and record.creep:
+        last = record.creep[-1].cumulative_m
+        cycle.procedures.cumulative_creep_m[:] = [last.get(c, 0.0) for c in cycle.model.cable_names]
+    try:
+        await cycle.configure(timeout_s=5.0)
+    except Exception as error:
+        cycle.paths.close()
+        close_hardware()
+        raise DaemonStartError(f"drives: {error}") from None
+    return cycle, close_hardware
+
+
 async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     """Run until a signal (or ``duration_s``); the exit code."""
     loop = asyncio.get_running_loop()
@@ -148,23 +185,26 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
     close_hardware: Callable[[], None] = lambda: None  # noqa: E731 - until opened
     recorder: Recorder | None = None
     try:
-        try:
-            ports, driver, close_hardware = _hardware(options, robot, loop)
-        except Exception as error:
-            raise DaemonStartError(f"buses: {error}") from None
-        cycle = Cycle(RobotModel.from_profile(robot), driver, ports, options.rate_hz)
-        cycle.calibration_source = options.calibration_source
+        checks: list[LinkCheck] = []
+        for rate in [options.rate_hz, *options.lower_rates_hz]:
+            cycle, close_hardware = await _configured(options, loop, rate)
+            if not (options.can_urls and options.link_check):
+                break
+            checks.append(await check_link(cycle))
+            if checks[-1].fits:
+                break
+            await cycle.shutdown()
+            close_hardware()
+            close_hardware = lambda: None  # noqa: E731 - closed
+        else:
+            said = "; ".join(c.summary() for c in checks)
+            if options.lower_rates_hz:
+                raise DaemonStartError(f"no rate fits the link: {said}")
+            raise DaemonStartError(f"--rate {options.rate_hz:g}: {said}; give a lower one", 2)
+        rate_why = options.rate_why
+        if checks:
+            rate_why = "; ".join([*filter(None, [rate_why]), *(c.summary() for c in checks)])
         record = options.calibration
-        if record is not None and record.creep:
-            last = record.creep[-1].cumulative_m
-            cycle.procedures.cumulative_creep_m[:] = [
-                last.get(c, 0.0) for c in cycle.model.cable_names
-            ]
-        try:
-            await cycle.configure(timeout_s=5.0)
-        except Exception as error:
-            cycle.paths.close()
-            raise DaemonStartError(f"drives: {error}") from None
         bridge = ZenohBridge(
             cycle, session, robot.name, verifier, options.state_every, options.cables_every
         )
@@ -184,7 +224,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
         source = ", ".join(options.can_urls) or "the embedded emulator"
         echo(
             f"cdpr-gateway {robot.name}: {cycle.rate_hz:g} Hz"
-            + (f" ({options.rate_why})" if options.rate_why else "")
+            + (f" ({rate_why})" if rate_why else "")
             + f" ({scheduling}), {cycle.n} cables "
             f"on {source}; zenoh on {where}, key space cdpr/{robot.name}/; state "
             f"{cycle.mode.value}"

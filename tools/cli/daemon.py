@@ -76,7 +76,7 @@ def run_cmd(
 
     from gateway.daemon import DaemonOptions, DaemonStartError, serve
     from gateway.telemetry.session import DEFAULT_ENDPOINT
-    from tools.rate_fit import RateError, choose_rate
+    from tools.rate_fit import RATES_HZ, RateError, choose_rate
 
     profile_robot, calibration_record = load_calibrated(profile, calibration)
     surveyed = load_model(profile, calibrated=False).profile
@@ -127,11 +127,13 @@ def run_cmd(
         calibration=calibration_record,
         surveyed=surveyed,
         calibration_source=lambda: _reread(profile, calibration, robot),
+        link_check=rate_check,
+        lower_rates_hz=[r for r in RATES_HZ if r < choice.rate_hz] if rate is None else [],
     )
     try:
         code = asyncio.run(serve(options, say))
     except DaemonStartError as error:
-        fail(str(error), 1)
+        fail(str(error), error.code)
     raise typer.Exit(code)
 
 

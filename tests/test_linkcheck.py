@@ -1,0 +1,50 @@
+"""The link check: configured drives ticked before enable, a rate kept only where the link
+delivers the answers (ticks lacking a frame ≤ 1 %, missed deadlines ≤ 2 %)."""
+
+from __future__ import annotations
+
+from gateway.clock import run_lockstep
+from gateway.cycle import Cycle
+from gateway.linkcheck import LinkCheck, check_link
+from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
+from gateway.state import Mode
+from simhw import faults as F  # noqa: N812 - the fault types read as F.FrameDrop
+from simhw.lockstep import Rig, on_inproc_buses
+from tests.conftest import PROFILES
+
+
+def _check(drop: float | None) -> tuple[LinkCheck, Mode]:
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+
+    async def main() -> tuple[LinkCheck, Mode]:
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        try:
+            cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
+            await cycle.configure()
+            if drop is not None:
+                rig.emulator.inject(F.FrameDrop(kind="frame_drop", bus="can1", probability=drop))
+            return await check_link(cycle, 1.0), cycle.mode
+        finally:
+            rig.close()
+
+    return run_lockstep(main())
+
+
+def test_a_link_that_delivers_every_answer_carries_the_rate() -> None:
+    check, mode = _check(None)
+    assert check.ticks == 200 and check.incomplete == 0 and check.overruns == 0
+    assert check.fits and mode is Mode.CONFIGURED  # nothing enabled, nothing moved
+    assert "200 Hz over the link: 0 of 200 ticks lacked a frame (0.0 %, limit 1 %)" in (
+        check.summary()
+    )
+
+
+def test_a_link_that_loses_frames_does_not() -> None:
+    """can1 loses 3 % of its frames: one of its 8 axes' answers is missing on ~20 % of the
+    ticks — a link for a lower rate (or a repair), said with the numbers."""
+    check, _ = _check(0.03)
+    assert not check.fits
+    assert check.incomplete > 0.01 * check.ticks
+    text = check.summary()
+    assert f"{check.incomplete} of 200 ticks lacked a frame" in text and "limit 1 %" in text
