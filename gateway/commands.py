@@ -66,6 +66,13 @@ class LoadCells(_Command):
     gains: bool = False
 
 
+class Payload(_Command):
+    """The payload now carried at the platform's COM (kg; 0: none), at most the profile's
+    ``workspace.payload_kg``."""
+
+    kg: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
 MODELS: dict[str, type[_Command]] = {
     "enable": NoArguments,
     "disable": NoArguments,
@@ -81,6 +88,7 @@ MODELS: dict[str, type[_Command]] = {
     "loadcells": LoadCells,
     "retension": NoArguments,
     "reload_calibration": NoArguments,
+    "payload": Payload,
 }
 
 

@@ -88,6 +88,8 @@ class Cycle:
             [s.name for s in driver.specs],
             missing_fault_ticks(robot.can.feedback_timeout_s, self.rate_hz),
         )
+        self.payload_kg = 0.0
+        """The payload declared at the COM (:meth:`carry`)."""
         self._furnish(model)
         self.causes = Causes()
         self.mode = Mode.UNCONFIGURED
@@ -129,6 +131,13 @@ class Cycle:
             self.limits, self.estimator, self.comms, self.control.creep_window_s
         )
         self.pretension = Pretension(self.control, self.limits.names)
+        frame.payload_kg = self.motion.payload_kg = self.payload_kg
+
+    def carry(self, payload_kg: float) -> None:
+        """From now on the platform carries ``payload_kg`` at its COM: the distribution
+        (ramped to it), the targets and the paths account for its weight and inertia."""
+        self.payload_kg = self.frame.payload_kg = self.motion.payload_kg = payload_kg
+        self.tension.ramp_in()
 
     def recalibrate(self, model: RobotModel, paths: PathChecker) -> np.ndarray:
         """At rest: the robot as calibrated from now on (``model``: its geometry and load
@@ -449,7 +458,8 @@ class Cycle:
         return self._reply(name, result)
 
     def _reply(self, name: str, reply: Reply) -> Reply:
-        self.event("command", f"{name}: {'ok' if reply.ok else reply.error}")
+        said = "ok" if reply.ok else reply.error
+        self.event("command", said if said.startswith(f"{name}: ") else f"{name}: {said}")
         return reply
 
     # ---- read-outs -----------------------------------------------------------------------

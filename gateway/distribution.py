@@ -146,6 +146,11 @@ class Distribution:
             )
         return sample
 
+    def ramp_in(self) -> None:
+        """The wrench changed at rest (a payload declared): ramp the distribution to it
+        instead of stepping the stretch term into the lengths."""
+        self._slewing = True
+
     def margin_N(self, at: np.ndarray, w: np.ndarray, active: np.ndarray) -> float:
         """How far (N) the cables can stay from their commanded box while balancing the
         wrench acting now, w (dof,): the margin of the distribution aimed at the box middle,

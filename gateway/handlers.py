@@ -15,6 +15,7 @@ import numpy as np
 from drivers.driver import Feedback, PowerTarget, WinchDriver
 from gateway.clock import LockstepLoop
 from gateway.commands import Calibrate, Jog, LoadCells, MoveTo, Reply
+from gateway.commands import Payload as PayloadCommand
 from gateway.distribution import Distribution
 from gateway.estimate import Estimator
 from gateway.motion import Motion
@@ -76,6 +77,8 @@ class Host(Protocol):
     def begin_stop(self, why: str, then: Mode) -> None: ...
 
     def recalibrate(self, model: RobotModel, paths: PathChecker) -> np.ndarray: ...
+
+    def carry(self, payload_kg: float) -> None: ...
 
     def as_read(self, fb: Feedback) -> np.ndarray: ...
 
@@ -188,6 +191,31 @@ def reload_calibration(host: Host, _: Any) -> Result:
         return Reply(True, result={"pose": pose.round(6).tolist()})
 
     return asyncio.ensure_future(swap())
+
+
+def payload(host: Host, cmd: PayloadCommand) -> Result:
+    """The payload now at the COM: at most the profile's ``workspace.payload_kg``, and at
+    rest only where the cables hold the platform with it."""
+    limit = host.model.profile.workspace.payload_kg
+    if cmd.kg > limit:
+        return Reply(
+            False, f"payload: kg = {cmd.kg:g} above the profile's workspace.payload_kg {limit:g}"
+        )
+    if host.mode in AT_REST:
+        inline = host.paths.inline
+        pose = host.motion.pose_cmd.position
+        why = inline.why_not(inline(pose, host.active, None, cmd.kg))
+        if why is not None:
+            return Reply(False, f"payload: {cmd.kg:g} kg at the pose held: {why}")
+    before = host.motion.payload_kg
+    host.carry(cmd.kg)
+    mass = host.model.mass_kg
+    host.event(
+        "command",
+        f"payload: {before:g} → {cmd.kg:g} kg at the COM (platform {mass:g} kg, "
+        f"{mass + cmd.kg:g} kg in all)",
+    )
+    return Reply(True, result={"payload_kg": cmd.kg, "mass_kg": mass + cmd.kg})
 
 
 def _started(host: Host, procedure: Procedure, mode: Mode, why: str) -> Reply:
@@ -441,5 +469,6 @@ HANDLERS: dict[str, Callable[[Host, Any], Result]] = {
     "loadcells": loadcells,
     "retension": retension,
     "reload_calibration": reload_calibration,
+    "payload": payload,
 }
 """One handler per command of :data:`gateway.commands.MODELS`."""

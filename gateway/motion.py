@@ -57,6 +57,8 @@ class Motion:
         self.n = n = model.n_cables
         self.dof = dof = model.pattern.dof
         self.pose_limits = Limits.for_pose(model.pattern, self.robot.control.move_limits)
+        self.payload_kg = 0.0
+        """The payload declared at the COM: the targets and paths are checked with it."""
         winch = [c.winch.limits for c in self.robot.cables]
         self.cable_limits = Limits(
             np.array([x.velocity_m_s for x in winch]),
@@ -168,9 +170,10 @@ class Motion:
     # ---- commands ---------------------------------------------------------------------
 
     def why_not(self, pose: np.ndarray, active: np.ndarray) -> str | None:
-        """Why ``pose`` (dof,) is outside the accepted workspace of the ``active`` cables."""
+        """Why ``pose`` (dof,) is outside the accepted workspace of the ``active`` cables
+        (with the declared payload)."""
         inline = self.paths.inline
-        return inline.why_not(inline(pose, active))
+        return inline.why_not(inline(pose, active, None, self.payload_kg))
 
     def request_move(self, cmd: MoveTo, active: np.ndarray) -> asyncio.Future[Reply] | str:
         """Check ``cmd`` against the profile and its target against the accepted
@@ -186,7 +189,9 @@ class Motion:
                 f"move_to: target {np.round(target, 4).tolist()} is outside the "
                 f"wrench-feasible workspace (as accepted): {why}"
             )
-        path = PathRequest(self.pose_cmd, target, limits, self.period_s, active.copy())
+        path = PathRequest(
+            self.pose_cmd, target, limits, self.period_s, active.copy(), self.payload_kg
+        )
         reply: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
         self._pending = _PendingMove(path, self.paths.submit(path), reply)
         return reply

@@ -45,6 +45,8 @@ class PathRequest:
     limits: Limits
     period_s: float
     active: np.ndarray
+    payload_kg: float = 0.0
+    """The payload declared at the COM (the ``payload`` command)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,10 +100,15 @@ class PoseChecker:
         self(model.home_pose, np.ones(model.n_cables, dtype=bool), np.zeros(model.pattern.dof))
 
     def __call__(
-        self, pose: np.ndarray, active: np.ndarray, acceleration: np.ndarray | None = None
+        self,
+        pose: np.ndarray,
+        active: np.ndarray,
+        acceleration: np.ndarray | None = None,
+        payload_kg: float = 0.0,
     ) -> FeasibilityResult:
         at = inverse_kinematics(self.model.geometry, pose).structure_matrix
-        return box_feasible(self.qp, at, self.model.wrench_set(pose, acceleration), active)
+        wrenches = self.model.wrench_set(pose, acceleration, payload_kg)
+        return box_feasible(self.qp, at, wrenches, active)
 
     def why_not(self, result: FeasibilityResult) -> str | None:
         """None when ``result`` is accepted, else the reason."""
@@ -132,7 +139,9 @@ class PoseChecker:
             times = sample_times(plan, request.period_s)
             for k, t in enumerate(times):
                 sample = plan.at(t)
-                result = self(sample.position, request.active, sample.acceleration)
+                result = self(
+                    sample.position, request.active, sample.acceleration, request.payload_kg
+                )
                 why = self.why_not(result)
                 if why is None:
                     continue
@@ -148,7 +157,9 @@ class PoseChecker:
                     limits,
                     scale,
                 )
-                at_rest = self.why_not(self(sample.position, request.active))
+                at_rest = self.why_not(
+                    self(sample.position, request.active, None, request.payload_kg)
+                )
                 if at_rest is not None:
                     return refusal  # no slower plan helps where the pose cannot hold
                 break

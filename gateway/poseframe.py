@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from gateway.model.kinematics import CableState, length_jacobian
-from gateway.model.statics import pose_statics
+from gateway.model.statics import gravity_wrench, pose_statics
 from gateway.robot import RobotModel
 
 
@@ -22,6 +22,9 @@ class PoseFrame:
         self._key: bytes | None = None
         self._state: CableState | None = None
         self._gravity = np.zeros(model.pattern.dof)
+        self.payload_kg = 0.0
+        """The payload declared at the COM (the ``payload`` command): its weight and its
+        d'Alembert force join the platform's."""
         # numba loads the compiled code on its first call: now, not in a tick
         self.wrench(model.home_pose.copy(), np.zeros(model.pattern.dof))
         self._key = None
@@ -42,8 +45,13 @@ class PoseFrame:
 
     def wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
         """w_ext (dof,) = gravity + the platform's d'Alembert wrench at q̈ (no rotor
-        terms)."""
-        return self._at(pose)[1] + self.model.inertial_wrench(pose, acceleration)
+        terms), and the declared payload's: m_p·(g − a) at the COM."""
+        m = self.model
+        w = self._at(pose)[1] + m.inertial_wrench(pose, acceleration)
+        if self.payload_kg > 0.0:
+            apparent = m.gravity_m_s2 - acceleration[: m.pattern.dim]
+            w = w + gravity_wrench(m.pattern, pose, self.payload_kg, m.com_m, apparent)
+        return w
 
     def parity(self, pose: np.ndarray, active: np.ndarray) -> np.ndarray:
         """P = I − J(JᵀJ)⁻¹Jᵀ (N, N) of the ``active`` cables at ``pose``: the length

@@ -105,20 +105,27 @@ class RobotModel:
             self.pattern, pose, acceleration, self.mass_kg, self.com_m, self.inertia_kg_m2
         )
 
-    def wrench_set(self, pose: np.ndarray, acceleration: np.ndarray | None = None) -> WrenchSet:
+    def wrench_set(
+        self, pose: np.ndarray, acceleration: np.ndarray | None = None, payload_kg: float = 0.0
+    ) -> WrenchSet:
         """The profile's wrench set at ``pose``: gravity, ± payload, ± external box, and
         with ``acceleration`` q̈ (dof,) the d'Alembert wrench of the platform (and of the
-        payload's mass, as a point at the COM) moving so."""
+        payload's mass, as a point at the COM) moving so. A declared ``payload_kg`` is
+        carried for sure (in the nominal wrench); what the profile allows beyond it may be
+        present or not."""
         ws = self.profile.workspace
         accel = (
             np.zeros(self.pattern.dim) if acceleration is None else acceleration[: self.pattern.dim]
         )
+        apparent = self.gravity_m_s2 - accel
         payload = gravity_wrench(
-            self.pattern, pose, ws.payload_kg, self.com_m, self.gravity_m_s2 - accel
+            self.pattern, pose, max(0.0, ws.payload_kg - payload_kg), self.com_m, apparent
         )
         nominal = self.external_wrench(pose)
         if acceleration is not None:
             nominal = nominal + self.inertial_wrench(pose, acceleration)
+        if payload_kg > 0.0:
+            nominal = nominal + gravity_wrench(self.pattern, pose, payload_kg, self.com_m, apparent)
         half = np.array(list(ws.force_range_N) + list(ws.moment_range_Nm), dtype=float)
         return WrenchSet(nominal, payload, half)
 

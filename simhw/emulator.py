@@ -40,6 +40,7 @@ from simhw.faults import (
     LoadCellStuck,
     MotorOverTemperature,
     NodeSilent,
+    Payload,
     ScenarioError,
     Slip,
     Snag,
@@ -383,6 +384,9 @@ class Emulator:
                 pf.level_wind_drift_m_s[i] = fault.rate_m_s if on else 0.0
             case LevelWindStall():
                 pf.level_wind_stalled[i] = on
+            case Payload():
+                mass = fault.mass(plant.model.mass_kg)
+                plant.carry(mass if on else -mass)
             case Snag():
                 model = self.plant.model
                 g = float(np.linalg.norm(model.gravity_m_s2))

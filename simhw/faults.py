@@ -104,6 +104,27 @@ class LevelWindStall(_Fault):
     cable: str
 
 
+class Payload(_Fault):
+    """A payload hung at the platform's COM: its weight and its inertia (not a fault of
+    the robot: what the gateway must be told of with ``payload``; untold, an external
+    load)."""
+
+    kind: Literal["payload"]
+    mass_kg: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    platform_masses: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    """The mass in platform masses: portable across robots of any size."""
+
+    @model_validator(mode="after")
+    def _one_mass(self) -> Payload:
+        if (self.mass_kg is None) == (self.platform_masses is None):
+            raise ValueError("give exactly one of mass_kg and platform_masses")
+        return self
+
+    def mass(self, platform_kg: float) -> float:
+        """The payload's mass (kg)."""
+        return self.mass_kg if self.mass_kg is not None else self.platform_masses * platform_kg
+
+
 class Snag(_Fault):
     """An external force on the platform at its COM (N, world axes; as many as the
     translation axes): a snag on an obstacle, a person pulling, an unplanned payload."""
@@ -196,6 +217,7 @@ Fault = Annotated[
     | LevelWindDrift
     | LevelWindStall
     | Snag
+    | Payload
     | MotorOverTemperature
     | DriveFault
     | NodeSilent
@@ -258,12 +280,13 @@ CATCHES: dict[str, tuple[str, ...]] = {
     "frame_delay": ("feedback_missing",),
     "bus_off": ("bus_off",),
     "cable_temperature": (),
+    "payload": ("snag",),
 }
 """The verdict rules meant to catch each fault kind (DESIGN §4's table). A drum-encoder
 jump is an encoder fault; a motor-encoder jump moves the cable (the servo follows the false
 reading) and is seen as a slip. A frame delay within the feedback timeout is a slow link
 and is meant to raise nothing; so is a cable temperature within the profile's E(T) (the
-tension loop compensates the modulus)."""
+tension loop compensates the modulus). An undeclared payload is an external load (snag)."""
 
 _UNITS = {
     "_s": "s",

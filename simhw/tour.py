@@ -23,7 +23,8 @@ from gateway.profile.schema import Robot
 from gateway.records import Event, TickRecord
 from gateway.robot import RobotModel
 from gateway.state import Mode
-from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+from simhw.faults import Payload
+from simhw.lockstep import Rig, on_inproc_buses, run_to_ready
 
 SETTLE_S = 0.3
 """Time held at each target before the truth is read (the tension loop settles)."""
@@ -204,10 +205,12 @@ def run_tour(
     charge: TickCharge | None = None,
     max_angle_rad: float = 0.05,
     realtime: bool = False,
+    payload_kg: float = 0.0,
 ) -> TourResult:
     """Configure, enable, pretension and tour ``robot`` on its emulator: in lockstep, or
     with ``realtime`` on a real clock in this process (the emulator embedded, as in
-    ``make run``)."""
+    ``make run``); with ``payload_kg`` hung at the COM from the start and declared to the
+    cycle before it pretensions (targets drawn for the robot with or without it)."""
     if realtime and charge is not None:
         raise ValueError("charge: simulated compute time needs the lockstep loop")
     robot = on_inproc_buses(robot)
@@ -216,7 +219,12 @@ def run_tour(
     async def main() -> TourResult:
         rig = await Rig.start(robot, seed=seed, start_up=False, timed=not realtime)
         try:
-            cycle, task = await ready_cycle(rig, charge=charge)
+            if payload_kg > 0.0:
+                rig.emulator.inject(Payload(kind="payload", mass_kg=payload_kg))
+            cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
+            await cycle.configure()
+            cycle.carry(payload_kg)
+            task = await run_to_ready(cycle, 5.0, charge)
             gc.collect()
             gc.freeze()  # as the daemon does once configured: no full collections in a tick
             margins = Margins(cycle)

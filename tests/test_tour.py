@@ -48,6 +48,50 @@ def test_a_tour_of_accepted_moves_raises_no_verdict(profile: str, moves: int) ->
     assert summary["max_position_error_m"] < 0.03
 
 
+@pytest.mark.parametrize("profile", ["room-4x4x3", "ipanema1"])
+def test_a_tour_with_a_declared_payload_raises_no_verdict(profile: str) -> None:
+    """The profile's full payload (10 kg, twice room's platform) hung at the COM from the
+    start and declared (`payload`) before pretension: the distribution carries its weight
+    and inertia, and every accepted move ends holding with no verdict. Undeclared, the
+    same payload is an external load the cycle must not take for its own."""
+    robot = load_profile(PROFILES / f"{profile}.yaml")
+    summary = run_tour(robot, moves=3, seed=7, payload_kg=10.0).summary()
+    assert summary["verdicts"] == []
+    assert summary["moves_done"] == summary["moves_accepted"] >= 2
+    assert summary["min_slack_margin_N"] > 0 and summary["min_snag_margin_N"] > 0
+
+
+def test_the_payload_command_is_checked_and_said() -> None:
+    """Above the profile's workspace.payload_kg it is refused naming field and limit; at
+    rest it is refused where the cables cannot hold the platform with it; accepted, an
+    event says the masses and the distribution carries it (ramped in)."""
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+
+    async def main() -> tuple[str, str, dict, list[str], float]:
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            too_much = await cycle.command("payload", {"kg": 12.5})
+            negative = await cycle.command("payload", {"kg": -1})
+            before = float(cycle.tension.desired_N.sum())
+            ok = await cycle.command("payload", {"kg": 10.0})
+            await asyncio.sleep(1.0)
+            after = float(cycle.tension.desired_N.sum())
+            cycle.request_stop()
+            await task
+            said = [e.message for e in cycle.events if e.message.startswith("payload: 0 →")]
+            return too_much.error, negative.error, ok.result, said, after - before
+        finally:
+            rig.close()
+
+    too_much, negative, result, said, added = run_lockstep(main())
+    assert too_much == "payload: kg = 12.5 above the profile's workspace.payload_kg 10"
+    assert "kg" in negative and "greater than or equal to 0" in negative
+    assert result == {"payload_kg": 10.0, "mass_kg": 15.0}
+    assert said == ["payload: 0 → 10 kg at the COM (platform 5 kg, 15 kg in all)"]
+    assert added > 98.1  # Σt grows by at least the payload's weight (cables are inclined)
+
+
 def test_kin_td_and_the_daemon_judge_planar_2_alike() -> None:
     """Seed example A: `kin td` at (0.2, 0.3) is feasible (7.79 and 8.94 N by hand:
     t = A⁻ᵀ·(0, 9.81)) and the daemon's checker accepts it as a target; both state the

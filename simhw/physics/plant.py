@@ -292,6 +292,14 @@ class Plant:
         state.temperature_C = self.params.ambient_C
         return state
 
+    def carry(self, mass_kg: float) -> None:
+        """Add ``mass_kg`` (negative: take it off) at the platform's COM: its weight and
+        translational inertia (a point mass adds no inertia about the COM)."""
+        self._scalars[kn.MASS] += mass_kg
+        dim = self.pattern.dim
+        self._mass[np.arange(dim), np.arange(dim)] += mass_kg
+        self._full_mass[np.arange(dim), np.arange(dim)] += mass_kg
+
     def _platform_mass(self) -> np.ndarray:
         if self.pattern is not MotionPattern.P3R3T:
             return self._mass

@@ -166,6 +166,10 @@ def bench_tour_cmd(
         bool, typer.Option(help="On a real clock, the emulator embedded (as `make run`).")
     ] = False,
     max_angle: Annotated[float, typer.Option(min=0, max=1.0, help="± rad about home.")] = 0.05,
+    payload: Annotated[
+        float,
+        typer.Option(min=0, help="kg hung at the COM and declared (≤ workspace.payload_kg)."),
+    ] = 0.0,
     rate_check: Annotated[
         bool, typer.Option(help="--no-rate-check: run at --rate even if it does not fit here.")
     ] = True,
@@ -181,6 +185,11 @@ def bench_tour_cmd(
     if realtime and slowdown is not None:
         fail("--slowdown: a real-time tour runs at this machine's own speed", 2)
     robot = load_model(profile, calibrated=False).profile
+    if payload > robot.workspace.payload_kg:
+        fail(
+            f"--payload: {payload:g} kg above workspace.payload_kg {robot.workspace.payload_kg:g}",
+            2,
+        )
     try:
         choice = choose_rate(
             robot,
@@ -195,10 +204,15 @@ def bench_tour_cmd(
     robot = with_rate(robot, choice.rate_hz)
     charge = Slowdown(slowdown) if slowdown is not None else None
     try:
-        summary = run_tour(robot, moves, seed, charge, max_angle, realtime).summary()
+        summary = run_tour(robot, moves, seed, charge, max_angle, realtime, payload).summary()
     except RuntimeError as error:  # never reached ready
         summary = {"profile": robot.name, "moves_done": 0, "verdicts": [str(error)]}
-    summary |= {"slowdown": slowdown, "realtime": realtime, "rate_why": choice.why}
+    summary |= {
+        "slowdown": slowdown,
+        "realtime": realtime,
+        "payload_kg": payload,
+        "rate_why": choice.why,
+    }
     if as_json:
         typer.echo(json.dumps(summary))
     else:
