@@ -38,11 +38,12 @@ test: install lint
 	$(BIN)/python -m pytest -n 2 -m 'not long and not realtime'
 	$(BIN)/python -m pytest -m 'realtime and not long'
 
-# The long false-positive soak (10 simulated minutes of nominal motion) and the slow fault
-# scenarios (creep over a minute), homing over 20 seeds and the held-out poses before and
-# after a calibration, not in make test.
+# The long false-positive soak (10 simulated minutes of nominal motion), the 20-move tours
+# of every shipped robot (plain, with overruns, with a payload), the slow fault scenarios
+# (creep over a minute), homing over 20 seeds and the held-out poses before and after a
+# calibration, not in make test.
 soak: install
-	$(BIN)/python -m pytest -m long tests/test_soak.py tests/test_fault_library.py \
+	$(BIN)/python -m pytest -m long tests/test_soak.py tests/test_fault_library.py tests/test_tour.py \
 		tests/test_commission.py
 
 bench: install

@@ -190,10 +190,12 @@ async def tour(
         seen = cycle.estimator.pose - true
         move.estimate_position_error_m = round(float(np.linalg.norm(seen[:dim])), 6)
         move.estimate_angle_error_rad = round(float(np.max(np.abs(seen[dim:]), initial=0.0)), 6)
-        move.done = cycle.mode is Mode.HOLDING
+        arrived = np.allclose(cycle.motion.pose_cmd.position, target, atol=1e-6)
+        move.done = cycle.mode is Mode.HOLDING and arrived
         move.verdicts = margins.verdicts[first:]
         if not move.done:
-            move.reason = f"ended in {cycle.mode.value}"
+            where = "" if arrived else " short of its target (stopped)"
+            move.reason = f"ended in {cycle.mode.value}{where}"
             break
     return results
 

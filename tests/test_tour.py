@@ -92,6 +92,31 @@ def test_the_payload_command_is_checked_and_said() -> None:
     assert added > 98.1  # Σt grows by at least the payload's weight (cables are inclined)
 
 
+TOUR_PROFILES = ["ipanema1", "cogiro", "room-4x4x3", "skycam-4"]
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("case", ["plain", "overruns", "payload"])
+@pytest.mark.parametrize("profile", TOUR_PROFILES)
+def test_twenty_moves_across_the_workspace_raise_no_verdict(profile: str, case: str) -> None:
+    """The issue's tour (`make soak`): 20 seeded targets over the whole accepted workspace
+    at the profile's velocity and half of it; plain, with 5 % of the ticks 1–3 periods
+    late, and with the profile's payload declared (where it allows one)."""
+    robot = load_profile(PROFILES / f"{profile}.yaml")
+    charge = None
+    payload = 0.0
+    if case == "overruns":
+        charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.05, longest=3, seed=11)
+    if case == "payload":
+        if robot.workspace.payload_kg == 0:
+            pytest.skip(f"{profile} allows no payload (workspace.payload_kg 0)")
+        payload = robot.workspace.payload_kg
+    summary = run_tour(robot, moves=20, seed=11, charge=charge, payload_kg=payload).summary()
+    assert summary["verdicts"] == []
+    assert summary["moves_done"] == summary["moves_accepted"] >= 15
+    assert summary["min_slack_margin_N"] > 0 and summary["min_snag_margin_N"] > 0
+
+
 def test_kin_td_and_the_daemon_judge_planar_2_alike() -> None:
     """Seed example A: `kin td` at (0.2, 0.3) is feasible (7.79 and 8.94 N by hand:
     t = A⁻ᵀ·(0, 9.81)) and the daemon's checker accepts it as a target; both state the

@@ -4,7 +4,8 @@ Before the daemon opens anything it rehearses its own tick on this machine, twic
 
 1. in lockstep on the embedded emulator (in-process buses), pretensioned and moving, for
    ``REHEARSAL_TICKS`` ticks (:func:`tools.bench_cycle.bench_cycle`): a quick lower bound
-   that rules out the rates far too fast;
+   that rules out the rates far too fast (by its median: its p99 swings with whatever
+   else the machine does);
 2. in real time at the highest rate left (:func:`tools.bench_realtime.measure_embedded`:
    the absolute-deadline ticker, the emulator in the same loop, enable, pretension and
    ``REALTIME_S`` of shuttling), and lower while it does not fit. On a real clock the same
@@ -61,17 +62,23 @@ def bus_refusal(robot: Robot) -> str | None:
     return "; ".join(f"bus {b.bus} {b.verdict()}" for b in bad)
 
 
-def tick_p99_s(robot: Robot, embedded: bool, slowdown: float = 1.0) -> float:
-    """The CPU time (s) a period needs at the tick's p99, rehearsed at the profile's rate,
-    on a machine ``slowdown`` times slower than this one: the gateway's own part against
-    real drives; with the embedded emulator the whole tick's p99 plus the mean of what
-    else the process does per tick (the emulator's physics steps run between ticks, on the
-    same thread)."""
+def tick_cost_s(robot: Robot, embedded: bool, slowdown: float = 1.0) -> tuple[float, float]:
+    """The CPU time (s) a period needs at the tick's median and p99, rehearsed in lockstep
+    at the profile's rate, on a machine ``slowdown`` times slower than this one: the
+    gateway's own part against real drives; with the embedded emulator the whole tick plus
+    the mean of what else the process does per tick (the emulator's physics steps run
+    between ticks, on the same thread). RuntimeError if the rehearsal did not reach ready
+    or move (a fault)."""
     stats = bench_cycle(robot, max(0.5, REHEARSAL_TICKS / robot.can.cycle_rate_hz))
     if not embedded:
-        return slowdown * stats["gateway_us"]["p99_us"] * 1e-6
+        gateway = stats["gateway_us"]
+        return slowdown * gateway["median_us"] * 1e-6, slowdown * gateway["p99_us"] * 1e-6
     between = max(0.0, stats["wall_us_per_tick"] - stats["mean_compute_us"])
-    return slowdown * (stats["compute"]["p99_us"] + between) * 1e-6
+    compute = stats["compute"]
+    return (
+        slowdown * (compute["median_us"] + between) * 1e-6,
+        slowdown * (compute["p99_us"] + between) * 1e-6,
+    )
 
 
 def realtime_p99_s(robot: Robot, embedded: bool, scheduling: Scheduling) -> float:
@@ -102,11 +109,12 @@ def choose_rate(
     """The requested rate if it fits (else RateError), or the highest of the profile's rate
     and :data:`RATES_HZ` below it that fits; without ``rehearse`` only the buses judge;
     ``slowdown`` K: for a machine K times slower (lockstep only: ``bench tour --slowdown``);
-    ``realtime``: a rate the lockstep rehearsal passes must also hold on a real clock
-    (``scheduling``: the cycle thread's CPUs and priority, as the daemon will run it). The
-    lockstep tick is rehearsed once, at the highest rate the buses carry, and judges the
-    rates below with the same p99 (a lower bound there: more physics steps fall in each
-    tick); the real-time rehearsal runs at each rate it tries."""
+    ``realtime``: a rate whose lockstep median fits is rehearsed on a real clock, and kept
+    if its p99 there fits (``scheduling``: the cycle thread's CPUs and priority, as the
+    daemon will run it). The lockstep tick is rehearsed at the highest rate the buses
+    carry and judges the rates below with the same figures (a lower bound there: more
+    physics steps fall in each tick); a lower rate it passes is rehearsed once more there
+    in lockstep (the robot must hold at it), or on a real clock with ``realtime``."""
     if realtime and slowdown != 1.0:
         raise ValueError("slowdown: a real-time rehearsal runs at this machine's own speed")
     if requested_hz is not None:
@@ -116,7 +124,8 @@ def choose_rate(
         candidates = [top, *(r for r in RATES_HZ if r < top)]
     limit = f"limit {100 * (1 - FREE_SHARE):.0f} %"
     notes: list[str] = []
-    p99: float | None = None
+    cost: tuple[float, float] | None = None
+    rehearsed_hz = 0.0
     for rate in candidates:
         at_rate = with_rate(robot, rate)
         buses = bus_refusal(at_rate)
@@ -127,31 +136,47 @@ def choose_rate(
             continue
         if not rehearse:
             return RateChoice(rate, "tick not rehearsed (--no-rate-check); buses fit")
-        if p99 is None:
+        if cost is None:
             try:
-                p99 = tick_p99_s(at_rate, embedded, slowdown)
+                cost = tick_cost_s(at_rate, embedded, slowdown)
             except RuntimeError as error:  # the rehearsal did not reach ready or move
                 raise RateError(f"the tick's rehearsal at {rate:g} Hz failed: {error}") from None
+            rehearsed_hz = rate
             notes.append(f"rehearsed at {rate:g} Hz")
+        median, p99 = cost
         period = 1.0 / rate
         budget = (1.0 - FREE_SHARE) * period
-        if p99 > budget:
+        if realtime:
+            # the lockstep median is a lower bound the noise of a loaded machine does not
+            # move much; its p99 is not (one rehearsal beside a busy process read 5 ms)
+            verdict = f"{rate:g} Hz too fast (lockstep tick median {_share(median, period)})"
+            if median <= budget:
+                try:
+                    held = realtime_p99_s(at_rate, embedded, scheduling)
+                except RuntimeError as error:
+                    verdict = f"{rate:g} Hz in real time: {error}"
+                else:
+                    if held <= budget:
+                        return RateChoice(
+                            rate,
+                            f"real-time tick p99 {_share(held, period)}, {limit}; lockstep "
+                            f"p99 {p99 * 1e6:.0f} µs; " + ", ".join(notes),
+                        )
+                    verdict = f"{rate:g} Hz too fast in real time (tick p99 {_share(held, period)})"
+        elif p99 > budget:
             verdict = f"{rate:g} Hz too fast (lockstep tick p99 {_share(p99, period)})"
-        elif not realtime:
-            return RateChoice(rate, f"tick p99 {_share(p99, period)}, {limit}; " + ", ".join(notes))
         else:
+            # judged by the p99 rehearsed at a higher rate: the robot must also hold at this
+            # one (planar-2 at 25 Hz ended its rehearsal in a slack fault)
             try:
-                held = realtime_p99_s(at_rate, embedded, scheduling)
+                if rate != rehearsed_hz:
+                    tick_cost_s(at_rate, embedded, slowdown)
             except RuntimeError as error:
-                verdict = f"{rate:g} Hz in real time: {error}"
+                verdict = f"{rate:g} Hz: the rehearsal there failed ({str(error)[:160]})"
             else:
-                if held <= budget:
-                    return RateChoice(
-                        rate,
-                        f"real-time tick p99 {_share(held, period)}, {limit}; lockstep "
-                        f"p99 {p99 * 1e6:.0f} µs; " + ", ".join(notes),
-                    )
-                verdict = f"{rate:g} Hz too fast in real time (tick p99 {_share(held, period)})"
+                return RateChoice(
+                    rate, f"tick p99 {_share(p99, period)}, {limit}; " + ", ".join(notes)
+                )
         if requested_hz is not None:
             raise RateError(
                 f"--rate {rate:g}: {verdict}; at most {100 * (1 - FREE_SHARE):.0f} % leaves "
