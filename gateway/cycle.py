@@ -128,7 +128,7 @@ class Cycle:
         self.tension = Distribution(model, self.control, self.paths.inline, frame, self.period_s)
         self.lengths = CableSetpoints(self.estimator, frame, self.period_s)
         self.monitors = MonitorSet(
-            self.limits, self.estimator, self.comms, self.control.creep_window_s
+            self.limits, self.estimator, self.comms, self.control.creep_window_s, self.period_s
         )
         self.pretension = Pretension(self.control, self.limits.names)
         frame.payload_kg = self.motion.payload_kg = self.payload_kg

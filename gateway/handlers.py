@@ -422,7 +422,7 @@ def on_overrun(host: Host, missed: int) -> None:
     the drives are); policy hold also stops, and so does an overload (too many missed over
     the last second, :mod:`gateway.overload`)."""
     host.event("verdict", f"overrun: {missed} deadline(s) skipped")
-    share = host.overload.missed(host.now, missed)
+    share = host.overload.overran(host.now, missed)
     if host.mode not in (Mode.MOVING, Mode.JOGGING):
         return
     if host.control.overrun_policy == "hold":

@@ -17,6 +17,7 @@ into what the state machine does.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -140,6 +141,20 @@ class Watch:
     """P (N, N) at the commanded pose (asked for only when the creep monitor samples)."""
 
 
+DISAGREEMENT_S = 0.01
+"""A load cell is set aside for its torque view when they disagree this long (and at least
+3 ticks): the torque view carries the drives' servo transients a few ms at a time — a
+2 µm L0 kink after two missed deadlines on ipanema1 at 1 kHz (the re-planned distribution's
+stretch term) is ~2.7 m/s² on the rotor and 30–120 N on the view for 3 ticks. No longer:
+the tension loop acts on a dead cell's reading meanwhile (30 ms on CoGiRo's cables: a
+snag elsewhere and 2.4 mm of deviation)."""
+
+
+def disagreement_ticks(period_s: float) -> int:
+    """:data:`DISAGREEMENT_S` in ticks of ``period_s``, at least 3."""
+    return max(3, math.ceil(DISAGREEMENT_S / period_s - 1e-9))
+
+
 class MonitorSet:
     """Every redundancy monitor of DESIGN §4, armed by the state (ros2_control's
     controller ``update()``: views in, verdicts out; what to do is :func:`reaction`'s)."""
@@ -150,6 +165,7 @@ class MonitorSet:
         estimator: Estimator,
         comms: CommsMonitor,
         creep_window_s: float,
+        period_s: float,
     ) -> None:
         self.limits = limits
         self.estimator = estimator
@@ -159,7 +175,7 @@ class MonitorSet:
         self.snags = SnagMonitor(limits)
         self.breaks = BreakMonitor(limits)
         self.encoders = EncoderMonitor(limits)
-        self.loadcells = LoadCellMonitor(limits)
+        self.loadcells = LoadCellMonitor(limits, disagreement_ticks(period_s))
         self.level_winds = LevelWindMonitor(limits)
         self.residuals = FkResidualMonitor(limits)
         self.wfw = WfwMonitor(limits)

@@ -30,6 +30,11 @@ SETTLE_S = 0.3
 """Time held at each target before the truth is read (the tension loop settles)."""
 
 
+PAYLOAD_SETTLE_S = 1.0
+"""A payload hung before power-on: the platform sags and settles before the gateway
+configures (else it would see the sag as an external load on the held lengths)."""
+
+
 @dataclass
 class MoveResult:
     target: list[float]
@@ -221,8 +226,9 @@ def run_tour(
     async def main() -> TourResult:
         rig = await Rig.start(robot, seed=seed, start_up=False, timed=not realtime)
         try:
-            if payload_kg > 0.0:
+            if payload_kg > 0.0:  # hung before power-on: the platform settles with it
                 rig.emulator.inject(Payload(kind="payload", mass_kg=payload_kg))
+                await asyncio.sleep(PAYLOAD_SETTLE_S)
             cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
             await cycle.configure()
             cycle.carry(payload_kg)
