@@ -75,6 +75,7 @@ def run_cmd(
     import asyncio
 
     from gateway.daemon import DaemonOptions, DaemonStartError, serve
+    from gateway.realtime import RealtimeError, check_realtime
     from gateway.telemetry.session import DEFAULT_ENDPOINT
     from tools.rate_fit import RATES_HZ, RateError, choose_rate
 
@@ -84,6 +85,10 @@ def run_cmd(
         profile_robot = profile_robot.model_copy(update={"name": robot})
         surveyed = surveyed.model_copy(update={"name": robot})
     scheduling = cycle_scheduling(cpus, rt_priority)
+    try:  # before the rate fit, which rehearses the tick with this scheduling
+        check_realtime(*scheduling)
+    except RealtimeError as error:
+        fail(str(error), 1)
     if rate_check:
         say(
             f"measuring this machine's tick on {profile_robot.name} (rate fit: lockstep, "
