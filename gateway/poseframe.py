@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from gateway.model.kinematics import CableState, length_jacobian
-from gateway.model.statics import gravity_wrench, pose_statics
+from gateway.model.statics import pose_statics
 from gateway.robot import RobotModel
 
 
@@ -49,8 +49,7 @@ class PoseFrame:
         m = self.model
         w = self._at(pose)[1] + m.inertial_wrench(pose, acceleration)
         if self.payload_kg > 0.0:
-            apparent = m.gravity_m_s2 - acceleration[: m.pattern.dim]
-            w = w + gravity_wrench(m.pattern, pose, self.payload_kg, m.com_m, apparent)
+            w = w + m.point_mass_wrench(pose, self.payload_kg, acceleration)
         return w
 
     def parity(self, pose: np.ndarray, active: np.ndarray) -> np.ndarray:

@@ -105,6 +105,15 @@ class RobotModel:
             self.pattern, pose, acceleration, self.mass_kg, self.com_m, self.inertia_kg_m2
         )
 
+    def point_mass_wrench(
+        self, pose: np.ndarray, mass_kg: float, acceleration: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Weight and d'Alembert force (dof,) of a point mass at the COM, m·(g − a), with
+        the platform accelerating at q̈ (dof,; None: at rest): a payload."""
+        dim = self.pattern.dim
+        accel = np.zeros(dim) if acceleration is None else acceleration[:dim]
+        return gravity_wrench(self.pattern, pose, mass_kg, self.com_m, self.gravity_m_s2 - accel)
+
     def wrench_set(
         self, pose: np.ndarray, acceleration: np.ndarray | None = None, payload_kg: float = 0.0
     ) -> WrenchSet:
@@ -114,18 +123,12 @@ class RobotModel:
         carried for sure (in the nominal wrench); what the profile allows beyond it may be
         present or not."""
         ws = self.profile.workspace
-        accel = (
-            np.zeros(self.pattern.dim) if acceleration is None else acceleration[: self.pattern.dim]
-        )
-        apparent = self.gravity_m_s2 - accel
-        payload = gravity_wrench(
-            self.pattern, pose, max(0.0, ws.payload_kg - payload_kg), self.com_m, apparent
-        )
+        payload = self.point_mass_wrench(pose, max(0.0, ws.payload_kg - payload_kg), acceleration)
         nominal = self.external_wrench(pose)
         if acceleration is not None:
             nominal = nominal + self.inertial_wrench(pose, acceleration)
         if payload_kg > 0.0:
-            nominal = nominal + gravity_wrench(self.pattern, pose, payload_kg, self.com_m, apparent)
+            nominal = nominal + self.point_mass_wrench(pose, payload_kg, acceleration)
         half = np.array(list(ws.force_range_N) + list(ws.moment_range_Nm), dtype=float)
         return WrenchSet(nominal, payload, half)
 
