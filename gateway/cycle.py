@@ -130,8 +130,18 @@ class Cycle:
         self.monitors = MonitorSet(
             self.limits, self.estimator, self.comms, self.control.creep_window_s, self.period_s
         )
-        self.pretension = Pretension(self.control, self.limits.names)
+        self.pretension = Pretension(self.control, self.limits.names, self._unexplained_lift)
         frame.payload_kg = self.motion.payload_kg = self.payload_kg
+
+    def _unexplained_lift(self, pose: np.ndarray, tension_N: np.ndarray) -> float:
+        """Upward force (N) of Aᵀt + w_ext at ``pose``: what the tensions (N,) hold beyond
+        the platform and the declared payload (w_ext at rest)."""
+        frame = self.frame
+        rest = np.zeros(self.dof)
+        residual = frame.state(pose).structure_matrix @ tension_N + frame.wrench(pose, rest)
+        gravity = self.model.gravity_m_s2
+        up = -gravity / np.linalg.norm(gravity)
+        return float(residual[: self.model.pattern.dim] @ up)
 
     def carry(self, payload_kg: float) -> None:
         """From now on the platform carries ``payload_kg`` at its COM: the distribution

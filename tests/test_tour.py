@@ -120,6 +120,30 @@ def test_twenty_moves_across_the_workspace_raise_no_verdict(profile: str, case: 
     assert summary["min_slack_margin_N"] > (-0.5 if case == "overruns" else 0.0)
 
 
+def test_an_undeclared_payload_is_named_when_pretension_cannot_finish() -> None:
+    """10 kg hung on room's 5 kg platform before power-on and not declared: no distribution
+    for the platform alone matches the tensions, so pretension times out; its reason says
+    what Aᵀt + w_ext leaves over — about 10 kg held upward — and what to do."""
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+
+    async def main() -> str:
+        rig = await Rig.start(robot, seed=7, start_up=False)
+        try:
+            rig.emulator.inject(F.Payload(kind="payload", mass_kg=10.0))
+            await asyncio.sleep(1.0)
+            with pytest.raises(RuntimeError) as error:
+                await ready_cycle(rig, timeout_s=40.0)
+            return str(error.value)
+        finally:
+            rig.close()
+
+    said = run_lockstep(main())
+    assert "pretension timed out after 20 s" in said
+    hint = said.split("a payload of about ")[1]
+    assert 9.0 < float(hint.split(" kg")[0]) < 11.0
+    assert "not declared (`payload`)" in hint
+
+
 def test_kin_td_and_the_daemon_judge_planar_2_alike() -> None:
     """Seed example A: `kin td` at (0.2, 0.3) is feasible (7.79 and 8.94 N by hand:
     t = A⁻ᵀ·(0, 9.81)) and the daemon's checker accepts it as a target; both state the

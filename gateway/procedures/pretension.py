@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from gateway.procedures.base import Context, Outcome, Step
@@ -11,6 +13,7 @@ LOOP_GAIN = 0.05
 """Largest tension-loop gain per tick k·g·T (see :func:`tension_loop`)."""
 SETTLED_S = 0.2
 """How long every cable must stay within tolerance."""
+STANDARD_GRAVITY_M_S2 = 9.80665
 
 
 def tension_loop(ctx: Context, control: Control) -> tuple[np.ndarray, np.ndarray]:
@@ -33,8 +36,16 @@ class Pretension:
     name = "pretension"
     pose_mode = False
 
-    def __init__(self, control: Control, names: tuple[str, ...]) -> None:
-        self.control, self.names = control, names
+    def __init__(
+        self,
+        control: Control,
+        names: tuple[str, ...],
+        unexplained: Callable[[np.ndarray, np.ndarray], float] | None = None,
+    ) -> None:
+        """``unexplained(pose, tensions)``: the upward force (N) the tensions (N,) at the
+        pose (dof,) hold beyond the platform's weight and the declared payload, for the
+        reason of a timeout."""
+        self.control, self.names, self.unexplained = control, names, unexplained
         self._started_s = 0.0
         self._within_since: float | None = None
 
@@ -62,6 +73,20 @@ class Pretension:
                 outcome=Outcome.FAILED,
                 message=f"pretension timed out after {c.pretension_timeout_s:g} s: cable "
                 f"{self.names[worst]} at {ctx.tension_N[worst]:.1f} N, wants "
-                f"{ctx.tension_desired_N[worst]:.1f} N",
+                f"{ctx.tension_desired_N[worst]:.1f} N" + self._load_hint(ctx),
             )
         return Step(velocity)
+
+    def _load_hint(self, ctx: Context) -> str:
+        """What the tensions say of a load nobody declared: Aᵀt + w_ext ≠ 0 at the pose."""
+        if self.unexplained is None:
+            return ""
+        extra = self.unexplained(ctx.pose_estimate, np.where(ctx.active, ctx.tension_N, 0.0))
+        if abs(extra) <= len(self.names) * self.control.pretension_tolerance_N:
+            return ""
+        kg = extra / STANDARD_GRAVITY_M_S2
+        return (
+            f"; the cables hold {extra:+.0f} N upward beyond the platform's weight and the "
+            f"declared payload: a payload of about {kg:.1f} kg not declared (`payload`), or "
+            "a load on the platform?"
+        )
