@@ -259,7 +259,7 @@ def _planned(
 
 
 def _overloaded(host: Host, name: str) -> str | None:
-    """Why a move may not start now: the machine misses too many deadlines."""
+    """Why a move may not start now: too many of the last ticks overran."""
     share = host.overload.share(host.now)
     return f"{name}: {host.overload.why(share)}" if host.overload.over(share) else None
 
@@ -419,8 +419,8 @@ def react(host: Host, verdicts: list[Verdict]) -> None:
 
 def on_overrun(host: Host, missed: int) -> None:
     """Missed deadlines (the next tick's :meth:`Cycle._catch_up` resumes the motion from where
-    the drives are); policy hold also stops, and so does an overload (too many missed over
-    the last second, :mod:`gateway.overload`)."""
+    the drives are); policy hold also stops, and so does an overload (too many ticks of
+    the last 0.5 s overran, :mod:`gateway.overload`)."""
     host.event("verdict", f"overrun: {missed} deadline(s) skipped")
     share = host.overload.overran(host.now, missed)
     if host.mode not in (Mode.MOVING, Mode.JOGGING):

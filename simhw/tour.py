@@ -24,7 +24,7 @@ from gateway.records import Event, TickRecord
 from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.faults import Payload
-from simhw.lockstep import Rig, on_inproc_buses, run_to_ready
+from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 
 SETTLE_S = 0.3
 """Time held at each target before the truth is read (the tension loop settles)."""
@@ -229,10 +229,7 @@ def run_tour(
             if payload_kg > 0.0:  # hung before power-on: the platform settles with it
                 rig.emulator.inject(Payload(kind="payload", mass_kg=payload_kg))
                 await asyncio.sleep(PAYLOAD_SETTLE_S)
-            cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
-            await cycle.configure()
-            cycle.carry(payload_kg)
-            task = await run_to_ready(cycle, 5.0, charge)
+            cycle, task = await ready_cycle(rig, charge=charge, payload_kg=payload_kg)
             gc.collect()
             gc.freeze()  # as the daemon does once configured: no full collections in a tick
             margins = Margins(cycle)

@@ -208,7 +208,7 @@ class Control(Strict):
     running move and holds."""
     overload_share: Annotated[float, Field(gt=0, lt=1)] = 0.2
     """A move or jog comes to rest and holds (a warning) when more than this share of the
-    ticks of the last second overran (:mod:`gateway.overload`): the machine no longer
+    ticks of the last 0.5 s overran (:mod:`gateway.overload`): the machine no longer
     holds the rate."""
     tension_headroom_N: NonNegative | None = None
     """The cycle distributes (and checks paths, and ``kin td``/``wfw`` judge) within
