@@ -130,6 +130,26 @@ def test_homing_a_robot_with_no_more_cables_than_coordinates_is_refused() -> Non
         commission(robot, "home", seed=1)
 
 
+def test_home_on_stiff_cables_far_from_home_raises_no_verdict() -> None:
+    """room's 127 kN/m cables, the platform parked 0.1 m off home: legs planned on the
+    profile's Jacobian at home pulled every cable 15–35 N off its desired and one slack
+    (a false fault); the legs now slow down until the tension loop keeps up."""
+    robot = robot_for("room-4x4x3", 200)
+    session = commission(robot, "home", seed=1)
+    assert session.truth["before"]["position_error_m"] > 0.05
+    assert session.verdicts == []
+    assert session.truth["after_home"]["position_error_m"] < 2e-3  # ±3 mm anchor errors too
+
+
+def test_homing_where_the_lengths_cannot_fix_the_pose_is_refused_before_any_motion() -> None:
+    """SkyCam's 60 m cables: ±3 cm excursions leave the offsets and a common pose shift
+    trading off (condition ~1e15); the fit found a pose 1.5 m off and the first move
+    faulted. Now the design is checked before the platform moves."""
+    robot = robot_for("skycam-4", 200)
+    with pytest.raises(CommissionError, match=r"offset is not identifiable.*excursion_m 0.03 m"):
+        commission(robot, "home", seed=1)
+
+
 def test_procedures_refuse_bad_requests_and_stop_on_command() -> None:
     robot = on_inproc_buses(robot_for("ipanema1", 250))
 

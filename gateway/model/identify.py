@@ -256,14 +256,16 @@ def design_condition(
     names: tuple[str, ...],
     axes: tuple[str, ...],
     *,
+    base: bool = True,
     platform: bool = False,
 ) -> float:
-    """Before any motion: the condition number of the identification Jacobian of a
-    calibration at ``poses`` (K, dof) on ``geometry``; :class:`UnidentifiableError` (naming the
-    parameter) when the poses leave one undetermined."""
+    """Before any motion: the condition number of the identification Jacobian of a fit at
+    ``poses`` (K, dof) on ``geometry`` (a calibration with ``base``, else homing: poses and
+    offsets alone); :class:`UnidentifiableError` (naming the parameter) when the poses leave
+    one undetermined."""
     samples = [RestSample(np.zeros(geometry.n_cables), tension_N, q) for q in poses]
     lay, problem, p0, param_names = _setup(
-        geometry, samples, stiffness_N, names, axes, True, platform
+        geometry, samples, stiffness_N, names, axes, base, platform
     )
     jac = problem.jacobian(p0)
     check_identifiable(jac, param_names, lay, names, 1.0 / MAX_DESIGN_CONDITION)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from gateway.model.identify import Fit, RestSample, UnidentifiableError
+from gateway.model.identify import Fit, RestSample, UnidentifiableError, design_condition
 from gateway.model.kinematics import inverse_kinematics
 from gateway.procedures.base import Context, Found, Outcome, Progress, Step
 from gateway.procedures.pretension import tension_loop
@@ -29,6 +29,12 @@ from gateway.profile.schema import Commissioning, Control
 from gateway.robot import RobotModel
 
 SHORTEST_LEG_S = 0.5
+SLOWEST_PACE = 0.1
+"""A leg never runs slower than this share of its planned pace (see :meth:`Home.pace`)."""
+PACE_RECOVERY_S = 0.5
+"""The pace drops to its target at once but recovers with this time constant, slower than
+the platform's bounce (CoGiRo's 6.7 Hz rang into a snag when the pace followed each tick
+both ways; room's stiff cables went slack when it dropped with that lag)."""
 
 
 class _Phase(Enum):
@@ -70,7 +76,10 @@ class Home:
         self._origin = model.home_pose.copy()
         self._samples: list[RestSample] = []
         self._future: Any = None
-        self._leg: tuple[float, float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._leg: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._s = 0.0
+        """How far along the running leg (0 … 1)."""
+        self._pace = 1.0
 
     @property
     def count(self) -> int:
@@ -90,16 +99,43 @@ class Home:
         if not np.all(ctx.active):
             return "every cable must be active (a dropped cable has no length to fit)"
         self._origin = ctx.held_pose.copy()
+        refusal = self._unidentifiable(ctx.tension_desired_N)
+        if refusal is not None:
+            return refusal
         self._samples, self._future, self._leg = [], None, None
         self._phase = _Phase.MEASURE
         self.meter.begin(ctx.now_s)
         return None
 
+    def _unidentifiable(self, tension_N: np.ndarray) -> str | None:
+        """Why the excursions cannot fix the pose on this geometry, before any motion: the
+        offsets and a common pose shift trade off to first order, only the lengths'
+        curvature (≈ Δ²/2L) tells them apart (SkyCam's 60 m cables at ±3 cm: condition
+        1e15, and a fit 1.5 m off)."""
+        m, c = self.model, self.commissioning
+        try:
+            design_condition(
+                m.geometry,
+                self._origin + self.offsets,
+                m.axial_stiffness_N,
+                tension_N,
+                m.cable_names,
+                m.pattern.pose_names,
+                base=False,
+            )
+        except UnidentifiableError as error:
+            return (
+                f"{error}: the excursions (commissioning.excursion_m {c.excursion_m:g} m, "
+                f"excursion_rad {c.excursion_rad:g} rad) are too small for this robot's "
+                f"cable lengths to fix the pose"
+            )
+        return None
+
     def step(self, ctx: Context) -> Step:
-        loop, _ = tension_loop(ctx, self.control)
+        loop, error = tension_loop(ctx, self.control)
         j = len(self._samples)
         if self._phase is _Phase.LEG:
-            return self._leg_step(ctx, loop)
+            return self._leg_step(ctx, loop, error)
         if self._phase is _Phase.SOLVE:
             return self._solve_step(ctx, loop)
         target = self._target(j)
@@ -134,18 +170,38 @@ class Home:
         delta = inverse_kinematics(g, end).lengths_m - inverse_kinematics(g, start).lengths_m
         speed = self.commissioning.speed_fraction * ctx.velocity_limit_m_s
         duration = max(SHORTEST_LEG_S, float(np.max(np.pi * np.abs(delta) / (2 * speed))))
-        self._leg = (ctx.now_s, duration, delta, start, end)
+        self._leg, self._s, self._pace = (duration, delta, start, end), 0.0, 1.0
         self._phase = _Phase.LEG
 
-    def _leg_step(self, ctx: Context, loop: np.ndarray) -> Step:
+    def pace(self, error_N: np.ndarray, period_s: float) -> float:
+        """Share of the planned pace for this tick: a target of 1 while every tension is
+        within the pretension tolerance of its desired value, tolerance / |e|max beyond it
+        (not below :data:`SLOWEST_PACE`), dropped to at once and recovered to slowly
+        (:data:`PACE_RECOVERY_S`). The legs are planned in cable space on the profile's
+        Jacobian at the assumed pose; anywhere else in the homing box they stretch or slacken
+        the cables by (J(q) − J(q̂))·Δq, which the tension loop holds at e = δv/g, so the
+        mismatch velocity δv is slowed until the loop keeps up (room: 127 kN/m cables, a
+        0.5 s leg 0.1 m off home pulled every cable 15–35 N off its desired and one slack)."""
+        worst = float(np.max(np.abs(error_N), initial=0.0))
+        tolerance = self.control.pretension_tolerance_N
+        target = 1.0 if worst <= tolerance else max(SLOWEST_PACE, tolerance / worst)
+        if target < self._pace:
+            self._pace = target
+        else:
+            self._pace += (target - self._pace) * min(1.0, period_s / PACE_RECOVERY_S)
+        return self._pace
+
+    def _leg_step(self, ctx: Context, loop: np.ndarray, error: np.ndarray) -> Step:
         assert self._leg is not None
-        begun, duration, delta, start, end = self._leg
-        s = min(1.0, (ctx.now_s - begun) / duration)
-        if s >= 1.0:
+        duration, delta, start, end = self._leg
+        if self._s >= 1.0:
             self._phase = _Phase.MEASURE
             self.meter.begin(ctx.now_s)
             return self._hold(ctx, loop, end)
-        feed = delta * (np.pi / (2 * duration)) * np.sin(np.pi * s)
+        pace = self.pace(error, ctx.period_s)
+        s = self._s
+        self._s = min(1.0, s + pace * ctx.period_s / duration)
+        feed = pace * delta * (np.pi / (2 * duration)) * np.sin(np.pi * s)
         pose = start + 0.5 * (1.0 - np.cos(np.pi * s)) * (end - start)
         return self._hold(ctx, loop + feed, pose)
 
