@@ -42,7 +42,7 @@ from gateway.motion import Motion
 from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
 from gateway.poseframe import PoseFrame
-from gateway.procedures.pretension import Pretension
+from gateway.procedures.pretension import Locating, Pretension
 from gateway.procedures.runner import ProcedureRunner
 from gateway.profile.canplan import answer_window_s
 from gateway.profile.schema import Robot
@@ -130,7 +130,15 @@ class Cycle:
         self.monitors = MonitorSet(
             self.limits, self.estimator, self.comms, self.control.creep_window_s, self.period_s
         )
-        self.pretension = Pretension(self.control, self.limits.names, self._unexplained_lift)
+        locating = Locating(
+            model.profile.commissioning,
+            model.pattern.dim,
+            model.pattern.dof,
+            lambda: self.payload_kg,
+        )
+        self.pretension = Pretension(
+            self.control, self.limits.names, self._unexplained_lift, locating
+        )
         frame.payload_kg = self.motion.payload_kg = self.payload_kg
 
     def _unexplained_lift(self, pose: np.ndarray, tension_N: np.ndarray) -> float:
@@ -380,6 +388,7 @@ class Cycle:
             self.active,
             self.degraded,
             lambda: self.frame.parity(motion.pose_cmd.position, self.active),
+            lambda: self.frame.jacobian(motion.pose_cmd.position),
         )
         return self.monitors.update(fb, views, self.driver.drain_events(), bus_events, watch)
 

@@ -52,8 +52,12 @@ class PoseFrame:
             w = w + m.point_mass_wrench(pose, self.payload_kg, acceleration)
         return w
 
+    def jacobian(self, pose: np.ndarray) -> np.ndarray:
+        """J = ∂l/∂q (N, dof) at ``pose``."""
+        return length_jacobian(self.model.geometry, pose, self.state(pose))
+
     def parity(self, pose: np.ndarray, active: np.ndarray) -> np.ndarray:
         """P = I − J(JᵀJ)⁻¹Jᵀ (N, N) of the ``active`` cables at ``pose``: the length
         errors no pose offset explains."""
-        jac = length_jacobian(self.model.geometry, pose, self.state(pose)) * active[:, None]
+        jac = self.jacobian(pose) * active[:, None]
         return np.diag(active.astype(float)) - jac @ np.linalg.pinv(jac)

@@ -27,7 +27,7 @@ from drivers.bus import BusEvent
 from drivers.driver import DriveEvent, Feedback
 from gateway.estimate import Estimator
 from gateway.safety import kernels
-from gateway.safety.breaks import BreakMonitor
+from gateway.safety.breaks import BreakMonitor, confirm_ticks
 from gateway.safety.comms import CommsMonitor
 from gateway.safety.creep import CreepEstimator
 from gateway.safety.limits import MonitorLimits
@@ -139,6 +139,8 @@ class Watch:
     degraded: np.ndarray
     parity: Callable[[], np.ndarray]
     """P (N, N) at the commanded pose (asked for only when the creep monitor samples)."""
+    jacobian: Callable[[], np.ndarray]
+    """∂l/∂q (N, dof) at the commanded pose (asked for only to judge a break)."""
 
 
 DISAGREEMENT_S = 0.01
@@ -173,7 +175,7 @@ class MonitorSet:
         kernels.load(len(limits.names))
         self.bounds = TensionBoundsMonitor(limits)
         self.snags = SnagMonitor(limits)
-        self.breaks = BreakMonitor(limits)
+        self.breaks = BreakMonitor(limits, confirm_ticks=confirm_ticks(period_s))
         self.encoders = EncoderMonitor(limits)
         self.loadcells = LoadCellMonitor(limits, disagreement_ticks(period_s))
         self.level_winds = LevelWindMonitor(limits)
@@ -194,7 +196,7 @@ class MonitorSet:
         if mode not in POWERED:
             return out
         out += self.encoders.update(views)
-        out += self.breaks.update(views, exclude=self.encoders.disagreeing)
+        out += self.breaks.update(views, self.encoders.disagreeing, watch.jacobian)
         ref, w, n = self.estimator.ref, self.estimator.winch, self.estimator.n
         assert ref is not None
         ideal = ref.level_wind_m + w.level_wind_m(fb.drum_angle_rad[:n], ref.drum_rad)

@@ -48,6 +48,11 @@ class Seen:
     after_fault_ms: float | None
     """Time from the first fault to the verdict's tick (None: no fault yet)."""
     cause: str | None
+    alike: tuple[str, ...] = ()
+    """Cables the verdict cannot tell from its own (a creep in parity space)."""
+
+    def names(self, cable: str) -> bool:
+        return cable == self.cable or cable in self.alike
 
 
 @dataclass
@@ -224,7 +229,8 @@ def _verdicts(events: list[Event], since: float | None, period_s: float) -> list
         after = None
         if since is not None and v.time_s > since - period_s:
             after = round(max(v.time_s - since, 0.0) * 1e3, 2)
-        out.append(Seen(v.rule, v.cable, v.severity.name.lower(), e.message, after, v.cause))
+        alike = tuple(v.values.get("alike", ()))
+        out.append(Seen(v.rule, v.cable, v.severity.name.lower(), e.message, after, v.cause, alike))
     return out
 
 
@@ -274,7 +280,7 @@ def _score(
             k
             for k, v in enumerate(seen)
             if v.rule in d.rules
-            and (d.cable is None or v.cable == d.cable)
+            and (d.cable is None or v.names(d.cable))
             and v.after_fault_ms is not None
         ]
         matched.update(hits)

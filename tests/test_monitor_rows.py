@@ -34,8 +34,9 @@ def faults_of(cycle: Cycle) -> list[str]:
 
 
 def test_creep_is_estimated_in_mm_per_h_and_warned_without_stopping() -> None:
-    """50 mm/h on c3 at rest: after 10 s of samples the parity-space estimate names c3 (it
-    explains > 95 % of the trend; measured 99.9 %) at 50 ± 5 mm/h (measured 50.5) and
+    """50 mm/h on c3 at rest: after 10 s of samples the parity-space estimate names c3 and
+    the three cables the lengths cannot tell from it at home (it explains > 95 % of the
+    trend; measured 99.9 %) at 50 ± 5 mm/h (measured 50.5) and
     0.14 ± 0.03 mm so far, warns once, and the cycle stays ready."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
@@ -43,7 +44,9 @@ def test_creep_is_estimated_in_mm_per_h_and_warned_without_stopping() -> None:
         rig.emulator.inject(F.Creep(kind="creep", cable="c3", rate_m_per_h=0.05))
         await watch(rig, cycle, 11.0)
         (warn,) = verdicts(cycle, "creep")
-        assert warn.cable == "c3" and warn.time_s - start < 11.0
+        # at home c1, c3, c6 and c8 have parallel parity columns: one warning names them
+        assert "c3" in [warn.cable, *warn.values["alike"]], warn.message
+        assert len(warn.values["alike"]) == 3 and warn.time_s - start < 11.0
         assert warn.values["rate_mm_per_h"] == pytest.approx(50.0, abs=5.0), warn.values
         assert warn.values["creep_mm"] == pytest.approx(0.05 / 3600 * 10 * 1e3, abs=0.03)
         assert warn.values["explained"] > 0.95

@@ -12,6 +12,7 @@ import pytest
 
 from drivers.driver import Feedback
 from gateway.clock import run_lockstep
+from gateway.poseframe import PoseFrame
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.safety.breaks import BreakMonitor, ewma_step
@@ -139,6 +140,35 @@ def test_break_needs_the_torque_view_to_agree() -> None:
     quiet[4] = 0.0
     for k in range(5):  # a dead load cell: its motor still holds 200 N, nothing else moves
         assert dead.update(views(quiet, torque=base, time_s=k * 0.001)) == []
+
+
+def test_a_cable_an_external_load_slackened_is_told_from_a_break_by_the_others_motion() -> None:
+    """ipanema1 at home, 200 N on every cable of 2.5 m (k = EA/L = 226 kN/m), w3's drum
+    unloaded in both cases. The other seven cables' Δt/k fix the platform's motion; w3
+    intact there would carry 200 N + k·J₃·δq. Pulled toward w3's anchor by 1.2× its
+    stretch, it would carry −40 N: an external load (a snag), however little the others
+    moved. Moved away by 0.3× its stretch (what its loss does), it would carry 260 N: a
+    break."""
+    frame_jacobian = PoseFrame(MODEL).jacobian(MODEL.home_pose)
+    base, drum = np.full(8, 200.0), np.full(8, 2.5)
+    k = LIMITS.axial_stiffness_N / drum
+    j3 = frame_jacobian[2]
+
+    def after(fraction: float) -> list:
+        motion = fraction * 200.0 / k[2] * j3 / (j3 @ j3)  # J₃·δq = fraction·t/k
+        t = base + k * (frame_jacobian @ motion)
+        assert t[2] == pytest.approx(200.0 * (1 + fraction))
+        t[2] = 0.2  # slack or broken: the load cell reads nothing
+        torque = base.copy()
+        torque[2] = 0.0
+        monitor = BreakMonitor(LIMITS)
+        monitor.update(views(base, drum=drum), jacobian=lambda: frame_jacobian)
+        return monitor.update(views(t, torque=torque, drum=drum), jacobian=lambda: frame_jacobian)
+
+    (pulled,) = after(-1.2)
+    assert pulled.rule == "snag" and "an external load: w3 (200.0 → 0.2 N)" in pulled.message
+    (broke,) = after(0.3)
+    assert broke.rule == "break" and broke.cable == "w3"
 
 
 def test_a_cable_slackened_by_a_break_is_not_a_second_break() -> None:

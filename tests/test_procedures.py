@@ -1,14 +1,19 @@
-"""Procedures as the cycle steps them: pretension on hand-set contexts."""
+"""Procedures as the cycle steps them: pretension on hand-set contexts, and where it
+locates the platform on the emulator (scored on its truth)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from gateway.clock import run_lockstep
 from gateway.procedures.base import Context, Outcome
 from gateway.procedures.pretension import LOOP_GAIN, Pretension
 from gateway.procedures.rest import SETTLE_TIMEOUT_S, RestMeter
 from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
+from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+from simhw.physics.truth import Truth
 from tests.conftest import PROFILES
 
 ROBOT = load_profile(PROFILES / "ipanema1.yaml")  # tolerance 15 N, gain 2e-4, timeout 20 s
@@ -89,3 +94,33 @@ def test_a_rest_measurement_that_never_settles_times_out() -> None:
         assert meter.update(context(t, 210.0 + 20.0 * t), np.zeros(6)) is None
     assert meter.timed_out(SETTLE_TIMEOUT_S + 0.2)
     assert meter.worst(context(0.0, 230.0)) == (0, 30.0)
+
+
+@pytest.mark.parametrize(("name", "within_m", "within_rad"), [("ipanema1", 2e-3, 2e-3)])
+def test_pretension_locates_the_platform_from_the_tensions_equilibrium(
+    name: str, within_m: float, within_rad: float
+) -> None:
+    """Parked within ±5 mm, ±4 mrad of home (seed 1: 5.1 mm, 2.5 mrad off) with the
+    emulator's ±3 mm anchor errors: pretension's rest average puts the reference where
+    Aᵀ(q)·t + w = 0 and the parking prior agree (measured: 1.6 mm, 1.9 mrad from the truth)."""
+    robot = on_inproc_buses(load_profile(PROFILES / f"{name}.yaml"))
+
+    async def main() -> tuple[np.ndarray, np.ndarray, list[str]]:
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            cycle.request_stop()
+            await task
+            events = [e.message for e in cycle.events]
+            return cycle.estimator.pose.copy(), rig.emulator.plant.pose, events
+        finally:
+            rig.close()
+
+    estimate, true, events = run_lockstep(main())
+    dim = 3
+    parked = Truth.draw(RobotModel.from_profile(robot), 1).initial_pose_error
+    assert np.linalg.norm(parked[:dim]) > 3e-3  # the assumption was this far off
+    error = estimate - true
+    assert np.linalg.norm(error[:dim]) < within_m and np.max(np.abs(error[dim:])) < within_rad
+    (located,) = [e for e in events if "located from the tensions" in e]
+    assert "from the parking pose (σ" in located

@@ -53,6 +53,8 @@ class RestSample:
     pose_estimate: np.ndarray | None = None
     cell_N: np.ndarray | None = None
     """(N,) the load cells alone (capstan-corrected)."""
+    tension_var_N2: np.ndarray | None = None
+    """(N,) the variance of each mean tension (batch means: correlated noise counts)."""
 
 
 @dataclass(frozen=True)

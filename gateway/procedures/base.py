@@ -73,6 +73,9 @@ class Found:
 
     pose: np.ndarray
     offsets_m: np.ndarray
+    homed: bool = True
+    """Found by homing (a reference re-tension can measure creep against); False: located
+    at rest from the tensions' equilibrium, less exactly."""
 
 
 @dataclass(frozen=True, slots=True)

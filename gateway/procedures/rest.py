@@ -13,12 +13,15 @@ from gateway.procedures.base import Context
 from gateway.robot import RobotModel
 
 SETTLE_TIMEOUT_S = 15.0
+"""A pose whose tensions do not settle within this (after arriving) fails the procedure."""
 STEADY_FRACTION = 0.005
 """Share of a cable's tension it may still move by and count as steady (kN cables creep
 along with the admittance by a few N per second)."""
 SMOOTHING_S = 0.05
 """Time constant of the tension smoothing for the steadiness test (load-cell noise)."""
-"""A pose whose tensions do not settle within this (after arriving) fails the procedure."""
+BATCHES = 8
+"""The averaging window in this many batches: the spread of their means gives each mean's
+variance with the noise's correlation in it (the platform's sway is not white)."""
 
 
 class RestMeter:
@@ -34,6 +37,7 @@ class RestMeter:
         self._begun_s = self._within_s = 0.0
         self._settled = False
         self._sums: list[np.ndarray] = []
+        self._tensions: list[np.ndarray] = []
         self._count = 0
         self._window: np.ndarray | None = None
         self._smooth: np.ndarray | None = None
@@ -67,14 +71,31 @@ class RestMeter:
             elif ctx.now_s - self._within_s >= self.settle_s:
                 self._settled, self._begun_s = True, ctx.now_s
                 self._sums = [np.zeros_like(v) for v in self._values(ctx)]
+                self._tensions = []
             return None
         for total, value in zip(self._sums, self._values(ctx), strict=True):
             total += value
+        self._tensions.append(ctx.tension_N.copy())
         self._count += 1
         if ctx.now_s - self._begun_s < self.average_s:
             return None
         drum, tension, estimate, cell = (s / self._count for s in self._sums)
-        return RestSample(drum, tension, np.asarray(pose_cmd, dtype=float).copy(), estimate, cell)
+        return RestSample(
+            drum,
+            tension,
+            np.asarray(pose_cmd, dtype=float).copy(),
+            estimate,
+            cell,
+            self._variance_of_mean(),
+        )
+
+    def _variance_of_mean(self) -> np.ndarray:
+        """(N,) var of the mean tension: var(batch means) / batches (N²)."""
+        batches = min(BATCHES, len(self._tensions))
+        if batches < 2:
+            return np.full(self._tensions[0].shape, np.inf)
+        means = [b.mean(axis=0) for b in np.array_split(np.array(self._tensions), batches)]
+        return np.var(means, axis=0, ddof=1) / batches
 
     @staticmethod
     def _values(ctx: Context) -> tuple[np.ndarray, ...]:

@@ -147,8 +147,9 @@ class ProcedureRunner:
         assert fb is not None
         setpoint_rad = estimator.motor_angle_for(motion.cable_cmd.position)
         estimator.found(fb, found.pose, found.offsets_m)
-        self.homed = True
+        self.homed = found.homed
         motion.cable_cmd = motion.cable_cmd._replace(
             position=estimator.motor_unstretched_m(setpoint_rad)
         )
-        host.monitors.creep.restart()
+        if found.homed:  # located at rest: no motion, the trend carries on
+            host.monitors.creep.restart()

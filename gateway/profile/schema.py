@@ -249,6 +249,15 @@ class Workspace(Strict):
 class Commissioning(Strict):
     """How the commissioning procedures move and measure (DESIGN §8)."""
 
+    parking_m: Positive = 0.005
+    """At power-on the platform rests on its parking pose (home) within ± this per axis:
+    the prior of the pose that pretension refines from the tensions' equilibrium."""
+    parking_rad: Positive = 0.004
+    """… and within ± this per angle."""
+    anchor_survey_m: NonNegative = 0.003
+    """The base anchors are known to ± this per coordinate (the survey's accuracy)."""
+    platform_anchor_survey_m: NonNegative = 0.001
+    """… and the platform anchors to ± this."""
     homing_box_m: Positive = 0.1
     """At power-on the platform rests within ± this of the home position (per axis)."""
     homing_box_rad: Positive = 0.05

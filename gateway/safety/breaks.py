@@ -3,6 +3,9 @@ physical view (its motor's torque), told from a cable an external load slackened
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 import numpy as np
 from numba import njit
 
@@ -11,13 +14,30 @@ from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 
 EXTERNAL_RATIO = 2.0
-"""A break takes t_i off one cable: the others change by its redistribution, of the order
+"""Where the others cannot fix the platform's motion (N − 1 < dof; else
+:data:`INTACT_FRACTION` judges): a break takes t_i off one cable: the others change by its
+redistribution, of the order
 of t_i (measured: 6 N after a 25 N cable, 51 N after a 308 N one). Others moving by more
 than this times the lost tension (and by more than twice the load cells' noise band) is an
 external load that also slackened the cable (a 300 N pull: 151 N after 52 N; on the 5 kg
 room robot a 74 N pull: 17 N after 13 N... and 32 N after 12 N) — it is said as a snag on
 the cable that moved most. So are two cables slackened in one tick: two breaks at once
 are one load."""
+
+
+INTACT_FRACTION = 0.5
+"""A slackened cable whose intact tension at the pose the others report (see
+:meth:`BreakMonitor.intact_tension_N`) is below this share of what it carried went slack with
+the platform (an external load moved it toward the anchor): not a break."""
+CONFIRM_S = 0.005
+"""The torque view confirms a break within this (and at least 2 ticks): the drive's current
+loop lets the motor's torque fall over milliseconds — at 1 kHz IPAnema's w7 had fallen
+14 N of the 26 N needed after 2 ticks, 47 N after 4."""
+
+
+def confirm_ticks(period_s: float) -> int:
+    """:data:`CONFIRM_S` in ticks of ``period_s``, at least 2."""
+    return max(2, math.ceil(CONFIRM_S / period_s - 1e-9))
 
 
 WEAK_FRACTION = 0.8
@@ -79,9 +99,10 @@ class BreakMonitor:
         self._previous_t: np.ndarray | None = None
         self._tq_mean: np.ndarray | None = None
         self._tq_var: np.ndarray | None = None
-        self._candidates: dict[int, tuple[int, np.ndarray, float, float, float]] = {}
+        self._previous_l0: np.ndarray | None = None
+        self._candidates: dict[int, tuple[int, np.ndarray, float, float, float, np.ndarray]] = {}
         """cable → (age, load cells before, torque mean before, torque σ before, Σ torque
-        view since)"""
+        view since, drum-encoder L0 before)"""
         self.broken = broken.copy()
         self._judged: list[int] = []
         self.unheld = False
@@ -102,7 +123,47 @@ class BreakMonitor:
         mask[list(self._candidates) + self._judged] = True
         return mask
 
-    def update(self, views: CableViews, exclude: np.ndarray | None = None) -> list[Verdict]:
+    def intact_tension_N(
+        self,
+        i: int,
+        views: CableViews,
+        before_t: np.ndarray,
+        before_l0: np.ndarray,
+        jacobian: np.ndarray,
+    ) -> float | None:
+        """What cable i would carry now if it were intact (N), or None when the others
+        cannot fix the platform's motion. Each taut cable's tension is k·(l − L0), so its
+        geometric length changed by Δl_j = Δt_j/k_j + ΔL0_j (drum encoder); the others'
+        Δl fix the platform's motion δq = J_o⁺·Δl_o (N − 1 ≥ dof), and cable i would carry
+        t_i + k_i·(J_i·δq − ΔL0_i). A break sends the platform away from its anchor (the
+        intact tension rises); an external load that slackened it moved the platform
+        toward it by at least t_i/k_i (the intact tension is ≤ 0) — or slackened other
+        cables with it (0: a break leaves the others to take its load)."""
+        t = views.tension_loadcell_N
+        l0 = views.drum_length_m
+        k = self.limits.axial_stiffness_N / l0
+        others = views.active & ~self.broken & (t >= self.floor_N) & np.isfinite(t)
+        others[i] = False
+        carried = views.active & ~self.broken & (before_t >= self.limits.t_min_N / 2)
+        carried[i] = False
+        if np.any(carried & (t < self.floor_N)):  # others slackened with it: one load
+            return 0.0
+        if np.count_nonzero(others) < jacobian.shape[1]:
+            return None
+        dl = (t - before_t) / k + (l0 - before_l0)
+        motion, _, rank, _ = np.linalg.lstsq(jacobian[others], dl[others], rcond=None)
+        if rank < jacobian.shape[1]:
+            return None
+        return float(before_t[i] + k[i] * (jacobian[i] @ motion - (l0[i] - before_l0[i])))
+
+    def update(
+        self,
+        views: CableViews,
+        exclude: np.ndarray | None = None,
+        jacobian: Callable[[], np.ndarray] | None = None,
+    ) -> list[Verdict]:
+        """``jacobian()``: ∂l/∂q (N, dof) at the pose (asked for only to judge a
+        candidate)."""
         t, tq = views.tension_loadcell_N, views.tension_torque_N
         out: list[Verdict] = []
         if exclude is not None:
@@ -124,6 +185,7 @@ class BreakMonitor:
                         float(self._tq_mean[i]),
                         float(np.sqrt(self._tq_var[i])),
                         0.0,
+                        self._previous_l0 if self._previous_l0 is not None else views.drum_length_m,
                     ),
                 )
         # only cables still carrying can take the load, and not while a break's own
@@ -133,7 +195,8 @@ class BreakMonitor:
         slackened: list[tuple[int, float, int, float]] = []
         confirmed: list[tuple[int, float, float, float, float, bool, np.ndarray]] = []
         self._judged: list[int] = []
-        for i, (age, before_t, before_tq, sigma, sum_tq) in list(self._candidates.items()):
+        for i, candidate in list(self._candidates.items()):
+            age, before_t, before_tq, sigma, sum_tq, before_l0 = candidate
             if self.unheld:  # a slack cable of a platform the rest cannot hold: no break
                 del self._candidates[i]
                 continue
@@ -143,7 +206,7 @@ class BreakMonitor:
                 if t[i] >= self.floor_N:
                     del self._candidates[i]
                 else:
-                    self._candidates[i] = (k, before_t, before_tq, sigma, sum_tq)
+                    self._candidates[i] = (k, before_t, before_tq, sigma, sum_tq, before_l0)
                     self._judged.append(i)
                 continue
             moved = np.where(carrying, np.abs(t - before_t), 0.0)
@@ -162,14 +225,22 @@ class BreakMonitor:
             window = WEAK_CONFIRM_TICKS if weak else self.confirm_ticks
             if torque_fall > needed:
                 self._judged.append(i)
-                floor = 2.0 * self.limits.noise_band_N[i]
-                external = others > max(EXTERNAL_RATIO * before_t[i], floor)
+                intact = (
+                    None
+                    if jacobian is None
+                    else self.intact_tension_N(i, views, before_t, before_l0, jacobian())
+                )
+                if intact is None:  # the others cannot tell: how far they moved
+                    floor = 2.0 * self.limits.noise_band_N[i]
+                    external = others > max(EXTERNAL_RATIO * before_t[i], floor)
+                else:
+                    external = intact < INTACT_FRACTION * before_t[i]
                 confirmed.append((i, before_t[i], torque_fall, needed, others, external, moved))
                 del self._candidates[i]
             elif k >= window or t[i] >= self.floor_N:
                 del self._candidates[i]
             else:
-                self._candidates[i] = (k, before_t, before_tq, sigma, sum_tq)
+                self._candidates[i] = (k, before_t, before_tq, sigma, sum_tq, before_l0)
         together = len(confirmed) > 1  # two cables at once: one load, not two breaks
         for i, was, torque_fall, needed, others, external, moved in confirmed:
             if external or together:
@@ -211,6 +282,7 @@ class BreakMonitor:
             )
         self._track_torque(tq)
         self._previous_t = t.copy()
+        self._previous_l0 = views.drum_length_m.copy()
         return out
 
     def _track_torque(self, tq: np.ndarray) -> None:

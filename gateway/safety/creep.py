@@ -13,6 +13,9 @@ and a creep is warned only when both halves of the window show it alike (a settl
 decays). A creep rate c on cable i alone makes
 ṙ = c·P[:, i]; the cable whose column explains ṙ best (parity-space isolation) is the
 creeping one, at c = P[:, i]·ṙ / P_ii, when that explains ≥ ``explained_min`` of |ṙ|².
+With N − dof small and a symmetric frame several columns are parallel (room at home: c1,
+c3, c6 and c8 alike, cos = 1): the warning then names them all, once, instead of the one a
+tie-break picked.
 """
 
 from __future__ import annotations
@@ -23,6 +26,10 @@ import numpy as np
 
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
+
+ALIKE = 0.98
+"""A cable whose column explains at least this share of what the best one does is alike:
+the lengths cannot tell their creeps apart at this pose."""
 
 
 class CreepEstimator:
@@ -103,7 +110,14 @@ class CreepEstimator:
         )
         if not 0.5 <= late / early <= 2.0:
             return []
-        self._warned[best] = True
+        alike = np.flatnonzero((explained >= ALIKE * explained[best]) & (rates > 0.0))
+        self._warned[alike] = True
+        others = [self.limits.names[j] for j in alike if j != best]
+        which = (
+            f"; {', '.join(others)} alike at this pose: the lengths cannot tell them apart"
+            if others
+            else ""
+        )
         return [
             Verdict(
                 "creep",
@@ -112,12 +126,13 @@ class CreepEstimator:
                 f"creeping {rates[best] * 3.6e6:.1f} mm/h (limit "
                 f"{self.limits.creep_warn_m_per_s[best] * 3.6e6:g} mm/h), "
                 f"{self.since_reference_m[best] * 1e3:.2f} mm so far "
-                f"({explained[best]:.0%} of the trend): re-tension",
+                f"({explained[best]:.0%} of the trend{which}): re-tension",
                 time_s,
                 {
                     "rate_mm_per_h": float(rates[best] * 3.6e6),
                     "creep_mm": float(self.since_reference_m[best] * 1e3),
                     "explained": float(explained[best]),
+                    "alike": others,
                 },
             )
         ]

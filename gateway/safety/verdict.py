@@ -21,6 +21,6 @@ class Verdict:
     cable: str | None
     message: str
     time_s: float
-    values: dict[str, float] = field(default_factory=dict)
+    values: dict[str, float | list[str]] = field(default_factory=dict)
     cause: str | None = None
     """The fault this verdict is a consequence of (:mod:`gateway.supervision`), else None."""

@@ -1,10 +1,11 @@
 """The emulator's hidden truth: the real robot differs from its profile by seeded errors.
 
 The gateway only ever sees the profile; tests and calibration oracles read this record.
-Anchor errors are uniform within ± ``anchor_error_m`` per coordinate, encoder zero offsets
-uniform over a turn (an absolute encoder is mounted at an arbitrary angle). At power-on the
-platform rests pretensioned near, not at, the home pose (uniform within ± ``pose_error_m``
-and ± ``angle_error_rad``); the cable lengths the gateway would assume from the profile's
+Anchor errors are uniform within ± ``anchor_error_m`` per coordinate (the profile's
+``commissioning.anchor_survey_m``), encoder zero offsets uniform over a turn (an absolute
+encoder is mounted at an arbitrary angle). At power-on the platform rests pretensioned near,
+not at, the home pose (uniform within ± ``pose_error_m`` and ± ``angle_error_rad``: the
+profile's parking tolerance); the cable lengths the gateway would assume from the profile's
 home pose are therefore off by :meth:`simhw.physics.plant.Plant.length_offset_m`.
 """
 
@@ -37,11 +38,19 @@ class Truth:
         cls,
         model: RobotModel,
         seed: int,
-        anchor_error_m: float = 0.003,
-        platform_error_m: float = 0.001,
-        pose_error_m: float = 0.005,
-        angle_error_rad: float = 0.004,
+        anchor_error_m: float | None = None,
+        platform_error_m: float | None = None,
+        pose_error_m: float | None = None,
+        angle_error_rad: float | None = None,
     ) -> Truth:
+        """A robot within the profile's tolerances (``commissioning``: the anchor survey
+        and the parking pose) unless given."""
+        c = model.profile.commissioning
+        anchor_error_m = c.anchor_survey_m if anchor_error_m is None else anchor_error_m
+        if platform_error_m is None:
+            platform_error_m = c.platform_anchor_survey_m
+        pose_error_m = c.parking_m if pose_error_m is None else pose_error_m
+        angle_error_rad = c.parking_rad if angle_error_rad is None else angle_error_rad
         rng = np.random.default_rng(seed)
         geometry = model.geometry
         n, dim = geometry.base_anchors_m.shape
