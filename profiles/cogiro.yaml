@@ -53,7 +53,8 @@ control:
   pretension_tolerance_N: 30.0
   tension_headroom_N: 15.0
 commissioning:
-  # a 15 m frame whose anchors all sit at the top: ±3 cm excursions fix the pose to only
-  # ~1.3 mm (σ of the homing fit); ±10 cm / ±0.05 rad to 0.7–1.0 mm
-  excursion_m: 0.1
+  # a 15 m frame whose anchors all sit at the top: the lengths' curvature (≈ Δ²/2L) tells
+  # the pose from the offsets. ±3 cm excursions fix the pose to only ~1.3 mm (σ of the
+  # homing fit); ±10 cm / ±0.05 rad to 0.35–1.23 mm, ±15 cm to 0.20–0.90 mm (20 seeds)
+  excursion_m: 0.15
   excursion_rad: 0.05

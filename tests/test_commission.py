@@ -222,11 +222,11 @@ def test_the_aligned_pose_error_removes_exactly_the_rigid_parts_of_the_anchor_er
 
 @pytest.mark.long
 @pytest.mark.parametrize(
-    ("name", "rate", "within_m"), [("ipanema1", 250, 1e-3), ("cogiro", 200, 1.5e-3)]
+    ("name", "rate", "within_m"), [("ipanema1", 250, 1e-3), ("cogiro", 200, 1e-3)]
 )
 def test_home_within_1_mm_and_1_mrad_for_20_seeds(name: str, rate: float, within_m: float) -> None:
-    """ipanema1 within 1 mm / 1 mrad; cogiro (a 15 m frame, all anchors at the top) within
-    1.5 mm: it homes to 0.7–1.0 mm at ±10 cm excursions, not yet to 1 mm every time."""
+    """ipanema1 within 1 mm / 1 mrad; cogiro (a 15 m frame, all anchors at the top) with
+    its ±15 cm excursions within 0.20–0.90 mm (at ±10 cm it reached 1.23 mm)."""
     robot = robot_for(name, rate)
     for seed in range(1, 21):
         session = commission(robot, "home", seed=seed, truth=exact_truth(robot, seed))
