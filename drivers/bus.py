@@ -2,8 +2,10 @@
 
 URLs (DESIGN §5): ``virtual:NAME`` (python-can virtual bus, in-process), ``inproc:NAME``
 (this project's lean in-process bus, :mod:`drivers.inproc`), ``socketcan:IFACE``
-(Linux SocketCAN, classical or FD), ``remote:ws://127.0.0.1:PORT/`` (python-can-remote, to a
-bus served by another process on this machine). A bus that cannot be opened raises
+(Linux SocketCAN, classical or FD), ``unix:/PATH`` (an AF_UNIX
+seqpacket socket in SocketCAN's frame layout, to a bus served by another process on this
+machine: :mod:`drivers.seqpacket`), ``remote:ws://127.0.0.1:PORT/`` (python-can-remote, the
+same over a websocket). A bus that cannot be opened raises
 :class:`BusOpenError` saying which URL, why, and what to do.
 """
 
@@ -25,8 +27,10 @@ from drivers import frames
 
 log = logging.getLogger(__name__)
 
-SCHEMES = ("virtual", "inproc", "socketcan", "remote")
-USAGE = "expected virtual:NAME, inproc:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/"
+SCHEMES = ("virtual", "inproc", "socketcan", "unix", "remote")
+USAGE = (
+    "expected virtual:NAME, inproc:NAME, socketcan:IFACE, unix:/PATH or remote:ws://127.0.0.1:PORT/"
+)
 
 
 class BusOpenError(RuntimeError):
@@ -52,6 +56,13 @@ class BusUrl:
                     f"bus URL {url!r}: remote buses are served on loopback only "
                     "(127.0.0.1 or localhost); use a zenoh router to join machines"
                 )
+        if scheme == "unix":
+            from drivers.seqpacket import check_path
+
+            try:
+                check_path(channel)
+            except ValueError as error:
+                raise BusOpenError(f"bus URL {url!r}: {error}") from None
         if scheme in ("virtual", "inproc") and any(c.isspace() for c in channel):
             raise BusOpenError(f"bus URL {url!r}: an in-process bus name has no spaces")
         return cls(scheme, channel)
@@ -91,6 +102,14 @@ def open_bus(url: str, *, fd: bool = False) -> can.BusABC:
         return can.Bus(interface="cdpr_inproc", channel=parsed.channel, fd=fd)
     if parsed.scheme == "socketcan":
         return _open_socketcan(url, parsed.channel, fd)
+    if parsed.scheme == "unix":
+        try:
+            return can.Bus(interface="cdpr_unix", channel=parsed.channel, fd=fd)
+        except can.CanError as error:
+            raise BusOpenError(
+                f"bus URL {url!r}: cannot connect ({error}). Is the bus served? Start "
+                "`cdpr-gateway sim --serve` and use the URL it prints"
+            ) from None
     try:
         bus = can.Bus(interface="cdpr_remote", channel=parsed.channel)
     except (OSError, can.CanError) as error:

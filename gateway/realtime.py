@@ -46,6 +46,15 @@ def auto_cpus() -> list[int] | None:
     return [allowed[-1]] if len(allowed) >= 2 else None
 
 
+def auto_emulator_cpus() -> list[int] | None:
+    """Every CPU this process may use but the one :func:`auto_cpus` gives the cycle, when
+    there are two or more: an emulator process there answers the SYNCs without waiting for
+    the cycle to leave its core (ipanema1 at 1 kHz over unix sockets: 1.4 % of the ticks
+    lacked a frame pinned so, 2.0 % unpinned)."""
+    allowed = sorted(os.sched_getaffinity(0))
+    return allowed[:-1] if len(allowed) >= 2 else None
+
+
 def auto_priority() -> tuple[int | None, str]:
     """:data:`DEFAULT_PRIORITY` if this process may run SCHED_FIFO, else None and why."""
     try:

@@ -22,13 +22,15 @@ pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside othe
     [
         (
             "can0",
-            "expected virtual:NAME, inproc:NAME, socketcan:IFACE or remote:ws://127.0.0.1:PORT/",
+            "expected virtual:NAME, inproc:NAME, socketcan:IFACE, unix:/PATH or "
+            "remote:ws://127.0.0.1:PORT/",
         ),
         ("pcan:PCAN_USBBUS1", "expected virtual:NAME"),
         ("virtual:", "expected virtual:NAME"),
         ("remote:127.0.0.1:5000", "remote needs ws://HOST:PORT/"),
         ("remote:ws://10.0.0.5:54701/", "remote buses are served on loopback only"),
         ("remote:ws://example.com:54701/", "remote buses are served on loopback only"),
+        ("unix:bus.sock", "socket path 'bus.sock' is not absolute"),
     ],
 )
 def test_bad_urls_are_refused_with_the_rule(url: str, message: str) -> None:

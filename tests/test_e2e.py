@@ -1,5 +1,5 @@
 """End to end across processes, all on loopback (zenoh multicast scouting off): the emulator
-process serves its buses over python-can-remote, the daemon drives them from its own
+process serves its buses over AF_UNIX seqpacket sockets, the daemon drives them from its own
 process, a plain zenoh subscriber process counts the state messages, and a move command
 over zenoh moves the emulated platform — its true pose, read from the emulator — to the
 target."""
@@ -97,7 +97,7 @@ def test_emulator_daemon_and_subscriber_processes(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     daemon = None
     try:
-        assert len(urls) == 2 and all(u.startswith("remote:ws://127.0.0.1:") for u in urls)
+        assert len(urls) == 2 and all(u.startswith("unix:/") for u in urls)
         daemon = run_daemon(profile, urls, endpoint, key)
         session = zenoh.open(zenoh_config([], [endpoint, sim_endpoint]))
         try:

@@ -1,6 +1,6 @@
 """The emulator as its own process (`cdpr-gateway sim --serve`): the gateway's master drives
-it over python-can-remote, and faults are injected at run time over zenoh (loopback,
-multicast scouting disabled)."""
+it over either transport (AF_UNIX seqpacket, python-can-remote), and faults are injected at
+run time over zenoh (loopback, multicast scouting disabled)."""
 
 from __future__ import annotations
 
@@ -31,13 +31,18 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def test_master_and_zenoh_faults_against_the_sim_process() -> None:
+@pytest.mark.parametrize(
+    ("transport", "scheme"), [("unix", "unix:/"), ("remote", "remote:ws://127.0.0.1:")]
+)
+def test_master_and_zenoh_faults_against_the_sim_process(transport: str, scheme: str) -> None:
     port = free_port()
     child, (url,) = spawn_sim(
         [
             "--profile",
             str(PROFILES / "planar-2.yaml"),
             "--serve",
+            "--serve-over",
+            transport,
             "--zenoh-listen",
             f"tcp/127.0.0.1:{port}",
             "--duration",
@@ -46,7 +51,7 @@ def test_master_and_zenoh_faults_against_the_sim_process() -> None:
         timeout_s=30,
     )
     try:
-        assert url.startswith("remote:ws://127.0.0.1:")
+        assert url.startswith(scheme)
         robot = with_urls(load_profile(PROFILES / "planar-2.yaml"), [url])
         session = zenoh.open(zenoh_config([], [f"tcp/127.0.0.1:{port}"]))
         time.sleep(0.5)
@@ -58,8 +63,8 @@ def test_master_and_zenoh_faults_against_the_sim_process() -> None:
             return json.loads(replies[0].ok.payload.to_string())
 
         async def cycle(master) -> object:
-            """One exchange a period: on remote buses the master takes the TPDOs that
-            answered the previous SYNC (feedback_latency_ticks 1 by default)."""
+            """One exchange a period (on remote buses the master takes the TPDOs that
+            answered the previous SYNC: feedback_latency_ticks 1 by default)."""
             loop = asyncio.get_running_loop()
             period = 1 / robot.can.cycle_rate_hz
             feedback = await master.exchange(Setpoints.zeros(4), loop.time() + 0.9 * period)

@@ -1,9 +1,10 @@
 """`cdpr-gateway bench realtime`: the cycle in real time against the emulator process.
 
-The emulator runs as its own process (`cdpr-gateway sim --serve`, python-can-remote on
-127.0.0.1), or with ``--embedded`` in this process's loop on in-process buses (as
-`make run` has it: no transport, but the emulator's work shares the loop), the cycle in
-this one on the absolute-deadline ticker, as the daemon runs it.
+The emulator runs as its own process (`cdpr-gateway sim --serve`, over AF_UNIX seqpacket
+sockets or, ``transport="remote"``, python-can-remote on 127.0.0.1), or with ``--embedded``
+in this process's loop on in-process buses (as `make run` has it: no transport, but the
+emulator's work shares the loop), the cycle in this one on the absolute-deadline ticker, as
+the daemon runs it.
 From the first tick on (start-up, enable, pretension, then the platform shuttling along x,
 0.1 m at 0.1 m/s, for ``seconds``) every tick is measured; a fault ends the run early and is
 reported with the figures up to it.
@@ -109,6 +110,7 @@ def bench_realtime(
     embedded: bool = False,
     scheduling: Scheduling = (None, None),
     sim_scheduling: Scheduling = (None, None),
+    transport: str = "unix",
 ) -> dict:
     """One measured window per rate, each against a fresh emulator process (or, embedded,
     a fresh emulator in this process's loop); ``scheduling`` (CPUs, SCHED_FIFO priority)
@@ -118,6 +120,7 @@ def bench_realtime(
         "cables": len(robot.cables),
         "seconds": seconds,
         "emulator": "embedded" if embedded else "process",
+        "transport": "in-process" if embedded else transport,
         "rates": {},
     }
     for rate in rates_hz:
@@ -131,6 +134,8 @@ def bench_realtime(
                 "--profile",
                 profile,
                 "--serve",
+                "--serve-over",
+                transport,
                 "--rate",
                 f"{rate:g}",
                 "--seed",

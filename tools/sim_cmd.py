@@ -1,7 +1,9 @@
 """`cdpr-gateway sim`: the emulator as its own process, in real time.
 
 It opens the profile's buses (or the ``--can`` URLs), optionally serves each virtual bus to
-other processes over python-can-remote on 127.0.0.1, and answers fault injections on the
+other processes on this machine (``unix:`` seqpacket sockets in SocketCAN's frame layout, read
+in the emulator's loop; or python-can-remote on 127.0.0.1: :mod:`drivers.seqpacket` says
+why the first is the default), and answers fault injections on the
 zenoh queryable ``cdpr/<robot>/sim/fault`` (JSON fault, reply ``{"ok": ...}``) and
 tells its hidden truth on ``cdpr/<robot>/sim/truth`` (true pose and tensions, for tests). zenoh runs
 with multicast scouting disabled, on the explicit endpoints given.
@@ -12,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -19,6 +22,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
+from drivers.seqpacket import SeqpacketServer, socket_dir
 from drivers.serve import ServedBus
 from gateway.profile.canplan import with_urls
 from gateway.profile.schema import Robot
@@ -82,10 +86,14 @@ def truth_handler(emulator: Emulator, loop: asyncio.AbstractEventLoop) -> Callab
     return handle
 
 
+SERVE_TRANSPORTS = ("unix", "remote")
+"""How ``--serve`` offers the buses: AF_UNIX seqpacket (default) or python-can-remote."""
+
+
 async def run_sim(
     robot: Robot,
     seed: int,
-    serve: bool,
+    serve: str | None,
     listen: list[str],
     connect: list[str],
     duration_s: float | None,
@@ -96,8 +104,10 @@ async def run_sim(
     loop = asyncio.get_running_loop()
     if cpus or rt_priority is not None:  # first: every thread (the served buses') inherits it
         echo(f"emulator {make_realtime(cpus, rt_priority)}")
-    served = []
-    if serve:
+    served: list[SeqpacketServer | ServedBus] = []
+    if serve is not None:
+        if serve not in SERVE_TRANSPORTS:
+            raise ValueError(f"--serve {serve!r}: expected one of {', '.join(SERVE_TRANSPORTS)}")
         for bus in robot.can.buses:
             if not bus.url.startswith("virtual:"):
                 raise ValueError(
@@ -107,13 +117,21 @@ async def run_sim(
         robot = with_urls(
             robot, [f"inproc:sim-{b.url.removeprefix('virtual:')}" for b in robot.can.buses]
         )
-        served = [ServedBus(bus.url) for bus in robot.can.buses]
+        if serve == "unix":
+            where = socket_dir()
+            served = [
+                SeqpacketServer(bus.url, str(where / f"{bus.name}-{os.getpid()}.sock"), loop)
+                for bus in robot.can.buses
+            ]
+        else:
+            served = [ServedBus(bus.url) for bus in robot.can.buses]
+            # the websocket server's threads need the GIL for every frame: switch more
+            # often than the 5 ms default (the SYNC reached the drives 0.93 → 0.75 ms after
+            # it was sent, room at 200 Hz)
+            sys.setswitchinterval(2e-4)
     emulator = Emulator(robot, seed)
     emulator.start(loop)
-    # the served buses' threads need the GIL for every frame: switch more often than the
-    # 5 ms default (the SYNC reached the drives 0.93 → 0.75 ms after it was sent, room
-    # at 200 Hz), and no full collection (~20 ms) while the gateway waits for the TPDOs
-    sys.setswitchinterval(2e-4)
+    # no full collection (~20 ms) while the gateway waits for the TPDOs
     gc.collect()
     gc.freeze()
     session = None

@@ -14,8 +14,8 @@ from tools.cli.options import (
     JsonOpt,
     ProfileOpt,
     RtPriorityOpt,
-    cpus_arg,
     cycle_scheduling,
+    emulator_cpus,
     load_model,
 )
 from tools.cli.output import emit, fail, stats_line
@@ -243,12 +243,20 @@ def bench_realtime_cmd(
     cpus: CpusOpt = "auto",
     rt_priority: RtPriorityOpt = "off",
     sim_cpus: Annotated[
-        str | None, typer.Option("--sim-cpus", help="Pin the emulator process to these CPUs.")
-    ] = None,
+        str,
+        typer.Option(
+            "--sim-cpus",
+            help="Pin the emulator process to these CPUs; auto: all but the last; none.",
+        ),
+    ] = "auto",
     sim_rt_priority: Annotated[
         int | None,
         typer.Option("--sim-rt-priority", help="Run the emulator process SCHED_FIFO."),
     ] = None,
+    serve_over: Annotated[
+        str,
+        typer.Option(help="Transport to the emulator process: unix (seqpacket) or remote."),
+    ] = "unix",
     as_json: JsonOpt = False,
 ) -> None:
     """The cycle in real time against the emulator process: lateness, overruns, compute."""
@@ -256,7 +264,7 @@ def bench_realtime_cmd(
     from tools.bench_realtime import bench_realtime
 
     scheduling = cycle_scheduling(cpus, rt_priority)
-    sim_scheduling = (cpus_arg(sim_cpus), sim_rt_priority)
+    sim_scheduling = (emulator_cpus(sim_cpus), sim_rt_priority)
     try:
         check_realtime(*scheduling)
         check_realtime(*sim_scheduling)
@@ -271,6 +279,7 @@ def bench_realtime_cmd(
         embedded,
         scheduling,
         sim_scheduling,
+        serve_over,
     )
     if as_json:
         typer.echo(json.dumps(results))

@@ -19,8 +19,8 @@ from tools.cli.options import (
     RtPriorityOpt,
     ZenohConfigOpt,
     client_zenoh,
-    cpus_arg,
     cycle_scheduling,
+    emulator_cpus,
     load_calibrated,
     load_model,
 )
@@ -254,7 +254,16 @@ def sim_cmd(
         list[str] | None,
         typer.Option("--can", help="Bus URL per profile bus, in order (default the profile's)."),
     ] = None,
-    serve: Annotated[bool, typer.Option(help="Serve the virtual buses on 127.0.0.1.")] = False,
+    serve: Annotated[
+        bool, typer.Option(help="Serve the virtual buses to other processes on this machine.")
+    ] = False,
+    serve_over: Annotated[
+        str,
+        typer.Option(
+            help="How --serve offers them: unix (AF_UNIX seqpacket sockets, SocketCAN frame "
+            "layout) or remote (python-can-remote websocket on 127.0.0.1)."
+        ),
+    ] = "unix",
     zenoh_listen: Annotated[
         list[str] | None, typer.Option(help="zenoh endpoint to listen on (tcp/127.0.0.1:PORT).")
     ] = None,
@@ -267,8 +276,13 @@ def sim_cmd(
         float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")
     ] = None,
     cpus: Annotated[
-        str | None, typer.Option("--cpus", help="Pin the emulator (all its threads) to these CPUs.")
-    ] = None,
+        str,
+        typer.Option(
+            "--cpus",
+            help="Pin the emulator (all its threads) to these CPUs; auto: all but the last "
+            "(the cycle's) when there are two or more; none.",
+        ),
+    ] = "auto",
     rt_priority: Annotated[
         int | None,
         typer.Option("--rt-priority", help="Run the emulator (all its threads) SCHED_FIFO."),
@@ -292,12 +306,12 @@ def sim_cmd(
             sim.run_sim(
                 robot,
                 seed,
-                serve,
+                serve_over if serve else None,
                 zenoh_listen or [],
                 zenoh_connect or [],
                 duration,
                 say,
-                cpus_arg(cpus),
+                emulator_cpus(cpus),
                 rt_priority,
             )
         )

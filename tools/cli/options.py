@@ -54,6 +54,16 @@ def cpus_arg(text: str | None) -> list[int] | None:
         fail(str(error), 2)
 
 
+def emulator_cpus(text: str | None) -> list[int] | None:
+    """An emulator process's --cpus: auto (the CPUs the cycle's auto leaves), none or a
+    list."""
+    from gateway.realtime import auto_emulator_cpus
+
+    if text == "auto":
+        return auto_emulator_cpus()
+    return None if text in (None, "none") else cpus_arg(text)
+
+
 def cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int | None]:
     """The cycle's --cpus/--rt-priority (auto, none/off or values); a fallback is said."""
     from gateway.realtime import RealtimeError, auto_cpus, auto_priority, parse_priority
