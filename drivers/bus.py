@@ -180,6 +180,9 @@ class FrameBus(Protocol):
     def send_frames(self, batch: Sequence[frames.Frame]) -> None: ...
 
 
+#: After an event is logged, repeats of its kind on that bus are only counted for this long
+#: (a lost link fails every send of every tick: one line a second says it, not 2000).
+LOG_QUIET_S = 1.0
 #: Frames one readable event of a bus hands to the handlers at most.
 READ_BURST = 64
 
@@ -239,6 +242,8 @@ class BusPort:
     _ext_handlers: dict[int, FrameHandler] = field(default_factory=dict)
     _notifier: can.Notifier | None = None
     _reader: tuple[asyncio.AbstractEventLoop, int] | None = None
+    _logged: dict[str, tuple[float, int]] = field(default_factory=dict)
+    """Per event kind: until when its repeats are only counted, and how many were."""
     _plain: bool = False
     """The bus is a :class:`FrameBus` (decided once: a protocol check costs µs)."""
 
@@ -379,8 +384,15 @@ class BusPort:
         return sent
 
     def _event(self, kind: str, detail: str) -> None:
-        event = BusEvent(self.name, kind, detail, time.monotonic())
-        log.warning("bus %s: %s %s", self.name, kind, detail)
+        now = time.monotonic()
+        event = BusEvent(self.name, kind, detail, now)
+        quiet_until, repeats = self._logged.get(kind, (0.0, 0))
+        if now >= quiet_until:
+            more = f" ({repeats} more in the last {LOG_QUIET_S:g} s)" if repeats else ""
+            log.warning("bus %s: %s %s%s", self.name, kind, detail, more)
+            self._logged[kind] = (now + LOG_QUIET_S, 0)
+        else:
+            self._logged[kind] = (quiet_until, repeats + 1)
         try:
             self.events.put_nowait(event)
         except asyncio.QueueFull:

@@ -18,11 +18,14 @@ from gateway.cycle import Cycle
 
 LINK_CHECK_S = 1.0
 """Seconds of configured ticks per rate checked."""
-MISSING_SHARE = 0.01
+MISSING_SHARE = 0.005
 """At most this share of the ticks may lack a frame (a slow link is not yet a dead drive:
 ``can.feedback_timeout_s`` says that)."""
-OVERRUN_SHARE = 0.02
-"""At most this share of the ticks may miss their deadline."""
+OVERRUN_SHARE = 0.005
+"""At most this share of the ticks may miss their deadline. The check ticks held drives at
+rest, a lighter load than a move's: ipanema1 across processes on 2 cores passed 1 kHz at
+1.8 % (a 2 % limit), then overran 2.3 % of a 0.5 m/s move's ticks and faulted on a slack
+cable; at 500 Hz it missed none at rest and 0.1 % in eight moves."""
 
 
 @dataclass(frozen=True, slots=True)

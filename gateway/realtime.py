@@ -33,6 +33,8 @@ from collections.abc import Iterator, Sequence
 
 #: SCHED_FIFO priority of the cycle's thread by default, when permitted.
 DEFAULT_PRIORITY = 50
+#: SCHED_FIFO priority of an emulator process by default, below the cycle's.
+EMULATOR_PRIORITY = 40
 
 
 class RealtimeError(RuntimeError):
@@ -55,17 +57,25 @@ def auto_emulator_cpus() -> list[int] | None:
     return allowed[:-1] if len(allowed) >= 2 else None
 
 
-def auto_priority() -> tuple[int | None, str]:
-    """:data:`DEFAULT_PRIORITY` if this process may run SCHED_FIFO, else None and why."""
+def auto_priority(
+    pinned: Sequence[int] | None, priority: int = DEFAULT_PRIORITY, who: str = "the cycle"
+) -> tuple[int | None, str]:
+    """``priority`` when the thread is ``pinned`` to a core of its own and this process may
+    run SCHED_FIFO, else None and why (unpinned, a SCHED_FIFO thread would starve whatever
+    shares its core: an emulator process, zenoh's threads)."""
+    if not pinned:
+        return None, (
+            f"--rt-priority auto: {who} is not pinned to a core of its own (--cpus); it runs "
+            "at ordinary priority"
+        )
     try:
-        check_realtime(None, DEFAULT_PRIORITY)
+        check_realtime(None, priority)
     except RealtimeError as error:
         reason = str(error).partition(": ")[2]  # "not permitted (what to grant)"
         return None, (
-            f"--rt-priority auto: SCHED_FIFO {DEFAULT_PRIORITY} {reason}; the cycle runs at "
-            "ordinary priority"
+            f"--rt-priority auto: SCHED_FIFO {priority} {reason}; {who} runs at ordinary priority"
         )
-    return DEFAULT_PRIORITY, ""
+    return priority, ""
 
 
 def parse_priority(text: str) -> int:

@@ -1,5 +1,5 @@
 """The link check: configured drives ticked before enable, a rate kept only where the link
-delivers the answers (ticks lacking a frame ≤ 1 %, missed deadlines ≤ 2 %)."""
+delivers the answers (ticks lacking a frame ≤ 0.5 %, missed deadlines ≤ 0.5 %)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def test_a_link_that_delivers_every_answer_carries_the_rate() -> None:
     check, mode = _check(None)
     assert check.ticks == 200 and check.incomplete == 0 and check.overruns == 0
     assert check.fits and mode is Mode.CONFIGURED  # nothing enabled, nothing moved
-    assert "200 Hz over the link: 0 of 200 ticks lacked a frame (0.0 %, limit 1 %)" in (
+    assert "200 Hz over the link: 0 of 200 ticks lacked a frame (0.0 %, limit 0.5 %)" in (
         check.summary()
     )
 
@@ -45,6 +45,6 @@ def test_a_link_that_loses_frames_does_not() -> None:
     ticks — a link for a lower rate (or a repair), said with the numbers."""
     check, _ = _check(0.03)
     assert not check.fits
-    assert check.incomplete > 0.01 * check.ticks
+    assert check.incomplete > 0.005 * check.ticks
     text = check.summary()
-    assert f"{check.incomplete} of 200 ticks lacked a frame" in text and "limit 1 %" in text
+    assert f"{check.incomplete} of 200 ticks lacked a frame" in text and "limit 0.5 %" in text

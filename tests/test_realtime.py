@@ -138,7 +138,7 @@ def test_the_emulator_process_refuses_bad_scheduling_before_it_serves() -> None:
 def test_auto_takes_the_last_cpu_of_several_and_fifo_when_permitted() -> None:
     allowed = sorted(os.sched_getaffinity(0))
     assert auto_cpus() == ([allowed[-1]] if len(allowed) >= 2 else None)
-    priority, note = auto_priority()
+    priority, note = auto_priority([allowed[-1]])
     permitted = on_thread(lambda: make_realtime(None, DEFAULT_PRIORITY))
     if isinstance(permitted, RealtimeError):
         assert priority is None
@@ -147,6 +147,16 @@ def test_auto_takes_the_last_cpu_of_several_and_fifo_when_permitted() -> None:
     else:
         assert (priority, note) == (DEFAULT_PRIORITY, "")
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the probe changed nothing here
+
+
+def test_auto_priority_needs_a_core_of_its_own() -> None:
+    """Unpinned, a SCHED_FIFO thread would starve whatever shares its core."""
+    priority, note = auto_priority(None, 40, "the emulator")
+    assert priority is None
+    assert note == (
+        "--rt-priority auto: the emulator is not pinned to a core of its own (--cpus); it runs "
+        "at ordinary priority"
+    )
 
 
 def test_scheduling_words_and_bad_priorities_on_the_command_line() -> None:
@@ -171,7 +181,7 @@ def test_auto_priority_falls_back_and_says_what_to_grant_when_not_permitted() ->
             os.close(read)
             os.setgid(65534)
             os.setuid(65534)
-            os.write(write, json.dumps(auto_priority()).encode())
+            os.write(write, json.dumps(auto_priority([0])).encode())
         finally:
             os._exit(0)
     os.close(write)

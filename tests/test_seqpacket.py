@@ -172,10 +172,12 @@ def test_garbage_from_a_client_is_counted_and_the_link_reads_on(served) -> None:
         local.shutdown()
 
 
-def test_a_port_reads_plain_frames_in_its_loop_and_counts_a_lost_server(tmp_path: Path) -> None:
+def test_a_port_reads_plain_frames_in_its_loop_and_counts_a_lost_server(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     """The gateway's side: the bus hands frames to the port's handlers in the loop without a
-    ``can.Message``; when the server goes, a send fails, is counted and reported, and
-    nothing raises into the cycle."""
+    ``can.Message``; when the server goes, every send fails, is counted and reported as an
+    event, nothing raises into the cycle, and the log says it once, not once a tick."""
 
     async def main() -> None:
         loop = asyncio.get_running_loop()
@@ -196,9 +198,12 @@ def test_a_port_reads_plain_frames_in_its_loop_and_counts_a_lost_server(tmp_path
         assert port.counters.rx_frames == 3 and port.counters.unexpected_frames == 1
         server.close()
         await asyncio.sleep(0.02)
-        assert port.send_frames([(0x201, b"\x00", 0)]) == 0
-        assert port.counters.send_failures == 1
-        assert [e.kind for e in port.drain_events()] == ["send_failure"]
+        with caplog.at_level("WARNING", logger="drivers.bus"):
+            for _ in range(50):
+                assert port.send_frames([(0x201, b"\x00", 0)]) == 0
+        assert port.counters.send_failures == 50
+        assert [e.kind for e in port.drain_events()] == ["send_failure"] * 50
+        assert len([r for r in caplog.records if "send_failure" in r.getMessage()]) == 1
         port.close()
         local.shutdown()
 

@@ -275,3 +275,21 @@ def test_a_client_says_which_robot_and_endpoints_when_no_gateway_appears() -> No
             send_command("ghost", "enable", {}, [endpoint], None, 0.5)
     finally:
         host.close()
+
+
+def test_cmd_to_an_endpoint_where_nothing_listens_is_one_line_not_a_traceback(
+    tmp_path: Path,
+) -> None:
+    from typer.testing import CliRunner
+
+    from tools.cli import app
+
+    key = tmp_path / "command.key"
+    create_key(key)
+    nowhere = f"tcp/127.0.0.1:{free_port()}"
+    result = CliRunner().invoke(
+        app, ["cmd", "enable", "--connect", nowhere, "--key-file", str(key), "--timeout", "1"]
+    )
+    assert result.exit_code == 1
+    assert f"{nowhere}" in result.stderr and "is it running" in result.stderr
+    assert "Traceback" not in result.output + result.stderr

@@ -142,8 +142,10 @@ def bench_realtime(
                 str(seed),
                 "--duration",
                 f"{seconds + 90:g}",
-                *(["--cpus", ",".join(map(str, sim_cpus))] if sim_cpus else []),
-                *(["--rt-priority", str(sim_priority)] if sim_priority is not None else []),
+                "--cpus",
+                ",".join(map(str, sim_cpus)) if sim_cpus else "none",
+                "--rt-priority",
+                "off" if sim_priority is None else str(sim_priority),
             ]
         )
         try:

@@ -15,7 +15,7 @@ from tools.cli.options import (
     ProfileOpt,
     RtPriorityOpt,
     cycle_scheduling,
-    emulator_cpus,
+    emulator_scheduling,
     load_model,
 )
 from tools.cli.output import emit, fail, stats_line
@@ -241,7 +241,7 @@ def bench_realtime_cmd(
         bool, typer.Option(help="The emulator in this process (in-process buses), not its own.")
     ] = False,
     cpus: CpusOpt = "auto",
-    rt_priority: RtPriorityOpt = "off",
+    rt_priority: RtPriorityOpt = "auto",
     sim_cpus: Annotated[
         str,
         typer.Option(
@@ -250,9 +250,13 @@ def bench_realtime_cmd(
         ),
     ] = "auto",
     sim_rt_priority: Annotated[
-        int | None,
-        typer.Option("--sim-rt-priority", help="Run the emulator process SCHED_FIFO."),
-    ] = None,
+        str,
+        typer.Option(
+            "--sim-rt-priority",
+            help="The emulator process SCHED_FIFO: auto (40 when pinned and permitted), off "
+            "or a priority.",
+        ),
+    ] = "auto",
     serve_over: Annotated[
         str,
         typer.Option(help="Transport to the emulator process: unix (seqpacket) or remote."),
@@ -264,7 +268,7 @@ def bench_realtime_cmd(
     from tools.bench_realtime import bench_realtime
 
     scheduling = cycle_scheduling(cpus, rt_priority)
-    sim_scheduling = (emulator_cpus(sim_cpus), sim_rt_priority)
+    sim_scheduling = emulator_scheduling(sim_cpus, sim_rt_priority)
     try:
         check_realtime(*scheduling)
         check_realtime(*sim_scheduling)

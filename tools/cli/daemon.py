@@ -20,7 +20,7 @@ from tools.cli.options import (
     ZenohConfigOpt,
     client_zenoh,
     cycle_scheduling,
-    emulator_cpus,
+    emulator_scheduling,
     load_calibrated,
     load_model,
 )
@@ -58,7 +58,7 @@ def run_cmd(
     record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
     cpus: CpusOpt = "auto",
-    rt_priority: RtPriorityOpt = "off",
+    rt_priority: RtPriorityOpt = "auto",
     rate_check: Annotated[
         bool,
         typer.Option(
@@ -169,6 +169,7 @@ def cmd_cmd(
     appears)."""
     from gateway.telemetry.auth import AuthError, default_key_path
     from gateway.telemetry.discovery import NoGatewayError
+    from gateway.telemetry.session import SessionError
     from tools.cmd_client import send_command
 
     try:
@@ -184,7 +185,7 @@ def cmd_cmd(
         )
     except (AuthError, ValueError) as error:
         fail(str(error), 2)
-    except NoGatewayError as error:
+    except (NoGatewayError, SessionError) as error:
         fail(str(error), 1)
     typer.echo(json.dumps(reply))
     raise typer.Exit(0 if reply.get("ok") else 1)
@@ -284,9 +285,13 @@ def sim_cmd(
         ),
     ] = "auto",
     rt_priority: Annotated[
-        int | None,
-        typer.Option("--rt-priority", help="Run the emulator (all its threads) SCHED_FIFO."),
-    ] = None,
+        str,
+        typer.Option(
+            "--rt-priority",
+            help="Run the emulator (all its threads) SCHED_FIFO at this priority; auto (the "
+            "default): 40, below the cycle's, when pinned and permitted; off.",
+        ),
+    ] = "auto",
 ) -> None:
     """Run the emulator in real time as its own process (faults over zenoh)."""
     import asyncio
@@ -311,8 +316,7 @@ def sim_cmd(
                 zenoh_connect or [],
                 duration,
                 say,
-                emulator_cpus(cpus),
-                rt_priority,
+                *emulator_scheduling(cpus, rt_priority),
             )
         )
     except (ValueError, RealtimeError) as error:

@@ -36,9 +36,8 @@ RtPriorityOpt = Annotated[
     str,
     typer.Option(
         "--rt-priority",
-        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: 50 when "
-        "permitted; off (the default: a spinning SCHED_FIFO thread starves whatever else "
-        "wakes on its core).",
+        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto (the "
+        "default): 50 when it is pinned to a core of its own and permitted; off.",
     ),
 ]
 
@@ -64,22 +63,40 @@ def emulator_cpus(text: str | None) -> list[int] | None:
     return None if text in (None, "none") else cpus_arg(text)
 
 
-def cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int | None]:
-    """The cycle's --cpus/--rt-priority (auto, none/off or values); a fallback is said."""
-    from gateway.realtime import RealtimeError, auto_cpus, auto_priority, parse_priority
+def priority_arg(text: str, pinned: list[int] | None, default: int, who: str) -> int | None:
+    """A --rt-priority of auto (``default`` when ``pinned`` and permitted; a fallback is
+    said), off, or a value."""
+    from gateway.realtime import RealtimeError, auto_priority, parse_priority
 
-    pinned = auto_cpus() if cpus == "auto" else None if cpus == "none" else cpus_arg(cpus)
-    if rt_priority == "auto":
-        priority, note = auto_priority()
+    if text == "auto":
+        priority, note = auto_priority(pinned, default, who)
         if note:
             typer.echo(note)
-        return pinned, priority
-    if rt_priority == "off":
-        return pinned, None
+        return priority
+    if text == "off":
+        return None
     try:
-        return pinned, parse_priority(rt_priority)
+        return parse_priority(text)
     except RealtimeError as error:
         fail(str(error), 2)
+
+
+def cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int | None]:
+    """The cycle's --cpus/--rt-priority (auto, none/off or values); a fallback is said."""
+    from gateway.realtime import DEFAULT_PRIORITY, auto_cpus
+
+    pinned = auto_cpus() if cpus == "auto" else None if cpus == "none" else cpus_arg(cpus)
+    return pinned, priority_arg(rt_priority, pinned, DEFAULT_PRIORITY, "the cycle")
+
+
+def emulator_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int | None]:
+    """An emulator process's --cpus/--rt-priority: by default the cores the cycle leaves,
+    SCHED_FIFO below the cycle's priority when permitted (it sleeps between frames: it
+    answers the SYNCs at once and takes nothing from anyone when idle)."""
+    from gateway.realtime import EMULATOR_PRIORITY
+
+    pinned = emulator_cpus(cpus)
+    return pinned, priority_arg(rt_priority, pinned, EMULATOR_PRIORITY, "the emulator")
 
 
 def load_calibrated(
