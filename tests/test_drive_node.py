@@ -99,3 +99,38 @@ def test_the_sync_lock_keeps_a_steady_grid_through_delivery_jitter() -> None:
     lost = node._lock_sync(true[-1] + 0.0105)  # two periods on: a SYNC was lost
     assert lost == true[-1] + 0.0105
     network.bus.shutdown()
+
+
+def test_a_drive_configured_again_without_a_sync_between_takes_the_new_period() -> None:
+    """The daemon's link check configures the drives at 1 kHz, finds the link too slow and
+    configures them again at 500 Hz: PRE-OPERATIONAL, SDO, START with no SYNC between.
+    The drives then interpolate each CSP target over 2 ms, not the 1 ms of before (the
+    platform moved in steps, half a period still, and snagged its cables)."""
+    from drivers.driver import Setpoints
+    from gateway.clock import run_lockstep
+    from gateway.profile.canplan import make_driver
+    from gateway.profile.loader import load_profile
+    from simhw.lockstep import Rig, on_inproc_buses
+    from tests.conftest import PROFILES
+
+    async def main() -> list[float | None]:
+        robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        try:
+            await rig.driver.start_up(0.001, timeout_s=2.0)
+            for _ in range(3):
+                await rig.tick(Setpoints.zeros(len(rig.driver.specs)))
+            before = [n.interpolation_period_s for n in rig.emulator.winch_nodes]
+            rig.driver = make_driver(robot, rig.ports)  # the next rate's master
+            await rig.driver.start_up(0.002, timeout_s=2.0)
+            rig.period_s = 0.002
+            for _ in range(3):
+                await rig.tick(Setpoints.zeros(len(rig.driver.specs)))
+            return before + [n.interpolation_period_s for n in rig.emulator.winch_nodes]
+        finally:
+            rig.close()
+
+    periods = run_lockstep(main())
+    half = len(periods) // 2
+    assert periods[:half] == [0.001] * half
+    assert periods[half:] == [0.002] * half

@@ -233,7 +233,12 @@ class DriveNode:
     # ---- bus handlers -------------------------------------------------------------------
 
     def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
-        self.nmt_state = self.node.nmt.state
+        state = self.node.nmt.state
+        if state != self.nmt_state:
+            # left OPERATIONAL and back (a master configuring again: PRE-OPERATIONAL, SDO,
+            # START) with no SYNC between: the mappings and 0x60C2 are compiled anew
+            self._compiled_for = ""
+        self.nmt_state = state
 
     def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
         if self.nmt_state == "OPERATIONAL":
