@@ -76,6 +76,8 @@ class DaemonOptions:
     """Run the cycle's thread SCHED_FIFO at this priority."""
     rate_why: str = ""
     """Why the cycle runs at ``rate_hz`` (the rate fit's measurement), for the start line."""
+    tick_p99_s: float | None = None
+    """The tick's own p99 as the rate fit rehearsed it: the link check adds the round trip."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
     """TLS, authentication, mode, zenoh's own config file (the profile's ``zenoh:``)."""
     calibration: Calibration | None = None
@@ -190,7 +192,7 @@ async def serve(options: DaemonOptions, echo: Callable[[str], None]) -> int:
             cycle, close_hardware = await _configured(options, loop, rate)
             if not (options.can_urls and options.link_check):
                 break
-            checks.append(await check_link(cycle))
+            checks.append(await check_link(cycle, tick_p99_s=options.tick_p99_s))
             if checks[-1].fits:
                 break
             await cycle.shutdown()

@@ -14,8 +14,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from gateway.cycle import Cycle
 
+FREE_SHARE = 0.4
+"""Share of the period that must stay free at the tick's p99 (the rate fit's rule; here with
+the link's round trip added)."""
 LINK_CHECK_S = 1.0
 """Seconds of configured ticks per rate checked."""
 MISSING_SHARE = 0.005
@@ -35,32 +40,62 @@ class LinkCheck:
     incomplete: int
     """Ticks whose feedback lacked a frame."""
     overruns: int
+    exchange_p99_s: float = 0.0
+    """p99 of the wait for the answers (the link's round trip and the drives' reply)."""
+    tick_p99_s: float | None = None
+    """The tick's own p99 as the rate fit rehearsed it (None: not rehearsed)."""
+
+    @property
+    def budget_s(self) -> float:
+        return (1.0 - FREE_SHARE) / self.rate_hz
 
     @property
     def fits(self) -> bool:
+        """Few ticks lacked a frame or a deadline, and — the check's held drives load the
+        tick less than a move does — the tick's rehearsed p99 plus the round trip leaves
+        ``FREE_SHARE`` of the period free (ipanema1 across processes on 2 cores passed 1 kHz
+        at rest, 0.2 % late, then overran 20 % of a move's ticks: 450 µs of its own and a
+        round trip of 0.4–1.2 ms at p99)."""
+        timed = self.tick_p99_s is None or self.exchange_p99_s + self.tick_p99_s <= self.budget_s
         return (
             self.incomplete <= MISSING_SHARE * self.ticks
             and self.overruns <= OVERRUN_SHARE * self.ticks
+            and timed
         )
 
     def summary(self) -> str:
         ticks = max(1, self.ticks)
-        return (
+        text = (
             f"{self.rate_hz:g} Hz over the link: {self.incomplete} of {self.ticks} ticks "
             f"lacked a frame ({100 * self.incomplete / ticks:.1f} %, limit "
             f"{100 * MISSING_SHARE:g} %), {self.overruns} missed their deadline "
             f"({100 * self.overruns / ticks:.1f} %, limit {100 * OVERRUN_SHARE:g} %)"
         )
+        if self.tick_p99_s is None:
+            return text
+        total = self.exchange_p99_s + self.tick_p99_s
+        return (
+            f"{text}, round trip p99 {self.exchange_p99_s * 1e6:.0f} µs + tick p99 "
+            f"{self.tick_p99_s * 1e6:.0f} µs = {100 * total * self.rate_hz:.0f} % of the period "
+            f"(limit {100 * (1 - FREE_SHARE):.0f} %)"
+        )
 
 
-async def check_link(cycle: Cycle, seconds: float = LINK_CHECK_S) -> LinkCheck:
-    """Tick a configured ``cycle`` for ``seconds`` and count what the link lost."""
-    comms = cycle.comms
+async def check_link(
+    cycle: Cycle, seconds: float = LINK_CHECK_S, tick_p99_s: float | None = None
+) -> LinkCheck:
+    """Tick a configured ``cycle`` for ``seconds`` and count what the link lost and how
+    long its answers took; ``tick_p99_s``: the rate fit's rehearsed tick p99."""
+    comms, timing = cycle.comms, cycle.timing
     incomplete, overruns, ticks = comms.ticks_with_missing, cycle.overruns, cycle.ticks
+    first = timing.count
     await cycle.run(ticks=max(1, round(seconds * cycle.rate_hz)))
+    waits = timing.since("exchange", first)
     return LinkCheck(
         cycle.rate_hz,
         cycle.ticks - ticks,
         comms.ticks_with_missing - incomplete,
         cycle.overruns - overruns,
+        float(np.percentile(waits, 99)) if waits.size else 0.0,
+        tick_p99_s,
     )

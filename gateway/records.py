@@ -69,6 +69,14 @@ class Timing:
         """The last tick's duration (s) of ``stage``."""
         return float(self.stages[stage][(self.count - 1) % self.history])
 
+    def since(self, stage: str, first: int) -> np.ndarray:
+        """Durations (s) of ``stage`` from tick index ``first`` on (those still held)."""
+        n = min(self.count - first, self.history)
+        if n <= 0:
+            return np.zeros(0)
+        at = np.arange(self.count - n, self.count) % self.history
+        return self.stages[stage][at]
+
     def stats_us(self) -> dict[str, dict[str, float]]:
         n = min(self.count, self.history)
         return {name: summary_us(values[:n]) for name, values in self.stages.items()}

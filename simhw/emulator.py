@@ -19,7 +19,6 @@ import numpy as np
 from drivers.bus import open_bus
 from drivers.inproc import InProcessBus
 from drivers.protocol.cia402 import SYNC_ID, Obj, PowerState
-from gateway.clock import LockstepLoop
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from simhw.faults import (
@@ -64,12 +63,6 @@ from simhw.physics.truth import Truth
 
 #: Motor winding temperature at which a drive trips (EMCY 0x4310).
 OVER_TEMPERATURE_C = 120.0
-#: On a real clock, a SYNC that comes later than this after the last physics step gets a
-#: step of its own up to its arrival: the drives sample there, as real ones do.
-SYNC_STEP_MIN_S = 5e-5
-#: After such a step the physics timer waits this share of a step beyond the next SYNC due,
-#: so that the SYNC, not the timer, takes the step (one step a period, not two).
-SYNC_SLACK = 0.25
 
 _ENABLED = PowerState.OPERATION_ENABLED
 _POSITION = od_key(Obj.POSITION_ACTUAL)
@@ -97,11 +90,6 @@ class Emulator:
         self.plant = Plant(self.model, self.truth, params)
         self.sensors = Sensors(self.plant, seed)
         self.dt = 1.0 / (physics_rate_hz or max(robot.can.cycle_rate_hz, 500.0))
-        self._sync_period_s = 1.0 / robot.can.cycle_rate_hz
-        self._sync_locked = False
-        """On a real clock: the physics steps to each SYNC's arrival (see :meth:`_on_sync`)."""
-        self._stepped_to = 0.0
-        """Loop time the plant has been advanced to."""
         self._loop: asyncio.AbstractEventLoop | None = None
         self.buses: dict[str, can.BusABC] = {}
         self.networks: dict[str, SimNetwork] = {}
@@ -173,9 +161,7 @@ class Emulator:
             else:
                 self._notifiers.append(can.Notifier(endpoint, [network.on_frame], loop=loop))
         self._publish()
-        self._sync_locked = not isinstance(loop, LockstepLoop)
-        self._stepped_to = loop.time()
-        self._next = self._stepped_to + self.dt
+        self._next = loop.time() + self.dt
         self._timer = loop.call_at(self._next, self._tick)
 
     def stop(self) -> None:
@@ -196,24 +182,14 @@ class Emulator:
         """Before the drives answer a SYNC: the physics up to its arrival. A busy process
         runs the physics timer late (a real-time loop shared with the cycle); without this
         the drives would answer from a world that lags, and their setpoints would pile up
-        for it. On a real clock the SYNC also takes a step of its own from the last one to
-        its arrival: a SYNC from another process comes at any phase of the physics grid,
-        and readings a whole step old on some ticks and fresh on others (the phase
-        jitters by the link's latency) put v·dt of length noise on the feedback — 1 mm at
-        0.5 m/s and 500 Hz, ~400 N on IPAnema's cables. In lockstep every step before the
-        SYNC has run and the grid is the cycle's: nothing to do."""
-        if self._loop is None:
-            return
-        if self._sync_locked:
-            self._advance(timestamp, to_sync=True)
-        elif self._next < timestamp:
+        for it. In lockstep every step before the SYNC has run: nothing to do."""
+        if self._loop is not None and self._next < timestamp:
             self._advance(timestamp - 1e-9)
 
-    def _advance(self, until: float, to_sync: bool = False) -> None:
-        """Every physics step whose grid time is at or before ``until``, then the readings;
-        ``to_sync``: a last step to ``until`` itself, and the grid from there. Heartbeats
-        and the drives' timers run on the loop's clock, the physics on its own grid: a
-        command that came after a step's grid time belongs to the next step."""
+    def _advance(self, until: float) -> None:
+        """Every physics step whose grid time is at or before ``until``, then the readings.
+        Heartbeats and the drives' timers run on the loop's clock, the physics on its own
+        grid: a command that came after a step's grid time belongs to the next step."""
         now = self.now()
         for network in self.networks.values():
             network.fire_due(now)
@@ -221,42 +197,29 @@ class Emulator:
             node.update(now)
         stepped = False
         while self._next <= until:
-            self._step_to(self._next)
+            temperature = self.plant.state.temperature_C.tolist()
+            if max(temperature) > OVER_TEMPERATURE_C:
+                for node, degrees in zip(self.winch_nodes, temperature, strict=True):
+                    if degrees > OVER_TEMPERATURE_C:
+                        node.fault(0x4310, 0x09, b"\x00")
+            self._command(self._next)
+            self.plant.step(self.dt)
+            self.steps += 1
             self._next += self.dt
-            stepped = True
-        if to_sync and until - self._stepped_to > SYNC_STEP_MIN_S:
-            self._step_to(until)
-            self._next = until + self.dt
-            due = until + self._sync_period_s
-            if self._next > due - SYNC_SLACK * self.dt:
-                self._next = due + SYNC_SLACK * self.dt
             stepped = True
         if stepped:
             self._publish()
 
-    def _step_to(self, when: float) -> None:
-        """One physics step from where the plant is to loop time ``when``."""
-        temperature = self.plant.state.temperature_C.tolist()
-        if max(temperature) > OVER_TEMPERATURE_C:
-            for node, degrees in zip(self.winch_nodes, temperature, strict=True):
-                if degrees > OVER_TEMPERATURE_C:
-                    node.fault(0x4310, 0x09, b"\x00")
-        h = when - self._stepped_to if self._sync_locked else self.dt
-        self._command(when, h)
-        self.plant.step(h)
-        self.steps += 1
-        self._stepped_to = when
-
-    def _command(self, now: float, h: float) -> None:
+    def _command(self, now: float) -> None:
         """Each winch node's CSP targets, handed to the plant in order as its time reaches
         them: the drive interpolates each over 0x60C2 (default the physics step) from its
         SYNC on (stamped at arrival, so SYNCs the loop handled late, together, still each
         begin where they came); a power state that stops the servo takes effect now. The
-        step of ``h`` s to loop time ``now`` covers [now − h, now]: loop time τ is plant time
+        step at loop time ``now`` covers [now − dt, now]: loop time τ is plant time
         τ − origin, and a SYNC at or before ``now`` has begun by the step's end."""
         plant = self.plant
         plant_now = plant.state.time_s
-        origin = now - h - plant_now
+        origin = now - self.dt - plant_now
         new, target, ff, enabled, period, start = self._commands
         states = [node.state for node in self.winch_nodes]  # mostly those of the last step
         if states != self._seen:

@@ -119,18 +119,18 @@ def test_syncs_the_loop_handled_late_together_still_begin_where_they_came() -> N
         node = em.winch_nodes[0]
         node.state, node.interpolation_period_s = PowerState.OPERATION_ENABLED, 0.001
         node.setpoints.append((0.001, 1000, 0))
-        em._command(0.001, em.dt)  # enabled at the target
+        em._command(0.001)  # enabled at the target
         em.plant.step(em.dt)
         return em
 
     on_time, late = emulator(), emulator()
     for now, counts in ((0.002, 2000), (0.003, 3000)):
         on_time.winch_nodes[0].setpoints.append((now, counts, 0))
-        on_time._command(now, on_time.dt)
+        on_time._command(now)
         on_time.plant.step(on_time.dt)
     late.plant.step(late.dt)  # the step to 2 ms: no SYNC handled yet
     late.winch_nodes[0].setpoints.extend([(0.002, 2000, 0), (0.003, 3000, 0)])
-    late._command(0.003, late.dt)
+    late._command(0.003)
     late.plant.step(late.dt)
     rows = slice(kn.SEGMENT, kn.SEGMENT + 4), slice(kn.PREVIOUS, kn.PREVIOUS + 4)
     for row in rows:
@@ -139,41 +139,3 @@ def test_syncs_the_loop_handled_late_together_still_begin_where_they_came() -> N
     assert start == pytest.approx(0.001)  # one period apart, as they came
     for em in (on_time, late):
         em.stop()
-
-
-@pytest.mark.parametrize("physics_hz", [500.0, 200.0])
-def test_on_a_real_clock_a_sync_at_any_phase_samples_the_world_at_its_arrival(
-    physics_hz: float,
-) -> None:
-    """Across processes a SYNC comes at any phase of the physics grid: the drives must
-    answer from the world at its arrival, not from a step up to a period older (v·dt of
-    length noise that flips with the link's jitter). The SYNC takes the step to its
-    arrival; the grid goes on from there (room's 200 Hz cycle, physics at 500 Hz), or, at
-    the cycle's own rate, the timer waits past the next SYNC due (one step a period); the
-    SYNCs of the other buses a few µs later take none."""
-    from simhw.emulator import SYNC_SLACK, SYNC_STEP_MIN_S, Emulator
-
-    async def main() -> None:
-        loop = asyncio.get_running_loop()
-        robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
-        em = Emulator(robot, seed=1, physics_rate_hz=physics_hz)
-        em.start(loop)
-        try:
-            start, plant_start = em._stepped_to, em.plant.state.time_s
-            await asyncio.sleep(2.4 * em.dt)
-            arrival = loop.time()
-            em._on_sync(0x80, b"", arrival)
-            assert em._stepped_to == arrival
-            assert em.plant.state.time_s - plant_start == pytest.approx(arrival - start, abs=1e-9)
-            period = 1 / robot.can.cycle_rate_hz
-            if physics_hz > robot.can.cycle_rate_hz:
-                assert em._next == pytest.approx(arrival + em.dt)
-            else:
-                assert em._next == pytest.approx(arrival + period + SYNC_SLACK * em.dt)
-            steps = em.steps
-            em._on_sync(0x80, b"", arrival + 0.5 * SYNC_STEP_MIN_S)  # the next bus's SYNC
-            assert (em.steps, em._stepped_to) == (steps, arrival)
-        finally:
-            em.stop()
-
-    asyncio.run(main())

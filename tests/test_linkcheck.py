@@ -3,6 +3,8 @@ delivers the answers (ticks lacking a frame ≤ 0.5 %, missed deadlines ≤ 0.5 
 
 from __future__ import annotations
 
+import dataclasses
+
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.linkcheck import LinkCheck, check_link
@@ -48,3 +50,15 @@ def test_a_link_that_loses_frames_does_not() -> None:
     assert check.incomplete > 0.005 * check.ticks
     text = check.summary()
     assert f"{check.incomplete} of 200 ticks lacked a frame" in text and "limit 0.5 %" in text
+
+
+def test_a_link_whose_round_trip_and_tick_leave_too_little_of_the_period_does_not() -> None:
+    """Every answer in, yet the rehearsed tick (here: as if 4.5 ms) plus the round trip the
+    check measured leave less than 40 % of the 5 ms period free: a move would overrun."""
+    check, _ = _check(None)
+    assert check.exchange_p99_s > 0
+    slow = dataclasses.replace(check, tick_p99_s=4.5e-3)
+    fast = dataclasses.replace(check, tick_p99_s=1e-4)
+    assert fast.fits and not slow.fits
+    total = 100 * (check.exchange_p99_s + 4.5e-3) * 200
+    assert f"= {total:.0f} % of the period (limit 60 %)" in slow.summary()

@@ -24,13 +24,12 @@ from __future__ import annotations
 import asyncio
 from dataclasses import dataclass
 
+from gateway.linkcheck import FREE_SHARE
 from gateway.profile.canplan import bus_budgets
 from gateway.profile.schema import Robot
 from tools.bench_cycle import bench_cycle
 from tools.bench_realtime import Scheduling, measure_embedded
 
-FREE_SHARE = 0.4
-"""Share of the period that must stay free at the tick's p99."""
 REHEARSAL_TICKS = 300
 """Ticks rehearsed in lockstep (at least 0.5 s): enough for a p99 that is not the maximum."""
 REALTIME_S = 1.5
@@ -48,6 +47,9 @@ class RateError(ValueError):
 class RateChoice:
     rate_hz: float
     why: str
+    tick_p99_s: float | None = None
+    """The tick's own p99 as rehearsed (the gateway's part against real drives); None when
+    not rehearsed. The link check adds the link's round trip to it."""
 
 
 def with_rate(robot: Robot, rate_hz: float) -> Robot:
@@ -161,6 +163,7 @@ def choose_rate(
                             rate,
                             f"real-time tick p99 {_share(held, period)}, {limit}; lockstep "
                             f"p99 {p99 * 1e6:.0f} µs; " + ", ".join(notes),
+                            held,
                         )
                     verdict = f"{rate:g} Hz too fast in real time (tick p99 {_share(held, period)})"
         elif p99 > budget:
@@ -175,7 +178,7 @@ def choose_rate(
                 verdict = f"{rate:g} Hz: the rehearsal there failed ({str(error)[:160]})"
             else:
                 return RateChoice(
-                    rate, f"tick p99 {_share(p99, period)}, {limit}; " + ", ".join(notes)
+                    rate, f"tick p99 {_share(p99, period)}, {limit}; " + ", ".join(notes), p99
                 )
         if requested_hz is not None:
             raise RateError(

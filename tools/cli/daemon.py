@@ -128,6 +128,7 @@ def run_cmd(
         None if no_record else record,
         *scheduling,
         rate_why=choice.why,
+        tick_p99_s=choice.tick_p99_s,
         zenoh=settings,
         calibration=calibration_record,
         surveyed=surveyed,
