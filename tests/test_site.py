@@ -135,8 +135,11 @@ def test_two_robots_through_one_router(tmp_path: Path) -> None:
             router = start_router(["--listen", router_ep])
             reply = send_command("planar-2", "pretension", {}, [router_ep], key, 15.0)
             assert reply["ok"] is True, reply
-            deadline = time.monotonic() + 10
-            while ticks.last() == before and time.monotonic() < deadline:
+            # the first state message that crossed the new router (one still in flight
+            # through the old one when it went is no measure of the outage)
+            back = time.monotonic()
+            deadline = back + 10
+            while ticks.last()[0] < back and time.monotonic() < deadline:
                 time.sleep(0.05)
             after = ticks.last()
             rate = (after[1] - before[1]) / (after[0] - before[0])
