@@ -13,15 +13,17 @@ Both apply to the calling thread and to the threads it starts later (Linux seman
 loop thread just before the cycle runs, after its other threads exist.
 
 The daemon pins by default (``--cpus auto``): its own core when the process may use two
-or more. SCHED_FIFO only when asked for (``--rt-priority 50``, or ``auto``:
-:data:`DEFAULT_PRIORITY` when permitted): the ticker spins to each deadline, and a
-SCHED_FIFO thread that spins starves every ordinary thread that wakes on its core (an
-emulator process, the softirq work of a CAN interface) until the load balancer moves it.
-Measured against the emulator process at 500 Hz (ipanema1, 2 cores): with no scheduling
-2 of 2 runs ended in a snag fault (the platform stopping and going behind late ticks);
+or more, and runs SCHED_FIFO there when permitted (``--rt-priority auto``, the default:
+:data:`DEFAULT_PRIORITY`; unpinned it stays ordinary, since a SCHED_FIFO thread would then
+starve whatever shares its core). The ticker sleeps to 100 µs before each deadline and
+spins only that long. An emulator process takes the other cores at
+:data:`EMULATOR_PRIORITY` (it sleeps between frames). Measured against the emulator process
+at 500 Hz (ipanema1, 2 cores): with no scheduling 2 of 2 runs ended in a snag fault;
 pinned, 3 of 4 ran without a fault (0.3–0.6 % overruns); pinned at SCHED_FIFO 50 with the
 emulator left unpinned, a feedback_missing fault (its threads waited behind the spinning
-cycle); with the emulator pinned to the other core as well, 0.02 %.
+cycle); with the emulator pinned to the other core as well, 0.02 %; both at the defaults,
+beside a ``cdpr-gateway cmd`` starting on the same cores, 0.0 % (ordinary: 5 % at 400 Hz
+and a pretension fault).
 """
 
 from __future__ import annotations
