@@ -10,6 +10,8 @@ its constructor (the frame passed them, or was built to).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import can
 
 EXTENDED, REMOTE, ERROR, FD, BRS, ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
@@ -30,6 +32,12 @@ def flags_of(msg: can.Message) -> int:
         | (BRS if msg.bitrate_switch else 0)
         | (ESI if msg.error_state_indicator else 0)
     )
+
+
+def refuse_fd(batch: Sequence[Frame], where: str) -> None:
+    """:class:`can.CanOperationError` if ``batch`` holds an FD frame (for a classical bus)."""
+    if any(flags & FD for _, _, flags in batch):
+        raise can.CanOperationError(f"{where}: CAN FD frame on a classical bus")
 
 
 def frame_of(msg: can.Message) -> Frame:

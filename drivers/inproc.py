@@ -240,8 +240,8 @@ class InProcessBus(can.BusABC):
         must be ``bytes``, which every receiver shares."""
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
-        if self._classic and any(flags & frames.FD for _, _, flags in batch):
-            raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
+        if self._classic:
+            frames.refuse_fd(batch, self.channel_info)
         wire = _timing.get(self.channel)
         if wire is not None:
             wire.carry(self, batch)

@@ -251,8 +251,8 @@ class SeqpacketBus(can.BusABC):
         self.send_frames([frames.frame_of(m) for m in msgs])
 
     def send_frames(self, batch: Sequence[Frame]) -> None:
-        if self._classic and any(flags & frames.FD for _, _, flags in batch):
-            raise can.CanOperationError(f"{self.channel_info}: CAN FD frame on a classical bus")
+        if self._classic:
+            frames.refuse_fd(batch, self.channel_info)
         self._link.send(batch)
 
     def set_callback(
