@@ -24,6 +24,7 @@ from urllib.parse import urlparse
 import can
 
 from drivers import frames
+from drivers.seqpacket import check_path
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +58,6 @@ class BusUrl:
                     "(127.0.0.1 or localhost); use a zenoh router to join machines"
                 )
         if scheme == "unix":
-            from drivers.seqpacket import check_path
-
             try:
                 check_path(channel)
             except ValueError as error:

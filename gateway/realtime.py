@@ -55,8 +55,8 @@ def auto_emulator_cpus() -> list[int] | None:
     there are two or more: an emulator process there answers the SYNCs without waiting for
     the cycle to leave its core (ipanema1 at 1 kHz over unix sockets: 1.4 % of the ticks
     lacked a frame pinned so, 2.0 % unpinned)."""
-    allowed = sorted(os.sched_getaffinity(0))
-    return allowed[:-1] if len(allowed) >= 2 else None
+    cycle = auto_cpus()
+    return None if cycle is None else sorted(os.sched_getaffinity(0) - set(cycle))
 
 
 def auto_priority(

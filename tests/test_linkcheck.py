@@ -53,12 +53,15 @@ def test_a_link_that_loses_frames_does_not() -> None:
 
 
 def test_a_link_whose_round_trip_and_tick_leave_too_little_of_the_period_does_not() -> None:
-    """Every answer in, yet the rehearsed tick (here: as if 4.5 ms) plus the round trip the
-    check measured leave less than 40 % of the 5 ms period free: a move would overrun."""
+    """Every answer in, yet the rehearsed tick plus the round trip leave less than 40 % of
+    the 5 ms period free: a move would overrun. The check measures the round trip (here
+    on the wall clock of a lockstep run, so the rule is shown with a round trip set)."""
     check, _ = _check(None)
     assert check.exchange_p99_s > 0
-    slow = dataclasses.replace(check, tick_p99_s=4.5e-3)
-    fast = dataclasses.replace(check, tick_p99_s=1e-4)
+    at = dataclasses.replace(check, exchange_p99_s=1e-3)
+    fast = dataclasses.replace(at, tick_p99_s=1.9e-3)  # 2.9 ms of the 3 ms budget
+    slow = dataclasses.replace(at, tick_p99_s=2.1e-3)  # 3.1 ms
     assert fast.fits and not slow.fits
-    total = 100 * (check.exchange_p99_s + 4.5e-3) * 200
-    assert f"= {total:.0f} % of the period (limit 60 %)" in slow.summary()
+    assert "round trip p99 1000 µs + tick p99 2100 µs = 62 % of the period (limit 60 %)" in (
+        slow.summary()
+    )

@@ -107,7 +107,9 @@ async def run_sim(
     served: list[SeqpacketServer | ServedBus] = []
     if serve is not None:
         if serve not in SERVE_TRANSPORTS:
-            raise ValueError(f"--serve {serve!r}: expected one of {', '.join(SERVE_TRANSPORTS)}")
+            raise ValueError(
+                f"--serve-over {serve!r}: expected one of {', '.join(SERVE_TRANSPORTS)}"
+            )
         for bus in robot.can.buses:
             if not bus.url.startswith("virtual:"):
                 raise ValueError(

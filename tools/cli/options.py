@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -53,14 +54,11 @@ def cpus_arg(text: str | None) -> list[int] | None:
         fail(str(error), 2)
 
 
-def emulator_cpus(text: str | None) -> list[int] | None:
-    """An emulator process's --cpus: auto (the CPUs the cycle's auto leaves), none or a
-    list."""
-    from gateway.realtime import auto_emulator_cpus
-
+def _pinned(text: str, auto: Callable[[], list[int] | None]) -> list[int] | None:
+    """A --cpus value: auto (``auto()``), none, or a CPU list."""
     if text == "auto":
-        return auto_emulator_cpus()
-    return None if text in (None, "none") else cpus_arg(text)
+        return auto()
+    return None if text == "none" else cpus_arg(text)
 
 
 def priority_arg(text: str, pinned: list[int] | None, default: int, who: str) -> int | None:
@@ -85,7 +83,7 @@ def cycle_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, int
     """The cycle's --cpus/--rt-priority (auto, none/off or values); a fallback is said."""
     from gateway.realtime import DEFAULT_PRIORITY, auto_cpus
 
-    pinned = auto_cpus() if cpus == "auto" else None if cpus == "none" else cpus_arg(cpus)
+    pinned = _pinned(cpus, auto_cpus)
     return pinned, priority_arg(rt_priority, pinned, DEFAULT_PRIORITY, "the cycle")
 
 
@@ -93,9 +91,9 @@ def emulator_scheduling(cpus: str, rt_priority: str) -> tuple[list[int] | None, 
     """An emulator process's --cpus/--rt-priority: by default the cores the cycle leaves,
     SCHED_FIFO below the cycle's priority when permitted (it sleeps between frames: it
     answers the SYNCs at once and takes nothing from anyone when idle)."""
-    from gateway.realtime import EMULATOR_PRIORITY
+    from gateway.realtime import EMULATOR_PRIORITY, auto_emulator_cpus
 
-    pinned = emulator_cpus(cpus)
+    pinned = _pinned(cpus, auto_emulator_cpus)
     return pinned, priority_arg(rt_priority, pinned, EMULATOR_PRIORITY, "the emulator")
 
 
