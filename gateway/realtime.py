@@ -13,17 +13,17 @@ Both apply to the calling thread and to the threads it starts later (Linux seman
 loop thread just before the cycle runs, after its other threads exist.
 
 The daemon pins by default (``--cpus auto``): its own core when the process may use two
-or more, and runs SCHED_FIFO there when permitted (``--rt-priority auto``, the default:
-:data:`DEFAULT_PRIORITY`; unpinned it stays ordinary, since a SCHED_FIFO thread would then
-starve whatever shares its core). The ticker sleeps to 100 µs before each deadline and
-spins only that long. An emulator process takes the other cores at
-:data:`EMULATOR_PRIORITY` (it sleeps between frames). Measured against the emulator process
-at 500 Hz (ipanema1, 2 cores): with no scheduling 2 of 2 runs ended in a snag fault;
-pinned, 3 of 4 ran without a fault (0.3–0.6 % overruns); pinned at SCHED_FIFO 50 with the
-emulator left unpinned, a feedback_missing fault (its threads waited behind the spinning
-cycle); with the emulator pinned to the other core as well, 0.02 %; both at the defaults,
-beside a ``cdpr-gateway cmd`` starting on the same cores, 0.0 % (ordinary: 5 % at 400 Hz
-and a pretension fault).
+or more. SCHED_FIFO only when asked for (``--rt-priority 50``, or ``auto``:
+:data:`DEFAULT_PRIORITY` when pinned and permitted): with the embedded emulator at SCHED_FIFO
+50, SkyCam's `make run` tour ended 2 of 2 times in a snag fault that ordinary priority did
+not raise (cause not found; see the closing note). An emulator process (``sim``) takes the
+other cores at :data:`EMULATOR_PRIORITY` by default, when permitted (it sleeps between
+frames). Measured against the emulator process at 500 Hz (ipanema1, 2 cores): with no
+scheduling 2 of 2 runs ended in a snag fault; pinned, 3 of 4 ran without a fault (0.3–0.6 %
+overruns); pinned at SCHED_FIFO 50 with the emulator left unpinned, a feedback_missing
+fault (its threads waited behind the spinning cycle); with the emulator pinned to the other
+core as well, 0.02 %. At today's defaults (cycle pinned, emulator pinned at SCHED_FIFO 40)
+5 of 5 moves of a served tour held with no verdict.
 """
 
 from __future__ import annotations

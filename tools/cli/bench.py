@@ -241,7 +241,7 @@ def bench_realtime_cmd(
         bool, typer.Option(help="The emulator in this process (in-process buses), not its own.")
     ] = False,
     cpus: CpusOpt = "auto",
-    rt_priority: RtPriorityOpt = "auto",
+    rt_priority: RtPriorityOpt = "off",
     sim_cpus: Annotated[
         str,
         typer.Option(

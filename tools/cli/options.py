@@ -37,8 +37,8 @@ RtPriorityOpt = Annotated[
     str,
     typer.Option(
         "--rt-priority",
-        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto (the "
-        "default): 50 when it is pinned to a core of its own and permitted; off.",
+        help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: 50 when it "
+        "is pinned to a core of its own and permitted; off (the default).",
     ),
 ]
 
