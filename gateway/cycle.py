@@ -58,7 +58,7 @@ from gateway.supervision import Causes, MonitorSet, Watch
 from gateway.ticker import Ticker
 from gateway.trajectory import Plan, Sample
 
-_DRIVES_OFF = frozenset({Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ENABLED, Mode.ESTOP})
+_DRIVES_OFF = frozenset({Mode.CONFIGURED, Mode.UNCONFIGURED, Mode.ESTOP})
 """States without a distribution: the desired tensions are the measured ones."""
 
 
@@ -446,6 +446,9 @@ class Cycle:
         motion, tension = self.motion, self.tension
         if self.mode in _DRIVES_OFF:
             tension.hold(views.tension_N(self.degraded), self.active)
+            return
+        if self.mode is Mode.ENABLED:
+            tension.keep(self.active)
             return
         pose_mode = motion.pose_mode
         pose = self.procedures.distribution_pose()

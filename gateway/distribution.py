@@ -104,6 +104,14 @@ class Distribution:
         desired tensions are the measured ones."""
         self.desired_N = np.where(active, np.nan_to_num(measured_N), 0.0)
 
+    def keep(self, active: np.ndarray) -> None:
+        """The drives hold the lengths without a distribution (enabled): the desired
+        tensions, and so the torque feed-forward τ = ρ·t_d/g, stay those of the tick the
+        drives took the load. A feed-forward that followed the measured tension would close
+        a tension loop of unit gain through the link's delay (two ticks across processes):
+        CoGiRo's ±20 N bounce at 200 Hz grew to a slack cable in 1.7 s."""
+        self.desired_N = np.where(active, self.desired_N, 0.0)
+
     def update(
         self,
         now_s: float,

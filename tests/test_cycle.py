@@ -8,13 +8,14 @@ import asyncio
 import numpy as np
 import pytest
 
+from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
-from simhw.lockstep import Rig
+from simhw.lockstep import Rig, on_inproc_buses
 from tests.conftest import PROFILES
 from tests.cycle_rig import ROOM, run_ready, verdicts
 
@@ -319,3 +320,51 @@ def test_a_tick_names_its_root_cause_first_and_repeats_no_consequence() -> None:
     assert again.reported == [] and causes.repeated == 1
     causes.clear()
     assert [v.cause for v in reaction([slack], causes, names).reported] == [None]
+
+
+def test_enabled_drives_hold_the_load_they_took_without_a_tension_loop() -> None:
+    """Enabled (lengths held as read, no distribution) on CoGiRo at 200 Hz with the
+    feedback a tick late, as across processes: the torque feed-forward stays the tension
+    of the tick the drives took the load, and the parked platform's bounce dies out
+    instead of growing (the feed-forward had followed the measured tension — a tension
+    loop of unit gain through two ticks of delay — and the bounce grew from ±20 N to a
+    slack cable and a false snag verdict 1.7 s after enable)."""
+    cogiro = load_profile(PROFILES / "cogiro.yaml")
+    robot = on_inproc_buses(
+        cogiro.model_copy(
+            update={
+                "can": cogiro.can.model_copy(
+                    update={"cycle_rate_hz": 200.0, "feedback_latency_ticks": 1}
+                )
+            }
+        )
+    )
+
+    async def main() -> None:
+        rig = await Rig.start(robot, seed=7, start_up=False)
+        cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
+        await cycle.configure()
+        task = asyncio.create_task(cycle.run())
+        try:
+            await asyncio.sleep(0.1)
+            assert (await cycle.command("enable")).ok
+            await asyncio.sleep(0.05)
+            taken = cycle.tension_desired_N.copy()
+            spans = []
+            for _ in range(6):  # 3 s in half-second windows
+                lows, highs = np.full(cycle.n, np.inf), np.full(cycle.n, -np.inf)
+                for _ in range(100):
+                    await asyncio.sleep(cycle.period_s)
+                    t = cycle.feedback.tension_N[: cycle.n]
+                    lows, highs = np.minimum(lows, t), np.maximum(highs, t)
+                spans.append(float(np.max(highs - lows)))
+            assert cycle.mode is Mode.ENABLED, [e.message for e in cycle.events]
+            np.testing.assert_array_equal(cycle.tension_desired_N, taken)
+            assert spans[-1] <= spans[0] + 5.0, spans  # dies out, never grows
+            assert spans[-1] < 60.0, spans
+        finally:
+            cycle.request_stop()
+            await task
+            rig.close()
+
+    run_lockstep(main())
