@@ -352,7 +352,7 @@ class Cycle:
     def _catch_up(self, sync_s: float) -> None:
         """Resume after missed deadlines: the setpoints were made for ``motion.cmd_s``; this
         tick's SYNC is on the grid again at ``sync_s``. Meanwhile the drives ran their
-        targets on at their last rate for up to ``can.extrapolation_periods``, then held;
+        targets on at their last rate for up to ``can.extrapolation_s``, then held;
         the motion resumes from that state (:meth:`Motion.resume`) — a stale target would
         send the drives back (0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class
         cables)."""
@@ -360,7 +360,7 @@ class Cycle:
         ahead = sync_s - motion.cmd_s
         if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
             return
-        run_on = min(ahead, self.robot.can.extrapolation_periods * self.period_s)
+        run_on = min(ahead, self.robot.can.extrapolation_s)
         held = ahead > run_on + 1e-9
         motion.resume(sync_s, run_on, held)
         self.tension.run_on(run_on / self.period_s)

@@ -213,7 +213,7 @@ def test_a_silent_node_is_a_comms_fault_and_estop_reset_recovers() -> None:
 
 
 def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> None:
-    """Three deadlines missed mid-move with can.extrapolation_periods 1: the drives ran
+    """Three deadlines missed mid-move with can.extrapolation_s one period: the drives ran
     their targets on for one period at their rate, then held. The tick after them starts
     from there, at rest — in pose and in cable length — and the plan is planned again from
     that state to the same target (no stale target, no jump to where the old plan got)."""
@@ -224,7 +224,7 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
         assert (await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})).ok
         await asyncio.sleep(0.6)
         assert cycle.mode is Mode.MOVING and cycle.plan is not None
-        assert cycle.robot.can.extrapolation_periods == 1
+        assert cycle.robot.can.extrapolation_s == cycle.period_s
         t, period = cycle.motion.cmd_s, cycle.period_s
         pose, cable = cycle.pose_cmd, cycle.cable_cmd
         assert pose.velocity[0] == pytest.approx(0.1, rel=0.01)
@@ -241,12 +241,14 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
         np.testing.assert_allclose(plan.at(plan.start_s).position, cycle.pose_cmd.position)
         np.testing.assert_allclose(plan.at(plan.start_s + plan.duration_s).position, target)
 
-    one = ROOM.model_copy(update={"can": ROOM.can.model_copy(update={"extrapolation_periods": 1})})
+    one = ROOM.model_copy(
+        update={"can": ROOM.can.model_copy(update={"extrapolation_s": 1 / ROOM.can.cycle_rate_hz})}
+    )
     run_ready(body, robot=one)
 
 
 def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
-    """Two deadlines missed with the default 10 periods of extrapolation: the command is the
+    """Two deadlines missed with the default 50 ms of extrapolation: the command is the
     last one run on at its rate, still moving, and the plan goes on from there."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
@@ -254,7 +256,7 @@ def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
         target[0] += 0.1
         assert (await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})).ok
         await asyncio.sleep(0.6)
-        assert cycle.robot.can.extrapolation_periods == 10
+        assert cycle.robot.can.extrapolation_s == 0.05
         t, period = cycle.motion.cmd_s, cycle.period_s
         pose, cable = cycle.pose_cmd, cycle.cable_cmd
         cycle._catch_up(t + 2 * period)

@@ -362,8 +362,8 @@ def test_feedback_missing_faults_after_the_profile_timeout_in_whole_ticks(
     ("line", "message"),
     [
         ("feedback_timeout_s: -1", r"can.feedback_timeout_s.*greater than 0"),
-        ("extrapolation_periods: -1", r"can.extrapolation_periods.*greater than or equal to 0"),
-        ("extrapolation_periods: 101", r"can.extrapolation_periods.*less than or equal to 100"),
+        ("extrapolation_s: -0.01", r"can.extrapolation_s.*greater than or equal to 0"),
+        ("extrapolation_s: 2", r"can.extrapolation_s.*less than or equal to 1"),
     ],
 )
 def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields(
@@ -371,7 +371,7 @@ def test_the_feedback_timeout_and_drive_extrapolation_are_checked_profile_fields
 ) -> None:
     from gateway.profile.loader import ProfileError
 
-    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_periods == 10
+    assert ROBOT.can.feedback_timeout_s == 0.05 and ROBOT.can.extrapolation_s == 0.05
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         (PROFILES / "ipanema1.yaml")

@@ -159,11 +159,11 @@ def test_capstan_friction_depends_on_the_direction() -> None:
 
 def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> None:
     """The drive moves its target 0 → 0.01 rad over the 10 ms interpolation period, on at
-    the same rate for ten more periods (the default can.extrapolation_periods) while no
-    new SYNC comes, then holds where that got it: the segment is a function of time,
-    whatever the physics step."""
+    the same rate for 50 ms more (the default can.extrapolation_s: ten periods at this
+    10 ms) while no new SYNC comes, then holds where that got it: the segment is a
+    function of time, whatever the physics step."""
     plant = Plant(model_of("ipanema1"))
-    assert plant.model.profile.can.extrapolation_periods == 10
+    assert plant.model.profile.can.extrapolation_s == 0.05
     only_0, zeros = np.arange(8) == 0, np.zeros(8)
     plant.command(zeros, zeros, only_0, 0.01, new=only_0)  # enabled, at rest at 0
     plant.command(zeros + 0.01, zeros, only_0, 0.01, new=only_0)
@@ -174,19 +174,19 @@ def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> Non
     assert seen[5] == pytest.approx((0.005, 1.0))
     assert seen[10] == pytest.approx((0.01, 1.0))
     assert seen[15] == pytest.approx((0.015, 1.0))  # the next SYNC is late: extrapolated
-    assert seen[65] == pytest.approx((0.065, 1.0))
-    assert seen[105] == pytest.approx((0.105, 1.0))
-    assert seen[115] == pytest.approx((0.11, 0.0)) and seen[120] == seen[115]  # held
+    assert seen[55] == pytest.approx((0.055, 1.0))
+    assert seen[65] == pytest.approx((0.06, 0.0)) and seen[120] == seen[65]  # held
 
 
-@pytest.mark.parametrize("periods", [0, 2])
-def test_a_drive_extrapolates_as_many_periods_as_the_profile_says(periods: int) -> None:
-    """can.extrapolation_periods: 0 holds the target once its period is over, 2 runs on
-    at the segment's rate for two more periods (to 0.03 rad), then holds."""
+@pytest.mark.parametrize("run_on_s", [0.0, 0.02, 0.025])
+def test_a_drive_extrapolates_as_long_as_the_profile_says(run_on_s: float) -> None:
+    """can.extrapolation_s: 0 holds the target once its 10 ms period is over; 20 ms runs
+    on at the segment's 1 rad/s for two more periods (to 0.03 rad), 25 ms for two and a
+    half (a time, not a count of periods: to 0.035 rad), then holds."""
     model = model_of("ipanema1")
     robot = model.profile
     robot = robot.model_copy(
-        update={"can": robot.can.model_copy(update={"extrapolation_periods": periods})}
+        update={"can": robot.can.model_copy(update={"extrapolation_s": run_on_s})}
     )
     plant = Plant(RobotModel.from_profile(robot))
     only_0, zeros = np.arange(8) == 0, np.zeros(8)
@@ -194,5 +194,5 @@ def test_a_drive_extrapolates_as_many_periods_as_the_profile_says(periods: int) 
     plant.command(zeros + 0.01, zeros, only_0, 0.01, new=only_0)
     for _ in range(40):
         plant.step(0.001)
-    held = 0.01 * (1 + periods)
+    held = 0.01 + 1.0 * run_on_s
     assert (plant.target_motor_rad[0], plant.target_rate[0]) == pytest.approx((held, 0.0))

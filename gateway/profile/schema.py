@@ -142,15 +142,17 @@ class CanTopology(Strict):
     """Each node sends its slow status (velocity, mode, error code) every k-th cycle."""
     heartbeat_period_s: Annotated[float, Field(gt=0, le=10)] = 0.1
     """Producer heartbeat of every drive; silence for 1.5× this is a lost node."""
-    extrapolation_periods: Annotated[int, Field(ge=0, le=100)] = 10
-    """Periods a drive runs its CSP target on at the last rate when no SYNC comes (then it
-    holds; 0: it holds at once). The emulated drives do this; the cycle runs its command on
-    to a late SYNC and delays its plans after missed ticks by the rest, so that motion
-    resumes where the drives are. A hold mid-move stops every motor at once while the
-    platform moves on: k·v·T on stiff cables, 100–250 N on room-4x4x3 after a 25 ms stall
-    at 0.5 m/s. 10 (50 ms at 200 Hz, 10 ms at 1 kHz) rides out the stalls of a loaded
-    machine (a collection, another process on the core) without a hold; a gateway that is
-    gone leaves the drives running on this long before they hold."""
+    extrapolation_s: Annotated[float, Field(ge=0, le=1)] = 0.05
+    """Time a drive runs its CSP target on at the last rate after its interpolation period
+    when no SYNC comes (then it holds; 0: it holds at once). The emulated drives do this;
+    the cycle runs its command on to a late SYNC and delays its plans after missed ticks
+    by the rest, so that motion resumes where the drives are. A hold mid-move stops every
+    motor at once while the platform moves on: k·v·T on stiff cables, 100–250 N on
+    room-4x4x3 after a 25 ms stall at 0.5 m/s, every cable slack or at 300–1100 N on
+    IPAnema after a 13 ms stall at 1 kHz. A time, not a count of periods (10 periods were
+    10 ms at 1 kHz): 50 ms rides out the stalls of a loaded machine (a collection,
+    another process on the core) at any rate; a gateway that is gone leaves the drives
+    running on this long before they hold, the same as ``feedback_timeout_s``."""
     feedback_timeout_s: Annotated[float, Field(gt=0, le=1)] = 0.05
     """An axis whose feedback frames stay away this long (in whole ticks, at least 2)
     faults: the cycle is blind on it. The drives hold their last segment meanwhile. A

@@ -104,7 +104,7 @@ AXIS_ROWS = (
     "creep_m_per_s",
     "level_wind_drift_m_s",
     "drum_at_lay_start",
-    "extrapolation_periods",
+    "extrapolation_s",
 )
 (
     MOTOR,
@@ -148,7 +148,7 @@ ENABLED, LEVEL_WIND_ENABLED, BROKEN, STALLED, RIDING, SATURATED = range(len(FLAG
 def segment_at(axes: np.ndarray, row: int, i: int, t: float) -> tuple[float, float]:
     """Target (rad) and its rate (rad/s) at plant time t on the linear CSP segment stored
     from ``row`` (from, to, start, period) of axis i: from → to over the period, then on at
-    the same rate for up to ``EXTRAPOLATION`` more periods while the next SYNC is late (the
+    the same rate for up to ``EXTRAPOLATION`` more seconds while the next SYNC is late (the
     drive extrapolates, as CSP drives may when a target does not come in time; 0: it holds
     the target), then held there."""
     start, period = axes[row + 2, i], axes[row + 3, i]
@@ -157,10 +157,10 @@ def segment_at(axes: np.ndarray, row: int, i: int, t: float) -> tuple[float, flo
         return b, 0.0
     if t <= start:
         return a, 0.0
-    n = axes[EXTRAPOLATION, i]
-    if t >= start + (1.0 + n) * period:  # held where the extrapolation got
-        return b + n * (b - a), 0.0
+    run_on = axes[EXTRAPOLATION, i]
     rate = (b - a) / period
+    if t >= start + period + run_on:  # held where the extrapolation got
+        return b + rate * run_on, 0.0
     return a + rate * (t - start), rate
 
 

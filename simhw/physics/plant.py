@@ -166,7 +166,7 @@ class Plant:
         n = model.n_cables
         self.pattern = model.pattern
         self.axes = np.zeros((len(kn.AXIS_ROWS), n))
-        self.axes[kn.EXTRAPOLATION] = robot.can.extrapolation_periods
+        self.axes[kn.EXTRAPOLATION] = robot.can.extrapolation_s
         self.flags = np.zeros((len(kn.FLAG_ROWS), n), dtype=bool)
         winches = [c.winch for c in robot.cables]
         self.gear = np.array([w.gear_ratio for w in winches])
