@@ -147,6 +147,56 @@ def test_homing_finds_pose_and_offsets_from_excursions() -> None:
     assert np.abs(fit.offsets_m - offsets).max() < 1e-9
 
 
+def test_homing_on_a_symmetric_geometry_adds_the_box_corners() -> None:
+    """SkyCam's four masts at one height, the camera under their centre: the ± pairs along
+    the axes leave the offsets and a pose shift traded off at any excursion (the design is
+    refused, naming an offset), the tetrahedron of box corners after them fixes both."""
+    model = model_of("skycam-4")
+    c = model.profile.commissioning.model_copy(update={"excursion_m": 3.0})
+    axes, corners = excursions(model, c), excursions(model, c, corners=True)
+    assert len(axes) == 8 and len(corners) == 12
+    assert {tuple(np.sign(d)) for d in corners[7:11]} == {
+        (1, 1, 1),
+        (1, -1, -1),
+        (-1, 1, -1),
+        (-1, -1, 1),
+    }
+    tension = np.full(model.n_cables, 100.0)
+
+    def condition(design: np.ndarray) -> float:
+        return design_condition(
+            model.geometry,
+            model.home_pose + design,
+            model.axial_stiffness_N,
+            tension,
+            model.cable_names,
+            model.pattern.pose_names,
+            base=False,
+        )
+
+    with pytest.raises(UnidentifiableError, match=r"\.offset is not identifiable"):
+        condition(axes)
+    assert condition(corners) < 1e4
+    rng = np.random.default_rng(5)
+    start = model.home_pose + np.array([0.07, -0.05, 0.04])
+    offsets = rng.uniform(-2.0, 2.0, model.n_cables)
+    samples = measure(model.geometry, model, [start + d for d in corners], offsets, rng)
+    guessed = [
+        RestSample(s.drum_length_m, s.tension_N, model.home_pose + d)
+        for s, d in zip(samples, corners, strict=True)
+    ]
+    fit = identify(
+        model.geometry,
+        guessed,
+        model.axial_stiffness_N,
+        model.cable_names,
+        model.pattern.pose_names,
+        base=False,
+    )
+    assert np.abs(fit.poses[-1] - start).max() < 1e-6
+    assert np.abs(fit.offsets_m - offsets).max() < 1e-6
+
+
 def test_analytic_jacobian_equals_finite_differences() -> None:
     model = model_of("ipanema1")
     rng = np.random.default_rng(4)

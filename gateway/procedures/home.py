@@ -6,7 +6,9 @@ lengths only up to an offset each. From where it rests, the platform is moved in
 by ± ``excursion`` along each pose axis (the length changes that the profile's geometry
 predicts at the first estimate), with the tension loop of pretension on top, so that every
 cable stays at the distribution of the pose it is meant to be at; at each rest pose the
-drum lengths ρθ and tensions are averaged. K = 2·dof + 2 rest poses give K·N length
+drum lengths ρθ and tensions are averaged (where the ± pairs leave the pose open on a
+symmetric geometry, the corners of the position box follow them: :func:`excursions`).
+K = 2·dof + 2 rest poses give K·N length
 equations for N offsets and K·dof pose coordinates (:func:`gateway.model.identify.identify`
 with the anchors fixed) — determined when K·(N − dof) ≥ N, so a robot with no more cables
 than pose coordinates cannot home this way (refused). Re-tension is the same measurement:
@@ -15,6 +17,7 @@ the offsets found minus those in use are each cable's creep since the last refer
 
 from __future__ import annotations
 
+import itertools
 from enum import Enum, auto
 from typing import Any
 
@@ -43,8 +46,15 @@ class _Phase(Enum):
     SOLVE = auto()
 
 
-def excursions(model: RobotModel, commissioning: Commissioning) -> np.ndarray:
-    """(K, dof) pose offsets from the start: 0, then ± along each axis, then 0 again."""
+def excursions(
+    model: RobotModel, commissioning: Commissioning, corners: bool = False
+) -> np.ndarray:
+    """(K, dof) pose offsets from the start: 0, then ± along each axis, with ``corners``
+    then the corners of the position box with an even number of minus signs (a
+    tetrahedron in 3-D), then 0 again. The ± pairs about a symmetric geometry leave the
+    offsets and a pose shift traded off exactly, at any excursion (SkyCam's four masts at
+    one height: condition 1e16 at ±1 m and ±3 m); the corners break that symmetry
+    (condition 4.5e3 at ±3 m)."""
     dof, dim = model.pattern.dof, model.pattern.dim
     rows = [np.zeros(dof)]
     for axis in range(dof):
@@ -53,6 +63,12 @@ def excursions(model: RobotModel, commissioning: Commissioning) -> np.ndarray:
             row = np.zeros(dof)
             row[axis] = sign * step
             rows.append(row)
+    if corners:
+        for signs in itertools.product((1.0, -1.0), repeat=dim):
+            if np.prod(signs) > 0:
+                row = np.zeros(dof)
+                row[:dim] = commissioning.excursion_m * np.array(signs)
+                rows.append(row)
     rows.append(np.zeros(dof))
     return np.array(rows)
 
@@ -99,8 +115,12 @@ class Home:
         if not np.all(ctx.active):
             return "every cable must be active (a dropped cable has no length to fit)"
         self._origin = ctx.held_pose.copy()
-        refusal = self._unidentifiable(ctx.tension_desired_N)
-        if refusal is not None:
+        for corners in (False, True):  # the corners only where the axes leave it open
+            self.offsets = excursions(self.model, self.commissioning, corners)
+            refusal = self._unidentifiable(ctx.tension_desired_N)
+            if refusal is None:
+                break
+        else:
             return refusal
         self._samples, self._future, self._leg = [], None, None
         self._phase = _Phase.MEASURE
