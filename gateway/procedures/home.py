@@ -30,6 +30,7 @@ from gateway.procedures.pretension import tension_loop
 from gateway.procedures.rest import FitRequest, RestMeter, solve
 from gateway.profile.schema import Commissioning, Control
 from gateway.robot import RobotModel
+from gateway.trajectory import Limits
 
 SHORTEST_LEG_S = 0.5
 SLOWEST_PACE = 0.1
@@ -85,6 +86,7 @@ class Home:
     def __init__(self, model: RobotModel, control: Control, commissioning: Commissioning) -> None:
         self.model, self.control, self.commissioning = model, control, commissioning
         self.offsets = excursions(model, commissioning)
+        self._pose_limits = Limits.for_pose(model.pattern, control.move_limits)
         self.meter = RestMeter(
             commissioning.settle_s, commissioning.average_s, control.pretension_tolerance_N
         )
@@ -185,11 +187,20 @@ class Home:
 
     def _begin_leg(self, ctx: Context, start: np.ndarray, end: np.ndarray) -> None:
         """A raised-cosine leg: Δl(s) = Δl·(1 − cos πs)/2, peak speed πΔl/2T within the
-        commissioning share of the cable limits."""
+        commissioning share f of the cable limits, and in pose space peak speed πΔq/2T and
+        acceleration π²Δq/2T² within f of the move limits: the platform's d'Alembert
+        force m·q̈ stays a move's (SkyCam's ±1 m in 0.5 s was 20 m/s², 69 N on a 3.5 kg
+        camera held at 42 N a cable: two cables slack)."""
         g = self.model.geometry
         delta = inverse_kinematics(g, end).lengths_m - inverse_kinematics(g, start).lengths_m
-        speed = self.commissioning.speed_fraction * ctx.velocity_limit_m_s
-        duration = max(SHORTEST_LEG_S, float(np.max(np.pi * np.abs(delta) / (2 * speed))))
+        share = self.commissioning.speed_fraction
+        moved = np.abs(end - start)
+        duration = max(
+            SHORTEST_LEG_S,
+            float(np.max(np.pi * np.abs(delta) / (2 * share * ctx.velocity_limit_m_s))),
+            float(np.max(np.pi * moved / (2 * share * self._pose_limits.velocity))),
+            float(np.max(np.pi * np.sqrt(moved / (2 * share * self._pose_limits.acceleration)))),
+        )
         self._leg, self._s, self._pace = (duration, delta, start, end), 0.0, 1.0
         self._phase = _Phase.LEG
 
