@@ -110,17 +110,20 @@ class PoseChecker:
         wrenches = self.model.wrench_set(pose, acceleration, payload_kg)
         return box_feasible(self.qp, at, wrenches, active)
 
-    def why_not(self, result: FeasibilityResult) -> str | None:
-        """None when ``result`` is accepted, else the reason."""
+    def why_not(self, result: FeasibilityResult, share: float = 1.0) -> str | None:
+        """None when ``result`` is accepted with ``share`` of the required margin (a target:
+        all of it; a pose on a path: :data:`PATH_MARGIN_SHARE`), else the reason."""
         if not result.feasible:
             return (
                 f"the cables cannot balance wrench {np.round(result.worst_vertex, 2).tolist()} "
                 f"within their commanded tension box"
             )
-        if result.margin_N < self.required_margin_N:
+        required = share * self.required_margin_N
+        if result.margin_N < required:
+            of = "" if share == 1.0 else f"{100 * share:g} % of "
             return (
-                f"tension margin {result.margin_N:.1f} N below the required "
-                f"{self.required_margin_N:g} N (control.wfw_margin_warn_N) at wrench "
+                f"tension margin {result.margin_N:.1f} N below the required {required:g} N "
+                f"({of}control.wfw_margin_warn_N) at wrench "
                 f"{np.round(result.worst_vertex, 2).tolist()}"
             )
         return None
@@ -142,7 +145,7 @@ class PoseChecker:
                 result = self(
                     sample.position, request.active, sample.acceleration, request.payload_kg
                 )
-                why = self.why_not(result)
+                why = self.why_not(result, PATH_MARGIN_SHARE)
                 if why is None:
                     continue
                 checked += k
@@ -158,7 +161,8 @@ class PoseChecker:
                     scale,
                 )
                 at_rest = self.why_not(
-                    self(sample.position, request.active, None, request.payload_kg)
+                    self(sample.position, request.active, None, request.payload_kg),
+                    PATH_MARGIN_SHARE,
                 )
                 if at_rest is not None:
                     return refusal  # no slower plan helps where the pose cannot hold
@@ -169,6 +173,13 @@ class PoseChecker:
                 )
         return refusal
 
+
+PATH_MARGIN_SHARE = 0.75
+"""The share of the required WFW margin every pose of a path keeps; a target keeps all of
+it. A target accepted on the margin's contour has poses beside it a hair under (SkyCam:
+every move from [12.3, −0.1, 4.2], accepted at 5.0 N, was refused 15 ms in at 4.99 N,
+at rest too: a held pose no move could leave). The band between is a hysteresis, inside
+the WFW monitor's warning at half the margin."""
 
 SLOWER_SCALES = (0.5, 0.25, 0.1)
 """The inertial-wrench scales a path check tries after the profile's (or the command's)

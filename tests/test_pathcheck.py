@@ -7,7 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.pathcheck import SLOWER_SCALES, PathRequest, PoseChecker
+from gateway.pathcheck import (
+    PATH_MARGIN_SHARE,
+    SLOWER_SCALES,
+    PathRequest,
+    PathVerdict,
+    PoseChecker,
+)
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.trajectory import Limits, Planner, Sample, sample_times
@@ -71,14 +77,58 @@ def test_a_move_that_fits_at_the_profile_limits_keeps_them() -> None:
     np.testing.assert_array_equal(verdict.limits.acceleration, limits.acceleration)
 
 
-def test_a_move_that_no_gentler_plan_fits_is_refused_with_the_pose_and_margin() -> None:
-    """ipanema1: a pose on the way holds at rest with 4.98 N against the 5 N margin asked
-    for; even a tenth of the inertial wrench tips it, so the refusal says so."""
+def test_a_path_keeps_three_quarters_of_the_margin_a_target_keeps() -> None:
+    """ipanema1: a pose on the way holds at rest with 4.98 N against the 5 N margin: the
+    move runs at its gentlest plan (a tenth of the inertial wrench), every pose of which
+    keeps 3.75 N with its acceleration, some less than the 5 N a target keeps."""
     checker, planner, limits = _setup("ipanema1")
     start = [-1.3297, 0.0376, 0.5993, -0.0157, 0.0317, -0.0102]
     target = [0.5646, -0.8054, 0.7975, -0.0465, -0.043, -0.0342]
-    verdict = checker.path(_request(start, target, limits), planner)
-    assert not verdict.feasible and verdict.scale == SLOWER_SCALES[-1]
+    request = _request(start, target, limits)
+    verdict = checker.path(request, planner)
+    assert verdict.feasible and verdict.scale == SLOWER_SCALES[-1]
+    assert PATH_MARGIN_SHARE == 0.75 and checker.required_margin_N == 5.0
+    assert verdict.limits is not None  # the plan that runs: the gentlest
+    plan = planner.to_position(request.start, request.target, verdict.limits, 0.0)
+    samples = [plan.at(t) for t in sample_times(plan, request.period_s)]
+    results = [checker(s.position, request.active, s.acceleration) for s in samples]
+    margins = np.array([r.margin_N for r in results])
+    assert margins.min() >= 3.75 and (margins < 5.0).any()
+    low = results[int(np.argmin(margins))]
+    assert "below the required 5 N" in checker.why_not(low)
+    assert checker.why_not(low, PATH_MARGIN_SHARE) is None
+
+
+SKYCAM_LOW = [12.3094, -0.0986, 4.1827]
+"""A SkyCam target 4 m above the pitch accepted with 5.016 N of its 5 N margin."""
+
+
+def _skycam(target: list[float]) -> PathVerdict:
+    checker, planner, limits = _setup("skycam-4")
+    rest = np.zeros(3)
+    request = PathRequest(
+        Sample(np.array(SKYCAM_LOW), rest, rest),
+        np.array(target),
+        limits,
+        1 / 200,
+        np.ones(4, dtype=bool),
+    )
+    return checker.path(request, planner)
+
+
+def test_a_target_on_the_margin_contour_can_be_left() -> None:
+    """Every move from SKYCAM_LOW was refused 15 ms in (4.99 N, at rest too): the robot
+    held where no move could leave. With the path's hysteresis it goes at full speed."""
+    verdict = _skycam([13.2333, -7.6072, 24.6217])
+    assert verdict.feasible and verdict.scale == 1.0
+
+
+def test_a_path_through_less_margin_than_the_hysteresis_is_refused_with_the_pose() -> None:
+    """SkyCam from SKYCAM_LOW to a high corner: 7.5 s in, over the pitch at 7.8 m, the
+    margin is 3.7 N at rest already (no slower plan helps): refused, saying where and
+    against what."""
+    verdict = _skycam([-7.2349, -24.1584, 33.9065])
+    assert not verdict.feasible and verdict.scale == 1.0
     text = verdict.refusal()
-    assert "path leaves the wrench-feasible workspace" in text
-    assert "below the required 5 N" in text and "inertial wrench at 10 %" in text
+    assert "path leaves the wrench-feasible workspace at t = 7.5" in text
+    assert "below the required 3.75 N (75 % of control.wfw_margin_warn_N)" in text

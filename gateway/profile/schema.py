@@ -223,8 +223,9 @@ class Control(Strict):
     """Cable velocity per newton of tension error while pretensioning."""
     pretension_timeout_s: Positive = 20.0
     wfw_margin_warn_N: NonNegative | None = None
-    """Every pose of an accepted path keeps the distribution aimed at the middle of the
-    commanded box this far from its limits, for the whole wrench set and the plan's
+    """An accepted target keeps the distribution aimed at the middle of the commanded box
+    this far from its limits, for the whole wrench set, and every pose of its path three
+    quarters of it (a hysteresis: a target on the contour can be left) with the plan's
     inertial wrench; the monitor warns when the live margin falls below half of it (no
     accepted move gets there). Unset: min(5 N, 1 % of the narrowest tension box)."""
     jog_timeout_s: Positive = 0.5

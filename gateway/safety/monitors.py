@@ -360,7 +360,8 @@ class FkResidualMonitor:
 class WfwMonitor:
     """The distribution's distance to the tension box: infeasible → fault (the pose left
     the WFW; said once until it is feasible again); closer than half ``wfw_margin_warn_N``
-    (the margin every pose of an accepted path keeps) → warn once until it is 2× back."""
+    (a target keeps all of it, every pose of an accepted path three quarters:
+    :data:`gateway.pathcheck.PATH_MARGIN_SHARE`) → warn once until it is 2× back."""
 
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
