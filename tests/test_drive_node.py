@@ -101,6 +101,34 @@ def test_the_sync_lock_keeps_a_steady_grid_through_delivery_jitter() -> None:
     network.bus.shutdown()
 
 
+def test_a_sync_late_by_more_than_a_period_keeps_the_slot_its_counter_names() -> None:
+    """1 kHz SYNCs with their counter: the one after a 1.5 ms stall of the master arrives
+    1.13 ms late and the next 0.4 ms late; both stay on the grid (within the lock's 0.5 %
+    of a period), where re-locking to the first had put the segments 1.1 ms behind, then
+    0.6 ms ahead. One more than ten periods late locks the grid to it again (the drive
+    held meanwhile)."""
+    from simhw.nodes.drive import LATE_SYNC_PERIODS, SYNC_LOCK_GAIN, DriveNode
+    from simhw.nodes.network import SimNetwork
+
+    robot = load_profile(PROFILES / "planar-2.yaml")
+    network = SimNetwork(open_bus(on_inproc_buses(robot).can.buses[0].url), lambda: 0.0)
+    node = DriveNode(network, 1, robot.can.eds, "left")
+    node.interpolation_period_s = 0.001
+    slots = 1.0 + 0.001 * np.arange(20)
+    lateness = np.zeros(20)
+    lateness[10], lateness[11] = 1.13e-3, 0.4e-3
+    grid = []
+    for k, (slot, late) in enumerate(zip(slots, lateness, strict=True)):
+        node.sync_count = k + 1
+        node.sync_time_s = node._lock_sync(slot + late, k % 240 + 1)
+        grid.append(node.sync_time_s)
+    np.testing.assert_allclose(grid, slots, atol=2 * SYNC_LOCK_GAIN * 0.001)
+    node.sync_count += 1
+    far = slots[-1] + 0.001 + (LATE_SYNC_PERIODS + 0.5) * 0.001
+    assert node._lock_sync(far, 21) == far
+    network.bus.shutdown()
+
+
 def test_a_drive_configured_again_without_a_sync_between_takes_the_new_period() -> None:
     """The daemon's link check configures the drives at 1 kHz, finds the link too slow and
     configures them again at 500 Hz: PRE-OPERATIONAL, SDO, START with no SYNC between.

@@ -256,6 +256,25 @@ def test_encoder_disagreement_is_slip_with_a_tension_transient() -> None:
     assert verdict.rule == "encoder_disagreement" and verdict.cable == "w7"
 
 
+def test_encoders_that_agree_again_the_next_tick_were_read_at_different_times() -> None:
+    """A drum reading 9 ms older than the motor's beside it (a TPDO from before a stall of
+    the master, CoGiRo at 0.5 m/s: 4.5 mm) with the tension moving 9 N meanwhile: agreeing
+    again on the next fresh tick is no slip and no bad encoder (both stay apart)."""
+    monitor = EncoderMonitor(LIMITS)
+    t = np.full(8, 200.0)
+    monitor.arm(views(t))
+    drum = np.zeros(8)
+    drum[2] = 0.0045
+    moved = t.copy()
+    moved[2] = 191.0
+    assert monitor.update(views(moved, drum=drum)) == []
+    assert monitor.disagreeing[2]
+    assert monitor.update(views(moved)) == []  # together again: the tension change alone
+    assert not monitor.disagreeing[2]
+    for _ in range(5):
+        assert monitor.update(views(t)) == []
+
+
 def _views_from(feedback: Feedback, robot=ROBOT) -> CableViews:
     """What the cycle will build: load cell and torque views, drum and motor lengths."""
     n = len(robot.cables)

@@ -10,6 +10,7 @@ cables slack and four at 300–1100 N)."""
 from __future__ import annotations
 
 import asyncio
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -21,33 +22,53 @@ from gateway.profile.schema import Robot
 from gateway.state import PROCEDURES, Mode
 from simhw.faults import FAULT
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
-from simhw.tour import draw_targets
+from simhw.tour import Margins, draw_targets
 from tools.commission import run_procedure
 
 ROOM = with_rate(load_profile("profiles/room-4x4x3.yaml"), 200)
 IPANEMA = with_rate(load_profile("profiles/ipanema1.yaml"), 1000)
+COGIRO = with_rate(load_profile("profiles/cogiro.yaml"), 200)
+
+
+@dataclass
+class Stalled:
+    verdicts: list[str]
+    """Every verdict but the overruns."""
+    overruns: int
+    mode: Mode
+    slack_margin_N: float
+    """The least tension above the slack threshold (ready or moving)."""
 
 
 def stalls_during(
-    what: str, snag: bool = False, profile: Robot = ROOM, stall_s: float = 0.025, moves: int = 6
-) -> tuple[list[str], int, Mode]:
-    """Verdicts (overruns left out), overruns and the final mode of a ready ``profile``
-    stalled for ``stall_s`` every 0.5 s while it homes or makes ``moves`` accepted moves
-    across the workspace at the profile's velocity."""
+    what: str,
+    snag: bool = False,
+    profile: Robot = ROOM,
+    stall_s: float = 0.025,
+    moves: int = 6,
+    every_s: float = 0.5,
+) -> Stalled:
+    """A ready ``profile`` stalled for ``stall_s`` about every ``every_s`` (the phase to
+    the tick grid stepped by 0.137 ms each time) while it homes or makes ``moves``
+    accepted moves across the workspace at the profile's velocity."""
     robot = on_inproc_buses(profile)
     targets = [t.tolist() for t in draw_targets(profile, moves, np.random.default_rng(2), 0.05)]
 
-    async def main() -> tuple[list[str], int, Mode]:
+    async def main() -> Stalled:
         rig = await Rig.start(robot, seed=3, start_up=False)
         try:
             cycle, task = await ready_cycle(rig)
             loop = asyncio.get_running_loop()
             done = False
 
+            margins = Margins(cycle)
+
             async def stall() -> None:
+                k = 0
                 while not done:
-                    await asyncio.sleep(0.5)
+                    await asyncio.sleep(every_s + 1.37e-4 * (k % 7))
                     loop.stall(stall_s)
+                    k += 1
 
             staller = asyncio.create_task(stall())
             moved = 0
@@ -67,9 +88,11 @@ def stalls_during(
                     moved += 1
                     while cycle.mode in (Mode.PLANNING, Mode.MOVING):
                         await asyncio.sleep(0.05)
+                        margins.drain()
                     if cycle.mode is not Mode.HOLDING:
                         break
                 await asyncio.sleep(0.5)
+                margins.drain()
             finally:
                 done = True
                 await staller
@@ -79,28 +102,48 @@ def stalls_during(
             rig.close()
         said = [e.message for e in cycle.events if e.verdict is not None]
         assert what != "moves" or snag or moved >= 3
-        return [m for m in said if not m.startswith("overrun")], cycle.overruns, cycle.mode
+        verdicts = [m for m in said if not m.startswith("overrun")]
+        return Stalled(verdicts, cycle.overruns, cycle.mode, margins.slack)
 
     return run_lockstep(main())
 
 
 @pytest.mark.parametrize("what", ["moves", "home"])
 def test_stalls_raise_no_verdict(what: str) -> None:
-    verdicts, overruns, mode = stalls_during(what)
-    assert overruns >= 4
-    assert verdicts == []
-    assert mode in (Mode.HOLDING, Mode.READY)
-    assert mode not in PROCEDURES
+    run = stalls_during(what)
+    assert run.overruns >= 4
+    assert run.verdicts == []
+    assert run.mode in (Mode.HOLDING, Mode.READY)
+    assert run.mode not in PROCEDURES
 
 
 def test_ipanema_at_1khz_rides_out_stalls_longer_than_ten_periods() -> None:
-    verdicts, overruns, mode = stalls_during("moves", profile=IPANEMA, stall_s=0.015, moves=4)
-    assert overruns >= 4
-    assert verdicts == []
-    assert mode is Mode.HOLDING
+    run = stalls_during("moves", profile=IPANEMA, stall_s=0.015, moves=4)
+    assert run.overruns >= 4
+    assert run.verdicts == []
+    assert run.mode is Mode.HOLDING
+
+
+@pytest.mark.parametrize(
+    ("profile", "stall_s", "margin_N"), [(IPANEMA, 0.0015, 15.0), (COGIRO, 0.009, 100.0)]
+)
+def test_short_stalls_every_tenth_of_a_second_leave_the_tensions_alone(
+    profile: Robot, stall_s: float, margin_N: float
+) -> None:
+    """Stalls of one and a half periods (a SYNC more than a period late, with its counter:
+    the drives keep it on their grid; re-locked to its arrival, the segments ran 1.1 ms
+    behind then 0.6 ms ahead and ipanema1 rang into a false slack, −19 N) and CoGiRo's
+    9 ms at 200 Hz (a false snag, then, a drum and a motor reading 9 ms apart taken for a
+    bad encoder): no verdict, and the slack margin stays that of a tour without stalls
+    (22 N on ipanema1, 140 N on CoGiRo)."""
+    run = stalls_during("moves", profile=profile, stall_s=stall_s, moves=3, every_s=0.1)
+    assert run.overruns >= 10
+    assert run.verdicts == []
+    assert run.mode is Mode.HOLDING
+    assert run.slack_margin_N > margin_N
 
 
 def test_a_real_snag_during_stalls_is_found() -> None:
-    verdicts, _, mode = stalls_during("moves", snag=True)
-    assert mode is Mode.FAULT
-    assert any(v.startswith("snag") for v in verdicts), verdicts
+    run = stalls_during("moves", snag=True)
+    assert run.mode is Mode.FAULT
+    assert any(v.startswith("snag") for v in run.verdicts), run.verdicts

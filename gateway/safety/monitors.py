@@ -245,7 +245,9 @@ class EncoderMonitor:
     on the drum: its tension changes by EA·|d|/L or it goes slack — a transient is half of
     that, capped at the load-cell agreement, above the cell's noise), else an encoder
     fault. ``disagreeing`` marks such cables at once (for the
-    break monitor); the verdict follows when the transient is seen or the window ends."""
+    break monitor); the verdict follows from the next tick on, when the transient is
+    seen or the window ends, unless the encoders agree again first (readings of
+    different ages)."""
 
     def __init__(self, limits: MonitorLimits, window: int = 3) -> None:
         self.limits, self.window = limits, window
@@ -278,6 +280,16 @@ class EncoderMonitor:
         out = []
         limits = self.limits
         for i, (age, before) in list(self._pending.items()):
+            if new[i]:  # judged from the next tick on (the window runs): still apart?
+                self._pending[i] = (1, before)
+                continue
+            if views.fresh[i] and abs(d[i]) < limits.slip_m[i]:
+                # agreeing again: two readings of different ages (a TPDO from before a
+                # stall of the master beside one from after it: CoGiRo at 0.5 m/s, 9 ms
+                # apart, 4.5 mm), not a slip or a bad encoder, which stay apart
+                del self._pending[i]
+                self.disagreeing[i] = False
+                continue
             change = float(np.nanmax([abs(past[i] - before) for past in self._recent]))
             # a cable that really moved d changes by EA·|d|/L, or goes slack: half of
             # that (at most the load-cell agreement, at least the cell's noise) is a slip

@@ -45,6 +45,9 @@ _REACTING = PowerState.FAULT_REACTION_ACTIVE
 FAULT_REACTION_S = 0.05
 #: Share of a late SYNC's lateness the drive's SYNC lock follows per period.
 SYNC_LOCK_GAIN = 0.005
+#: A SYNC whose counter names its slot keeps the grid up to this many periods late (a
+#: stall of the master); later, the grid locks to it again (the drive has held meanwhile).
+LATE_SYNC_PERIODS = 10
 #: The SYNC counter runs 1..SYNC_OVERFLOW (0x1019 as the master writes it).
 SYNC_OVERFLOW = 240
 
@@ -286,22 +289,26 @@ class DriveNode:
         slots, so a jump of the counter is SYNCs lost and the grid goes on (a flywheel;
         re-locking to a SYNC late after a stall of the master put the drive's segments up
         to a period off the master's: v·T of cable, 0.1–1 kN on ipanema1's cables). Without
-        a counter, a SYNC more than a period late locks the grid again."""
+        a counter, a SYNC more than a period late locks the grid again; with one it is
+        its slot's SYNC, late from a stall of the master (re-locked to its arrival, a
+        1.5 ms stall at 1 kHz put the segments 1.1 ms behind, then 0.6 ms ahead: a 50 N
+        ringing on ipanema1 and a false slack), up to ``LATE_SYNC_PERIODS``."""
         period = self.interpolation_period_s
         previous, self._sync_counter = self._sync_counter, counter
         if period is None or self.sync_count == 1:
             return arrival
-        slots = 1
+        slots, kept = 1, period
         if counter is not None and previous is not None:
             slots = (counter - previous) % SYNC_OVERFLOW or SYNC_OVERFLOW
             # a gap of whole counter cycles: the time says how many
             cycles = round(((arrival - self.sync_time_s) / period - slots) / SYNC_OVERFLOW)
             slots += SYNC_OVERFLOW * max(0, cycles)
+            kept = LATE_SYNC_PERIODS * period
         expected = self.sync_time_s + slots * period
         late = arrival - expected
-        if late < 0.0 or late > period:
+        if late < 0.0 or late > kept:
             return arrival
-        return expected + SYNC_LOCK_GAIN * late
+        return expected + SYNC_LOCK_GAIN * min(late, period)
 
     def _apply_rpdo(self, values: tuple[int, ...]) -> None:
         for i, name in self._rpdo_plain:
