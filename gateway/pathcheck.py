@@ -93,6 +93,17 @@ class PoseChecker:
         self.t_high_N = model.t_max_N - limits.headroom_N
         self.qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
         self.required_margin_N = limits.wfw_margin_warn_N
+        ws = model.profile.workspace
+        extra = [f"up to {ws.payload_kg:g} kg more (workspace.payload_kg)"] * (ws.payload_kg > 0)
+        if any(ws.force_range_N or ()) or any(ws.moment_range_Nm or ()):
+            extra.append("the external wrench box (workspace.force_range_N, moment_range_Nm)")
+        self._wrench_set_said = (
+            f" (the wrench set: the {model.mass_kg:g} kg platform, {' and '.join(extra)})"
+            if extra
+            else ""
+        )
+        """Where a refused wrench comes from, for a user who asked for a pose that holds
+        the platform alone."""
         # the first check loads numba's kinematics and the plan's inertial wrench (after
         # an upgrade it compiles them: seconds) and sets the QP up, ~5 ms: here, while the
         # daemon starts, not in the tick that takes the first move_to (an overrun) or in
@@ -116,7 +127,7 @@ class PoseChecker:
         if not result.feasible:
             return (
                 f"the cables cannot balance wrench {np.round(result.worst_vertex, 2).tolist()} "
-                f"within their commanded tension box"
+                f"within their commanded tension box{self._wrench_set_said}"
             )
         required = share * self.required_margin_N
         if result.margin_N < required:

@@ -132,3 +132,17 @@ def test_a_path_through_less_margin_than_the_hysteresis_is_refused_with_the_pose
     text = verdict.refusal()
     assert "path leaves the wrench-feasible workspace at t = 7.5" in text
     assert "below the required 3.75 N (75 % of control.wfw_margin_warn_N)" in text
+
+
+def test_a_refused_target_says_what_the_wrench_set_holds() -> None:
+    """room-4x4x3 holds its 5 kg platform at [0.5, −0.4, 1.4] (kin td: feasible) but not
+    with the 10 kg the profile's workspace.payload_kg adds (147.15 N = 15 kg · g): the
+    reason says so, for a user who asked for the platform alone."""
+    checker, _, _ = _setup("room-4x4x3")
+    pose = np.array([0.5, -0.4, 1.4, 0.0, 0.0, 0.05])
+    why = checker.why_not(checker(pose, np.ones(8, dtype=bool)))
+    assert why is not None
+    assert "[0.0, 0.0, -147.15, 0.0, 0.0, 0.0]" in why
+    assert why.endswith(
+        "(the wrench set: the 5 kg platform, up to 10 kg more (workspace.payload_kg))"
+    )
