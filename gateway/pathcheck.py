@@ -94,7 +94,9 @@ class PoseChecker:
         self.qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
         self.required_margin_N = limits.wfw_margin_warn_N
         ws = model.profile.workspace
-        extra = [f"up to {ws.payload_kg:g} kg more (workspace.payload_kg)"] * (ws.payload_kg > 0)
+        extra = []
+        if ws.payload_kg > 0:
+            extra.append(f"up to {ws.payload_kg:g} kg more (workspace.payload_kg)")
         if any(ws.force_range_N or ()) or any(ws.moment_range_Nm or ()):
             extra.append("the external wrench box (workspace.force_range_N, moment_range_Nm)")
         self._wrench_set_said = (

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gateway.model.identify import (
+    Fit,
     RestSample,
     UnidentifiableError,
     _complement,
@@ -123,17 +124,17 @@ def test_noise_gives_standard_deviations_that_cover_the_error() -> None:
     assert np.isfinite(fit.condition) and fit.condition > 1
 
 
-def test_homing_finds_pose_and_offsets_from_excursions() -> None:
-    model = model_of("ipanema1")
-    rng = np.random.default_rng(2)
-    start = model.home_pose + np.array([0.08, -0.06, 0.05, 0.03, -0.04, 0.02])
-    c = model.profile.commissioning
-    poses = [start + d for d in excursions(model, c)]
+def home_fit(
+    model: RobotModel, start: np.ndarray, design: np.ndarray, rng: np.random.Generator
+) -> tuple[Fit, np.ndarray]:
+    """Homing's fit of ``design`` (K, dof) excursions from ``start`` on drum lengths with
+    random offsets (±2 m), each pose taken to be the home pose + its excursion; the fit
+    and the true offsets (N,)."""
     offsets = rng.uniform(-2.0, 2.0, model.n_cables)
-    samples = measure(model.geometry, model, poses, offsets, rng)
+    samples = measure(model.geometry, model, [start + d for d in design], offsets, rng)
     guessed = [
         RestSample(s.drum_length_m, s.tension_N, model.home_pose + d)
-        for s, d in zip(samples, excursions(model, c), strict=True)
+        for s, d in zip(samples, design, strict=True)
     ]
     fit = identify(
         model.geometry,
@@ -143,6 +144,14 @@ def test_homing_finds_pose_and_offsets_from_excursions() -> None:
         model.pattern.pose_names,
         base=False,
     )
+    return fit, offsets
+
+
+def test_homing_finds_pose_and_offsets_from_excursions() -> None:
+    model = model_of("ipanema1")
+    start = model.home_pose + np.array([0.08, -0.06, 0.05, 0.03, -0.04, 0.02])
+    design = excursions(model, model.profile.commissioning)
+    fit, offsets = home_fit(model, start, design, np.random.default_rng(2))
     assert np.abs(fit.poses[-1] - start).max() < 1e-9
     assert np.abs(fit.offsets_m - offsets).max() < 1e-9
 
@@ -177,22 +186,8 @@ def test_homing_on_a_symmetric_geometry_adds_the_box_corners() -> None:
     with pytest.raises(UnidentifiableError, match=r"\.offset is not identifiable"):
         condition(axes)
     assert condition(corners) < 1e4
-    rng = np.random.default_rng(5)
     start = model.home_pose + np.array([0.07, -0.05, 0.04])
-    offsets = rng.uniform(-2.0, 2.0, model.n_cables)
-    samples = measure(model.geometry, model, [start + d for d in corners], offsets, rng)
-    guessed = [
-        RestSample(s.drum_length_m, s.tension_N, model.home_pose + d)
-        for s, d in zip(samples, corners, strict=True)
-    ]
-    fit = identify(
-        model.geometry,
-        guessed,
-        model.axial_stiffness_N,
-        model.cable_names,
-        model.pattern.pose_names,
-        base=False,
-    )
+    fit, offsets = home_fit(model, start, corners, np.random.default_rng(5))
     assert np.abs(fit.poses[-1] - start).max() < 1e-6
     assert np.abs(fit.offsets_m - offsets).max() < 1e-6
 

@@ -274,14 +274,13 @@ class EncoderMonitor:
         t = views.tension_loadcell_N
         self._recent.append(t.copy())
         new = views.fresh & ~self.disagreeing & (np.abs(d) >= self.limits.slip_m)
-        for i in new.nonzero()[0]:
+        for i in new.nonzero()[0]:  # this tick counts in the window, judged from the next
             self.disagreeing[i] = True
-            self._pending[int(i)] = (0, float(self._recent[0][i]))
+            self._pending[int(i)] = (1, float(self._recent[0][i]))
         out = []
         limits = self.limits
         for i, (age, before) in list(self._pending.items()):
-            if new[i]:  # judged from the next tick on (the window runs): still apart?
-                self._pending[i] = (1, before)
+            if new[i]:  # still apart on the next tick?
                 continue
             if views.fresh[i] and abs(d[i]) < limits.slip_m[i]:
                 # agreeing again: two readings of different ages (a TPDO from before a
