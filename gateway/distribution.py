@@ -5,7 +5,9 @@ admittance that closes the tension loop on the lengths.
 The distribution solves Aᵀt = −w_ext with t in the commanded box [t_min + h, t_max − h]
 (min ‖t − t_ref‖, OSQP; or the closed form), w_ext = gravity + d'Alembert wrench at the
 commanded acceleration. The admittance integrates the tension error into a length
-correction, ΔL0 = k·(t − t_d)·T per tick, clipped to ±limit_m.
+correction, ΔL0 = γ·T·(t − t_d) per tick, clipped to ±limit_m — on a robot whose lengths
+hold it nearer its target than its tensions (CoGiRo), the error's internal-force part only
+(:func:`admit`, :mod:`gateway.model.holding`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from gateway.model.holding import admittance_scope
+from gateway.model.linalg import cholesky_solve
 from gateway.model.tension import TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PoseChecker
@@ -57,14 +61,46 @@ def admit(
     closed: np.ndarray,
     gain_m_per_N: float,
     limit_m: float,
+    structure: np.ndarray,
+    stiffness_N_m: np.ndarray,
+    internal: bool,
 ) -> None:
-    """ΔL0 = k·T·(t − t_d) on each closed cable with a finite error, the sum clipped to
-    ±limit (m); (N,) arrays, ``admittance_m`` in place."""
-    for i in range(admittance_m.shape[0]):
+    """One admittance step, ΔL0 = γ·(t − t_d) on each closed cable with a finite error, the
+    sum clipped to ±limit (m). With ``internal``, the sum is kept in the internal force at
+    the pose: y = k·ΔL0 (the tension change if the platform stayed) is projected onto the
+    null space of Aᵀ over the closed cables, y ← y − A(AᵀA)⁻¹Aᵀy, and ΔL0 = y/k, so
+    Aᵀ·K·ΔL0 = 0: the lengths move the platform nowhere (to first order) and the wrench
+    part of the error — the model's, anchors a survey off — stays
+    (:mod:`gateway.model.holding`). The sum, not the step: what was internal at the last
+    target is not at the next (projecting the steps alone, CoGiRo's tour ended 7.4 mrad off
+    a target held at 3.5 mrad when moved to directly). Where the closed cables cannot span
+    the wrench, no step. (N,) arrays, ``admittance_m`` in place; ``structure`` Aᵀ (dof, N)
+    at the commanded pose, ``stiffness_N_m`` EA/l (N,)."""
+    n, dof = admittance_m.shape[0], structure.shape[0]
+    total = admittance_m.copy()
+    for i in range(n):
         error = measured_N[i] - desired_N[i]
         if closed[i] and np.isfinite(error):
-            value = admittance_m[i] + error * gain_m_per_N
-            admittance_m[i] = min(max(value, -limit_m), limit_m)
+            total[i] += gain_m_per_N * error
+    if internal:
+        y = np.where(closed, total * stiffness_N_m, 0.0)
+        gram, wrench = np.zeros((dof, dof)), np.zeros(dof)
+        for a in range(dof):
+            for i in range(n):
+                if closed[i]:
+                    wrench[a] += structure[a, i] * y[i]
+                    for b in range(dof):
+                        gram[a, b] += structure[a, i] * structure[b, i]
+        x, ok = cholesky_solve(gram, wrench)
+        if not ok:
+            return
+        for i in range(n):
+            if closed[i]:
+                for a in range(dof):
+                    y[i] -= structure[a, i] * x[a]
+                total[i] = y[i] / stiffness_N_m[i]
+    for i in range(n):
+        admittance_m[i] = min(max(total[i], -limit_m), limit_m)
 
 
 class Distribution:
@@ -92,7 +128,26 @@ class Distribution:
         self.admittance_m = np.zeros(n)
         self._admitted_m = np.zeros(n)
         """(N,) the last admittance step: the drives run it on through missed deadlines."""
-        admit(self.admittance_m, self.desired_N, self.desired_N, np.zeros(n, bool), 0.0, 0.0)
+        self._ea_N = model.axial_stiffness_N
+        home = frame.state(model.home_pose)
+        self._structure = home.structure_matrix
+        """Aᵀ (dof, N) at the last distributed pose."""
+        self._stiffness_N_m = self._ea_N / home.lengths_m
+        """EA/l (N,) there (N/m)."""
+        self.internal = admittance_scope(model) == "internal"
+        """The admittance corrects the internal force only (:func:`admit`)."""
+        closed = np.zeros(n, bool)
+        admit(
+            self.admittance_m,
+            self.desired_N,
+            self.desired_N,
+            closed,
+            0.0,
+            0.0,
+            self._structure,
+            self._stiffness_N_m,
+            self.internal,
+        )
         self._slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
         """(N,) the fastest the desired tensions change back from a held distribution."""
         self._slewing = False
@@ -123,7 +178,9 @@ class Distribution:
         """Distribute the wrench at ``pose`` (dof,) and ``acceleration`` (dof,) over the
         ``active`` cables; with ``sample_margin``, a :class:`WfwSample` when the margin is
         due or the distribution is infeasible."""
-        at = self.frame.state(pose).structure_matrix
+        state = self.frame.state(pose)
+        at = self._structure = state.structure_matrix
+        self._stiffness_N_m = self._ea_N / state.lengths_m
         w = self.frame.wrench(pose, acceleration)
         if self.control.distribution == "closed_form":
             td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, active)
@@ -205,6 +262,9 @@ class Distribution:
             closed,
             gain * self.period_s,
             self.control.tension_feedback.limit_m,
+            self._structure,
+            self._stiffness_N_m,
+            self.internal,
         )
         np.subtract(self.admittance_m, before, out=before)
 

@@ -11,6 +11,7 @@ import pytest
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import pose_frame
 from gateway.robot import RobotModel
+from simhw.physics import kernel as kn
 from simhw.physics.plant import Plant, PlantParams
 from simhw.physics.truth import Truth
 from tests.conftest import model_of
@@ -144,17 +145,16 @@ def test_a_stalled_level_wind_makes_the_cable_ride_over_itself() -> None:
 
 
 def test_capstan_friction_depends_on_the_direction() -> None:
+    """The winch side holds T·e^{−sign(v)·μθ} once the cable slides (1 rad/s at the motor:
+    ~5 mm/s of cable), T at rest; the motor torque of the friction always resists."""
     plant = Plant(model_of("ipanema1"))
     mu_theta = plant.mu_theta[0]
     assert mu_theta == pytest.approx(1.57 * 0.02)
-    for direction in (1.0, -1.0):  # 1 rad/s at the motor: ~5 mm/s of cable, fully sliding
-        plant.motor_rate_mid = np.full(8, direction)
-        plant.step(1e-9)  # the winch-side tensions of this step are from the set rate
-        ratio = plant.winch_tension_N[0] / plant.tension_N[0]
-        assert ratio == pytest.approx(math.exp(-direction * mu_theta), rel=1e-3)
-    plant.motor_rate_mid = np.zeros(8)
-    plant.step(1e-9)
-    np.testing.assert_allclose(plant.winch_tension_N, plant.tension_N)  # at rest: no band
+    rho = plant.length_per_rad()
+    for rate, ratio in ((1.0, math.exp(-mu_theta)), (-1.0, math.exp(mu_theta)), (0.0, 1.0)):
+        winch, _, slope = kn._friction(0, rate, rho, plant.axes, plant._const, plant._scalars)
+        assert winch / plant.tension_N[0] == pytest.approx(ratio, rel=1e-3)
+        assert slope < 0.0
 
 
 def test_a_csp_target_is_interpolated_then_extrapolated_for_a_late_sync() -> None:
@@ -196,3 +196,31 @@ def test_a_drive_extrapolates_as_long_as_the_profile_says(run_on_s: float) -> No
         plant.step(0.001)
     held = 0.01 + 1.0 * run_on_s
     assert (plant.target_motor_rad[0], plant.target_rate[0]) == pytest.approx((held, 0.0))
+
+
+@pytest.mark.parametrize(("name", "period"), [("cogiro", 0.005), ("ipanema1", 0.001)])
+def test_a_held_winch_rests_without_chatter_in_its_friction_bands(name: str, period: float) -> None:
+    """Near rest the capstan and the motor friction are dampers far stiffer than the servo
+    (CoGiRo at 200 Hz: c·h/J ≈ 20 for T·μθ·(ρ/g)²/1 mm/s): stepped explicitly they rang in
+    a limit cycle of ~1 mm/s of cable at a quarter of the rate, so a load cell at rest read
+    the winch side ±2 % off the platform's tension (biasing pretension's located pose by
+    2 mm). Held, a winch is still to a micrometre per second and the band is inert."""
+    model = model_of(name)
+    plant = Plant(model, Truth.exact(model))
+    frame = pose_frame(model.pattern, model.home_pose)
+    state = cable_state(model.geometry, frame.position, frame.rotation)
+    desired = model.distributor.solve(
+        state.structure_matrix, model.external_wrench(model.home_pose), t_ref_N=model.t_min_N * 2
+    )
+    ea = plant.modulus_ref * plant.area
+    goal = hold_targets(plant, state.lengths_m / (1.0 + desired.tensions_N / ea))
+    ff = -desired.tensions_N * plant.length_per_rad() / plant.gear
+    cable_rate, ratio = [], []
+    for k in range(int(3.0 / period)):  # 2 s to settle, the last second measured
+        plant.command(goal, ff, np.ones(model.n_cables, bool), period)
+        plant.step(period)
+        if k * period >= 2.0:
+            cable_rate.append(plant.motor_rate_mid * plant.length_per_rad() / plant.gear)
+            ratio.append(plant.winch_tension_N / plant.tension_N)
+    assert np.max(np.std(cable_rate, axis=0)) < 1e-5  # m/s
+    np.testing.assert_allclose(np.mean(ratio, axis=0), 1.0, atol=1e-4)

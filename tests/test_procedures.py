@@ -96,17 +96,26 @@ def test_a_rest_measurement_that_never_settles_times_out() -> None:
     assert meter.worst(context(0.0, 230.0)) == (0, 30.0)
 
 
-@pytest.mark.parametrize(("name", "within_m", "within_rad"), [("ipanema1", 2e-3, 2e-3)])
+@pytest.mark.parametrize(
+    ("name", "anchor_error_m", "within_m", "within_rad"),
+    [("ipanema1", None, 2e-3, 2e-3), ("cogiro", 0.0, 1.6e-3, None)],
+)
 def test_pretension_locates_the_platform_from_the_tensions_equilibrium(
-    name: str, within_m: float, within_rad: float
+    name: str, anchor_error_m: float | None, within_m: float, within_rad: float | None
 ) -> None:
-    """Parked within ±5 mm, ±4 mrad of home (seed 1: 5.1 mm, 2.5 mrad off) with the
-    emulator's ±3 mm anchor errors: pretension's rest average puts the reference where
-    Aᵀ(q)·t + w = 0 and the parking prior agree (measured: 1.6 mm, 1.9 mrad from the truth)."""
+    """Parked within ±5 mm, ±4 mrad of home (seed 1: 5.1 mm, 2.5 mrad off): pretension's
+    rest average puts the reference where Aᵀ(q)·t + w = 0 and the parking prior agree.
+    ipanema1 with the emulator's ±3 mm anchor errors: measured 1.6 mm,
+    1.9 mrad from the truth. CoGiRo on its surveyed anchors: 1.5 mm (seeds 1–8: 0.2–1.5 mm);
+    averaged while the tension loop still paid out (~1 mm/s, inside the routing's friction
+    band) it was 3.2 mm (1.1–3.2 mm), its z always high. CoGiRo's small platform leaves its
+    orientation to the prior (2.3 mrad σ): homing finds it."""
     robot = on_inproc_buses(load_profile(PROFILES / f"{name}.yaml"))
+    model = RobotModel.from_profile(robot)
+    truth = Truth.draw(model, 1, anchor_error_m, platform_error_m=anchor_error_m)
 
     async def main() -> tuple[np.ndarray, np.ndarray, list[str]]:
-        rig = await Rig.start(robot, seed=1, start_up=False)
+        rig = await Rig.start(robot, seed=1, start_up=False, truth=truth)
         try:
             cycle, task = await ready_cycle(rig)
             cycle.request_stop()
@@ -118,9 +127,10 @@ def test_pretension_locates_the_platform_from_the_tensions_equilibrium(
 
     estimate, true, events = run_lockstep(main())
     dim = 3
-    parked = Truth.draw(RobotModel.from_profile(robot), 1).initial_pose_error
-    assert np.linalg.norm(parked[:dim]) > 3e-3  # the assumption was this far off
+    assert np.linalg.norm(truth.initial_pose_error[:dim]) > 3e-3  # the assumption was this off
     error = estimate - true
-    assert np.linalg.norm(error[:dim]) < within_m and np.max(np.abs(error[dim:])) < within_rad
+    assert np.linalg.norm(error[:dim]) < within_m
+    if within_rad is not None:
+        assert np.max(np.abs(error[dim:])) < within_rad
     (located,) = [e for e in events if "located from the tensions" in e]
     assert "from the parking pose (σ" in located

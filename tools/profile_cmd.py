@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from gateway.model.holding import admittance_scope, home_spread
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.calibration import calibration_path, changes, load_calibrated
 from gateway.profile.loader import Issue, ProfileError, load_profile
@@ -61,6 +62,20 @@ def summary(model: RobotModel) -> dict[str, Any]:
             for bus in robot.can.buses
         },
         "thresholds": thresholds(model, state.lengths_m, td.tensions_N if td.feasible else None),
+        "holding": holding(model),
+    }
+
+
+def holding(model: RobotModel) -> dict[str, Any]:
+    """What the admittance corrects and why (:mod:`gateway.model.holding`)."""
+    spread = home_spread(model)
+    return {
+        "admittance_scope": admittance_scope(model),
+        "configured": model.profile.control.tension_feedback.scope,
+        "held_by_lengths_mm": None
+        if np.isinf(spread.by_lengths_m)
+        else round(spread.by_lengths_m * 1e3, 2),
+        "held_by_tensions_mm": round(spread.by_tensions_m * 1e3, 2),
     }
 
 
@@ -97,6 +112,17 @@ def thresholds(
     }
 
 
+def _holding_line(h: dict[str, Any]) -> str:
+    lengths = h["held_by_lengths_mm"]
+    by_lengths = "—" if lengths is None else f"{lengths:g} mm"
+    corrects = "every tension" if h["admittance_scope"] == "full" else "the internal force"
+    return (
+        f"  admittance corrects {corrects} ({h['configured']}): the anchor survey leaves the "
+        f"platform's anchors {by_lengths} rms off held by its lengths, "
+        f"{h['held_by_tensions_mm']:g} mm by its tensions"
+    )
+
+
 def render(summary_: dict[str, Any] | None, issues: list[Issue]) -> str:
     lines = []
     if summary_ is not None:
@@ -113,6 +139,7 @@ def render(summary_: dict[str, Any] | None, issues: list[Issue]) -> str:
             f"  home sag m      {s['home_sag_m']} (catenary, at those tensions)",
             f"  thresholds at {s['thresholds']['at']}; band = {s['thresholds']['band']}; "
             f"accepted poses keep {s['thresholds']['accepted_margin_N']:g} N of margin",
+            _holding_line(s["holding"]),
             "    cable  band = capstan + noise + stiffness   commanded box   slack <  "
             "over >   snag excess >  cell gap >",
         ]

@@ -13,6 +13,7 @@ it.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,7 @@ class StaticPose:
     """(dof,) Aᵀt + w_ext at the pose (N, N·m)."""
 
 
-def _residual(
+def equilibrium_residual(
     model: RobotModel,
     pose: np.ndarray,
     tension_N: np.ndarray,
@@ -52,6 +53,39 @@ def _residual(
     return at @ tension_N + w, at
 
 
+def equilibrium_jacobian(
+    model: RobotModel, pose: np.ndarray, tension_N: np.ndarray, payload_kg: float
+) -> np.ndarray:
+    """∂r/∂q (dof, dof) at ``pose`` for fixed tensions, by central differences: how the
+    platform must move for the same tensions to balance a wrench δr."""
+    dof = pose.size
+    jac = np.empty((dof, dof))
+    for j in range(dof):
+        e = np.zeros(dof)
+        e[j] = STEP
+        plus = equilibrium_residual(model, pose + e, tension_N, payload_kg)[0]
+        minus = equilibrium_residual(model, pose - e, tension_N, payload_kg)[0]
+        jac[:, j] = (plus - minus) / (2 * STEP)
+    return jac
+
+
+def survey_perturbations(
+    geometry: Geometry, base_sigma_m: float, platform_sigma_m: float
+) -> Iterator[tuple[float, Geometry]]:
+    """Each anchor coordinate moved by :data:`STEP`, with its survey σ (m): the base
+    anchors', then the platform's (a point mass has none); σ ≤ 0 skips a set."""
+    g = geometry
+    for which, sigma in ((0, base_sigma_m), (1, platform_sigma_m if g.pattern.rotates else 0)):
+        if sigma <= 0.0:
+            continue
+        anchors = (g.base_anchors_m, g.platform_anchors_m)[which]
+        for index in np.ndindex(anchors.shape):
+            moved = anchors.copy()
+            moved[index] += STEP
+            pair = (moved, g.platform_anchors_m) if which == 0 else (g.base_anchors_m, moved)
+            yield sigma, Geometry(g.pattern, *pair)
+
+
 def survey_covariance(
     model: RobotModel,
     pose: np.ndarray,
@@ -63,20 +97,12 @@ def survey_covariance(
     """(dof, dof) covariance of r at ``pose`` from anchors known only to ± σ per coordinate
     (base, platform; independent): Σ = Σᵢⱼ σ²·(∂r/∂aᵢⱼ)(∂r/∂aᵢⱼ)ᵀ. A small platform's
     moments are dominated by it (CoGiRo: 1 mm on its anchors is 7 mrad of equilibrium)."""
-    g = model.geometry
-    r0 = _residual(model, pose, tension_N, payload_kg)[0]
+    r0 = equilibrium_residual(model, pose, tension_N, payload_kg)[0]
     cov = np.zeros((r0.size, r0.size))
-    for which, sigma in ((0, base_sigma_m), (1, platform_sigma_m if g.pattern.rotates else 0)):
-        if sigma <= 0.0:
-            continue
-        anchors = (g.base_anchors_m, g.platform_anchors_m)[which]
-        for index in np.ndindex(anchors.shape):
-            moved = anchors.copy()
-            moved[index] += STEP
-            pair = (moved, g.platform_anchors_m) if which == 0 else (g.base_anchors_m, moved)
-            dr = _residual(model, pose, tension_N, payload_kg, Geometry(g.pattern, *pair))[0] - r0
-            dr *= sigma / STEP
-            cov += np.outer(dr, dr)
+    for sigma, moved in survey_perturbations(model.geometry, base_sigma_m, platform_sigma_m):
+        dr = equilibrium_residual(model, pose, tension_N, payload_kg, moved)[0] - r0
+        dr *= sigma / STEP
+        cov += np.outer(dr, dr)
     return cov
 
 
@@ -99,14 +125,8 @@ def static_pose(
     q = q0.copy()
     h = np.zeros((dof, dof))
     for _ in range(ITERATIONS):
-        r, at = _residual(model, q, tension_N, payload_kg)
-        jac = np.empty((dof, dof))
-        for j in range(dof):
-            e = np.zeros(dof)
-            e[j] = STEP
-            plus = _residual(model, q + e, tension_N, payload_kg)[0]
-            minus = _residual(model, q - e, tension_N, payload_kg)[0]
-            jac[:, j] = (plus - minus) / (2 * STEP)
+        r, at = equilibrium_residual(model, q, tension_N, payload_kg)
+        jac = equilibrium_jacobian(model, q, tension_N, payload_kg)
         noise = (at * tension_var_N2) @ at.T
         if survey_N is not None:
             noise = noise + survey_N
@@ -116,6 +136,6 @@ def static_pose(
         q = q - step
         if np.max(np.abs(step)) < 1e-9:
             break
-    residual = _residual(model, q, tension_N, payload_kg)[0]
+    residual = equilibrium_residual(model, q, tension_N, payload_kg)[0]
     sigma = np.sqrt(np.diag(np.linalg.inv(h)))
     return StaticPose(q, sigma, np.asarray(prior_sigma, dtype=float), residual)

@@ -109,9 +109,11 @@ class Pretension:
     """The tension loop (:func:`tension_loop`) within the cable limits; settled when every
     active cable is within ``pretension_tolerance_N`` for :data:`SETTLED_S`, failed after
     ``pretension_timeout_s``. Settled on lengths referenced at the assumed pose (not homed)
-    and with ``locating``, it averages the tensions at rest (``commissioning.average_s``)
-    and takes the platform to be where their equilibrium and the parking prior put it (the
-    assumed pose was up to ±5 mm, ±4 mrad off: every move by as much)."""
+    and with ``locating``, it holds the drums still (a tension loop would pay out at ~1 mm/s,
+    inside the routing's friction band), lets them settle (``commissioning.settle_s``),
+    averages the tensions at rest (``commissioning.average_s``) and takes the platform to be
+    where their equilibrium and the parking prior put it (the assumed pose was up to ±5 mm,
+    ±4 mrad off: every move by as much)."""
 
     name = "pretension"
     pose_mode = False
@@ -129,7 +131,8 @@ class Pretension:
         self.control, self.names, self.unexplained = control, names, unexplained
         self.locating = locating
         average_s = locating.commissioning.average_s if locating else 0.0
-        self.meter = RestMeter(0.0, average_s, control.pretension_tolerance_N)
+        settle_s = locating.commissioning.settle_s if locating else 0.0
+        self.meter = RestMeter(settle_s, average_s, control.pretension_tolerance_N)
         self._started_s = 0.0
         self._within_since: float | None = None
         self._phase = _Phase.TENSION
@@ -142,14 +145,15 @@ class Pretension:
         return None
 
     def step(self, ctx: Context) -> Step:
+        if self._phase is not _Phase.TENSION:  # held still: no pay-out, no capstan band
+            still = np.zeros(len(self.names))
+            if self._phase is _Phase.MEASURE:
+                return self._measure(ctx, still)
+            return self._located(ctx, still)
         c = self.control
         velocity, error = tension_loop(ctx, c)
         limit = ctx.velocity_limit_m_s
         velocity = np.clip(velocity, -limit, limit)
-        if self._phase is _Phase.MEASURE:
-            return self._measure(ctx, velocity)
-        if self._phase is _Phase.LOCATE:
-            return self._located(ctx, velocity)
         if not np.all(np.abs(error) < c.pretension_tolerance_N):
             self._within_since = None
         elif self._within_since is None:

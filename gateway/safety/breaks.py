@@ -66,10 +66,13 @@ class BreakMonitor:
     consequence (the platform's jolt, the redistribution) while it lasts: it is a break
     of its own only if it is still slack, with its torque view fallen, once the first
     break has settled — a second break is found ``settle_s`` late, never a slack cable
-    dropped as broken. When the rest cannot hold the platform (:attr:`unheld`), a cable
-    that goes slack afterwards is left to the slack monitor (a consequence of the break)
-    until the re-arm: a platform sagging on too few cables slackens intact ones, which
-    its sensors cannot tell from a second break."""
+    dropped as broken. The aftermath lasts until no cable has fallen slack for ``settle_s``
+    (CoGiRo after a break bounces c6 between 0 and 230 N for over 0.5 s: at 0.5 s the
+    bounce's next fall, its torque view following, was taken for a second break); a cable
+    that stays slack falls once and is judged ``settle_s`` after. When the rest cannot hold
+    the platform (:attr:`unheld`), a cable that goes slack afterwards is left to the slack
+    monitor (a consequence of the break) until the re-arm: a platform sagging on too few
+    cables slackens intact ones, which its sensors cannot tell from a second break."""
 
     def __init__(
         self,
@@ -192,6 +195,10 @@ class BreakMonitor:
         # redistribution settles: the cable that broke has "moved" by all its tension
         carrying = views.active & ~self.broken
         settled = views.time_s - self._upset_s >= self.settle_s
+        if not settled and self._previous_t is not None:
+            fell = carrying & low & (self._previous_t >= self.floor_N)
+            if fell.any():  # still bouncing: the aftermath goes on
+                self._upset_s = views.time_s
         slackened: list[tuple[int, float, int, float]] = []
         confirmed: list[tuple[int, float, float, float, float, bool, np.ndarray]] = []
         self._judged: list[int] = []

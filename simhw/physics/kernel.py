@@ -260,7 +260,7 @@ def advance(
         pattern, F, gravity, damping, external_force, rotation, inertia_body, twist, mass
     )
     K, C = _winch_forces(F, at, rho, ka, ca, damping, axes, flags, const, scalars)
-    u, du = _trapezoidal_step(h, mass, K, C, F, twist, axes, flags)
+    u, du = _step_with_friction(h, mass, K, C, F, twist, rho, axes, flags, const, scalars)
     _move(h, pattern, u, du, twist, position, rotation)
     _drums_after_step(h, u, du, rho, ea, axes, flags, const, scalars)
 
@@ -301,10 +301,26 @@ def _cable_forces(
         axes[TENSION, i] = tension
         for j in range(dof):
             F[j] += at[j, i] * tension
-        # capstan: kinetic friction once the cable slides, smoothed over ±1 mm/s
-        slide = math.tanh(rho[i] * axes[MOTOR_RATE_MID, i] / gear / 1e-3)
-        axes[WINCH_TENSION, i] = tension * math.exp(-slide * const[MU_THETA, i])
     return F, ka, ca
+
+
+@njit(cache=True)
+def _friction(
+    i: int, rate: float, rho: np.ndarray, axes: np.ndarray, const: np.ndarray, scalars: np.ndarray
+) -> tuple[float, float, float]:
+    """At motor rate ``rate`` (rad/s): the winch-side tension T·e^{−tanh(v/1 mm/s)·μθ}
+    (capstan: kinetic friction once the cable slides at v = ρ·rate/g, smoothed over
+    ±1 mm/s), the motor torque of it and of the Coulomb friction −f·tanh(rate/0.01 rad/s)
+    (N·m), and that torque's slope (N·m·s/rad)."""
+    lever = rho[i] / const[GEAR, i]
+    slide = math.tanh(lever * rate / 1e-3)
+    winch = axes[TENSION, i] * math.exp(-slide * const[MU_THETA, i])
+    spin = math.tanh(rate / 0.01)
+    coulomb = scalars[MOTOR_FRICTION]
+    torque = winch * lever - coulomb * spin
+    slope = -winch * lever * const[MU_THETA, i] * (1.0 - slide * slide) * lever / 1e-3
+    slope -= coulomb * (1.0 - spin * spin) / 0.01
+    return winch, torque, slope
 
 
 @njit(cache=True)
@@ -359,10 +375,11 @@ def _winch_forces(
     const: np.ndarray,
     scalars: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The motor rows of F and the tangent stiffness K and damping C (dof + N, dof + N)."""
+    """The motor rows of F (the servo's torque) and the tangent stiffness K and damping C
+    (dof + N, dof + N)."""
     dof, n = at.shape
     size = dof + n
-    # winches: saturating CSP servo, cable load T_winch·ρ/g, Coulomb friction
+    # winches: saturating CSP servo
     K = np.zeros((size, size))
     C = np.zeros((size, size))
     for i in range(n):
@@ -378,8 +395,7 @@ def _winch_forces(
         flags[SATURATED, i] = saturated
         enabled = flags[ENABLED, i]
         axes[MOTOR_TORQUE, i] = min(max(servo, -limit), limit) if enabled else 0.0
-        friction = -scalars[MOTOR_FRICTION] * math.tanh(axes[MOTOR_RATE, i] / 0.01)
-        F[dof + i] = axes[MOTOR_TORQUE, i] + axes[WINCH_TENSION, i] * rho[i] / gear + friction
+        F[dof + i] = axes[MOTOR_TORQUE, i]  # the friction bands: :func:`_step_with_friction`
         if enabled and not saturated:
             K[dof + i, dof + i] -= const[KP, i]
             C[dof + i, dof + i] -= const[KD, i]
@@ -399,6 +415,57 @@ def _winch_forces(
     for j in range(dof):
         C[j, j] -= damping[j]
     return K, C
+
+
+FRICTION_NEWTON = 6
+"""Most Newton iterations on the step-mid motor rates (one at rest, 2–4 at a break)."""
+FRICTION_TOL_RAD_S = 1e-5
+"""Newton stops once the step-mid motor rates move less than this (rad/s at the motor,
+~50 nm/s of cable: 1e-4 of the capstan's band)."""
+
+
+@njit(cache=True)
+def _step_with_friction(
+    h: float,
+    mass: np.ndarray,
+    K: np.ndarray,
+    C: np.ndarray,
+    F: np.ndarray,
+    twist: np.ndarray,
+    rho: np.ndarray,
+    axes: np.ndarray,
+    flags: np.ndarray,
+    const: np.ndarray,
+    scalars: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The trapezoidal step with each motor's friction torque f (capstan load and Coulomb,
+    :func:`_friction`) taken at the step-mid rate ω = u + Δu/2, where the positions move.
+    Near rest f is a damper far stiffer than the servo (CoGiRo at 200 Hz: h·f'/J ≈ 20):
+    taken at the last rate it chattered at a quarter of the rate (±1 mm/s of cable, the
+    load cells ±2 %); linearised once at rest, it held a breaking cable's motor (f' over
+    a Δω 1000× the band). So Newton: f(ω_k) + f'(ω_k)·(u + Δu/2 − ω_k) enters the step,
+    ω_k from the last step's mid rate until it stops moving. The winch-side tensions are
+    written at the final ω."""
+    dof, n = twist.shape[0], rho.shape[0]
+    guess = axes[MOTOR_RATE_MID].copy()
+    start = axes[MOTOR_RATE]
+    for _ in range(FRICTION_NEWTON):
+        Fk, Ck = F.copy(), C.copy()
+        for i in range(n):
+            _, torque, slope = _friction(i, guess[i], rho, axes, const, scalars)
+            Fk[dof + i] += torque + slope * (start[i] - guess[i])
+            Ck[dof + i, dof + i] += slope
+        u, du = _trapezoidal_step(h, mass, K, Ck, Fk, twist, axes, flags)
+        moved = 0.0
+        for i in range(n):
+            mid = u[dof + i] + 0.5 * du[dof + i]
+            moved = max(moved, abs(mid - guess[i]))
+            guess[i] = mid
+        if moved < FRICTION_TOL_RAD_S:
+            break
+    for i in range(n):
+        axes[WINCH_TENSION, i] = _friction(i, guess[i], rho, axes, const, scalars)[0]
+    return u, du
 
 
 @njit(cache=True)

@@ -19,11 +19,13 @@ Generalised coordinates: the platform pose (position r and rotation R, velocity 
 
 Integrator: the linearised trapezoidal rule (Newmark average acceleration) on the coupled
 system, (M − h²/4·K − h/2·C) Δu = h·F + h²/2·K·u, with K and C the tangent stiffness and
-damping of the cables and servos. It is unconditionally stable for the linear part, so
-MN/m cables need no tiny steps, and it has no numerical damping: without physical damping
-the energy stays constant to O(h²) (tests/test_plant.py measures it). The step itself is
-compiled (:mod:`simhw.physics.kernel`); the per-cable state lives in two tables, ``axes``
-(floats) and ``flags`` (bools), whose rows the attributes below are.
+damping of the cables and servos; the motors' friction bands (capstan and Coulomb, near
+rest dampers far stiffer than the servo) enter at the step-mid rate by Newton
+(:func:`simhw.physics.kernel._step_with_friction`). It is unconditionally stable for the
+linear part, so MN/m cables need no tiny steps, and it has no numerical damping: without
+physical damping the energy stays constant to O(h²) (tests/test_plant.py measures it). The
+step itself is compiled (:mod:`simhw.physics.kernel`); the per-cable state lives in two
+tables, ``axes`` (floats) and ``flags`` (bools), whose rows the attributes below are.
 """
 
 from __future__ import annotations
