@@ -63,6 +63,8 @@ class Host(Protocol):
     paths: PathChecker
     procedures: ProcedureRunner
     period_s: float
+    payload_kg: float
+    """Declared at the COM (the ``payload`` command)."""
     calibration_source: Callable[[], Robot] | None
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
@@ -160,7 +162,9 @@ def loadcells(host: Host, cmd: LoadCells) -> Result:
     )
 
     def make(route: np.ndarray) -> Procedure:
-        return LoadCellsProcedure(host.model, host.control, c, route, gains=cmd.gains)
+        return LoadCellsProcedure(
+            host.model, host.control, c, route, gains=cmd.gains, payload_kg=host.payload_kg
+        )
 
     return _planned(host, request, make, "loadcells")
 

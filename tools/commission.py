@@ -30,10 +30,10 @@ from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from gateway.state import PROCEDURES, Mode
 from simhw.emulator import Emulator
-from simhw.faults import Creep, Fault
+from simhw.faults import Creep, Fault, Payload
 from simhw.lockstep import Rig, on_inproc_buses
 from simhw.physics.truth import Truth
-from simhw.tour import Margins, tour
+from simhw.tour import PAYLOAD_SETTLE_S, Margins, tour
 
 PROCEDURE_NAMES = ("home", "calibrate", "loadcells", "retension")
 
@@ -109,11 +109,13 @@ def commission(
     surveyed: Robot | None = None,
     held_out: list[np.ndarray] | None = None,
     home_first: bool = True,
+    carried_kg: float = 0.0,
 ) -> Session:
     """Lockstep session: enable, home (its first rest measurement pretensions), then
     ``procedure`` (home alone for ``home``). For
     ``retension``, ``creep_m_per_h`` > 0 makes every cable creep (the emulator's creep
-    model) at that rate for ``creep_hold_s`` of holding first."""
+    model) at that rate for ``creep_hold_s`` of holding first. ``carried_kg``: a payload
+    hung at the COM before power-on and declared (`payload`) before enabling."""
     if procedure not in PROCEDURE_NAMES:
         raise ValueError(f"procedure {procedure!r}: one of {', '.join(PROCEDURE_NAMES)}")
     robot = on_inproc_buses(robot)
@@ -124,10 +126,14 @@ def commission(
         hidden = truth if truth is not None else emulator_truth(surveyed or robot, seed)
         rig = await Rig.start(robot, seed=seed, start_up=False, truth=hidden)
         try:
+            if carried_kg > 0.0:  # hung before power-on: the platform settles with it
+                rig.emulator.inject(Payload(kind="payload", mass_kg=carried_kg))
+                await asyncio.sleep(PAYLOAD_SETTLE_S)
             cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
             if cumulative_creep_m is not None:
                 cycle.procedures.cumulative_creep_m[:] = cumulative_creep_m
             await cycle.configure()
+            cycle.carry(carried_kg)
             task = asyncio.create_task(cycle.run())
             try:
                 await asyncio.sleep(0.1)

@@ -206,7 +206,8 @@ class Calibrate:
 
 
 class LoadCells:
-    """Pose mode: the rest-pose tour, then each cell's offset and gain from equilibrium."""
+    """Pose mode: the rest-pose tour, then each cell's offset and gain from equilibrium
+    Aᵀt = −w, w the platform's weight and the declared payload's."""
 
     name = "loadcells"
     pose_mode = True
@@ -218,9 +219,12 @@ class LoadCells:
         commissioning: Commissioning,
         route: np.ndarray,
         gains: bool = False,
+        payload_kg: float = 0.0,
     ) -> None:
+        """``payload_kg``: declared at the COM (the ``payload`` command): its weight is part
+        of the wrench the cells balance."""
         self.model, self.route, self.commissioning = model, route, commissioning
-        self.gains = gains
+        self.gains, self.payload_kg = gains, payload_kg
         self.tour = RestTour(control, commissioning, self.name)
 
     def start(self, ctx: Context) -> str | None:
@@ -244,7 +248,7 @@ class LoadCells:
         samples = self.tour.samples
         poses = [s.pose_estimate if s.pose_estimate is not None else s.pose_cmd for s in samples]
         structure = [inverse_kinematics(m.geometry, q).structure_matrix for q in poses]
-        wrench = [m.external_wrench(q) for q in poses]
+        wrench = [m.external_wrench(q) + m.point_mass_wrench(q, self.payload_kg) for q in poses]
         try:
             fit = identify_loadcells(
                 structure, wrench, [s.cell_N for s in samples], gains=self.gains
@@ -266,6 +270,7 @@ class LoadCells:
         return {
             "procedure": self.name,
             "rest_poses": len(self.tour.samples),
+            "payload_kg": self.payload_kg,
             "offset_N": dict(zip(names, fit.offset_N.tolist(), strict=True)),
             "gain": dict(zip(names, fit.gain.tolist(), strict=True)),
             "offset_std_N": dict(zip(names, fit.offset_std_N.tolist(), strict=True)),
