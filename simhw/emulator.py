@@ -195,20 +195,19 @@ class Emulator:
             network.fire_due(now)
         for node in self._all_nodes:
             node.update(now)
-        stepped = False
+        if self._next > until:
+            return
+        temperature = self.plant.state.temperature_C  # ~600 s thermal time constant
+        if temperature.max() > OVER_TEMPERATURE_C:
+            for node, degrees in zip(self.winch_nodes, temperature.tolist(), strict=True):
+                if degrees > OVER_TEMPERATURE_C:
+                    node.fault(0x4310, 0x09, b"\x00")
         while self._next <= until:
-            temperature = self.plant.state.temperature_C.tolist()
-            if max(temperature) > OVER_TEMPERATURE_C:
-                for node, degrees in zip(self.winch_nodes, temperature, strict=True):
-                    if degrees > OVER_TEMPERATURE_C:
-                        node.fault(0x4310, 0x09, b"\x00")
             self._command(self._next)
             self.plant.step(self.dt)
             self.steps += 1
             self._next += self.dt
-            stepped = True
-        if stepped:
-            self._publish()
+        self._publish()
 
     def _command(self, now: float) -> None:
         """Each winch node's CSP targets, handed to the plant in order as its time reaches
