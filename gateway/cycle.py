@@ -457,7 +457,7 @@ class Cycle:
         if sample is not None:
             wfw = self.monitors.wfw
             react(self, wfw.update(self.now, sample.feasible, sample.margin_N, sample.reason))
-        if pose_mode:
+        if pose_mode and not self.procedures.still:
             tension.admit(views.tension_N(self.degraded), self.active & ~self.degraded)
 
     def _write_setpoints(self) -> None:

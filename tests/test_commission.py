@@ -79,12 +79,13 @@ def test_calibrate_identifies_the_anchors_and_the_calibration_serves_the_next_st
     assert again.truth["after_home"]["position_error_m"] < nominal["position_error_m"]
 
 
-@pytest.mark.parametrize(("carried_kg", "within_N"), [(0.0, 2.0), (8.0, 2.5)])
-def test_loadcells_find_the_injected_offsets(carried_kg: float, within_N: float) -> None:
+@pytest.mark.parametrize("carried_kg", [0.0, 8.0])
+def test_loadcells_find_the_injected_offsets(carried_kg: float) -> None:
     """With or without a declared payload (8 kg on the 15 kg platform: 78 N the cells
-    would otherwise take for offsets). With it the rest poses reach 600–900 N and the fit
-    leaves twice the wrench residual (0.37 against 0.20 N rms): the worst offset is 2.3 N
-    off, not 0.8 N."""
+    would otherwise take for offsets). Averaged with the admittance still running, the
+    drums crept at up to 0.6 mm/s, inside the routing's friction band, and the cells read
+    up to 1.7 % off their cables: with the payload the offsets came out 2.3 N off (0.37 N
+    rms of wrench residual); held still, at most 1.6 N (0.1–0.2 N rms)."""
     robot = robot_for("ipanema1", 250)
     offsets = {"w2": 12.0, "w5": -8.0}
     faults = [
@@ -105,7 +106,7 @@ def test_loadcells_find_the_injected_offsets(carried_kg: float, within_N: float)
     assert report["payload_kg"] == carried_kg
     for cable in robot.cables:
         expected = offsets.get(cable.name, 0.0)
-        assert report["offset_N"][cable.name] == pytest.approx(expected, abs=within_N), cable.name
+        assert report["offset_N"][cable.name] == pytest.approx(expected, abs=2.0), cable.name
     assert report["bad"] == []
     assert report["residual_rms_N"] < report["residual_before_rms_N"]
 

@@ -9,7 +9,7 @@ import pytest
 from gateway.clock import run_lockstep
 from gateway.procedures.base import Context, Outcome
 from gateway.procedures.pretension import LOOP_GAIN, Pretension
-from gateway.procedures.rest import SETTLE_TIMEOUT_S, RestMeter
+from gateway.procedures.rest import SETTLE_TIMEOUT_S, STILL_S, RestMeter
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
@@ -68,8 +68,9 @@ def test_pretension_that_never_gets_there_fails_naming_the_cable() -> None:
 
 def test_a_rest_measurement_waits_until_settled_then_averages() -> None:
     """Settled once within 5 N of the desired tension for 0.4 s since the last tick out of
-    it (0 s); then ρθ and the tensions are averaged over 0.3 s (ticks alternating ±1 µm
-    and ±0.5 N average to the middle)."""
+    it (0 s); then held still for STILL_S (no sample: the drives come to rest) and ρθ and
+    the tensions are averaged over 0.3 s (ticks alternating ±1 µm and ±0.5 N average to
+    the middle)."""
     meter = RestMeter(settle_s=0.4, average_s=0.3, tolerance_N=5.0)
     meter.begin(0.0)
     pose = np.zeros(6)
@@ -79,8 +80,8 @@ def test_a_rest_measurement_waits_until_settled_then_averages() -> None:
         sign = 1.0 if k % 2 else -1.0
         sample = meter.update(context(t, 198.0 + 0.5 * sign, drum_m=1.0 + 1e-6 * sign), pose)
         t, k = t + 0.004, k + 1
-    assert sample is not None
-    assert 0.7 <= t < 0.71  # 0.4 s settled + 0.3 s averaged
+    assert sample is not None and meter.still
+    assert 0.7 + STILL_S <= t < 0.71 + STILL_S  # 0.4 s settled, held, 0.3 s averaged
     np.testing.assert_allclose(sample.tension_N, 198.0, atol=0.01)
     np.testing.assert_allclose(sample.drum_length_m, 1.0, atol=2e-8)
 

@@ -98,6 +98,9 @@ class Step:
     progress: Progress | None = None
     report: dict[str, Any] = field(default_factory=dict)
     found: Found | None = None
+    still: bool = False
+    """Pose mode: hold every length where it is this tick (no admittance step): a rest
+    measurement is averaging."""
     taut: bool = True
     """Every cable carries tension now: a procedure started from slack cables (enabled)
     runs in state pretensioning, its tension monitors unarmed, until it says so."""

@@ -113,7 +113,7 @@ class RestTour:
                 f"steady ({by:.1f} N from its desired)"
             )
         else:
-            return Step(progress=progress)
+            return Step(progress=progress, still=self.meter.still)
         self._k += 1
         self._sent = self._measuring = False
         return Step(progress=progress)

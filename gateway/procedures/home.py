@@ -162,6 +162,8 @@ class Home:
             return self._solve_step(ctx, loop)
         target = self._target(j)
         sample = self.meter.update(ctx, target)
+        if self.meter.still:  # averaging: the tension loop would pay out in the band
+            loop = np.zeros_like(loop)
         progress = Progress(j + 1, self.count, "measuring at rest")
         if sample is None:
             if self.meter.timed_out(ctx.now_s):

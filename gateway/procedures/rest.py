@@ -19,6 +19,12 @@ STEADY_FRACTION = 0.005
 along with the admittance by a few N per second)."""
 SMOOTHING_S = 0.05
 """Time constant of the tension smoothing for the steadiness test (load-cell noise)."""
+STILL_S = 0.05
+"""Once settled, the lengths are held still (no tension loop, no admittance) for this long
+before the average begins, and through it: a loop still paying out at ~0.5 mm/s is inside
+the routing's friction band (±1 mm/s), which put the load cells up to 1.7 % off the
+platform's tension (loadcells with a payload: offsets 2.3 N off); the drives stop within
+their servo's bandwidth (30 Hz)."""
 BATCHES = 8
 """The averaging window in this many batches: the spread of their means gives each mean's
 variance with the noise's correlation in it (the platform's sway is not white)."""
@@ -29,8 +35,9 @@ class RestMeter:
     ``tolerance_N`` of its desired one, or (smoothed over :data:`SMOOTHING_S`) has not moved
     more than ``tolerance_N``/2 + :data:`STEADY_FRACTION` of itself (steady where the
     admittance leaves an offset);
-    then the drum lengths ρθ and the tensions are averaged over ``average_s`` (the
-    load-cell noise σ falls as 1/√(ticks))."""
+    then, the lengths held still (:attr:`still`, :data:`STILL_S`), the drum lengths ρθ and
+    the tensions are averaged over ``average_s`` (the load-cell noise σ falls as
+    1/√(ticks))."""
 
     def __init__(self, settle_s: float, average_s: float, tolerance_N: float) -> None:
         self.settle_s, self.average_s, self.tolerance_N = settle_s, average_s, tolerance_N
@@ -45,6 +52,12 @@ class RestMeter:
     def begin(self, now_s: float) -> None:
         self._begun_s, self._within_s, self._settled = now_s, now_s, False
         self._sums, self._count, self._window, self._smooth = [], 0, None, None
+
+    @property
+    def still(self) -> bool:
+        """Settled: the lengths are to be held still from now until the sample is taken
+        (:data:`STILL_S`)."""
+        return self._settled
 
     def timed_out(self, now_s: float) -> bool:
         return not self._settled and now_s - self._begun_s > SETTLE_TIMEOUT_S
@@ -69,9 +82,11 @@ class RestMeter:
             if not (near or steady):
                 self._within_s = ctx.now_s
             elif ctx.now_s - self._within_s >= self.settle_s:
-                self._settled, self._begun_s = True, ctx.now_s
+                self._settled, self._begun_s = True, ctx.now_s + STILL_S
                 self._sums = [np.zeros_like(v) for v in self._values(ctx)]
                 self._tensions = []
+            return None
+        if ctx.now_s < self._begun_s:  # held still, the drives coming to rest
             return None
         for total, value in zip(self._sums, self._values(ctx), strict=True):
             total += value

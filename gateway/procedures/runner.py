@@ -35,6 +35,7 @@ class ProcedureRunner:
         """(N,) creep since the geometric calibration (re-tension adds to it in place)."""
         self.reports: deque[dict[str, Any]] = deque(maxlen=16)
         """The reports of the last procedures, newest last."""
+        self._still = False
         robot = host.model.profile
         self.limits = host.motion.pose_limits.scaled(robot.commissioning.speed_fraction)
         """Moves between rest poses: the commissioning share of the move limits."""
@@ -64,6 +65,11 @@ class ProcedureRunner:
             self.homed,
             host.paths.run,
         )
+
+    @property
+    def still(self) -> bool:
+        """The running procedure measures at rest: the lengths are held, no admittance."""
+        return self.active is not None and self._still
 
     def distribution_pose(self) -> np.ndarray:
         """The commanded pose in pose mode; in cable mode where the procedure holds the
@@ -110,6 +116,7 @@ class ProcedureRunner:
         if motion.pose_mode and motion.plan is not None and motion.plan.done(t_next):
             motion.plan = None
         step = procedure.step(self.context(views))
+        self._still = step.still
         if step.goto is not None:
             motion.go_to(step.goto, self.limits)
         elif step.velocity_m_s is not None and not motion.pose_mode:
