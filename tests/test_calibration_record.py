@@ -67,6 +67,24 @@ def test_round_trip_and_merge(tmp_path: Path, robot) -> None:
     )
 
 
+def test_calibrated_anchors_replace_the_survey_they_are_known_better_than(
+    tmp_path: Path, robot
+) -> None:
+    """A geometric calibration with σ 0.24 mm on its worst base-anchor coordinate: the
+    anchors are now known to ±√3·σ = 0.42 mm, not the survey's 3 mm (what pretension's
+    locating weighs); the platform's keep their survey, not calibrated; a record without σ,
+    or a σ looser than the survey, changes nothing."""
+    record = record_for(robot).model_copy(update={"anchor_std_m": 2.4e-4})
+    path = write_calibration(record, tmp_path / "ipanema1.calibration.yaml")
+    merged = apply(robot, read_calibration(path, robot))
+    assert merged.commissioning.anchor_survey_m == pytest.approx(np.sqrt(3) * 2.4e-4)
+    survey = robot.commissioning
+    assert merged.commissioning.platform_anchor_survey_m == survey.platform_anchor_survey_m
+    assert apply(robot, record_for(robot)).commissioning == survey
+    loose = record_for(robot).model_copy(update={"anchor_std_m": 0.01})
+    assert apply(robot, loose).commissioning.anchor_survey_m == survey.anchor_survey_m
+
+
 def test_the_file_beside_the_profile_is_found(tmp_path: Path, robot) -> None:
     profile = tmp_path / "ipanema1.yaml"
     shutil.copy(PROFILE, profile)

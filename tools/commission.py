@@ -294,8 +294,12 @@ def update_record(record: Calibration | None, robot: Robot, report: dict[str, An
     kind = report["procedure"]
     if kind == "calibrate":
         update["base_anchors_m"] = report["base_anchors_m"]
+        update["anchor_std_m"] = max(max(v) for v in report["base_anchor_std_m"].values())
+        update["platform_anchor_std_m"] = None
         if "platform_anchors_m" in report:
             update["platform_anchors_m"] = report["platform_anchors_m"]
+            std = report["platform_anchor_std_m"].values()
+            update["platform_anchor_std_m"] = max(max(v) for v in std)
         update["creep"] = []  # the calibration is the new zero of creep
     elif kind == "loadcells":
         cells = {}

@@ -1,12 +1,14 @@
 """Where the anchor survey's errors put a held platform, held by its lengths or by its
 tensions — and so what the tension loop (the admittance) may correct.
 
-The lengths are commanded on the surveyed geometry. A stiff redundant robot then sits where
-its true cables have those lengths: δq_L = −(JᵀKJ)⁻¹JᵀK·∂l/∂a·δa (J = ∂l/∂q, K = EA/l,
-the K-weighted least squares of N length constraints). An admittance that drives every
-tension to the distribution's t_d moves it on, to where t_d balances on the true geometry:
-δq_T = −(∂r/∂q)⁻¹·∂r/∂a·δa, r = Aᵀ(q)·t_d + w. Which is the smaller depends on the robot:
-IPAnema's lengths leave its roll to ±50 mrad (σ) and its tensions fix it to ±1 mrad;
+The lengths are commanded on the surveyed geometry. Held by them (unstretched lengths
+fixed), the platform sits where its true cables balance it: r = Aᵀ(q)·t + w = 0 with
+t = t_d + K·δl, so (∂r/∂q + AᵀKJ)·δq_L = −(∂r/∂a + AᵀK·∂l/∂a)·δa (J = ∂l/∂q, K = EA/l;
+∂r/∂q at fixed tensions is the geometric stiffness, which holds the directions the cables'
+axial stiffness leaves weak). An admittance that drives every tension to the
+distribution's t_d moves it on, to where t_d balances on the true geometry:
+δq_T = −(∂r/∂q)⁻¹·∂r/∂a·δa. Which is the smaller depends on the robot:
+IPAnema's lengths leave its roll to ±30 mrad (σ) and its tensions fix it to ±1 mrad;
 CoGiRo's small platform makes its moments weak, so t_d balances ±13 mrad away while its
 lengths hold ±7 mrad (measured in tours: 15 mrad from the target with the whole loop,
 4 mrad with its internal part alone). Each is summed over the survey's σ per anchor
@@ -44,7 +46,8 @@ class HeldPoseSpread:
 
     @property
     def tensions_hold_better(self) -> bool:
-        return self.by_tensions_m < self.by_lengths_m
+        """Or as well (N = dof: nothing is internal)."""
+        return self.by_tensions_m <= self.by_lengths_m
 
 
 def _anchor_rms_m(model: RobotModel, pose: np.ndarray, cov: np.ndarray) -> float:
@@ -81,8 +84,9 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
         plus = inverse_kinematics(geometry, pose + e).lengths_m
         jac[:, j] = (plus - inverse_kinematics(geometry, pose - e).lengths_m) / (2 * STEP)
     k = model.axial_stiffness_N / lengths
-    normal = jac.T @ (k[:, None] * jac)
+    at = inverse_kinematics(geometry, pose).structure_matrix
     statics = equilibrium_jacobian(model, pose, tension_N, 0.0)
+    held = statics + at @ (k[:, None] * jac)  # ∂r/∂q with the unstretched lengths fixed
     r0 = equilibrium_residual(model, pose, tension_N, 0.0)[0]
     cov_l, cov_t = np.zeros((dof, dof)), np.zeros((dof, dof))
     uniform = 1.0 / np.sqrt(3.0)
@@ -96,7 +100,7 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
         cov_t += np.outer(by_t, by_t)
         if not suspended:
             dl = (inverse_kinematics(moved, pose).lengths_m - lengths) / STEP
-            by_l = -np.linalg.solve(normal, jac.T @ (k * dl)) * sigma
+            by_l = -np.linalg.solve(held, dr + at @ (k * dl)) * sigma
             cov_l += np.outer(by_l, by_l)
     if suspended:
         cov_l = np.diag(np.full(dof, np.inf))

@@ -202,6 +202,10 @@ class Calibrate:
             out["platform_anchors_m"] = {
                 c: a.tolist() for c, a in zip(names, fit.geometry.platform_anchors_m, strict=True)
             }
+            dim = nominal.platform_anchors_m.shape[1]
+            out["platform_anchor_std_m"] = {
+                c: [fit.std[f"{c}.platform_anchor.{'xyz'[j]}"] for j in range(dim)] for c in names
+            }
         return out
 
 

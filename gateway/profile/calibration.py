@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import Field, ValidationError, field_validator
@@ -48,6 +48,9 @@ class Calibration(Strict):
     updated: datetime
     base_anchors_m: dict[str, list[float]] | None = None
     platform_anchors_m: dict[str, list[float]] | None = None
+    anchor_std_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
+    """The largest σ of a calibrated base-anchor coordinate (the fit's, gauge removed)."""
+    platform_anchor_std_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
     loadcells: dict[str, LoadCell] | None = None
     creep: list[CreepEntry] = Field(default_factory=list)
     reports: dict[str, dict[str, Any]] = Field(default_factory=dict)
@@ -151,10 +154,21 @@ def mismatches(calibration: Calibration, robot: Robot) -> list[Issue]:
 
 
 def apply(robot: Robot, calibration: Calibration) -> Robot:
-    """The profile with the calibration merged over it (anchors, load cells)."""
+    """The profile with the calibration merged over it (anchors, load cells). Calibrated
+    anchors are known better than the survey: ``commissioning.anchor_survey_m`` (and the
+    platform's) become the calibration's ±√3·σ where that is smaller (what pretension's
+    locating and the admittance's scope weigh, :mod:`gateway.model.holding`)."""
     base = calibration.base_anchors_m or {}
     platform = calibration.platform_anchors_m or {}
     cells = calibration.loadcells or {}
+    survey: dict[str, float] = {}
+    c = robot.commissioning
+    for field, known, std in (
+        ("anchor_survey_m", base, calibration.anchor_std_m),
+        ("platform_anchor_survey_m", platform, calibration.platform_anchor_std_m),
+    ):
+        if known and std is not None:
+            survey[field] = min(getattr(c, field), math.sqrt(3.0) * std)
     cables = []
     for cable in robot.cables:
         update: dict[str, Any] = {}
@@ -168,7 +182,8 @@ def apply(robot: Robot, calibration: Calibration) -> Robot:
                 update={"load_cell_offset_N": cell.offset_N, "load_cell_gain": cell.gain}
             )
         cables.append(cable.model_copy(update=update))
-    return robot.model_copy(update={"cables": cables})
+    commissioning = c.model_copy(update=survey)
+    return robot.model_copy(update={"cables": cables, "commissioning": commissioning})
 
 
 def changes(robot: Robot, calibration: Calibration) -> dict[str, Any]:
