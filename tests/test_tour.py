@@ -24,7 +24,7 @@ from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.tour import run_tour
 from tests.conftest import PROFILES
 from tools.cli import app
-from tools.rate_fit import RateError, choose_rate
+from tools.rate_fit import RateError, choose_rate, interpolation_floor_hz
 
 
 @pytest.mark.parametrize(
@@ -351,6 +351,23 @@ def test_a_rate_asked_for_that_the_tick_cannot_hold_is_refused_with_the_numbers(
         r"period .*at most 60 %",
     ):
         choose_rate(robot, 250.0, embedded=True, slowdown=1000.0)
+
+
+def test_no_rate_below_what_the_drives_interpolation_allows() -> None:
+    """IPAnema by hand: k = 45 GPa·π·(2 mm)² / 2.4671 m = 229 kN/m at w1's home length (a
+    4 mm rope), a = 1 m/s² + 0.239 m · 1 rad/s² (farthest anchor), margin 50 N: the drives'
+    chord lags a·T²/8, so f ≥ √(k·a/(8·0.2·50)) = 60 Hz. Asked for 50 Hz: refused naming it; on a
+    machine 1000× slower no rate down to 100 Hz fits, and none lower is tried."""
+    robot = load_profile(PROFILES / "ipanema1.yaml")
+    k = 45e9 * math.pi * 0.002**2 / 2.4671
+    a = 1.0 + math.hypot(0.12, 0.18, 0.1) * 1.0
+    assert interpolation_floor_hz(robot) == pytest.approx(math.sqrt(k * a / 80.0), rel=0.02)
+    with pytest.raises(RateError, match=r"--rate 50: below 60 Hz the drives' linear"):
+        choose_rate(robot, 50.0, embedded=True)
+    with pytest.raises(RateError) as refused:
+        choose_rate(robot, None, embedded=True, slowdown=1000.0)
+    said = str(refused.value)
+    assert "; 100 Hz too fast" in said and "; 50 Hz" not in said and "below 60 Hz" in said
 
 
 def test_a_consequence_names_its_cause_and_a_second_real_fault_stays_a_fault() -> None:

@@ -22,11 +22,17 @@ part (compute − exchange).
 from __future__ import annotations
 
 import asyncio
+import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from gateway.linkcheck import FREE_SHARE
+from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.canplan import bus_budgets
 from gateway.profile.schema import Robot
+from gateway.robot import RobotModel
+from gateway.safety.limits import MonitorLimits
 from tools.bench_cycle import bench_cycle
 from tools.bench_realtime import Scheduling, measure_embedded
 
@@ -37,6 +43,30 @@ REALTIME_S = 1.5
 150 ticks (p99 the second highest), at 500 Hz 750."""
 RATES_HZ = (2000.0, 1000.0, 500.0, 400.0, 250.0, 200.0, 125.0, 100.0, 50.0, 25.0)
 """Rates tried below the profile's, highest first."""
+
+
+INTERPOLATION_SHARE = 0.2
+"""Share of the snag margin the drives' interpolation between setpoints may take."""
+
+
+def interpolation_floor_hz(robot: Robot) -> float:
+    """The lowest rate the robot's cables allow. A drive interpolates its CSP targets
+    linearly between setpoints, so a cable accelerating at a lags its parabola by up to
+    a·T²/8 mid-period: a tension error k·a·T²/8 (k = EA/l). Kept within
+    :data:`INTERPOLATION_SHARE` of the snag margin: f ≥ √(k·a / (8·share·margin)), k the
+    stiffest cable at home, a the move limits' linear acceleration plus the angular one at
+    the farthest platform anchor. IPAnema (229 kN/m, 1.24 m/s²): 60 Hz — at 25 Hz (a
+    loaded machine's rate fit) a tour ended in a false 90 N snag."""
+    model = RobotModel.from_profile(robot)
+    lengths = inverse_kinematics(model.geometry, model.home_pose).lengths_m
+    stiffness = float(np.max(model.axial_stiffness_N / lengths))
+    limits = robot.control.move_limits
+    accel = limits.linear_acceleration_m_s2
+    if model.pattern.rotates:
+        radius = float(np.max(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
+        accel += radius * limits.angular_acceleration_rad_s2
+    margin = float(np.min(MonitorLimits.from_profile(model).snag_margin_N))
+    return math.sqrt(stiffness * accel / (8.0 * INTERPOLATION_SHARE * margin))
 
 
 class RateError(ValueError):
@@ -119,11 +149,18 @@ def choose_rate(
     in lockstep (the robot must hold at it), or on a real clock with ``realtime``."""
     if realtime and slowdown != 1.0:
         raise ValueError("slowdown: a real-time rehearsal runs at this machine's own speed")
+    floor = interpolation_floor_hz(robot)
+    below = (
+        f"below {floor:.0f} Hz the drives' linear interpolation leaves more than "
+        f"{100 * INTERPOLATION_SHARE:.0f} % of the snag margin as tension error (k·a·T²/8)"
+    )
     if requested_hz is not None:
+        if requested_hz < floor:
+            raise RateError(f"--rate {requested_hz:g}: {below}")
         candidates = [requested_hz]
     else:
         top = robot.can.cycle_rate_hz
-        candidates = [top, *(r for r in RATES_HZ if r < top)]
+        candidates = [r for r in (top, *(r for r in RATES_HZ if r < top)) if r >= floor]
     limit = f"limit {100 * (1 - FREE_SHARE):.0f} %"
     notes: list[str] = []
     cost: tuple[float, float] | None = None
@@ -187,4 +224,4 @@ def choose_rate(
                 f"picks one that fits)"
             )
         notes.append(verdict)
-    raise RateError("no rate fits this machine: " + "; ".join(notes))
+    raise RateError("no rate fits this machine: " + "; ".join([*notes, below]))
