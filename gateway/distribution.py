@@ -119,7 +119,7 @@ class Distribution:
         self.frame = frame
         self.period_s = period_s
         self.t_low_N, self.t_high_N = checker.t_low_N, checker.t_high_N
-        self.t_ref_N = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
+        self.t_ref_N = model.reference_tensions_N
         self.qp = checker.qp
         """The commanded-box QP, set up once and shared with the target check: the
         distribution, its margin and the hold test after a break."""
@@ -180,7 +180,8 @@ class Distribution:
         due or the distribution is infeasible."""
         state = self.frame.state(pose)
         at = self._structure = state.structure_matrix
-        self._stiffness_N_m = self._ea_N / state.lengths_m
+        if self.internal:  # what the projection weighs (full: unused)
+            self._stiffness_N_m = self._ea_N / state.lengths_m
         w = self.frame.wrench(pose, acceleration)
         if self.control.distribution == "closed_form":
             td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, active)

@@ -99,6 +99,19 @@ class RobotModel:
             w = w + gravity_wrench(self.pattern, pose, self.mass_kg, self.com_m, self.gravity_m_s2)
         return w
 
+    def rest_wrench(self, pose: np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
+        """w_ext (dof,) at rest: the platform's gravity and a payload's at the COM."""
+        w = self.external_wrench(pose)
+        if payload_kg > 0.0:
+            w = w + self.point_mass_wrench(pose, payload_kg)
+        return w
+
+    @property
+    def reference_tensions_N(self) -> np.ndarray:
+        """(N,) t_min + 10 % of each cable's range: the distribution's reference (its
+        min-norm objective's centre)."""
+        return self.t_min_N + 0.1 * (self.t_max_N - self.t_min_N)
+
     def inertial_wrench(self, pose: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
         """The platform's d'Alembert wrench (dof,) at ``pose`` accelerating at q̈ (dof,)."""
         return inertial_wrench(

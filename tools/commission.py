@@ -285,6 +285,11 @@ def anchor_errors(report: dict[str, Any], truth: Truth, names: tuple[str, ...]) 
     return out
 
 
+def _largest(std_m: dict[str, list[float]]) -> float:
+    """The largest σ of any anchor coordinate of a calibration report."""
+    return max(max(xyz) for xyz in std_m.values())
+
+
 def update_record(record: Calibration | None, robot: Robot, report: dict[str, Any]) -> Calibration:
     """The calibration record with ``report`` merged in (anchors, load cells composed with
     the ones in use, or a creep entry), version and timestamps kept."""
@@ -294,12 +299,11 @@ def update_record(record: Calibration | None, robot: Robot, report: dict[str, An
     kind = report["procedure"]
     if kind == "calibrate":
         update["base_anchors_m"] = report["base_anchors_m"]
-        update["anchor_std_m"] = max(max(v) for v in report["base_anchor_std_m"].values())
+        update["anchor_std_m"] = _largest(report["base_anchor_std_m"])
         update["platform_anchor_std_m"] = None
         if "platform_anchors_m" in report:
             update["platform_anchors_m"] = report["platform_anchors_m"]
-            std = report["platform_anchor_std_m"].values()
-            update["platform_anchor_std_m"] = max(max(v) for v in std)
+            update["platform_anchor_std_m"] = _largest(report["platform_anchor_std_m"])
         update["creep"] = []  # the calibration is the new zero of creep
     elif kind == "loadcells":
         cells = {}

@@ -70,7 +70,7 @@ def holding(model: RobotModel) -> dict[str, Any]:
     """What the admittance corrects and why (:mod:`gateway.model.holding`)."""
     spread = home_spread(model)
     return {
-        "admittance_scope": admittance_scope(model),
+        "admittance_scope": admittance_scope(model, spread),
         "configured": model.profile.control.tension_feedback.scope,
         "held_by_lengths_mm": None
         if np.isinf(spread.by_lengths_m)

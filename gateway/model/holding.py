@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.model.kinematics import inverse_kinematics
+from gateway.model.kinematics import inverse_kinematics, jacobian_of
 from gateway.model.pose import pose_frame
 from gateway.model.restpose import (
     STEP,
@@ -46,8 +46,7 @@ class HeldPoseSpread:
 
     @property
     def tensions_hold_better(self) -> bool:
-        """Or as well (N = dof: nothing is internal)."""
-        return self.by_tensions_m <= self.by_lengths_m
+        return self.by_tensions_m < self.by_lengths_m
 
 
 def _anchor_rms_m(model: RobotModel, pose: np.ndarray, cov: np.ndarray) -> float:
@@ -76,15 +75,10 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
     c = model.profile.commissioning
     geometry = model.geometry
     dof = pose.size
-    lengths = inverse_kinematics(geometry, pose).lengths_m
-    jac = np.empty((lengths.size, dof))
-    for j in range(dof):
-        e = np.zeros(dof)
-        e[j] = STEP
-        plus = inverse_kinematics(geometry, pose + e).lengths_m
-        jac[:, j] = (plus - inverse_kinematics(geometry, pose - e).lengths_m) / (2 * STEP)
+    state = inverse_kinematics(geometry, pose)
+    lengths, at = state.lengths_m, state.structure_matrix
+    jac = jacobian_of(at, pose)
     k = model.axial_stiffness_N / lengths
-    at = inverse_kinematics(geometry, pose).structure_matrix
     statics = equilibrium_jacobian(model, pose, tension_N, 0.0)
     held = statics + at @ (k[:, None] * jac)  # ∂r/∂q with the unstretched lengths fixed
     r0 = equilibrium_residual(model, pose, tension_N, 0.0)[0]
@@ -113,19 +107,24 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
 
 
 def home_spread(model: RobotModel) -> HeldPoseSpread:
-    """:func:`held_pose_spread` at the home pose under the distribution there (the cycle's
-    reference tensions, t_min + 10 % of the range)."""
+    """:func:`held_pose_spread` at the home pose under the distribution there (on the
+    cycle's reference tensions)."""
     pose = model.home_pose
     at = inverse_kinematics(model.geometry, pose).structure_matrix
-    t_ref = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
-    td = model.distributor.solve(at, model.external_wrench(pose), t_ref_N=t_ref)
+    td = model.distributor.solve(
+        at, model.external_wrench(pose), t_ref_N=model.reference_tensions_N
+    )
     return held_pose_spread(model, pose, td.tensions_N)
 
 
-def admittance_scope(model: RobotModel) -> str:
+def admittance_scope(model: RobotModel, spread: HeldPoseSpread | None = None) -> str:
     """``control.tension_feedback.scope`` resolved: "full" or "internal" ("auto": full where
-    the tensions hold the platform nearer than its lengths, at home)."""
+    the tensions hold the platform nearer than its lengths, at home; ``spread``: its
+    :func:`home_spread` if already at hand)."""
     scope = model.profile.control.tension_feedback.scope
     if scope != "auto":
         return scope
-    return "full" if home_spread(model).tensions_hold_better else "internal"
+    if model.n_cables <= model.pattern.dof:  # no internal force: the two are one
+        return "full"
+    spread = spread if spread is not None else home_spread(model)
+    return "full" if spread.tensions_hold_better else "internal"

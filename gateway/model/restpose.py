@@ -47,10 +47,7 @@ def equilibrium_residual(
 ) -> tuple[np.ndarray, np.ndarray]:
     """r = Aᵀt + w_ext (dof,) and Aᵀ (dof, N) at ``pose`` on ``geometry`` (the model's)."""
     at = inverse_kinematics(geometry or model.geometry, pose).structure_matrix
-    w = model.external_wrench(pose)
-    if payload_kg > 0.0:
-        w = w + model.point_mass_wrench(pose, payload_kg)
-    return at @ tension_N + w, at
+    return at @ tension_N + model.rest_wrench(pose, payload_kg), at
 
 
 def equilibrium_jacobian(

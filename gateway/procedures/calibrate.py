@@ -252,7 +252,7 @@ class LoadCells:
         samples = self.tour.samples
         poses = [s.pose_estimate if s.pose_estimate is not None else s.pose_cmd for s in samples]
         structure = [inverse_kinematics(m.geometry, q).structure_matrix for q in poses]
-        wrench = [m.external_wrench(q) + m.point_mass_wrench(q, self.payload_kg) for q in poses]
+        wrench = [m.rest_wrench(q, self.payload_kg) for q in poses]
         try:
             fit = identify_loadcells(
                 structure, wrench, [s.cell_N for s in samples], gains=self.gains

@@ -278,8 +278,7 @@ class Plant:
         geometry = self.truth.geometry
         state = cable_state(geometry, frame.position, frame.rotation)
         w = model.external_wrench(home)
-        pretension = model.t_min_N + 0.1 * (model.t_max_N - model.t_min_N)
-        td = model.distributor.solve(state.structure_matrix, w, t_ref_N=pretension)
+        td = model.distributor.solve(state.structure_matrix, w, t_ref_N=model.reference_tensions_N)
         tension = td.tensions_N if td.feasible else model.t_min_N.copy()
         ea = self.modulus_ref * self.area
         unstretched = state.lengths_m / (1.0 + tension / ea)
