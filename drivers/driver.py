@@ -148,7 +148,12 @@ class WinchDriver(Protocol):
         """Every given axis (default all) is in the state ``target`` asks for."""
         ...
 
-    async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback: ...
+    async def exchange(
+        self, setpoints: Setpoints, deadline: float, sync_s: float | None = None
+    ) -> Feedback:
+        """Send ``setpoints`` and gather the answers until ``deadline``; ``sync_s`` is the
+        slot of the cycle's time grid the exchange is for (default now, on the loop clock)."""
+        ...
 
     def drain_events(self) -> list[DriveEvent]: ...
 
@@ -171,7 +176,7 @@ async def first_feedback(
     n, end = n_winches, loop.time() + timeout_s
     while True:
         sync_s = await next_sync()
-        fb = await driver.exchange(setpoints, sync_s + 0.9 * period_s)
+        fb = await driver.exchange(setpoints, sync_s + 0.9 * period_s, sync_s)
         seen = np.isfinite(fb.position)
         seen[:n] &= np.isfinite(fb.drum_angle_rad[:n]) & np.isfinite(fb.tension_N[:n])
         if seen.all():

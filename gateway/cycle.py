@@ -288,7 +288,7 @@ class Cycle:
         t0 = time.perf_counter()
         self._catch_up(now)
         answers = max(now + 0.9 * self.period_s, loop.time() + self.answer_window_s)
-        fb = await self.driver.exchange(self.setpoints, answers)
+        fb = await self.driver.exchange(self.setpoints, answers, now)
         self.estimator.tare(fb)
         self.feedback = fb
         t1 = time.perf_counter()

@@ -72,7 +72,7 @@ class Rig:
         """One cycle on absolute deadlines: exchange, then sleep to the next period."""
         loop = asyncio.get_running_loop()
         start = loop.time()
-        feedback = await self.driver.exchange(setpoints, start + 0.9 * self.period_s)
+        feedback = await self.driver.exchange(setpoints, start + 0.9 * self.period_s, start)
         await asyncio.sleep(max(0.0, start + self.period_s - loop.time()))
         return feedback
 

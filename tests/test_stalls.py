@@ -28,6 +28,7 @@ from tools.commission import run_procedure
 ROOM = with_rate(load_profile("profiles/room-4x4x3.yaml"), 200)
 IPANEMA = with_rate(load_profile("profiles/ipanema1.yaml"), 1000)
 COGIRO = with_rate(load_profile("profiles/cogiro.yaml"), 200)
+IPANEMA_PERIOD_S = 1 / IPANEMA.can.cycle_rate_hz
 
 
 @dataclass
@@ -147,3 +148,48 @@ def test_a_real_snag_during_stalls_is_found() -> None:
     run = stalls_during("moves", snag=True)
     assert run.mode is Mode.FAULT
     assert any(v.startswith("snag") for v in run.verdicts), run.verdicts
+
+
+def test_a_sync_sent_after_the_next_deadline_keeps_the_drives_on_their_ramp() -> None:
+    """A tick that ran as the latest deadline passed (up to a period late) and spent its
+    catch-up past the next deadline: its SYNC leaves 1.3 periods late, the next tick's
+    0.3 late. Each SYNC's counter names the deadline its tick was for, so the drive keeps
+    both on its grid and its CSP target ramps on at the commanded rate through them (the
+    servo target's rate on every physics step). Numbered by the clock they took the slots
+    one ahead: the drive paused a period (rate 0), then re-locked to the next one as
+    early and raced (IPAnema's w6: 53 → 26 N, a false slack)."""
+    from drivers.driver import Setpoints
+    from simhw.physics import kernel as kn
+
+    robot = on_inproc_buses(IPANEMA)
+    rate = 0.2  # axis 0's position units (drum radians) per second, ~1 cm/s of cable
+
+    async def main() -> tuple[list[float], list[float]]:
+        loop = asyncio.get_running_loop()
+        rig = await Rig.start(robot, seed=3)
+        try:
+            hold = await rig.enable_holding()
+            period, axes = rig.period_s, rig.emulator.plant.axes
+            start = loop.time()
+            rates, grid = [], []
+            for k in range(40):
+                deadline = start + k * period
+                late = {20: 1.3 * period, 21: 0.3 * period}.get(k, 0.0)
+                await asyncio.sleep(max(0.0, deadline + late - loop.time()))
+                position = hold.position.copy()
+                position[0] += rate * k * period
+                await rig.driver.exchange(
+                    Setpoints(position, hold.torque_ff_Nm), loop.time() + 0.9 * period, deadline
+                )
+                grid.append(rig.emulator.winch_nodes[0].sync_time_s - deadline)
+                await asyncio.sleep(max(0.0, deadline + 0.95 * period - loop.time()))
+                rates.append(float(axes[kn.TARGET_RATE, 0]))
+            return rates, grid
+        finally:
+            rig.close()
+
+    rates, grid = run_lockstep(main())
+    steady = np.median(rates[3:])  # the motor's rate: × the gear
+    assert steady > 0
+    np.testing.assert_allclose(rates[3:], steady, rtol=0.02)  # a count, the lock's 0.5 %
+    np.testing.assert_allclose(grid, grid[0], atol=0.05 * IPANEMA_PERIOD_S)  # not a period

@@ -105,13 +105,18 @@ class Cia402Master:
 
     # ---- cyclic exchange ---------------------------------------------------------------
 
-    async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback:
+    async def exchange(
+        self, setpoints: Setpoints, deadline: float, sync_s: float | None = None
+    ) -> Feedback:
         """Send RPDOs + SYNC on all buses and return this tick's feedback: the TPDOs that
         answer this SYNC, gathered until all are in or ``deadline`` (event-loop time), or
-        with ``feedback_latency_ticks`` = 1 those that answered the previous one, at once."""
+        with ``feedback_latency_ticks`` = 1 those that answered the previous one, at once.
+        ``sync_s`` is the deadline of the cycle's grid this SYNC is for (default now): its
+        counter names that slot, however late the SYNC leaves."""
         loop = asyncio.get_running_loop()
         self.clock.bind(loop)
         now = self.clock()
+        slot_s = now if sync_s is None else sync_s
         self._tick += 1
         if self.settings.feedback_latency_ticks:
             # let the loop read what came in while the ticker slept: the first yield only
@@ -121,33 +126,37 @@ class Cia402Master:
             previous = self._sync_time if math.isfinite(self._sync_time) else now
             feedback = self._feedback(previous, self._sync_counter)
             self._fb.begin_tick()
-            self._send(setpoints, now)
+            self._send(setpoints, now, slot_s)
             return feedback
         self._fb.begin_tick()
-        self._send(setpoints, now)
+        self._send(setpoints, now, slot_s)
         await self._fb.gather(loop, deadline)
         return self._feedback(now, self._sync_counter)
 
-    def _send(self, setpoints: Setpoints, now: float) -> None:
-        """This tick's RPDOs, then SYNC, then (when due) the master heartbeat."""
+    def _send(self, setpoints: Setpoints, now: float, slot_s: float) -> None:
+        """This tick's RPDOs, then SYNC for the grid slot at ``slot_s``, then (when due)
+        the master heartbeat."""
         counts, torques = self._fields.encode(setpoints)
-        self._slot = self._slot_of(now)
+        self._slot = self._slot_of(slot_s)
         self._sync_counter = self._slot % SYNC_OVERFLOW + 1
         words = self.drives.controlwords(bool(self._tick & 1))
         self._frames.send(words, counts, torques, self._sync_counter)
         self._sync_time = now
         self._master_heartbeat(now)
 
-    def _slot_of(self, now: float) -> int:
-        """The slot of the SYNC grid a SYNC sent at ``now`` is for, numbered from the
-        first: the cycle sends each at its deadline, late by less than a period (a later
-        tick skips to the next deadline), so the slot is the whole periods since the first
-        SYNC; never the same as the last one's. Its counter (1..240) lets a drive tell
-        lost SYNCs from late ones."""
+    def _slot_of(self, slot_s: float) -> int:
+        """The slot of the SYNC grid at ``slot_s``, numbered from the first SYNC's: whole
+        periods since it, never the same as the last one's. Its counter (1..240) lets a
+        drive tell lost SYNCs from late ones. The cycle names the deadline it ticks for: a
+        tick that ran as the latest deadline passed (up to a period late) and then spent
+        its catch-up left after the next deadline; numbered by the clock, its SYNC and the
+        two after it took the slots one ahead, the drives took them as early and moved
+        their grid to each, and the segments bunched (IPAnema's w6 paused a period, then
+        raced: 53 → 26 N, a false slack after a 3-period stall at 1 kHz)."""
         if self._first_sync is None or self._period_s is None:
-            self._first_sync = now
+            self._first_sync = slot_s
             return self._slot + 1
-        elapsed = math.floor((now - self._first_sync) / self._period_s + 1e-6)
+        elapsed = math.floor((slot_s - self._first_sync) / self._period_s + 1e-6)
         return max(self._slot + 1, elapsed)
 
     def _feedback(self, sync_time: float, sync_counter: int) -> Feedback:

@@ -236,7 +236,11 @@ class OdriveDriver:
 
     # ---- cycle ------------------------------------------------------------------------
 
-    async def exchange(self, setpoints: Setpoints, deadline: float) -> Feedback:
+    async def exchange(
+        self, setpoints: Setpoints, deadline: float, sync_s: float | None = None
+    ) -> Feedback:
+        """ODrive's CAN protocol has no SYNC: each axis takes its target when it comes,
+        so ``sync_s`` (the cycle's grid slot) has nothing to number."""
         loop = asyncio.get_running_loop()
         self.clock.bind(loop)
         now = self.clock()
