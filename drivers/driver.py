@@ -137,6 +137,8 @@ class WinchDriver(Protocol):
     """What the cycle uses, whatever the protocol on the wire."""
 
     specs: list[DriveSpec]
+    position_counts: np.ndarray
+    """(M,) counts per unit the position setpoints are rounded to on the wire (0: none)."""
 
     async def start_up(self, period_s: float, timeout_s: float) -> None: ...
 

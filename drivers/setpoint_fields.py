@@ -80,6 +80,8 @@ class SetpointFields:
         self.torques = np.zeros(m, dtype=np.int64)
         self._last = (np.zeros(m, dtype=kind), np.zeros(m, dtype=np.int64))
         self._raw = np.zeros((2, m))
+        self.position_counts = self.position_scale if integer_position else np.zeros(m)
+        """(M,) counts per SI unit of each position field (0: not rounded to counts)."""
         self.encode(Setpoints.zeros(m))  # loads the compiled code now, not in a tick
 
     def encode(self, sp: Setpoints) -> tuple[list, list[int]]:

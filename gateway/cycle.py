@@ -38,6 +38,7 @@ from gateway.handlers import (
     react,
     take_pose_over,
 )
+from gateway.interpolation import DriveInterpolation
 from gateway.motion import Motion
 from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
@@ -90,6 +91,10 @@ class Cycle:
         )
         self.payload_kg = 0.0
         """The payload declared at the COM (:meth:`carry`)."""
+        self.interpolation = DriveInterpolation(
+            self.period_s, robot.can.extrapolation_s, driver.position_counts[:n]
+        )
+        """Where the drives' targets run between SYNCs (the winches' drum angles)."""
         self._furnish(model)
         self.causes = Causes()
         self.mode = Mode.UNCONFIGURED
@@ -289,6 +294,9 @@ class Cycle:
         self._catch_up(now)
         answers = max(now + 0.9 * self.period_s, loop.time() + self.answer_window_s)
         fb = await self.driver.exchange(self.setpoints, answers, now)
+        following = self.mode not in _DRIVES_OFF
+        self.interpolation.sent(self.setpoints.position[: self.n], now, following)
+        self.motion.sent(now, following)
         self.estimator.tare(fb)
         self.feedback = fb
         t1 = time.perf_counter()
@@ -352,20 +360,29 @@ class Cycle:
     def _catch_up(self, sync_s: float) -> None:
         """Resume after missed deadlines: the setpoints were made for ``motion.cmd_s``; this
         tick's SYNC is on the grid again at ``sync_s``. Meanwhile the drives ran their
-        targets on at their last rate for up to ``can.extrapolation_s``, then held;
-        the motion resumes from that state (:meth:`Motion.resume`) — a stale target would
-        send the drives back (0.5 m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class
-        cables)."""
+        targets on at their last rate for up to ``can.extrapolation_s``, then held
+        (:class:`gateway.interpolation.DriveInterpolation`); the motion resumes from
+        there (:meth:`Motion.resume`) — a stale target would send the drives back (0.5
+        m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables) — and in pose mode the
+        admittance takes what the run-on added to the lengths law."""
         motion = self.motion
         ahead = sync_s - motion.cmd_s
         if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
             return
-        run_on = min(ahead, self.robot.can.extrapolation_s)
-        held = ahead > run_on + 1e-9
-        motion.resume(sync_s, run_on, held)
-        self.tension.run_on(run_on / self.period_s)
+        # the drives ran their last target on from a period after its SYNC, then held
+        beyond = sync_s - self.interpolation.sync_s - self.period_s
+        held = beyond > self.robot.can.extrapolation_s + 1e-9
+        drives_m = self.lengths.lengths_of(self.interpolation.at(sync_s))
+        at_pose = motion.resume(sync_s, held, drives_m)
         if motion.pose_mode:
-            self.lengths.resume(motion.pose_cmd.position, self.tension.desired_N, held)
+            motion.cable_cmd, off_m = self.lengths.resume(
+                at_pose,
+                motion.pose_cmd.position,
+                drives_m,
+                self.tension.desired_N,
+                motion.cable_cmd.acceleration,
+            )
+            self.tension.take_run_on(off_m, self.active)
         self.lengths.command_s = sync_s
         self._write_setpoints()
 

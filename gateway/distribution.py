@@ -126,8 +126,6 @@ class Distribution:
         self.desired_N = np.zeros(n)
         self.result: TensionResult | None = None
         self.admittance_m = np.zeros(n)
-        self._admitted_m = np.zeros(n)
-        """(N,) the last admittance step: the drives run it on through missed deadlines."""
         self._ea_N = model.axial_stiffness_N
         home = frame.state(model.home_pose)
         self._structure = home.structure_matrix
@@ -254,8 +252,6 @@ class Distribution:
         gain = self.control.tension_feedback.gain_m_per_N_s
         if gain <= 0:
             return
-        before = self._admitted_m
-        before[:] = self.admittance_m
         admit(
             self.admittance_m,
             measured_N,
@@ -267,15 +263,13 @@ class Distribution:
             self._stiffness_N_m,
             self.internal,
         )
-        np.subtract(self.admittance_m, before, out=before)
 
-    def run_on(self, periods: float) -> None:
-        """After missed deadlines: the drives ran their last segment on for ``periods``
-        periods, its admittance step with it — taken as made, so that the next L0 goes
-        on from where the drives are. (Left out, the next command took the run-on back
-        within one period, a reversal the next gap ran on again: with the admittance
-        loop on stiff cables, 30 % overruns at rest rang room's cables to 0 and 450 N.)"""
+    def take_run_on(self, offset_m: np.ndarray, active: np.ndarray) -> None:
+        """After missed deadlines: the drives' targets ran on to the lengths law plus
+        ``offset_m`` (N,); the admittance of the ``active`` cables takes that as made, so
+        the next L0 goes on from where the drives are and the tension loop takes it back
+        at its own rate (not within a period: a reversal the next gap ran on again; with
+        the admittance loop on stiff cables, 30 % overruns at rest rang room's cables to 0
+        and 450 N)."""
         limit = self.control.tension_feedback.limit_m
-        self.admittance_m += periods * self._admitted_m
-        np.clip(self.admittance_m, -limit, limit, out=self.admittance_m)
-        self._admitted_m[:] = 0.0
+        np.clip(np.where(active, offset_m, self.admittance_m), -limit, limit, out=self.admittance_m)

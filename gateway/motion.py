@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gateway.commands import Jog, MoveTo, Reply
+from gateway.interpolation import DriveInterpolation
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
@@ -25,14 +26,13 @@ STILL_M_S = 0.005
 vs torque compared)."""
 
 
-def _run_on(sample: Sample, run_on_s: float, held: bool) -> Sample:
-    """Where a drive that ran its target on at its last rate for ``run_on_s`` is: moving on
-    with the sample's velocity and acceleration, or (``held``) stopped there."""
-    position = sample.position + sample.velocity * run_on_s
+def _ahead(at: np.ndarray, sent: Sample, held: bool, period_s: float) -> Sample:
+    """The command one period ahead of where the drives are, ``at``, at the rate and
+    acceleration that went out in ``sent``; ``held``: at ``at``, at rest."""
     if held:
-        rest = np.zeros_like(position)
-        return Sample(position, rest, rest.copy())
-    return Sample(position, sample.velocity, sample.acceleration)
+        rest = np.zeros_like(at)
+        return Sample(at.copy(), rest, rest.copy())
+    return Sample(at + sent.velocity * period_s, sent.velocity, sent.acceleration)
 
 
 @dataclass
@@ -69,6 +69,12 @@ class Motion:
         self.pose_mode = False
         self.pose_cmd = Sample(model.home_pose.copy(), np.zeros(dof), np.zeros(dof))
         self.cable_cmd = Sample(np.zeros(n), np.zeros(n), np.zeros(n))
+        self._sent = self.pose_cmd, self.cable_cmd
+        """The command samples that went out with the last SYNC."""
+        self._pose_line = DriveInterpolation(
+            period_s, model.profile.can.extrapolation_s, np.zeros(dof)
+        )
+        """The pose the drives' lines run along between SYNCs."""
         self.plan: Plan | None = None
         self.cable_plan: Plan | None = None
         self.cmd_s = 0.0
@@ -90,6 +96,7 @@ class Motion:
         self.pose_cmd = Sample(pose, np.zeros(self.dof), np.zeros(self.dof))
         self.plan = self.cable_plan = None
         self.pose_mode = True
+        self._pose_line.restart()  # the pose, not the drives, jumped
 
     def cable_velocity(self, velocity_m_s: np.ndarray) -> None:
         """Cable mode, going to ``velocity_m_s`` (N,) within the cable limits."""
@@ -131,26 +138,40 @@ class Motion:
             self.cable_cmd = self.cable_plan.at(t_next)
         self.cmd_s = t_next
 
-    def resume(self, sync_s: float, run_on_s: float, held: bool) -> None:
-        """Resume after missed deadlines: the drives ran their targets on at their last
-        rate for ``run_on_s``, then (``held``) stopped; the command starts from that state
-        and the running plan is planned again from it to its goal (ruckig, jerk-limited):
-        the old plan resampled would ask for its curvature, ½·a·(m·T)², within one period
-        (a kink that rings the platform on stiff cables). The plan keeps its acceleration
-        (unless held): restarting from zero dropped the plan's inertial wrench m·a from the
-        distribution at once, a step of the desired tensions and so of L0 (0.9 N, 3.8 µm
-        on ipanema1 at 1 kHz), which the drum inertia turned into ±60–90 N on the torque
-        view and a false load-cell disagreement."""
-        cable = self.cable_cmd
+    def sent(self, sync_s: float, following: bool) -> None:
+        """The command samples of now went out with the SYNC at ``sync_s`` (what
+        :meth:`resume` starts from: a command made after them never reached the drives);
+        ``following``: the drives are enabled."""
+        self._pose_line.sent(self.pose_cmd.position, sync_s, following)
+        self._sent = self.pose_cmd, self.cable_cmd
+
+    def resume(self, sync_s: float, held: bool, drives_m: np.ndarray) -> np.ndarray:
+        """Resume after missed deadlines: the drives ran the targets that went out last on
+        along their lines, to the L0 ``drives_m`` (N,), and (``held``) stopped there;
+        returns the pose (dof,) the pose's line is at then. The command goes on one period
+        ahead of that state at the rate that went out (as every SYNC's target is; held: at
+        it, at rest), the pose on its own line (:class:`DriveInterpolation`: the drives'
+        line runs at the last segment's rate, T/2 behind the plan's, so a pose run on at
+        the plan's own velocity drew ahead of the lengths) — not from the samples made
+        after those, which the drives never had — and the running plan is planned again
+        from it to its goal (ruckig, jerk-limited): the old plan resampled would ask for
+        its curvature, ½·a·(m·T)², within one period (a kink that rings the platform on
+        stiff cables). The plan keeps its acceleration (unless held): restarting from zero
+        dropped the plan's inertial wrench m·a from the distribution at once, a step of the
+        desired tensions and so of L0 (0.9 N, 3.8 µm on ipanema1 at 1 kHz), which the drum
+        inertia turned into ±60–90 N on the torque view and a false load-cell
+        disagreement."""
+        pose, cable = self._sent
+        at_pose = self._pose_line.at(sync_s)
         if self.pose_mode:
-            pose = self.pose_cmd
-            self.pose_cmd = _run_on(pose, run_on_s, held)
+            self.pose_cmd = _ahead(at_pose, pose, held, self.period_s)
             if self.plan is not None:
                 self.plan = self.pose_planner.resume(self.plan, self.pose_cmd, sync_s)
-        self.cable_cmd = _run_on(cable, run_on_s, held)
+        self.cable_cmd = _ahead(drives_m, cable, held, self.period_s)
         if not self.pose_mode and self.cable_plan is not None:
             self.cable_plan = self.cable_planner.resume(self.cable_plan, self.cable_cmd, sync_s)
         self.cmd_s = sync_s
+        return at_pose
 
     def still(self) -> np.ndarray:
         """(N,) cables the trajectory holds still (the admittance's small corrections do

@@ -128,13 +128,33 @@ class CableSetpoints:
         self.offset_m = np.zeros_like(cable_m)
         self.offset_m = cable_m - self.unstretched_for(pose, desired_N)
 
-    def resume(self, pose: np.ndarray, desired_N: np.ndarray, held: bool) -> None:
-        """After missed deadlines the planned lengths restart from ``pose`` (at rest if the
-        drives ``held``)."""
-        if self._planned_m is not None:
-            self._planned_m = self.planned_at(pose, desired_N)
-            if held:
-                self._planned_rate = np.zeros_like(self._planned_rate)
+    def resume(
+        self,
+        at_pose: np.ndarray,
+        next_pose: np.ndarray,
+        drives_m: np.ndarray,
+        desired_N: np.ndarray,
+        acceleration: np.ndarray,
+    ) -> tuple[Sample, np.ndarray]:
+        """After missed deadlines: the drives ran on to the L0 ``drives_m`` (N,) while the
+        pose's line ran to ``at_pose``, and the pose command goes on to ``next_pose``
+        (dof,). The L0 command goes on from the drives by the law's own increment between
+        the two poses (the lengths' and the pose's lines run at rates of different ticks
+        through gaps back to back: their difference grew to 20 µm in 0.1 s of them at
+        0.5 m/s, carried as a tension error); returns it (N,), with ``acceleration``, and
+        what the drives are off the law at ``at_pose`` (N,), which the admittance takes."""
+        law_at = self.planned_at(at_pose, desired_N)
+        planned = self.planned_at(next_pose, desired_N)
+        step = planned - law_at
+        self._planned_m, self._planned_rate = planned, step / self.period_s
+        return Sample(drives_m + step, step / self.period_s, acceleration), drives_m - law_at
+
+    def lengths_of(self, drum_rad: np.ndarray) -> np.ndarray:
+        """L0 (N,) of the winches' drum-angle setpoints (N,): the inverse of
+        θ = θ_ref + (L0 − L0_ref)/ρ under today's reference."""
+        ref = self.estimator.ref
+        assert ref is not None
+        return ref.packed[0] + (drum_rad - ref.packed[2]) * self.w.packed[3]
 
     def from_pose(
         self,

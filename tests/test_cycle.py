@@ -213,10 +213,13 @@ def test_a_silent_node_is_a_comms_fault_and_estop_reset_recovers() -> None:
 
 
 def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> None:
-    """Three deadlines missed mid-move with can.extrapolation_s one period: the drives ran
-    their targets on for one period at their rate, then held. The tick after them starts
-    from there, at rest — in pose and in cable length — and the plan is planned again from
-    that state to the same target (no stale target, no jump to where the old plan got)."""
+    """Three deadlines missed mid-move (0.1 m/s) with can.extrapolation_s one period: the
+    last SYNC (a period before the command's time t) carried the samples for its own
+    time; the drives reached them a period later and ran them on for one period at their
+    rate, then held: at the pose and lengths of t, one period short of where the unsent
+    command for t would have run on to. The tick after the gap starts from there, at rest
+    — in pose and in cable length — and the plan is planned again from that state to the
+    same target (no stale target, no jump to where the old plan got)."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
         target = cycle.pose_cmd.position.copy()
@@ -226,15 +229,12 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
         assert cycle.mode is Mode.MOVING and cycle.plan is not None
         assert cycle.robot.can.extrapolation_s == cycle.period_s
         t, period = cycle.motion.cmd_s, cycle.period_s
-        pose, cable = cycle.pose_cmd, cycle.cable_cmd
-        assert pose.velocity[0] == pytest.approx(0.1, rel=0.01)
+        assert cycle.interpolation.sync_s == pytest.approx(t - period)
+        pose, cable = cycle.pose_cmd, cycle.cable_cmd  # made for t, never sent
         cycle._catch_up(t + 4 * period)  # the SYNC after three skipped deadlines
-        np.testing.assert_allclose(
-            cycle.pose_cmd.position, pose.position + pose.velocity * period, atol=1e-12
-        )
-        np.testing.assert_allclose(
-            cycle.cable_cmd.position, cable.position + cable.velocity * period
-        )
+        np.testing.assert_allclose(cycle.pose_cmd.position, pose.position, atol=1e-9)
+        # the drives' lines are straight: L0's curvature over a period is far below a µm
+        np.testing.assert_allclose(cycle.cable_cmd.position, cable.position, atol=1e-6)
         assert not cycle.pose_cmd.velocity.any() and not cycle.cable_cmd.velocity.any()
         plan = cycle.plan
         assert plan.start_s == t + 4 * period and cycle.motion.cmd_s == t + 4 * period
@@ -248,8 +248,11 @@ def test_after_missed_deadlines_the_motion_resumes_where_the_drives_are() -> Non
 
 
 def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
-    """Two deadlines missed with the default 50 ms of extrapolation: the command is the
-    last one run on at its rate, still moving, and the plan goes on from there."""
+    """Two deadlines missed with the default 50 ms of extrapolation: the drives ran the
+    last samples that went out on for two periods beyond them; the command goes on a
+    period ahead of that at their rate, still moving (where the unsent command for t run
+    on for two periods is, at cruise), the lengths at the lengths law's own rate, and the
+    plan goes on from there."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
         target = cycle.pose_cmd.position.copy()
@@ -261,10 +264,11 @@ def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
         pose, cable = cycle.pose_cmd, cycle.cable_cmd
         cycle._catch_up(t + 2 * period)
         np.testing.assert_allclose(
-            cycle.pose_cmd.position, pose.position + 2 * period * pose.velocity, atol=1e-12
+            cycle.pose_cmd.position, pose.position + 2 * period * pose.velocity, atol=1e-9
         )
         np.testing.assert_allclose(cycle.pose_cmd.velocity, pose.velocity)
-        np.testing.assert_allclose(cycle.cable_cmd.velocity, cable.velocity)
+        # the lengths law's rate: the unsent command's, less its admittance step (0.1 mm/s)
+        np.testing.assert_allclose(cycle.cable_cmd.velocity, cable.velocity, atol=2e-4)
         assert cycle.plan is not None and cycle.plan.start_s == t + 2 * period
 
     run_ready(body)

@@ -19,6 +19,7 @@ from gateway.clock import run_lockstep
 from gateway.profile.canplan import with_rate
 from gateway.profile.loader import load_profile
 from gateway.profile.schema import Robot
+from gateway.records import TickRecord
 from gateway.state import PROCEDURES, Mode
 from simhw.faults import FAULT
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
@@ -193,3 +194,71 @@ def test_a_sync_sent_after_the_next_deadline_keeps_the_drives_on_their_ramp() ->
     assert steady > 0
     np.testing.assert_allclose(rates[3:], steady, rtol=0.02)  # a count, the lock's 0.5 %
     np.testing.assert_allclose(grid, grid[0], atol=0.05 * IPANEMA_PERIOD_S)  # not a period
+
+
+class _Burst:
+    """Tick costs: 0.3 of a period, or while ``on`` U(1.5, 4) periods (seeded): every tick
+    overruns, one to four deadlines skipped back to back (a core taken by other work)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s, self.on = period_s, False
+        self._rng = np.random.default_rng(1)
+
+    def __call__(self, gateway_s: float) -> float:
+        return (self._rng.uniform(1.5, 4.0) if self.on else 0.3) * self.period_s
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_a_tenth_of_a_second_of_overruns_back_to_back_leaves_the_tensions_alone(
+    moving: bool,
+) -> None:
+    """IPAnema at 500 Hz, every tick of 0.1 s overrunning by 1–4 deadlines, at rest and at
+    0.5 m/s mid-move: no verdict, and the load cells stay within 3 N of the distribution
+    at rest (the drives' lines modelled as they run, rounding included:
+    :mod:`gateway.interpolation`) and within the moving tour's band in the move. Resumed
+    from the command that was never sent, and taking the run-on back within a period,
+    each gap set up a larger one: 1.5 → 150 N at rest, a fault within 0.1 s."""
+    robot = on_inproc_buses(with_rate(IPANEMA, 500))
+
+    async def main() -> tuple[float, list[str], Mode, int]:
+        loop = asyncio.get_running_loop()
+        burst = _Burst(1 / 500)
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig, charge=burst)
+            records = cycle.subscribe(100_000)
+            if moving:
+                target = [0.6, 0.0, 1.0, 0.0, 0.0, 0.0]
+                assert (await cycle.command("move_to", {"pose": target})).ok
+                await asyncio.sleep(0.8)  # cruising at the move limit
+            else:
+                await asyncio.sleep(0.3)
+            before = cycle.overruns
+            start = loop.time()
+            burst.on = True
+            await asyncio.sleep(0.1)
+            burst.on = False
+            await asyncio.sleep(1.0)
+            cycle.request_stop()
+            await task
+        finally:
+            rig.close()
+        worst = 0.0
+        while not records.empty():
+            record = records.get_nowait()
+            if isinstance(record, TickRecord) and record.time_s > start:
+                gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
+                worst = max(worst, float(gap))
+        said = [e.message for e in cycle.events if e.verdict is not None]
+        return (
+            worst,
+            [m for m in said if not m.startswith("overrun")],
+            cycle.mode,
+            (cycle.overruns - before),
+        )
+
+    worst, verdicts, mode, overruns = run_lockstep(main())
+    assert overruns >= 10
+    assert verdicts == []
+    assert mode is Mode.HOLDING if moving else mode is Mode.READY
+    assert worst < (65.0 if moving else 3.0)

@@ -73,6 +73,7 @@ class Cia402Master:
             self.events,
             ("counts", "‰"),
         )
+        self.position_counts = self._fields.position_counts
         self._frames = CyclicFrames(ports, specs)
         for k, spec in enumerate(specs):
             port = ports[spec.bus]

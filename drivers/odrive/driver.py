@@ -110,6 +110,7 @@ class OdriveDriver:
             ("turns", "mN·m"),
             integer_position=False,
         )
+        self.position_counts = self._fields.position_counts
         self._input_pos = [
             can.Message(
                 arbitration_id=can_id(s.node_id, Cmd.SET_INPUT_POS),

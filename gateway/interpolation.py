@@ -1,0 +1,75 @@
+"""The drives' CSP interpolators as the cycle sees them, in the setpoints' own unit.
+
+A cyclic-synchronous-position drive takes each SYNC's target and moves its own target to
+it on a line over the interpolation period T (0x60C2), from where that was at the SYNC;
+when the next SYNC is late it runs the line on at the same rate for up to
+``can.extrapolation_s`` (0: none) and holds there. The line is kept in what went out (a
+winch's drum angle, rad, rounded to the counts the field carries), whatever length
+reference the cycle had then.
+
+After missed deadlines the cycle resumes from where that left the drives
+(:meth:`gateway.motion.Motion.resume`), not from where its own command would have been:
+the difference, sent as the next target, is a rate of (difference)/T, which the next gap
+runs on again. With every tick 1.5–4 periods late (a machine shared with a monitor and
+the operator's tools), each target took back the last run-on and set up a larger one:
+IPAnema's drums at rest rang ×3 per gap, to 0 and 650 N within 0.1 s.
+
+The model has to be the drives' arithmetic, rounding included: an error ε in where it puts
+a drive's target at a SYNC is a rate error ε/T that a gap of m periods runs on to
+(m − 1)·ε at the next — it grows ×(m − 1) per gap while every tick overruns. Unrounded,
+a count (0.6 µrad of drum) grew to 4 mrad within 0.1 s of 1–6-period gaps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class DriveInterpolation:
+    """The last SYNC's line (N,): from where the targets were then to what it carried."""
+
+    def __init__(self, period_s: float, run_on_s: float, counts_per_unit: np.ndarray) -> None:
+        """``counts_per_unit`` (N,): what each target is rounded to on the wire (0: not
+        rounded)."""
+        if not period_s > 0:
+            raise ValueError(f"period_s: must be > 0, got {period_s}")
+        self.period_s, self.run_on_s = period_s, run_on_s
+        counts = np.asarray(counts_per_unit, dtype=float)
+        self._rounded = counts > 0
+        self._counts = np.where(self._rounded, counts, 1.0)
+        n = counts.size
+        self.origin = np.zeros(n)
+        self.target = np.zeros(n)
+        self.rate = np.zeros(n)
+        """(unit/s) (target − origin)/T."""
+        self.sync_s = -math.inf
+
+    def at(self, t: float) -> np.ndarray:
+        """(N,) where the drives' targets are at loop time ``t``: origin + rate·(t − SYNC)
+        on the line, run on for at most the extrapolation beyond the target, then held
+        (the emulated drive's arithmetic, :func:`simhw.physics.kernel.segment_at`)."""
+        if t >= self.sync_s + self.period_s + self.run_on_s:
+            return self.target + self.rate * self.run_on_s
+        if t <= self.sync_s:
+            return self.origin.copy()
+        return self.origin + self.rate * (t - self.sync_s)
+
+    def sent(self, target: np.ndarray, sync_s: float, following: bool = True) -> None:
+        """A SYNC at ``sync_s`` carried ``target`` (N,), as rounded to counts on the
+        wire; ``following``: the drives are enabled and interpolate to it (else they hold
+        where they are, and the next target starts a line from this one)."""
+        sent = np.where(self._rounded, np.rint(target * self._counts) / self._counts, target)
+        origin = self.at(sync_s) if following and math.isfinite(self.sync_s) else sent
+        self.origin[:] = origin
+        self.target[:] = sent
+        np.subtract(sent, origin, out=self.rate)
+        self.rate /= self.period_s
+        self.sync_s = sync_s
+
+    def restart(self) -> None:
+        """The targets jump where the drives do not (a pose taken over at rest): the next
+        SYNC's line starts at its own target."""
+        self.sync_s = -math.inf
+        self.rate[:] = 0.0
