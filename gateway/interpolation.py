@@ -25,6 +25,38 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _send(
+    origin: np.ndarray,
+    target: np.ndarray,
+    rate: np.ndarray,
+    new: np.ndarray,
+    counts: np.ndarray,
+    line_s: float,
+    sync_s: float,
+    period_s: float,
+    run_on_s: float,
+    follow: bool,
+) -> None:
+    """:meth:`DriveInterpolation.sent` on (N,) arrays in place: ``new`` rounded to
+    ``counts`` per unit (0: not rounded), the line from where the last one (started at
+    ``line_s``) is at ``sync_s`` when ``follow``, else from ``new`` itself; the same
+    float operations as :meth:`DriveInterpolation.at`."""
+    for i in range(new.shape[0]):
+        value = np.rint(new[i] * counts[i]) / counts[i] if counts[i] > 0.0 else new[i]
+        if not follow:
+            start = value
+        elif sync_s >= line_s + period_s + run_on_s:
+            start = target[i] + rate[i] * run_on_s
+        elif sync_s <= line_s:
+            start = origin[i]
+        else:
+            start = origin[i] + rate[i] * (sync_s - line_s)
+        origin[i], target[i] = start, value
+        rate[i] = (value - start) / period_s
 
 
 class DriveInterpolation:
@@ -36,15 +68,26 @@ class DriveInterpolation:
         if not period_s > 0:
             raise ValueError(f"period_s: must be > 0, got {period_s}")
         self.period_s, self.run_on_s = period_s, run_on_s
-        counts = np.asarray(counts_per_unit, dtype=float)
-        self._rounded = counts > 0
-        self._counts = np.where(self._rounded, counts, 1.0)
-        n = counts.size
+        self._counts = np.asarray(counts_per_unit, dtype=float).copy()
+        n = self._counts.size
         self.origin = np.zeros(n)
         self.target = np.zeros(n)
         self.rate = np.zeros(n)
         """(unit/s) (target − origin)/T."""
         self.sync_s = -math.inf
+        scratch = np.zeros(n)  # numba loads the compiled code on its first call: now
+        _send(
+            scratch,
+            scratch.copy(),
+            scratch.copy(),
+            scratch.copy(),
+            self._counts,
+            0.0,
+            1.0,
+            period_s,
+            run_on_s,
+            False,
+        )
 
     def at(self, t: float) -> np.ndarray:
         """(N,) where the drives' targets are at loop time ``t``: origin + rate·(t − SYNC)
@@ -60,12 +103,19 @@ class DriveInterpolation:
         """A SYNC at ``sync_s`` carried ``target`` (N,), as rounded to counts on the
         wire; ``following``: the drives are enabled and interpolate to it (else they hold
         where they are, and the next target starts a line from this one)."""
-        sent = np.where(self._rounded, np.rint(target * self._counts) / self._counts, target)
-        origin = self.at(sync_s) if following and math.isfinite(self.sync_s) else sent
-        self.origin[:] = origin
-        self.target[:] = sent
-        np.subtract(sent, origin, out=self.rate)
-        self.rate /= self.period_s
+        follow = following and math.isfinite(self.sync_s)
+        _send(
+            self.origin,
+            self.target,
+            self.rate,
+            np.asarray(target, dtype=float),
+            self._counts,
+            self.sync_s,
+            sync_s,
+            self.period_s,
+            self.run_on_s,
+            follow,
+        )
         self.sync_s = sync_s
 
     def restart(self) -> None:
