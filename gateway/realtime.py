@@ -13,17 +13,21 @@ Both apply to the calling thread and to the threads it starts later (Linux seman
 loop thread just before the cycle runs, after its other threads exist.
 
 The daemon pins by default (``--cpus auto``): its own core when the process may use two
-or more. SCHED_FIFO only when asked for (``--rt-priority 50``, or ``auto``:
-:data:`DEFAULT_PRIORITY` when pinned and permitted): with the embedded emulator at SCHED_FIFO
-50, SkyCam's `make run` tour ended 2 of 2 times in a snag fault that ordinary priority did
-not raise (cause not found; see the closing note). An emulator process (``sim``) takes the
-other cores at :data:`EMULATOR_PRIORITY` by default, when permitted (it sleeps between
-frames). Measured against the emulator process at 500 Hz (ipanema1, 2 cores): with no
-scheduling 2 of 2 runs ended in a snag fault; pinned, 3 of 4 ran without a fault (0.3–0.6 %
-overruns); pinned at SCHED_FIFO 50 with the emulator left unpinned, a feedback_missing
-fault (its threads waited behind the spinning cycle); with the emulator pinned to the other
-core as well, 0.02 %. At today's defaults (cycle pinned, emulator pinned at SCHED_FIFO 40)
-5 of 5 moves of a served tour held with no verdict.
+or more, and runs it SCHED_FIFO at :data:`DEFAULT_PRIORITY` when pinned and permitted
+(``--rt-priority auto``, the default of ``run``; ``off`` or a priority when given). A cycle
+at ordinary priority shares its core with whatever the operator starts: the monitor's TUI
+and each ``cmd`` process took it for 3–19 ms at a time, ticks overran 1–11 deadlines back
+to back, and each such gap runs the drives' lines on from a model of them whose error grows
+×(m − 1) per gap (:mod:`gateway.interpolation`) — a false snag in a jog's stop at 500 Hz.
+(SkyCam's tour at SCHED_FIFO 50 had ended in a snag fault before the catch-up resumed from
+the samples that went out; it holds now.) An emulator process (``sim``) takes the other
+cores at :data:`EMULATOR_PRIORITY` by default, when permitted (it sleeps between frames).
+Measured against the emulator process at 500 Hz (ipanema1, 2 cores): with no scheduling 2
+of 2 runs ended in a snag fault; pinned, 3 of 4 ran without a fault (0.3–0.6 % overruns);
+pinned at SCHED_FIFO 50 with the emulator left unpinned, a feedback_missing fault (its
+threads waited behind the spinning cycle); with the emulator pinned to the other core as
+well, 0.02 %. At the defaults (cycle pinned, emulator pinned at SCHED_FIFO 40) 5 of 5
+moves of a served tour held with no verdict.
 """
 
 from __future__ import annotations

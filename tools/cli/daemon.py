@@ -58,7 +58,7 @@ def run_cmd(
     record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
     cpus: CpusOpt = "auto",
-    rt_priority: RtPriorityOpt = "off",
+    rt_priority: RtPriorityOpt = "auto",
     rate_check: Annotated[
         bool,
         typer.Option(

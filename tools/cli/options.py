@@ -38,7 +38,7 @@ RtPriorityOpt = Annotated[
     typer.Option(
         "--rt-priority",
         help="Run the cycle's thread SCHED_FIFO at this priority (1-99); auto: 50 when it "
-        "is pinned to a core of its own and permitted; off (the default).",
+        "is pinned to a core of its own and permitted (run's default); off (bench's).",
     ),
 ]
 
