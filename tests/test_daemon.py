@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from rich.console import Console
 
-from gateway.realtime import auto_cpus
+from gateway.realtime import auto_cpus, auto_priority
 from gateway.telemetry.auth import create_key, load_key, sign
 from gateway.telemetry.session import zenoh_config
 from tests.conftest import PROFILES
@@ -100,11 +100,13 @@ def daemon(tmp_path: Path, request: pytest.FixtureRequest):
         ]
     )
     try:
-        # by default the cycle takes its own core (of two or more), at ordinary priority
+        # by default the cycle takes its own core (of two or more), SCHED_FIFO where that
+        # is permitted (else ordinary priority)
         (start,) = [s for s in said if s.startswith(f"cdpr-gateway {ROBOT}: {rate} Hz")]
         cpus = auto_cpus()
         assert (f"on CPU {cpus[0]}" in start) == (cpus is not None), start
-        assert "SCHED_FIFO" not in start, start
+        priority, _ = auto_priority(cpus)
+        assert ("SCHED_FIFO" in start) == (priority is not None), start
         yield child, f"tcp/127.0.0.1:{port}", key
     finally:
         if child.poll() is None:  # a stop as an operator's (a SIGKILL leaks its worker's)
