@@ -167,6 +167,8 @@ class Emulator:
     def stop(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
+        for network in self.networks.values():
+            network.stopped = True
         for notifier in self._notifiers:
             notifier.stop()
         for endpoint in self.buses.values():

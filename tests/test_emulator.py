@@ -10,6 +10,7 @@ import pytest
 from drivers.driver import PowerTarget
 from drivers.protocol.cia402 import PowerState
 from gateway.clock import run_lockstep
+from gateway.profile.canplan import drive_specs
 from gateway.profile.loader import load_profile
 from simhw.lockstep import Rig, on_inproc_buses
 from tests.conftest import PROFILES
@@ -139,3 +140,34 @@ def test_syncs_the_loop_handled_late_together_still_begin_where_they_came() -> N
     assert start == pytest.approx(0.001)  # one period apart, as they came
     for em in (on_time, late):
         em.stop()
+
+
+def test_a_stopped_emulator_leaves_the_frames_still_coming_unanswered() -> None:
+    """Frames that reach the emulator after its stop (a SYNC queued as the process is told
+    to end) are neither answered nor an error in the loop: answering them on the closed
+    bus had raised into the loop's exception handler on every shutdown of a served
+    emulator."""
+    from drivers.driver import Setpoints
+
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+    errors: list[dict] = []
+
+    async def main() -> int:
+        asyncio.get_running_loop().set_exception_handler(lambda _loop, ctx: errors.append(ctx))
+        rig = await Rig.start(robot, seed=1, timed=False)  # delivered by call_soon
+        try:
+            sp = Setpoints.zeros(len(rig.driver.specs))
+            await rig.tick(sp)
+            answered = rig.driver.missing_total
+            tick = asyncio.create_task(rig.tick(sp))
+            await asyncio.sleep(0)  # its SYNC is on the wire
+            rig.emulator.stop()  # and reaches a stopped emulator
+            await tick
+            await asyncio.sleep(0.05)
+            return rig.driver.missing_total - answered
+        finally:
+            rig.close()
+
+    missing = run_lockstep(main())
+    assert errors == []
+    assert missing == sum(2 if s.winch else 1 for s in drive_specs(robot))  # none answered

@@ -55,6 +55,9 @@ class SimNetwork(canopen.Network):
         self.drop_probability = 0.0
         self.delay_s = 0.0
         self.bus_off = False
+        self.stopped = False
+        """The emulator stopped: frames still queued for it are not answered (its bus is
+        closed; answering raised into the loop's handler at every shutdown)."""
         self.dropped = 0
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -71,7 +74,7 @@ class SimNetwork(canopen.Network):
         return _Periodic(self, can_id, data, period)
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        if can_id in self.muted or self.bus_off:
+        if can_id in self.muted or self.bus_off or self.stopped:
             return
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
@@ -92,6 +95,8 @@ class SimNetwork(canopen.Network):
     def _send(self, batch: list[Frame]) -> None:
         """Our own frames, in order: as they are to an in-process bus, else as messages
         one by one; a failure raises."""
+        if self.stopped:  # a delayed frame (frame_delay) due after the stop
+            return
         if self._plain:
             self.bus.send_frames(batch)
             return
@@ -131,7 +136,7 @@ class SimNetwork(canopen.Network):
         :meth:`canopen.Network.notify` does; no node scanner runs here), then send what
         they answered in one batch. ``timestamp`` is its arrival on the loop's clock: a
         frame handled late (the loop was busy) still counts from then."""
-        if self.bus_off or flags & frames.ERROR:
+        if self.bus_off or self.stopped or flags & frames.ERROR:
             return
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
