@@ -229,7 +229,20 @@ BAD = [
         MINIMAL + "can: {protocol: odrive, feedback_latency_ticks: 1}\n",
         "feedback_latency_ticks: 1 needs protocol cia402",
     ),
+    (
+        "extrapolation on odrive",
+        MINIMAL + "can: {protocol: odrive, extrapolation_s: 0.05}\n",
+        "extrapolation_s: 0.05 s with protocol odrive: an ODrive holds its last input position",
+    ),
 ]
+
+
+def test_an_odrive_profile_holds_its_drives_between_inputs(tmp_path: Path) -> None:
+    """Left out, extrapolation_s is 0 for ODrive (it holds its last input_pos) and 50 ms
+    for CiA 402 drives (they run their CSP target on)."""
+    odrive = load_profile(write(tmp_path, MINIMAL + "can: {protocol: odrive}\n"))
+    assert odrive.can.extrapolation_s == 0.0
+    assert load_profile(write(tmp_path, MINIMAL)).can.extrapolation_s == 0.05
 
 
 @pytest.mark.parametrize("what, text, expected", BAD, ids=[b[0] for b in BAD])

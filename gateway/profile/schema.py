@@ -178,6 +178,24 @@ class CanTopology(Strict):
             )
         return self
 
+    @model_validator(mode="before")
+    @classmethod
+    def _odrive_holds(cls, data: Any) -> Any:
+        """An ODrive holds its last input position when no new one comes: the cycle's
+        model of the drives (:mod:`gateway.interpolation`) must not run it on (unset,
+        ``extrapolation_s`` is 0 for it)."""
+        if not isinstance(data, dict) or data.get("protocol") != "odrive":
+            return data
+        given = data.get("extrapolation_s")
+        if given is None:
+            return {**data, "extrapolation_s": 0.0}
+        if isinstance(given, int | float) and given != 0:
+            raise ValueError(
+                f"extrapolation_s: {given:g} s with protocol odrive: an ODrive holds its last "
+                "input position when no new one comes (give 0 or leave it out)"
+            )
+        return data
+
 
 class PoseLimits(Strict):
     """Pose-space limits of moves (ruckig), for the translation and the rotation axes."""
