@@ -23,6 +23,9 @@ FREE_SHARE = 0.4
 the link's round trip added)."""
 LINK_CHECK_S = 1.0
 """Seconds of configured ticks per rate checked."""
+LINK_CHECK_TICKS = 500
+"""At least this many ticks per rate: a p99 that is the fifth worst, not the third (at
+400 Hz a second's p99 round trip was 1.7 ms where 1 kHz's was 0.7 ms, one hiccup's)."""
 MISSING_SHARE = 0.005
 """At most this share of the ticks may lack a frame (a slow link is not yet a dead drive:
 ``can.feedback_timeout_s`` says that)."""
@@ -84,12 +87,13 @@ class LinkCheck:
 async def check_link(
     cycle: Cycle, seconds: float = LINK_CHECK_S, tick_p99_s: float | None = None
 ) -> LinkCheck:
-    """Tick a configured ``cycle`` for ``seconds`` and count what the link lost and how
-    long its answers took; ``tick_p99_s``: the rate fit's rehearsed tick p99."""
+    """Tick a configured ``cycle`` for ``seconds`` (at least :data:`LINK_CHECK_TICKS`
+    ticks) and count what the link lost and how long its answers took; ``tick_p99_s``: the
+    rate fit's rehearsed tick p99."""
     comms, timing = cycle.comms, cycle.timing
     incomplete, overruns, ticks = comms.ticks_with_missing, cycle.overruns, cycle.ticks
     first = timing.count
-    await cycle.run(ticks=max(1, round(seconds * cycle.rate_hz)))
+    await cycle.run(ticks=max(LINK_CHECK_TICKS, round(seconds * cycle.rate_hz)))
     waits = timing.since("exchange", first)
     return LinkCheck(
         cycle.rate_hz,

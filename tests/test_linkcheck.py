@@ -35,9 +35,9 @@ def _check(drop: float | None) -> tuple[LinkCheck, Mode]:
 
 def test_a_link_that_delivers_every_answer_carries_the_rate() -> None:
     check, mode = _check(None)
-    assert check.ticks == 200 and check.incomplete == 0 and check.overruns == 0
+    assert check.ticks == 500 and check.incomplete == 0 and check.overruns == 0  # 2.5 s
     assert check.fits and mode is Mode.CONFIGURED  # nothing enabled, nothing moved
-    assert "200 Hz over the link: 0 of 200 ticks lacked a frame (0.0 %, limit 0.5 %)" in (
+    assert "200 Hz over the link: 0 of 500 ticks lacked a frame (0.0 %, limit 0.5 %)" in (
         check.summary()
     )
 
@@ -49,7 +49,7 @@ def test_a_link_that_loses_frames_does_not() -> None:
     assert not check.fits
     assert check.incomplete > 0.005 * check.ticks
     text = check.summary()
-    assert f"{check.incomplete} of 200 ticks lacked a frame" in text and "limit 0.5 %" in text
+    assert f"{check.incomplete} of 500 ticks lacked a frame" in text and "limit 0.5 %" in text
 
 
 def test_a_link_whose_round_trip_and_tick_leave_too_little_of_the_period_does_not() -> None:
