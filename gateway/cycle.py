@@ -369,9 +369,7 @@ class Cycle:
         ahead = sync_s - motion.cmd_s
         if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
             return
-        # the drives ran their last target on from a period after its SYNC, then held
-        beyond = sync_s - self.interpolation.sync_s - self.period_s
-        held = beyond > self.robot.can.extrapolation_s + 1e-9
+        held = self.interpolation.ran_out(sync_s)
         drives_m = self.lengths.lengths_of(self.interpolation.at(sync_s))
         at_pose = motion.resume(sync_s, held, drives_m)
         if motion.pose_mode:

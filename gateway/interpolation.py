@@ -89,6 +89,10 @@ class DriveInterpolation:
             False,
         )
 
+    def ran_out(self, t: float) -> bool:
+        """By loop time ``t`` the lines have run their extrapolation out: the drives hold."""
+        return t > self.sync_s + self.period_s + self.run_on_s + 1e-9
+
     def at(self, t: float) -> np.ndarray:
         """(N,) where the drives' targets are at loop time ``t``: origin + rate·(t − SYNC)
         on the line, run on for at most the extrapolation beyond the target, then held

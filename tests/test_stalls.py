@@ -217,7 +217,9 @@ def test_a_tenth_of_a_second_of_overruns_back_to_back_leaves_the_tensions_alone(
     at rest (the drives' lines modelled as they run, rounding included:
     :mod:`gateway.interpolation`) and within the moving tour's band in the move. Resumed
     from the command that was never sent, and taking the run-on back within a period,
-    each gap set up a larger one: 1.5 → 150 N at rest, a fault within 0.1 s."""
+    each gap set up a larger one: 1.5 → 150 N at rest, a fault within 0.1 s. One seeded
+    pattern: at rest 8 of 8 patterns hold, mid-move 5 of 8 (3 end in a snag: the model's
+    error still grows ×(m − 1) per gap, :mod:`gateway.interpolation`)."""
     robot = on_inproc_buses(with_rate(IPANEMA, 500))
 
     async def main() -> tuple[float, list[str], Mode, int]:

@@ -74,7 +74,7 @@ class SimNetwork(canopen.Network):
         return _Periodic(self, can_id, data, period)
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        if can_id in self.muted or self.bus_off or self.stopped:
+        if can_id in self.muted or self.bus_off:
             return
         if self.drop_probability and self.rng.random() < self.drop_probability:
             self.dropped += 1
