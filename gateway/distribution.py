@@ -5,9 +5,10 @@ admittance that closes the tension loop on the lengths.
 The distribution solves Aᵀt = −w_ext with t in the commanded box [t_min + h, t_max − h]
 (min ‖t − t_ref‖, OSQP; or the closed form), w_ext = gravity + d'Alembert wrench at the
 commanded acceleration. The admittance integrates the tension error into a length
-correction, ΔL0 = γ·T·(t − t_d) per tick, clipped to ±limit_m — on a robot whose lengths
-hold it nearer its target than its tensions (CoGiRo), the error's internal-force part only
-(:func:`admit`, :mod:`gateway.model.holding`).
+correction, ΔL0 = γ·T·(t − t_d) per tick, clipped to ±limit_m — along the pose directions
+whose lengths hold the platform nearer its target than its tensions, the error's
+internal-force part only (:func:`admit`, :mod:`gateway.model.holding`): all of them on
+CoGiRo, the position on IPAnema and room.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from gateway.model.holding import admittance_scope
+from gateway.model.holding import admittance_scope, held_rows
 from gateway.model.linalg import cholesky_solve
 from gateway.model.tension import TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
@@ -63,26 +64,35 @@ def admit(
     limit_m: float,
     structure: np.ndarray,
     stiffness_N_m: np.ndarray,
-    internal: bool,
+    held_rows: np.ndarray,
+    relax: float,
 ) -> None:
     """One admittance step, ΔL0 = γ·(t − t_d) on each closed cable with a finite error, the
-    sum clipped to ±limit (m). With ``internal``, the sum is kept in the internal force at
-    the pose: y = k·ΔL0 (the tension change if the platform stayed) is projected onto the
-    null space of Aᵀ over the closed cables, y ← y − A(AᵀA)⁻¹Aᵀy, and ΔL0 = y/k, so
-    Aᵀ·K·ΔL0 = 0: the lengths move the platform nowhere (to first order) and the wrench
-    part of the error — the model's, anchors a survey off — stays
-    (:mod:`gateway.model.holding`). The sum, not the step: what was internal at the last
-    target is not at the next (projecting the steps alone, CoGiRo's tour ended 7.4 mrad off
-    a target held at 3.5 mrad when moved to directly). Where the closed cables cannot span
-    the wrench, no step. (N,) arrays, ``admittance_m`` in place; ``structure`` Aᵀ (dof, N)
-    at the commanded pose, ``stiffness_N_m`` EA/l (N,)."""
+    sum clipped to ±limit (m). With ``held_rows`` E (m, dof; m = 0: every tension), the sum
+    is kept off the wrenches E forbids: y = k·ΔL0 (the tension change if the platform
+    stayed) is projected onto E·Aᵀy = 0 over the closed cables,
+    y ← y − A·Eᵀ(E·AᵀA·Eᵀ)⁻¹E·Aᵀy, and ΔL0 = y/k — so the lengths do not push the platform
+    along what its lengths hold, and the wrench part of the error there (the model's,
+    anchors a survey off) stays (:func:`gateway.model.holding.held_rows`: the net force for
+    "position"; E = I: Aᵀ·K·ΔL0 = 0, the internal force only). The sum, not the step: what
+    was internal at the last target is not at the next (projecting the steps alone,
+    CoGiRo's tour ended 7.4 mrad off a target held at 3.5 mrad when moved to directly).
+    ``relax`` (0 … 1] of the forbidden part goes per tick, the tension loop's own pace
+    γ·T·k: what a run-on through missed deadlines put there (:meth:`Distribution.
+    take_run_on`) is taken back over tens of ms, not stepped out of the lengths (room's
+    stiff cables rang to 330 N and slack), and at rest the part left, the forbidden
+    tension error over k, holds the platform µm off (H⁻¹Aᵀ·e, H its stiff length-held
+    stiffness). Where the closed cables cannot span the forbidden wrenches, no step.
+    (N,) arrays, ``admittance_m`` in place; ``structure`` Aᵀ (dof, N) at the commanded
+    pose, ``stiffness_N_m`` EA/l (N,)."""
     n, dof = admittance_m.shape[0], structure.shape[0]
+    m = held_rows.shape[0]
     total = admittance_m.copy()
     for i in range(n):
         error = measured_N[i] - desired_N[i]
         if closed[i] and np.isfinite(error):
             total[i] += gain_m_per_N * error
-    if internal:
+    if m > 0:
         y = np.where(closed, total * stiffness_N_m, 0.0)
         gram, wrench = np.zeros((dof, dof)), np.zeros(dof)
         for a in range(dof):
@@ -91,13 +101,28 @@ def admit(
                     wrench[a] += structure[a, i] * y[i]
                     for b in range(dof):
                         gram[a, b] += structure[a, i] * structure[b, i]
-        x, ok = cholesky_solve(gram, wrench)
+        side, rhs = np.zeros((dof, m)), np.zeros(m)  # side = gram·Eᵀ
+        for a in range(dof):
+            for j in range(m):
+                for b in range(dof):
+                    side[a, j] += gram[a, b] * held_rows[j, b]
+        reduced = np.zeros((m, m))
+        for j in range(m):
+            for a in range(dof):
+                rhs[j] += held_rows[j, a] * wrench[a]
+                for c in range(m):
+                    reduced[j, c] += held_rows[j, a] * side[a, c]
+        x, ok = cholesky_solve(reduced, rhs)
         if not ok:
             return
+        back = np.zeros(dof)
+        for a in range(dof):
+            for j in range(m):
+                back[a] += relax * held_rows[j, a] * x[j]
         for i in range(n):
             if closed[i]:
                 for a in range(dof):
-                    y[i] -= structure[a, i] * x[a]
+                    y[i] -= structure[a, i] * back[a]
                 total[i] = y[i] / stiffness_N_m[i]
     for i in range(n):
         admittance_m[i] = min(max(total[i], -limit_m), limit_m)
@@ -132,8 +157,8 @@ class Distribution:
         """Aᵀ (dof, N) at the last distributed pose."""
         self._stiffness_N_m = self._ea_N / home.lengths_m
         """EA/l (N,) there (N/m)."""
-        self.internal = admittance_scope(model) == "internal"
-        """The admittance corrects the internal force only (:func:`admit`)."""
+        self.held_rows = held_rows(model.pattern, admittance_scope(model))
+        """(m, dof) the wrenches the admittance may not exert (:func:`admit`)."""
         closed = np.zeros(n, bool)
         admit(
             self.admittance_m,
@@ -144,7 +169,8 @@ class Distribution:
             0.0,
             self._structure,
             self._stiffness_N_m,
-            self.internal,
+            self.held_rows,
+            1.0,
         )
         self._slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
         """(N,) the fastest the desired tensions change back from a held distribution."""
@@ -178,7 +204,7 @@ class Distribution:
         due or the distribution is infeasible."""
         state = self.frame.state(pose)
         at = self._structure = state.structure_matrix
-        if self.internal:  # what the projection weighs (full: unused)
+        if self.held_rows.shape[0]:  # what the projection weighs (full: unused)
             self._stiffness_N_m = self._ea_N / state.lengths_m
         w = self.frame.wrench(pose, acceleration)
         if self.control.distribution == "closed_form":
@@ -261,7 +287,8 @@ class Distribution:
             self.control.tension_feedback.limit_m,
             self._structure,
             self._stiffness_N_m,
-            self.internal,
+            self.held_rows,
+            min(1.0, gain * self.period_s * float(np.max(self._stiffness_N_m))),
         )
 
     def take_run_on(self, offset_m: np.ndarray, active: np.ndarray) -> None:

@@ -122,8 +122,10 @@ class DriveInterpolation:
         )
         self.sync_s = sync_s
 
-    def restart(self) -> None:
-        """The targets jump where the drives do not (a pose taken over at rest): the next
-        SYNC's line starts at its own target."""
+    def restart(self, at: np.ndarray) -> None:
+        """The targets jump where the drives do not (a pose taken over at rest): the line
+        holds at ``at`` (N,) until the next SYNC's, which starts at its own target."""
         self.sync_s = -math.inf
         self.rate[:] = 0.0
+        self.origin[:] = at
+        self.target[:] = at

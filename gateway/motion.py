@@ -96,7 +96,9 @@ class Motion:
         self.pose_cmd = Sample(pose, np.zeros(self.dof), np.zeros(self.dof))
         self.plan = self.cable_plan = None
         self.pose_mode = True
-        self._pose_line.restart()  # the pose, not the drives, jumped
+        # the pose, not the drives, jumped: a catch-up before the next SYNC resumes here
+        self._pose_line.restart(pose)
+        self._sent = self.pose_cmd, self._sent[1]
 
     def cable_velocity(self, velocity_m_s: np.ndarray) -> None:
         """Cable mode, going to ``velocity_m_s`` (N,) within the cable limits."""

@@ -249,11 +249,15 @@ def test_home_within_1_mm_and_1_mrad_for_20_seeds(name: str, rate: float, within
 def test_calibration_makes_held_out_poses_more_accurate() -> None:
     """ipanema1 with every hidden error of the emulator: 50 held-out moves, before (parked
     near home, taken to be there) and after calibrating the base and platform anchors and
-    homing on them. The position error commissioning can reach (rigid gauge removed) is at
-    least 5× smaller (bench: 1.72 → 0.26 mm median), the orientation error 3× (1.35 → 0.36
-    mrad), the raw position error 3× (2.26 → 0.59 mm: the rigid part of the true base
-    anchor errors stays)."""
+    homing on them. The position error commissioning can reach (the rigid gauge removed) is
+    at least 10× smaller (1.35 → 0.057 mm median: the lengths hold the position), the
+    orientation error 3× (1.30 → 0.39 mrad: the tensions hold it, 0.3 s after arriving).
+    The raw position error (1.90 → 0.65 mm) is what no length can see: the rigid part of
+    the true base anchors' errors, the frame a survey of 8 anchors at ±3 mm defines to
+    ±1 mm — after calibration it is that part and no more than the aligned error besides."""
+    from gateway.model.pose import pose_frame
     from simhw.tour import draw_targets
+    from tools.commission import rigid_fit
 
     robot = robot_for("ipanema1", 250)
     targets = draw_targets(robot, 50, np.random.default_rng(1001), 0.05)
@@ -267,10 +271,19 @@ def test_calibration_makes_held_out_poses_more_accurate() -> None:
     b, a = before.truth["held_out"], after.truth["held_out"]
     assert a["done"] == b["done"] == 50
     assert a["verdicts"] == [] and b["verdicts"] == []
-    assert a["position_error_m"]["median"] < b["position_error_m"]["median"] / 3
     aligned = "aligned_position_error_m"
-    assert a[aligned]["median"] < b[aligned]["median"] / 5
+    assert a[aligned]["median"] < b[aligned]["median"] / 10
     assert a["aligned_angle_error_rad"]["median"] < b["aligned_angle_error_rad"]["median"] / 3
+    # the gauge: where a calibration exact up to the frame leaves each target (raw)
+    nominal = RobotModel.from_profile(robot).geometry
+    r_b, d_b = rigid_fit(nominal.base_anchors_m, parked.geometry.base_anchors_m)
+    _, d_p = rigid_fit(nominal.platform_anchors_m, parked.geometry.platform_anchors_m)
+    frames = [pose_frame(nominal.pattern, q) for q in targets]
+    gauge = [
+        np.linalg.norm((r_b - np.eye(3)) @ f.position + d_b - f.rotation @ d_p) for f in frames
+    ]
+    assert a["position_error_m"]["median"] < np.median(gauge) + a[aligned]["median"]
+    assert b["position_error_m"]["median"] > 2.5 * a["position_error_m"]["median"]
 
 
 def test_reload_calibration_takes_a_record_over_at_rest(tmp_path) -> None:

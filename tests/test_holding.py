@@ -8,11 +8,17 @@ import json
 
 import numpy as np
 import pytest
+from scipy.linalg import eigh
 from typer.testing import CliRunner
 
 from gateway.clock import run_lockstep
 from gateway.distribution import admit
-from gateway.model.holding import admittance_scope, home_spread
+from gateway.model.holding import (
+    admittance_scope,
+    held_rows,
+    home_spread,
+    length_held_directions,
+)
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.model.restpose import equilibrium_jacobian, equilibrium_residual
 from gateway.profile.loader import load_profile
@@ -20,20 +26,108 @@ from gateway.state import Mode
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from tests.conftest import PROFILES, model_of
 from tools.cli import app
+from tools.profile_cmd import holding
 
 
 @pytest.mark.parametrize(
-    ("name", "scope"), [("ipanema1", "full"), ("room-4x4x3", "full"), ("cogiro", "internal")]
+    ("name", "scope", "held"),
+    [("ipanema1", "position", 3), ("room-4x4x3", "position", 3), ("cogiro", "internal", 6)],
 )
-def test_the_anchor_survey_decides_what_the_tension_loop_corrects(name: str, scope: str) -> None:
-    """IPAnema's lengths leave its roll to tens of mrad and its tensions fix it to ~1 mrad;
-    CoGiRo's small platform balances the same tensions ±13 mrad away, where its lengths
-    hold ±7 mrad: its admittance corrects the internal force only."""
+def test_the_anchor_survey_and_the_sensors_decide_what_the_tension_loop_corrects(
+    name: str, scope: str, held: int
+) -> None:
+    """Per pose direction: IPAnema's lengths hold its translations (a load cell's 0.5 N is
+    millimetres of its weak force balance), its tensions its three rotations (its roll is
+    tens of mrad by its lengths, ~1 mrad by its tensions): the admittance may exert moments
+    but no net force; room the same; CoGiRo's small platform balances ±13 mrad away, its
+    lengths hold all 6 directions. A direction is the tensions' where their σ along it is
+    at least twice as tight (λ ≥ 4 of Σ_L·v = λ·Σ_T·v)."""
     model = model_of(name)
     spread = home_spread(model)
-    assert admittance_scope(model) == scope
-    ratio = spread.by_tensions_m / spread.by_lengths_m
-    assert ratio < 0.3 if scope == "full" else ratio > 1.5
+    assert admittance_scope(model, spread) == scope
+    directions = length_held_directions(spread)
+    assert directions.shape[1] == held
+    if scope == "position":
+        assert set(holding(model)["length_held_directions"]) == {"x", "y", "z"}
+    _, vectors = eigh(spread.lengths_covariance, spread.tensions_covariance)
+    for v in vectors.T:
+        along_l = v @ spread.lengths_covariance @ v
+        along_t = v @ spread.tensions_covariance @ v
+        held_here = np.any(np.abs(directions.T @ spread.tensions_covariance @ v) > 0.5)
+        assert (along_l < 4.0 * along_t) == held_here
+
+
+def test_a_position_admittance_turns_the_platform_and_leaves_its_position_to_its_lengths() -> None:
+    """Oracle: IPAnema's platform in equilibrium on its stiff cables (Newton on the full
+    Aᵀ(q)·EA(l(q)/L0 − 1) + w = 0) before and after seeded admittance steps at home. The
+    "position" steps exert no net force (Aᵀ·K·ΔL0 is a pure moment); the platform turns as
+    under the full loop's steps (within 30 %) and moves < 0.5 % of what those move it (a
+    pure moment moves it only by the stiffness's cross-coupling)."""
+    model = model_of("ipanema1")
+    pose = model.home_pose
+    state = inverse_kinematics(model.geometry, pose)
+    at, lengths = state.structure_matrix, state.lengths_m
+    ea = model.axial_stiffness_N
+    k = ea / lengths
+    t_d = model.distributor.solve(
+        at, model.external_wrench(pose), t_ref_N=model.reference_tensions_N
+    ).tensions_N
+    unstretched = lengths / (1.0 + t_d / ea)
+
+    def residual(q: np.ndarray, l0: np.ndarray) -> np.ndarray:
+        s = inverse_kinematics(model.geometry, q)
+        return s.structure_matrix @ (ea * (s.lengths_m / l0 - 1.0)) + model.external_wrench(q)
+
+    def equilibrium(l0: np.ndarray) -> np.ndarray:
+        q = pose.copy()
+        for _ in range(8):
+            steps = np.eye(q.size) * 1e-7
+            jac = np.column_stack(
+                [(residual(q + e, l0) - residual(q - e, l0)) / 2e-7 for e in steps]
+            )
+            q = q - np.linalg.solve(jac, residual(q, l0))
+        return q
+
+    rest = equilibrium(unstretched)
+    rng = np.random.default_rng(11)
+    n, closed = model.n_cables, np.ones(model.n_cables, bool)
+    for _ in range(3):
+        error = rng.normal(0.0, 5.0, n)
+        position, full = np.zeros(n), np.zeros(n)
+        admit(
+            position,
+            error,
+            np.zeros(n),
+            closed,
+            2e-7,
+            1.0,
+            at,
+            k,
+            held_rows(model.pattern, "position"),
+            1.0,
+        )
+        admit(
+            full,
+            error,
+            np.zeros(n),
+            closed,
+            2e-7,
+            1.0,
+            at,
+            k,
+            held_rows(model.pattern, "full"),
+            1.0,
+        )
+        wrench = at @ (k * position)
+        assert np.max(np.abs(wrench[:3])) < 1e-9 * np.max(np.abs(wrench[3:]))
+        moved, moved_full = (
+            equilibrium(unstretched + position) - rest,
+            equilibrium(unstretched + full) - rest,
+        )
+        assert np.linalg.norm(moved[:3]) < 5e-3 * np.linalg.norm(moved_full[:3])
+        np.testing.assert_allclose(
+            moved[3:], moved_full[3:], rtol=0.3, atol=0.1 * np.abs(moved_full[3:]).max()
+        )
 
 
 def test_the_tension_held_spread_matches_equilibria_solved_on_drawn_anchors() -> None:
@@ -70,19 +164,21 @@ def test_an_internal_admittance_moves_the_platform_nowhere() -> None:
     change k·ΔL0 is balanced (Aᵀ·k·ΔL0 = 0) and is the full step's with its wrench part
     removed (the orthogonal projection onto null Aᵀ); a dropped cable keeps what it had.
     An admittance carried over from another pose is made internal here in one tick, with
-    no error at all; the full admittance leaves it as it was."""
+    no error at all (β = 1), or loses (1 − β) of its wrench per tick at a pace β < 1; the
+    full admittance leaves it as it was."""
     model = model_of("cogiro")
     state = inverse_kinematics(model.geometry, model.home_pose)
     at, k = state.structure_matrix, model.axial_stiffness_N / state.lengths_m
     rng = np.random.default_rng(5)
     gain, n = 1e-6, model.n_cables
+    NONE, ALL = np.zeros((0, 6)), np.eye(6)  # held_rows of the full and the internal loop
     for _ in range(20):
         error = rng.normal(0.0, 20.0, n)
         closed = np.ones(n, bool)
         closed[rng.integers(n)] = rng.random() < 0.5
         full, internal = np.zeros(n), np.zeros(n)
-        for out, flag in ((full, False), (internal, True)):
-            admit(out, error, np.zeros(n), closed, gain, 1.0, at, k, flag)
+        for out, rows in ((full, NONE), (internal, ALL)):
+            admit(out, error, np.zeros(n), closed, gain, 1.0, at, k, rows, 1.0)
         np.testing.assert_allclose(full, np.where(closed, gain * error, 0.0))
         assert np.all(internal[~closed] == 0.0)
         a = at[:, closed]
@@ -92,12 +188,18 @@ def test_an_internal_admittance_moves_the_platform_nowhere() -> None:
         assert np.max(np.abs(a @ (k * internal)[closed])) < 1e-9 * np.max(np.abs(y))
         carried = rng.normal(0.0, 1e-3, n)
         kept, made_internal = carried.copy(), carried.copy()
-        admit(kept, np.zeros(n), np.zeros(n), closed, gain, 1.0, at, k, False)
-        admit(made_internal, np.zeros(n), np.zeros(n), closed, gain, 1.0, at, k, True)
+        admit(kept, np.zeros(n), np.zeros(n), closed, gain, 1.0, at, k, NONE, 1.0)
+        admit(made_internal, np.zeros(n), np.zeros(n), closed, gain, 1.0, at, k, ALL, 1.0)
         np.testing.assert_array_equal(kept, carried)
         np.testing.assert_array_equal(made_internal[~closed], carried[~closed])
         balance = a @ (k * made_internal)[closed]
         assert np.max(np.abs(balance)) < 1e-9 * np.max(np.abs(k * carried))
+        # at the loop's own pace β, the carried wrench goes by (1 − β) per tick
+        relaxed = carried.copy()
+        admit(relaxed, np.zeros(n), np.zeros(n), closed, gain, 1.0, at, k, ALL, 0.25)
+        np.testing.assert_allclose(
+            a @ (k * relaxed)[closed], 0.75 * a @ (k * carried)[closed], rtol=1e-9, atol=1e-9
+        )
 
 
 def _held_orientation_errors(scope: str, target: list[float]) -> tuple[float, float]:
@@ -148,5 +250,10 @@ def test_profile_check_says_what_the_admittance_corrects_and_why() -> None:
     said = json.loads(out.output)["summary"]["holding"]
     assert said["admittance_scope"] == "internal" and said["configured"] == "auto"
     assert said["held_by_lengths_mm"] < said["held_by_tensions_mm"]
-    text = runner.invoke(app, ["profile", "check", str(PROFILES / "cogiro.yaml")]).output
-    assert "admittance corrects the internal force (auto)" in text
+    text = runner.invoke(app, ["profile", "check", str(PROFILES / "ipanema1.yaml")]).output
+    assert (
+        "admittance corrects the internal force and the moments (its lengths hold the "
+        "position, its tensions the orientation) (auto)"
+    ) in text
+    text = runner.invoke(app, ["profile", "check", str(PROFILES / "skycam-4.yaml")]).output
+    assert "admittance corrects nothing (tension_feedback.gain_m_per_N_s 0)" in text

@@ -60,7 +60,8 @@ def test_drives_that_hold_start_their_line_at_the_next_target() -> None:
     model.sent(np.array([5.0]), 0.0, following=False)
     model.sent(np.array([5.001]), PERIOD_S)
     assert model.rate[0] == pytest.approx(0.001 / PERIOD_S)
-    model.restart()
+    model.restart(np.array([7.0]))
+    assert model.at(2 * PERIOD_S)[0] == 7.0  # held where it was taken over
     model.sent(np.array([9.0]), 2 * PERIOD_S)
     assert model.rate[0] == 0.0 and model.at(1.0)[0] == 9.0
 

@@ -15,16 +15,32 @@ lengths hold ±7 mrad (measured in tours: 15 mrad from the target with the whole
 coordinate (:func:`gateway.model.restpose.survey_perturbations`) and judged by the rms
 displacement of the platform's anchor points, δp_i = δr + δφ × R·b_i. A suspended robot
 (N < dof: room-4x4x3) is held by its tensions whatever its lengths: gravity fixes the rest.
+
+Which holds better is decided per pose direction, not for the whole pose, and with what the
+sensors leave after the survey: Σ_L adds the drum encoders' quantum (σ = ρ·2π/2^bits/√12 per
+cable, through δq = H⁻¹AᵀK·δl), Σ_T the load cells' noise (the datasheet σ per cable, through
+δq = (∂r/∂q)⁻¹Aᵀ·δt: on IPAnema 0.5 N leaves its x to ±4.5 mm, its weak roll to ±0.2 mrad).
+The generalised eigenvectors of Σ_L·v = λ·Σ_T·v split the pose space: along those with
+λ < 4 (the tensions not twice as tight, :data:`TENSIONS_TIGHTER`) the lengths hold it, and
+the admittance may not move the platform there; along the rest the tensions do. With an
+anchor survey of ±3 mm IPAnema's lengths hold its 3 translations, room's the same, CoGiRo's
+all 6: the admittance then corrects the internal force and the moments ("position": no net
+force, :func:`held_rows`), or the internal force alone. A calibrated geometry thus holds
+the position to its lengths' tens of µm, not to the 0.1 N its tensions are known to
+(0.1 mm on IPAnema).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import eigh
 
+from gateway.model.cable import length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import inverse_kinematics, jacobian_of
-from gateway.model.pose import pose_frame
+from gateway.model.pose import MotionPattern, pose_frame
 from gateway.model.restpose import (
     STEP,
     equilibrium_jacobian,
@@ -43,6 +59,12 @@ class HeldPoseSpread:
     by_tensions: np.ndarray
     by_lengths_m: float
     by_tensions_m: float
+    lengths_covariance: np.ndarray
+    """(dof, dof) Σ_L: the survey's and the drum encoders' quantum (inf: suspended)."""
+    tensions_covariance: np.ndarray
+    """(dof, dof) Σ_T: the survey's and the load cells' noise."""
+    held_stiffness: np.ndarray
+    """(dof, dof) H = ∂r/∂q with the unstretched lengths fixed (N/m, N·m/rad)."""
 
     @property
     def tensions_hold_better(self) -> bool:
@@ -98,12 +120,38 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
             cov_l += np.outer(by_l, by_l)
     if suspended:
         cov_l = np.diag(np.full(dof, np.inf))
+    sensed_t, sensed_l = _sensing_covariances(model, at, k, statics, held)
     return HeldPoseSpread(
         np.sqrt(np.diag(cov_l)),
         np.sqrt(np.diag(cov_t)),
         np.inf if suspended else _anchor_rms_m(model, pose, cov_l),
         _anchor_rms_m(model, pose, cov_t),
+        cov_l + sensed_l,
+        cov_t + sensed_t,
+        held,
     )
+
+
+def _sensing_covariances(
+    model: RobotModel, at: np.ndarray, k: np.ndarray, statics: np.ndarray, held: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(dof, dof) pose covariances from the load cells' noise σ_t (held by tensions:
+    (∂r/∂q)⁻¹Aᵀ·diag σ_t²·A(∂r/∂q)⁻ᵀ) and the drum encoders' quantum σ_l (held by
+    lengths: H⁻¹AᵀK·diag σ_l²·KAH⁻ᵀ). ``at`` Aᵀ (dof, N), ``k`` EA/l (N,)."""
+    winches = [c.winch for c in model.profile.cables]
+    sigma_t = np.array([w.monitors.load_cell_noise_N for w in winches])
+    rho = np.array(
+        [
+            length_per_radian_m(
+                winding_radius_m(w.drum_radius_m, w.material.diameter_m), w.groove_pitch_m
+            )
+            for w in winches
+        ]
+    )
+    sigma_l = rho * 2.0 * math.pi / np.exp2([w.drum_encoder_bits for w in winches]) / math.sqrt(12)
+    by_t = np.linalg.lstsq(statics, at * sigma_t, rcond=None)[0]
+    by_l = np.linalg.lstsq(held, at * (k * sigma_l), rcond=None)[0]
+    return by_t @ by_t.T, by_l @ by_l.T
 
 
 def home_spread(model: RobotModel) -> HeldPoseSpread:
@@ -117,14 +165,63 @@ def home_spread(model: RobotModel) -> HeldPoseSpread:
     return held_pose_spread(model, pose, td.tensions_N)
 
 
+TENSIONS_TIGHTER = 2.0
+"""The tensions take a direction over only where they hold it this many times tighter (σ):
+their equilibrium is reached at the geometric stiffness's pace (τ = 1/(γ·k_g), ~20 s on
+CoGiRo) and drifts with the pose's weak moment balance; at λ = 1.5 (CoGiRo's roll-and-heave
+at home) a target low in its workspace ended 5.3 mrad off, 3.5 mrad held by its lengths."""
+
+
+def length_held_directions(spread: HeldPoseSpread) -> np.ndarray:
+    """(dof, m) the pose directions v the lengths hold: Σ_L·v = λ·Σ_T·v with λ below
+    :data:`TENSIONS_TIGHTER`², VᵀΣ_TV = I (m = 0 for a suspended robot)."""
+    cov_l, cov_t = spread.lengths_covariance, spread.tensions_covariance
+    if not np.all(np.isfinite(cov_l)):
+        return np.zeros((cov_t.shape[0], 0))
+    ratio, vectors = eigh(cov_l, cov_t)
+    return vectors[:, ratio < TENSIONS_TIGHTER**2]
+
+
+SPANS_TRANSLATIONS = 0.95
+"""Smallest cosine of the principal angles between the length-held directions and the
+translations (rotations weighed by the platform's anchor radius) for them to count as the
+position."""
+
+
 def admittance_scope(model: RobotModel, spread: HeldPoseSpread | None = None) -> str:
-    """``control.tension_feedback.scope`` resolved: "full" or "internal" ("auto": full where
-    the tensions hold the platform nearer than its lengths, at home; ``spread``: its
-    :func:`home_spread` if already at hand)."""
+    """``control.tension_feedback.scope`` resolved: "full" (every tension), "position" (the
+    internal force and the moments: the lengths hold the position, the tensions the
+    orientation) or "internal" (the internal force only). "auto": as many directions as
+    :func:`length_held_directions` names — none, all, or the translations; any other
+    split falls back to whichever of the two whole-pose holds puts the anchors nearer.
+    At home on the cycle's reference tensions (``spread``: its :func:`home_spread` if
+    already at hand)."""
     scope = model.profile.control.tension_feedback.scope
     if scope != "auto":
         return scope
-    if model.n_cables <= model.pattern.dof:  # no internal force: the two are one
+    dof, dim = model.pattern.dof, model.pattern.dim
+    if model.n_cables <= dof:  # no internal force: the two are one
         return "full"
     spread = spread if spread is not None else home_spread(model)
+    held = length_held_directions(spread)
+    if held.shape[1] in (0, dof):
+        return "full" if held.shape[1] == 0 else "internal"
+    if held.shape[1] == dim:
+        arm = float(np.mean(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
+        weighed = held * np.r_[np.ones(dim), np.full(dof - dim, arm)][:, None]
+        basis = np.linalg.qr(weighed)[0]
+        if np.linalg.svd(basis[:dim], compute_uv=False).min() >= SPANS_TRANSLATIONS:
+            return "position"
     return "full" if spread.tensions_hold_better else "internal"
+
+
+def held_rows(pattern: MotionPattern, scope: str) -> np.ndarray:
+    """(m, dof) E, the wrench rows the admittance may not exert (E·Aᵀ·K·ΔL0 = 0): none for
+    "full", the net force for "position" (a pure moment turns the platform, a force would
+    move what its lengths hold), all for "internal"."""
+    dof, dim = pattern.dof, pattern.dim
+    if scope == "full":
+        return np.zeros((0, dof))
+    if scope == "position":
+        return np.eye(dof)[:dim].copy()
+    return np.eye(dof)

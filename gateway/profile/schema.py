@@ -214,11 +214,13 @@ class TensionFeedback(Strict):
 
     gain_m_per_N_s: NonNegative = 0.0
     limit_m: NonNegative = 0.005
-    scope: Literal["auto", "full", "internal"] = "auto"
+    scope: Literal["auto", "full", "position", "internal"] = "auto"
     """full: every tension to the distribution, so the tensions place the platform;
-    internal: only the internal force, so the lengths place it; auto: whichever the anchor
-    survey leaves nearer the target at home (:mod:`gateway.model.holding`; `profile check`
-    says which)."""
+    internal: only the internal force, so the lengths place it; position: the internal
+    force and the moments, so the lengths place its position and the tensions its
+    orientation; auto: per pose direction, whichever the anchor survey and the sensors
+    leave nearer the target at home (:mod:`gateway.model.holding`; `profile check` says
+    which)."""
 
 
 class Control(Strict):
