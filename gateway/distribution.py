@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from gateway.model.holding import admittance_scope, held_rows
+from gateway.model.holding import held_coordinates, held_rows
 from gateway.model.linalg import cholesky_solve
 from gateway.model.tension import TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
@@ -157,7 +157,7 @@ class Distribution:
         """Aᵀ (dof, N) at the last distributed pose."""
         self._stiffness_N_m = self._ea_N / home.lengths_m
         """EA/l (N,) there (N/m)."""
-        self.held_rows = held_rows(model.pattern, admittance_scope(model))
+        self.held_rows = held_rows(model.pattern.dof, held_coordinates(model))
         """(m, dof) the wrenches the admittance may not exert (:func:`admit`)."""
         closed = np.zeros(n, bool)
         admit(

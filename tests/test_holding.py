@@ -15,6 +15,7 @@ from gateway.clock import run_lockstep
 from gateway.distribution import admit
 from gateway.model.holding import (
     admittance_scope,
+    held_coordinates,
     held_rows,
     home_spread,
     length_held_directions,
@@ -22,6 +23,7 @@ from gateway.model.holding import (
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.model.restpose import equilibrium_jacobian, equilibrium_residual
 from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from tests.conftest import PROFILES, model_of
@@ -44,17 +46,33 @@ def test_the_anchor_survey_and_the_sensors_decide_what_the_tension_loop_corrects
     at least twice as tight (λ ≥ 4 of Σ_L·v = λ·Σ_T·v)."""
     model = model_of(name)
     spread = home_spread(model)
-    assert admittance_scope(model, spread) == scope
+    coordinates = held_coordinates(model, spread)
+    assert admittance_scope(model, coordinates) == scope
     directions = length_held_directions(spread)
-    assert directions.shape[1] == held
+    assert directions.shape[1] == len(coordinates) == held
     if scope == "position":
-        assert set(holding(model)["length_held_directions"]) == {"x", "y", "z"}
+        assert holding(model)["length_held"] == ["x", "y", "z"]
     _, vectors = eigh(spread.lengths_covariance, spread.tensions_covariance)
     for v in vectors.T:
         along_l = v @ spread.lengths_covariance @ v
         along_t = v @ spread.tensions_covariance @ v
         held_here = np.any(np.abs(directions.T @ spread.tensions_covariance @ v) > 0.5)
         assert (along_l < 4.0 * along_t) == held_here
+
+
+def test_a_calibrated_geometry_leaves_more_to_the_lengths() -> None:
+    """IPAnema's anchors known to ±0.2 mm (a `calibrate` record's √3·σ): its lengths hold
+    its translations and its yaw, its tensions its roll and pitch only (λ 20 and 144: its
+    lengths leave them loose even then); `profile check` names them. At ±0.42 mm the yaw is
+    still its tensions' (λ 8), at ±0.05 mm the pitch goes to its lengths too."""
+    robot = load_profile(PROFILES / "ipanema1.yaml")
+    c = robot.commissioning.model_copy(
+        update={"anchor_survey_m": 2e-4, "platform_anchor_survey_m": 2e-4}
+    )
+    model = RobotModel.from_profile(robot.model_copy(update={"commissioning": c}))
+    assert held_coordinates(model) == (0, 1, 2, 5)
+    said = holding(model)
+    assert said["admittance_scope"] == "split" and said["length_held"] == ["x", "y", "z", "c"]
 
 
 def test_a_position_admittance_turns_the_platform_and_leaves_its_position_to_its_lengths() -> None:
@@ -103,7 +121,7 @@ def test_a_position_admittance_turns_the_platform_and_leaves_its_position_to_its
             1.0,
             at,
             k,
-            held_rows(model.pattern, "position"),
+            held_rows(6, (0, 1, 2)),
             1.0,
         )
         admit(
@@ -115,7 +133,7 @@ def test_a_position_admittance_turns_the_platform_and_leaves_its_position_to_its
             1.0,
             at,
             k,
-            held_rows(model.pattern, "full"),
+            held_rows(6, ()),
             1.0,
         )
         wrench = at @ (k * position)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from gateway.model.holding import admittance_scope, home_spread, length_held_directions
+from gateway.model.holding import admittance_scope, held_coordinates, home_spread
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.calibration import calibration_path, changes, load_calibrated
 from gateway.profile.loader import Issue, ProfileError, load_profile
@@ -69,15 +69,12 @@ def summary(model: RobotModel) -> dict[str, Any]:
 def holding(model: RobotModel) -> dict[str, Any]:
     """What the admittance corrects and why (:mod:`gateway.model.holding`)."""
     spread = home_spread(model)
-    arm = float(np.mean(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
-    dim, names = model.pattern.dim, model.pattern.pose_names
-    scale = np.r_[np.ones(dim), np.full(model.pattern.dof - dim, arm)]  # rad → m at the anchors
-    held = [names[int(np.argmax(np.abs(v) * scale))] for v in length_held_directions(spread).T]
+    held = held_coordinates(model, spread)
     return {
-        "admittance_scope": admittance_scope(model, spread),
+        "admittance_scope": admittance_scope(model, held),
         "configured": model.profile.control.tension_feedback.scope,
         "gain_m_per_N_s": model.profile.control.tension_feedback.gain_m_per_N_s,
-        "length_held_directions": held,
+        "length_held": [model.pattern.pose_names[i] for i in held],
         "held_by_lengths_mm": None
         if np.isinf(spread.by_lengths_m)
         else round(spread.by_lengths_m * 1e3, 2),
@@ -126,6 +123,8 @@ def _holding_line(h: dict[str, Any]) -> str:
         "internal": "the internal force",
         "position": "the internal force and the moments (its lengths hold the position, "
         "its tensions the orientation)",
+        "split": "the internal force and the wrench but along "
+        f"{', '.join(h['length_held'])}, which its lengths hold",
     }[h["admittance_scope"]]
     if h["gain_m_per_N_s"] == 0:
         corrects = "nothing (tension_feedback.gain_m_per_N_s 0); it would correct " + corrects

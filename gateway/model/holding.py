@@ -40,7 +40,7 @@ from scipy.linalg import eigh
 
 from gateway.model.cable import length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import inverse_kinematics, jacobian_of
-from gateway.model.pose import MotionPattern, pose_frame
+from gateway.model.pose import pose_frame
 from gateway.model.restpose import (
     STEP,
     equilibrium_jacobian,
@@ -182,46 +182,54 @@ def length_held_directions(spread: HeldPoseSpread) -> np.ndarray:
     return vectors[:, ratio < TENSIONS_TIGHTER**2]
 
 
-SPANS_TRANSLATIONS = 0.95
-"""Smallest cosine of the principal angles between the length-held directions and the
-translations (rotations weighed by the platform's anchor radius) for them to count as the
-position."""
+ALONG_AXES = 0.95
+"""Smallest cosine of the principal angles between the length-held directions and as many
+pose axes (rotations weighed by the platform's anchor radius) for them to count as those
+axes."""
 
 
-def admittance_scope(model: RobotModel, spread: HeldPoseSpread | None = None) -> str:
-    """``control.tension_feedback.scope`` resolved: "full" (every tension), "position" (the
-    internal force and the moments: the lengths hold the position, the tensions the
-    orientation) or "internal" (the internal force only). "auto": as many directions as
-    :func:`length_held_directions` names — none, all, or the translations; any other
-    split falls back to whichever of the two whole-pose holds puts the anchors nearer.
-    At home on the cycle's reference tensions (``spread``: its :func:`home_spread` if
-    already at hand)."""
+def held_coordinates(model: RobotModel, spread: HeldPoseSpread | None = None) -> tuple[int, ...]:
+    """The pose coordinates the lengths hold (the admittance exerts no wrench along them),
+    ``control.tension_feedback.scope`` resolved: "full" none, "position" the translations,
+    "internal" all; "auto" the axes :func:`length_held_directions` lie along (IPAnema: its
+    translations; calibrated, its yaw too); a split along no set of axes falls back to
+    whichever of the two whole-pose holds puts the anchors nearer. At home on the cycle's
+    reference tensions (``spread``: its :func:`home_spread` if already at hand)."""
     scope = model.profile.control.tension_feedback.scope
-    if scope != "auto":
-        return scope
     dof, dim = model.pattern.dof, model.pattern.dim
+    every = tuple(range(dof))
+    if scope != "auto":
+        return {"full": (), "position": tuple(range(dim)), "internal": every}[scope]
     if model.n_cables <= dof:  # no internal force: the two are one
-        return "full"
+        return ()
     spread = spread if spread is not None else home_spread(model)
     held = length_held_directions(spread)
     if held.shape[1] in (0, dof):
-        return "full" if held.shape[1] == 0 else "internal"
-    if held.shape[1] == dim:
-        arm = float(np.mean(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
-        weighed = held * np.r_[np.ones(dim), np.full(dof - dim, arm)][:, None]
-        basis = np.linalg.qr(weighed)[0]
-        if np.linalg.svd(basis[:dim], compute_uv=False).min() >= SPANS_TRANSLATIONS:
-            return "position"
-    return "full" if spread.tensions_hold_better else "internal"
+        return () if held.shape[1] == 0 else every
+    arm = float(np.mean(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
+    basis = np.linalg.qr(held * np.r_[np.ones(dim), np.full(dof - dim, arm)][:, None])[0]
+    axes = tuple(sorted({int(np.argmax(np.abs(v))) for v in basis.T}))
+    along = len(axes) == held.shape[1]
+    if along and np.linalg.svd(basis[list(axes)], compute_uv=False).min() >= ALONG_AXES:
+        return axes
+    return () if spread.tensions_hold_better else every
 
 
-def held_rows(pattern: MotionPattern, scope: str) -> np.ndarray:
-    """(m, dof) E, the wrench rows the admittance may not exert (E·Aᵀ·K·ΔL0 = 0): none for
-    "full", the net force for "position" (a pure moment turns the platform, a force would
-    move what its lengths hold), all for "internal"."""
-    dof, dim = pattern.dof, pattern.dim
-    if scope == "full":
-        return np.zeros((0, dof))
-    if scope == "position":
-        return np.eye(dof)[:dim].copy()
-    return np.eye(dof)
+def admittance_scope(model: RobotModel, coordinates: tuple[int, ...] | None = None) -> str:
+    """What the admittance corrects, for people: "full" (every tension), "position" (the
+    internal force and the moments), "internal" (the internal force only) or "split" (the
+    wrench but along the held ``coordinates``: :func:`held_coordinates` if at hand)."""
+    held = held_coordinates(model) if coordinates is None else coordinates
+    dof, dim = model.pattern.dof, model.pattern.dim
+    if not held:
+        return "full"
+    if len(held) == dof:
+        return "internal"
+    return "position" if held == tuple(range(dim)) else "split"
+
+
+def held_rows(dof: int, coordinates: tuple[int, ...]) -> np.ndarray:
+    """(m, dof) E, the wrench rows the admittance may not exert (E·Aᵀ·K·ΔL0 = 0): the force
+    or moment along each held coordinate (a pure moment turns the platform, a force would
+    move what its lengths hold)."""
+    return np.eye(dof)[list(coordinates)].copy()
