@@ -63,8 +63,6 @@ class HeldPoseSpread:
     """(dof, dof) Σ_L: the survey's and the drum encoders' quantum (inf: suspended)."""
     tensions_covariance: np.ndarray
     """(dof, dof) Σ_T: the survey's and the load cells' noise."""
-    held_stiffness: np.ndarray
-    """(dof, dof) H = ∂r/∂q with the unstretched lengths fixed (N/m, N·m/rad)."""
 
     @property
     def tensions_hold_better(self) -> bool:
@@ -128,7 +126,6 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
         _anchor_rms_m(model, pose, cov_t),
         cov_l + sensed_l,
         cov_t + sensed_t,
-        held,
     )
 
 
