@@ -304,7 +304,7 @@ class Cycle:
         cable = motion.cable_cmd
         views = self.views = self.estimator.views(
             fb,
-            cable.velocity,
+            self.estimator.payout_rate_m_s(fb),
             cable.acceleration,
             self.tension.desired_N,
             self.active,

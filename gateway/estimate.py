@@ -206,6 +206,9 @@ class Estimator:
         calibrated = np.any(offset != 0.0) or np.any(gain != 1.0)
         self._cells = (offset, gain) if calibrated else None
         """The load cells' offsets and gains (None: all 0 and 1, nothing to do)."""
+        self._motor_rad = np.full(self.n, np.nan)
+        self._motor_s = -np.inf
+        """The motor encoders' drum angles (N,) and their time at the last payout rate."""
 
     def _geometry_of(self, active: np.ndarray) -> Geometry:
         """The geometry of the active cables (a dropped cable has no length to fit)."""
@@ -254,6 +257,20 @@ class Estimator:
             cells = feedback.tension_N[: self.n]
             cells -= offset
             cells /= gain
+
+    def payout_rate_m_s(self, feedback: Feedback) -> np.ndarray:
+        """(N,) cable paid out per second since the last feedback, ρ·Δθ/Δt from the motor
+        encoders (0 where unknown): the routing's friction acts along the cable's own
+        motion, not the command's (Euler–Eytelwein). Near rest a drive wanders about its
+        target: at 840 N on CoGiRo the cell behind μθ = 0.047 swung ±40 N with the drum's
+        direction while the command's crept one way, and a snag was called on it."""
+        position = feedback.position[: self.n]
+        dt = feedback.time_s - self._motor_s
+        rate = (position - self._motor_rad) * self.winch.length_per_rad_m / dt if dt > 0 else None
+        self._motor_rad, self._motor_s = position.copy(), feedback.time_s
+        if rate is None:
+            return np.zeros(self.n)
+        return np.where(np.isfinite(rate), rate, 0.0)
 
     def unstretched_m(self, drum_rad: np.ndarray) -> np.ndarray:
         """L0 (N,) for drum angles (N,) on the reference."""
