@@ -166,9 +166,16 @@ class Motion:
         pose, cable = self._sent
         at_pose = self._pose_line.at(sync_s)
         if self.pose_mode:
+            holding = self.pose_cmd.position
             self.pose_cmd = _ahead(at_pose, pose, held, self.period_s)
             if self.plan is not None:
                 self.plan = self.pose_planner.resume(self.plan, self.pose_cmd, sync_s)
+            elif not np.array_equal(self.pose_cmd.position, holding):
+                # a move that ended just before the gap: its last segment ran on past
+                # the target, which is still where to hold (CoGiRo held 0.7 mm off it)
+                self.plan = self.pose_planner.to_position(
+                    self.pose_cmd, holding, self.pose_limits, sync_s
+                )
         self.cable_cmd = _ahead(drives_m, cable, held, self.period_s)
         if not self.pose_mode and self.cable_plan is not None:
             self.cable_plan = self.cable_planner.resume(self.cable_plan, self.cable_cmd, sync_s)

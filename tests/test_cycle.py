@@ -274,6 +274,41 @@ def test_drives_that_extrapolated_through_the_gap_go_on_at_their_rate() -> None:
     run_ready(body)
 
 
+def test_deadlines_missed_as_a_move_ends_leave_it_holding_at_its_target() -> None:
+    """The plan ended at its target a tick before three deadlines were missed: the drives
+    ran its last segment on past the target (the default 50 ms of extrapolation). The
+    command goes on from where they are and is planned back, so the robot holds at the
+    target, not the run-on's sub-mm beyond it (CoGiRo's tour through 5 % overruns held a
+    move 0.7 mm off, and a move that ends holding off its target is not done)."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        target = cycle.pose_cmd.position.copy()
+        target[0] += 0.05
+        reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
+        assert reply.ok, reply.error
+        plan = cycle.plan
+        end = plan.start_s + plan.duration_s
+        while cycle.motion.cmd_s < end - 2.5 * cycle.period_s:  # the last segment's SYNC
+            await asyncio.sleep(cycle.period_s / 4)
+        t, period = cycle.motion.cmd_s, cycle.period_s
+        assert cycle.interpolation.rate.any()  # the drives' lines still move
+        cycle.motion.sample(end)  # the plan's end, made and never sent: it holds next
+        cycle.motion.plan = None
+        cycle._catch_up(t + 4 * period)
+        assert not np.allclose(cycle.pose_cmd.position, target, atol=1e-6)  # ran on past
+        assert cycle.plan is not None
+        back = cycle.plan
+        np.testing.assert_allclose(back.at(back.start_s + back.duration_s).position, target)
+        for _ in range(400):
+            await asyncio.sleep(cycle.period_s)
+            if cycle.plan is None:
+                break
+        assert cycle.mode is Mode.HOLDING
+        np.testing.assert_allclose(cycle.pose_cmd.position, target, atol=1e-9)
+
+    run_ready(body)
+
+
 def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
     """From ready, c1 is hauled in at 1 mm/s for the jog timeout (0.5 s, not renewed: the
     dead man stops it): the cable lengths moved the platform, so the cycle finds the pose
