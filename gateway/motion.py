@@ -202,8 +202,7 @@ class Motion:
     def why_not(self, pose: np.ndarray, active: np.ndarray) -> str | None:
         """Why ``pose`` (dof,) is outside the accepted workspace of the ``active`` cables
         (with the declared payload)."""
-        inline = self.paths.inline
-        return inline.why_not(inline(pose, active, None, self.payload_kg))
+        return self.paths.inline.why_not_target(pose, active, self.payload_kg)
 
     def request_move(self, cmd: MoveTo, active: np.ndarray) -> asyncio.Future[Reply] | str:
         """Check ``cmd`` against the profile and its target against the accepted

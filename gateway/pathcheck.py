@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import atexit
+import math
 import multiprocessing
 import os
 import signal
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from gateway.model.heldmode import slowest_mode_hz
 from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import QPDistributor
 from gateway.model.workspace import FeasibilityResult, box_feasible
@@ -106,6 +108,10 @@ class PoseChecker:
         )
         """Where a refused wrench comes from, for a user who asked for a pose that holds
         the platform alone."""
+        every = np.ones(model.n_cables, dtype=bool)
+        self.home_mode_hz = slowest_mode_hz(model, model.home_pose, every)
+        self.min_mode_hz = self.home_mode_hz * math.sqrt(ws.min_held_stiffness)
+        """A target's slowest held mode must be at least this (Hz)."""
         # the first check loads numba's kinematics and the plan's inertial wrench (after
         # an upgrade it compiles them: seconds) and sets the QP up, ~5 ms: here, while the
         # daemon starts, not in the tick that takes the first move_to (an overrun) or in
@@ -138,6 +144,26 @@ class PoseChecker:
                 f"tension margin {result.margin_N:.1f} N below the required {required:g} N "
                 f"({of}control.wfw_margin_warn_N) at wrench "
                 f"{np.round(result.worst_vertex, 2).tolist()}"
+            )
+        return None
+
+    def why_not_target(
+        self, pose: np.ndarray, active: np.ndarray, payload_kg: float = 0.0
+    ) -> str | None:
+        """None when ``pose`` (dof,) is accepted as a place to hold: wrench-feasible with
+        the whole margin, and held by the ``active`` cables' lengths no less stiffly than
+        ``workspace.min_held_stiffness`` of home (:mod:`gateway.model.heldmode`)."""
+        why = self.why_not(self(pose, active, None, payload_kg))
+        if why is not None:
+            return why
+        mode_hz = slowest_mode_hz(self.model, pose, active)
+        if mode_hz < self.min_mode_hz:
+            share = self.model.profile.workspace.min_held_stiffness
+            return (
+                f"its lengths hold the platform there with its slowest mode at {mode_hz:.2f} "
+                f"Hz, below {self.min_mode_hz:.2f} Hz (workspace.min_held_stiffness {share:g} "
+                f"of the home pose's {self.home_mode_hz:.2f} Hz): near a singularity of the "
+                f"cable Jacobian, a move's end would set it swaying"
             )
         return None
 

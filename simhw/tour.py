@@ -116,7 +116,7 @@ def draw_targets(
         pose = home.copy()
         pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
         pose[dim:] += rng.uniform(-max_angle_rad, max_angle_rad, home.size - dim)
-        if checker.why_not(checker(pose, everyone)) is None:
+        if checker.why_not_target(pose, everyone) is None:
             out.append(pose)
             if len(out) == count:
                 return out

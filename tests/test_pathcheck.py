@@ -146,3 +146,34 @@ def test_a_refused_target_says_what_the_wrench_set_holds() -> None:
     assert why.endswith(
         "(the wrench set: the 5 kg platform, up to 10 kg more (workspace.payload_kg))"
     )
+
+
+def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> None:
+    """CoGiRo low in its workspace and turned 0.15 rad: wrench-feasible with margin, yet
+    near a singularity of its cable Jacobian — its slowest held mode is 0.53 Hz (home
+    4.77 Hz). Moved there, it swayed into a snag (+82 N). The target is refused naming
+    the mode and the limit; 0.75 Hz (a target that held) is accepted. Oracle: the modes
+    of JᵀKJ·v = ω²·M·v from a finite-difference Jacobian of the lengths."""
+    from scipy.linalg import eigh
+
+    from gateway.model.heldmode import mass_matrix, slowest_mode_hz
+    from gateway.model.kinematics import inverse_kinematics
+
+    model = RobotModel.from_profile(load_profile(PROFILES / "cogiro.yaml"))
+    checker = PoseChecker(model)
+    every = np.ones(model.n_cables, dtype=bool)
+    swaying = np.array([1.3696, -1.6115, 0.9311, -0.145, 0.094, 0.1238])
+    holding = np.array([0.842, -3.429, 0.889, -0.016, 0.009, 0.043])
+    assert checker.why_not(checker(swaying, every)) is None  # wrench-feasible
+    why = checker.why_not_target(swaying, every)
+    assert why is not None and "slowest mode at 0.53 Hz, below 0.68 Hz" in why
+    assert "workspace.min_held_stiffness 0.02 of the home pose's 4.77 Hz" in why
+    assert checker.why_not_target(holding, every) is None
+    lengths = lambda q: inverse_kinematics(model.geometry, q).lengths_m  # noqa: E731
+    steps = np.eye(6) * 1e-7
+    jac = np.column_stack([(lengths(swaying + e) - lengths(swaying - e)) / 2e-7 for e in steps])
+    k = model.axial_stiffness_N / lengths(swaying)
+    lowest = eigh(jac.T @ (k[:, None] * jac), mass_matrix(model), eigvals_only=True)[0]
+    assert slowest_mode_hz(model, swaying, every) == pytest.approx(
+        np.sqrt(lowest) / (2 * np.pi), rel=1e-5
+    )

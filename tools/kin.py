@@ -105,7 +105,7 @@ def accepted(model: RobotModel, pose: np.ndarray, active: np.ndarray) -> dict[st
     """The daemon's verdict on ``pose`` as a move target (its one definition of the accepted
     workspace, :class:`gateway.pathcheck.PoseChecker`), with the box and margin it uses."""
     checker = PoseChecker(model)
-    why = checker.why_not(checker(pose, active))
+    why = checker.why_not_target(pose, active)
     return {
         "accepted": why is None,
         "accepted_reason": why,

@@ -74,7 +74,7 @@ def plan_poses(checker: PoseChecker, request: PoseRequest) -> PosePlan:
         pose = home.copy()
         pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
         pose[dim:] += rng.uniform(-request.angle_rad, request.angle_rad, home.size - dim)
-        if checker.why_not(checker(pose, active)) is None:
+        if checker.why_not_target(pose, active) is None:
             candidates.append(pose)
             if len(candidates) == wanted:
                 break

@@ -272,6 +272,11 @@ class Workspace(Strict):
     """± half-widths of an external moment box (3R3T: 3, 1R2T: 1)."""
     bounds_m: list[list[float]] | None = None
     """[[min, max], ...] per position axis for workspace maps; default the anchor box."""
+    min_held_stiffness: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.02
+    """A target's slowest held mode may be no less stiff than this share of the home
+    pose's (frequency ratio √0.02 = 0.14; :mod:`gateway.model.heldmode`): nearer a
+    singularity the platform sways after a move (CoGiRo at 0.11 of home's frequency ended
+    in a snag, at 0.16 it held)."""
 
 
 class Commissioning(Strict):

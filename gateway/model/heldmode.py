@@ -1,0 +1,41 @@
+"""How stiffly a platform's cable lengths hold it: the slowest mode of the held platform.
+
+With every unstretched length fixed the cables act as springs k_i = EA_i/l_i along their
+lengths, so a pose displacement δq stores ½·δqᵀ·JᵀKJ·δq (J = ∂l/∂q) and the platform's
+modes solve JᵀKJ·v = ω²·M·v (M: mass and inertia about the platform origin, in the pose
+coordinates at small angles). Near a singularity of the cable Jacobian (a pose where some
+motion barely changes any length) the slowest mode drops towards 0 Hz: there the lengths
+no longer hold the platform, a move's end sets it swaying and the tensions swing with it.
+CoGiRo, home 4.8 Hz: of its 10 least stiff accepted targets, those at 0.53 and 0.61 Hz
+ended a move in a snag (+82 N) and a slack verdict, every one from 0.75 Hz up held.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import eigh
+
+from gateway.model.kinematics import inverse_kinematics, jacobian_of
+from gateway.robot import RobotModel
+
+
+def mass_matrix(model: RobotModel) -> np.ndarray:
+    """(dof, dof) M: the platform's mass on the translations, its inertia on the angles."""
+    dim = model.pattern.dim
+    return np.block(
+        [
+            [np.eye(dim) * model.mass_kg, np.zeros((dim, model.inertia_kg_m2.shape[0]))],
+            [np.zeros((model.inertia_kg_m2.shape[0], dim)), model.inertia_kg_m2],
+        ]
+    )
+
+
+def slowest_mode_hz(model: RobotModel, pose: np.ndarray, active: np.ndarray) -> float:
+    """The lowest natural frequency (Hz) of the platform at ``pose`` (dof,) held by the
+    lengths of the ``active`` cables (N,): √λ_min(JᵀKJ, M)/2π (0: they leave a motion
+    free)."""
+    state = inverse_kinematics(model.geometry, pose)
+    jac = jacobian_of(state.structure_matrix, pose)[active]
+    k = (model.axial_stiffness_N / state.lengths_m)[active]
+    lowest = eigh(jac.T @ (k[:, None] * jac), mass_matrix(model), eigvals_only=True)[0]
+    return float(np.sqrt(max(lowest, 0.0)) / (2.0 * np.pi))
