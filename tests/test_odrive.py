@@ -115,6 +115,7 @@ class DbcAxis:
         self.seen: list[dict] = []
         self.mute_torques = False
         self.beating = True
+        self.closed = False
         self.notifier = can.Notifier(self.bus, [self.on_message], loop=loop)
         self.task = loop.create_task(self.heartbeat())
 
@@ -140,7 +141,7 @@ class DbcAxis:
 
     def on_message(self, msg: can.Message) -> None:
         node, _cmd = proto.split_id(msg.arbitration_id)
-        if node != self.node_id:
+        if node != self.node_id or self.closed:  # a frame the loop still held at close
             return
         matches = [m for m in DBC.messages if m.frame_id == msg.arbitration_id]
         name = matches[0].name.split("_", 1)[1]
@@ -169,6 +170,7 @@ class DbcAxis:
                 )
 
     def close(self) -> None:
+        self.closed = True
         self.task.cancel()
         self.notifier.stop()
         self.bus.shutdown()
