@@ -112,30 +112,8 @@ def test_a_position_admittance_turns_the_platform_and_leaves_its_position_to_its
     for _ in range(3):
         error = rng.normal(0.0, 5.0, n)
         position, full = np.zeros(n), np.zeros(n)
-        admit(
-            position,
-            error,
-            np.zeros(n),
-            closed,
-            2e-7,
-            1.0,
-            at,
-            k,
-            held_rows(6, (0, 1, 2)),
-            1.0,
-        )
-        admit(
-            full,
-            error,
-            np.zeros(n),
-            closed,
-            2e-7,
-            1.0,
-            at,
-            k,
-            held_rows(6, ()),
-            1.0,
-        )
+        for out, held in ((position, (0, 1, 2)), (full, ())):
+            admit(out, error, np.zeros(n), closed, 2e-7, 1.0, at, k, held_rows(6, held), 1.0)
         wrench = at @ (k * position)
         assert np.max(np.abs(wrench[:3])) < 1e-9 * np.max(np.abs(wrench[3:]))
         moved, moved_full = (

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import eigh
 
-from gateway.model.cable import length_per_radian_m, winding_radius_m
 from gateway.model.kinematics import inverse_kinematics, jacobian_of
 from gateway.model.pose import pose_frame
 from gateway.model.restpose import (
@@ -137,15 +136,13 @@ def _sensing_covariances(
     lengths: H⁻¹AᵀK·diag σ_l²·KAH⁻ᵀ). ``at`` Aᵀ (dof, N), ``k`` EA/l (N,)."""
     winches = [c.winch for c in model.profile.cables]
     sigma_t = np.array([w.monitors.load_cell_noise_N for w in winches])
-    rho = np.array(
-        [
-            length_per_radian_m(
-                winding_radius_m(w.drum_radius_m, w.material.diameter_m), w.groove_pitch_m
-            )
-            for w in winches
-        ]
+    sigma_l = (
+        model.drum_length_per_rad_m
+        * 2.0
+        * math.pi
+        / np.exp2([w.drum_encoder_bits for w in winches])
+        / math.sqrt(12)
     )
-    sigma_l = rho * 2.0 * math.pi / np.exp2([w.drum_encoder_bits for w in winches]) / math.sqrt(12)
     by_t = np.linalg.lstsq(statics, at * sigma_t, rcond=None)[0]
     by_l = np.linalg.lstsq(held, at * (k * sigma_l), rcond=None)[0]
     return by_t @ by_t.T, by_l @ by_l.T
