@@ -156,7 +156,7 @@ def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> 
     of JᵀKJ·v = ω²·M·v from a finite-difference Jacobian of the lengths."""
     from scipy.linalg import eigh
 
-    from gateway.model.heldmode import mass_matrix, slowest_mode_hz
+    from gateway.model.heldmode import mass_matrix, mass_whitening, slowest_mode_hz
     from gateway.model.kinematics import inverse_kinematics
 
     model = RobotModel.from_profile(load_profile(PROFILES / "cogiro.yaml"))
@@ -174,6 +174,6 @@ def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> 
     jac = np.column_stack([(lengths(swaying + e) - lengths(swaying - e)) / 2e-7 for e in steps])
     k = model.axial_stiffness_N / lengths(swaying)
     lowest = eigh(jac.T @ (k[:, None] * jac), mass_matrix(model), eigvals_only=True)[0]
-    assert slowest_mode_hz(model, swaying, every) == pytest.approx(
+    assert slowest_mode_hz(model, swaying, every, mass_whitening(model)) == pytest.approx(
         np.sqrt(lowest) / (2 * np.pi), rel=1e-5
     )

@@ -13,7 +13,6 @@ ended a move in a snag (+82 N) and a slack verdict, every one from 0.75 Hz up he
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import eigh
 
 from gateway.model.kinematics import inverse_kinematics, jacobian_of
 from gateway.robot import RobotModel
@@ -30,12 +29,20 @@ def mass_matrix(model: RobotModel) -> np.ndarray:
     )
 
 
-def slowest_mode_hz(model: RobotModel, pose: np.ndarray, active: np.ndarray) -> float:
+def mass_whitening(model: RobotModel) -> np.ndarray:
+    """(dof, dof) W = L⁻¹ with M = L·Lᵀ (:func:`mass_matrix`): ω² are the eigenvalues of the
+    symmetric W·JᵀKJ·Wᵀ. Once per robot: M does not change with the pose."""
+    return np.linalg.inv(np.linalg.cholesky(mass_matrix(model)))
+
+
+def slowest_mode_hz(
+    model: RobotModel, pose: np.ndarray, active: np.ndarray, whitening: np.ndarray
+) -> float:
     """The lowest natural frequency (Hz) of the platform at ``pose`` (dof,) held by the
-    lengths of the ``active`` cables (N,): √λ_min(JᵀKJ, M)/2π (0: they leave a motion
-    free)."""
+    lengths of the ``active`` cables (N,): √λ_min(W·JᵀKJ·Wᵀ)/2π (0: they leave a motion
+    free); ``whitening`` W from :func:`mass_whitening`."""
     state = inverse_kinematics(model.geometry, pose)
-    jac = jacobian_of(state.structure_matrix, pose)[active]
+    jac = jacobian_of(state.structure_matrix, pose)[active] @ whitening.T
     k = (model.axial_stiffness_N / state.lengths_m)[active]
-    lowest = eigh(jac.T @ (k[:, None] * jac), mass_matrix(model), eigvals_only=True)[0]
+    lowest = np.linalg.eigvalsh(jac.T @ (k[:, None] * jac))[0]
     return float(np.sqrt(max(lowest, 0.0)) / (2.0 * np.pi))
