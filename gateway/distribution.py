@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from gateway.model.heldmode import admittance_gain_cap, slowest_mode_at
 from gateway.model.holding import held_coordinates, held_rows
 from gateway.model.linalg import cholesky_solve
 from gateway.model.tension import TensionResult, closed_form_distribution
@@ -31,6 +32,11 @@ WFW_MARGIN_PERIOD_S = 0.1
 """Time between evaluations of the WFW margin (a second QP, ~60 µs: every 10th tick put it
 in the tick's p99); a warning, it changes over a move, not a tick; an infeasible
 distribution is reported at once."""
+
+GAIN_PERIOD_S = 0.05
+"""Time between evaluations of the admittance gain's cap at the distributed pose (the held
+platform's slowest mode, ~7 µs; :func:`admittance_gain_cap`): at 0.5 m/s a move goes 25 mm
+meanwhile, over which the mode changes by a few %; never on the margin's tick."""
 TENSION_SLEW_S = 0.2
 """Time a distribution that comes back after infeasible poses takes at the least to cross
 a cable's whole box."""
@@ -177,6 +183,11 @@ class Distribution:
         self._slewing = False
         """The distribution was infeasible: ramp it back in."""
         self._margin_due_s = -np.inf
+        self._whitening = checker.whitening
+        self.gain_m_per_N_s = control.tension_feedback.gain_m_per_N_s
+        """The admittance gain γ (m/(N·s)) at the distributed pose: the profile's
+        ``tension_feedback.gain_m_per_N_s``, capped by the pose's slowest held mode."""
+        self._gain_due_s = -np.inf
 
     def hold(self, measured_N: np.ndarray, active: np.ndarray) -> None:
         """Nothing to distribute (drives off, cable mode before the pose is known): the
@@ -200,8 +211,9 @@ class Distribution:
         sample_margin: bool,
     ) -> WfwSample | None:
         """Distribute the wrench at ``pose`` (dof,) and ``acceleration`` (dof,) over the
-        ``active`` cables; with ``sample_margin``, a :class:`WfwSample` when the margin is
-        due or the distribution is infeasible."""
+        ``active`` cables; with ``sample_margin`` (pose mode), a :class:`WfwSample` when the
+        margin is due or the distribution is infeasible, and the admittance gain's cap when
+        it is due."""
         state = self.frame.state(pose)
         at = self._structure = state.structure_matrix
         if self.held_rows.shape[0]:  # what the projection weighs (full: unused)
@@ -217,6 +229,14 @@ class Distribution:
             self._margin_due_s = now_s + WFW_MARGIN_PERIOD_S
             margin = self.margin_N(at, w, active) if td.feasible else float("nan")
             sample = WfwSample(td.feasible, margin, td.reason)
+        elif sample_margin and now_s >= self._gain_due_s:  # both in one tick: in the p99
+            self._gain_due_s = now_s + GAIN_PERIOD_S
+            stiffness = self._ea_N / state.lengths_m
+            mode_hz = slowest_mode_at(at, stiffness, pose, active, self._whitening)
+            self.gain_m_per_N_s = min(
+                self.control.tension_feedback.gain_m_per_N_s,
+                admittance_gain_cap(mode_hz, stiffness[active]),
+            )
         if td.feasible and self._slewing:
             # a distribution that comes back after infeasible poses (on the way to the
             # pose the cables left after a break can hold) may be 100s of N from the one
@@ -275,7 +295,7 @@ class Distribution:
         """One admittance step on the ``closed`` cables (N,) from the trusted tensions. No
         loop on the torque view: friction and the capstan band make it too coarse (a
         degraded cable keeps its correction)."""
-        gain = self.control.tension_feedback.gain_m_per_N_s
+        gain = self.gain_m_per_N_s
         if gain <= 0:
             return
         admit(

@@ -26,7 +26,7 @@ from gateway.procedures.calibrate import Calibrate as CalibrateProcedure
 from gateway.procedures.calibrate import CalibrationRequest, plan_calibration
 from gateway.procedures.calibrate import LoadCells as LoadCellsProcedure
 from gateway.procedures.home import Home, Retension
-from gateway.procedures.poses import PoseRequest
+from gateway.procedures.poses import Moves, PoseRequest
 from gateway.procedures.runner import ProcedureRunner
 from gateway.profile.issues import ProfileError
 from gateway.profile.schema import Control, Robot
@@ -136,7 +136,12 @@ def calibrate(host: Host, cmd: Calibrate) -> Result:
     angle = cmd.angle_rad if cmd.angle_rad is not None else c.calibration_angle_rad
     request = CalibrationRequest(
         PoseRequest(
-            host.motion.pose_cmd.position.copy(), count, angle, cmd.seed, platform=cmd.platform
+            host.motion.pose_cmd.position.copy(),
+            count,
+            angle,
+            cmd.seed,
+            platform=cmd.platform,
+            moves=Moves(host.procedures.limits, host.period_s),
         ),
         platform=cmd.platform,
     )
@@ -157,6 +162,7 @@ def loadcells(host: Host, cmd: LoadCells) -> Result:
             c.calibration_angle_rad,
             cmd.seed,
             design=False,
+            moves=Moves(host.procedures.limits, host.period_s),
         ),
         geometric=False,
     )

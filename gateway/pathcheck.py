@@ -109,8 +109,9 @@ class PoseChecker:
         """Where a refused wrench comes from, for a user who asked for a pose that holds
         the platform alone."""
         every = np.ones(model.n_cables, dtype=bool)
-        self._whitening = mass_whitening(model)
-        self.home_mode_hz = slowest_mode_hz(model, model.home_pose, every, self._whitening)
+        self.whitening = mass_whitening(model)
+        """W (dof, dof) of the platform's mass (:func:`mass_whitening`)."""
+        self.home_mode_hz = slowest_mode_hz(model, model.home_pose, every, self.whitening)
         self.min_mode_hz = self.home_mode_hz * math.sqrt(ws.min_held_stiffness)
         """A target's slowest held mode must be at least this (Hz)."""
         # the first check loads numba's kinematics and the plan's inertial wrench (after
@@ -157,7 +158,7 @@ class PoseChecker:
         why = self.why_not(self(pose, active, None, payload_kg))
         if why is not None:
             return why
-        mode_hz = slowest_mode_hz(self.model, pose, active, self._whitening)
+        mode_hz = slowest_mode_hz(self.model, pose, active, self.whitening)
         if mode_hz < self.min_mode_hz:
             share = self.model.profile.workspace.min_held_stiffness
             return (

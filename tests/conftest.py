@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
+from scipy.linalg import eigh
 
+from gateway.model.heldmode import mass_matrix
+from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 
@@ -24,6 +28,21 @@ settings.load_profile("ci")
 
 def model_of(name: str) -> RobotModel:
     return RobotModel.from_profile(load_profile(PROFILES / f"{name}.yaml"))
+
+
+def held_mode_oracle_hz(model: RobotModel, pose: np.ndarray) -> float:
+    """The slowest mode of JᵀKJ·v = ω²·M·v at ``pose`` with every cable, J by central
+    differences of the lengths and the generalised eigenproblem (scipy): the oracle of
+    :mod:`gateway.model.heldmode`."""
+
+    def lengths(q: np.ndarray) -> np.ndarray:
+        return inverse_kinematics(model.geometry, q).lengths_m
+
+    steps = np.eye(pose.size) * 1e-7
+    jac = np.column_stack([(lengths(pose + e) - lengths(pose - e)) / 2e-7 for e in steps])
+    k = model.axial_stiffness_N / lengths(pose)
+    lowest = eigh(jac.T @ (k[:, None] * jac), mass_matrix(model), eigvals_only=True)[0]
+    return float(np.sqrt(lowest) / (2 * np.pi))
 
 
 @pytest.fixture(scope="session")

@@ -250,9 +250,10 @@ def test_calibration_makes_held_out_poses_more_accurate() -> None:
     """ipanema1 with every hidden error of the emulator: 50 held-out moves, before (parked
     near home, taken to be there) and after calibrating the base and platform anchors and
     homing on them. The position error commissioning can reach (the rigid gauge removed) is
-    at least 10× smaller (1.35 → 0.057 mm median: the lengths hold the position), the
-    orientation error 3× (1.30 → 0.39 mrad: the tensions hold it, 0.3 s after arriving).
-    The raw position error (1.90 → 0.65 mm) is what no length can see: the rigid part of
+    at least 10× smaller (1.40 → 0.059 mm median: the lengths hold the position), the
+    orientation error 2.5× (1.16 → 0.41 mrad: the tensions hold it, 0.3 s after arriving,
+    through a loop kept below each pose's slowest held mode).
+    The raw position error (1.93 → 0.64 mm) is what no length can see: the rigid part of
     the true base anchors' errors, the frame a survey of 8 anchors at ±3 mm defines to
     ±1 mm — after calibration it is that part and no more than the aligned error besides."""
     from gateway.model.pose import pose_frame
@@ -273,7 +274,7 @@ def test_calibration_makes_held_out_poses_more_accurate() -> None:
     assert a["verdicts"] == [] and b["verdicts"] == []
     aligned = "aligned_position_error_m"
     assert a[aligned]["median"] < b[aligned]["median"] / 10
-    assert a["aligned_angle_error_rad"]["median"] < b["aligned_angle_error_rad"]["median"] / 3
+    assert a["aligned_angle_error_rad"]["median"] < b["aligned_angle_error_rad"]["median"] / 2.5
     # the gauge: where a calibration exact up to the frame leaves each target (raw)
     nominal = RobotModel.from_profile(robot).geometry
     r_b, d_b = rigid_fit(nominal.base_anchors_m, parked.geometry.base_anchors_m)
@@ -284,6 +285,26 @@ def test_calibration_makes_held_out_poses_more_accurate() -> None:
     ]
     assert a["position_error_m"]["median"] < np.median(gauge) + a[aligned]["median"]
     assert b["position_error_m"]["median"] > 2.5 * a["position_error_m"]["median"]
+
+
+@pytest.mark.long
+def test_cogiro_calibrates_its_platform_anchors_without_a_verdict() -> None:
+    """CoGiRo's platform-anchor calibration (40 poses at ±0.15 rad) ended in a false snag
+    at a rest pose its lengths hold at 1.65 Hz — its tension loop, 3.5 Hz on the stiffest
+    cable, drove the sway (±89 N through zero) — and a leg came to 0.6 N of the tension box
+    with its inertial wrench (a false WFW warning). With the loop kept below the held mode
+    and the legs checked as the moves they are, it completes without a verdict, its anchors
+    within 0.1 mm of the truth with the rigid gauge removed (1.55 mm surveyed)."""
+    cal = commission(
+        robot_for("cogiro", 200),
+        "calibrate",
+        1,
+        payload={"poses": 40, "angle_rad": 0.15, "platform": True},
+    )
+    assert cal.verdicts == []
+    anchors = cal.truth["anchors"]
+    assert anchors["nominal"]["rms_gauge_free_m"] > 1e-3
+    assert anchors["calibrated"]["rms_gauge_free_m"] < 1e-4
 
 
 def test_reload_calibration_takes_a_record_over_at_rest(tmp_path) -> None:

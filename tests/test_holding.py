@@ -26,7 +26,7 @@ from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
-from tests.conftest import PROFILES, model_of
+from tests.conftest import PROFILES, held_mode_oracle_hz, model_of
 from tools.cli import app
 from tools.profile_cmd import holding
 
@@ -246,6 +246,8 @@ def test_profile_check_says_what_the_admittance_corrects_and_why() -> None:
     said = json.loads(out.output)["summary"]["holding"]
     assert said["admittance_scope"] == "internal" and said["configured"] == "auto"
     assert said["held_by_lengths_mm"] < said["held_by_tensions_mm"]
+    assert said["home_held_mode_hz"] == 4.77  # the gain's cap there: above the gain
+    assert said["home_gain_cap_m_per_N_s"] > said["gain_m_per_N_s"] == 1e-4
     text = runner.invoke(app, ["profile", "check", str(PROFILES / "ipanema1.yaml")]).output
     assert (
         "admittance corrects the internal force and the moments (its lengths hold the "
@@ -253,3 +255,39 @@ def test_profile_check_says_what_the_admittance_corrects_and_why() -> None:
     ) in text
     text = runner.invoke(app, ["profile", "check", str(PROFILES / "skycam-4.yaml")]).output
     assert "admittance corrects nothing (tension_feedback.gain_m_per_N_s 0)" in text
+
+
+def test_the_tension_loop_stays_slower_than_the_mode_its_lengths_hold_the_platform_in() -> None:
+    """The admittance integrates the tension error into the lengths at a rate γ·k (rad/s)
+    on a cable of stiffness k = EA/l. CoGiRo's γ = 1e-4 m/(N·s) is a 3.67 Hz loop on its
+    stiffest cable at home, below its 4.77 Hz slowest held mode: the gain stays. At the
+    pose its lengths hold at 0.53 Hz the gain comes down to γ = 2π·f/max(k) (hand
+    calculation on the finite-difference oracle of the mode), sampled on a tick that is not
+    the WFW margin's, and back up at home."""
+    from gateway.distribution import GAIN_PERIOD_S, WFW_MARGIN_PERIOD_S, Distribution
+    from gateway.pathcheck import PoseChecker
+    from gateway.poseframe import PoseFrame
+
+    model = model_of("cogiro")
+    control = model.profile.control
+    period = 0.005
+    tension = Distribution(model, control, PoseChecker(model), PoseFrame(model), period)
+    every, rest = np.ones(model.n_cables, bool), np.zeros(6)
+    swaying = np.array([1.3696, -1.6115, 0.9311, -0.145, 0.094, 0.1238])
+    profile_gain = control.tension_feedback.gain_m_per_N_s
+    assert profile_gain == 1e-4
+
+    def gain_after(pose: np.ndarray, start_s: float) -> float:
+        for k in range(3):  # the margin's tick, then the gain's
+            tension.update(start_s + k * period, pose, rest, every, True)
+        return tension.gain_m_per_N_s
+
+    assert gain_after(model.home_pose, 0.0) == profile_gain
+    k_home = model.axial_stiffness_N / inverse_kinematics(model.geometry, model.home_pose).lengths_m
+    assert profile_gain * k_home.max() / (2 * np.pi) == pytest.approx(3.67, abs=0.01)
+    later = 2 * max(GAIN_PERIOD_S, WFW_MARGIN_PERIOD_S)
+    k = model.axial_stiffness_N / inverse_kinematics(model.geometry, swaying).lengths_m
+    expected = 2 * np.pi * held_mode_oracle_hz(model, swaying) / k.max()
+    assert gain_after(swaying, later) == pytest.approx(expected, rel=1e-4)
+    assert expected < profile_gain / 5
+    assert gain_after(model.home_pose, 2 * later) == profile_gain

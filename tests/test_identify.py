@@ -24,7 +24,7 @@ from gateway.model.identify import (
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.pathcheck import PoseChecker
 from gateway.procedures.home import excursions
-from gateway.procedures.poses import PoseRequest, leg_clear, plan_poses
+from gateway.procedures.poses import Legs, Moves, PoseRequest, leg_clear, plan_poses
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 
@@ -287,3 +287,28 @@ def test_the_route_stays_inside_the_wfw_and_returns_to_the_start() -> None:
     route = [start, *plan.poses]
     assert np.array_equal(plan.poses[-1], start)
     assert all(leg_clear(checker, a, b, everyone) for a, b in itertools.pairwise(route))
+
+
+def test_a_leg_is_checked_as_the_move_the_procedure_makes() -> None:
+    """CoGiRo between two accepted rest poses turned up to 0.13 rad: every pose of the
+    straight leg holds at rest with the whole margin, yet the commissioning move between
+    them (0.25 m/s, 0.5 m/s², 0.5 rad/s²: the move limits × speed_fraction) needs an
+    inertial wrench its cables cannot balance with 75 % of the margin — such a leg came to
+    0.6 N of the box in a calibration (a false WFW warning). Given the moves, the leg is
+    refused; at a tenth of those accelerations it is clear (the inertial wrench, not the
+    poses)."""
+    from gateway.trajectory import Limits
+
+    model = model_of("cogiro")
+    checker = PoseChecker(model)
+    every = np.ones(model.n_cables, dtype=bool)
+    a = np.array([1.767, -3.074, 2.578, -0.069, 0.114, -0.131])
+    b = np.array([2.075, -3.492, 2.411, -0.019, -0.089, -0.053])
+    moves = Limits.for_pose(model.pattern, model.profile.control.move_limits).scaled(
+        model.profile.commissioning.speed_fraction
+    )
+    assert moves.acceleration.tolist() == [0.5] * 6
+    assert leg_clear(checker, a, b, every)
+    assert Legs(checker, every, None).clear(a, b)
+    assert not Legs(checker, every, Moves(moves, 0.005)).clear(a, b)
+    assert Legs(checker, every, Moves(moves.gentler(0.1), 0.005)).clear(a, b)

@@ -17,7 +17,7 @@ from gateway.pathcheck import (
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.trajectory import Limits, Planner, Sample, sample_times
-from tests.conftest import PROFILES
+from tests.conftest import PROFILES, held_mode_oracle_hz
 
 
 def _setup(profile: str) -> tuple[PoseChecker, Planner, Limits]:
@@ -154,10 +154,7 @@ def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> 
     4.77 Hz). Moved there, it swayed into a snag (+82 N). The target is refused naming
     the mode and the limit; 0.75 Hz (a target that held) is accepted. Oracle: the modes
     of JᵀKJ·v = ω²·M·v from a finite-difference Jacobian of the lengths."""
-    from scipy.linalg import eigh
-
-    from gateway.model.heldmode import mass_matrix, mass_whitening, slowest_mode_hz
-    from gateway.model.kinematics import inverse_kinematics
+    from gateway.model.heldmode import mass_whitening, slowest_mode_hz
 
     model = RobotModel.from_profile(load_profile(PROFILES / "cogiro.yaml"))
     checker = PoseChecker(model)
@@ -169,11 +166,6 @@ def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> 
     assert why is not None and "slowest mode at 0.53 Hz, below 0.68 Hz" in why
     assert "workspace.min_held_stiffness 0.02 of the home pose's 4.77 Hz" in why
     assert checker.why_not_target(holding, every) is None
-    lengths = lambda q: inverse_kinematics(model.geometry, q).lengths_m  # noqa: E731
-    steps = np.eye(6) * 1e-7
-    jac = np.column_stack([(lengths(swaying + e) - lengths(swaying - e)) / 2e-7 for e in steps])
-    k = model.axial_stiffness_N / lengths(swaying)
-    lowest = eigh(jac.T @ (k[:, None] * jac), mass_matrix(model), eigvals_only=True)[0]
     assert slowest_mode_hz(model, swaying, every, mass_whitening(model)) == pytest.approx(
-        np.sqrt(lowest) / (2 * np.pi), rel=1e-5
+        held_mode_oracle_hz(model, swaying), rel=1e-5
     )

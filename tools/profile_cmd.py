@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from gateway.model.heldmode import admittance_gain_cap, mass_whitening, slowest_mode_hz
 from gateway.model.holding import admittance_scope, held_coordinates, home_spread
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.calibration import calibration_path, changes, load_calibrated
@@ -70,10 +71,16 @@ def holding(model: RobotModel) -> dict[str, Any]:
     """What the admittance corrects and why (:mod:`gateway.model.holding`)."""
     spread = home_spread(model)
     held = held_coordinates(model, spread)
+    home = model.home_pose
+    every = np.ones(model.n_cables, dtype=bool)
+    mode_hz = slowest_mode_hz(model, home, every, mass_whitening(model))
+    stiffness = model.axial_stiffness_N / inverse_kinematics(model.geometry, home).lengths_m
     return {
         "admittance_scope": admittance_scope(model, held),
         "configured": model.profile.control.tension_feedback.scope,
         "gain_m_per_N_s": model.profile.control.tension_feedback.gain_m_per_N_s,
+        "home_held_mode_hz": round(mode_hz, 2),
+        "home_gain_cap_m_per_N_s": float(f"{admittance_gain_cap(mode_hz, stiffness):.3g}"),
         "length_held": [model.pattern.pose_names[i] for i in held],
         "held_by_lengths_mm": None
         if np.isinf(spread.by_lengths_m)
@@ -131,7 +138,9 @@ def _holding_line(h: dict[str, Any]) -> str:
     return (
         f"  admittance corrects {corrects} ({h['configured']}): the anchor survey leaves the "
         f"platform's anchors {by_lengths} rms off held by its lengths alone, "
-        f"{h['held_by_tensions_mm']:g} mm by its tensions alone"
+        f"{h['held_by_tensions_mm']:g} mm by its tensions alone; its gain "
+        f"{h['gain_m_per_N_s']:g} m/(N·s) is capped to 2π·f/max(EA/l) by the slowest held "
+        f"mode f (home: {h['home_held_mode_hz']:g} Hz, cap {h['home_gain_cap_m_per_N_s']:g})"
     )
 
 

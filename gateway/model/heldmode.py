@@ -8,6 +8,13 @@ motion barely changes any length) the slowest mode drops towards 0 Hz: there the
 no longer hold the platform, a move's end sets it swaying and the tensions swing with it.
 CoGiRo, home 4.8 Hz: of its 10 least stiff accepted targets, those at 0.53 and 0.61 Hz
 ended a move in a snag (+82 N) and a slack verdict, every one from 0.75 Hz up held.
+
+The same mode bounds the tension loop: the admittance integrates the tension error into
+the lengths, dΔL0/dt = γ·(t − t_d), a first-order loop of rate γ·k (rad/s) on a cable of
+stiffness k. An integrator as fast as the mode it pushes drives the sway instead of letting
+it ring out (CoGiRo, γ·k/2π ~3.5 Hz at a pose held at 1.65 Hz: ±89 N swinging through zero
+into a false snag during a calibration rest), so :func:`admittance_gain_cap` keeps
+γ·max(k) at most ω_min.
 """
 
 from __future__ import annotations
@@ -42,7 +49,26 @@ def slowest_mode_hz(
     lengths of the ``active`` cables (N,): √λ_min(W·JᵀKJ·Wᵀ)/2π (0: they leave a motion
     free); ``whitening`` W from :func:`mass_whitening`."""
     state = inverse_kinematics(model.geometry, pose)
-    jac = jacobian_of(state.structure_matrix, pose)[active] @ whitening.T
-    k = (model.axial_stiffness_N / state.lengths_m)[active]
+    stiffness = model.axial_stiffness_N / state.lengths_m
+    return slowest_mode_at(state.structure_matrix, stiffness, pose, active, whitening)
+
+
+def slowest_mode_at(
+    structure_matrix: np.ndarray,
+    stiffness_N_m: np.ndarray,
+    pose: np.ndarray,
+    active: np.ndarray,
+    whitening: np.ndarray,
+) -> float:
+    """:func:`slowest_mode_hz` from the cable state at ``pose`` (dof,) already known:
+    Aᵀ (dof, N) and the axial stiffnesses EA/l (N,) (N/m)."""
+    jac = jacobian_of(structure_matrix, pose)[active] @ whitening.T
+    k = stiffness_N_m[active]
     lowest = np.linalg.eigvalsh(jac.T @ (k[:, None] * jac))[0]
     return float(np.sqrt(max(lowest, 0.0)) / (2.0 * np.pi))
+
+
+def admittance_gain_cap(mode_hz: float, stiffness_N_m: np.ndarray) -> float:
+    """The largest admittance gain γ (m/(N·s)) whose loop rate on the stiffest cable stays
+    at the slowest held mode: γ = 2π·f_min / max(k), k = EA/l (N,) (N/m)."""
+    return 2.0 * np.pi * mode_hz / float(np.max(stiffness_N_m))

@@ -6,8 +6,9 @@ Candidates are drawn (seeded) uniformly in the profile's workspace bounds and wi
 time, the pose that most increases log det Σ F_k, F_k the information the pose gives on the
 anchors and offsets once its own pose is fitted (:func:`gateway.model.identify.information`).
 The route visits them nearest first; every straight leg is checked at ≤ 1 cm / 0.01 rad
-steps, and a leg that leaves the WFW goes through the start pose instead (or the pose is
-dropped). Runs off the tick (the path-check worker).
+steps, then (given the procedure's move limits) as the move the cycle will make, with its
+inertial wrench (:meth:`PoseChecker.path`); a leg that fails goes through the start pose
+instead (or the pose is dropped). Runs off the tick (the path-check worker).
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gateway.model.identify import information
-from gateway.pathcheck import PoseChecker
+from gateway.pathcheck import PathRequest, PoseChecker
 from gateway.robot import RobotModel
+from gateway.trajectory import Limits, Planner, Sample
 
 LEG_STEP_M = 0.01
 LEG_STEP_RAD = 0.01
@@ -36,6 +38,18 @@ class PoseRequest:
     """Choose D-optimally for the geometry; False: the first feasible draws (load cells)."""
     platform: bool = False
     """The design is for the platform anchors too."""
+    moves: Moves | None = None
+    """How the procedure moves between the poses; None: the legs are checked at rest only."""
+
+
+@dataclass(frozen=True)
+class Moves:
+    """The procedure's moves: ``limits`` (its share of the move limits), sampled at the
+    cycle's ``period_s``. A leg is the plan of those limits (CoGiRo at ±0.15 rad: a leg
+    clear at rest came to 0.6 N of the box with its inertial wrench, a false WFW warning)."""
+
+    limits: Limits
+    period_s: float
 
 
 @dataclass(frozen=True)
@@ -44,6 +58,29 @@ class PosePlan:
     """(K, dof) the route, start pose excluded."""
     refused: str = ""
     """Why no plan could be made (empty: a plan)."""
+
+
+class Legs:
+    """Whether the platform may go from one rest pose to another on the ``active`` cables."""
+
+    def __init__(self, checker: PoseChecker, active: np.ndarray, moves: Moves | None) -> None:
+        self.checker, self.active, self.moves = checker, active, moves
+        self._planner = None if moves is None else Planner(checker.model.pattern.dof)
+
+    def clear(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """The straight leg a → b at rest (:func:`leg_clear`), then the move from rest at
+        a to b with its inertial wrench at the procedure's own limits (a slower plan would
+        need other limits than the procedure moves with)."""
+        if not leg_clear(self.checker, a, b, self.active):
+            return False
+        if self.moves is None or self._planner is None:
+            return True
+        still = np.zeros_like(a)
+        request = PathRequest(
+            Sample(a, still, still), b, self.moves.limits, self.moves.period_s, self.active
+        )
+        verdict = self.checker.path(request, self._planner)
+        return verdict.feasible and verdict.scale == 1.0
 
 
 def leg_clear(checker: PoseChecker, a: np.ndarray, b: np.ndarray, active: np.ndarray) -> bool:
@@ -89,7 +126,7 @@ def plan_poses(checker: PoseChecker, request: PoseRequest) -> PosePlan:
         if request.design
         else candidates
     )
-    return PosePlan(_route(checker, request.start, chosen, active))
+    return PosePlan(_route(Legs(checker, active, request.moves), request.start, chosen))
 
 
 def _d_optimal(
@@ -118,9 +155,7 @@ def _d_optimal(
     return [candidates[j] for j in chosen]
 
 
-def _route(
-    checker: PoseChecker, start: np.ndarray, poses: list[np.ndarray], active: np.ndarray
-) -> np.ndarray:
+def _route(legs: Legs, start: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
     """Nearest-first through ``poses``; a leg out of the WFW goes through ``start``; a pose
     that cannot be reached from the start either is left out. Ends back at ``start``."""
     left = list(poses)
@@ -129,14 +164,14 @@ def _route(
     while left:
         j = int(np.argmin([np.linalg.norm(p - here) for p in left]))
         target = left.pop(j)
-        if leg_clear(checker, here, target, active):
+        if legs.clear(here, target):
             route.append(target)
             here = target
-        elif leg_clear(checker, start, target, active) and leg_clear(checker, here, start, active):
+        elif legs.clear(start, target) and legs.clear(here, start):
             route += [start.copy(), target]
             here = target
     back = len(route) - 1
-    while not leg_clear(checker, here, start, active):  # retrace checked legs
+    while not legs.clear(here, start):  # retrace checked legs
         back -= 1
         here = route[back] if back >= 0 else start
         route.append(here.copy())
