@@ -308,7 +308,7 @@ class Distribution:
             self._structure,
             self._stiffness_N_m,
             self.held_rows,
-            min(1.0, gain * self.period_s * float(np.max(self._stiffness_N_m))),
+            min(1.0, gain * self.period_s * self._stiffness_N_m.max()),
         )
 
     def take_run_on(self, offset_m: np.ndarray, active: np.ndarray) -> None:

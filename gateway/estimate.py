@@ -78,6 +78,23 @@ def view_arrays(
     return cell, torque, drum, motor, measured
 
 
+@njit(cache=True)
+def payout_rate(
+    motor_rad: np.ndarray, last_rad: np.ndarray, length_per_rad_m: np.ndarray, dt: float
+) -> np.ndarray:
+    """(N,) ρ·(θ − θ_last)/Δt (m/s), 0 where unknown (no Δt > 0, a non-finite angle); the
+    angles (N,) become ``last_rad``, in place."""
+    n = motor_rad.shape[0]
+    rate = np.zeros(n)
+    for i in range(n):
+        if dt > 0.0:
+            r = (motor_rad[i] - last_rad[i]) * length_per_rad_m[i] / dt
+            if np.isfinite(r):
+                rate[i] = r
+        last_rad[i] = motor_rad[i]
+    return rate
+
+
 @dataclass(frozen=True, slots=True)
 class WinchConstants:
     """(N,) per-cable constants of the winches, from the profile."""
@@ -125,10 +142,7 @@ class WinchConstants:
         self.capstan_gain(np.zeros_like(rho))
         zeros, mask = np.zeros(rho.size), np.zeros(rho.size, dtype=bool)
         view_arrays(zeros, zeros, zeros, zeros, zeros, zeros, mask, packed, packed[:3])
-
-    def level_wind_m(self, drum_rad: np.ndarray, ref_drum_rad: np.ndarray) -> np.ndarray:
-        """Carriage travel (N,) from the reference: (θ − θ_ref)·p/2π, one pitch per turn."""
-        return (drum_rad - ref_drum_rad) * self.level_wind_per_rad_m
+        payout_rate(zeros, zeros.copy(), np.ascontiguousarray(rho, dtype=float), 0.0)
 
     @classmethod
     def from_model(cls, model: RobotModel) -> WinchConstants:
@@ -206,6 +220,7 @@ class Estimator:
         calibrated = np.any(offset != 0.0) or np.any(gain != 1.0)
         self._cells = (offset, gain) if calibrated else None
         """The load cells' offsets and gains (None: all 0 and 1, nothing to do)."""
+        self._dof = model.pattern.dof
         self._motor_rad = np.full(self.n, np.nan)
         self._motor_s = -np.inf
         """The motor encoders' drum angles (N,) and their time at the last payout rate."""
@@ -264,13 +279,11 @@ class Estimator:
         motion, not the command's (Euler–Eytelwein). Near rest a drive wanders about its
         target: at 840 N on CoGiRo the cell behind μθ = 0.047 swung ±40 N with the drum's
         direction while the command's crept one way, and a snag was called on it."""
-        position = feedback.position[: self.n]
         dt = feedback.time_s - self._motor_s
-        rate = (position - self._motor_rad) * self.winch.length_per_rad_m / dt if dt > 0 else None
-        self._motor_rad, self._motor_s = position.copy(), feedback.time_s
-        if rate is None:
-            return np.zeros(self.n)
-        return np.where(np.isfinite(rate), rate, 0.0)
+        self._motor_s = feedback.time_s
+        return payout_rate(
+            feedback.position[: self.n], self._motor_rad, self.winch.length_per_rad_m, dt
+        )
 
     def unstretched_m(self, drum_rad: np.ndarray) -> np.ndarray:
         """L0 (N,) for drum angles (N,) on the reference."""
@@ -320,7 +333,7 @@ class Estimator:
             ref.packed,
         )
         start = 2.0 * self.pose - self._previous_pose  # constant-velocity prediction
-        count, dof = np.count_nonzero(active), self.model.pattern.dof
+        count, dof = np.count_nonzero(active), self._dof
         every = count == n
         if count < dof:  # the pose is not determined: keep the last, say why
             fk = ForwardResult(

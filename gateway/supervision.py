@@ -199,8 +199,8 @@ class MonitorSet:
         out += self.breaks.update(views, self.encoders.disagreeing, watch.jacobian)
         ref, w, n = self.estimator.ref, self.estimator.winch, self.estimator.n
         assert ref is not None
-        ideal = ref.level_wind_m + w.level_wind_m(fb.drum_angle_rad[:n], ref.drum_rad)
-        out += self.level_winds.update(fb.time_s, fb.position[n:] - ideal, fb.fresh[n:])
+        groove = (ref.level_wind_m, w.level_wind_per_rad_m, fb.drum_angle_rad[:n], ref.drum_rad)
+        out += self.level_winds.update(fb.time_s, fb.position[n:], groove, fb.fresh[n:])
         if not (mode in TENSIONED or (mode is Mode.FAULT and watch.pose_mode)):
             return out
         # the load cells first: a reading it is judging (or just set aside) is no slack

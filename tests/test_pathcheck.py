@@ -169,3 +169,19 @@ def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> 
     assert slowest_mode_hz(model, swaying, every, mass_whitening(model)) == pytest.approx(
         held_mode_oracle_hz(model, swaying), rel=1e-5
     )
+
+
+def test_the_compiled_jacobi_finds_the_smallest_eigenvalue_as_lapack_does() -> None:
+    """Seeded symmetric matrices of 2–6 rows, eigenvalues over 9 decades (a held platform's
+    ω² from near-singular to stiff): cyclic Jacobi (heldmode.smallest_eigenvalue, what the
+    tick uses) agrees with LAPACK's eigvalsh to 1e-13 of the largest eigenvalue."""
+    from gateway.model.heldmode import smallest_eigenvalue
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(2, 7))
+        basis, _ = np.linalg.qr(rng.normal(size=(n, n)))
+        values = 10.0 ** rng.uniform(-2.0, 7.0, n)
+        h = (basis * values) @ basis.T
+        h = 0.5 * (h + h.T)
+        assert abs(smallest_eigenvalue(h) - np.linalg.eigvalsh(h)[0]) < 1e-13 * values.max()

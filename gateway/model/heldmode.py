@@ -15,14 +15,23 @@ stiffness k. An integrator as fast as the mode it pushes drives the sway instead
 it ring out (CoGiRo, γ·k/2π ~3.5 Hz at a pose held at 1.65 Hz: ±89 N swinging through zero
 into a false snag during a calibration rest), so :func:`admittance_gain_cap` keeps
 γ·max(k) at most ω_min.
+
+The cycle evaluates the mode every 50 ms: compiled, one pass, no LAPACK — numpy's eigvalsh
+on the 6×6 matrix took 9 µs hot but 76 µs median in the tick, its code cold in the cache
+after the 49 ticks between (a cyclic Jacobi in numba: ~2 µs either way).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from gateway.model.kinematics import inverse_kinematics, jacobian_of
 from gateway.robot import RobotModel
+
+JACOBI_TOL = 1e-13
+"""Cyclic Jacobi stops when the off-diagonal part is this small relative to the matrix
+(Frobenius norms): the smallest eigenvalue then to ~JACOBI_TOL·‖H‖."""
 
 
 def mass_matrix(model: RobotModel) -> np.ndarray:
@@ -62,10 +71,74 @@ def slowest_mode_at(
 ) -> float:
     """:func:`slowest_mode_hz` from the cable state at ``pose`` (dof,) already known:
     Aᵀ (dof, N) and the axial stiffnesses EA/l (N,) (N/m)."""
-    jac = jacobian_of(structure_matrix, pose)[active] @ whitening.T
-    k = stiffness_N_m[active]
-    lowest = np.linalg.eigvalsh(jac.T @ (k[:, None] * jac))[0]
+    lowest = lowest_mode_sq(structure_matrix, stiffness_N_m, pose, active, whitening)
     return float(np.sqrt(max(lowest, 0.0)) / (2.0 * np.pi))
+
+
+@njit(cache=True)
+def lowest_mode_sq(
+    structure_matrix: np.ndarray,
+    stiffness_N_m: np.ndarray,
+    pose: np.ndarray,
+    active: np.ndarray,
+    whitening: np.ndarray,
+) -> float:
+    """ω²_min (rad²/s²): the smallest eigenvalue of H = W·JᵀKJ·Wᵀ (dof, dof) over the
+    ``active`` cables, J = ∂l/∂q from Aᵀ (dof, N) at ``pose``."""
+    jac = jacobian_of(structure_matrix, pose)
+    dof = jac.shape[1]
+    whitened = jac @ whitening.T
+    h = np.zeros((dof, dof))
+    for i in range(jac.shape[0]):
+        if active[i]:
+            for r in range(dof):
+                kr = stiffness_N_m[i] * whitened[i, r]
+                for c in range(dof):
+                    h[r, c] += kr * whitened[i, c]
+    return smallest_eigenvalue(h)
+
+
+@njit(cache=True)
+def smallest_eigenvalue(h: np.ndarray) -> float:
+    """The smallest eigenvalue of the symmetric ``h`` (n, n), by cyclic Jacobi rotations
+    (Golub & Van Loan, Matrix Computations, §8.5): each rotation Jᵀ·H·J zeroes one
+    off-diagonal pair, the sweeps until :data:`JACOBI_TOL`; ``h`` is left as it was."""
+    a = h.copy()
+    n = a.shape[0]
+    scale = 0.0
+    for p in range(n):
+        for q in range(n):
+            scale += a[p, q] * a[p, q]
+    for _ in range(50):
+        off = 0.0
+        for p in range(n):
+            for q in range(p + 1, n):
+                off += 2.0 * a[p, q] * a[p, q]
+        if off <= JACOBI_TOL * JACOBI_TOL * scale:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = a[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):
+                    akp, akq = a[k, p], a[k, q]
+                    a[k, p] = c * akp - s * akq
+                    a[k, q] = s * akp + c * akq
+                for k in range(n):
+                    apk, aqk = a[p, k], a[q, k]
+                    a[p, k] = c * apk - s * aqk
+                    a[q, k] = s * apk + c * aqk
+    lowest = a[0, 0]
+    for p in range(1, n):
+        lowest = min(lowest, a[p, p])
+    return lowest
 
 
 def admittance_gain_cap(mode_hz: float, stiffness_N_m: np.ndarray) -> float:

@@ -107,6 +107,10 @@ class BreakMonitor:
         """cable → (age, load cells before, torque mean before, torque σ before, Σ torque
         view since, drum-encoder L0 before)"""
         self.broken = broken.copy()
+        self._none = np.zeros(broken.size, dtype=bool)
+        """No cable pending (shared: never changed)."""
+        self._every = np.ones(broken.size, dtype=bool)
+        """Every cable's torque view tracked (shared: never changed)."""
         self._judged: list[int] = []
         self.unheld = False
         """The cables left after a break cannot hold the platform (it sags to a refuge or
@@ -122,6 +126,8 @@ class BreakMonitor:
     def pending(self) -> np.ndarray:
         """(N,) the cables this tick's update judged or is still confirming: broken, an
         external load's, or candidates (their slack is no verdict of its own)."""
+        if not self._candidates and not self._judged:  # the nominal tick
+            return self._none
         mask = np.zeros(self.broken.size, dtype=bool)
         mask[list(self._candidates) + self._judged] = True
         return mask
@@ -299,9 +305,11 @@ class BreakMonitor:
             self._tq_mean = np.where(np.isfinite(tq), tq, 0.0)
             self._tq_var = np.zeros_like(self._tq_mean)
             return
-        track = np.isfinite(tq)
-        for i in self._candidates:
-            track[i] = False
+        track = self._every
+        if self._candidates:
+            track = track.copy()
+            for i in self._candidates:
+                track[i] = False
         ewma_step(self._tq_mean, self._tq_var, tq, track, self._alpha)
 
 
@@ -309,11 +317,11 @@ class BreakMonitor:
 def ewma_step(
     mean: np.ndarray, var: np.ndarray, x: np.ndarray, track: np.ndarray, alpha: float
 ) -> None:
-    """Exponentially weighted mean and variance (N,), in place where ``track``:
+    """Exponentially weighted mean and variance (N,), in place where ``track`` and x is finite:
     δ = x − m, m += α·δ, s² = (1 − α)·(s² + α·δ²) (Finch, "Incremental calculation of
     weighted mean and variance", 2009)."""
     for i in range(x.shape[0]):
-        if track[i]:
+        if track[i] and np.isfinite(x[i]):
             d = x[i] - mean[i]
             mean[i] += alpha * d
             var[i] = (1.0 - alpha) * (var[i] + alpha * d * d)

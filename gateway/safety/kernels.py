@@ -38,13 +38,15 @@ def loadcell_step(
     degraded: np.ndarray,
     persist: int,
     stuck: int,
+    judging: np.ndarray,
 ) -> tuple[np.ndarray, bool]:
     """One tick of the load-cell rules over (N,) arrays, ``count``/``same``/``last``
     updated in place: ticks in a row a fresh, still cable's cell disagrees with its torque
     view beyond :func:`agreement`; fresh readings in a row repeating the last to the count
-    (a noisy cell in range); the last fresh reading. Returns (N,) saturated (a fresh
-    reading at the cell's range), and whether a cell not yet ``degraded`` has disagreed
-    ``persist`` ticks or repeated ``stuck`` readings (a verdict is due)."""
+    (a noisy cell in range); the last fresh reading; ``judging``, the cells counting either
+    (in place). Returns (N,) saturated (a fresh reading at the cell's range), and whether a
+    cell not yet ``degraded`` has disagreed ``persist`` ticks or repeated ``stuck``
+    readings (a verdict is due)."""
     n = t.shape[0]
     saturated = np.zeros(n, dtype=np.bool_)
     due = False
@@ -64,6 +66,7 @@ def loadcell_step(
             saturated[i] = abs(t[i]) >= range_N[i]
         if not degraded[i] and (count[i] >= persist or same[i] >= stuck):
             due = True
+        judging[i] = count[i] > 0 or same[i] >= 1
     return saturated, due
 
 
@@ -124,6 +127,48 @@ def excess(
     return above, over
 
 
+@njit(cache=True)
+def groove_error(
+    carriage_m: np.ndarray,
+    reference_m: np.ndarray,
+    per_rad_m: np.ndarray,
+    drum_rad: np.ndarray,
+    reference_rad: np.ndarray,
+    fresh: np.ndarray,
+    limit_m: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) the level-wind carriage off the groove it should follow, e = x − x_ref −
+    (θ − θ_ref)·p/2π (m, one pitch per drum turn), and (N,) the fresh readings beyond
+    ``limit_m``."""
+    n = carriage_m.shape[0]
+    error = np.empty(n)
+    over = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        error[i] = carriage_m[i] - reference_m[i] - (drum_rad[i] - reference_rad[i]) * per_rad_m[i]
+        over[i] = fresh[i] and abs(error[i]) > limit_m[i]
+    return error, over
+
+
+@njit(cache=True)
+def encoder_gap(
+    drum_m: np.ndarray,
+    motor_m: np.ndarray,
+    reference_m: np.ndarray,
+    fresh: np.ndarray,
+    disagreeing: np.ndarray,
+    slip_m: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) drum minus motor encoder length beyond their difference when armed (m), and
+    (N,) the fresh cables not yet disagreeing where it reaches ``slip_m``."""
+    n = drum_m.shape[0]
+    gap = np.empty(n)
+    new = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        gap[i] = drum_m[i] - motor_m[i] - reference_m[i]
+        new[i] = fresh[i] and not disagreeing[i] and abs(gap[i]) >= slip_m[i]
+    return gap, new
+
+
 def load(n: int) -> None:
     """Compile or load every kernel here for N cables with the types the monitors pass
     (float64 views, bool masks, int64 counters): numba compiles on a kernel's first call
@@ -147,7 +192,10 @@ def load(n: int) -> None:
         mask,
         3,
         5,
+        mask.copy(),
     )
     trusted, watch = judgeable(zeros, zeros, zeros, mask, mask, mask, zeros, zeros)
     outside(trusted, watch, zeros, zeros, mask)
     excess(trusted, zeros, watch, zeros)
+    groove_error(zeros, zeros, zeros, zeros, zeros, mask, zeros)
+    encoder_gap(zeros, zeros, zeros, mask, mask, zeros)

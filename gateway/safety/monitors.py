@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from gateway.safety.kernels import excess, loadcell_step, outside
+from gateway.safety.kernels import encoder_gap, excess, groove_error, loadcell_step, outside
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
@@ -67,8 +67,9 @@ class TensionBoundsMonitor:
     ) -> list[Verdict]:
         """``pending`` (N,): cables whose load cell just collapsed and that the break
         monitor judges within its confirmation ticks — a break or slack, not both."""
-        limits, t = self.limits, views.tension_N(degraded)
-        watch = views.judgeable(degraded, limits)
+        limits = self.limits
+        watch = views.judgeable(degraded, limits)  # first: it gives the trusted tension too
+        t = views.tension_N(degraded)
         out = []
         slack, over = outside(
             t, watch, self.low_N, self.high_N, self._none if pending is None else pending
@@ -114,7 +115,7 @@ class SnagMonitor:
         limits, desired = self.limits, views.tension_desired_N
         watch = views.judgeable(degraded, limits)
         above, over = excess(views.tension_N(degraded), desired, watch, limits.snag_margin_N)
-        if over.any():  # else the nominal tick: the band is not needed
+        if np.count_nonzero(over):  # else the nominal tick: the band is not needed
             threshold = limits.snag_threshold_N(desired, views.drum_length_m)
             over &= above > threshold
         return [
@@ -156,6 +157,10 @@ class LoadCellMonitor:
         self.degraded = np.zeros(n, dtype=bool)
         self._noisy = limits.noise_band_N >= 4 * STUCK_NOISE_FLOOR_N
         self._all_still = np.ones(n, dtype=bool)
+        self.judging = np.zeros(n, dtype=bool)
+        """(N,) cells disagreeing with their torque view, or repeating their reading, but
+        not yet for long enough (as of the last update): their slack is no verdict until
+        judged."""
 
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
         t, tq = views.tension_loadcell_N, views.tension_torque_N
@@ -180,6 +185,7 @@ class LoadCellMonitor:
             self.degraded,
             self.persist,
             self.stuck_ticks,
+            self.judging,
         )
         out = self._verdicts(views, t, tq) if due else []
         for i in self._saturated.update(saturated):
@@ -219,12 +225,6 @@ class LoadCellMonitor:
                 )
             )
         return out
-
-    @property
-    def judging(self) -> np.ndarray:
-        """(N,) cells disagreeing with their torque view, or repeating their reading, but
-        not yet for long enough: their slack is no verdict until judged."""
-        return (self._count > 0) | (self._same >= 1)
 
     def _swap(self, i: int, time_s: float, why: str, values: dict[str, float]) -> Verdict:
         self.degraded[i] = True
@@ -270,14 +270,22 @@ class EncoderMonitor:
         if self._reference is None:
             self.arm(views)
             return []
-        d = views.drum_length_m - views.motor_length_m - self._reference
+        d, new = encoder_gap(
+            views.drum_length_m,
+            views.motor_length_m,
+            self._reference,
+            views.fresh,
+            self.disagreeing,
+            self.limits.slip_m,
+        )
         t = views.tension_loadcell_N
         self._recent.append(t.copy())
-        new = views.fresh & ~self.disagreeing & (np.abs(d) >= self.limits.slip_m)
         for i in new.nonzero()[0]:  # this tick counts in the window, judged from the next
             self.disagreeing[i] = True
             self._pending[int(i)] = (1, float(self._recent[0][i]))
         out = []
+        if not self._pending:  # the nominal tick
+            return out
         limits = self.limits
         for i, (age, before) in list(self._pending.items()):
             if new[i]:  # still apart on the next tick?
@@ -327,8 +335,16 @@ class LevelWindMonitor:
         self.limits = limits
         self._persist = Persistent(len(limits.names), persist)
 
-    def update(self, time_s: float, error_m: np.ndarray, fresh: np.ndarray) -> list[Verdict]:
-        over = fresh & (np.abs(error_m) > self.limits.level_wind_error_m)
+    def update(
+        self,
+        time_s: float,
+        carriage_m: np.ndarray,
+        groove_m: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        fresh: np.ndarray,
+    ) -> list[Verdict]:
+        """``carriage_m`` (N,) the carriages' encoders; ``groove_m``: where the groove is,
+        (x_ref, p/2π, θ, θ_ref) (N,) each (:func:`~gateway.safety.kernels.groove_error`)."""
+        error_m, over = groove_error(carriage_m, *groove_m, fresh, self.limits.level_wind_error_m)
         return [
             Verdict(
                 "layering",
