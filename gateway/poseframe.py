@@ -22,6 +22,8 @@ class PoseFrame:
         self._key: bytes | None = None
         self._state: CableState | None = None
         self._gravity = np.zeros(model.pattern.dof)
+        self._parity_key = b""
+        self._parity = np.zeros((0, 0))
         self.payload_kg = 0.0
         """The payload declared at the COM (the ``payload`` command): its weight and its
         d'Alembert force join the platform's."""
@@ -59,5 +61,9 @@ class PoseFrame:
     def parity(self, pose: np.ndarray, active: np.ndarray) -> np.ndarray:
         """P = I − J(JᵀJ)⁻¹Jᵀ (N, N) of the ``active`` cables at ``pose``: the length
         errors no pose offset explains."""
-        jac = self.jacobian(pose) * active[:, None]
-        return np.diag(active.astype(float)) - jac @ np.linalg.pinv(jac)
+        key = pose.tobytes() + active.tobytes()
+        if key != self._parity_key:  # at rest the pose stays: once per pose, not per sample
+            jac = self.jacobian(pose) * active[:, None]
+            self._parity = np.diag(active.astype(float)) - jac @ np.linalg.pinv(jac)
+            self._parity_key = key
+        return self._parity

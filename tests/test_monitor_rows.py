@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 
+import numpy as np
 import pytest
 
 from gateway.cycle import Cycle
@@ -175,3 +176,31 @@ def test_a_small_wfw_margin_is_warned_once() -> None:
         assert 20.0 < found[0].values["margin_N"] < 400.0
 
     run_ready(body, robot=robot)
+
+
+def test_the_creep_trend_kept_as_running_sums_is_the_least_squares_slope() -> None:
+    """Seeded residuals sampled at 10 Hz with jitter, through a 60 s window that slides
+    over an hour at rest: the running sums' slope (what each sample costs O(N)) equals
+    the least-squares slope of the window's samples recomputed from scratch (numpy's
+    lstsq on [1, t] as the oracle) to 1e-9 of the slope."""
+    from collections import deque
+
+    from gateway.safety.creep import _TrendSums
+
+    rng = np.random.default_rng(7)
+    sums, window = _TrendSums(8), deque()
+    t = 0.0
+    creep = rng.normal(0.0, 1e-7, 8)  # m/s
+    for k in range(36000):
+        t += 0.1 + rng.uniform(0.0, 0.01)
+        residual = creep * t + rng.normal(0.0, 2e-6, 8)
+        window.append((t, residual))
+        sums.add(t, residual, 1.0)
+        while window[0][0] < t - 60.0:
+            sums.add(*window.popleft(), -1.0)
+        if k % 5000 == 4999:
+            times = np.array([s[0] for s in window])
+            values = np.array([s[1] for s in window])
+            design = np.column_stack((np.ones_like(times), times))
+            slope = np.linalg.lstsq(design, values, rcond=None)[0][1]
+            np.testing.assert_allclose(sums.slope(), slope, rtol=0, atol=1e-9 * np.abs(slope).max())

@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
+from numba import njit
 
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
@@ -47,18 +48,22 @@ class CreepEstimator:
         self.explained_min = explained_min
         self.min_span_s = min(min_span_s, window_s)
         self._samples: deque[tuple[float, np.ndarray]] = deque()
+        self._sums = _TrendSums(len(limits.names))
+        """The window's least-squares sums (one sample in or out is O(N), not O(window))."""
         self._next_s: float | None = -np.inf
         n = len(limits.names)
         self.rate_m_per_s = np.zeros(n)
         self.since_reference_m = np.zeros(n)
         self._origin: np.ndarray | None = None
         self._warned = np.zeros(n, dtype=bool)
+        isolate(np.eye(n), np.zeros(n))  # numba loads it now, not in a tick
 
     def restart(self) -> None:
         """Motion or a new reference: the trend starts again (the total is kept), once
         the rest after it has lasted ``settle_s`` (the servos' integrators and the tension
         loop settle for seconds after a move: a decaying tail, not a creep)."""
         self._samples.clear()
+        self._sums.clear()
         self._next_s = None
 
     def due(self, time_s: float) -> bool:
@@ -78,21 +83,13 @@ class CreepEstimator:
         if self._origin is None:
             self._origin = residual.copy()
         self._samples.append((time_s, residual))
+        self._sums.add(time_s, residual, 1.0)
         while self._samples and self._samples[0][0] < time_s - self.window_s:
-            self._samples.popleft()
+            self._sums.add(*self._samples.popleft(), -1.0)
         span = self._samples[-1][0] - self._samples[0][0]
         if span < self.min_span_s:
             return []
-        t = np.array([s[0] for s in self._samples])
-        r = np.array([s[1] for s in self._samples])
-        slope = _trend(t, r)
-        diag = np.diagonal(parity)
-        observable = diag > 1e-6
-        safe = np.where(observable, diag, 1.0)
-        projection = parity.T @ slope
-        rates = np.where(observable, projection / safe, 0.0)
-        energy = max(float(slope @ slope), 1e-30)
-        explained = np.where(observable, projection**2 / (safe * energy), 0.0)
+        rates, explained = isolate(parity, self._sums.slope())
         best = int(np.argmax(explained))
         self.rate_m_per_s = np.zeros_like(rates)
         if explained[best] < self.explained_min:
@@ -100,10 +97,12 @@ class CreepEstimator:
         self.rate_m_per_s[best] = rates[best]
         total = residual - self._origin
         self.since_reference_m = np.zeros_like(rates)
-        self.since_reference_m[best] = float(parity[:, best] @ total) / diag[best]
+        self.since_reference_m[best] = float(parity[:, best] @ total) / parity[best, best]
         if rates[best] <= self.limits.creep_warn_m_per_s[best] or self._warned[best]:
             return []
         # a creep is steady: both halves of the window show it (a settling tail decays)
+        t = np.array([s[0] for s in self._samples])
+        r = np.array([s[1] for s in self._samples])
         half = t.size // 2
         early, late = (
             parity[:, best] @ _trend(t[k], r[k]) for k in (slice(0, half), slice(half, None))
@@ -136,6 +135,59 @@ class CreepEstimator:
                 },
             )
         ]
+
+
+class _TrendSums:
+    """Σ1, Στ, Στ², Σr, Στ·r of the samples in a window, τ = t − t₀ (t₀ the first sample's
+    time since the last :meth:`clear`): the least-squares slope of r (N,) over t in O(N)
+    per sample in or out, where building the window's arrays took ~80 µs of a tick. A
+    week at rest (τ ~ 6e5 s, 600 samples) rounds Σ(τ − τ̄)² to ~1e-7 of itself."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.clear()
+
+    def clear(self) -> None:
+        self.origin_s: float | None = None
+        self.count = 0.0
+        self.tau = self.tau2 = 0.0
+        self.r = np.zeros(self.n)
+        self.tau_r = np.zeros(self.n)
+
+    def add(self, time_s: float, residual: np.ndarray, sign: float) -> None:
+        """One sample in (``sign`` +1) or out (−1)."""
+        if self.origin_s is None:
+            self.origin_s = time_s
+        tau = time_s - self.origin_s
+        self.count += sign
+        self.tau += sign * tau
+        self.tau2 += sign * tau * tau
+        self.r += sign * residual
+        self.tau_r += (sign * tau) * residual
+
+    def slope(self) -> np.ndarray:
+        """(N,) Σ(τ − τ̄)(r − r̄) / Σ(τ − τ̄)², the same as :func:`_trend` of the samples."""
+        spread = self.tau2 - self.tau * self.tau / self.count
+        return (self.tau_r - self.tau * self.r / self.count) / spread
+
+
+@njit(cache=True)
+def isolate(parity: np.ndarray, slope: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per cable i (N,): the creep rate c_i = P[:, i]·ṙ / P_ii that alone would make the
+    trend ṙ (N,), and the share (P[:, i]·ṙ)² / (P_ii·|ṙ|²) of |ṙ|² it explains; 0 where
+    P_ii ≤ 1e-6 (a creep the lengths cannot see)."""
+    n = slope.shape[0]
+    energy = max(float(slope @ slope), 1e-30)
+    rates, explained = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        d = parity[i, i]
+        if d > 1e-6:
+            projection = 0.0
+            for k in range(n):
+                projection += parity[k, i] * slope[k]
+            rates[i] = projection / d
+            explained[i] = projection * projection / (d * energy)
+    return rates, explained
 
 
 def _trend(t: np.ndarray, r: np.ndarray) -> np.ndarray:
