@@ -98,33 +98,41 @@ def judgeable(
 
 @njit(cache=True)
 def outside(
-    t: np.ndarray, watch: np.ndarray, low: np.ndarray, high: np.ndarray, excluded: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    t: np.ndarray,
+    watch: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    excluded: np.ndarray,
+    slack: np.ndarray,
+    over: np.ndarray,
+) -> int:
     """(N,) slack (t < low, not ``excluded``) and over-tension (t > high) of the watched
-    cables."""
-    n = t.shape[0]
-    slack = np.zeros(n, dtype=np.bool_)
-    over = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        if watch[i]:
-            slack[i] = t[i] < low[i] and not excluded[i]
-            over[i] = t[i] > high[i]
-    return slack, over
+    cables, into ``slack`` and ``over``; returns how many cables are either."""
+    count = 0
+    for i in range(t.shape[0]):
+        slack[i] = watch[i] and t[i] < low[i] and not excluded[i]
+        over[i] = watch[i] and t[i] > high[i]
+        count += slack[i] or over[i]
+    return count
 
 
 @njit(cache=True)
 def excess(
-    t: np.ndarray, desired: np.ndarray, watch: np.ndarray, margin: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) the trusted tension's excess over the desired one (N), and the watched cables
-    where it passes ``margin`` (N,)."""
-    n = t.shape[0]
-    above = np.empty(n)
-    over = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
+    t: np.ndarray,
+    desired: np.ndarray,
+    watch: np.ndarray,
+    margin: np.ndarray,
+    above: np.ndarray,
+    over: np.ndarray,
+) -> int:
+    """(N,) the trusted tension's excess over the desired one (N) into ``above``, and the
+    watched cables where it passes ``margin`` (N,) into ``over``; returns their count."""
+    count = 0
+    for i in range(t.shape[0]):
         above[i] = t[i] - desired[i]
         over[i] = watch[i] and above[i] > margin[i]
-    return above, over
+        count += over[i]
+    return count
 
 
 @njit(cache=True)
@@ -136,17 +144,18 @@ def groove_error(
     reference_rad: np.ndarray,
     fresh: np.ndarray,
     limit_m: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+    error: np.ndarray,
+    over: np.ndarray,
+) -> int:
     """(N,) the level-wind carriage off the groove it should follow, e = x − x_ref −
-    (θ − θ_ref)·p/2π (m, one pitch per drum turn), and (N,) the fresh readings beyond
-    ``limit_m``."""
-    n = carriage_m.shape[0]
-    error = np.empty(n)
-    over = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
+    (θ − θ_ref)·p/2π (m, one pitch per drum turn), into ``error``, and the fresh readings
+    beyond ``limit_m`` into ``over``; returns their count."""
+    count = 0
+    for i in range(carriage_m.shape[0]):
         error[i] = carriage_m[i] - reference_m[i] - (drum_rad[i] - reference_rad[i]) * per_rad_m[i]
         over[i] = fresh[i] and abs(error[i]) > limit_m[i]
-    return error, over
+        count += over[i]
+    return count
 
 
 @njit(cache=True)
@@ -157,16 +166,18 @@ def encoder_gap(
     fresh: np.ndarray,
     disagreeing: np.ndarray,
     slip_m: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) drum minus motor encoder length beyond their difference when armed (m), and
-    (N,) the fresh cables not yet disagreeing where it reaches ``slip_m``."""
-    n = drum_m.shape[0]
-    gap = np.empty(n)
-    new = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
+    gap: np.ndarray,
+    new: np.ndarray,
+) -> int:
+    """(N,) drum minus motor encoder length beyond their difference when armed (m) into
+    ``gap``, and the fresh cables not yet disagreeing where it reaches ``slip_m`` into
+    ``new``; returns their count."""
+    count = 0
+    for i in range(drum_m.shape[0]):
         gap[i] = drum_m[i] - motor_m[i] - reference_m[i]
         new[i] = fresh[i] and not disagreeing[i] and abs(gap[i]) >= slip_m[i]
-    return gap, new
+        count += new[i]
+    return count
 
 
 def load(n: int) -> None:
@@ -195,7 +206,7 @@ def load(n: int) -> None:
         mask.copy(),
     )
     trusted, watch = judgeable(zeros, zeros, zeros, mask, mask, mask, zeros, zeros)
-    outside(trusted, watch, zeros, zeros, mask)
-    excess(trusted, zeros, watch, zeros)
-    groove_error(zeros, zeros, zeros, zeros, zeros, mask, zeros)
-    encoder_gap(zeros, zeros, zeros, mask, mask, zeros)
+    outside(trusted, watch, zeros, zeros, mask, mask.copy(), mask.copy())
+    excess(trusted, zeros, watch, zeros, zeros.copy(), mask.copy())
+    groove_error(zeros, zeros, zeros, zeros, zeros, mask, zeros, zeros.copy(), mask.copy())
+    encoder_gap(zeros, zeros, zeros, mask, mask, zeros, zeros.copy(), mask.copy())

@@ -31,9 +31,10 @@ class Persistent:
         self._clear = True
         """No count running and nothing raised: a tick without the condition is a no-op."""
 
-    def update(self, condition: np.ndarray) -> np.ndarray:
-        """Cables (indices) whose verdict is due this tick."""
-        if not np.count_nonzero(condition):  # the nominal tick
+    def update(self, condition: np.ndarray, count: int | None = None) -> np.ndarray:
+        """Cables (indices) whose verdict is due this tick; ``count``: of ``condition``'s
+        True entries, when the caller knows it."""
+        if not (np.count_nonzero(condition) if count is None else count):  # the nominal tick
             if not self._clear:
                 self._count[:] = 0
                 self.raised[:] = False
@@ -61,6 +62,8 @@ class TensionBoundsMonitor:
         self.low_N = limits.t_min_N - limits.tension_margin_N
         self.high_N = limits.t_max_N + limits.tension_margin_N
         self._none = np.zeros(n, dtype=bool)
+        self._slack_now, self._over_now = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        """This tick's conditions (the kernel's output, read within the tick)."""
 
     def update(
         self, views: CableViews, degraded: np.ndarray, pending: np.ndarray | None = None
@@ -71,10 +74,18 @@ class TensionBoundsMonitor:
         watch = views.judgeable(degraded, limits)  # first: it gives the trusted tension too
         t = views.tension_N(degraded)
         out = []
-        slack, over = outside(
-            t, watch, self.low_N, self.high_N, self._none if pending is None else pending
+        slack, over = self._slack_now, self._over_now
+        either = outside(
+            t,
+            watch,
+            self.low_N,
+            self.high_N,
+            self._none if pending is None else pending,
+            slack,
+            over,
         )
-        for i in self._slack.update(slack):
+        known = None if either else 0  # neither condition anywhere, or each counts its own
+        for i in self._slack.update(slack, known):
             out.append(
                 Verdict(
                     "slack",
@@ -86,7 +97,7 @@ class TensionBoundsMonitor:
                     {"tension_N": float(t[i]), "t_min_N": float(limits.t_min_N[i])},
                 )
             )
-        for i in self._over.update(over):
+        for i in self._over.update(over, known):
             out.append(
                 Verdict(
                     "over_tension",
@@ -109,15 +120,20 @@ class SnagMonitor:
 
     def __init__(self, limits: MonitorLimits) -> None:
         self.limits = limits
-        self._over = Persistent(len(limits.names), 1)
+        n = len(limits.names)
+        self._over = Persistent(n, 1)
+        self._above, self._now = np.zeros(n), np.zeros(n, dtype=bool)
+        """This tick's excess (N) and cables past the margin (the kernel's output)."""
 
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, desired = self.limits, views.tension_desired_N
         watch = views.judgeable(degraded, limits)
-        above, over = excess(views.tension_N(degraded), desired, watch, limits.snag_margin_N)
-        if np.count_nonzero(over):  # else the nominal tick: the band is not needed
+        above, over = self._above, self._now
+        count = excess(views.tension_N(degraded), desired, watch, limits.snag_margin_N, above, over)
+        if count:  # else the nominal tick: the band is not needed
             threshold = limits.snag_threshold_N(desired, views.drum_length_m)
             over &= above > threshold
+            count = None
         return [
             Verdict(
                 "snag",
@@ -128,7 +144,7 @@ class SnagMonitor:
                 views.time_s,
                 {"excess_N": float(above[i]), "threshold_N": float(threshold[i])},
             )
-            for i in self._over.update(over)
+            for i in self._over.update(over, count)
         ]
 
 
@@ -257,6 +273,8 @@ class EncoderMonitor:
         n = len(limits.names)
         self.disagreeing = np.zeros(n, dtype=bool)
         self.reported = np.zeros(n, dtype=bool)
+        self._gap, self._new = np.zeros(n), np.zeros(n, dtype=bool)
+        """This tick's encoder gap (m) and newly disagreeing cables (the kernel's output)."""
 
     def arm(self, views: CableViews) -> None:
         self._reference = views.drum_length_m - views.motor_length_m
@@ -270,17 +288,20 @@ class EncoderMonitor:
         if self._reference is None:
             self.arm(views)
             return []
-        d, new = encoder_gap(
+        d, new = self._gap, self._new
+        count = encoder_gap(
             views.drum_length_m,
             views.motor_length_m,
             self._reference,
             views.fresh,
             self.disagreeing,
             self.limits.slip_m,
+            d,
+            new,
         )
         t = views.tension_loadcell_N
         self._recent.append(t.copy())
-        for i in new.nonzero()[0]:  # this tick counts in the window, judged from the next
+        for i in new.nonzero()[0] if count else ():  # counts in the window, judged next tick
             self.disagreeing[i] = True
             self._pending[int(i)] = (1, float(self._recent[0][i]))
         out = []
@@ -333,7 +354,10 @@ class LevelWindMonitor:
 
     def __init__(self, limits: MonitorLimits, persist: int = 3) -> None:
         self.limits = limits
-        self._persist = Persistent(len(limits.names), persist)
+        n = len(limits.names)
+        self._persist = Persistent(n, persist)
+        self._error, self._over = np.zeros(n), np.zeros(n, dtype=bool)
+        """This tick's groove error (m) and cables past the limit (the kernel's output)."""
 
     def update(
         self,
@@ -344,7 +368,10 @@ class LevelWindMonitor:
     ) -> list[Verdict]:
         """``carriage_m`` (N,) the carriages' encoders; ``groove_m``: where the groove is,
         (x_ref, p/2π, θ, θ_ref) (N,) each (:func:`~gateway.safety.kernels.groove_error`)."""
-        error_m, over = groove_error(carriage_m, *groove_m, fresh, self.limits.level_wind_error_m)
+        error_m, over = self._error, self._over
+        count = groove_error(
+            carriage_m, *groove_m, fresh, self.limits.level_wind_error_m, error_m, over
+        )
         return [
             Verdict(
                 "layering",
@@ -355,7 +382,7 @@ class LevelWindMonitor:
                 time_s,
                 {"error_mm": float(error_m[i] * 1e3)},
             )
-            for i in self._persist.update(over)
+            for i in self._persist.update(over, count)
         ]
 
 
