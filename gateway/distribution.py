@@ -61,6 +61,16 @@ class Refuge:
 
 
 @njit(cache=True)
+def stiffness_into(ea_N: np.ndarray, lengths_m: np.ndarray, out: np.ndarray) -> float:
+    """The cables' axial stiffness k = EA/l (N,) (N/m) into ``out``; returns the largest."""
+    largest = 0.0
+    for i in range(out.shape[0]):
+        out[i] = ea_N[i] / lengths_m[i]
+        largest = max(largest, out[i])
+    return largest
+
+
+@njit(cache=True)
 def admit(
     admittance_m: np.ndarray,
     measured_N: np.ndarray,
@@ -161,8 +171,10 @@ class Distribution:
         home = frame.state(model.home_pose)
         self._structure = home.structure_matrix
         """Aᵀ (dof, N) at the last distributed pose."""
-        self._stiffness_N_m = self._ea_N / home.lengths_m
+        self._stiffness_N_m = np.empty(n)
         """EA/l (N,) there (N/m)."""
+        self._stiffest_N_m = stiffness_into(self._ea_N, home.lengths_m, self._stiffness_N_m)
+        """Its largest."""
         self.held_rows = held_rows(model.pattern.dof, held_coordinates(model))
         """(m, dof) the wrenches the admittance may not exert (:func:`admit`)."""
         closed = np.zeros(n, bool)
@@ -217,7 +229,7 @@ class Distribution:
         state = self.frame.state(pose)
         at = self._structure = state.structure_matrix
         if self.held_rows.shape[0]:  # what the projection weighs (full: unused)
-            self._stiffness_N_m = self._ea_N / state.lengths_m
+            self._stiffest_N_m = stiffness_into(self._ea_N, state.lengths_m, self._stiffness_N_m)
         w = self.frame.wrench(pose, acceleration)
         if self.control.distribution == "closed_form":
             td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, active)
@@ -308,7 +320,7 @@ class Distribution:
             self._structure,
             self._stiffness_N_m,
             self.held_rows,
-            min(1.0, gain * self.period_s * self._stiffness_N_m.max()),
+            min(1.0, gain * self.period_s * self._stiffest_N_m),
         )
 
     def take_run_on(self, offset_m: np.ndarray, active: np.ndarray) -> None:

@@ -63,6 +63,10 @@ from simhw.physics.truth import Truth
 
 #: Motor winding temperature at which a drive trips (EMCY 0x4310).
 OVER_TEMPERATURE_C = 120.0
+THERMAL_CHECK_STEPS = 5
+"""The windings are checked against :data:`OVER_TEMPERATURE_C` every this many physics
+steps (≤ 10 ms, a drive's thermal protection trips within that; their ~600 s thermal time
+constant moves them millikelvin meanwhile), not every step."""
 
 _ENABLED = PowerState.OPERATION_ENABLED
 _POSITION = od_key(Obj.POSITION_ACTUAL)
@@ -136,6 +140,8 @@ class Emulator:
         """Per level-wind node, the target and power state it was last commanded with."""
         self._timer: asyncio.TimerHandle | None = None
         self.steps = 0
+        self._thermal_check_at = 0
+        """The physics step at or after which the windings are checked next."""
         self.fault_log: list[tuple[float, Fault, bool]] = []
         """(loop time, fault, applied or reverted) of every fault, in order."""
         self.fault_observers: list[Callable[[float, Fault, bool], None]] = []
@@ -199,11 +205,13 @@ class Emulator:
             node.update(now)
         if self._next > until:
             return
-        temperature = self.plant.state.temperature_C  # ~600 s thermal time constant
-        if temperature.max() > OVER_TEMPERATURE_C:
-            for node, degrees in zip(self.winch_nodes, temperature.tolist(), strict=True):
-                if degrees > OVER_TEMPERATURE_C:
-                    node.fault(0x4310, 0x09, b"\x00")
+        if self.steps >= self._thermal_check_at:  # ~600 s thermal time constant
+            self._thermal_check_at = self.steps + THERMAL_CHECK_STEPS
+            temperature = self.plant.state.temperature_C
+            if temperature.max() > OVER_TEMPERATURE_C:
+                for node, degrees in zip(self.winch_nodes, temperature.tolist(), strict=True):
+                    if degrees > OVER_TEMPERATURE_C:
+                        node.fault(0x4310, 0x09, b"\x00")
         while self._next <= until:
             self._command(self._next)
             self.plant.step(self.dt)

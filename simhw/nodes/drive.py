@@ -124,6 +124,26 @@ def next_state(state: PowerState, controlword: int, previous_cw: int) -> PowerSt
     return state
 
 
+@functools.lru_cache(maxsize=64)  # every drive on a bus locks the same SYNC the same way
+def locked_sync_s(
+    arrival: float, counter: int | None, previous: int | None, grid_s: float, period_s: float
+) -> float:
+    """:meth:`DriveNode._lock_sync` of a SYNC arriving at ``arrival`` with ``counter`` after
+    one with ``previous`` that the grid put at ``grid_s``."""
+    slots, kept = 1, period_s
+    if counter is not None and previous is not None:
+        slots = (counter - previous) % SYNC_OVERFLOW or SYNC_OVERFLOW
+        # a gap of whole counter cycles: the time says how many
+        cycles = round(((arrival - grid_s) / period_s - slots) / SYNC_OVERFLOW)
+        slots += SYNC_OVERFLOW * max(0, cycles)
+        kept = LATE_SYNC_PERIODS * period_s
+    expected = grid_s + slots * period_s
+    late = arrival - expected
+    if late < 0.0 or late > kept:
+        return arrival
+    return expected + SYNC_LOCK_GAIN * min(late, period_s)
+
+
 class DriveNode:
     """One emulated drive; ``values`` is what its sensors and state put into TPDOs."""
 
@@ -297,18 +317,7 @@ class DriveNode:
         previous, self._sync_counter = self._sync_counter, counter
         if period is None or self.sync_count == 1:
             return arrival
-        slots, kept = 1, period
-        if counter is not None and previous is not None:
-            slots = (counter - previous) % SYNC_OVERFLOW or SYNC_OVERFLOW
-            # a gap of whole counter cycles: the time says how many
-            cycles = round(((arrival - self.sync_time_s) / period - slots) / SYNC_OVERFLOW)
-            slots += SYNC_OVERFLOW * max(0, cycles)
-            kept = LATE_SYNC_PERIODS * period
-        expected = self.sync_time_s + slots * period
-        late = arrival - expected
-        if late < 0.0 or late > kept:
-            return arrival
-        return expected + SYNC_LOCK_GAIN * min(late, period)
+        return locked_sync_s(arrival, counter, previous, self.sync_time_s, period)
 
     def _apply_rpdo(self, values: tuple[int, ...]) -> None:
         for i, name in self._rpdo_plain:
