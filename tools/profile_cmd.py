@@ -133,14 +133,18 @@ def _holding_line(h: dict[str, Any]) -> str:
         "split": "the internal force and the wrench but along "
         f"{', '.join(h['length_held'])}, which its lengths hold",
     }[h["admittance_scope"]]
+    gain = (
+        f"; its gain {h['gain_m_per_N_s']:g} m/(N·s) is capped to 2π·f/max(EA/l) by the "
+        f"slowest held mode f (home: {h['home_held_mode_hz']:g} Hz, cap "
+        f"{h['home_gain_cap_m_per_N_s']:g})"
+    )
     if h["gain_m_per_N_s"] == 0:
         corrects = "nothing (tension_feedback.gain_m_per_N_s 0); it would correct " + corrects
+        gain = ""
     return (
         f"  admittance corrects {corrects} ({h['configured']}): the anchor survey leaves the "
         f"platform's anchors {by_lengths} rms off held by its lengths alone, "
-        f"{h['held_by_tensions_mm']:g} mm by its tensions alone; its gain "
-        f"{h['gain_m_per_N_s']:g} m/(N·s) is capped to 2π·f/max(EA/l) by the slowest held "
-        f"mode f (home: {h['home_held_mode_hz']:g} Hz, cap {h['home_gain_cap_m_per_N_s']:g})"
+        f"{h['held_by_tensions_mm']:g} mm by its tensions alone{gain}"
     )
 
 
