@@ -35,7 +35,7 @@ distribution is reported at once."""
 
 GAIN_PERIOD_S = 0.05
 """Time between evaluations of the admittance gain's cap at the distributed pose (the held
-platform's slowest mode, ~7 µs; :func:`admittance_gain_cap`): at 0.5 m/s a move goes 25 mm
+platform's slowest mode, ~3 µs compiled; :func:`admittance_gain_cap`): at 0.5 m/s a move goes 25 mm
 meanwhile, over which the mode changes by a few %; never on the margin's tick."""
 TENSION_SLEW_S = 0.2
 """Time a distribution that comes back after infeasible poses takes at the least to cross

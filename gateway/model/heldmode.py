@@ -143,5 +143,8 @@ def smallest_eigenvalue(h: np.ndarray) -> float:
 
 def admittance_gain_cap(mode_hz: float, stiffness_N_m: np.ndarray) -> float:
     """The largest admittance gain γ (m/(N·s)) whose loop rate on the stiffest cable stays
-    at the slowest held mode: γ = 2π·f_min / max(k), k = EA/l (N,) (N/m)."""
+    at the slowest held mode: γ = 2π·f_min / max(k), k = EA/l (N,) (N/m); 0 without a
+    cable."""
+    if stiffness_N_m.size == 0:
+        return 0.0
     return 2.0 * np.pi * mode_hz / float(np.max(stiffness_N_m))

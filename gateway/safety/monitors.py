@@ -133,7 +133,7 @@ class SnagMonitor:
         if count:  # else the nominal tick: the band is not needed
             threshold = limits.snag_threshold_N(desired, views.drum_length_m)
             over &= above > threshold
-            count = None
+            count = None  # the band took some back: Persistent counts what is left
         return [
             Verdict(
                 "snag",
