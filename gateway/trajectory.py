@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from gateway.model.pose import MotionPattern
 from gateway.profile.schema import PoseLimits
@@ -23,6 +23,15 @@ from gateway.profile.schema import PoseLimits
 
 class PlanError(ValueError):
     """ruckig could not plan: the message names the input that it rejected."""
+
+
+LIMIT_SHAVES = (1e-9, 1e-7)
+"""Relative amounts every limit is lowered by, in turn, when ruckig fails. A distance a
+rounding below 2·a³/j² (the boundary between its profiles with and without a
+constant-acceleration phase) is solved by neither: ruckig 0.19 fails in its step 1 on 13 %
+of moves of 0.02 ± 2e-16 from rest at a, j = 1, 10, the default of every shipped profile
+(room refused a user's move of exactly 0.02 rad in roll). Lowering v, a and j by ε moves
+the boundary by ε of itself, far from the rounding; the plan stays within the limits."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,14 +120,23 @@ class Planner:
         inp.current_position = start.position.tolist()
         inp.current_velocity = start.velocity.tolist()
         inp.current_acceleration = start.acceleration.tolist()
-        inp.max_velocity = goal.limits.velocity.tolist()
-        inp.max_acceleration = goal.limits.acceleration.tolist()
-        inp.max_jerk = goal.limits.jerk.tolist()
+        limits = goal.limits
         trajectory = Trajectory(self.n)
-        result = self._otg.calculate(inp, trajectory)
-        if result not in (Result.Working, Result.Finished):
-            raise PlanError(f"ruckig could not plan ({result.name})")
-        return Plan(trajectory, start_s, goal)
+        failure = ""
+        for shave in (0.0, *LIMIT_SHAVES):
+            kept = 1.0 - shave
+            inp.max_velocity = (limits.velocity * kept).tolist()
+            inp.max_acceleration = (limits.acceleration * kept).tolist()
+            inp.max_jerk = (limits.jerk * kept).tolist()
+            try:
+                result = self._otg.calculate(inp, trajectory)
+            except RuckigError as error:
+                failure = str(error).strip()
+                continue
+            if result in (Result.Working, Result.Finished):
+                return Plan(trajectory, start_s, goal)
+            failure = result.name
+        raise PlanError(f"ruckig could not plan ({failure})")
 
     def to_position(
         self, start: Sample, target: np.ndarray, limits: Limits, start_s: float
