@@ -394,6 +394,7 @@ def take_pose_over(
         return
     pose = host.estimator.pose.copy() if found is None else found.copy()
     host.motion.enter_pose(pose)
+    host.procedures.pose_known = True
     host.tension.admittance_m = np.zeros(host.n)
     host.distribute(views)
     host.lengths.take_over(host.motion.cable_cmd.position, pose, host.tension.desired_N)

@@ -3,6 +3,8 @@ locates the platform on the emulator (scored on its truth)."""
 
 from __future__ import annotations
 
+import asyncio
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,7 @@ from gateway.procedures.pretension import LOOP_GAIN, Pretension
 from gateway.procedures.rest import SETTLE_TIMEOUT_S, STILL_S, RestMeter
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
+from gateway.state import Mode
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.physics.truth import Truth
 from tests.conftest import PROFILES
@@ -135,3 +138,45 @@ def test_pretension_locates_the_platform_from_the_tensions_equilibrium(
         assert np.max(np.abs(error[dim:])) < within_rad
     (located,) = [e for e in events if "located from the tensions" in e]
     assert "from the parking pose (σ" in located
+
+
+@pytest.mark.parametrize("leave", ["estop", "disable"])
+def test_pretension_away_from_home_holds_the_platform_where_it_is(leave: str) -> None:
+    """ipanema1 moved 0.3 m from home, then stopped (estop and reset, or disable and enable):
+    pretension again. It distributed at the reference pose (home), and its tension loop
+    dragged the platform 7 cm towards it into a timeout fault. Now it tensions where the
+    lengths place the platform: ready with no verdict, the platform within 2 mm of where it
+    stopped (the emulator's truth)."""
+    robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))
+    target = [0.2, -0.2, 0.9, 0.0, 0.0, 0.0]
+
+    async def main() -> tuple[np.ndarray, np.ndarray, Mode, list[str]]:
+        rig = await Rig.start(robot, seed=0, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            try:
+                assert (await cycle.command("move_to", {"pose": target})).ok
+                while cycle.mode in (Mode.PLANNING, Mode.MOVING):
+                    await asyncio.sleep(0.05)
+                await asyncio.sleep(0.3)
+                again = ["reset"] if leave == "estop" else ["enable"]
+                for name in [leave, *again]:
+                    assert (await cycle.command(name)).ok, name
+                    await asyncio.sleep(0.5)
+                stopped = rig.emulator.plant.pose
+                assert (await cycle.command("pretension")).ok
+                while cycle.mode is Mode.PRETENSIONING:
+                    await asyncio.sleep(0.05)
+                verdicts = [e.message for e in cycle.events if e.verdict is not None]
+                return stopped, rig.emulator.plant.pose, cycle.mode, verdicts
+            finally:
+                cycle.request_stop()
+                await task
+        finally:
+            rig.close()
+
+    stopped, after, mode, verdicts = run_lockstep(main())
+    assert mode is Mode.READY
+    assert verdicts == []
+    assert np.linalg.norm(stopped[:3] - target[:3]) < 5e-3  # it stopped at the target
+    assert np.linalg.norm(after[:3] - stopped[:3]) < 2e-3

@@ -31,6 +31,10 @@ class ProcedureRunner:
         """Where a cable-mode procedure holds the platform (the distribution's pose)."""
         self.homed = False
         """The lengths are referenced on a found pose (homing), not the assumed home."""
+        self.pose_known = False
+        """The pose has been taken over since the lengths were referenced: the lengths
+        place the platform, also after an estop's reset or a disable and enable (cable
+        mode, the pose mode left)."""
         self.cumulative_creep_m = np.zeros(host.n)
         """(N,) creep since the geometric calibration (re-tension adds to it in place)."""
         self.reports: deque[dict[str, Any]] = deque(maxlen=16)
@@ -92,10 +96,12 @@ class ProcedureRunner:
             return "no cable views yet (the cycle has not ticked)"
         if not np.all(fb.state[: host.n][host.active] == PowerState.OPERATION_ENABLED):
             return "the winch drives are not all enabled yet"
+        held, self.held_pose = self.held_pose, self._start_pose()
         refused = procedure.start(self.context(views))
         if refused is not None:
+            self.held_pose = held
             return refused
-        self.active, self.held_pose, self._progress = procedure, None, None
+        self.active, self._progress = procedure, None
         if not procedure.pose_mode:
             host.motion.pose_mode = False
         host.motion.plan = None
@@ -103,6 +109,17 @@ class ProcedureRunner:
         self._then = mode if slack else None
         host.set_mode(Mode.PRETENSIONING if slack else mode, why)
         return None
+
+    def _start_pose(self) -> np.ndarray | None:
+        """Where a procedure starting now finds the platform: the commanded pose while it is
+        held, the FK estimate once the pose is known, else None (the reference pose,
+        :meth:`distribution_pose`). A cable-mode procedure distributes there: pretension
+        after an estop's reset 0.3 m from home distributed at the reference pose, and its
+        tension loop dragged the platform 7 cm towards it into a timeout fault."""
+        motion = self.host.motion
+        if motion.pose_mode:
+            return motion.pose_cmd.position.copy()
+        return self.host.estimator.pose.copy() if self.pose_known else None
 
     def step(self, views: CableViews, t_next: float) -> None:
         """Step the running procedure and carry out its step; at its end: done — the pose
