@@ -137,7 +137,7 @@ def test_pretension_locates_the_platform_from_the_tensions_equilibrium(
     if within_rad is not None:
         assert np.max(np.abs(error[dim:])) < within_rad
     (located,) = [e for e in events if "located from the tensions" in e]
-    assert "from the parking pose (σ" in located
+    assert "from the assumed pose (σ" in located
 
 
 @pytest.mark.parametrize("leave", ["estop", "disable"])

@@ -26,8 +26,9 @@ STANDARD_GRAVITY_M_S2 = 9.80665
 UNIFORM_SIGMA = 1.0 / np.sqrt(3.0)
 """σ of a uniform distribution on ± 1."""
 PLAUSIBLE_SIGMAS = 3.0
-"""A located pose further than this many prior σ from the parking pose is not taken (a
-load the model lacks, a wrong mass): the assumed pose is kept and the reason said."""
+"""A located pose further than this many prior σ from the assumed pose (the parking pose,
+or where the lengths place a platform stopped away from it) is not taken (a load the model
+lacks, a wrong mass): the assumed pose is kept and the reason said."""
 
 
 def tension_loop(ctx: Context, control: Control) -> tuple[np.ndarray, np.ndarray]:
@@ -234,14 +235,14 @@ class Pretension:
                 velocity,
                 outcome=Outcome.DONE,
                 message=f"{done}; not located: the tensions' equilibrium is {moved} from the "
-                f"parking pose, beyond {PLAUSIBLE_SIGMAS:g} σ of its tolerance "
+                f"assumed pose, beyond {PLAUSIBLE_SIGMAS:g} σ of the parking tolerance "
                 "(commissioning.parking_m/_rad): a load or mass the profile lacks?",
             )
         return Step(
             velocity,
             outcome=Outcome.DONE,
             message=f"{done}; located from the tensions' equilibrium {moved} from the "
-            f"parking pose ({sigma})",
+            f"assumed pose ({sigma})",
             found=Found(fit.pose, located.offsets_m, homed=False),
         )
 
