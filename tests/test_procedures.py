@@ -144,7 +144,7 @@ def test_pretension_locates_the_platform_from_the_tensions_equilibrium(
 def test_pretension_away_from_home_holds_the_platform_where_it_is(leave: str) -> None:
     """ipanema1 moved 0.3 m from home, then stopped (estop and reset, or disable and enable):
     pretension again. It distributed at the reference pose (home), and its tension loop
-    dragged the platform 7 cm towards it into a timeout fault. Now it tensions where the
+    dragged the platform 9 cm towards it into a timeout fault. Now it tensions where the
     lengths place the platform: ready with no verdict, the platform within 2 mm of where it
     stopped (the emulator's truth)."""
     robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))

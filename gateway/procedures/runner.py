@@ -115,7 +115,7 @@ class ProcedureRunner:
         held, the FK estimate once the pose is known, else None (the reference pose,
         :meth:`distribution_pose`). A cable-mode procedure distributes there: pretension
         after an estop's reset 0.3 m from home distributed at the reference pose, and its
-        tension loop dragged the platform 7 cm towards it into a timeout fault."""
+        tension loop dragged the platform 9 cm towards it into a timeout fault."""
         motion = self.host.motion
         if motion.pose_mode:
             return motion.pose_cmd.position.copy()
