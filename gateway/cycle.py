@@ -439,7 +439,7 @@ class Cycle:
                     self.set_mode(self.after_stop, "motion done")
             return
         if motion.jog_cable is not None:
-            why = motion.cable_jog_limit(views.tension_loadcell_N)
+            why = motion.cable_jog_limit(views.tension_loadcell_N, self.active)
             if why is not None:
                 self.begin_stop(why, Mode.HOLDING)
         plan = motion.cable_plan

@@ -80,6 +80,8 @@ class Motion:
         self.cmd_s = 0.0
         self.jog_cable: int | None = None
         self.jog_until_s = 0.0
+        self._jog_start_N: np.ndarray | None = None
+        """(N,) the load cells when the cable jog began (its first check)."""
         self._all_still, self._none_still = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
 
     # ---- modes ------------------------------------------------------------------------
@@ -305,6 +307,8 @@ class Motion:
                 )
             velocity = np.zeros(self.n)
             velocity[i] = cmd.velocity
+            if self.jog_cable != i:  # a new jog (not a renewal): its tensions from now
+                self._jog_start_N = None
             self.cable_velocity(velocity)
             self.jog_cable = i
         else:
@@ -328,13 +332,27 @@ class Motion:
         self.jog_until_s = now_s + timeout_s
         return None
 
-    def cable_jog_limit(self, tension_N: np.ndarray) -> str | None:
-        """Why the jogged cable must stop (its load cell near the limit it moves to)."""
+    def cable_jog_limit(self, tension_N: np.ndarray, active: np.ndarray) -> str | None:
+        """Why the cable jog must stop: an active cable's load cell (N,) near the limit its
+        tension moves to. On a redundant robot one cable's length moves every tension (the
+        platform settles where the others balance it): room's c8 fell from 21 N to slack
+        while c1 paid out 2 mm. The jogged cable moves towards the limit its velocity says;
+        every other one towards where its tension went since the jog began, once that is
+        more than its monitor margin (noise does not stop a jog)."""
         i = self.jog_cable
         assert i is not None
-        t, v = tension_N[i], self.cable_cmd.velocity[i]
-        t_min, t_max = self.model.t_min_N[i], self.model.t_max_N[i]
-        margin = 2 * self.limits.tension_margin_N[i] + 0.02 * (t_max - t_min)
-        if (v < 0 and t > t_max - margin) or (v > 0 and t < t_min + margin):
-            return f"cable jog stopped at {t:.1f} N, near its limit"
-        return None
+        if self._jog_start_N is None:
+            self._jog_start_N = tension_N.copy()
+        t_min, t_max, band = self.model.t_min_N, self.model.t_max_N, self.limits.tension_margin_N
+        margin = 2 * band + 0.02 * (t_max - t_min)
+        change = tension_N - self._jog_start_N
+        v = self.cable_cmd.velocity[i]
+        change[i] = -np.sign(v) * np.inf if v else 0.0  # paid out: its tension falls
+        falling = active & (change < -band) & (tension_N < t_min + margin)
+        rising = active & (change > band) & (tension_N > t_max - margin)
+        near = np.flatnonzero(falling | rising)
+        if near.size == 0:
+            return None
+        j = int(near[0])
+        which = "" if j == i else f" ({self.limits.names[j]} at {tension_N[j]:.1f} N)"
+        return f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{which}"

@@ -309,6 +309,29 @@ def test_deadlines_missed_as_a_move_ends_leave_it_holding_at_its_target() -> Non
     run_ready(body)
 
 
+def test_a_cable_jog_stops_before_another_cable_goes_slack() -> None:
+    """Room from ready, c1 paid out at 2 mm/s, renewed for 1.5 s: on 8 cables for 6
+    coordinates every tension moves, and c8 (21 N, 11 N above its floor) fell to slack, a
+    fault (its own load cell, far from its limit, was all the jog watched). The jog stops
+    with the cable that would go slack named (each renewal again at once), and the pose is
+    found again: no verdict."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        for _ in range(8):
+            reply = await cycle.command("jog", {"cable": "c1", "velocity": 0.002})
+            if not reply.ok:  # stopped (state stopping or ready): no renewal
+                break
+            await asyncio.sleep(0.2)
+        await asyncio.sleep(1.0)
+        assert cycle.mode is Mode.READY and cycle.motion.pose_mode
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+        states = [e.message for e in cycle.events if e.kind == "state"]
+        stopped = [m for m in states if "cable jog stopped" in m]  # renewed: again at once
+        assert stopped and all("near a limit (c" in m for m in stopped), states
+
+    run_ready(body)
+
+
 def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
     """From ready, c1 is hauled in at 1 mm/s for the jog timeout (0.5 s, not renewed: the
     dead man stops it): the cable lengths moved the platform, so the cycle finds the pose
