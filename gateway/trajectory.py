@@ -120,14 +120,13 @@ class Planner:
         inp.current_position = start.position.tolist()
         inp.current_velocity = start.velocity.tolist()
         inp.current_acceleration = start.acceleration.tolist()
-        limits = goal.limits
         trajectory = Trajectory(self.n)
         failure = ""
         for shave in (0.0, *LIMIT_SHAVES):
-            kept = 1.0 - shave
-            inp.max_velocity = (limits.velocity * kept).tolist()
-            inp.max_acceleration = (limits.acceleration * kept).tolist()
-            inp.max_jerk = (limits.jerk * kept).tolist()
+            limits = goal.limits.scaled(1.0 - shave)
+            inp.max_velocity = limits.velocity.tolist()
+            inp.max_acceleration = limits.acceleration.tolist()
+            inp.max_jerk = limits.jerk.tolist()
             try:
                 result = self._otg.calculate(inp, trajectory)
             except RuckigError as error:
