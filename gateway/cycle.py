@@ -39,6 +39,7 @@ from gateway.handlers import (
     take_pose_over,
 )
 from gateway.interpolation import DriveInterpolation
+from gateway.model.holding import home_spread
 from gateway.motion import Motion
 from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
@@ -54,7 +55,7 @@ from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Verdict
 from gateway.safety.views import CableViews
 from gateway.setpoints import CableSetpoints
-from gateway.state import PROCEDURES, Mode, refusal
+from gateway.state import HANGING, PROCEDURES, Mode, refusal
 from gateway.supervision import Causes, MonitorSet, Watch
 from gateway.ticker import Ticker
 from gateway.trajectory import Plan, Sample
@@ -125,12 +126,15 @@ class Cycle:
         by :meth:`recalibrate`."""
         self.model = model
         self.limits = MonitorLimits.from_profile(model)
-        self.estimator = Estimator(model)
+        spread = home_spread(model)
+        self.estimator = Estimator(model, spread)
         self.paths = paths if paths is not None else PathChecker(model, self.limits)
         model.load_compiled()
         frame = self.frame = PoseFrame(model)
         self.motion = Motion(model, self.limits, self.paths, self.period_s)
-        self.tension = Distribution(model, self.control, self.paths.inline, frame, self.period_s)
+        self.tension = Distribution(
+            model, self.control, self.paths.inline, frame, self.period_s, spread
+        )
         self.lengths = CableSetpoints(self.estimator, frame, self.period_s)
         self.monitors = MonitorSet(
             self.limits, self.estimator, self.comms, self.control.creep_window_s, self.period_s
@@ -310,6 +314,13 @@ class Cycle:
             self.active,
             self.degraded,
         )
+        self.estimator.fuse(
+            views.tension_N(self.degraded),
+            self.active,
+            self.mode in HANGING,
+            self.payload_kg,
+            motion.pose_cmd.acceleration if motion.pose_mode else np.zeros(self.dof),
+        )
         t2 = time.perf_counter()
         react(self, self._monitor(fb, views))
         t3 = time.perf_counter()
@@ -343,7 +354,7 @@ class Cycle:
             self.mode.value,
             motion.pose_cmd.position.copy(),
             motion.pose_cmd.velocity.copy(),
-            self.estimator.pose.copy(),
+            self.estimator.platform_pose.copy(),
             motion.cable_cmd.position.copy(),
             self.tension.desired_N.copy(),
             views.tension_loadcell_N.copy(),

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from gateway.model.heldmode import admittance_gain_cap, slowest_mode_at
-from gateway.model.holding import held_coordinates, held_rows
+from gateway.model.holding import HeldPoseSpread, held_coordinates, held_rows
 from gateway.model.linalg import cholesky_solve
 from gateway.model.tension import TensionResult, closed_form_distribution
 from gateway.model.workspace import nearest_feasible_position
@@ -154,7 +154,10 @@ class Distribution:
         checker: PoseChecker,
         frame: PoseFrame,
         period_s: float,
+        spread: HeldPoseSpread | None = None,
     ) -> None:
+        """``spread``: the holding spread at home, if at hand (:func:`gateway.model.
+        holding.held_coordinates`)."""
         n = model.n_cables
         self.control = control
         self.frame = frame
@@ -175,7 +178,7 @@ class Distribution:
         """EA/l (N,) there (N/m)."""
         self._stiffest_N_m = stiffness_into(self._ea_N, home.lengths_m, self._stiffness_N_m)
         """Its largest."""
-        self.held_rows = held_rows(model.pattern.dof, held_coordinates(model))
+        self.held_rows = held_rows(model.pattern.dof, held_coordinates(model, spread))
         """(m, dof) the wrenches the admittance may not exert (:func:`admit`)."""
         closed = np.zeros(n, bool)
         admit(

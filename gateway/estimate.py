@@ -13,7 +13,11 @@ length there minus the stretch of its measured tension. Afterwards, per cable i:
   pull on the drum; J·α the rotor's inertial torque of the commanded acceleration);
 * geometric length from the unstretched one: l = L0·(1 + t/EA);
 * pose: Levenberg–Marquardt forward kinematics on the drum-encoder lengths, warm-started
-  at the last estimate; residuals l_measured − l(pose) per cable.
+  at the last estimate; residuals l_measured − l(pose) per cable. The length commands and
+  every take-over start from it (a pose the lengths agree with);
+* platform pose: that FK along the directions the lengths hold, the tensions' equilibrium
+  along those they hold tighter (:mod:`gateway.model.fusion`), while the cables hold the
+  platform: what is published and recorded as the pose estimate.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from gateway.model.cable import (
     unstretched_length_m,
 )
 from gateway.model.forward import ForwardResult, forward_kinematics
+from gateway.model.fusion import PoseFusion, fuse_into
+from gateway.model.holding import HeldPoseSpread, home_spread
 from gateway.model.kinematics import Geometry, inverse_kinematics
 from gateway.robot import RobotModel
 from gateway.safety.views import CableViews
@@ -202,9 +208,11 @@ class Reference:
 
 
 class Estimator:
-    """Per-tick views of every cable and the FK pose estimate."""
+    """Per-tick views of every cable, the FK pose and the platform pose estimate."""
 
-    def __init__(self, model: RobotModel) -> None:
+    def __init__(self, model: RobotModel, spread: HeldPoseSpread | None = None) -> None:
+        """``spread``: the holding spread at home that splits the pose between lengths
+        and tensions (:func:`gateway.model.holding.home_spread` if not at hand)."""
         self.model = model
         self.winch = WinchConstants.from_model(model)
         self.n = model.n_cables
@@ -213,6 +221,17 @@ class Estimator:
         self._previous_pose = self.pose
         """The estimate one tick earlier (the warm start extrapolates from the two)."""
         self.fk: ForwardResult | None = None
+        self.fusion = PoseFusion.at_home(model, spread or home_spread(model))
+        self.platform_pose = self.pose.copy()
+        """(dof,) the FK pose with the tensions' equilibrium along V_T (the FK pose where
+        the cables do not hold the platform, or where no direction is fused)."""
+        m = self.fusion.directions.shape[1]
+        self._correction = np.zeros(m)
+        """(m,) c of the last fused tick: the next tick's warm start."""
+        self._jacobian = np.empty((model.pattern.dof, m))
+        self._column = -1
+        """∂r/∂c (dof, m) of the last fused ticks and the column made next (−1: all)."""
+        self._mass_kg, self._com_m = model.mass_kg, np.asarray(model.com_m, dtype=float)
         self._subsets: dict[bytes, Geometry] = {}
         winches = [c.winch for c in model.profile.cables]
         offset = np.array([w.load_cell_offset_N for w in winches])
@@ -247,7 +266,7 @@ class Estimator:
             feedback.position[n:].copy(),
             unstretched_length_m(lengths, tension, self.winch.axial_stiffness_N),
         )
-        self.pose = self._previous_pose = self.ref.pose.copy()
+        self._take(self.ref.pose)
         return self.ref
 
     def found(self, feedback: Feedback, pose: np.ndarray, offsets_m: np.ndarray) -> Reference:
@@ -262,8 +281,15 @@ class Estimator:
             feedback.position[n:].copy(),
             np.asarray(offsets_m, dtype=float) + self.winch.length_per_rad_m * drum,
         )
-        self.pose = self._previous_pose = self.ref.pose.copy()
+        self._take(self.ref.pose)
         return self.ref
+
+    def _take(self, pose: np.ndarray) -> None:
+        """The estimates start at ``pose`` (dof,), nothing fused yet."""
+        self.pose = self._previous_pose = pose.copy()
+        self.platform_pose = pose.copy()
+        self._correction[:] = 0.0
+        self._column = -1
 
     def tare(self, feedback: Feedback) -> None:
         """The load cells' calibration, in place on this tick's copy: t = (m − o)/g (N,)."""
@@ -372,3 +398,44 @@ class Estimator:
             active,
             feedback.tension_N[:n],
         )
+
+    def fuse(
+        self,
+        tension_N: np.ndarray,
+        active: np.ndarray,
+        hanging: bool,
+        payload_kg: float,
+        acceleration: np.ndarray,
+    ) -> np.ndarray:
+        """:attr:`platform_pose` (dof,) of this tick from its FK and platform-side
+        tensions (N,), with the platform and the payload at the COM accelerating at q̈
+        (dof,: the command's); ``hanging``: the cables hold the platform (no support, no
+        stop). Fused only with every cable active and a converged FK; an equilibrium
+        beyond what the lengths allow (a load the wrench lacks) leaves the FK pose."""
+        fusion, fk, out = self.fusion, self.fk, self.platform_pose
+        if not (hanging and fusion.fuses and fk is not None and fk.converged and active.all()):
+            self._correction[:] = 0.0
+            self._column = -1
+            out[:] = self.pose
+            return out
+        g, model = self.model.geometry, self.model
+        fuse_into(
+            out,
+            self._correction,
+            g.base_anchors_m,
+            g.platform_anchors_m,
+            self.pose,
+            fusion.directions,
+            fusion.bound,
+            fusion.weight,
+            tension_N,
+            self._mass_kg + payload_kg,
+            self._com_m,
+            model.gravity_m_s2,
+            acceleration,
+            model.inertia_kg_m2,
+            self._jacobian,
+            self._column,
+        )
+        self._column = (self._column + 1) % self._correction.size
+        return out

@@ -48,6 +48,19 @@ POWERED = frozenset(Mode) - {Mode.UNCONFIGURED, Mode.CONFIGURED}
 AT_REST = frozenset({Mode.READY, Mode.HOLDING})
 """Tensioned, pose known, not moving: where moves and jogs may start."""
 
+HANGING = AT_REST | {
+    Mode.PRETENSIONED,
+    Mode.PLANNING,
+    Mode.MOVING,
+    Mode.JOGGING,
+    Mode.STOPPING,
+    Mode.HOMING,
+    Mode.CALIBRATING,
+    Mode.RETENSIONING,
+}
+"""The cables hold the platform (taken up, no fault, no quick stop): its tensions balance
+its wrench, so they tell where it is."""
+
 PROCEDURES = frozenset({Mode.PRETENSIONING, Mode.HOMING, Mode.CALIBRATING, Mode.RETENSIONING})
 """States in which a procedure object runs (DESIGN §8)."""
 

@@ -49,7 +49,8 @@ class MoveResult:
     """Where the platform truly ended (the emulator's truth)."""
     estimate_position_error_m: float = float("nan")
     estimate_angle_error_rad: float = float("nan")
-    """How far the cycle's own pose estimate (FK of the measured lengths) is from the truth."""
+    """How far the cycle's own pose estimate (:attr:`Estimator.platform_pose`: what it
+    publishes) is from the truth."""
 
 
 @dataclass
@@ -192,7 +193,7 @@ async def tour(
         error = true - target
         move.position_error_m = round(float(np.linalg.norm(error[:dim])), 6)
         move.angle_error_rad = round(float(np.max(np.abs(error[dim:]), initial=0.0)), 6)
-        seen = cycle.estimator.pose - true
+        seen = cycle.estimator.platform_pose - true
         move.estimate_position_error_m = round(float(np.linalg.norm(seen[:dim])), 6)
         move.estimate_angle_error_rad = round(float(np.max(np.abs(seen[dim:]), initial=0.0)), 6)
         arrived = np.allclose(cycle.motion.pose_cmd.position, target, atol=1e-6)

@@ -87,6 +87,33 @@ CONVERGED, NO_CONVERGENCE, STALLED, RESIDUAL, SINGULAR = range(5)
 
 
 @njit(cache=True)
+def _squared(f: np.ndarray) -> float:
+    """fᵀf, a loop (np.dot is a BLAS call: more than the arithmetic at N ≤ 16)."""
+    total = 0.0
+    for x in f:
+        total += x * x
+    return total
+
+
+@njit(cache=True)
+def _normal_equations(jac: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """JᵀJ (dof, dof) and −Jᵀf (dof,) for J (N, dof), f (N,), in loops (see
+    :func:`_squared`)."""
+    n, dof = jac.shape
+    jtj, neg_grad = np.zeros((dof, dof)), np.zeros(dof)
+    for i in range(n):
+        for a in range(dof):
+            ja = jac[i, a]
+            neg_grad[a] -= ja * f[i]
+            for b in range(a + 1):
+                jtj[a, b] += ja * jac[i, b]
+    for a in range(dof):
+        for b in range(a):
+            jtj[b, a] = jtj[a, b]
+    return jtj, neg_grad
+
+
+@njit(cache=True)
 def _levenberg_marquardt(
     base: np.ndarray,
     platform: np.ndarray,
@@ -103,15 +130,14 @@ def _levenberg_marquardt(
     n = lengths_m.shape[0]
     lengths, at = pose_lengths_at(base, platform, pose)
     f = lengths - lengths_m
-    cost = np.dot(f, f)
+    cost = _squared(f)
     lam = _LAMBDA_START
     status = NO_CONVERGENCE
     iteration = 0
     jtj = np.eye(pose.shape[0])
     for iteration in range(1, max_iterations + 1):  # noqa: B007 - reported below
         jac = jacobian_of(at, pose)
-        jtj = jac.T @ jac
-        neg_grad = -(jac.T @ f)
+        jtj, neg_grad = _normal_equations(jac, f)
         damping = np.diag(jtj).copy() + 1e-15
         accepted = False
         trial, trial_f, trial_at, trial_cost = pose, f, at, cost
@@ -123,14 +149,16 @@ def _levenberg_marquardt(
                     # A Gauss–Newton step this short lands within O(|δ|²/l) of the
                     # solution: take it, with the residual to first order, f + Jδ.
                     pose = pose + step
-                    f = f + jac @ step
-                    cost = np.dot(f, f)
+                    for i in range(n):
+                        for a in range(step.shape[0]):
+                            f[i] += jac[i, a] * step[a]
+                    cost = _squared(f)
                     status = CONVERGED
                     break
                 trial = pose + step
                 trial_lengths, trial_at = pose_lengths_at(base, platform, trial)
                 trial_f = trial_lengths - lengths_m
-                trial_cost = np.dot(trial_f, trial_f)
+                trial_cost = _squared(trial_f)
                 if trial_cost <= cost:
                     accepted = True
                     lam = max(lam * 0.1, _LAMBDA_MIN)

@@ -166,13 +166,20 @@ CoGiRo) and drifts with the pose's weak moment balance; at λ = 1.5 (CoGiRo's ro
 at home) a target low in its workspace ended 5.3 mrad off, 3.5 mrad held by its lengths."""
 
 
-def length_held_directions(spread: HeldPoseSpread) -> np.ndarray:
-    """(dof, m) the pose directions v the lengths hold: Σ_L·v = λ·Σ_T·v with λ below
-    :data:`TENSIONS_TIGHTER`², VᵀΣ_TV = I (m = 0 for a suspended robot)."""
+def held_split(spread: HeldPoseSpread) -> tuple[np.ndarray, np.ndarray]:
+    """λ (dof,) and V (dof, dof) of Σ_L·v = λ·Σ_T·v (VᵀΣ_TV = I, λ ascending): λ is the
+    variance ratio lengths/tensions along v (λ = inf for every v of a suspended robot)."""
     cov_l, cov_t = spread.lengths_covariance, spread.tensions_covariance
     if not np.all(np.isfinite(cov_l)):
-        return np.zeros((cov_t.shape[0], 0))
-    ratio, vectors = eigh(cov_l, cov_t)
+        ratio, vectors = eigh(cov_t)
+        return np.full(ratio.size, np.inf), vectors / np.sqrt(ratio)
+    return eigh(cov_l, cov_t)
+
+
+def length_held_directions(spread: HeldPoseSpread) -> np.ndarray:
+    """(dof, m) the pose directions v the lengths hold: λ of :func:`held_split` below
+    :data:`TENSIONS_TIGHTER`² (m = 0 for a suspended robot)."""
+    ratio, vectors = held_split(spread)
     return vectors[:, ratio < TENSIONS_TIGHTER**2]
 
 

@@ -16,13 +16,18 @@ def cholesky(a: np.ndarray) -> tuple[np.ndarray, bool]:
     definite (LAPACK dpotrf's info ≠ 0)."""
     n = a.shape[0]
     low = np.zeros((n, n))
-    for j in range(n):
-        d = a[j, j] - np.dot(low[j, :j], low[j, :j])
+    for j in range(n):  # loops, not np.dot of slices: a BLAS call each at n ≤ 6
+        d = a[j, j]
+        for k in range(j):
+            d -= low[j, k] * low[j, k]
         if not d > 0.0:
             return low, False
         low[j, j] = np.sqrt(d)
         for i in range(j + 1, n):
-            low[i, j] = (a[i, j] - np.dot(low[i, :j], low[j, :j])) / low[j, j]
+            acc = a[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            low[i, j] = acc / low[j, j]
     return low, True
 
 
@@ -54,7 +59,10 @@ def cholesky_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
         return b, False
     y = np.empty(n)
     for i in range(n):
-        y[i] = (b[i] - np.dot(low[i, :i], y[:i])) / low[i, i]
+        acc = b[i]
+        for k in range(i):
+            acc -= low[i, k] * y[k]
+        y[i] = acc / low[i, i]
     x = np.empty(n)
     for i in range(n - 1, -1, -1):
         acc = y[i]

@@ -50,7 +50,7 @@ def inertial_wrench(
     (dof,)): the force −m·a at the COM with its moment (R c) × (−m·a) about r, and
     −R·I·Rᵀ·α (3R3T, I (3, 3) in the platform frame, α = E(a, b)·q̈_rot; the Ė·q̇ and
     ω × I·ω terms, ~|q̇|²·I, are left out) or −Izz·c̈ (1R2T, I (1, 1))."""
-    return _inertial_arrays(
+    return inertial_arrays(
         np.asarray(pose, dtype=float),
         np.asarray(acceleration, dtype=float),
         float(mass_kg),
@@ -61,7 +61,7 @@ def inertial_wrench(
 
 
 @njit(cache=True)
-def _inertial_arrays(
+def inertial_arrays(
     pose: np.ndarray,
     acceleration: np.ndarray,
     mass_kg: float,
@@ -72,9 +72,22 @@ def _inertial_arrays(
     dof = pose.shape[0]
     _, rotation = pose_arrays(pose, dim)
     w = gravity_arrays(rotation, mass_kg, com_m, -acceleration[:dim], dof)
-    if dof == 6:
-        alpha = euler_rate_block(pose[3], pose[4]) @ acceleration[3:]
-        w[3:] -= rotation @ (inertia_kg_m2 @ (rotation.T @ alpha))
+    if dof == 6:  # loops, not @: a BLAS call each on 3×3 costs more than the arithmetic
+        rate = euler_rate_block(pose[3], pose[4])
+        body = np.zeros(3)  # Rᵀ·α
+        for j in range(3):
+            alpha = rate[j, 0] * acceleration[3] + rate[j, 1] * acceleration[4]
+            alpha += rate[j, 2] * acceleration[5]
+            for k in range(3):
+                body[k] += rotation[j, k] * alpha
+        for j in range(3):
+            moment = 0.0  # (R·I·Rᵀ·α)_j
+            for k in range(3):
+                spin = 0.0
+                for i in range(3):
+                    spin += inertia_kg_m2[k, i] * body[i]
+                moment += rotation[j, k] * spin
+            w[3 + j] -= moment
     elif dof == 3 and dim == 2:
         w[2] -= inertia_kg_m2[0, 0] * acceleration[2]
     return w
