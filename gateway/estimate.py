@@ -221,10 +221,13 @@ class Estimator:
         self._previous_pose = self.pose
         """The estimate one tick earlier (the warm start extrapolates from the two)."""
         self.fk: ForwardResult | None = None
-        self.fusion = PoseFusion.at_home(model, spread or home_spread(model))
+        self.fusion = PoseFusion.at_home(
+            model, spread if spread is not None else home_spread(model)
+        )
         self.platform_pose = self.pose.copy()
-        """(dof,) the FK pose with the tensions' equilibrium along V_T (the FK pose where
-        the cables do not hold the platform, or where no direction is fused)."""
+        """(dof,) the FK pose moved to the tensions' equilibrium along the fused directions
+        (:attr:`PoseFusion.directions`; the FK pose where the cables do not hold the
+        platform, or where no direction is fused)."""
         m = self.fusion.directions.shape[1]
         self._correction = np.zeros(m)
         """(m,) c of the last fused tick: the next tick's warm start."""

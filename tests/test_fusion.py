@@ -101,9 +101,11 @@ def test_ipanema_takes_its_rotations_from_the_tensions_and_cogiro_nothing() -> N
     translations = np.linalg.norm(FUSION.directions[:3], axis=0)
     # a radian of a direction moves the anchors (~0.1 m arm) further than its metres
     assert np.all(0.1 * rotations > translations)
+    assert FUSION.axes(IPANEMA) == ("a", "b", "c")
     for name in ("cogiro", "planar-2"):
         model = model_of(name)
-        assert not PoseFusion.at_home(model, home_spread(model)).fuses
+        fusion = PoseFusion.at_home(model, home_spread(model))
+        assert not fusion.fuses and fusion.axes(model) == ()
 
 
 @pytest.mark.parametrize("roll", [0.01, 0.05])

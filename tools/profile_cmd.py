@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from gateway.model.fusion import PoseFusion
 from gateway.model.heldmode import admittance_gain_cap, mass_whitening, slowest_mode_hz
 from gateway.model.holding import admittance_scope, held_coordinates, home_spread
 from gateway.model.kinematics import inverse_kinematics
@@ -86,6 +87,7 @@ def holding(model: RobotModel) -> dict[str, Any]:
         if np.isinf(spread.by_lengths_m)
         else round(spread.by_lengths_m * 1e3, 2),
         "held_by_tensions_mm": round(spread.by_tensions_m * 1e3, 2),
+        "estimate_from_tensions": list(PoseFusion.at_home(model, spread).axes(model)),
     }
 
 
@@ -141,10 +143,17 @@ def _holding_line(h: dict[str, Any]) -> str:
     if h["gain_m_per_N_s"] == 0:
         corrects = "nothing (tension_feedback.gain_m_per_N_s 0); it would correct " + corrects
         gain = ""
+    fused = h["estimate_from_tensions"]
+    estimate = (
+        f"the lengths' FK, with {', '.join(fused)} from the tensions' equilibrium"
+        if fused
+        else "the lengths' FK (the tensions hold no direction tighter)"
+    )
     return (
         f"  admittance corrects {corrects} ({h['configured']}): the anchor survey leaves the "
         f"platform's anchors {by_lengths} rms off held by its lengths alone, "
-        f"{h['held_by_tensions_mm']:g} mm by its tensions alone{gain}"
+        f"{h['held_by_tensions_mm']:g} mm by its tensions alone{gain}\n"
+        f"  pose estimate: {estimate}"
     )
 
 

@@ -235,3 +235,12 @@ class PoseFusion:
     @property
     def fuses(self) -> bool:
         return self.directions.shape[1] > 0
+
+    def axes(self, model: RobotModel) -> tuple[str, ...]:
+        """The pose coordinates the fused directions lie mostly along (rotations weighed
+        by the platform's mean anchor radius), for people: IPAnema's ("a", "b", "c")."""
+        dim, dof = model.pattern.dim, model.pattern.dof
+        arm = float(np.mean(np.linalg.norm(model.geometry.platform_anchors_m, axis=1)))
+        scale = np.r_[np.ones(dim), np.full(dof - dim, arm)][:, None]
+        along = np.argmax(np.abs(self.directions * scale), axis=0)
+        return tuple(model.pattern.pose_names[i] for i in sorted(set(along.tolist())))
