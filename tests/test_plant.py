@@ -7,6 +7,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from gateway.model.kinematics import cable_state, inverse_kinematics
 from gateway.model.pose import pose_frame
@@ -224,3 +227,16 @@ def test_a_held_winch_rests_without_chatter_in_its_friction_bands(name: str, per
             ratio.append(plant.winch_tension_N / plant.tension_N)
     assert np.max(np.std(cable_rate, axis=0)) < 1e-5  # m/s
     np.testing.assert_allclose(np.mean(ratio, axis=0), 1.0, atol=1e-4)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 100_000))
+def test_the_platform_turns_by_its_rotation_vector(seed: int) -> None:
+    """One substep's turn R ← exp([φ]×)·R of an orthonormal R is scipy's rotation of the
+    vector φ applied to R (the re-orthonormalisation leaves an orthonormal product be)."""
+    rng = np.random.default_rng(seed)
+    start = Rotation.random(random_state=seed).as_matrix()
+    phi = rng.normal(size=3) * rng.choice([1e-6, 1e-3, 0.05])
+    turned = start.copy()
+    kn._rotate(turned, phi)
+    np.testing.assert_allclose(turned, Rotation.from_rotvec(phi).as_matrix() @ start, atol=1e-12)

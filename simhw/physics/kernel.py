@@ -600,12 +600,32 @@ def _drums_after_step(
 
 @njit(cache=True)
 def _rotate(R: np.ndarray, phi: np.ndarray) -> None:
-    """R ← exp([φ]×)·R (Rodrigues), then a first-order re-orthonormalisation."""
+    """R ← exp([φ]×)·R (Rodrigues: E = cos θ·I + sin θ·[k]× + (1 − cos θ)·k·kᵀ, k = φ/θ),
+    then a first-order re-orthonormalisation R ← E·R·(3I − (E·R)ᵀ(E·R))/2; in loops (a
+    BLAS call per 3×3 product costs more than its arithmetic)."""
     angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
     if angle < 1e-15:
         return
-    k = phi / angle
-    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    E = np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
-    out = E @ R
-    R[:, :] = out @ (1.5 * np.eye(3) - 0.5 * (out.T @ out))
+    k0, k1, k2 = phi[0] / angle, phi[1] / angle, phi[2] / angle
+    c, s = math.cos(angle), math.sin(angle)
+    v = 1.0 - c
+    E = np.empty((3, 3))
+    E[0, 0], E[0, 1], E[0, 2] = c + v * k0 * k0, v * k0 * k1 - s * k2, v * k0 * k2 + s * k1
+    E[1, 0], E[1, 1], E[1, 2] = v * k1 * k0 + s * k2, c + v * k1 * k1, v * k1 * k2 - s * k0
+    E[2, 0], E[2, 1], E[2, 2] = v * k2 * k0 - s * k1, v * k2 * k1 + s * k0, c + v * k2 * k2
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            for m in range(3):
+                out[i, j] += E[i, m] * R[m, j]
+    gram = np.zeros((3, 3))  # outᵀ·out
+    for i in range(3):
+        for j in range(3):
+            for m in range(3):
+                gram[i, j] += out[m, i] * out[m, j]
+    for i in range(3):
+        for j in range(3):
+            total = 0.0
+            for m in range(3):
+                total += out[i, m] * ((1.5 if m == j else 0.0) - 0.5 * gram[m, j])
+            R[i, j] = total
