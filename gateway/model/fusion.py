@@ -12,9 +12,8 @@ vectors of Σ_L·v = λ·Σ_T·v (VᵀΣ_TV = I) whose λ ≥
 :data:`~gateway.model.holding.TENSIONS_TIGHTER`² (the split the admittance uses): the
 coefficients c = V_Tᵀ·δq have variance 1 from the tensions and λ from the lengths, and
 moving along Σ_T·V_T leaves the length-held ones be. c is the weighted least squares
-min |r(q_L + Σ_T·V_T·c)|²_W, W the
-inverse of the residual's covariance from the anchor survey and the load cells' noise
-(Aᵀ·diag σ_t²·A). One Gauss–Newton step per tick from the last tick's c (the equilibrium
+min |r(q_L + Σ_T·V_T·c)|²_W, W the inverse of the residual's covariance from the anchor
+survey and the load cells' noise (Aᵀ·diag σ_t²·A). One Gauss–Newton step per tick from the last tick's c (the equilibrium
 moves as slowly as the platform); its Jacobian ∂r/∂c by forward differences of the
 compiled statics (a relative error of ~STEP·|∂²r|/|∂r|, 1e-6), one column per tick in
 turn (m ticks old at most, 3 ms: it only steers the step), two evaluations of r a tick.
