@@ -7,16 +7,17 @@ that direction better: the platform is where they balance its wrench,
 r(q) = Aᵀ(q)·t + w(q) = 0, with w the gravity of the platform and its payload at the COM,
 m·(g − a), and the rotor-free d'Alembert moment −R·I·Rᵀ·α of the commanded acceleration
 (±1 mrad σ on IPAnema's roll). So the estimate keeps q_L along the directions the lengths
-hold and takes the rest from the equilibrium: q = q_L + Σ_T·V_T·c, with V_T the
-vectors of Σ_L·v = λ·Σ_T·v (VᵀΣ_TV = I) whose λ ≥
+hold and takes the rest from the equilibrium: q = q_L + Σ_T·V_T·c, with V_T the vectors
+of Σ_L·v = λ·Σ_T·v (VᵀΣ_TV = I) whose λ ≥
 :data:`~gateway.model.holding.TENSIONS_TIGHTER`² (the split the admittance uses): the
 coefficients c = V_Tᵀ·δq have variance 1 from the tensions and λ from the lengths, and
-moving along Σ_T·V_T leaves the length-held ones be. c is the weighted least squares
-min |r(q_L + Σ_T·V_T·c)|²_W, W the inverse of the residual's covariance from the anchor
-survey and the load cells' noise (Aᵀ·diag σ_t²·A). One Gauss–Newton step per tick from the last tick's c (the equilibrium
-moves as slowly as the platform); its Jacobian ∂r/∂c by forward differences of the
-compiled statics (a relative error of ~STEP·|∂²r|/|∂r|, 1e-6), one column per tick in
-turn (m ticks old at most, 3 ms: it only steers the step), two evaluations of r a tick.
+moving along Σ_T·V_T leaves the length-held ones be. c is the weighted least squares min
+|r(q_L + Σ_T·V_T·c)|²_W, W the inverse of the residual's covariance from the anchor
+survey and the load cells' noise (Aᵀ·diag σ_t²·A). One Gauss–Newton step per tick from
+the last tick's c (the equilibrium moves as slowly as the platform); its Jacobian ∂r/∂c
+by forward differences of the compiled statics (a relative error of ~STEP·|∂²r|/|∂r|,
+1e-6), one column per tick in turn (m ticks old at most, 3 ms: it only steers the step),
+two evaluations of r a tick.
 
 Measured against the emulator's truth at rest (lockstep, seed 0, IPAnema, 6 targets): the
 FK's angle error 5–21 mrad, this estimate's 1.9–3.6 mrad (the truth is 2–3.4 mrad off
