@@ -123,11 +123,8 @@ def test_the_fused_rotation_is_where_the_tensions_balance(roll: float) -> None:
 def test_an_equilibrium_the_lengths_forbid_leaves_the_fk_pose() -> None:
     """A moment the wrench lacks (a hand on the platform): the tensions balance it, and
     their equilibrium lies beyond what the lengths allow (:data:`PLAUSIBLE` σ, 52 mrad of
-    yaw on IPAnema's ±8.6 mrad): the
-    published pose stays the FK's. A tenth of it is within, and is fused."""
-    estimator = Estimator(IPANEMA)
-    estimator.pose = TRUE.copy()
-    estimator.fk = ForwardResult(TRUE.copy(), np.zeros(8), 1, True, "")
+    yaw on IPAnema's ±8.6 mrad): the published pose stays the FK's. A tenth of it is
+    within, and is fused."""
     every = np.ones(8, dtype=bool)
     still = np.zeros(6)
     push = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 40.0])  # N·m about z: 53 mrad of yaw
@@ -135,7 +132,9 @@ def test_an_equilibrium_the_lengths_forbid_leaves_the_fk_pose() -> None:
         tension = tensions_at(TRUE, scale * push)
         beyond = bool(np.any(np.abs(fused(TRUE, tension, 6)) > FUSION.bound))
         assert beyond is kept
-        estimator._correction[:] = 0.0
+        estimator = Estimator(IPANEMA)
+        estimator.pose = TRUE.copy()
+        estimator.fk = ForwardResult(TRUE.copy(), np.zeros(8), 1, True, "")
         for _ in range(4):
             pose = estimator.fuse(tension, every, True, 0.0, still)
         assert bool(np.array_equal(pose, TRUE)) is kept
