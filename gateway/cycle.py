@@ -43,6 +43,7 @@ from gateway.model.holding import home_spread
 from gateway.motion import Motion
 from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
+from gateway.payloadcheck import PayloadCheck
 from gateway.poseframe import PoseFrame
 from gateway.procedures.pretension import Locating, Pretension
 from gateway.procedures.runner import ProcedureRunner
@@ -55,7 +56,7 @@ from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Verdict
 from gateway.safety.views import CableViews
 from gateway.setpoints import CableSetpoints
-from gateway.state import HANGING, PROCEDURES, Mode, refusal
+from gateway.state import AT_REST, HANGING, PROCEDURES, Mode, refusal
 from gateway.supervision import Causes, MonitorSet, Watch
 from gateway.ticker import Ticker
 from gateway.trajectory import Plan, Sample
@@ -117,6 +118,8 @@ class Cycle:
         """Reads the profile merged with its calibration record again (reload_calibration);
         None: this cycle was not started from a profile file."""
         self.after_stop = Mode.HOLDING
+        self.payload_check: PayloadCheck | None = None
+        """The last ``payload`` declared at rest, until the tensions have told of it."""
         self._stop = asyncio.Event()
         self.ticker: Ticker | None = None
         """The running (or last) ticker: lateness and overruns of the deadlines."""
@@ -159,6 +162,26 @@ class Cycle:
         gravity = self.model.gravity_m_s2
         up = -gravity / np.linalg.norm(gravity)
         return float(residual[: self.model.pattern.dim] @ up)
+
+    def _check_payload(self, views: CableViews) -> None:
+        """One tick at rest of :attr:`payload_check`; at its end the hint, if any."""
+        check = self.payload_check
+        assert check is not None
+        pose = self.estimator.platform_pose
+        tension = np.where(self.active, views.tension_N(self.degraded), 0.0)
+        check.add(self._unexplained_lift(pose, tension))
+        if not check.done(self.now):
+            return
+        self.payload_check = None
+        gravity = self.model.gravity_m_s2
+        g = float(np.linalg.norm(gravity))
+        dim = self.model.pattern.dim
+        at = self.frame.state(pose).structure_matrix
+        upward = np.abs((gravity / -g) @ at[:dim])
+        sigma = np.array([c.winch.monitors.load_cell_noise_N for c in self.model.profile.cables])
+        said = check.message(upward, tension, self.limits.capstan_fraction, sigma, g)
+        if said is not None:
+            self.event("command", said)
 
     def carry(self, payload_kg: float) -> None:
         """From now on the platform carries ``payload_kg`` at its COM: the distribution
@@ -321,6 +344,8 @@ class Cycle:
             self.payload_kg,
             motion.pose_cmd.acceleration if motion.pose_mode else np.zeros(self.dof),
         )
+        if self.payload_check is not None and self.mode in AT_REST:
+            self._check_payload(views)
         t2 = time.perf_counter()
         react(self, self._monitor(fb, views))
         t3 = time.perf_counter()

@@ -21,6 +21,7 @@ from gateway.estimate import Estimator
 from gateway.motion import Motion
 from gateway.overload import OverloadWatch
 from gateway.pathcheck import PathChecker
+from gateway.payloadcheck import PayloadCheck
 from gateway.procedures.base import Procedure
 from gateway.procedures.calibrate import Calibrate as CalibrateProcedure
 from gateway.procedures.calibrate import CalibrationRequest, plan_calibration
@@ -64,6 +65,7 @@ class Host(Protocol):
     procedures: ProcedureRunner
     period_s: float
     payload_kg: float
+    payload_check: PayloadCheck | None
     """Declared at the COM (the ``payload`` command)."""
     calibration_source: Callable[[], Robot] | None
     after_stop: Mode
@@ -205,7 +207,8 @@ def reload_calibration(host: Host, _: Any) -> Result:
 
 def payload(host: Host, cmd: PayloadCommand) -> Result:
     """The payload now at the COM: at most the profile's ``workspace.payload_kg``, and at
-    rest only where the cables hold the platform with it."""
+    rest only where the cables hold the platform with it; declared at rest, the tensions
+    are then asked whether it hangs (:mod:`gateway.payloadcheck`)."""
     limit = host.model.profile.workspace.payload_kg
     if cmd.kg > limit:
         return Reply(
@@ -219,6 +222,8 @@ def payload(host: Host, cmd: PayloadCommand) -> Result:
             return Reply(False, f"payload: {cmd.kg:g} kg at the pose held: {why}")
     before = host.motion.payload_kg
     host.carry(cmd.kg)
+    if host.mode in AT_REST:  # the tensions say within WINDOW_S whether it hangs
+        host.payload_check = PayloadCheck(cmd.kg, host.now)
     mass = host.model.mass_kg
     host.event(
         "command",

@@ -92,6 +92,39 @@ def test_the_payload_command_is_checked_and_said() -> None:
     assert added > 98.1  # Σt grows by at least the payload's weight (cables are inclined)
 
 
+def test_a_declared_payload_the_cables_do_not_hold_is_named() -> None:
+    """Room at rest told of 1 kg that does not hang: within half a second the tensions'
+    balance says the cables hold none of it (9.8 N against a ~5 N friction band), as a
+    hint, not a verdict. Hung on the emulator's platform and declared again: no hint."""
+    robot = on_inproc_buses(load_profile(PROFILES / "room-4x4x3.yaml"))
+
+    async def main() -> tuple[list[str], list[str], list[Verdict]]:
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            assert (await cycle.command("payload", {"kg": 1.0})).ok
+            await asyncio.sleep(1.0)
+            missing = [e.message for e in cycle.events if "not hung yet" in e.message]
+            rig.emulator.inject(F.Payload(kind="payload", mass_kg=1.0))
+            await asyncio.sleep(2.0)
+            assert (await cycle.command("payload", {"kg": 1.0})).ok
+            await asyncio.sleep(1.0)
+            hung = [e.message for e in cycle.events if "not hung yet" in e.message]
+            cycle.request_stop()
+            await task
+            verdicts = [e.verdict for e in cycle.events if e.verdict is not None]
+            return missing, hung, verdicts
+        finally:
+            rig.close()
+
+    missing, hung, verdicts = run_lockstep(main())
+    assert len(missing) == 1 and missing[0].startswith(
+        "payload: the cables hold 0.0 kg beyond the platform at rest, not the 1 kg declared"
+    )
+    assert hung == missing  # the second declaration raised none
+    assert verdicts == []
+
+
 TOUR_PROFILES = ["ipanema1", "cogiro", "room-4x4x3", "skycam-4"]
 
 
