@@ -167,7 +167,7 @@ class Cycle:
         """One tick at rest of :attr:`payload_check`; at its end the hint, if any."""
         check = self.payload_check
         assert check is not None
-        pose = self.estimator.platform_pose
+        pose = self.motion.pose_cmd.position  # held (mm, mrad from the platform): its IK is at hand
         tension = np.where(self.active, views.tension_N(self.degraded), 0.0)
         check.add(self._unexplained_lift(pose, tension))
         if not check.done(self.now):

@@ -57,7 +57,7 @@ class PayloadCheck:
         tolerance = friction + NOISE_SIGMAS * noise / np.sqrt(self.count)
         if abs(mean) <= tolerance:
             return None
-        held = self.declared_kg + mean / gravity_m_s2
+        held = round(self.declared_kg + mean / gravity_m_s2, 1) + 0.0  # no "-0.0 kg"
         return (
             f"payload: the cables hold {held:.1f} kg beyond the platform at rest, not the "
             f"{self.declared_kg:g} kg declared (±{tolerance / gravity_m_s2:.1f} kg: routing "
