@@ -178,8 +178,8 @@ class Cycle:
         dim = self.model.pattern.dim
         at = self.frame.state(pose).structure_matrix
         upward = np.abs((gravity / -g) @ at[:dim])
-        sigma = np.array([c.winch.monitors.load_cell_noise_N for c in self.model.profile.cables])
-        said = check.message(upward, tension, self.limits.capstan_fraction, sigma, g)
+        limits = self.limits
+        said = check.message(upward, tension, limits.capstan_fraction, limits.noise_band_N, g)
         if said is not None:
             self.event("command", said)
 

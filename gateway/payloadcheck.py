@@ -20,7 +20,6 @@ import numpy as np
 
 WINDOW_S = 0.5
 """How long the residual is averaged at rest (≥ 100 ticks at 200 Hz)."""
-NOISE_SIGMAS = 4.0
 
 
 @dataclass
@@ -45,16 +44,16 @@ class PayloadCheck:
         upward: np.ndarray,
         tension_N: np.ndarray,
         capstan_fraction: np.ndarray,
-        cell_sigma_N: np.ndarray,
+        noise_band_N: np.ndarray,
         gravity_m_s2: float,
     ) -> str | None:
         """What to tell the user (None: the tensions agree with the declaration). Per
         cable (N,): ``upward`` |u_z| of its direction, its tension, its routing's
-        e^{μθ} − 1 and its cell's noise σ."""
+        e^{μθ} − 1 and its cell's noise band 4σ (:class:`MonitorLimits`)."""
         mean = self.sum_N / self.count
         friction = float(np.sum(upward * capstan_fraction * np.abs(tension_N)))
-        noise = float(np.sqrt(np.sum((upward * cell_sigma_N) ** 2)))
-        tolerance = friction + NOISE_SIGMAS * noise / np.sqrt(self.count)
+        noise = float(np.sqrt(np.sum((upward * noise_band_N) ** 2)))
+        tolerance = friction + noise / np.sqrt(self.count)
         if abs(mean) <= tolerance:
             return None
         held = round(self.declared_kg + mean / gravity_m_s2, 1) + 0.0  # no "-0.0 kg"
