@@ -65,8 +65,8 @@ class Host(Protocol):
     procedures: ProcedureRunner
     period_s: float
     payload_kg: float
-    payload_check: PayloadCheck | None
     """Declared at the COM (the ``payload`` command)."""
+    payload_check: PayloadCheck | None
     calibration_source: Callable[[], Robot] | None
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
