@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from gateway.model.holding import TENSIONS_TIGHTER, HeldPoseSpread, held_split
-from gateway.model.kinematics import inverse_kinematics
+from gateway.model.kinematics import cable_into, inverse_kinematics
 from gateway.model.linalg import cholesky_solve
 from gateway.model.pose import pose_arrays
 from gateway.model.restpose import survey_covariance
@@ -61,33 +61,18 @@ def residual_into(
     moment_Nm: np.ndarray,
 ) -> None:
     """r (dof,) ← Aᵀ(q)·t + m·g_eff at the COM + a constant wrench, compiled: the
-    columns [u_i; (R b_i) × u_i] of :func:`gateway.model.kinematics.cable_arrays` summed
-    as they are made."""
+    columns of Aᵀ (:func:`gateway.model.kinematics.cable_into`) summed as they are made."""
     n, dim = base.shape
     dof = pose.shape[0]
     position, rotation = pose_arrays(pose, dim)
     g = gravity_arrays(rotation, mass_kg, com_m, gravity_m_s2, dof)
     for j in range(dof):
         r[j] = g[j] + moment_Nm[j]
-    arm, u = np.empty(dim), np.empty(dim)
+    lever, column = np.empty(dim), np.empty(dof)
     for i in range(n):
-        squared = 0.0
-        for j in range(dim):
-            a = 0.0
-            for k in range(dim):
-                a += rotation[j, k] * platform[i, k]
-            arm[j] = a
-            u[j] = base[i, j] - position[j] - a
-            squared += u[j] * u[j]
-        scale = tension_N[i] / np.sqrt(squared)
-        for j in range(dim):
-            r[j] += scale * u[j]
-        if dof == 6:
-            r[3] += scale * (arm[1] * u[2] - arm[2] * u[1])
-            r[4] += scale * (arm[2] * u[0] - arm[0] * u[2])
-            r[5] += scale * (arm[0] * u[1] - arm[1] * u[0])
-        elif dof == 3 and dim == 2:
-            r[2] += scale * (arm[0] * u[1] - arm[1] * u[0])
+        cable_into(base, platform, position, rotation, i, lever, column)
+        for j in range(dof):
+            r[j] += tension_N[i] * column[j]
 
 
 @njit(cache=True)

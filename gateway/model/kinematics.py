@@ -74,38 +74,59 @@ def cable_state(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) 
 
 
 @njit(cache=True)
+def cable_into(
+    base: np.ndarray,
+    platform: np.ndarray,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    i: int,
+    lever: np.ndarray,
+    column: np.ndarray,
+) -> float:
+    """Cable i at a platform at r (dim,) with rotation R: R·b_i into ``lever`` (dim,), its
+    column of A^T, [u_i; (R b_i) × u_i] (all three in space, z in the plane), into
+    ``column`` (dof,); returns l_i. Compiled, allocation-free: the one per-cable geometry
+    of :func:`cable_arrays` and of the equilibrium residuals."""
+    dim, dof = base.shape[1], column.shape[0]
+    squared = 0.0
+    for j in range(dim):
+        arm = 0.0
+        for k in range(dim):
+            arm += rotation[j, k] * platform[i, k]
+        lever[j] = arm
+        v = base[i, j] - position[j] - arm
+        column[j] = v
+        squared += v * v
+    length = np.sqrt(squared)
+    for j in range(dim):
+        column[j] /= length
+    if dof == 6:
+        column[3] = lever[1] * column[2] - lever[2] * column[1]
+        column[4] = lever[2] * column[0] - lever[0] * column[2]
+        column[5] = lever[0] * column[1] - lever[1] * column[0]
+    elif dof == 3 and dim == 2:
+        column[2] = lever[0] * column[1] - lever[1] * column[0]
+    return length
+
+
+@njit(cache=True)
 def cable_arrays(
     base: np.ndarray, platform: np.ndarray, position: np.ndarray, rotation: np.ndarray, dof: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """l (N,), u (N, dim), R·b (N, dim) and A^T (dof, N); dof > dim adds the moment rows
-    (R b) × u: all three in space, its z component in the plane. Compiled (small-array
-    numpy calls cost more than the arithmetic)."""
+    """l (N,), u (N, dim), R·b (N, dim) and A^T (dof, N) (:func:`cable_into` per cable).
+    Compiled (small-array numpy calls cost more than the arithmetic)."""
     n, dim = base.shape
     lengths = np.empty(n)
     unit = np.empty((n, dim))
     lever = np.empty((n, dim))
     at = np.empty((dof, n))
+    column = np.empty(dof)
     for i in range(n):
-        squared = 0.0
+        lengths[i] = cable_into(base, platform, position, rotation, i, lever[i], column)
+        for j in range(dof):
+            at[j, i] = column[j]
         for j in range(dim):
-            arm = 0.0
-            for k in range(dim):
-                arm += rotation[j, k] * platform[i, k]
-            lever[i, j] = arm
-            v = base[i, j] - position[j] - arm
-            unit[i, j] = v
-            squared += v * v
-        length = np.sqrt(squared)
-        lengths[i] = length
-        for j in range(dim):
-            unit[i, j] /= length
-            at[j, i] = unit[i, j]
-        if dof == 6:
-            at[3, i] = lever[i, 1] * unit[i, 2] - lever[i, 2] * unit[i, 1]
-            at[4, i] = lever[i, 2] * unit[i, 0] - lever[i, 0] * unit[i, 2]
-            at[5, i] = lever[i, 0] * unit[i, 1] - lever[i, 1] * unit[i, 0]
-        elif dof == 3 and dim == 2:
-            at[2, i] = lever[i, 0] * unit[i, 1] - lever[i, 1] * unit[i, 0]
+            unit[i, j] = column[j]
     return lengths, unit, lever, at
 
 
