@@ -152,6 +152,9 @@ class Cycle:
             self.control, self.limits.names, self._unexplained_lift, locating
         )
         frame.payload_kg = self.motion.payload_kg = self.payload_kg
+        self._g = float(np.linalg.norm(model.gravity_m_s2))
+        self._up = -model.gravity_m_s2 / self._g
+        """(dim,) the unit vector against gravity, and |g| (m/s²)."""
 
     def _unexplained_lift(self, pose: np.ndarray, tension_N: np.ndarray) -> float:
         """Upward force (N) of Aᵀt + w_ext at ``pose``: what the tensions (N,) hold beyond
@@ -159,9 +162,7 @@ class Cycle:
         frame = self.frame
         rest = np.zeros(self.dof)
         residual = frame.state(pose).structure_matrix @ tension_N + frame.wrench(pose, rest)
-        gravity = self.model.gravity_m_s2
-        up = -gravity / np.linalg.norm(gravity)
-        return float(residual[: self.model.pattern.dim] @ up)
+        return float(residual[: self.model.pattern.dim] @ self._up)
 
     def _check_payload(self, views: CableViews) -> None:
         """One tick at rest of :attr:`payload_check`; at its end the hint, if any."""
@@ -173,13 +174,10 @@ class Cycle:
         if not check.done(self.now):
             return
         self.payload_check = None
-        gravity = self.model.gravity_m_s2
-        g = float(np.linalg.norm(gravity))
-        dim = self.model.pattern.dim
         at = self.frame.state(pose).structure_matrix
-        upward = np.abs((gravity / -g) @ at[:dim])
+        upward = np.abs(self._up @ at[: self.model.pattern.dim])
         limits = self.limits
-        said = check.message(upward, tension, limits.capstan_fraction, limits.noise_band_N, g)
+        said = check.message(upward, tension, limits.capstan_fraction, limits.noise_band_N, self._g)
         if said is not None:
             self.event("command", said)
 
