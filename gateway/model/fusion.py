@@ -165,18 +165,16 @@ class PoseFusion:
 
     @classmethod
     def at_home(cls, model: RobotModel, spread: HeldPoseSpread) -> PoseFusion:
-        """From the holding ``spread`` at home (:func:`gateway.model.holding.home_spread`);
-        no directions where the lengths leave none (N ≤ dof: no redundancy to weigh)."""
+        """From the holding ``spread`` at home (:func:`gateway.model.holding.home_spread`),
+        W at its pose and tensions; no directions where the lengths leave none (N ≤ dof:
+        no redundancy to weigh)."""
         dof = model.pattern.dof
         ratio, vectors = held_split(spread)
         tighter = (ratio >= TENSIONS_TIGHTER**2) & np.isfinite(ratio)
         if model.n_cables <= dof:
             tighter[:] = False
-        pose = model.home_pose
+        pose, tension = spread.pose, spread.tension_N
         at = inverse_kinematics(model.geometry, pose).structure_matrix
-        tension = model.distributor.solve(
-            at, model.external_wrench(pose), t_ref_N=model.reference_tensions_N
-        ).tensions_N
         c = model.profile.commissioning
         uniform = 1.0 / np.sqrt(3.0)
         cov = survey_covariance(

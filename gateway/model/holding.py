@@ -62,6 +62,9 @@ class HeldPoseSpread:
     """(dof, dof) Σ_L: the survey's and the drum encoders' quantum (inf: suspended)."""
     tensions_covariance: np.ndarray
     """(dof, dof) Σ_T: the survey's and the load cells' noise."""
+    pose: np.ndarray
+    """(dof,) where it was taken, under ``tension_N`` (N,)."""
+    tension_N: np.ndarray
 
     @property
     def tensions_hold_better(self) -> bool:
@@ -125,6 +128,8 @@ def held_pose_spread(model: RobotModel, pose: np.ndarray, tension_N: np.ndarray)
         _anchor_rms_m(model, pose, cov_t),
         cov_l + sensed_l,
         cov_t + sensed_t,
+        np.asarray(pose, dtype=float).copy(),
+        np.asarray(tension_N, dtype=float).copy(),
     )
 
 
