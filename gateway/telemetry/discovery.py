@@ -31,19 +31,27 @@ def live_robots(session: zenoh.Session, timeout_s: float = 0.5) -> list[str]:
 def wait_for_robots(
     session: zenoh.Session, robot: str | None, endpoints: list[str], timeout_s: float
 ) -> list[str]:
-    """The live robots once ``robot`` (None: any robot) is among them, within
-    ``timeout_s``; NoGatewayError naming the robot and ``endpoints`` otherwise."""
+    """The live robots once ``robot`` is among them (None: once some are live and two
+    queries in a row agree on which), within ``timeout_s``; NoGatewayError naming the robot
+    and ``endpoints`` otherwise."""
     end = time.monotonic() + timeout_s
+    seen: list[str] = []
     while True:
         robots = live_robots(session, min(0.5, max(0.05, end - time.monotonic())))
-        if (robot is None and robots) or robot in robots:
+        if robot in robots:
             return robots
+        # without a name, the set must hold still for one more query: right after the
+        # session opens the routed tokens arrive one by one, and a client that took the
+        # first robot seen for "the one live robot" would act on the wrong one
+        if robot is None and robots and (robots == seen or time.monotonic() >= end):
+            return robots
+        seen = sorted(set(seen) | set(robots))
         if time.monotonic() >= end:
-            seen = f" (live: {', '.join(robots)})" if robots else ""
+            live = f" (live: {', '.join(robots)})" if robots else ""
             what = f"robot {robot!r}" if robot is not None else "any robot"
             raise NoGatewayError(
                 f"no gateway of {what} appeared within {timeout_s:g} s via "
-                f"{', '.join(endpoints) or 'the zenoh config'}{seen}"
+                f"{', '.join(endpoints) or 'the zenoh config'}{live}"
             )
         time.sleep(POLL_S)
 
