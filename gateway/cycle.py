@@ -431,7 +431,7 @@ class Cycle:
             self.mode,
             motion.pose_mode,
             motion.jog_cable is not None,
-            motion.still(),
+            motion.still(self.now, self.lengths.planned_rate_m_s),
             self.tension.desired_N,
             self.tension.admittance_m,
             self.active,

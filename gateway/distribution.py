@@ -40,6 +40,14 @@ meanwhile, over which the mode changes by a few %; never on the margin's tick.""
 TENSION_SLEW_S = 0.2
 """Time a distribution that comes back after infeasible poses takes at the least to cross
 a cable's whole box."""
+EASE_S = 0.1
+"""Time constant of the ease from one distribution to the next when the wrench changes at
+rest (a payload declared): the step Δt between them fades as e^(−t/τ) on top of each tick's
+distribution, so its stretch term Δt·L/EA reaches L0 at Δt·L/(EA·τ) at most. Slewed in one
+tick instead (2 N on the room's cables: 19 µm in 5 ms), the rotor's J·a put a load cell's
+torque view 8 N off, to 0.98 of its agreement band."""
+EASED_N = 0.01
+"""An ease ends when no cable is this far from the distribution it goes to."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,6 +205,11 @@ class Distribution:
         """(N,) the fastest the desired tensions change back from a held distribution."""
         self._slewing = False
         """The distribution was infeasible: ramp it back in."""
+        self._easing = False
+        """The wrench changed at rest: ease to the new distribution (:data:`EASE_S`)."""
+        self._ease_offset: np.ndarray | None = None
+        """(N,) what the desired tensions are still off the distribution by as they ease."""
+        self._ease_decay = max(0.0, 1.0 - self.period_s / EASE_S)
         self._margin_due_s = -np.inf
         self._whitening = checker.whitening
         self.gain_m_per_N_s = control.tension_feedback.gain_m_per_N_s
@@ -262,6 +275,18 @@ class Distribution:
             ramped = np.clip(td.tensions_N, self.desired_N - step, self.desired_N + step)
             self._slewing = not np.array_equal(ramped, td.tensions_N)
             self.desired_N = ramped
+        elif td.feasible and self._easing:
+            # the step fades, the distribution of each tick's pose is followed as it is
+            offset = self._ease_offset
+            if offset is None:
+                offset = np.where(active, self.desired_N - td.tensions_N, 0.0)
+            offset = self._ease_offset = offset * self._ease_decay
+            self._easing = bool(np.abs(offset).max() >= EASED_N)
+            if self._easing:
+                eased = np.clip(td.tensions_N + offset, self.t_low_N, self.t_high_N)
+                self.desired_N = np.where(active, eased, 0.0)
+            else:
+                self._ease_offset, self.desired_N = None, td.tensions_N
         elif td.feasible:
             self.desired_N = td.tensions_N
         else:  # best effort: the last feasible distribution, within the box of the active
@@ -272,9 +297,9 @@ class Distribution:
         return sample
 
     def ramp_in(self) -> None:
-        """The wrench changed at rest (a payload declared): ramp the distribution to it
+        """The wrench changed at rest (a payload declared): ease the distribution to it
         instead of stepping the stretch term into the lengths."""
-        self._slewing = True
+        self._easing, self._ease_offset = True, None
 
     def margin_N(self, at: np.ndarray, w: np.ndarray, active: np.ndarray) -> float:
         """How far (N) the cables can stay from their commanded box while balancing the

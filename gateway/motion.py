@@ -24,6 +24,10 @@ from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
 STILL_M_S = 0.005
 """A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
 vs torque compared)."""
+SETTLE_S = 0.05
+"""A cable counts as moving this long after its command last did: the drive's servo
+transient (rotor inertia J·a and the friction's sign on the torque view) outlasts the
+command's own change by a few time constants of a ~30 Hz CSP loop (ζ 0.9: 4/(ζω) = 24 ms)."""
 
 
 def _ahead(at: np.ndarray, sent: Sample, held: bool, period_s: float) -> Sample:
@@ -82,7 +86,8 @@ class Motion:
         self.jog_until_s = 0.0
         self._jog_start_N: np.ndarray | None = None
         """(N,) the load cells when the cable jog began (its first check)."""
-        self._all_still, self._none_still = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        self._moving_until_s = np.full(n, -np.inf)
+        """(N,) until when each cable counts as moving (its command moved within SETTLE_S)."""
 
     # ---- modes ------------------------------------------------------------------------
 
@@ -184,13 +189,20 @@ class Motion:
         self.cmd_s = sync_s
         return at_pose
 
-    def still(self) -> np.ndarray:
-        """(N,) cables the trajectory holds still (the admittance's small corrections do
-        not count): there the load cell and the torque view must agree."""
+    def still(self, now_s: float, planned_rate_m_s: np.ndarray) -> np.ndarray:
+        """(N,) cables whose command has held still for :data:`SETTLE_S` up to ``now_s``:
+        there the load cell and the torque view must agree. In pose mode a cable moves
+        while the pose does, or while its planned L0 does (``planned_rate_m_s`` (N,), m/s,
+        without the admittance's small corrections): a distribution ramped in at rest (a
+        payload declared) moves L0 by its stretch term Δt·L/EA, 23 mm/s on the room's
+        cables, and the rotor's J·a put the torque view at the edge of its band."""
         if self.pose_mode:
-            moving = max(map(abs, self.pose_cmd.velocity.tolist())) >= STILL_M_S
-            return self._none_still if moving else self._all_still
-        return np.abs(self.cable_cmd.velocity) < STILL_M_S
+            pose_moving = max(map(abs, self.pose_cmd.velocity.tolist())) >= STILL_M_S
+            moving = (np.abs(planned_rate_m_s) >= STILL_M_S) | pose_moving
+        else:
+            moving = np.abs(self.cable_cmd.velocity) >= STILL_M_S
+        self._moving_until_s[moving] = now_s + SETTLE_S
+        return self._moving_until_s <= now_s
 
     def rest_pose(self) -> np.ndarray:
         """The pose (dof,) an immediate stop would rest at."""

@@ -149,6 +149,11 @@ class CableSetpoints:
         self._planned_m, self._planned_rate = planned, step / self.period_s
         return Sample(drives_m + step, step / self.period_s, acceleration), drives_m - law_at
 
+    @property
+    def planned_rate_m_s(self) -> np.ndarray:
+        """(N,) the planned L0's rate of the last pose-mode command (m/s, no admittance)."""
+        return self._planned_rate
+
     def lengths_of(self, drum_rad: np.ndarray) -> np.ndarray:
         """L0 (N,) of the winches' drum-angle setpoints (N,): the inverse of
         θ = θ_ref + (L0 − L0_ref)/ρ under today's reference."""
