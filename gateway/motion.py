@@ -18,6 +18,7 @@ from gateway.interpolation import DriveInterpolation
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
+from gateway.safety.kernels import settled
 from gateway.safety.limits import MonitorLimits
 from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
 
@@ -88,6 +89,9 @@ class Motion:
         """(N,) the load cells when the cable jog began (its first check)."""
         self._moving_until_s = np.full(n, -np.inf)
         """(N,) until when each cable counts as moving (its command moved within SETTLE_S)."""
+        self._still = np.ones(n, dtype=bool)
+        # numba loads the compiled code on its first call: now, not in a tick
+        settled(np.zeros(n), False, STILL_M_S, 0.0, SETTLE_S, np.zeros(n), self._still.copy())
 
     # ---- modes ------------------------------------------------------------------------
 
@@ -193,16 +197,17 @@ class Motion:
         """(N,) cables whose command has held still for :data:`SETTLE_S` up to ``now_s``:
         there the load cell and the torque view must agree. In pose mode a cable moves
         while the pose does, or while its planned L0 does (``planned_rate_m_s`` (N,), m/s,
-        without the admittance's small corrections): a distribution ramped in at rest (a
-        payload declared) moves L0 by its stretch term Δt·L/EA, 23 mm/s on the room's
-        cables, and the rotor's J·a put the torque view at the edge of its band."""
+        without the admittance's small corrections): a distribution slewed back after
+        infeasible poses moves L0 by its stretch term Δt·L/EA at rest, and the rotor's J·a
+        puts tens of N on the torque view."""
         if self.pose_mode:
             pose_moving = max(map(abs, self.pose_cmd.velocity.tolist())) >= STILL_M_S
-            moving = (np.abs(planned_rate_m_s) >= STILL_M_S) | pose_moving
+            rate = planned_rate_m_s
         else:
-            moving = np.abs(self.cable_cmd.velocity) >= STILL_M_S
-        self._moving_until_s[moving] = now_s + SETTLE_S
-        return self._moving_until_s <= now_s
+            pose_moving, rate = False, self.cable_cmd.velocity
+        return settled(
+            rate, pose_moving, STILL_M_S, now_s, SETTLE_S, self._moving_until_s, self._still
+        )
 
     def rest_pose(self) -> np.ndarray:
         """The pose (dof,) an immediate stop would rest at."""

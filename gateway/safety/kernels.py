@@ -14,6 +14,26 @@ from numba import njit
 
 
 @njit(cache=True)
+def settled(
+    rate: np.ndarray,
+    all_moving: bool,
+    threshold: float,
+    now_s: float,
+    settle_s: float,
+    moving_until_s: np.ndarray,
+    out: np.ndarray,
+) -> np.ndarray:
+    """Into ``out`` (N,): the cables whose command has been still (|rate| below
+    ``threshold``, not ``all_moving``) for ``settle_s`` up to ``now_s``;
+    ``moving_until_s`` (N,) is pushed on, in place, where they move now."""
+    for i in range(rate.shape[0]):
+        if all_moving or abs(rate[i]) >= threshold:
+            moving_until_s[i] = now_s + settle_s
+        out[i] = moving_until_s[i] <= now_s
+    return out
+
+
+@njit(cache=True)
 def agreement(base_N: float, capstan: float, desired_N: float) -> float:
     """Largest load cell vs torque view gap (N) of a sound cell: the friction band plus
     twice the capstan band of the desired tension (:meth:`MonitorLimits.agreement_N`)."""
