@@ -511,7 +511,7 @@ class Cycle:
 
     def _write_setpoints(self) -> None:
         m = self.motion
-        self.lengths.write(self.setpoints, m.cable_cmd, self.tension.desired_N, self.active)
+        self.lengths.write(self.setpoints, m.cable_cmd, self.tension.feedforward_N, self.active)
 
     # ---- commands ---------------------------------------------------------------------
 

@@ -209,6 +209,15 @@ class Distribution:
         """The wrench changed at rest: ease to the new distribution (:data:`EASE_S`)."""
         self._ease_offset: np.ndarray | None = None
         """(N,) what the desired tensions are still off the distribution by as they ease."""
+        self._ff_from: np.ndarray | None = None
+        """(N,) the tensions the torque feed-forward eases from, where they are not the
+        desired ones the ease starts at (a pose taken over from measured tensions)."""
+        self._ff_offset: np.ndarray | None = None
+        self.feedforward_N = self.desired_N
+        """(N,) the tensions of the torque feed-forward τ = ρ·t/g: the desired ones, but
+        while a take-over eases, the feed-forward of before eases to the distribution on
+        its own (a step of it to the measured tensions the desired start at turns the
+        servo's integral, which held the difference, into 70 N more on ipanema1's w2)."""
         self._ease_decay = max(0.0, 1.0 - self.period_s / EASE_S)
         self._margin_due_s = -np.inf
         self._whitening = checker.whitening
@@ -220,7 +229,7 @@ class Distribution:
     def hold(self, measured_N: np.ndarray, active: np.ndarray) -> None:
         """Nothing to distribute (drives off, cable mode before the pose is known): the
         desired tensions are the measured ones."""
-        self.desired_N = np.where(active, np.nan_to_num(measured_N), 0.0)
+        self.desired_N = self.feedforward_N = np.where(active, np.nan_to_num(measured_N), 0.0)
 
     def keep(self, active: np.ndarray) -> None:
         """The drives hold the lengths without a distribution (enabled): the desired
@@ -228,7 +237,7 @@ class Distribution:
         drives took the load. A feed-forward that followed the measured tension would close
         a tension loop of unit gain through the link's delay (two ticks across processes):
         CoGiRo's ±20 N bounce at 200 Hz grew to a slack cable in 1.7 s."""
-        self.desired_N = np.where(active, self.desired_N, 0.0)
+        self.desired_N = self.feedforward_N = np.where(active, self.feedforward_N, 0.0)
 
     def update(
         self,
@@ -277,16 +286,21 @@ class Distribution:
             self.desired_N = ramped
         elif td.feasible and self._easing:
             # the step fades, the distribution of each tick's pose is followed as it is
-            offset = self._ease_offset
+            offset, ff_offset, decay = self._ease_offset, self._ff_offset, self._ease_decay
             if offset is None:
                 offset = np.where(active, self.desired_N - td.tensions_N, 0.0)
-            offset = self._ease_offset = offset * self._ease_decay
-            self._easing = bool(np.abs(offset).max() >= EASED_N)
-            if self._easing:
-                eased = np.clip(td.tensions_N + offset, self.t_low_N, self.t_high_N)
-                self.desired_N = np.where(active, eased, 0.0)
-            else:
-                self._ease_offset, self.desired_N = None, td.tensions_N
+                ff_from = self.desired_N if self._ff_from is None else self._ff_from
+                ff_offset = np.where(active, ff_from - td.tensions_N, 0.0)
+            self._ease_offset, self._ff_offset = offset * decay, ff_offset * decay
+            self._easing = bool(np.abs(self._ease_offset).max() >= EASED_N) or bool(
+                np.abs(self._ff_offset).max() >= EASED_N
+            )
+            if self._easing:  # below the box only while it eases from below it
+                self.desired_N = self._eased(td.tensions_N, self._ease_offset, active)
+                self.feedforward_N = self._eased(td.tensions_N, self._ff_offset, active)
+                return sample
+            self._ease_offset = self._ff_offset = self._ff_from = None
+            self.desired_N = td.tensions_N
         elif td.feasible:
             self.desired_N = td.tensions_N
         else:  # best effort: the last feasible distribution, within the box of the active
@@ -294,11 +308,23 @@ class Distribution:
             self.desired_N = np.where(
                 active, np.clip(self.desired_N, self.t_low_N, self.t_high_N), 0.0
             )
+        self.feedforward_N = self.desired_N
         return sample
 
-    def ramp_in(self) -> None:
-        """The wrench changed at rest (a payload declared): ease the distribution to it
-        instead of stepping the stretch term into the lengths."""
+    def _eased(self, tensions_N: np.ndarray, offset: np.ndarray, active: np.ndarray) -> np.ndarray:
+        return np.where(active, np.clip(tensions_N + offset, 0.0, self.t_high_N), 0.0)
+
+    def ramp_in(self, from_N: np.ndarray | None = None, active: np.ndarray | None = None) -> None:
+        """Ease to the distribution instead of stepping the stretch term into the lengths:
+        from the desired tensions of now (the wrench changed at rest: a payload declared),
+        or from ``from_N`` (N,) on the ``active`` cables (the measured tensions where the
+        cycle takes a pose over: a cable jog left internal forces the distribution does
+        not have, 95 N on CoGiRo's c3 after 2 mm of c1, which the snag rule judged at
+        once)."""
+        self._ff_from = None
+        if from_N is not None:
+            self._ff_from = self.feedforward_N
+            self.desired_N = np.where(active, np.nan_to_num(from_N), 0.0)
         self._easing, self._ease_offset = True, None
 
     def margin_N(self, at: np.ndarray, w: np.ndarray, active: np.ndarray) -> float:

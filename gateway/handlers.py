@@ -391,8 +391,9 @@ def take_pose_over(
     host: Host, views: CableViews, why: str, found: np.ndarray | None = None
 ) -> None:
     """Cable mode → pose mode at the FK estimate, or at the pose a procedure ``found``
-    (dof,), bumpless: the length offsets absorb what the estimate got wrong; the encoders
-    are armed."""
+    (dof,), bumpless: the desired tensions start from the measured ones and ease to the
+    distribution, the length offsets absorb what the estimate got wrong; the encoders are
+    armed."""
     fk = host.estimator.fk
     if found is None and (fk is None or not fk.converged):
         fault_stop(host, f"pose estimate did not converge: {fk.reason if fk else 'none'}")
@@ -401,6 +402,9 @@ def take_pose_over(
     host.motion.enter_pose(pose)
     host.procedures.pose_known = True
     host.tension.admittance_m = np.zeros(host.n)
+    # from the tensions the cables carry: the offsets absorb the geometry's error alone,
+    # and the distribution eases in from there
+    host.tension.ramp_in(views.tension_N(host.degraded), host.active)
     host.distribute(views)
     host.lengths.take_over(host.motion.cable_cmd.position, pose, host.tension.desired_N)
     host.monitors.encoders.arm(views)

@@ -87,6 +87,11 @@ class Motion:
         self.jog_until_s = 0.0
         self._jog_start_N: np.ndarray | None = None
         """(N,) the load cells when the cable jog began (its first check)."""
+        self._jog_blocked: tuple[int, float, str] | None = None
+        """(cable, direction ±1, why) of the cable jog the tension guard stopped last: the
+        same jog again is refused until something else moved (each renewal went on from
+        where it stopped, with its reference tensions anew: room's c6 fell 20 → 7 N over
+        four)."""
         self._moving_until_s = np.full(n, -np.inf)
         """(N,) until when each cable counts as moving (its command moved within SETTLE_S)."""
         self._still = np.ones(n, dtype=bool)
@@ -242,6 +247,7 @@ class Motion:
         )
         reply: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
         self._pending = _PendingMove(path, self.paths.submit(path), reply)
+        self._jog_blocked = None
         return reply
 
     def path_answer(self) -> Reply | None:
@@ -322,6 +328,11 @@ class Motion:
                     f"jog: velocity {cmd.velocity:g} m/s above the cable limit "
                     f"{self.cable_limits.velocity[i]:g} m/s"
                 )
+            blocked = self._jog_blocked
+            if blocked is not None and blocked[:2] == (i, float(np.sign(cmd.velocity))):
+                way = "paying out" if cmd.velocity > 0 else "reeling in"
+                return f"jog: {cmd.cable} {way} was stopped: {blocked[2]}; jog it back or move"
+            self._jog_blocked = None
             velocity = np.zeros(self.n)
             velocity[i] = cmd.velocity
             if self.jog_cable != i:  # a new jog (not a renewal): its tensions from now
@@ -342,7 +353,7 @@ class Motion:
                 return "jog: pose jog needs a known pose (pretension first)"
             velocity = np.zeros(self.dof)
             velocity[k] = cmd.velocity
-            self.jog_cable = None
+            self.jog_cable = self._jog_blocked = None
             self.plan = self.pose_planner.to_velocity(
                 self.pose_cmd, velocity, self.pose_limits, self.cmd_s
             )
@@ -372,4 +383,6 @@ class Motion:
             return None
         j = int(near[0])
         which = "" if j == i else f" ({self.limits.names[j]} at {tension_N[j]:.1f} N)"
-        return f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{which}"
+        why = f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{which}"
+        self._jog_blocked = (i, float(np.sign(v)), why)
+        return why

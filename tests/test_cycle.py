@@ -313,21 +313,27 @@ def test_a_cable_jog_stops_before_another_cable_goes_slack() -> None:
     """Room from ready, c1 paid out at 2 mm/s, renewed for 1.5 s: on 8 cables for 6
     coordinates every tension moves, and c8 (21 N, 11 N above its floor) fell to slack, a
     fault (its own load cell, far from its limit, was all the jog watched). The jog stops
-    with the cable that would go slack named (each renewal again at once), and the pose is
-    found again: no verdict."""
+    with the cable that would go slack named, and the pose is found again: no verdict.
+    The same jog again is refused with that reason (each renewal went on from where the
+    last stopped, its reference tensions anew: c6 fell 20 → 7 N over four and went slack);
+    the other way, it goes."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
-        for _ in range(8):
+        while True:
             reply = await cycle.command("jog", {"cable": "c1", "velocity": 0.002})
-            if not reply.ok:  # stopped (state stopping or ready): no renewal
+            if cycle.mode is not Mode.JOGGING:
                 break
             await asyncio.sleep(0.2)
         await asyncio.sleep(1.0)
         assert cycle.mode is Mode.READY and cycle.motion.pose_mode
+        again = await cycle.command("jog", {"cable": "c1", "velocity": 0.005})
+        assert not again.ok and "c1 paying out was stopped: cable jog stopped" in again.error
+        assert (await cycle.command("jog", {"cable": "c1", "velocity": -0.001})).ok
+        await asyncio.sleep(1.0)
         assert [e.message for e in cycle.events if e.verdict is not None] == []
         states = [e.message for e in cycle.events if e.kind == "state"]
-        stopped = [m for m in states if "cable jog stopped" in m]  # renewed: again at once
-        assert stopped and all("near a limit (c" in m for m in stopped), states
+        stopped = [m for m in states if "cable jog stopped" in m]
+        assert len(stopped) == 1 and "near a limit (c" in stopped[0], states
 
     run_ready(body)
 
@@ -364,6 +370,31 @@ def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
         assert not [e for e in cycle.events if e.verdict and e.verdict.severity.name == "FAULT"]
 
     run_ready(body)
+
+
+def test_the_internal_force_a_cable_jog_left_eases_out_after_it_without_a_snag() -> None:
+    """ipanema1 from ready, w2 hauled in at 5 mm/s for 0.8 s (4 mm: w2 at ~500 N where the
+    distribution has ~230 N), then stopped. Taken over at the distribution, the snag rule
+    saw w2 206 N above it at once; from the measured tensions with the feed-forward of
+    before (a step of it to the measured turned the servo's integral into 70 N more on
+    w2), the tensions ease to the distribution (τ 0.1 s: 1 s from 270 N to 10 mN): no
+    verdict, and 1.5 s later every cable is within its snag margin of the distribution."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        for _ in range(8):
+            assert (await cycle.command("jog", {"cable": "w2", "velocity": -0.005})).ok
+            await asyncio.sleep(0.1)
+        jogged = cycle.views.tension_loadcell_N.copy()
+        assert (await cycle.command("stop", {})).ok
+        await asyncio.sleep(1.5)
+        assert cycle.mode is Mode.READY and cycle.motion.pose_mode
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+        distribution = cycle.tension.result.tensions_N
+        assert jogged[1] - distribution[1] > 200.0  # what the jog left on w2
+        np.testing.assert_array_equal(cycle.tension.desired_N, distribution)
+        assert (np.abs(cycle.views.tension_loadcell_N - distribution) < 50.0).all()
+
+    run_ready(body, seed=5, robot=load_profile(PROFILES / "ipanema1.yaml"))
 
 
 def test_a_tick_names_its_root_cause_first_and_repeats_no_consequence() -> None:

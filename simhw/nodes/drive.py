@@ -277,7 +277,8 @@ class DriveNode:
         if nmt != "OPERATIONAL":
             return
         self.sync_count += 1
-        self.sync_time_s = self._lock_sync(timestamp, data[0] if data else None)
+        counter = data[0] if data else None
+        self.sync_time_s = self._lock_sync(timestamp, counter)
         pending = self._pending_rpdo
         if pending is not None:
             self._pending_rpdo = None
@@ -291,14 +292,20 @@ class DriveNode:
         values = self.values
         values[_STATUSWORD] = STATUSWORD_OF[state]
         values[_ERROR_CODE] = self.error_code
-        send = self.network.send_message
-        for cob_id, pack, pick in self._every_sync:
-            send(cob_id, pack(*pick(values)))
+        network = self.network
+        batch = network.plain_batch
+        if batch is not None:
+            flags = network.flags
+            for cob_id, pack, pick in self._every_sync:
+                batch.append((cob_id, pack(*pick(values)), flags))
+        else:
+            send = network.send_message
+            for cob_id, pack, pick in self._every_sync:
+                send(cob_id, pack(*pick(values)))
         if self._counted:
-            counter = data[0] if data else 0
             for pdo in self._counted:
-                if self._every_nth(pdo, counter):
-                    send(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
+                if self._every_nth(pdo, counter or 0):
+                    network.send_message(pdo.cob_id, pdo.codec.pack(*pdo.pick(values)))
 
     def _lock_sync(self, arrival: float, counter: int | None = None) -> float:
         """The SYNC's time on the drive's grid of interpolation periods (0x60C2), locked

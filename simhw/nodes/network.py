@@ -61,12 +61,17 @@ class SimNetwork(canopen.Network):
         self.dropped = 0
         self.rng = np.random.default_rng(0)
         self.loop: asyncio.AbstractEventLoop | None = None
-        self._flags = frames.FD | frames.BRS if fd else 0
+        self.flags = frames.FD | frames.BRS if fd else 0
+        """The flags of the frames it sends (FD with bit-rate switching on a CAN FD bus)."""
         self._plain = isinstance(bus, InProcessBus)
         """An in-process bus takes and gives plain frames (:mod:`drivers.frames`)."""
         self._batch: list[Frame] | None = None
         """While a received frame is handled: what the handlers send, sent in one batch
         after them (a SYNC's TPDOs from every node on the bus)."""
+        self.plain_batch: list[Frame] | None = None
+        """:attr:`_batch` while no fault stands between a node and the wire (nothing muted,
+        dropped or delayed, not bus-off): a node's cyclic frames go straight into it, as
+        ``(COB-ID, bytes, flags)``, without :meth:`send_message`'s checks."""
 
     def send_periodic(
         self, can_id: int, data: bytes, period: float, remote: bool = False
@@ -80,9 +85,9 @@ class SimNetwork(canopen.Network):
             self.dropped += 1
             return
         if remote:  # no data: the length it asks for, as zero bytes (drivers.frames)
-            frame = (can_id, bytes(len(data)), self._flags | frames.REMOTE)
+            frame = (can_id, bytes(len(data)), self.flags | frames.REMOTE)
         else:
-            frame = (can_id, data if type(data) is bytes else bytes(data), self._flags)
+            frame = (can_id, data if type(data) is bytes else bytes(data), self.flags)
         if self.delay_s and self.loop is not None:
             self.loop.call_later(self.delay_s, self._send, [frame])
             return
@@ -146,10 +151,12 @@ class SimNetwork(canopen.Network):
             return
         batch: list[Frame] = []
         self._batch = batch
+        if not (self.muted or self.drop_probability or self.delay_s):
+            self.plain_batch = batch
         try:
             for callback in callbacks:
                 callback(can_id, data, timestamp)
         finally:
-            self._batch = None
+            self._batch = self.plain_batch = None
         if batch:
             self._send(batch)
