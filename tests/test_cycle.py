@@ -319,11 +319,12 @@ def test_a_cable_jog_stops_before_another_cable_goes_slack() -> None:
     the other way, it goes."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
-        while True:
-            reply = await cycle.command("jog", {"cable": "c1", "velocity": 0.002})
-            if cycle.mode is not Mode.JOGGING:
-                break
+        assert (await cycle.command("jog", {"cable": "c1", "velocity": 0.002})).ok
+        for _ in range(40):  # renewed until the guard stops it (then refused in stopping)
             await asyncio.sleep(0.2)
+            reply = await cycle.command("jog", {"cable": "c1", "velocity": 0.002})
+            if not reply.ok:
+                break
         await asyncio.sleep(1.0)
         assert cycle.mode is Mode.READY and cycle.motion.pose_mode
         again = await cycle.command("jog", {"cable": "c1", "velocity": 0.005})
