@@ -324,6 +324,9 @@ def estop(host: Host, _: Any) -> Result:
     motion.plan = motion.cable_plan = None
     motion.pose_mode = False
     motion.jog_cable = None
+    # the quick stop of a moving platform swings it on its cables (ipanema1 at 0.9 m/s:
+    # w8 slack, w4 +143 N): what the tension rules see until the reset is the estop's
+    host.causes.open(Verdict("estop", Severity.OK, None, "operator estop", host.now))
     host.set_mode(Mode.ESTOP, "estop: drive quick stop")
     return Reply(True)
 

@@ -373,6 +373,28 @@ def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:
     run_ready(body)
 
 
+def test_what_an_estop_of_a_moving_platform_swings_on_its_cables_is_the_estops() -> None:
+    """ipanema1 stopped by estop 0.6 s into a move at 0.5 m/s: the drives' quick stop
+    swings the platform on its cables (a cable goes slack while another takes 290 N more),
+    which the snag rule sees; each such verdict is reported as a consequence of the estop,
+    the state stays estop (no fault reaction), and the reset clears the cause."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        reply = await cycle.command("move_to", {"pose": [0.9, -0.1, 0.8, 0.0, -0.04, -0.03]})
+        assert reply.ok, reply.error
+        await asyncio.sleep(0.6)
+        assert abs(cycle.pose_cmd.velocity[0]) > 0.4
+        assert (await cycle.command("estop", {})).ok
+        await asyncio.sleep(1.0)
+        swung = [e.verdict for e in cycle.events if e.verdict is not None]
+        assert swung and all(v.cause == "estop" for v in swung), swung
+        assert cycle.mode is Mode.ESTOP
+        assert (await cycle.command("reset", {})).ok
+        assert cycle.causes.cause is None
+
+    run_ready(body, seed=3, robot=load_profile(PROFILES / "ipanema1.yaml"))
+
+
 def test_the_internal_force_a_cable_jog_left_eases_out_after_it_without_a_snag() -> None:
     """ipanema1 from ready, w2 hauled in at 5 mm/s for 0.8 s (4 mm: w2 at ~500 N where the
     distribution has ~230 N), then stopped. Taken over at the distribution, the snag rule
