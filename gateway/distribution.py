@@ -42,8 +42,9 @@ TENSION_SLEW_S = 0.2
 a cable's whole box."""
 EASE_S = 0.1
 """Time constant of the ease from one distribution to the next when the wrench changes at
-rest (a payload declared): the step Δt between them fades as e^(−t/τ) on top of each tick's
-distribution, so its stretch term Δt·L/EA reaches L0 at Δt·L/(EA·τ) at most. Slewed in one
+rest (a payload declared) or a pose is taken over from the tensions the cables carry: the
+step Δt between them fades as (1 − T/τ)^k on top of each tick's distribution, so its
+stretch term Δt·L/EA reaches L0 at Δt·L/(EA·τ) at most. Slewed in one
 tick instead (2 N on the room's cables: 19 µm in 5 ms), the rotor's J·a put a load cell's
 torque view 8 N off, to 0.98 of its agreement band."""
 EASED_N = 0.01

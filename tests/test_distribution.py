@@ -71,3 +71,34 @@ def test_a_cable_is_still_only_once_its_planned_length_has_held_still_for_the_se
     assert motion.still(t + SETTLE_S, rest).all()
     motion.pose_cmd.velocity[0] = 2 * STILL_M_S
     assert not motion.still(t + 1.0, rest).any()
+
+
+def test_a_take_over_eases_the_desired_from_the_measured_and_the_feed_forward_from_before() -> None:
+    """ipanema1 held at home, then taken over 5 cm away from measured tensions 150 N
+    above the distribution on w2 (what a cable jog leaves): the desired tensions start
+    there and the torque feed-forward at home's distribution (a step of it would unwind
+    the servo's integral into the cable); each fades by 1 − T/τ a tick to the new pose's
+    distribution, and both end on it together."""
+    model = model_of("ipanema1")
+    period = 0.001
+    tension = Distribution(
+        model, model.profile.control, PoseChecker(model), PoseFrame(model), period
+    )
+    every, rest, home = np.ones(model.n_cables, bool), np.zeros(6), model.home_pose.copy()
+    tension.update(0.0, home, rest, every, False)
+    before = tension.feedforward_N.copy()
+    there = home + np.array([0.05, 0, 0, 0, 0, 0])
+    measured = tension.desired_N.copy()
+    measured[1] += 150.0
+    tension.ramp_in(measured, every)
+    decay = 1.0 - period / EASE_S
+    for k in range(1, 2000):
+        tension.update(k * period, there, rest, every, False)
+        target = tension.result.tensions_N
+        if np.array_equal(tension.desired_N, target):
+            break
+        np.testing.assert_allclose(tension.desired_N - target, (measured - target) * decay**k)
+        np.testing.assert_allclose(tension.feedforward_N - target, (before - target) * decay**k)
+    assert np.abs(before - target).max() > 1.0  # the feed-forward had somewhere to go
+    np.testing.assert_array_equal(tension.feedforward_N, target)
+    assert 900 < k < 1200  # ln(10 mN / 150 N) / ln(0.99): ~0.96 s at 1 kHz
