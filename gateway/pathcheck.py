@@ -149,6 +149,21 @@ class PoseChecker:
             )
         return None
 
+    def _leaving(self, edge: float | None, margin_N: float) -> float | None:
+        """A path that starts below the margin a path keeps (where a jog's or an estop's
+        stop left the platform, a tick's travel past the contour: room's yaw jog stopped at
+        1.3 N where 2.2 N is kept, and every move back was refused at t = 0) goes on while
+        its margin stays above ``edge``, the least it has kept so far less
+        :data:`LEAVING_SLACK` of the required margin (the jerk-limited start's inertial
+        wrench), until it reaches the margin. Returns the new ``edge`` (None at the start:
+        from the start's margin), or None where the path falls under it."""
+        slack = LEAVING_SLACK * self.required_margin_N
+        if edge is None:
+            return margin_N - slack
+        if margin_N < edge:
+            return None
+        return max(edge, margin_N - slack)
+
     def why_not_target(
         self, pose: np.ndarray, active: np.ndarray, payload_kg: float = 0.0
     ) -> str | None:
@@ -181,6 +196,7 @@ class PoseChecker:
             limits = request.limits.gentler(scale)
             plan = planner.to_position(request.start, request.target, limits, 0.0)
             times = sample_times(plan, request.period_s)
+            edge: float | None = None
             for k, t in enumerate(times):
                 sample = plan.at(t)
                 result = self(
@@ -188,7 +204,12 @@ class PoseChecker:
                 )
                 why = self.why_not(result, PATH_MARGIN_SHARE)
                 if why is None:
+                    edge = None
                     continue
+                if result.feasible and (k == 0 or edge is not None):
+                    edge = self._leaving(edge, result.margin_N)
+                    if edge is not None:
+                        continue
                 checked += k
                 refusal = PathVerdict(
                     False,
@@ -222,6 +243,9 @@ every move from [12.3, −0.1, 4.2], accepted at 5.0 N, was refused 15 ms in at 
 at rest too: a held pose no move could leave). The band between is a hysteresis, inside
 the WFW monitor's warning at half the margin."""
 
+LEAVING_SLACK = 0.1
+"""How far (a share of the required margin) a path that leaves the margin's contour from
+below may dip under the least margin it has kept so far."""
 SLOWER_SCALES = (0.5, 0.25, 0.1)
 """The inertial-wrench scales a path check tries after the profile's (or the command's)
 limits (:meth:`PoseChecker.path`)."""

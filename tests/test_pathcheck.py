@@ -185,3 +185,26 @@ def test_the_compiled_jacobi_finds_the_smallest_eigenvalue_as_lapack_does() -> N
         h = (basis * values) @ basis.T
         h = 0.5 * (h + h.T)
         assert abs(smallest_eigenvalue(h) - np.linalg.eigvalsh(h)[0]) < 1e-13 * values.max()
+
+
+# where room's yaw jog at 0.5 rad/s stopped, a tick's travel past the margin's contour
+# (at 0.098 rad): 1.3 N of margin where a path keeps 2.2 N
+ROOM_PAST_EDGE = [0.0, 0.0, 1.5, 0.0, 0.0, 0.0999]
+
+
+def test_a_path_may_leave_from_below_the_margin_but_not_go_further_below() -> None:
+    """From ROOM_PAST_EDGE every move was refused at t = 0 (the start itself below the
+    margin): the robot held where nothing could move it. A move back home, whose margin
+    rises from the start's, is accepted; one further out (yaw 0.12 rad) goes on from the
+    start and is refused where its margin falls under the start's less LEAVING_SLACK of
+    the required (0.29 N)."""
+    checker, planner, limits = _setup("room-4x4x3")
+    every = np.ones(8, dtype=bool)
+    start = checker(np.array(ROOM_PAST_EDGE), every, None)
+    required = PATH_MARGIN_SHARE * checker.required_margin_N
+    assert start.feasible and start.margin_N < required  # the start is below the margin
+    home = checker.path(_request(ROOM_PAST_EDGE, [0, 0, 1.5, 0, 0, 0], limits), planner)
+    assert home.feasible, home.why
+    out = checker.path(_request(ROOM_PAST_EDGE, [0, 0, 1.5, 0, 0, 0.12], limits), planner)
+    assert not out.feasible and out.time_s > 0.0 and "tension margin" in out.why
+    assert out.pose[5] > ROOM_PAST_EDGE[5]
