@@ -210,9 +210,6 @@ class Distribution:
         """The wrench changed at rest: ease to the new distribution (:data:`EASE_S`)."""
         self._ease_offset: np.ndarray | None = None
         """(N,) what the desired tensions are still off the distribution by as they ease."""
-        self._ff_from: np.ndarray | None = None
-        """(N,) the tensions the torque feed-forward eases from, where they are not the
-        desired ones the ease starts at (a pose taken over from measured tensions)."""
         self._ff_offset: np.ndarray | None = None
         self.feedforward_N = self.desired_N
         """(N,) the tensions of the torque feed-forward τ = ρ·t/g: the desired ones, but
@@ -290,8 +287,7 @@ class Distribution:
             offset, ff_offset, decay = self._ease_offset, self._ff_offset, self._ease_decay
             if offset is None:
                 offset = np.where(active, self.desired_N - td.tensions_N, 0.0)
-                ff_from = self.desired_N if self._ff_from is None else self._ff_from
-                ff_offset = np.where(active, ff_from - td.tensions_N, 0.0)
+                ff_offset = np.where(active, self.feedforward_N - td.tensions_N, 0.0)
             self._ease_offset, self._ff_offset = offset * decay, ff_offset * decay
             self._easing = bool(np.abs(self._ease_offset).max() >= EASED_N) or bool(
                 np.abs(self._ff_offset).max() >= EASED_N
@@ -300,7 +296,7 @@ class Distribution:
                 self.desired_N = self._eased(td.tensions_N, self._ease_offset, active)
                 self.feedforward_N = self._eased(td.tensions_N, self._ff_offset, active)
                 return sample
-            self._ease_offset = self._ff_offset = self._ff_from = None
+            self._ease_offset = self._ff_offset = None
             self.desired_N = td.tensions_N
         elif td.feasible:
             self.desired_N = td.tensions_N
@@ -322,9 +318,7 @@ class Distribution:
         cycle takes a pose over: a cable jog left internal forces the distribution does
         not have, 95 N on CoGiRo's c3 after 2 mm of c1, which the snag rule judged at
         once)."""
-        self._ff_from = None
-        if from_N is not None:
-            self._ff_from = self.feedforward_N
+        if from_N is not None:  # the feed-forward eases from where it is
             self.desired_N = np.where(active, np.nan_to_num(from_N), 0.0)
         self._easing, self._ease_offset = True, None
 
