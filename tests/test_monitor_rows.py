@@ -10,9 +10,14 @@ import numpy as np
 import pytest
 
 from gateway.cycle import Cycle
+from gateway.poseframe import PoseFrame
+from gateway.profile.loader import load_profile
+from gateway.robot import RobotModel
+from gateway.safety.limits import MonitorLimits
 from gateway.state import Mode
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
 from simhw.lockstep import Rig
+from tests.conftest import PROFILES
 from tests.cycle_rig import ROOM, run_ready, verdicts, with_control
 
 T_MAX_N = ROOM.tension_limits_N[1]
@@ -204,3 +209,67 @@ def test_the_creep_trend_kept_as_running_sums_is_the_least_squares_slope() -> No
             design = np.column_stack((np.ones_like(times), times))
             slope = np.linalg.lstsq(design, values, rcond=None)[0][1]
             np.testing.assert_allclose(sums.slope(), slope, rtol=0, atol=1e-9 * np.abs(slope).max())
+
+
+def test_the_slope_error_kept_as_running_sums_is_linregress_stderr() -> None:
+    """The standard error of one cable's creep rate from the running sums equals scipy's
+    ``linregress`` stderr of the projected samples (the oracle), to 1e-9 relative, after
+    the window has slid past its first samples (so the removals count too)."""
+    from collections import deque
+
+    from scipy.stats import linregress
+
+    from gateway.safety.creep import _TrendSums
+
+    rng = np.random.default_rng(11)
+    sums, window = _TrendSums(4), deque()
+    weights = rng.normal(size=4)
+    for k in range(1500):
+        t = 0.1 * k + rng.uniform(0.0, 0.01)
+        residual = 1e-3 + 2e-7 * t + rng.normal(0.0, 5e-5, 4)
+        window.append((t, residual))
+        sums.add(t, residual, 1.0)
+        while window[0][0] < t - 60.0:
+            sums.add(*window.popleft(), -1.0)
+    times = np.array([s[0] for s in window])
+    projected = np.array([s[1] for s in window]) @ weights
+    oracle = linregress(times, projected).stderr
+    assert sums.slope_error(weights) == pytest.approx(oracle, rel=1e-9)
+
+
+def _skycam_creep_run(creep_m_per_h: float, seconds: float) -> list:
+    """skycam-4 at home, its creep estimator fed at 10 Hz with ε = creep on sw (from t = 0)
+    plus seeded white noise of 23 µm per cable — what the load cells' noise over
+    EA/L ≈ 13 kN/m makes of the 80 m cables at rest (the estimate of one cable scatters by
+    46 µm, as measured in a lockstep hold). The verdicts in ``seconds``."""
+    from gateway.safety.creep import CreepEstimator
+
+    robot = load_profile(PROFILES / "skycam-4.yaml")
+    model = RobotModel.from_profile(robot)
+    limits = MonitorLimits.from_profile(model)
+    parity = PoseFrame(model).parity(np.array(robot.workspace.home_pose), np.ones(4, bool))
+    creep = CreepEstimator(limits, robot.control.creep_window_s, settle_s=0.0)
+    rng = np.random.default_rng(3)
+    out = []
+    for k in range(round(seconds * 10)):
+        t = 0.1 * k
+        error = rng.normal(0.0, 23e-6, 4)
+        error[0] += creep_m_per_h / 3600.0 * t
+        out += creep.update(t, error, parity)
+    return out
+
+
+def test_a_creep_trend_within_the_noise_is_not_warned() -> None:
+    """No creep, two minutes of noise on skycam-4's cables: no warning (before the
+    significance test, 10 s of samples warned of 5 mm/h on this seed's noise)."""
+    assert _skycam_creep_run(0.0, 120.0) == []
+
+
+def test_a_creep_above_the_noise_is_warned_within_the_window() -> None:
+    """5 mm/h on sw through the same noise (the creep-daily scenario's rate): warned once,
+    naming sw (or a cable the lengths cannot tell from it) within the 60 s window."""
+    found = _skycam_creep_run(5.0e-3, 60.0)
+    assert len(found) == 1, found
+    (warn,) = found
+    assert "sw" in [warn.cable, *warn.values["alike"]], warn.message
+    assert warn.values["rate_mm_per_h"] == pytest.approx(5.0, rel=0.5)

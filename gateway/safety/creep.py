@@ -28,6 +28,15 @@ from numba import njit
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
 
+SIGNIFICANCE = 5.0
+"""A creep is warned only where its rate is this many standard errors of the trend's
+slope (least squares, from the window's scatter about its line). On skycam-4 at rest one
+cable's creep estimate P[:, i]·r/P_ii scatters by 46 µm (load-cell noise over EA/L ≈
+13 kN/m, through the one parity dimension of 4 cables on 3 DoF): after 10 s of samples
+the slope's standard error is 5.8 mm/h, and a 5 mm/h trend of noise passed the 2 mm/h
+limit. One-sided at 5σ a window errs with p ≈ 3e-7: ~2e-5 per hour of rest (one
+independent 60 s window a minute)."""
+
 ALIKE = 0.98
 """A cable whose column explains at least this share of what the best one does is alike:
 the lengths cannot tell their creeps apart at this pose."""
@@ -100,6 +109,10 @@ class CreepEstimator:
         self.since_reference_m[best] = float(parity[:, best] @ total) / parity[best, best]
         if rates[best] <= self.limits.creep_warn_m_per_s[best] or self._warned[best]:
             return []
+        if rates[best] < SIGNIFICANCE * self._sums.slope_error(
+            parity[:, best] / parity[best, best]
+        ):
+            return []
         # a creep is steady: both halves of the window show it (a settling tail decays)
         t = np.array([s[0] for s in self._samples])
         r = np.array([s[1] for s in self._samples])
@@ -138,10 +151,12 @@ class CreepEstimator:
 
 
 class _TrendSums:
-    """Σ1, Στ, Στ², Σr, Στ·r of the samples in a window, τ = t − t₀ (t₀ the first sample's
-    time since the last :meth:`clear`): the least-squares slope of r (N,) over t in O(N)
-    per sample in or out, where building the window's arrays took ~80 µs of a tick. A
-    week at rest (τ ~ 6e5 s, 600 samples) rounds Σ(τ − τ̄)² to ~1e-7 of itself."""
+    """Σ1, Στ, Στ², Σρ, Στ·ρ, Σρρᵀ of the samples in a window, τ = t − t₀ and ρ = r − r₀
+    (t₀, r₀ the first sample since the last :meth:`clear`; the slope does not see the
+    shift, the scatter keeps its digits): the least-squares slope of r (N,) over t and its
+    standard error in O(N²) per sample in or out, where building the window's arrays took
+    ~80 µs of a tick. A week at rest (τ ~ 6e5 s, 600 samples) rounds Σ(τ − τ̄)² to ~1e-7
+    of itself."""
 
     def __init__(self, n: int) -> None:
         self.n = n
@@ -149,26 +164,44 @@ class _TrendSums:
 
     def clear(self) -> None:
         self.origin_s: float | None = None
+        self.origin_r = np.zeros(self.n)
         self.count = 0.0
         self.tau = self.tau2 = 0.0
         self.r = np.zeros(self.n)
         self.tau_r = np.zeros(self.n)
+        self.rr = np.zeros((self.n, self.n))
 
     def add(self, time_s: float, residual: np.ndarray, sign: float) -> None:
         """One sample in (``sign`` +1) or out (−1)."""
         if self.origin_s is None:
-            self.origin_s = time_s
+            self.origin_s, self.origin_r = time_s, residual.copy()
         tau = time_s - self.origin_s
+        rho = residual - self.origin_r
         self.count += sign
         self.tau += sign * tau
         self.tau2 += sign * tau * tau
-        self.r += sign * residual
-        self.tau_r += (sign * tau) * residual
+        self.r += sign * rho
+        self.tau_r += (sign * tau) * rho
+        self.rr += sign * np.outer(rho, rho)
 
     def slope(self) -> np.ndarray:
         """(N,) Σ(τ − τ̄)(r − r̄) / Σ(τ − τ̄)², the same as :func:`_trend` of the samples."""
         spread = self.tau2 - self.tau * self.tau / self.count
         return (self.tau_r - self.tau * self.r / self.count) / spread
+
+    def slope_error(self, weights: np.ndarray) -> float:
+        """Standard error (m/s) of the slope of s = w·r (``weights`` w (N,)): √(σ²/Sττ),
+        σ² = (Sss − b²·Sττ)/(n − 2) the scatter about the line (b its slope), as
+        scipy's ``linregress`` gives it; +inf below three samples."""
+        n = self.count
+        if n < 3:
+            return float("inf")
+        spread = self.tau2 - self.tau * self.tau / n
+        mean_w = float(weights @ self.r)
+        s_ss = float(weights @ self.rr @ weights) - mean_w * mean_w / n
+        b = float(weights @ (self.tau_r - self.tau * self.r / n)) / spread
+        scatter = max(s_ss - b * b * spread, 0.0) / (n - 2)
+        return float(np.sqrt(scatter / spread))
 
 
 @njit(cache=True)
