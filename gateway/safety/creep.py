@@ -70,7 +70,10 @@ class CreepEstimator:
     def restart(self) -> None:
         """Motion or a new reference: the trend starts again (the total is kept), once
         the rest after it has lasted ``settle_s`` (the servos' integrators and the tension
-        loop settle for seconds after a move: a decaying tail, not a creep)."""
+        loop settle for seconds after a move: a decaying tail, not a creep). Called on
+        every tick of a motion: a no-op once restarted."""
+        if self._next_s is None:
+            return
         self._samples.clear()
         self._sums.clear()
         self._next_s = None
