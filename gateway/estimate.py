@@ -416,7 +416,8 @@ class Estimator:
         stop). Fused only with every cable active and a converged FK; an equilibrium
         beyond what the lengths allow (a load the wrench lacks) leaves the FK pose."""
         fusion, fk, out = self.fusion, self.fk, self.platform_pose
-        if not (hanging and fusion.fuses and fk is not None and fk.converged and active.all()):
+        every = np.count_nonzero(active) == active.size  # ndarray.all costs 1 µs
+        if not (hanging and fusion.fuses and fk is not None and fk.converged and every):
             self._correction[:] = 0.0
             self._column = -1
             out[:] = self.pose

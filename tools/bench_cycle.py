@@ -4,7 +4,10 @@ Lockstep against the in-process emulator: the robot is pretensioned, then moves 
 forth 0.05 m (along x, or the first position axis and direction it accepts) at 0.1 m/s for
 the given simulated time. ``exchange`` includes the
 emulated drives answering on the in-process wires (their CPU runs inside the await);
-``compute`` is the whole tick and ``gateway_us`` the tick without the exchange.
+``compute`` is the whole tick and ``gateway_us`` the tick without the exchange. The moves'
+path checks run in the worker process, as in the daemon: inline they ran inside a tick's
+await (10–60 ms) and left the next 3–5 ticks 2–3× slower on cold caches, which at one
+move per 0.7 s was most of the p99.
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ def bench_cycle(robot: Robot, seconds: float = 4.0, seed: int = 1) -> dict:
         rig = await Rig.start(robot, seed, start_up=False)
         try:
             cycle, task = await ready_cycle(rig)
+            await asyncio.get_running_loop().run_in_executor(None, cycle.paths.start_worker)
             gc.collect()
             gc.freeze()
             start = cycle.timing.count

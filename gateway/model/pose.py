@@ -33,7 +33,7 @@ class MotionPattern(StrEnum):
     @property
     def dof(self) -> int:
         """Number of pose coordinates = rows of the structure matrix A^T."""
-        return _DOF[self.value]
+        return _DOF[self]  # a StrEnum hashes as its value (Enum.value is a slow descriptor)
 
     @property
     def rotates(self) -> bool:
