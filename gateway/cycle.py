@@ -462,9 +462,11 @@ class Cycle:
         if motion.pose_mode:
             if motion.plan is None:
                 return
+            # a tick ahead: where this tick's guard stopped too late, the next one's
+            # stop would rest past the contour (room's yaw: 1.3 N where 5 N is kept)
             if (
                 self.mode is Mode.JOGGING
-                and motion.why_not(motion.rest_pose(), self.active) is not None
+                and motion.why_not(motion.rest_pose(self.period_s), self.active) is not None
             ):
                 self.begin_stop("jog would leave the WFW", Mode.HOLDING)
             if motion.plan.done(t_next) and self.mode is not Mode.JOGGING:

@@ -214,11 +214,14 @@ class Motion:
             rate, pose_moving, STILL_M_S, now_s, SETTLE_S, self._moving_until_s, self._still
         )
 
-    def rest_pose(self) -> np.ndarray:
-        """The pose (dof,) an immediate stop would rest at."""
-        stop = self.pose_planner.to_velocity(
-            self.pose_cmd, np.zeros(self.dof), self.pose_limits, 0.0
-        )
+    def rest_pose(self, ahead_s: float = 0.0) -> np.ndarray:
+        """The pose (dof,) a stop would rest at, begun ``ahead_s`` later on the running
+        plan (a jog still accelerating moves its rest pose by more than q̇·T a tick: its
+        stopping distance grows too)."""
+        state = self.pose_cmd
+        if ahead_s > 0.0 and self.plan is not None:
+            state = self.plan.at(self.cmd_s + ahead_s)
+        stop = self.pose_planner.to_velocity(state, np.zeros(self.dof), self.pose_limits, 0.0)
         return stop.at(stop.duration_s).position
 
     # ---- commands ---------------------------------------------------------------------

@@ -420,6 +420,34 @@ def test_the_internal_force_a_cable_jog_left_eases_out_after_it_without_a_snag()
     run_ready(body, seed=5, robot=load_profile(PROFILES / "ipanema1.yaml"))
 
 
+def test_a_pose_jog_the_workspace_guard_stops_rests_inside_the_accepted_workspace() -> None:
+    """room, yaw jogged at its 0.5 rad/s limit with dead-man renewals every 0.1 s: the
+    guard stops it where a stop begun a tick later would rest outside the accepted
+    workspace, so the platform rests inside it (checked after the guard had stopped it
+    at 1.3 N of margin where a target keeps 5 N: every move from there was refused at
+    t = 0), a renewal the other way is taken, and no verdict is raised."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        stopped = None
+        for _ in range(20):
+            reply = await cycle.command("jog", {"axis": "c", "velocity": 0.5})
+            await asyncio.sleep(0.1)
+            stopped = [e.message for e in cycle.events if "jog would leave" in e.message]
+            if stopped or not reply.ok:
+                break
+        assert stopped, "the jog never reached the guard"
+        while cycle.mode is not Mode.HOLDING:
+            await asyncio.sleep(cycle.period_s)
+        rest = cycle.pose_cmd.position
+        assert 0.05 < rest[5] < 0.2, rest
+        assert cycle.motion.why_not(rest, cycle.active) is None
+        assert (await cycle.command("jog", {"axis": "c", "velocity": -0.1})).ok
+        await asyncio.sleep(0.2)
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+
+    run_ready(body)
+
+
 def test_a_tick_names_its_root_cause_first_and_repeats_no_consequence() -> None:
     """One tick raises slack w3 and slip w3 (the slip slackened it): the slip opens the
     cause, the slack is its labelled consequence; the same slack again is not reported."""
