@@ -462,13 +462,10 @@ class Cycle:
         if motion.pose_mode:
             if motion.plan is None:
                 return
-            # a tick ahead: where this tick's guard stopped too late, the next one's
-            # stop would rest past the contour (room's yaw: 1.3 N where 5 N is kept)
-            if (
-                self.mode is Mode.JOGGING
-                and motion.why_not(motion.rest_pose(self.period_s), self.active) is not None
-            ):
-                self.begin_stop("jog would leave the WFW", Mode.HOLDING)
+            if self.mode is Mode.JOGGING:
+                why = motion.jog_guard(self.active)
+                if why is not None:
+                    self.begin_stop(f"jog would leave the accepted workspace: {why}", Mode.HOLDING)
             if motion.plan.done(t_next) and self.mode is not Mode.JOGGING:
                 motion.plan = None
                 if self.mode in (Mode.MOVING, Mode.STOPPING):

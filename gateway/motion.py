@@ -70,6 +70,9 @@ class Motion:
             np.array([x.acceleration_m_s2 for x in winch]),
             np.array([x.jerk_m_s3 for x in winch]),
         )
+        ws = self.robot.workspace
+        self._bounds = np.array([*(ws.bounds_m or ()), *(ws.angle_bounds_rad or ())], float)
+        """(dof, 2) [min, max] per pose coordinate that moves and jogs stay inside."""
         self.pose_planner, self.cable_planner = Planner(dof), Planner(n)
         self.pose_mode = False
         self.pose_cmd = Sample(model.home_pose.copy(), np.zeros(dof), np.zeros(dof))
@@ -226,6 +229,36 @@ class Motion:
 
     # ---- commands ---------------------------------------------------------------------
 
+    def outside_bounds(self, pose: np.ndarray) -> str | None:
+        """Which coordinate of ``pose`` (dof,) is outside ``workspace.bounds_m`` /
+        ``angle_bounds_rad``, with its value and bound; None inside."""
+        dim = self.model.pattern.dim
+        names = self.model.pattern.pose_names
+        for k, (lo, hi) in enumerate(self._bounds):
+            if not lo <= pose[k] <= hi:
+                field, unit = ("bounds_m", "m") if k < dim else ("angle_bounds_rad", "rad")
+                return (
+                    f"pose[{k}] ({names[k]}) = {pose[k]:.4g} {unit} outside workspace."
+                    f"{field}[{k - (0 if k < dim else dim)}] [{lo:g}, {hi:g}] {unit}"
+                )
+        return None
+
+    def jog_guard(self, active: np.ndarray) -> str | None:
+        """Why a pose jog must stop now: a stop begun a tick later would rest outside the
+        bounds (and further out than the command is: a jog back in goes on) or outside
+        the accepted workspace (a jog still accelerating moves its rest pose by more than
+        q̇·T a tick; stopped a tick late, room's yaw rested at 2.4 N where 2.9 N is kept)."""
+        rest = self.rest_pose(self.period_s)
+        out = self.outside_bounds(rest)
+        if out is not None and self._beyond(rest) > self._beyond(self.pose_cmd.position):
+            return out
+        return self.why_not(rest, active)
+
+    def _beyond(self, pose: np.ndarray) -> float:
+        """Σ over coordinates of how far ``pose`` (dof,) is outside its bounds (m + rad)."""
+        lo, hi = self._bounds[:, 0], self._bounds[:, 1]
+        return float(np.sum(np.maximum(lo - pose, 0.0) + np.maximum(pose - hi, 0.0)))
+
     def why_not(self, pose: np.ndarray, active: np.ndarray) -> str | None:
         """Why ``pose`` (dof,) is outside the accepted workspace of the ``active`` cables
         (with the declared payload)."""
@@ -287,13 +320,9 @@ class Motion:
                 f"move_to: pose has {target.size} numbers, the {self.model.pattern.value} "
                 f"pattern has {self.dof}"
             )
-        bounds = self.robot.workspace.bounds_m
-        for k, (lo, hi) in enumerate(bounds or ()):
-            if not lo <= target[k] <= hi:
-                return (
-                    f"move_to: pose[{k}] = {target[k]:g} m outside the workspace bounds "
-                    f"[{lo:g}, {hi:g}] m"
-                )
+        out = self.outside_bounds(target)
+        if out is not None:
+            return f"move_to: {out}"
         full, dim = self.pose_limits, self.model.pattern.dim
         scale, scale_a = np.ones(self.dof), np.ones(self.dof)
         linear, angular = slice(0, dim), slice(dim, None)

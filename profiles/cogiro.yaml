@@ -45,6 +45,9 @@ can:
 workspace:
   home_pose: [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]
   bounds_m: [[-5.0, 5.0], [-3.5, 3.5], [0.8, 4.0]]
+  # the crossed cable pairs come within 50 mm of each other at b = ±0.46 rad and
+  # c = ±0.72 rad about home (the WFW does not see it; the default ±0.5 rad would)
+  angle_bounds_rad: [[-0.35, 0.35], [-0.35, 0.35], [-0.35, 0.35]]
 control:
   # ±3 mm of anchor error on these ~200 kN/m cables is ±600 N off plan: the tension loop
   # pays each cable out or in by up to 2 cm (time constant ~ 1/(gain·k) ≈ 50 ms)

@@ -53,7 +53,12 @@ def test_bad_commands_are_refused_and_the_cycle_keeps_ticking() -> None:
         bad = {
             "pose.0: Input should be a finite number": {"pose": [float("nan"), *home[1:]]},
             "has 3 numbers": {"pose": home[:3]},
-            "outside the workspace bounds [0.2, 2.8] m": {"pose": [*home[:2], 3.5, *home[3:]]},
+            "pose[2] (z) = 3.5 m outside workspace.bounds_m[2] [0.2, 2.8] m": {
+                "pose": [*home[:2], 3.5, *home[3:]]
+            },
+            "pose[5] (c) = 0.6 rad outside workspace.angle_bounds_rad[2] [-0.5, 0.5] rad": {
+                "pose": [*home[:5], 0.6]
+            },
             "max_velocity = 50 above the profile limit 0.5": {"pose": home, "max_velocity": 50},
             "max_velocity: Input should be greater than 0": {"pose": home, "max_velocity": -1},
             "speed: Extra inputs are not permitted": {"pose": home, "speed": 1},
@@ -446,6 +451,32 @@ def test_a_pose_jog_the_workspace_guard_stops_rests_inside_the_accepted_workspac
         assert [e.message for e in cycle.events if e.verdict is not None] == []
 
     run_ready(body)
+
+
+def test_a_pose_jog_stops_inside_the_angle_bounds_and_jogs_back() -> None:
+    """CoGiRo's yaw jogged at 0.5 rad/s with renewals: every pose to 3 rad is
+    wrench-feasible (its crossed cables pass through each other on the way), so the WFW
+    guard never stopped it; the profile's ±0.35 rad angle bounds do, with the platform at
+    rest inside them, the field named; the jog back in is taken."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        for _ in range(20):
+            assert (await cycle.command("jog", {"axis": "c", "velocity": 0.5})).ok
+            await asyncio.sleep(0.1)
+            if cycle.mode is not Mode.JOGGING:
+                break
+        (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
+        assert "workspace.angle_bounds_rad[2] [-0.35, 0.35] rad" in why, why
+        while cycle.mode is not Mode.HOLDING:
+            await asyncio.sleep(cycle.period_s)
+        rest = cycle.pose_cmd.position[5]
+        assert 0.3 < rest <= 0.35
+        assert (await cycle.command("jog", {"axis": "c", "velocity": -0.2})).ok
+        await asyncio.sleep(0.3)
+        assert cycle.mode is Mode.JOGGING and cycle.pose_cmd.position[5] < rest - 0.01
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+
+    run_ready(body, robot=load_profile(PROFILES / "cogiro.yaml"))
 
 
 def test_a_tick_names_its_root_cause_first_and_repeats_no_consequence() -> None:

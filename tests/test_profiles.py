@@ -62,6 +62,13 @@ def test_minimal_profile_loads_with_defaults(tmp_path: Path) -> None:
     assert physical_issues(RobotModel.from_profile(robot)) == []
 
 
+def test_angle_bounds_default_to_half_a_radian_about_home(tmp_path: Path) -> None:
+    robot = load_profile(
+        write(tmp_path, MINIMAL + "workspace: {home_pose: [0, 0, 1, 0, 0.1, 0]}\n")
+    )
+    assert robot.workspace.angle_bounds_rad == [[-0.5, 0.5], [-0.4, 0.6], [-0.5, 0.5]]
+
+
 def test_minimal_planar_profile_defaults_gravity_in_the_plane(tmp_path: Path) -> None:
     text = textwrap.dedent("""\
         name: p
@@ -233,6 +240,18 @@ BAD = [
         "extrapolation on odrive",
         MINIMAL + "can: {protocol: odrive, extrapolation_s: 0.05}\n",
         "extrapolation_s: 0.05 s with protocol odrive: an ODrive holds its last input position",
+    ),
+    (
+        "angle bounds count",
+        MINIMAL + "workspace: {angle_bounds_rad: [[-0.3, 0.3], [-0.3, 0.3]]}\n",
+        "workspace.angle_bounds_rad (line 17): expected 3 [min, max] pairs, got 2",
+    ),
+    (
+        "home outside the angle bounds",
+        MINIMAL
+        + "workspace: {home_pose: [0, 0, 1, 0, 0, 0.4], "
+        + "angle_bounds_rad: [[-0.3, 0.3], [-0.3, 0.3], [-0.3, 0.3]]}\n",
+        "workspace.angle_bounds_rad[2] (line 17): the home pose's 0.4 must be inside [min, max]",
     ),
 ]
 

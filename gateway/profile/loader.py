@@ -23,7 +23,7 @@ from gateway.profile.issues import (
     nearest_line,
     pydantic_issues,
 )
-from gateway.profile.schema import Cable, CableCan, Robot, ZenohSettings
+from gateway.profile.schema import DEFAULT_ANGLE_BOUND_RAD, Cable, CableCan, Robot, ZenohSettings
 
 
 def _expect_len(issues: list[Issue], path: str, value: list[Any] | None, n: int) -> None:
@@ -124,21 +124,41 @@ def structural_issues(robot: Robot) -> list[Issue]:
         )
     else:
         _expect_len(issues, "workspace.moment_range_Nm", ws.moment_range_Nm, n_moments)
-    if ws.bounds_m is not None:
-        if len(ws.bounds_m) != dim:
+    _check_bounds(issues, "workspace.bounds_m", ws.bounds_m, dim, ws.home_pose, 0)
+    _check_bounds(
+        issues, "workspace.angle_bounds_rad", ws.angle_bounds_rad, dof - dim, ws.home_pose, dim
+    )
+    return issues
+
+
+def _check_bounds(
+    issues: list[Issue],
+    path: str,
+    bounds: list[list[float]] | None,
+    count: int,
+    home: list[float] | None,
+    first: int,
+) -> None:
+    """``count`` [min, max] pairs with min < max, the home pose's coordinates ``first`` …
+    inside them."""
+    if bounds is None:
+        return
+    if len(bounds) != count:
+        issues.append(Issue(path, f"expected {count} [min, max] pairs, got {len(bounds)}", bounds))
+        return
+    for k, pair in enumerate(bounds):
+        if len(pair) != 2 or pair[0] >= pair[1]:
+            issues.append(Issue(f"{path}[{k}]", "expected [min, max], min < max", pair))
+        elif (
+            home is not None and len(home) > first + k and not pair[0] <= home[first + k] <= pair[1]
+        ):
             issues.append(
                 Issue(
-                    "workspace.bounds_m",
-                    f"expected {dim} [min, max] pairs, got {len(ws.bounds_m)}",
-                    ws.bounds_m,
+                    f"{path}[{k}]",
+                    f"the home pose's {home[first + k]:g} must be inside [min, max]",
+                    pair,
                 )
             )
-        for k, pair in enumerate(ws.bounds_m):
-            if len(pair) != 2 or pair[0] >= pair[1]:
-                issues.append(
-                    Issue(f"workspace.bounds_m[{k}]", "expected [min, max], min < max", pair)
-                )
-    return issues
 
 
 def _placed_can(robot: Robot, cable: Cable, i: int) -> CableCan:
@@ -177,6 +197,9 @@ def _resolve(robot: Robot) -> Robot:
     bounds = ws.bounds_m or [
         [float(lo), float(hi)] for lo, hi in zip(anchors.min(0), anchors.max(0), strict=True)
     ]
+    angle_bounds = ws.angle_bounds_rad or [
+        [a - DEFAULT_ANGLE_BOUND_RAD, a + DEFAULT_ANGLE_BOUND_RAD] for a in home[dim:]
+    ]
     n_moments = {MotionPattern.P3R3T: 3, MotionPattern.P1R2T: 1}.get(pattern, 0)
     workspace = ws.model_copy(
         update={
@@ -184,6 +207,7 @@ def _resolve(robot: Robot) -> Robot:
             "force_range_N": ws.force_range_N or [0.0] * dim,
             "moment_range_Nm": ws.moment_range_Nm or [0.0] * n_moments,
             "bounds_m": bounds,
+            "angle_bounds_rad": angle_bounds,
         }
     )
     return robot.model_copy(

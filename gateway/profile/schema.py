@@ -259,6 +259,12 @@ class Control(Strict):
     """Time over which the creep estimate fits the trend of each cable's length error."""
 
 
+DEFAULT_ANGLE_BOUND_RAD = 0.5
+"""± this about the home orientation per angle where a profile sets no angle bounds (29°:
+the cable pairs of the shipped 6-DoF profiles stay ≥ 0.1 m apart to ±0.5 rad on one axis,
+except CoGiRo's crossed pairs, which its profile bounds tighter)."""
+
+
 class Workspace(Strict):
     """Pose and wrench set for the wrench-feasible workspace (WFW) checks."""
 
@@ -271,7 +277,13 @@ class Workspace(Strict):
     moment_range_Nm: list[NonNegative] | None = None
     """± half-widths of an external moment box (3R3T: 3, 1R2T: 1)."""
     bounds_m: list[list[float]] | None = None
-    """[[min, max], ...] per position axis for workspace maps; default the anchor box."""
+    """[[min, max], ...] per position axis: moves and jogs stay inside (and workspace
+    maps cover it); default the anchor box."""
+    angle_bounds_rad: list[list[float]] | None = None
+    """[[min, max], ...] per rotation angle (a, b, c; 1R2T: c): moves and jogs stay
+    inside. The WFW alone does not bound them: CoGiRo's yaw jogged to 3 rad with every pose
+    wrench-feasible, its cables crossing on the way (no interference check yet). Default
+    ± :data:`DEFAULT_ANGLE_BOUND_RAD` about the home orientation."""
     min_held_stiffness: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.02
     """A target's slowest held mode may be no less stiff than this share of the home
     pose's (frequency ratio √0.02 = 0.14; :mod:`gateway.model.heldmode`): nearer a
