@@ -103,20 +103,23 @@ def draw_targets(
 ) -> list[np.ndarray]:
     """``count`` poses (dof,) the cycle accepts as targets (its own checker: wrench-feasible
     for the whole wrench set, with the required margin): positions uniform in the workspace
-    bounds, angles uniform within ±max_angle_rad of home; candidates it would refuse are
-    drawn again. Drawn before the cycle runs (thousands of checks would stall a real-time
-    loop)."""
+    bounds, angles uniform within ±max_angle_rad of home and the angle bounds; candidates it
+    would refuse are drawn again. Drawn before the cycle runs (thousands of checks would
+    stall a real-time loop)."""
     model = RobotModel.from_profile(robot)
     checker = PoseChecker(model)
     everyone = np.ones(model.n_cables, dtype=bool)
     home = model.home_pose
     dim = model.pattern.dim
     bounds = np.array(robot.workspace.bounds_m, dtype=float)
+    angles = np.array(robot.workspace.angle_bounds_rad, dtype=float).reshape(-1, 2)
+    low = np.maximum(home[dim:] - max_angle_rad, angles[:, 0])
+    high = np.minimum(home[dim:] + max_angle_rad, angles[:, 1])
     out: list[np.ndarray] = []
     for _ in range(1000 * count):
         pose = home.copy()
         pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
-        pose[dim:] += rng.uniform(-max_angle_rad, max_angle_rad, home.size - dim)
+        pose[dim:] = rng.uniform(low, high)
         if checker.why_not_target(pose, everyone) is None:
             out.append(pose)
             if len(out) == count:
