@@ -159,6 +159,15 @@ def test_homing_where_the_lengths_cannot_fix_the_pose_is_refused_before_any_moti
         commission(robot, "home", seed=1)
 
 
+def test_homing_whose_fit_knows_the_pose_no_better_than_the_box_references_nothing() -> None:
+    """SkyCam with 1 m excursions: the design passes (condition 4e4), the fit converges to
+    5.5 µm rms, and its pose was 0.74 m off in z at σ_z = 0.21 m; the result is refused
+    (3σ against the ±0.1 m homing box) instead of referenced."""
+    robot = robot_for("skycam-4", 200, excursion_m=1.0)
+    with pytest.raises(CommissionError, match=r"z uncertain to ±0\.\d+ m \(3σ\), wider than"):
+        commission(robot, "home", seed=1)
+
+
 def test_procedures_refuse_bad_requests_and_stop_on_command() -> None:
     robot = on_inproc_buses(robot_for("ipanema1", 250))
 
