@@ -17,6 +17,7 @@ import numpy as np
 from drivers.bus import BusEvent
 from drivers.driver import DriveEvent, Feedback
 from drivers.protocol.cia402 import PowerState
+from gateway.safety.kernels import comms_counts
 from gateway.safety.verdict import Severity, Verdict
 
 _FAULT_KINDS = {"heartbeat_lost", "emcy", "state_timeout"}
@@ -56,7 +57,7 @@ class CommsMonitor:
         for e in bus_events:
             severity = Severity.FAULT if e.kind == "bus_off" else Severity.WARN
             out.append(Verdict(e.kind, severity, None, f"bus {e.bus}: {e.detail}", now))
-        missing = feedback.fresh.size - int(np.count_nonzero(feedback.fresh))
+        missing, faulty = comms_counts(feedback.fresh, feedback.state, _FAULT, _FAULT_REACTION)
         if missing or self._counting:
             self._missing = np.where(feedback.fresh, 0, self._missing + 1)
             self._counting = missing > 0
@@ -64,8 +65,8 @@ class CommsMonitor:
             self.ticks_with_missing += missing > 0
             due = (self._missing >= self.fault_ticks) & ~self._faulted
             out += self._missing_verdicts(feedback, due.nonzero()[0])
-        fault_state = (feedback.state == _FAULT) | (feedback.state == _FAULT_REACTION)
-        if np.count_nonzero(fault_state):
+        if faulty:
+            fault_state = (feedback.state == _FAULT) | (feedback.state == _FAULT_REACTION)
             out += self._drive_fault_verdicts(feedback, (fault_state & ~self._faulted).nonzero()[0])
         return out
 

@@ -200,6 +200,19 @@ def encoder_gap(
     return count
 
 
+@njit(cache=True)
+def comms_counts(
+    fresh: np.ndarray, state: np.ndarray, fault: int, reacting: int
+) -> tuple[int, int]:
+    """(axes without a fresh frame, axes whose CiA 402 ``state`` (M,) is ``fault`` or
+    ``reacting``) of this tick (``fresh`` (M,))."""
+    missing = faulty = 0
+    for k in range(fresh.shape[0]):
+        missing += not fresh[k]
+        faulty += state[k] == fault or state[k] == reacting
+    return missing, faulty
+
+
 def load(n: int) -> None:
     """Compile or load every kernel here for N cables with the types the monitors pass
     (float64 views, bool masks, int64 counters): numba compiles on a kernel's first call
@@ -230,3 +243,4 @@ def load(n: int) -> None:
     excess(trusted, zeros, watch, zeros, zeros.copy(), mask.copy())
     groove_error(zeros, zeros, zeros, zeros, zeros, mask, zeros, zeros.copy(), mask.copy())
     encoder_gap(zeros, zeros, zeros, mask, mask, zeros, zeros.copy(), mask.copy())
+    comms_counts(mask, np.zeros(n, dtype=np.int8), 0, 0)
