@@ -49,7 +49,7 @@ from gateway.procedures.pretension import Locating, Pretension
 from gateway.procedures.runner import ProcedureRunner
 from gateway.profile.canplan import answer_window_s
 from gateway.profile.schema import Robot
-from gateway.records import STAGES, Event, Outbox, TickRecord, Timing
+from gateway.records import Event, Outbox, TickRecord, Timing
 from gateway.robot import RobotModel
 from gateway.safety.comms import CommsMonitor, missing_fault_ticks
 from gateway.safety.limits import MonitorLimits
@@ -364,11 +364,7 @@ class Cycle:
             )
         self._write_setpoints()
         t6 = time.perf_counter()
-        durations = dict(
-            zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5), strict=False)
-        )
-        durations["compute"] = t6 - t0
-        self.timing.add(durations)
+        self.timing.add((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6 - t0))
         self.ticks += 1
         plan = motion.plan
         record = TickRecord(

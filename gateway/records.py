@@ -57,12 +57,14 @@ class Timing:
     count: int = 0
 
     def __post_init__(self) -> None:
-        self.stages = {name: np.zeros(self.history) for name in (*STAGES, "compute")}
+        names = (*STAGES, "compute")
+        self._table = np.zeros((self.history, len(names)))
+        self.stages = {name: self._table[:, j] for j, name in enumerate(names)}
+        """Each stage's column of the table (views: one row written a tick)."""
 
-    def add(self, durations: dict[str, float]) -> None:
-        k = self.count % self.history
-        for name, value in durations.items():
-            self.stages[name][k] = value
+    def add(self, durations: tuple[float, ...]) -> None:
+        """One tick's durations (s): the :data:`STAGES` in order, then the whole tick."""
+        self._table[self.count % self.history] = durations
         self.count += 1
 
     def last(self, stage: str) -> float:
