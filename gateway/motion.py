@@ -71,7 +71,8 @@ class Motion:
             np.array([x.jerk_m_s3 for x in winch]),
         )
         ws = self.robot.workspace
-        self._bounds = np.array([*(ws.bounds_m or ()), *(ws.angle_bounds_rad or ())], float)
+        bounds = [*(ws.bounds_m or ()), *(ws.angle_bounds_rad or ())]
+        self._bounds = np.array(bounds, dtype=float).reshape(-1, 2)
         """(dof, 2) [min, max] per pose coordinate that moves and jogs stay inside."""
         self.pose_planner, self.cable_planner = Planner(dof), Planner(n)
         self.pose_mode = False
@@ -246,8 +247,8 @@ class Motion:
     def jog_guard(self, active: np.ndarray) -> str | None:
         """Why a pose jog must stop now: a stop begun a tick later would rest outside the
         bounds (and further out than the command is: a jog back in goes on) or outside
-        the accepted workspace (a jog still accelerating moves its rest pose by more than
-        q̇·T a tick; stopped a tick late, room's yaw rested at 2.4 N where 2.9 N is kept)."""
+        the accepted workspace (stopped a tick late, room's yaw rested at 2.4 N of margin
+        where 2.9 N is kept)."""
         rest = self.rest_pose(self.period_s)
         out = self.outside_bounds(rest)
         if out is not None and self._beyond(rest) > self._beyond(self.pose_cmd.position):
