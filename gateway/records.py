@@ -48,6 +48,10 @@ class TickRecord(NamedTuple):
     lateness_s: float
 
 
+RECENT_TICKS = 2048
+"""The ticks the live diagnostics summarise (2 s at 1 kHz, 10 s at 200 Hz)."""
+
+
 @dataclass
 class Timing:
     """Per-stage durations (s) of the last ``history`` ticks."""
@@ -79,9 +83,38 @@ class Timing:
         at = np.arange(self.count - n, self.count) % self.history
         return self.stages[stage][at]
 
-    def stats_us(self) -> dict[str, dict[str, float]]:
-        n = min(self.count, self.history)
-        return {name: summary_us(values[:n]) for name, values in self.stages.items()}
+    def stats_us(self, last: int = RECENT_TICKS) -> dict[str, dict[str, float]]:
+        """{stage: {median_us, p99_us, max_us}} of the last ``last`` ticks, in one partition
+        of their rows (linear interpolation, as ``np.percentile``). The diagnostics ask once
+        a second from the cycle's own loop: over the whole history (100,000 ticks) it took
+        20–26 ms, and the daemon overran every second once it had run a few minutes
+        (skycam at 200 Hz: 168 overruns in 5 min at rest); 2048 ticks take ~0.4 ms."""
+        n = min(self.count, self.history, last)
+        if n == 0:
+            return {name: summary_us(np.zeros(0)) for name in self.stages}
+        first = (self.count - n) % self.history
+        rows = (
+            self._table[first : first + n]
+            if first + n <= self.history
+            else np.concatenate((self._table[first:], self._table[: first + n - self.history]))
+        )
+        window = np.ascontiguousarray(rows.T)  # (stages, n)
+        spots = [((n - 1) * q, int((n - 1) * q)) for q in (0.5, 0.99)]
+        kth = sorted({k for _, i in spots for k in (i, min(i + 1, n - 1))})
+        ordered = np.partition(window, kth, axis=1)
+        median, p99 = (
+            ordered[:, i] + (pos - i) * (ordered[:, min(i + 1, n - 1)] - ordered[:, i])
+            for pos, i in spots
+        )
+        top = window.max(axis=1)
+        return {
+            name: {
+                "median_us": round(float(median[j]) * 1e6, 2),
+                "p99_us": round(float(p99[j]) * 1e6, 2),
+                "max_us": round(float(top[j]) * 1e6, 2),
+            }
+            for j, name in enumerate(self.stages)
+        }
 
 
 class Outbox:

@@ -8,7 +8,8 @@
            verdict: null | {rule, severity (ok | warn | fault), cable, values,
                             cause: null | the fault it is a consequence of}}
 ``diag/cycle`` {version, robot, ticks, overruns, dropped_records, missed_frames,
-           dropped_telemetry, timing: {stage: {median_us, p99_us, max_us}}}
+           dropped_telemetry, timing: {stage: {median_us, p99_us, max_us}} of the last
+           2048 ticks}
 ``info`` (a queryable) {version, robot, rate_hz, pose_names, cables: [{name, t_min_N,
            t_max_N}]}
 Command replies: ``{"ok": true, "result": {...}}`` or ``{"ok": false, "error": "..."}``.
