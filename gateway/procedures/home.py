@@ -353,30 +353,6 @@ class Retension(Home):
         self._in_use = ctx.unstretched_m - ctx.drum_length_m
         return super().start(ctx)
 
-    def _vague(self, fit: Fit) -> str | None:
-        """Why the fit's pose is no better known than the homing box it started from: a
-        coordinate's 3σ (the fit's covariance from its residuals) wider than
-        ``commissioning.homing_box_m`` / ``homing_box_rad``. SkyCam's 80 m cables homed
-        with 1 m excursions fitted 5.5 µm rms and put z 0.74 m off, at σ_z = 0.21 m: the
-        lengths trade a height change against the four offsets almost exactly."""
-        c, dim = self.commissioning, self.model.pattern.dim
-        last = self.count - 1
-        for k, axis in enumerate(self.model.pattern.pose_names):
-            spread = 3.0 * fit.std[f"pose{last}.{axis}"]
-            box, field, unit = (
-                (c.homing_box_m, "homing_box_m", "m")
-                if k < dim
-                else (c.homing_box_rad, "homing_box_rad", "rad")
-            )
-            if not spread <= box:
-                return (
-                    f"the fit leaves {axis} uncertain to ±{spread:.3g} {unit} (3σ), wider "
-                    f"than commissioning.{field} ±{box:g} {unit}: these excursions "
-                    f"(commissioning.excursion_m {c.excursion_m:g} m) do not fix the pose on "
-                    f"this robot; nothing was referenced"
-                )
-        return None
-
     def summary(self, fit: Fit, report: dict[str, Any]) -> str:
         creep = max(report["creep_m"].values(), key=abs)
         text = f"{super().summary(fit, report)}; creep up to {creep * 1e3:.2f} mm"
