@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gateway.safety.verdict import Verdict
-from gateway.stats import summary_us
+from gateway.stats import summaries_us
 
 STAGES = ("exchange", "fk", "monitors", "trajectory", "td", "encode")
 
@@ -84,37 +84,19 @@ class Timing:
         return self.stages[stage][at]
 
     def stats_us(self, last: int = RECENT_TICKS) -> dict[str, dict[str, float]]:
-        """{stage: {median_us, p99_us, max_us}} of the last ``last`` ticks, in one partition
-        of their rows (linear interpolation, as ``np.percentile``). The diagnostics ask once
+        """{stage: {median_us, p99_us, max_us}} of the last ``last`` ticks
+        (:func:`~gateway.stats.summaries_us` of their rows). The diagnostics ask once
         a second from the cycle's own loop: over the whole history (100,000 ticks) it took
         20–26 ms, and the daemon overran every second once it had run a few minutes
         (skycam at 200 Hz: 168 overruns in 5 min at rest); 2048 ticks take ~0.4 ms."""
         n = min(self.count, self.history, last)
-        if n == 0:
-            return {name: summary_us(np.zeros(0)) for name in self.stages}
         first = (self.count - n) % self.history
         rows = (
             self._table[first : first + n]
             if first + n <= self.history
             else np.concatenate((self._table[first:], self._table[: first + n - self.history]))
         )
-        window = np.ascontiguousarray(rows.T)  # (stages, n)
-        spots = [((n - 1) * q, int((n - 1) * q)) for q in (0.5, 0.99)]
-        kth = sorted({k for _, i in spots for k in (i, min(i + 1, n - 1))})
-        ordered = np.partition(window, kth, axis=1)
-        median, p99 = (
-            ordered[:, i] + (pos - i) * (ordered[:, min(i + 1, n - 1)] - ordered[:, i])
-            for pos, i in spots
-        )
-        top = window.max(axis=1)
-        return {
-            name: {
-                "median_us": round(float(median[j]) * 1e6, 2),
-                "p99_us": round(float(p99[j]) * 1e6, 2),
-                "max_us": round(float(top[j]) * 1e6, 2),
-            }
-            for j, name in enumerate(self.stages)
-        }
+        return dict(zip(self.stages, summaries_us(rows.T), strict=True))
 
 
 class Outbox:

@@ -7,7 +7,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gateway.records import STAGES, Timing
-from gateway.stats import summary_us
 
 
 @settings(max_examples=60, deadline=None)
@@ -16,8 +15,8 @@ def test_the_recent_stats_are_numpys_percentiles_of_the_last_ticks(
     count: int, last: int, seed: int
 ) -> None:
     """Ticks written into a 250-row ring (wrapping for count > 250): the stats of the last
-    ``last`` equal ``np.median``/``np.percentile(99)``/max of those ticks (the oracle,
-    :func:`summary_us`) for every stage."""
+    ``last`` equal numpy's ``median``/``percentile(99)``/``max`` of those ticks (the
+    oracle) for every stage."""
     rng = np.random.default_rng(seed)
     timing, written = Timing(history=250), []
     for _ in range(count):
@@ -27,7 +26,12 @@ def test_the_recent_stats_are_numpys_percentiles_of_the_last_ticks(
     kept = np.array(written[-min(last, 250) :])
     stats = timing.stats_us(last)
     for j, name in enumerate((*STAGES, "compute")):
-        oracle = summary_us(kept[:, j])
+        us = kept[:, j] * 1e6
+        oracle = {
+            "median_us": round(float(np.median(us)), 2),
+            "p99_us": round(float(np.percentile(us, 99)), 2),
+            "max_us": round(float(us.max()), 2),
+        }
         for key, value in oracle.items():
             assert stats[name][key] == value or abs(stats[name][key] - value) <= 0.011, (
                 name,
