@@ -419,6 +419,36 @@ def test_torque_baseline_is_the_textbook_exponential_mean_and_variance() -> None
     np.testing.assert_allclose(var, want_var, rtol=1e-13)
 
 
+def test_the_break_monitors_quiet_ticks_keep_the_same_baseline_and_history() -> None:
+    """On ticks where no load cell is below the floor and nothing is a candidate, the break
+    monitor takes its compiled short way (:func:`quiet_step`): the torque baseline still
+    follows the recurrence (NaN views keep theirs), the last cells and L0 are this tick's,
+    and a cell that then falls is a candidate judged against them."""
+    rng = np.random.default_rng(5)
+    alpha = 2.0 / 21  # BreakMonitor's default baseline of 20 ticks
+    monitor = BreakMonitor(LIMITS)
+    first = rng.normal(300, 5, 8)
+    assert monitor.update(views(first, torque=first)) == []  # the first tick sets the baseline
+    want_mean, want_var = first.copy(), np.zeros(8)
+    for k in range(40):
+        t, tq = rng.normal(300, 5, 8), rng.normal(300, 5, 8)
+        tq[k % 8] = np.nan  # a torque view missing this tick
+        drum = rng.uniform(1, 3, 8)
+        assert monitor.update(views(t, torque=tq, drum=drum, time_s=k * 1e-3)) == []
+        d = np.nan_to_num(tq - want_mean)
+        want_var = np.where(np.isfinite(tq), (1 - alpha) * (want_var + alpha * d * d), want_var)
+        want_mean = want_mean + alpha * d
+        assert not monitor.pending.any()
+    np.testing.assert_allclose(monitor._tq_mean, want_mean, rtol=1e-13)
+    np.testing.assert_allclose(monitor._tq_var, want_var, rtol=1e-12)
+    np.testing.assert_array_equal(monitor._previous_t, t)
+    np.testing.assert_array_equal(monitor._previous_l0, drum)
+    fallen = t.copy()
+    fallen[2] = 0.5  # below the 2 N floor, from ~300 N ≥ t_min/2
+    monitor.update(views(fallen, torque=tq, drum=drum, time_s=0.05))
+    assert monitor.pending.nonzero()[0].tolist() == [2]
+
+
 def test_a_cable_slackened_by_an_external_load_is_a_snag_not_a_break() -> None:
     """w3 falls from 60 N to 0.3 N and its drum loses the load (the torque view agrees):
     with the others moving 10 N (its redistribution) it broke; with w6 up 151 N (more than

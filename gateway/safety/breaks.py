@@ -93,8 +93,9 @@ class BreakMonitor:
         self.torque_sigmas = torque_sigmas
         self._alpha = 2.0 / (baseline_ticks + 1)
         self.reset(np.zeros(len(limits.names), dtype=bool))
-        none = np.zeros(0)
-        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)  # load it now
+        none = np.zeros(0)  # load the kernels now
+        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)
+        quiet_step(none, none, none, 0.0, none, none, np.zeros(0, dtype=bool), 0.1, none, none)
 
     def reset(self, broken: np.ndarray) -> None:
         """Forget every history; ``broken`` (N,) the cables known to be dropped."""
@@ -174,6 +175,28 @@ class BreakMonitor:
         """``jacobian()``: ∂l/∂q (N, dof) at the pose (asked for only to judge a
         candidate)."""
         t, tq = views.tension_loadcell_N, views.tension_torque_N
+        if (
+            self._previous_t is not None
+            and self._previous_l0 is not None
+            and self._tq_mean is not None
+            and self._tq_var is not None
+            and not self._candidates
+            and quiet_step(
+                t,
+                tq,
+                views.drum_length_m,
+                self.floor_N,
+                self._tq_mean,
+                self._tq_var,
+                self._every,
+                self._alpha,
+                self._previous_t,
+                self._previous_l0,
+            )
+        ):
+            if self._judged:
+                self._judged = []
+            return []
         out: list[Verdict] = []
         if exclude is not None:
             for i in exclude.nonzero()[0]:
@@ -311,6 +334,35 @@ class BreakMonitor:
             for i in self._candidates:
                 track[i] = False
         ewma_step(self._tq_mean, self._tq_var, tq, track, self._alpha)
+
+
+@njit(cache=True)
+def quiet_step(
+    t: np.ndarray,
+    tq: np.ndarray,
+    l0: np.ndarray,
+    floor_N: float,
+    mean: np.ndarray,
+    var: np.ndarray,
+    every: np.ndarray,
+    alpha: float,
+    previous_t: np.ndarray,
+    previous_l0: np.ndarray,
+) -> bool:
+    """The nominal tick of :meth:`BreakMonitor.update` when no cable is a candidate: no load
+    cell (N,) below ``floor_N``. Then, in place, the torque view's baseline steps
+    (:func:`ewma_step`, ``every`` (N,) all True) and this tick's cells and drum-encoder
+    L0 (N,) become the previous ones; True. False, with nothing changed, when a cell is
+    below the floor (NaN is not: as numpy's comparison)."""
+    n = t.shape[0]
+    for i in range(n):
+        if t[i] < floor_N:
+            return False
+    ewma_step(mean, var, tq, every, alpha)
+    for i in range(n):
+        previous_t[i] = t[i]
+        previous_l0[i] = l0[i]
+    return True
 
 
 @njit(cache=True)

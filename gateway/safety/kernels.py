@@ -156,6 +156,17 @@ def excess(
 
 
 @njit(cache=True)
+def beyond(x: np.ndarray, active: np.ndarray, limit: np.ndarray, over: np.ndarray) -> int:
+    """(N,) the active cables where |x| exceeds ``limit`` (N,) into ``over``; returns their
+    count."""
+    count = 0
+    for i in range(x.shape[0]):
+        over[i] = active[i] and abs(x[i]) > limit[i]
+        count += over[i]
+    return count
+
+
+@njit(cache=True)
 def groove_error(
     carriage_m: np.ndarray,
     reference_m: np.ndarray,
@@ -241,6 +252,7 @@ def load(n: int) -> None:
     trusted, watch = judgeable(zeros, zeros, zeros, mask, mask, mask, zeros, zeros)
     outside(trusted, watch, zeros, zeros, mask, mask.copy(), mask.copy())
     excess(trusted, zeros, watch, zeros, zeros.copy(), mask.copy())
+    beyond(zeros, mask, zeros, mask.copy())
     groove_error(zeros, zeros, zeros, zeros, zeros, mask, zeros, zeros.copy(), mask.copy())
     encoder_gap(zeros, zeros, zeros, mask, mask, zeros, zeros.copy(), mask.copy())
     comms_counts(mask, np.zeros(n, dtype=np.int8), 0, 0)

@@ -12,7 +12,14 @@ from collections import deque
 
 import numpy as np
 
-from gateway.safety.kernels import encoder_gap, excess, groove_error, loadcell_step, outside
+from gateway.safety.kernels import (
+    beyond,
+    encoder_gap,
+    excess,
+    groove_error,
+    loadcell_step,
+    outside,
+)
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
@@ -393,10 +400,12 @@ class FkResidualMonitor:
     def __init__(self, limits: MonitorLimits, persist: int = 10) -> None:
         self.limits = limits
         self._persist = Persistent(len(limits.names), persist)
+        self._over = np.zeros(len(limits.names), dtype=bool)
+        """This tick's cables past the limit (the kernel's output)."""
 
     def update(self, views: CableViews) -> list[Verdict]:
-        r = views.fk_residual_m
-        over = views.active & (np.abs(r) > self.limits.fk_residual_m)
+        r, over = views.fk_residual_m, self._over
+        count = beyond(r, views.active, self.limits.fk_residual_m, over)
         return [
             Verdict(
                 "fk_residual",
@@ -407,7 +416,7 @@ class FkResidualMonitor:
                 views.time_s,
                 {"residual_mm": float(r[i] * 1e3)},
             )
-            for i in self._persist.update(over)
+            for i in self._persist.update(over, count)
         ]
 
 
