@@ -277,7 +277,7 @@ class Motion:
         if why is not None:
             return (
                 f"move_to: target {np.round(target, 4).tolist()} is outside the "
-                f"wrench-feasible workspace (as accepted): {why}"
+                f"accepted workspace: {why}"
             )
         path = PathRequest(
             self.pose_cmd, target, limits, self.period_s, active.copy(), self.payload_kg

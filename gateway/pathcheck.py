@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from gateway.model.clearance import CableClearance
 from gateway.model.heldmode import mass_whitening, slowest_mode_hz
 from gateway.model.kinematics import inverse_kinematics
 from gateway.model.tension import QPDistributor
@@ -72,7 +73,7 @@ class PathVerdict:
     def refusal(self) -> str:
         assert self.pose is not None
         return (
-            f"move_to: path leaves the wrench-feasible workspace at t = {self.time_s:.3f} s "
+            f"move_to: path leaves the accepted workspace at t = {self.time_s:.3f} s "
             f"of {self.duration_s:.3f} s, pose {np.round(self.pose, 4).tolist()}: {self.why}"
             + (
                 ""
@@ -95,6 +96,7 @@ class PoseChecker:
         self.t_high_N = model.t_max_N - limits.headroom_N
         self.qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
         self.required_margin_N = limits.wfw_margin_warn_N
+        self.clearance = CableClearance(model)
         ws = model.profile.workspace
         extra = []
         if ws.payload_kg > 0:
@@ -167,10 +169,13 @@ class PoseChecker:
     def why_not_target(
         self, pose: np.ndarray, active: np.ndarray, payload_kg: float = 0.0
     ) -> str | None:
-        """None when ``pose`` (dof,) is accepted as a place to hold: wrench-feasible with
-        the whole margin, and held by the ``active`` cables' lengths no less stiffly than
+        """None when ``pose`` (dof,) is accepted as a place to hold: no two cables touch
+        (:mod:`gateway.model.clearance`), wrench-feasible with the whole margin, and held
+        by the ``active`` cables' lengths no less stiffly than
         ``workspace.min_held_stiffness`` of home (:mod:`gateway.model.heldmode`)."""
-        why = self.why_not(self(pose, active, None, payload_kg))
+        why = self.clearance.why_not(pose, active) or self.why_not(
+            self(pose, active, None, payload_kg)
+        )
         if why is not None:
             return why
         mode_hz = slowest_mode_hz(self.model, pose, active, self.whitening)
@@ -185,12 +190,13 @@ class PoseChecker:
         return None
 
     def path(self, request: PathRequest, planner: Planner) -> PathVerdict:
-        """Check every tick pose of the ruckig plan of ``request`` with its acceleration.
-        Where a pose that holds at rest does not hold with the plan's inertial wrench
-        (m·a, I·α + ω×Iω: a move that starts or ends near the edge of the workspace), the
-        plan is made again with its inertial wrench scaled by each of :data:`SLOWER_SCALES` in
-        turn (:meth:`Limits.gentler`); the verdict is the first plan that holds, or the
-        refusal of the last one tried (or of a pose that does not hold even at rest)."""
+        """Check every tick pose of the ruckig plan of ``request``: its cables clear each
+        other, and it holds with its acceleration. Where a pose that holds at rest does not
+        hold with the plan's inertial wrench (m·a, I·α + ω×Iω: a move that starts or ends
+        near the edge of the workspace), the plan is made again with its inertial wrench
+        scaled by each of :data:`SLOWER_SCALES` in turn (:meth:`Limits.gentler`); the
+        verdict is the first plan that holds, or the refusal of the last one tried (or of a
+        pose that does not hold even at rest, or where two cables touch)."""
         checked = 0
         for scale in (1.0, *SLOWER_SCALES):
             limits = request.limits.gentler(scale)
@@ -199,6 +205,19 @@ class PoseChecker:
             edge: float | None = None
             for k, t in enumerate(times):
                 sample = plan.at(t)
+                touching = self.clearance.why_not(sample.position, request.active)
+                if touching is not None:  # geometry: no slower plan of this path helps
+                    return PathVerdict(
+                        False,
+                        checked + k,
+                        plan.duration_s,
+                        float(t),
+                        sample.position,
+                        None,
+                        touching,
+                        limits,
+                        scale,
+                    )
                 result = self(
                     sample.position, request.active, sample.acceleration, request.payload_kg
                 )

@@ -1,8 +1,14 @@
 # CoGiRo-class suspended robot (LIRMM / Tecnalia, Gouttefarde et al. 2015): eight cables
 # from four pairs of anchors at the top corners of a 15 × 11 × 6 m frame to a 1 m cube,
 # crossed so that gravity's moments balance; about 90 kg moving mass. Base anchors after
-# the published frame (Lamaury & Gouttefarde 2013), rounded; the crossing was selected for
-# the largest tension margin over the central workspace.
+# the published frame (Lamaury & Gouttefarde 2013), rounded. Which cube corner each cable
+# takes was chosen among all 8! assignments: no two cables within 18 mm (their radii +
+# workspace.cable_clearance_m) at home or over the central workspace, a tension margin at
+# home above 150 N, then the least sag of the platform to its rest on the seven cables
+# left after any one breaks (≤ 20 mm, static, lengths held). It is the assignment before
+# with each pair's two corners passed on to the next pair (c1, c2 take what c3, c4 had ...
+# c7, c8 what c1, c2 had): that one ran c1 and c8 0.05 mm apart at home (152 N of margin,
+# now 241 N), and 2 of 3 accepted targets had two cables touching.
 name: cogiro
 description: CoGiRo-class suspended 8-cable 6-DOF robot, 15x11x6 m, ~90 kg.
 platform:
@@ -25,17 +31,17 @@ winch_defaults:
             {wrap_angle_rad: 0.8, friction_coefficient: 0.02}]
   limits: {velocity_m_s: 1.5, acceleration_m_s2: 3.0, jerk_m_s3: 30.0}
 cables:
-  - {name: c1, base_anchor_m: [-7.175, -5.244, 5.462], platform_anchor_m: [0.5, -0.5, 0.5]}
-  - {name: c2, base_anchor_m: [-7.316, -5.112, 5.463], platform_anchor_m: [-0.5, 0.5, -0.5]}
-  - {name: c3, base_anchor_m: [-7.315, 5.123, 5.478], platform_anchor_m: [0.5, -0.5, -0.5]}
-  - {name: c4, base_anchor_m: [-7.174, 5.247, 5.472], platform_anchor_m: [-0.5, 0.5, 0.5]}
-  - {name: c5, base_anchor_m: [7.182, 5.275, 5.476], platform_anchor_m: [0.5, 0.5, 0.5],
+  - {name: c1, base_anchor_m: [-7.175, -5.244, 5.462], platform_anchor_m: [0.5, -0.5, -0.5]}
+  - {name: c2, base_anchor_m: [-7.316, -5.112, 5.463], platform_anchor_m: [-0.5, 0.5, 0.5]}
+  - {name: c3, base_anchor_m: [-7.315, 5.123, 5.478], platform_anchor_m: [0.5, 0.5, 0.5]}
+  - {name: c4, base_anchor_m: [-7.174, 5.247, 5.472], platform_anchor_m: [-0.5, -0.5, -0.5]}
+  - {name: c5, base_anchor_m: [7.182, 5.275, 5.476], platform_anchor_m: [0.5, 0.5, -0.5],
      can: {bus: can1}}
-  - {name: c6, base_anchor_m: [7.323, 5.141, 5.481], platform_anchor_m: [-0.5, -0.5, -0.5],
+  - {name: c6, base_anchor_m: [7.323, 5.141, 5.481], platform_anchor_m: [-0.5, -0.5, 0.5],
      can: {bus: can1}}
-  - {name: c7, base_anchor_m: [7.305, -5.099, 5.467], platform_anchor_m: [0.5, 0.5, -0.5],
+  - {name: c7, base_anchor_m: [7.305, -5.099, 5.467], platform_anchor_m: [0.5, -0.5, 0.5],
      can: {bus: can1}}
-  - {name: c8, base_anchor_m: [7.163, -5.228, 5.453], platform_anchor_m: [-0.5, -0.5, 0.5],
+  - {name: c8, base_anchor_m: [7.163, -5.228, 5.453], platform_anchor_m: [-0.5, 0.5, -0.5],
      can: {bus: can1}}
 can:
   cycle_rate_hz: 200
@@ -45,9 +51,8 @@ can:
 workspace:
   home_pose: [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]
   bounds_m: [[-5.0, 5.0], [-3.5, 3.5], [0.8, 4.0]]
-  # the crossed cable pairs come within 50 mm of each other at b = ±0.46 rad and
-  # c = ±0.72 rad about home (the WFW does not see it; the default ±0.5 rad would)
-  angle_bounds_rad: [[-0.35, 0.35], [-0.35, 0.35], [-0.35, 0.35]]
+  # cables touch from ±0.76 rad about x and z (±1.05 about y) at home: the default angle
+  # bounds (±0.5 rad) stay inside, and the clearance check refuses what comes nearer
 control:
   # ±3 mm of anchor error on these ~200 kN/m cables is ±600 N off plan: the tension loop
   # pays each cable out or in by up to 2 cm (time constant ~ 1/(gain·k) ≈ 50 ms)

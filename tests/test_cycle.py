@@ -68,7 +68,7 @@ def test_bad_commands_are_refused_and_the_cycle_keeps_ticking() -> None:
             assert not reply.ok and expected in reply.error, reply.error
         outside = [1.7, 1.7, 0.3, 0.0, 0.0, 0.0]  # a low corner: the upper cables cannot hold
         reply = await cycle.command("move_to", {"pose": outside})
-        assert not reply.ok and "outside the wrench-feasible workspace" in reply.error
+        assert not reply.ok and "outside the accepted workspace" in reply.error
         reply = await cycle.command("jog", {"axis": "q", "velocity": 0.1})
         assert not reply.ok and "unknown axis 'q'" in reply.error
         reply = await cycle.command("jog", {"axis": "x", "cable": "c1", "velocity": 0.1})
@@ -153,11 +153,12 @@ def test_a_break_is_caught_in_two_ticks_and_the_platform_is_brought_to_rest() ->
 def test_a_break_where_the_other_seven_can_hold_keeps_the_platform_up() -> None:
     """8 → 7 on the suspended cogiro robot, at a pose where the model says seven cables
     hold the platform with room to spare: c1 is dropped within two ticks and the platform
-    stays where it was (< 1 mm), the other seven active and under t_max. The
+    stays where it was (< 2 mm: it sank 1.3–1.5 mm at three such poses as the seven
+    stretched under c1's share), the other seven active and under t_max. The
     redistribution slackens some of them for a few ticks; they are not taken for broken."""
     robot = load_profile(PROFILES / "cogiro.yaml")
     model = RobotModel.from_profile(robot)
-    pose = np.array([0.0, -0.75, 1.6, 0.0, 0.0, 0.0])
+    pose = np.array([0.0, 1.0, 2.4, 0.0, 0.0, 0.0])
     seven = np.ones(8, bool)
     seven[0] = False
     at = inverse_kinematics(model.geometry, pose).structure_matrix
@@ -182,7 +183,7 @@ def test_a_break_where_the_other_seven_can_hold_keeps_the_platform_up() -> None:
         assert cycle.active.tolist() == [False] + [True] * 7
         states = [e.message for e in cycle.events if e.kind == "state"]
         assert "cable c1 broke: holding on 7 cables" in states[-1], states[-3:]
-        assert before[2] - low < 0.001 and np.max(np.abs(plant.pose[:3] - before[:3])) < 0.001
+        assert before[2] - low < 0.002 and np.max(np.abs(plant.pose[:3] - before[:3])) < 0.002
         assert peak < model.t_max_N[0]
         assert plant.tension_N[1:].min() > model.t_min_N[1] / 2
 
@@ -454,10 +455,10 @@ def test_a_pose_jog_the_workspace_guard_stops_rests_inside_the_accepted_workspac
 
 
 def test_a_pose_jog_stops_inside_the_angle_bounds_and_jogs_back() -> None:
-    """CoGiRo's yaw jogged at 0.5 rad/s with renewals: every pose to 3 rad is
-    wrench-feasible (its crossed cables pass through each other on the way), so the WFW
-    guard never stopped it; the profile's ±0.35 rad angle bounds do, with the platform at
-    rest inside them, the field named; the jog back in is taken."""
+    """CoGiRo's yaw jogged at 0.5 rad/s with renewals: every pose to 1.49 rad is
+    wrench-feasible, so the WFW guard alone never stopped it; the default ±0.5 rad angle
+    bounds do, with the platform at rest inside them, the field named; the jog back in is
+    taken."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
         for _ in range(20):
@@ -466,14 +467,41 @@ def test_a_pose_jog_stops_inside_the_angle_bounds_and_jogs_back() -> None:
             if cycle.mode is not Mode.JOGGING:
                 break
         (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
-        assert "workspace.angle_bounds_rad[2] [-0.35, 0.35] rad" in why, why
+        assert "workspace.angle_bounds_rad[2] [-0.5, 0.5] rad" in why, why
         while cycle.mode is not Mode.HOLDING:
             await asyncio.sleep(cycle.period_s)
         rest = cycle.pose_cmd.position[5]
-        assert 0.3 < rest <= 0.35
+        assert 0.45 < rest <= 0.5
         assert (await cycle.command("jog", {"axis": "c", "velocity": -0.2})).ok
         await asyncio.sleep(0.3)
         assert cycle.mode is Mode.JOGGING and cycle.pose_cmd.position[5] < rest - 0.01
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+
+    run_ready(body, robot=load_profile(PROFILES / "cogiro.yaml"))
+
+
+def test_a_pose_jog_stops_before_two_cables_touch() -> None:
+    """CoGiRo rolled at 0.3 rad/s with renewals: c7 and c8 come within their radii plus
+    10 mm from 0.29 rad about home, inside the angle bounds and wrench-feasible. The jog
+    guard stops it there, naming the two cables; the platform rests clear of them and a
+    jog back is taken."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        for _ in range(20):
+            assert (await cycle.command("jog", {"axis": "a", "velocity": 0.3})).ok
+            await asyncio.sleep(0.1)
+            if cycle.mode is not Mode.JOGGING:
+                break
+        (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
+        assert "cables c7 and c8 would pass" in why and "closer than 18.0 mm" in why, why
+        while cycle.mode is not Mode.HOLDING:
+            await asyncio.sleep(cycle.period_s)
+        rest = cycle.pose_cmd.position.copy()
+        assert 0.2 < rest[3] < 0.3
+        assert cycle.paths.inline.clearance.why_not(rest, cycle.active) is None
+        assert (await cycle.command("jog", {"axis": "a", "velocity": -0.2})).ok
+        await asyncio.sleep(0.3)
+        assert cycle.mode is Mode.JOGGING and cycle.pose_cmd.position[3] < rest[3] - 0.01
         assert [e.message for e in cycle.events if e.verdict is not None] == []
 
     run_ready(body, robot=load_profile(PROFILES / "cogiro.yaml"))

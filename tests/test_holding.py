@@ -127,10 +127,11 @@ def test_a_position_admittance_turns_the_platform_and_leaves_its_position_to_its
 
 
 def test_the_tension_held_spread_matches_equilibria_solved_on_drawn_anchors() -> None:
-    """Oracle: 200 seeded robots within CoGiRo's survey (uniform ± a per coordinate); on
+    """Oracle: 200 seeded robots within IPAnema's survey (uniform ± a per coordinate); on
     each the pose where the home distribution balances, by Newton on Aᵀ(q)·t + w = 0. Their
-    spread per coordinate matches the linear prediction within 20 %."""
-    model = model_of("cogiro")
+    spread per coordinate matches the linear prediction within 20 %. (CoGiRo's tensions
+    hold its pose to only ~55 mm, where the linear prediction is no longer one.)"""
+    model = model_of("ipanema1")
     c = model.profile.commissioning
     pose = model.home_pose
     at = inverse_kinematics(model.geometry, pose).structure_matrix
@@ -228,13 +229,14 @@ def _held_orientation_errors(scope: str, target: list[float]) -> tuple[float, fl
 
 
 def test_cogiro_holds_its_orientation_on_its_lengths() -> None:
-    """A target low in CoGiRo's workspace (seed 1 of the tour, 14.7 mrad off after 19 moves
-    when every tension was driven to its distribution). Driving them all, the weak moment
-    balance turns the platform on for a minute (τ ≈ 20 s: 2.4 → 6.7 mrad measured); with
-    the internal loop it holds where its lengths put it (3.5 mrad, the anchor survey's)."""
-    target = [1.9789, -2.5993, 2.004, -0.0079, 0.0165, -0.0044]
+    """A target high in CoGiRo's workspace (one of the tour's). Driving every tension to
+    its distribution, the weak moment balance turns the platform on for a minute (3.8 →
+    9.7 mrad from 5 s to 60 s; on the cable assignment before, a target low in the
+    workspace went 2.4 → 6.7 mrad); with the internal loop it holds where its lengths put
+    it (3.9 mrad, the anchor survey's)."""
+    target = [-3.0868, -2.9291, 3.5367, 0.0361, 0.0377, -0.0028]
     soon, later = _held_orientation_errors("auto", target)
-    assert later < 4e-3 and abs(later - soon) < 1e-4
+    assert later < 4.5e-3 and abs(later - soon) < 1e-4
     soon, later = _held_orientation_errors("full", target)
     assert later > soon + 3e-3
 
@@ -246,7 +248,7 @@ def test_profile_check_says_what_the_admittance_corrects_and_why() -> None:
     said = json.loads(out.output)["summary"]["holding"]
     assert said["admittance_scope"] == "internal" and said["configured"] == "auto"
     assert said["held_by_lengths_mm"] < said["held_by_tensions_mm"]
-    assert said["home_held_mode_hz"] == 4.77  # the gain's cap there: above the gain
+    assert said["home_held_mode_hz"] == 7.84  # the gain's cap there: above the gain
     assert said["home_gain_cap_m_per_N_s"] > said["gain_m_per_N_s"] == 1e-4
     text = runner.invoke(app, ["profile", "check", str(PROFILES / "ipanema1.yaml")]).output
     assert (
@@ -260,8 +262,8 @@ def test_profile_check_says_what_the_admittance_corrects_and_why() -> None:
 def test_the_tension_loop_stays_slower_than_the_mode_its_lengths_hold_the_platform_in() -> None:
     """The admittance integrates the tension error into the lengths at a rate γ·k (rad/s)
     on a cable of stiffness k = EA/l. CoGiRo's γ = 1e-4 m/(N·s) is a 3.67 Hz loop on its
-    stiffest cable at home, below its 4.77 Hz slowest held mode: the gain stays. At the
-    pose its lengths hold at 0.53 Hz the gain comes down to γ = 2π·f/max(k) (hand
+    stiffest cable at home, below its 7.84 Hz slowest held mode: the gain stays. At the
+    pose its lengths hold at 0.85 Hz the gain comes down to γ = 2π·f/max(k) (hand
     calculation on the finite-difference oracle of the mode), sampled on a tick that is not
     the WFW margin's, and back up at home."""
     from gateway.distribution import GAIN_PERIOD_S, WFW_MARGIN_PERIOD_S, Distribution
@@ -273,7 +275,7 @@ def test_the_tension_loop_stays_slower_than_the_mode_its_lengths_hold_the_platfo
     period = 0.005
     tension = Distribution(model, control, PoseChecker(model), PoseFrame(model), period)
     every, rest = np.ones(model.n_cables, bool), np.zeros(6)
-    swaying = np.array([1.3696, -1.6115, 0.9311, -0.145, 0.094, 0.1238])
+    swaying = np.array([4.5745, -1.4403, 3.7312, -0.1211, 0.1301, 0.1381])
     profile_gain = control.tension_feedback.gain_m_per_N_s
     assert profile_gain == 1e-4
 

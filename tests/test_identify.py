@@ -290,7 +290,7 @@ def test_the_route_stays_inside_the_wfw_and_returns_to_the_start() -> None:
 
 
 def test_a_leg_is_checked_as_the_move_the_procedure_makes() -> None:
-    """CoGiRo between two accepted rest poses turned up to 0.13 rad: every pose of the
+    """CoGiRo between two accepted rest poses turned up to 0.12 rad: every pose of the
     straight leg holds at rest with the whole margin, yet the commissioning move between
     them (0.25 m/s, 0.5 m/s², 0.5 rad/s²: the move limits × speed_fraction) needs an
     inertial wrench its cables cannot balance with 75 % of the margin — such a leg came to
@@ -302,8 +302,8 @@ def test_a_leg_is_checked_as_the_move_the_procedure_makes() -> None:
     model = model_of("cogiro")
     checker = PoseChecker(model)
     every = np.ones(model.n_cables, dtype=bool)
-    a = np.array([1.767, -3.074, 2.578, -0.069, 0.114, -0.131])
-    b = np.array([2.075, -3.492, 2.411, -0.019, -0.089, -0.053])
+    a = np.array([2.18, -2.322, 0.946, 0.11, 0.115, -0.059])
+    b = np.array([2.283, -2.707, 0.861, 0.053, -0.036, 0.08])
     moves = Limits.for_pose(model.pattern, model.profile.control.move_limits).scaled(
         model.profile.commissioning.speed_fraction
     )

@@ -130,7 +130,7 @@ def test_a_path_through_less_margin_than_the_hysteresis_is_refused_with_the_pose
     verdict = _skycam([-7.2349, -24.1584, 33.9065])
     assert not verdict.feasible and verdict.scale == 1.0
     text = verdict.refusal()
-    assert "path leaves the wrench-feasible workspace at t = 7.5" in text
+    assert "path leaves the accepted workspace at t = 7.5" in text
     assert "below the required 3.75 N (75 % of control.wfw_margin_warn_N)" in text
 
 
@@ -149,22 +149,23 @@ def test_a_refused_target_says_what_the_wrench_set_holds() -> None:
 
 
 def test_a_target_its_lengths_barely_hold_is_refused_with_its_slowest_mode() -> None:
-    """CoGiRo low in its workspace and turned 0.15 rad: wrench-feasible with margin, yet
-    near a singularity of its cable Jacobian — its slowest held mode is 0.53 Hz (home
-    4.77 Hz). Moved there, it swayed into a snag (+82 N). The target is refused naming
-    the mode and the limit; 0.75 Hz (a target that held) is accepted. Oracle: the modes
-    of JᵀKJ·v = ω²·M·v from a finite-difference Jacobian of the lengths."""
+    """CoGiRo high at the edge of its workspace and turned 0.13 rad: wrench-feasible with
+    margin, yet near a singularity of its cable Jacobian — its slowest held mode is
+    0.85 Hz (home 7.84 Hz; on the cable assignment before, moved to such a pose at 0.53
+    Hz of its 4.77, it swayed into a snag, +82 N). The target is refused naming the mode
+    and the limit; 1.17 Hz is accepted. Oracle: the modes of JᵀKJ·v = ω²·M·v from a
+    finite-difference Jacobian of the lengths."""
     from gateway.model.heldmode import mass_whitening, slowest_mode_hz
 
     model = RobotModel.from_profile(load_profile(PROFILES / "cogiro.yaml"))
     checker = PoseChecker(model)
     every = np.ones(model.n_cables, dtype=bool)
-    swaying = np.array([1.3696, -1.6115, 0.9311, -0.145, 0.094, 0.1238])
-    holding = np.array([0.842, -3.429, 0.889, -0.016, 0.009, 0.043])
+    swaying = np.array([4.5745, -1.4403, 3.7312, -0.1211, 0.1301, 0.1381])
+    holding = np.array([3.7905, -1.4953, 3.9034, 0.0015, 0.1508, 0.1521])
     assert checker.why_not(checker(swaying, every)) is None  # wrench-feasible
     why = checker.why_not_target(swaying, every)
-    assert why is not None and "slowest mode at 0.53 Hz, below 0.68 Hz" in why
-    assert "workspace.min_held_stiffness 0.02 of the home pose's 4.77 Hz" in why
+    assert why is not None and "slowest mode at 0.85 Hz, below 1.11 Hz" in why, why
+    assert "workspace.min_held_stiffness 0.02 of the home pose's 7.84 Hz" in why
     assert checker.why_not_target(holding, every) is None
     assert slowest_mode_hz(model, swaying, every, mass_whitening(model)) == pytest.approx(
         held_mode_oracle_hz(model, swaying), rel=1e-5

@@ -46,7 +46,7 @@ def soak(seconds: float, seed: int) -> tuple[list[Event], int, float]:
             target[:3] += rng.uniform(-0.15, 0.15, 3)
             target[3:] += rng.uniform(-0.02, 0.02, 3)
             reply = await cycle.command("move_to", {"pose": target.tolist(), "max_velocity": 0.1})
-            if not reply.ok and "outside the wrench-feasible workspace" in reply.error:
+            if not reply.ok and "outside the accepted workspace" in reply.error:
                 continue  # a target the payload case cannot hold: refused, draw another
             assert reply.ok, reply.error
             moves += 1

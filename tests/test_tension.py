@@ -134,7 +134,7 @@ def test_kkt_conditions_of_the_min_norm_solution(ipanema) -> None:
     "name, pose, broken",
     [
         ("ipanema1", [1.5, 0.9, 1.3, 0.0, 0.0, 0.0], 4),
-        ("cogiro", [1.5, 1.2, 2.7, 0.0, 0.0, 0.0], 0),
+        ("cogiro", [1.5, -1.2, 2.7, 0.0, 0.0, 0.0], 2),
     ],
 )
 def test_excluding_a_broken_cable(name: str, pose: list[float], broken: int) -> None:

@@ -42,7 +42,7 @@ def test_a_tour_of_accepted_moves_raises_no_verdict(profile: str, moves: int) ->
     assert summary["moves_accepted"] >= 1
     assert summary["moves_done"] == summary["moves_accepted"]
     for refusal in summary["refused"]:
-        assert "path leaves the wrench-feasible workspace" in refusal["reason"], refusal
+        assert "path leaves the accepted workspace" in refusal["reason"], refusal
     assert summary["min_slack_margin_N"] > 0
     # the uncalibrated robot (seeded ±3 mm anchors, ±5 mm initial pose) ends within 3 cm
     assert summary["max_position_error_m"] < 0.03

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from gateway.model.clearance import CableClearance
 from gateway.model.fusion import PoseFusion
 from gateway.model.heldmode import admittance_gain_cap, mass_whitening, slowest_mode_hz
 from gateway.model.holding import admittance_scope, held_coordinates, home_spread
@@ -65,6 +66,22 @@ def summary(model: RobotModel) -> dict[str, Any]:
         },
         "thresholds": thresholds(model, state.lengths_m, td.tensions_N if td.feasible else None),
         "holding": holding(model),
+        "home_clearance": home_clearance(model),
+    }
+
+
+def home_clearance(model: RobotModel) -> dict[str, Any] | None:
+    """The two cables nearest to touching at the home pose (None: no pair judged, the
+    cables meet at a point mass)."""
+    clearance = CableClearance(model)
+    i, j, distance, needed = clearance.tightest(model.home_pose, np.ones(model.n_cables, bool))
+    if i < 0:
+        return None
+    names = clearance.names
+    return {
+        "cables": [names[i], names[j]],
+        "distance_mm": round(distance * 1e3, 1),
+        "needed_mm": round(needed * 1e3, 1),
     }
 
 
@@ -157,6 +174,16 @@ def _holding_line(h: dict[str, Any]) -> str:
     )
 
 
+def _clearance_line(c: dict[str, Any] | None) -> str:
+    if c is None:
+        return "  cable clearance: not judged (the cables meet at the platform point)"
+    a, b = c["cables"]
+    return (
+        f"  cable clearance at home: {a} and {b} nearest, {c['distance_mm']:g} mm apart "
+        f"(centre lines; {c['needed_mm']:g} mm needed)"
+    )
+
+
 def render(summary_: dict[str, Any] | None, issues: list[Issue]) -> str:
     lines = []
     if summary_ is not None:
@@ -174,6 +201,7 @@ def render(summary_: dict[str, Any] | None, issues: list[Issue]) -> str:
             f"  thresholds at {s['thresholds']['at']}; band = {s['thresholds']['band']}; "
             f"accepted poses keep {s['thresholds']['accepted_margin_N']:g} N of margin",
             _holding_line(s["holding"]),
+            _clearance_line(s["home_clearance"]),
             "    cable  band = capstan + noise + stiffness   commanded box   slack <  "
             "over >   snag excess >  cell gap >",
         ]

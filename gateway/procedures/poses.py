@@ -84,7 +84,8 @@ class Legs:
 
 
 def leg_clear(checker: PoseChecker, a: np.ndarray, b: np.ndarray, active: np.ndarray) -> bool:
-    """Every pose on the straight leg a → b accepted (static wrench set)."""
+    """Every pose on the straight leg a → b accepted: no two cables touching, the static
+    wrench set feasible."""
     dim = checker.model.pattern.dim
     span = np.abs(b - a)
     steps = max(
@@ -93,7 +94,10 @@ def leg_clear(checker: PoseChecker, a: np.ndarray, b: np.ndarray, active: np.nda
         int(np.ceil(np.max(span[dim:], initial=0.0) / LEG_STEP_RAD)),
     )
     for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
-        if checker.why_not(checker(a + s * (b - a), active)) is not None:
+        pose = a + s * (b - a)
+        if checker.clearance.why_not(pose, active) is not None:
+            return False
+        if checker.why_not(checker(pose, active)) is not None:
             return False
     return True
 

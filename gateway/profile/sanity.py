@@ -6,7 +6,8 @@ Errors make the profile unusable (no motion starts); warnings are printed by
 * anchors: base anchors distinct (≥ 1 mm apart), no cable of zero length at the home pose;
 * tension boxes: t_max below the breaking load (error), safety factor ≥ 3 (warning);
   load cell range ≥ t_max (warning);
-* home pose wrench-feasible for the profile's wrench set (error);
+* home pose wrench-feasible for the profile's wrench set (error), and no two cables
+  touching there (error; :mod:`gateway.model.clearance`);
 * bending: D/d ≥ 10 for HMPE/aramid/polyester fibre, ≥ 25 for steel (warning; D the drum
   diameter, d the cable diameter — fibre-rope and wire-rope practice, cf. ISO 4308 / DNV);
 * sag: cable mass at the home pose > 5 % of the platform mass (warning: straight-line
@@ -20,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from gateway.model.cable import catenary_sag_m, cross_section_m2
+from gateway.model.clearance import CableClearance
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.canplan import bus_budgets
 from gateway.profile.issues import Issue
@@ -128,6 +130,9 @@ def physical_issues(model: RobotModel) -> list[Issue]:
                 robot.workspace.home_pose,
             )
         )
+    touching = CableClearance(model).why_not(model.home_pose, np.ones(model.n_cables, bool))
+    if touching is not None:
+        issues.append(Issue("workspace.home_pose", touching, robot.workspace.home_pose))
     return issues
 
 

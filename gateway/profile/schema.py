@@ -282,8 +282,13 @@ class Workspace(Strict):
     angle_bounds_rad: list[list[float]] | None = None
     """[[min, max], ...] per rotation angle (a, b, c; 1R2T: c): moves and jogs stay
     inside. The WFW alone does not bound them: CoGiRo's yaw jogged to 3 rad with every pose
-    wrench-feasible, its cables crossing on the way (no interference check yet). Default
-    ± :data:`DEFAULT_ANGLE_BOUND_RAD` about the home orientation."""
+    wrench-feasible, its cables crossing on the way (now also refused by
+    ``cable_clearance_m``). Default ± :data:`DEFAULT_ANGLE_BOUND_RAD` about the home
+    orientation."""
+    cable_clearance_m: NonNegative = 0.01
+    """Every two cables' centre lines stay at least their radii plus this apart, at every
+    target, path and jog pose (:mod:`gateway.model.clearance`): room for their vibration and
+    for the anchors' survey error."""
     min_held_stiffness: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.02
     """A target's slowest held mode may be no less stiff than this share of the home
     pose's (frequency ratio √0.02 = 0.14; :mod:`gateway.model.heldmode`): nearer a
