@@ -281,10 +281,9 @@ class Workspace(Strict):
     maps cover it); default the anchor box."""
     angle_bounds_rad: list[list[float]] | None = None
     """[[min, max], ...] per rotation angle (a, b, c; 1R2T: c): moves and jogs stay
-    inside. The WFW alone does not bound them: CoGiRo's yaw jogged to 3 rad with every pose
-    wrench-feasible, its cables crossing on the way (now also refused by
-    ``cable_clearance_m``). Default ± :data:`DEFAULT_ANGLE_BOUND_RAD` about the home
-    orientation."""
+    inside. The WFW alone does not bound them (CoGiRo's yaw was jogged to 3 rad, every pose
+    wrench-feasible; cables that would touch on the way are ``cable_clearance_m``'s).
+    Default ± :data:`DEFAULT_ANGLE_BOUND_RAD` about the home orientation."""
     cable_clearance_m: NonNegative = 0.01
     """Every two cables' centre lines stay at least their radii plus this apart, at every
     target, path and jog pose (:mod:`gateway.model.clearance`): room for their vibration and
