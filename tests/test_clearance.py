@@ -33,7 +33,10 @@ def point_to_segment(x: np.ndarray, p: np.ndarray, q: np.ndarray) -> float:
 def oracle(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> float:
     """min over s of the exact distance from p1 + s·(q1 − p1) to the other segment: a
     convex function of s, minimised on a grid and then by a bounded scalar search."""
-    f = lambda s: point_to_segment(p1 + s * (q1 - p1), p2, q2)  # noqa: E731
+
+    def f(s: float) -> float:
+        return point_to_segment(p1 + s * (q1 - p1), p2, q2)
+
     grid = np.linspace(0.0, 1.0, 201)
     k = int(np.argmin([f(s) for s in grid]))
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, 200)]
