@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from gateway.model.kinematics import cable_arrays
 from gateway.model.pose import pose_arrays
 from gateway.robot import RobotModel
 
@@ -61,13 +62,8 @@ def tightest_pair(
     falls shortest of it), and that distance; (−1, −1, inf) when no pair is judged."""
     n, dim = base.shape
     position, rotation = pose_arrays(pose, dim)
-    attach = np.empty((n, dim))
-    for i in range(n):
-        for k in range(dim):
-            x = position[k]
-            for m in range(dim):
-                x += rotation[k, m] * platform[i, m]
-            attach[i, k] = x
+    lever = cable_arrays(base, platform, position, rotation, pose.shape[0])[2]
+    attach = lever + position  # p_i = r + R·b_i (N, dim)
     best_i, best_j, best_gap, best_distance = -1, -1, np.inf, np.inf
     for i in range(n):
         if not active[i]:
