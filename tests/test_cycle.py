@@ -426,6 +426,20 @@ def test_the_internal_force_a_cable_jog_left_eases_out_after_it_without_a_snag()
     run_ready(body, seed=5, robot=load_profile(PROFILES / "ipanema1.yaml"))
 
 
+async def jog_until_guarded(cycle: Cycle, axis: str, velocity: float) -> str:
+    """Jog pose ``axis`` at ``velocity`` with dead-man renewals every 0.1 s (at most 2 s)
+    until the jog guard stops it; its one reason, once the platform holds."""
+    for _ in range(20):
+        assert (await cycle.command("jog", {"axis": axis, "velocity": velocity})).ok
+        await asyncio.sleep(0.1)
+        if cycle.mode is not Mode.JOGGING:
+            break
+    (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
+    while cycle.mode is not Mode.HOLDING:
+        await asyncio.sleep(cycle.period_s)
+    return why
+
+
 def test_a_pose_jog_the_workspace_guard_stops_rests_inside_the_accepted_workspace() -> None:
     """room, yaw jogged at its 0.5 rad/s limit with dead-man renewals every 0.1 s: the
     guard stops it where a stop begun a tick later would rest outside the accepted
@@ -434,16 +448,7 @@ def test_a_pose_jog_the_workspace_guard_stops_rests_inside_the_accepted_workspac
     t = 0), a renewal the other way is taken, and no verdict is raised."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
-        stopped = None
-        for _ in range(20):
-            reply = await cycle.command("jog", {"axis": "c", "velocity": 0.5})
-            await asyncio.sleep(0.1)
-            stopped = [e.message for e in cycle.events if "jog would leave" in e.message]
-            if stopped or not reply.ok:
-                break
-        assert stopped, "the jog never reached the guard"
-        while cycle.mode is not Mode.HOLDING:
-            await asyncio.sleep(cycle.period_s)
+        await jog_until_guarded(cycle, "c", 0.5)
         rest = cycle.pose_cmd.position
         assert 0.05 < rest[5] < 0.2, rest
         assert cycle.motion.why_not(rest, cycle.active) is None
@@ -461,15 +466,8 @@ def test_a_pose_jog_stops_inside_the_angle_bounds_and_jogs_back() -> None:
     taken."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
-        for _ in range(20):
-            assert (await cycle.command("jog", {"axis": "c", "velocity": 0.5})).ok
-            await asyncio.sleep(0.1)
-            if cycle.mode is not Mode.JOGGING:
-                break
-        (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
+        why = await jog_until_guarded(cycle, "c", 0.5)
         assert "workspace.angle_bounds_rad[2] [-0.5, 0.5] rad" in why, why
-        while cycle.mode is not Mode.HOLDING:
-            await asyncio.sleep(cycle.period_s)
         rest = cycle.pose_cmd.position[5]
         assert 0.45 < rest <= 0.5
         assert (await cycle.command("jog", {"axis": "c", "velocity": -0.2})).ok
@@ -487,15 +485,8 @@ def test_a_pose_jog_stops_before_two_cables_touch() -> None:
     jog back is taken."""
 
     async def body(rig: Rig, cycle: Cycle) -> None:
-        for _ in range(20):
-            assert (await cycle.command("jog", {"axis": "a", "velocity": 0.3})).ok
-            await asyncio.sleep(0.1)
-            if cycle.mode is not Mode.JOGGING:
-                break
-        (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
+        why = await jog_until_guarded(cycle, "a", 0.3)
         assert "cables c7 and c8 would pass" in why and "closer than 18.0 mm" in why, why
-        while cycle.mode is not Mode.HOLDING:
-            await asyncio.sleep(cycle.period_s)
         rest = cycle.pose_cmd.position.copy()
         assert 0.2 < rest[3] < 0.3
         assert cycle.paths.inline.clearance.why_not(rest, cycle.active) is None
