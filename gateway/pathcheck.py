@@ -206,26 +206,18 @@ class PoseChecker:
             for k, t in enumerate(times):
                 sample = plan.at(t)
                 touching = self.clearance.why_not(sample.position, request.active)
-                if touching is not None:  # geometry: no slower plan of this path helps
-                    return PathVerdict(
-                        False,
-                        checked + k,
-                        plan.duration_s,
-                        float(t),
-                        sample.position,
-                        None,
-                        touching,
-                        limits,
-                        scale,
+                result: FeasibilityResult | None = None
+                if touching is None:
+                    result = self(
+                        sample.position, request.active, sample.acceleration, request.payload_kg
                     )
-                result = self(
-                    sample.position, request.active, sample.acceleration, request.payload_kg
-                )
-                why = self.why_not(result, PATH_MARGIN_SHARE)
+                    why = self.why_not(result, PATH_MARGIN_SHARE)
+                else:
+                    why = touching
                 if why is None:
                     edge = None
                     continue
-                if result.feasible and (k == 0 or edge is not None):
+                if result is not None and result.feasible and (k == 0 or edge is not None):
                     edge = self._leaving(edge, result.margin_N)
                     if edge is not None:
                         continue
@@ -236,17 +228,21 @@ class PoseChecker:
                     plan.duration_s,
                     float(t),
                     sample.position,
-                    result.worst_vertex,
+                    None if result is None else result.worst_vertex,
                     why,
                     limits,
                     scale,
                 )
-                at_rest = self.why_not(
-                    self(sample.position, request.active, None, request.payload_kg),
-                    PATH_MARGIN_SHARE,
-                )
-                if at_rest is not None:
-                    return refusal  # no slower plan helps where the pose cannot hold
+                # no slower plan helps where two cables touch or the pose cannot hold
+                if (
+                    touching is not None
+                    or self.why_not(
+                        self(sample.position, request.active, None, request.payload_kg),
+                        PATH_MARGIN_SHARE,
+                    )
+                    is not None
+                ):
+                    return refusal
                 break
             else:
                 return PathVerdict(
