@@ -100,6 +100,8 @@ class Cycle:
         self._furnish(model)
         self.causes = Causes()
         self.mode = Mode.UNCONFIGURED
+        self.mode_why = "not configured yet"
+        """Why the robot entered its mode (the last transition's reason)."""
         self.active = np.ones(n, dtype=bool)
         self.degraded = np.zeros(n, dtype=bool)
         self.setpoints = Setpoints.zeros(len(driver.specs))
@@ -307,7 +309,7 @@ class Cycle:
             self.event("state", f"{self.mode.value} → {mode.value}: {why}")
             if mode not in PROCEDURES:  # stopped, faulted or done: the procedure ends
                 self.procedures.active = None
-            self.mode = mode
+            self.mode, self.mode_why = mode, why
 
     # ---- the tick -----------------------------------------------------------------------
 
@@ -515,7 +517,7 @@ class Cycle:
         parsed = parse(name, payload)
         if isinstance(parsed, str):
             return self._reply(name, Reply(False, parsed))
-        why = refusal(name, self.mode)
+        why = refusal(name, self.mode, self.mode_why)
         if why is not None:
             return self._reply(name, Reply(False, why))
         result = HANDLERS[name](self, parsed)

@@ -296,11 +296,13 @@ def jog(host: Host, cmd: Jog) -> Result:
     if why is not None:
         return Reply(False, why)
     host.set_mode(Mode.JOGGING, f"jog {cmd.axis or cmd.cable} at {cmd.velocity:g}")
-    return Reply(True)
+    return Reply(True, result={"jog_timeout_s": host.control.jog_timeout_s})
 
 
 def hold(host: Host, _: Any) -> Result:
-    return Reply(True) if host.mode in AT_REST else stop(host, None)
+    """Come to rest and hold; at rest, or coming to rest already (a guard's or an earlier
+    stop), there is nothing more to do."""
+    return Reply(True) if host.mode in AT_REST | {Mode.STOPPING} else stop(host, None)
 
 
 def stop(host: Host, _: Any) -> Result:

@@ -56,6 +56,9 @@ class Motion:
         self.model = model
         self.paths = paths
         self.period_s = period_s
+        self._unchecked_s = period_s + model.profile.can.extrapolation_s
+        """How far a jog runs on before a guard's stop begins: the next tick, or after a
+        missed deadline as far as the drives run their targets on."""
         self._pending: _PendingMove | None = None
         self.robot: Robot = model.profile
         self.limits = limits
@@ -91,11 +94,13 @@ class Motion:
         self.jog_until_s = 0.0
         self._jog_start_N: np.ndarray | None = None
         """(N,) the load cells when the cable jog began (its first check)."""
-        self._jog_blocked: tuple[int, float, str] | None = None
-        """(cable, direction ±1, why) of the cable jog the tension guard stopped last: the
-        same jog again is refused until something else moved (each renewal went on from
-        where it stopped, with its reference tensions anew: room's c6 fell 20 → 7 N over
-        four)."""
+        self._jog_key: tuple[str, int, float] = ("axis", 0, 0.0)
+        """(kind "axis" or "cable", index, direction ±1) of the last jog taken."""
+        self._jog_blocked: tuple[tuple[str, int, float], str] | None = None
+        """(jog key, why) of the jog a guard stopped last: the same jog again is refused
+        until something else moved. Each cable-jog renewal went on from where it stopped,
+        with its reference tensions anew (room's c6 fell 20 → 7 N over four); a held jog
+        key's renewals restarted a pose jog at the workspace's edge, stopping it anew."""
         self._moving_until_s = np.full(n, -np.inf)
         """(N,) until when each cable counts as moving (its command moved within SETTLE_S)."""
         self._still = np.ones(n, dtype=bool)
@@ -245,15 +250,27 @@ class Motion:
         return None
 
     def jog_guard(self, active: np.ndarray) -> str | None:
-        """Why a pose jog must stop now: a stop begun a tick later would rest outside the
-        bounds (and further out than the command is: a jog back in goes on) or outside
-        the accepted workspace (stopped a tick late, room's yaw rested at 2.4 N of margin
-        where 2.9 N is kept)."""
-        rest = self.rest_pose(self.period_s)
+        """Why a pose jog must stop now: a stop begun a tick later, or as late as a missed
+        deadline lets the drives run on (``can.extrapolation_s``), would rest outside the
+        bounds or outside the accepted workspace. Stopped a tick late, room's yaw rested at
+        2.4 N of margin where 2.9 N is kept; looking one tick ahead, IPAnema's yaw at 0.3
+        rad/s in real time rested past the contour after a stall, where the jog back was
+        stopped at once. From a rest outside, a jog back in goes on (``why_not_back``)."""
+        rest = self.rest_pose(self._unchecked_s)
+        here = self.pose_cmd.position
         out = self.outside_bounds(rest)
-        if out is not None and self._beyond(rest) > self._beyond(self.pose_cmd.position):
-            return out
-        return self.why_not(rest, active)
+        if out is None or self._beyond(rest) <= self._beyond(here):
+            out = self.why_not(rest, active)
+            if out is not None and self.why_not(here, active) is not None:
+                # at rest outside already (a stop past the contour): a jog back goes on
+                out = self.paths.inline.why_not_back(rest, here, active, self.payload_kg)
+        return self._block(out)
+
+    def _block(self, why: str | None) -> str | None:
+        """``why`` a guard stops the running jog, remembered against its renewal."""
+        if why is not None:
+            self._jog_blocked = (self._jog_key, why)
+        return why
 
     def _beyond(self, pose: np.ndarray) -> float:
         """Σ over coordinates of how far ``pose`` (dof,) is outside its bounds (m + rad)."""
@@ -361,11 +378,9 @@ class Motion:
                     f"jog: velocity {cmd.velocity:g} m/s above the cable limit "
                     f"{self.cable_limits.velocity[i]:g} m/s"
                 )
-            blocked = self._jog_blocked
-            if blocked is not None and blocked[:2] == (i, float(np.sign(cmd.velocity))):
-                way = "paying out" if cmd.velocity > 0 else "reeling in"
-                return f"jog: {cmd.cable} {way} was stopped: {blocked[2]}; jog it back or move"
-            self._jog_blocked = None
+            why = self._blocked(("cable", i, float(np.sign(cmd.velocity))), cmd.cable)
+            if why is not None:
+                return why
             velocity = np.zeros(self.n)
             velocity[i] = cmd.velocity
             if self.jog_cable != i:  # a new jog (not a renewal): its tensions from now
@@ -384,13 +399,30 @@ class Motion:
                 )
             if not self.pose_mode:
                 return "jog: pose jog needs a known pose (pretension first)"
+            why = self._blocked(("axis", k, float(np.sign(cmd.velocity))), f"axis {cmd.axis}")
+            if why is not None:
+                return why
             velocity = np.zeros(self.dof)
             velocity[k] = cmd.velocity
-            self.jog_cable = self._jog_blocked = None
+            self.jog_cable = None
             self.plan = self.pose_planner.to_velocity(
                 self.pose_cmd, velocity, self.pose_limits, self.cmd_s
             )
         self.jog_until_s = now_s + timeout_s
+        return None
+
+    def _blocked(self, key: tuple[str, int, float], label: str) -> str | None:
+        """Why the jog of ``key`` is refused (a guard stopped this one), or None: then it
+        is the jog taken."""
+        if self._jog_blocked is not None and self._jog_blocked[0] == key:
+            positive = key[2] > 0
+            way = (
+                ("paying out" if positive else "reeling in")
+                if key[0] == "cable"
+                else ("positive" if positive else "negative")
+            )
+            return f"jog: {label} {way} was stopped: {self._jog_blocked[1]}; jog it back or move"
+        self._jog_key, self._jog_blocked = key, None
         return None
 
     def cable_jog_limit(self, tension_N: np.ndarray, active: np.ndarray) -> str | None:
@@ -416,6 +448,4 @@ class Motion:
             return None
         j = int(near[0])
         which = "" if j == i else f" ({self.limits.names[j]} at {tension_N[j]:.1f} N)"
-        why = f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{which}"
-        self._jog_blocked = (i, float(np.sign(v)), why)
-        return why
+        return self._block(f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{which}")

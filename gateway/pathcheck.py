@@ -189,6 +189,34 @@ class PoseChecker:
             )
         return None
 
+    def why_not_back(
+        self, pose: np.ndarray, here: np.ndarray, active: np.ndarray, payload_kg: float = 0.0
+    ) -> str | None:
+        """None when a jog from ``here`` (dof,), a rest outside the accepted workspace (a
+        stop that ran past its contour), to ``pose`` (dof,) goes back in: no two cables
+        touch at ``pose``, and neither its tension margin nor its slowest held mode is below
+        ``here``'s; else why the jog stops."""
+        why = self.clearance.why_not(pose, active)
+        if why is not None:
+            return why
+        to, at = self(pose, active, None, payload_kg), self(here, active, None, payload_kg)
+        if at.feasible and not to.feasible:
+            return self.why_not(to)
+        if at.feasible and to.margin_N < at.margin_N:
+            return (
+                f"tension margin {to.margin_N:.1f} N, falling from {at.margin_N:.1f} N where "
+                f"it rests (below the required {self.required_margin_N:g} N, "
+                "control.wfw_margin_warn_N)"
+            )
+        mode_hz = slowest_mode_hz(self.model, pose, active, self.whitening)
+        here_hz = slowest_mode_hz(self.model, here, active, self.whitening)
+        if mode_hz < min(self.min_mode_hz, here_hz):
+            return (
+                f"its lengths hold the platform there with its slowest mode at {mode_hz:.2f} "
+                f"Hz, falling from {here_hz:.2f} Hz (below {self.min_mode_hz:.2f} Hz)"
+            )
+        return None
+
     def path(self, request: PathRequest, planner: Planner) -> PathVerdict:
         """Check every tick pose of the ruckig plan of ``request``: its cables clear each
         other, and it holds with its acceleration. Where a pose that holds at rest does not

@@ -78,7 +78,8 @@ ACCEPTS: dict[str, frozenset[Mode]] = {
     "retension": AT_REST,
     "reload_calibration": AT_REST,
     "payload": AT_REST | {Mode.ENABLED, Mode.PRETENSIONED},
-    "hold": PROCEDURES | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.READY, Mode.HOLDING},
+    "hold": PROCEDURES
+    | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING, Mode.STOPPING, Mode.READY, Mode.HOLDING},
     "stop": PROCEDURES | {Mode.PLANNING, Mode.MOVING, Mode.JOGGING},
     "estop": POWERED - {Mode.ESTOP},
     "reset": frozenset({Mode.FAULT, Mode.ESTOP}),
@@ -103,10 +104,13 @@ _WHY = {
 }
 
 
-def refusal(command: str, mode: Mode) -> str | None:
-    """None if ``command`` is accepted in ``mode``, else the reason it is not."""
+def refusal(command: str, mode: Mode, entered: str = "") -> str | None:
+    """None if ``command`` is accepted in ``mode``, else the reason it is not, with why the
+    robot ``entered`` that mode (a held jog key's renewal refused while stopping says what
+    stopped it)."""
     if command not in ACCEPTS:
         return f"unknown command {command!r} (known: {', '.join(ACCEPTS)})"
     if mode in ACCEPTS[command]:
         return None
-    return f"{command} refused in state {mode.value}: {_WHY[command]}"
+    since = f" ({entered})" if entered else ""
+    return f"{command} refused in state {mode.value}{since}: {_WHY[command]}"

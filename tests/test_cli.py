@@ -103,6 +103,7 @@ def test_td_methods_exclusion_and_targets() -> None:
         (["kin", "wfw", "--profile", IPANEMA, "--grid", "q=0:1:3"], "--grid: unknown axis 'q'"),
         (["kin", "wfw", "--profile", IPANEMA, "--grid", "x=1:0:3"], "needs MIN < MAX"),
         (["kin", "wfw", "--profile", IPANEMA, "--png", "x.png"], "--png: needs --grid"),
+        (["cmd", "move_to", "{}", "--hold", "2"], "--hold 2 applies to jog only, not move_to"),
     ],
 )
 def test_usage_errors_name_the_flag(args: list[str], message: str) -> None:

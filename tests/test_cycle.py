@@ -26,6 +26,10 @@ def test_the_state_table_names_state_and_reason() -> None:
         "move_to refused in state configured: a move starts only from ready or holding"
     )
     assert refusal("reset", Mode.MOVING).startswith("reset refused in state moving")
+    assert refusal("jog", Mode.STOPPING, "jog would leave the accepted workspace: x") == (
+        "jog refused in state stopping (jog would leave the accepted workspace: x): "
+        "a jog starts only from ready, holding or jogging"
+    )
     assert "unknown command 'fly'" in refusal("fly", Mode.READY)
     assert refusal("estop", Mode.CONFIGURED) is not None  # nothing powered to stop
 
@@ -428,15 +432,20 @@ def test_the_internal_force_a_cable_jog_left_eases_out_after_it_without_a_snag()
 
 async def jog_until_guarded(cycle: Cycle, axis: str, velocity: float) -> str:
     """Jog pose ``axis`` at ``velocity`` with dead-man renewals every 0.1 s (at most 2 s)
-    until the jog guard stops it; its one reason, once the platform holds."""
+    until the jog guard stops it; its one reason, once the platform holds. The same jog
+    again (a held key's next renewal) is refused with that reason."""
+    jog = {"axis": axis, "velocity": velocity}
     for _ in range(20):
-        assert (await cycle.command("jog", {"axis": axis, "velocity": velocity})).ok
+        assert (await cycle.command("jog", jog)).ok
         await asyncio.sleep(0.1)
         if cycle.mode is not Mode.JOGGING:
             break
     (why,) = [e.message for e in cycle.events if "jog would leave" in e.message]
     while cycle.mode is not Mode.HOLDING:
         await asyncio.sleep(cycle.period_s)
+    again = await cycle.command("jog", jog)
+    assert not again.ok and f"was stopped: {why.split('workspace: ')[1]}" in again.error
+    assert cycle.mode is Mode.HOLDING
     return why
 
 

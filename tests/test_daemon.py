@@ -234,3 +234,28 @@ def test_commission_home_on_the_running_daemon(daemon) -> None:
     assert any(m.startswith("home: step 14 of 14") for m in said), said[-3:]
     refused = send_command(ROBOT, "retension", {}, [endpoint], None, 20.0)
     assert not refused["ok"] and "unauthorized" in refused["error"]
+
+
+def test_a_held_jog_key_over_zenoh_jogs_for_as_long_as_it_is_held(daemon) -> None:
+    """`cmd jog --hold S` as an operator holds a key: the jog is renewed within the
+    profile's 0.5 s dead-man time for 1.5 s from one zenoh session, so the platform travels
+    about v·1.5 s (one jog command alone stops after 0.5 s), then holds; no verdict."""
+    from tools.cmd_client import CommandClient
+
+    _child, endpoint, key = daemon
+    session = zenoh.open(zenoh_config([], [endpoint]))
+    try:
+        watch = Watcher(session)
+        with CommandClient(ROBOT, [endpoint], key, 20.0) as client:
+            assert client.send("enable", {}, 20.0)["ok"]
+            watch.wait_mode("enabled", 10.0)
+            assert client.send("pretension", {}, 20.0)["ok"]
+            start = watch.wait_mode("ready", 20.0)["pose_estimate"][0]
+            reply = client.hold_jog({"axis": "x", "velocity": 0.05}, 1.5, 20.0)
+        assert reply["ok"] and reply["stop"]["ok"], reply
+        assert reply["renewals"] >= 8 and 1.5 <= reply["held_s"] < 1.8, reply
+        held = watch.wait_mode("holding", 10.0)["pose_estimate"][0]
+        assert 0.06 < held - start < 0.085, (start, held)
+        assert not [e for e in watch.events if e["verdict"]], watch.events[-5:]
+    finally:
+        session.close()

@@ -209,3 +209,23 @@ def test_a_path_may_leave_from_below_the_margin_but_not_go_further_below() -> No
     out = checker.path(_request(ROOM_PAST_EDGE, [0, 0, 1.5, 0, 0, 0.12], limits), planner)
     assert not out.feasible and out.time_s > 0.0 and "tension margin" in out.why
     assert out.pose[5] > ROOM_PAST_EDGE[5]
+
+
+def test_a_jog_from_a_rest_past_the_contour_goes_back_in_but_not_further_out() -> None:
+    """A jog guard's stop that ran past the contour (IPAnema's yaw jog in real time after a
+    stall) leaves the platform at a rest refused as a target, as room's ROOM_PAST_EDGE is.
+    From there a jog whose rest pose has no less margin (yaw back towards home) goes on;
+    one that loses margin (yaw further out) stops, naming both margins."""
+    checker, _, _ = _setup("room-4x4x3")
+    every = np.ones(8, dtype=bool)
+    here = np.array(ROOM_PAST_EDGE)
+    assert checker.why_not_target(here, every) is not None
+    margin = checker(here, every, None).margin_N
+    back, out = here.copy(), here.copy()
+    back[5] -= 0.005
+    out[5] += 0.005
+    assert checker(back, every, None).margin_N > margin > checker(out, every, None).margin_N
+    assert checker.why_not_back(back, here, every) is None
+    why = checker.why_not_back(out, here, every)
+    assert why is not None and f"falling from {margin:.1f} N where it rests" in why, why
+    assert checker.why_not_back(here, here, every) is None  # standing still is no worse

@@ -165,14 +165,25 @@ def cmd_cmd(
         Path | None, typer.Option(help="Command key (default ~/.config/cdpr-gateway/command.key).")
     ] = None,
     timeout: Annotated[float, typer.Option(min=0.1, max=600)] = 30.0,
+    hold: Annotated[
+        float | None,
+        typer.Option(
+            min=0.0,
+            max=600,
+            help="jog only: keep the jog going this many seconds (renewed within the "
+            "dead-man time, as a held key), then hold. Ctrl-C lets go early.",
+        ),
+    ] = None,
 ) -> None:
     """Send one authorized command; prints the reply JSON (exit 1 if refused or no gateway
     appears)."""
     from gateway.telemetry.auth import AuthError, default_key_path
     from gateway.telemetry.discovery import NoGatewayError
     from gateway.telemetry.session import SessionError
-    from tools.cmd_client import send_command
+    from tools.cmd_client import CommandClient
 
+    if hold is not None and name != "jog":
+        fail(f"--hold {hold:g} applies to jog only, not {name}", 2)
     try:
         args = json.loads(payload)
     except json.JSONDecodeError as error:
@@ -181,9 +192,13 @@ def cmd_cmd(
         fail("payload must be a JSON object", 2)
     endpoints, settings = client_zenoh(connect, zenoh_config)
     try:
-        reply = send_command(
-            robot, name, args, endpoints, key_file or default_key_path(), timeout, settings
-        )
+        with CommandClient(
+            robot, endpoints, key_file or default_key_path(), timeout, settings
+        ) as client:
+            if hold is None:
+                reply = client.send(name, args, timeout)
+            else:
+                reply = client.hold_jog(args, hold, timeout)
     except (AuthError, ValueError) as error:
         fail(str(error), 2)
     except (NoGatewayError, SessionError) as error:
