@@ -22,6 +22,7 @@ from tests.conftest import PROFILES
 from tools.cli import app
 
 COGIRO = load_profile(PROFILES / "cogiro.yaml")
+runner = CliRunner()
 
 
 def point_to_segment(x: np.ndarray, p: np.ndarray, q: np.ndarray) -> float:
@@ -128,10 +129,22 @@ def test_a_target_and_a_path_where_two_cables_touch_are_refused_naming_them() ->
 
 
 def test_profile_check_prints_the_cables_nearest_to_touching_at_home() -> None:
-    runner = CliRunner()
     out = runner.invoke(app, ["profile", "check", str(PROFILES / "cogiro.yaml"), "--json"])
     assert out.exit_code == 0, out.output
     said = json.loads(out.output)["summary"]["home_clearance"]
     assert said == {"cables": ["c3", "c4"], "distance_mm": 91.4, "needed_mm": 18.0}
     text = runner.invoke(app, ["profile", "check", str(PROFILES / "skycam-4.yaml")]).output
     assert "cable clearance: not judged (the cables meet at the platform point)" in text
+
+
+def test_run_refuses_a_profile_whose_cables_touch_at_home(tmp_path) -> None:
+    """`run` with the former CoGiRo (c1 and c8 crossing at home) exits 1 before anything
+    starts, with the error `profile check` reports on workspace.home_pose."""
+    import yaml
+
+    bad = tmp_path / "cogiro-crossed.yaml"
+    bad.write_text(yaml.safe_dump(OLD_COGIRO.model_dump(mode="json", exclude_unset=True)))
+    result = runner.invoke(app, ["run", "--profile", str(bad), "--no-rate-check"])
+    assert result.exit_code == 1, result.output
+    assert "1 error(s)" in result.stderr and "workspace.home_pose" in result.stderr
+    assert "cables c1 and c8 would pass" in result.stderr

@@ -14,6 +14,9 @@ Errors make the profile unusable (no motion starts); warnings are printed by
   kinematics under-estimates lengths, see :func:`gateway.model.cable.catenary_sag_m`);
 * bus load: the worst-case frames of one cycle must fit ``can.max_bus_share`` of the period
   on every bus (error, with the numbers; :mod:`drivers.busload`).
+
+``cdpr-gateway run`` refuses a profile with an error among the first (:func:`robot_issues`);
+the bus load it judges at the rate it runs at (:mod:`tools.rate_fit`).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from gateway.model.clearance import CableClearance
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.canplan import bus_budgets
 from gateway.profile.issues import Issue
+from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 
 MIN_ANCHOR_DISTANCE_M = 1e-3
@@ -34,7 +38,23 @@ MIN_BEND_RATIO = {"steel": 25.0, "hmpe": 10.0, "aramid": 10.0, "polyester": 10.0
 
 
 def physical_issues(model: RobotModel) -> list[Issue]:
-    """All physical findings, errors and warnings, for one robot."""
+    """All physical findings, errors and warnings, for one robot at its profile's rate."""
+    return robot_issues(model) + bus_issues(model.profile)
+
+
+def bus_issues(robot: Robot) -> list[Issue]:
+    """Every bus whose worst-case frames of one cycle do not fit its share at the
+    profile's ``can.cycle_rate_hz`` (errors; ``run`` judges the rate it runs at instead)."""
+    return [
+        Issue(f"can.buses[{k}]", f"bus {budget.bus} {budget.verdict()}", robot.can.cycle_rate_hz)
+        for k, budget in enumerate(bus_budgets(robot))
+        if not budget.fits
+    ]
+
+
+def robot_issues(model: RobotModel) -> list[Issue]:
+    """The findings on the robot itself (anchors, cables, winches, home pose), whatever
+    the rate: an error here and ``run`` refuses the profile."""
     robot = model.profile
     issues: list[Issue] = []
     base = model.geometry.base_anchors_m
@@ -109,15 +129,6 @@ def physical_issues(model: RobotModel) -> list[Issue]:
                     f"(> {100 * SAG_MASS_SHARE:g} %): sag matters",
                     cable.name,
                     "warning",
-                )
-            )
-    for k, budget in enumerate(bus_budgets(robot)):
-        if not budget.fits:
-            issues.append(
-                Issue(
-                    f"can.buses[{k}]",
-                    f"bus {budget.bus} {budget.verdict()}",
-                    robot.can.cycle_rate_hz,
                 )
             )
     feasible = model.pose_feasible(model.home_pose)

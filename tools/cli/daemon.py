@@ -80,6 +80,7 @@ def run_cmd(
     from tools.rate_fit import RATES_HZ, RateError, choose_rate
 
     profile_robot, calibration_record = load_calibrated(profile, calibration)
+    refuse_unsound(profile, profile_robot)
     surveyed = load_model(profile, calibrated=False).profile
     if robot is not None:
         profile_robot = profile_robot.model_copy(update={"name": robot})
@@ -141,6 +142,18 @@ def run_cmd(
     except DaemonStartError as error:
         fail(str(error), error.code)
     raise typer.Exit(code)
+
+
+def refuse_unsound(path: Path, robot: Robot) -> None:
+    """Exit 1 listing every error `profile check` finds on the robot itself (a home pose
+    where two cables touch, t_max at the breaking load, ...): such a profile never starts."""
+    from gateway.profile.issues import ProfileError
+    from gateway.profile.sanity import robot_issues
+    from gateway.robot import RobotModel
+
+    errors = [i for i in robot_issues(RobotModel.from_profile(robot)) if i.severity == "error"]
+    if errors:
+        fail(f"{ProfileError(str(path), errors)}\n(`cdpr-gateway profile check` says why)", 1)
 
 
 def _reread(profile: Path, calibration: Path | None, name: str | None) -> Robot:
