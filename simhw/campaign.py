@@ -191,7 +191,8 @@ def _quantiles(x: np.ndarray) -> dict[str, float | None]:
 def draw(robot: Robot, index: int, rng: np.random.Generator, checker: PoseChecker) -> Run:
     """One run: no fault (a quarter) or a kind of :data:`RANGES` on a random target, at a
     random time in 0.1–0.5 s of a 1.5 s run, from a random start: at home, or a move toward
-    a pose the robot accepts (``checker``, its own definition), drawn again until it does."""
+    a pose the robot accepts as a target (``checker``: the cycle's own definition, cables
+    clear of each other and held stiffly enough too), drawn again until it does."""
     cables = [c.name for c in robot.cables]
     buses = [b.name for b in robot.can.buses]
     dim = robot.platform.motion_pattern.dim
@@ -205,7 +206,7 @@ def draw(robot: Robot, index: int, rng: np.random.Generator, checker: PoseChecke
         start = Start(state=state, toward=rng.uniform(-0.4, 0.4, 3).round(3).tolist())  # type: ignore[arg-type]
         target = start.target(robot)
         assert target is not None
-        if checker.why_not(checker(target, everyone)) is None:
+        if checker.why_not_target(target, everyone) is None:
             break
     at = round(float(rng.uniform(0.1, 0.5)), 3)
     faults, detect = [], []
