@@ -264,3 +264,42 @@ def test_a_tenth_of_a_second_of_overruns_back_to_back_leaves_the_tensions_alone(
     assert verdicts == []
     assert mode is Mode.HOLDING if moving else mode is Mode.READY
     assert worst < (65.0 if moving else 3.0)
+
+
+def test_a_jog_stopped_by_the_guard_through_stalls_rests_inside_and_jogs_back() -> None:
+    """IPAnema's yaw jogged at 0.3 rad/s with renewals while the loop stalls 12 ms every
+    37 ms: after a stall the drives have run on (``can.extrapolation_s``) before the guard
+    can stop the jog, so the guard looks that far ahead; the platform rests inside the
+    accepted workspace (a guard looking one tick ahead rested past the contour in real
+    time, where the jog back was stopped at once), and the jog back is taken. No verdict."""
+    robot = on_inproc_buses(load_profile("profiles/ipanema1.yaml"))
+
+    async def main() -> tuple[str | None, bool, float, list[str]]:
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig)
+            loop = asyncio.get_running_loop()
+            jog = {"axis": "c", "velocity": 0.3}
+            for k in range(40):
+                if not (await cycle.command("jog", jog)).ok:
+                    break
+                await asyncio.sleep(0.037 + 1.1e-4 * (k % 5))
+                loop.stall(0.012)
+            while cycle.mode is not Mode.HOLDING:
+                await asyncio.sleep(cycle.period_s)
+            rest = cycle.pose_cmd.position.copy()
+            outside = cycle.motion.why_not(rest, cycle.active)
+            back = await cycle.command("jog", {"axis": "c", "velocity": -0.3})
+            await asyncio.sleep(0.2)
+            moved = rest[5] - cycle.pose_cmd.position[5]
+            cycle.request_stop()
+            await task
+        finally:
+            rig.close()
+        said = [e.message for e in cycle.events if e.verdict is not None]
+        assert any("jog would leave" in e.message for e in cycle.events)
+        return outside, back.ok, moved, [m for m in said if not m.startswith("overrun")]
+
+    outside, back, moved, verdicts = run_lockstep(main())
+    assert outside is None and back and moved > 0.005, (outside, back, moved)
+    assert verdicts == []
