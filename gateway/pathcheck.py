@@ -35,7 +35,7 @@ from gateway.profile.schema import Robot
 from gateway.realtime import make_ordinary
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
-from gateway.trajectory import Limits, Planner, Sample, sample_times
+from gateway.trajectory import Limits, Plan, Planner, Sample, sample_times
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +97,9 @@ class PoseChecker:
         self.qp = QPDistributor(model.pattern.dof, self.t_low_N, self.t_high_N)
         self.required_margin_N = limits.wfw_margin_warn_N
         self.clearance = CableClearance(model)
+        anchors = model.geometry.platform_anchors_m
+        self._reach_m = float(np.linalg.norm(anchors, axis=1).max()) if anchors.size else 0.0
+        """max |b_i| (m): how far a platform anchor is from the point the pose turns about."""
         ws = model.profile.workspace
         extra = []
         if ws.payload_kg > 0:
@@ -217,6 +220,39 @@ class PoseChecker:
             )
         return None
 
+    def sweep(self, limits: Limits, period_s: float) -> int:
+        """How many clearance samples a tick of a path under ``limits`` gets. Between two
+        samples Δt apart a point of a cable moves at most s·Δt, s = ‖v‖ + Σ|ė_k|·max|b_i|
+        (the platform anchors' speed bound at the limits: each Euler rate turns about a
+        unit axis), so two centre lines that keep radii + ``cable_clearance_m`` at the
+        samples come at most s·Δt closer between them (each drops at most s·Δt/2 towards
+        the middle). Sampled so that s·Δt ≤ :data:`SWEEP_SHARE` of the clearance (the rest
+        for vibration and the anchors' survey error), no two cables touch on the way: 3 a
+        tick for CoGiRo at 200 Hz (s = 2.2 m/s, 10.8 mm a tick). A clearance of 0 has no
+        allowance to spend: the tick poses alone are checked."""
+        clearance = self.clearance.clearance_m
+        if clearance <= 0.0 or not self.clearance.judged.any():
+            return 1
+        dim = self.model.pattern.dim
+        v = np.abs(limits.velocity)
+        speed = float(np.linalg.norm(v[:dim]) + v[dim:].sum() * self._reach_m)
+        return max(1, math.ceil(speed * period_s / (SWEEP_SHARE * clearance) - 1e-9))
+
+    def _touching(
+        self, plan: Plan, t0: float, t1: float, sweep: int, active: np.ndarray
+    ) -> tuple[float, Sample, str | None]:
+        """The first of ``sweep`` evenly spaced times after ``t0`` up to ``t1`` where two
+        ``active`` cables touch: (time, the plan's sample there, why); else (``t1``, its
+        sample, None)."""
+        for k in range(1, sweep):
+            t = t0 + (t1 - t0) * k / sweep
+            sample = plan.at(t)
+            why = self.clearance.why_not(sample.position, active)
+            if why is not None:
+                return t, sample, why
+        sample = plan.at(t1)
+        return t1, sample, self.clearance.why_not(sample.position, active)
+
     def path(self, request: PathRequest, planner: Planner) -> PathVerdict:
         """Check every tick pose of the ruckig plan of ``request``: its cables clear each
         other, and it holds with its acceleration. Where a pose that holds at rest does not
@@ -230,10 +266,12 @@ class PoseChecker:
             limits = request.limits.gentler(scale)
             plan = planner.to_position(request.start, request.target, limits, 0.0)
             times = sample_times(plan, request.period_s)
+            sweep = self.sweep(limits, request.period_s)
             edge: float | None = None
             for k, t in enumerate(times):
-                sample = plan.at(t)
-                touching = self.clearance.why_not(sample.position, request.active)
+                t, sample, touching = self._touching(
+                    plan, times[k - 1] if k else t, t, sweep if k else 1, request.active
+                )
                 result: FeasibilityResult | None = None
                 if touching is None:
                     result = self(
@@ -285,6 +323,10 @@ it. A target accepted on the margin's contour has poses beside it a hair under (
 every move from [12.3, −0.1, 4.2], accepted at 5.0 N, was refused 15 ms in at 4.99 N,
 at rest too: a held pose no move could leave). The band between is a hysteresis, inside
 the WFW monitor's warning at half the margin."""
+
+SWEEP_SHARE = 0.5
+"""The share of ``workspace.cable_clearance_m`` that the cables' motion between two
+clearance samples of a path may use (:meth:`PoseChecker.sweep`)."""
 
 LEAVING_SLACK = 0.1
 """How far (a share of the required margin) a path that leaves the margin's contour from

@@ -17,7 +17,7 @@ from gateway.profile.loader import load_profile
 from gateway.profile.sanity import physical_issues
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
-from gateway.trajectory import Limits, Planner, Sample
+from gateway.trajectory import Limits, Planner, Sample, sample_times
 from tests.conftest import PROFILES
 from tools.cli import app
 
@@ -148,3 +148,38 @@ def test_run_refuses_a_profile_whose_cables_touch_at_home(tmp_path) -> None:
     assert result.exit_code == 1, result.output
     assert "1 error(s)" in result.stderr and "workspace.home_pose" in result.stderr
     assert "cables c1 and c8 would pass" in result.stderr
+
+
+def test_a_path_checks_clearance_between_its_tick_poses_where_cables_move_far() -> None:
+    """Between two samples Δt apart a cable point moves at most s·Δt (s = ‖v‖ + Σ|ė|·max|b|
+    at the limits): CoGiRo (|b| = 0.87 m) at its 0.5 m/s and 0.5 rad/s limits, s = 2.17
+    m/s, moves 10.8 mm in a 200 Hz tick, over half its 10 mm clearance, so each tick gets 3
+    clearance samples; room (|b| = 0.21 m, 5.9 mm a tick) gets 2, and point masses 1. At
+    2.5 Hz the roll path to 0.46 rad steps over the whole stretch where c7 and c8 touch
+    (0.29–0.39 rad, 0.89–1.09 s into the plan) between its tick poses at 0.8 and 1.2 s;
+    the sweep finds it."""
+    model = RobotModel.from_profile(COGIRO)
+    checker = PoseChecker(model)
+    limits = Limits.for_pose(model.pattern, COGIRO.control.move_limits)
+    reach = np.linalg.norm(model.geometry.platform_anchors_m, axis=1).max()
+    speed = np.sqrt(3) * 0.5 + 3 * 0.5 * reach
+    assert speed == pytest.approx(2.165, abs=1e-3)
+    assert checker.sweep(limits, 0.005) == 3 == int(np.ceil(speed * 0.005 / 0.005))
+    room = load_profile(PROFILES / "room-4x4x3.yaml")
+    room_model = RobotModel.from_profile(room)
+    room_limits = Limits.for_pose(room_model.pattern, room.control.move_limits)
+    assert PoseChecker(room_model).sweep(room_limits, 0.005) == 2
+    skycam = RobotModel.from_profile(load_profile(PROFILES / "skycam-4.yaml"))
+    sky_limits = Limits.for_pose(skycam.pattern, skycam.profile.control.move_limits)
+    assert PoseChecker(skycam).sweep(sky_limits, 0.005) == 1  # no pair judged
+    every = np.ones(8, dtype=bool)
+    target = model.home_pose.copy()
+    target[3] = 0.46
+    start = Sample(model.home_pose.copy(), np.zeros(6), np.zeros(6))
+    coarse = PathRequest(start, target, limits, 0.4, every)
+    plan = Planner(6).to_position(start, target, limits, 0.0)
+    ticks = [plan.at(t).position for t in sample_times(plan, 0.4)]
+    assert all(checker.clearance.why_not(pose, every) is None for pose in ticks)
+    verdict = checker.path(coarse, Planner(6))
+    assert not verdict.feasible and verdict.why.startswith("cables c7 and c8"), verdict
+    assert 0.28 < verdict.pose[3] < 0.4 and 0.8 < verdict.time_s < 1.2
