@@ -91,17 +91,18 @@ class CommandClient:
             return first
         every_s = first["result"]["jog_timeout_s"] / RENEWALS_PER_TIMEOUT
         started = time.monotonic()
+        end = started + hold_s
         summary: dict[str, Any] = {"ok": True, "renewals": 0}
         try:
-            while (left := started + hold_s - time.monotonic()) > 0:
-                time.sleep(min(every_s, left))
-                if time.monotonic() - started >= hold_s:
-                    break
+            while end - time.monotonic() > every_s:  # the last renewal lasts to the end
+                time.sleep(every_s)
                 reply = self.send("jog", args, timeout_s)
                 if not reply.get("ok"):
                     summary.update(ok=False, error=reply.get("error", ""))
                     break
                 summary["renewals"] += 1
+            else:
+                time.sleep(max(0.0, end - time.monotonic()))
         except KeyboardInterrupt:
             summary["interrupted"] = True
         summary["held_s"] = round(time.monotonic() - started, 3)
