@@ -15,7 +15,7 @@ import numpy as np
 
 from gateway.commands import Jog, MoveTo, Reply
 from gateway.interpolation import DriveInterpolation
-from gateway.pathcheck import PathChecker, PathRequest, PathVerdict
+from gateway.pathcheck import PathChecker, PathRequest, PathVerdict, Standing
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from gateway.safety.kernels import settled
@@ -95,6 +95,9 @@ class Motion:
         self._jog_start_N: np.ndarray | None = None
         """(N,) the load cells when the cable jog began (its first check)."""
         self._jog_key: tuple[str, int, float] = ("axis", 0, 0.0)
+        self._jog_from: Standing | None = None
+        """How the pose the running pose jog began at stands (judged at its first refused
+        rest pose; None until then, after every stop and on entering pose mode)."""
         """(kind "axis" or "cable", index, direction ±1) of the last jog taken."""
         self._jog_blocked: tuple[tuple[str, int, float], str] | None = None
         """(jog key, why) of the jog a guard stopped last: the same jog again is refused
@@ -119,7 +122,7 @@ class Motion:
     def enter_pose(self, pose: np.ndarray) -> None:
         """Pose mode, at rest at ``pose`` (dof,)."""
         self.pose_cmd = Sample(pose, np.zeros(self.dof), np.zeros(self.dof))
-        self.plan = self.cable_plan = None
+        self.plan = self.cable_plan = self._jog_from = None
         self.pose_mode = True
         # the pose, not the drives, jumped: a catch-up before the next SYNC resumes here
         self._pose_line.restart(pose)
@@ -135,7 +138,7 @@ class Motion:
 
     def stop(self) -> None:
         """Come to rest within the profile's limits (ruckig, from the current sample)."""
-        self.jog_cable = None
+        self.jog_cable = self._jog_from = None
         if self.pose_mode:
             self.plan = self.pose_planner.to_velocity(
                 self.pose_cmd, np.zeros(self.dof), self.pose_limits, self.cmd_s
@@ -255,15 +258,21 @@ class Motion:
         bounds or outside the accepted workspace. Stopped a tick late, room's yaw rested at
         2.4 N of margin where 2.9 N is kept; looking one tick ahead, IPAnema's yaw at 0.3
         rad/s in real time rested past the contour after a stall, where the jog back was
-        stopped at once. From a rest outside, a jog back in goes on (``why_not_back``)."""
+        stopped at once. A jog that began at a rest outside goes on while its rest poses
+        are no worse than that one (:meth:`Standing.no_worse_than`); the pose where it began
+        is judged once, at its first refused rest."""
         rest = self.rest_pose(self._unchecked_s)
         here = self.pose_cmd.position
         out = self.outside_bounds(rest)
         if out is None or self._beyond(rest) <= self._beyond(here):
-            out = self.why_not(rest, active)
-            if out is not None and self.why_not(here, active) is not None:
-                # at rest outside already (a stop past the contour): a jog back goes on
-                out = self.paths.inline.why_not_back(rest, here, active, self.payload_kg)
+            checker = self.paths.inline
+            standing = checker.standing(rest, active, self.payload_kg)
+            out = standing.why
+            if out is not None:
+                if self._jog_from is None:  # the first refused rest of this jog: from where
+                    self._jog_from = checker.standing(here, active, self.payload_kg)
+                if self._jog_from.why is not None:  # it began outside: a jog back goes on
+                    out = standing.no_worse_than(self._jog_from)
         return self._block(out)
 
     def _block(self, why: str | None) -> str | None:

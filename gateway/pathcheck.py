@@ -83,6 +83,30 @@ class PathVerdict:
         )
 
 
+@dataclass(frozen=True, slots=True)
+class Standing:
+    """A pose as a place to hold: why it is not accepted (None: it is), whether two cables
+    touch there, and how far its tension margin (N; ∞ where the cables cannot balance the
+    wrench set) and its slowest held mode (Hz) fall short of what a target keeps (0: not)."""
+
+    why: str | None
+    touching: bool
+    margin_short_N: float
+    mode_short_hz: float
+
+    def no_worse_than(self, start: Standing) -> str | None:
+        """None when a jog from ``start``, a rest outside the accepted workspace (a stop
+        that ran past its contour), may go on to this pose: accepted, or no two cables
+        touch here and neither shortfall is larger than ``start``'s; else why it stops."""
+        if self.why is None or self.touching:
+            return self.why
+        if self.margin_short_N > start.margin_short_N:
+            return f"{self.why} (more than the {start.margin_short_N:.1f} N short where it began)"
+        if self.mode_short_hz > start.mode_short_hz:
+            return f"{self.why} (more than the {start.mode_short_hz:.2f} Hz short where it began)"
+        return None
+
+
 class PoseChecker:
     """Is a pose in the accepted workspace: wrench-feasible for the robot's whole wrench set
     (and the inertial wrench of the plan there) within the commanded tension box
@@ -176,49 +200,30 @@ class PoseChecker:
         (:mod:`gateway.model.clearance`), wrench-feasible with the whole margin, and held
         by the ``active`` cables' lengths no less stiffly than
         ``workspace.min_held_stiffness`` of home (:mod:`gateway.model.heldmode`)."""
-        why = self.clearance.why_not(pose, active) or self.why_not(
-            self(pose, active, None, payload_kg)
-        )
-        if why is not None:
-            return why
+        return self.standing(pose, active, payload_kg).why
+
+    def standing(self, pose: np.ndarray, active: np.ndarray, payload_kg: float = 0.0) -> Standing:
+        """How ``pose`` (dof,) stands as a place to hold (:meth:`why_not_target`'s rules),
+        with the figures a jog back in compares (:meth:`Standing.no_worse_than`)."""
+        touching = self.clearance.why_not(pose, active)
+        result = self(pose, active, None, payload_kg)
         mode_hz = slowest_mode_hz(self.model, pose, active, self.whitening)
-        if mode_hz < self.min_mode_hz:
+        why = touching or self.why_not(result)
+        if why is None and mode_hz < self.min_mode_hz:
             share = self.model.profile.workspace.min_held_stiffness
-            return (
+            why = (
                 f"its lengths hold the platform there with its slowest mode at {mode_hz:.2f} "
                 f"Hz, below {self.min_mode_hz:.2f} Hz (workspace.min_held_stiffness {share:g} "
                 f"of the home pose's {self.home_mode_hz:.2f} Hz): near a singularity of the "
                 f"cable Jacobian, a move's end would set it swaying"
             )
-        return None
-
-    def why_not_back(
-        self, pose: np.ndarray, here: np.ndarray, active: np.ndarray, payload_kg: float = 0.0
-    ) -> str | None:
-        """None when a jog from ``here`` (dof,), a rest outside the accepted workspace (a
-        stop that ran past its contour), to ``pose`` (dof,) goes back in: no two cables
-        touch at ``pose``, and neither its tension margin nor its slowest held mode is below
-        ``here``'s; else why the jog stops."""
-        why = self.clearance.why_not(pose, active)
-        if why is not None:
-            return why
-        to, at = self(pose, active, None, payload_kg), self(here, active, None, payload_kg)
-        if at.feasible and not to.feasible:
-            return self.why_not(to)
-        if at.feasible and to.margin_N < at.margin_N:
-            return (
-                f"tension margin {to.margin_N:.1f} N, falling from {at.margin_N:.1f} N where "
-                f"it rests (below the required {self.required_margin_N:g} N, "
-                "control.wfw_margin_warn_N)"
-            )
-        mode_hz = slowest_mode_hz(self.model, pose, active, self.whitening)
-        here_hz = slowest_mode_hz(self.model, here, active, self.whitening)
-        if mode_hz < min(self.min_mode_hz, here_hz):
-            return (
-                f"its lengths hold the platform there with its slowest mode at {mode_hz:.2f} "
-                f"Hz, falling from {here_hz:.2f} Hz (below {self.min_mode_hz:.2f} Hz)"
-            )
-        return None
+        margin_N = result.margin_N if result.feasible else -math.inf
+        return Standing(
+            why,
+            touching is not None,
+            max(0.0, self.required_margin_N - margin_N),
+            max(0.0, self.min_mode_hz - mode_hz),
+        )
 
     def sweep(self, limits: Limits, period_s: float) -> int:
         """How many clearance samples a tick of a path under ``limits`` gets. Between two

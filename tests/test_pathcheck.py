@@ -214,18 +214,25 @@ def test_a_path_may_leave_from_below_the_margin_but_not_go_further_below() -> No
 def test_a_jog_from_a_rest_past_the_contour_goes_back_in_but_not_further_out() -> None:
     """A jog guard's stop that ran past the contour (IPAnema's yaw jog in real time after a
     stall) leaves the platform at a rest refused as a target, as room's ROOM_PAST_EDGE is.
-    From there a jog whose rest pose has no less margin (yaw back towards home) goes on;
-    one that loses margin (yaw further out) stops, naming both margins."""
+    From there a jog whose rest pose falls no further short of the margin (yaw back
+    towards home) goes on; one that falls further short (yaw further out) stops, naming
+    the shortfall where it began."""
     checker, _, _ = _setup("room-4x4x3")
     every = np.ones(8, dtype=bool)
     here = np.array(ROOM_PAST_EDGE)
-    assert checker.why_not_target(here, every) is not None
+    start = checker.standing(here, every)
+    assert start.why is not None and start.why == checker.why_not_target(here, every)
     margin = checker(here, every, None).margin_N
+    assert start.margin_short_N == pytest.approx(checker.required_margin_N - margin)
+    assert not start.touching and start.mode_short_hz == 0.0
     back, out = here.copy(), here.copy()
     back[5] -= 0.005
     out[5] += 0.005
     assert checker(back, every, None).margin_N > margin > checker(out, every, None).margin_N
-    assert checker.why_not_back(back, here, every) is None
-    why = checker.why_not_back(out, here, every)
-    assert why is not None and f"falling from {margin:.1f} N where it rests" in why, why
-    assert checker.why_not_back(here, here, every) is None  # standing still is no worse
+    assert checker.standing(back, every).no_worse_than(start) is None
+    why = checker.standing(out, every).no_worse_than(start)
+    short = checker.required_margin_N - margin
+    assert why is not None and f"more than the {short:.1f} N short where it began" in why, why
+    assert start.no_worse_than(start) is None  # standing still is no worse
+    home = checker.standing(np.array([0, 0, 1.5, 0, 0, 0.0]), every)
+    assert home.why is None and home.margin_short_N == 0.0 and home.no_worse_than(start) is None
