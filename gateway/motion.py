@@ -95,10 +95,10 @@ class Motion:
         self._jog_start_N: np.ndarray | None = None
         """(N,) the load cells when the cable jog began (its first check)."""
         self._jog_key: tuple[str, int, float] = ("axis", 0, 0.0)
+        """(kind "axis" or "cable", index, direction ±1) of the last jog taken."""
         self._jog_from: Standing | None = None
         """How the pose the running pose jog began at stands (judged at its first refused
         rest pose; None until then, after every stop and on entering pose mode)."""
-        """(kind "axis" or "cable", index, direction ±1) of the last jog taken."""
         self._jog_blocked: tuple[tuple[str, int, float], str] | None = None
         """(jog key, why) of the jog a guard stopped last: the same jog again is refused
         until something else moved. Each cable-jog renewal went on from where it stopped,

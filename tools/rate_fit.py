@@ -29,7 +29,7 @@ import numpy as np
 
 from gateway.linkcheck import FREE_SHARE
 from gateway.model.kinematics import inverse_kinematics
-from gateway.profile.canplan import bus_budgets
+from gateway.profile.sanity import bus_issues
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
@@ -88,10 +88,7 @@ def with_rate(robot: Robot, rate_hz: float) -> Robot:
 
 def bus_refusal(robot: Robot) -> str | None:
     """Why the profile's buses cannot carry its rate, or None."""
-    bad = [b for b in bus_budgets(robot) if not b.fits]
-    if not bad:
-        return None
-    return "; ".join(f"bus {b.bus} {b.verdict()}" for b in bad)
+    return "; ".join(issue.rule for issue in bus_issues(robot)) or None
 
 
 def tick_cost_s(robot: Robot, embedded: bool, slowdown: float = 1.0) -> tuple[float, float]:
