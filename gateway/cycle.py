@@ -396,10 +396,18 @@ class Cycle:
         (:class:`gateway.interpolation.DriveInterpolation`); the motion resumes from
         there (:meth:`Motion.resume`) — a stale target would send the drives back (0.5
         m/s, 3 periods at 200 Hz: 7.5 mm, kN on MN/m-class cables) — and in pose mode the
-        admittance takes what the run-on added to the lengths law."""
+        admittance takes what the run-on added to the lengths law. Drives that are off
+        ran nothing on: the command holds where it is (resumed from the lines of targets
+        never followed, every tick of a machine skipping one deadline a tick commanded
+        IPAnema's drums 6 mm off as they were enabled: 900 N)."""
         motion = self.motion
         ahead = sync_s - motion.cmd_s
-        if ahead <= 1e-9 or self.feedback is None or self.estimator.ref is None:
+        if (
+            ahead <= 1e-9
+            or self.mode in _DRIVES_OFF
+            or self.feedback is None
+            or self.estimator.ref is None
+        ):
             return
         held = self.interpolation.ran_out(sync_s)
         drives_m = self.lengths.lengths_of(self.interpolation.at(sync_s))

@@ -9,11 +9,16 @@ rest: spinning all of ``early_s`` would hold a core for most of every period, wh
 2-core machine delays whatever else must run (the emulator's answer). The thread sleep blocks
 the loop for at most ``early_s``, between ticks only. On a
 :class:`gateway.clock.LockstepLoop` it sleeps exactly
-to the deadline (simulated time has no lateness). A tick that starts more than a period late
-is an overrun: the missed deadlines are skipped up to the next one still ahead, never
-queued, and counted; a tick less than a period late runs at once and reports its lateness.
-A sleep that ends more than a period late (the loop stalled meanwhile) skips the deadlines
-it slept through too: the tick runs at once as the latest one passed.
+to the deadline (simulated time has no lateness). A tick's SYNC goes out on its slot: a tick
+that would start more than :data:`SYNC_SLACK` of a period after its deadline (a long tick
+before it, or the loop stalled while it slept) is an overrun: the missed deadlines are
+skipped up to the next one still ahead (never queued, counted) and it waits for that one.
+A CSP drive takes a late SYNC as its slot's, later: its SYNC lock follows a share of the
+lateness and its interpolation starts that much later, an error r·δ in where the cycle's
+model puts its target (:mod:`gateway.interpolation`) that every gap of m ≥ 3 periods
+multiplies by m − 1 (the drive's line runs on from a target the model does not know).
+Run at once up to a period late, two such SYNCs in 0.1 s of back-to-back 1.5–4-period
+overruns rang IPAnema's cables mid-move to 2 kN (3 seeded patterns of 8).
 """
 
 from __future__ import annotations
@@ -27,6 +32,11 @@ import numpy as np
 
 from gateway.clock import LockstepLoop
 from gateway.stats import summary_us
+
+SYNC_SLACK = 0.05
+"""Share of a period a tick may start after its deadline and still send its SYNC for it:
+the wire's own jitter, which the drives' SYNC lock smooths (its lateness × the lock's gain,
+~0.5 %: at most 0.03 % of a period of interpolation shift)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +63,7 @@ class Ticker:
             raise ValueError(f"period_s: must be > 0, got {period_s}")
         self.period_s = period_s
         self.early_s, self.spin_s = early_s, spin_s
+        self.slack_s = SYNC_SLACK * period_s
         self._start: float | None = None
         self._index = 0
         self.overruns = 0
@@ -74,41 +85,39 @@ class Ticker:
         if self._start is None:
             self._start = now
         self._index += 1
-        deadline = self._start + self._index * self.period_s
         missed = 0
-        if now > deadline + self.period_s:  # a whole period behind: to the next future deadline
-            missed = int((now - deadline) // self.period_s) + 1
-            self._index += missed
-            deadline += missed * self.period_s
+        while True:
+            deadline = self._start + self._index * self.period_s
+            behind = math.ceil((now - deadline - self.slack_s) / self.period_s)
+            if behind > 0:  # past its slot: to the next deadline still ahead
+                self._index += behind
+                missed += behind
+                deadline += behind * self.period_s
+            await self._sleep_until(loop, deadline)
+            now = loop.time()
+            if now <= deadline + self.slack_s:  # else the loop stalled while it slept
+                break
+        if missed:
             self.overruns += 1
             self.missed_total += missed
-        if isinstance(loop, LockstepLoop):
-            await asyncio.sleep(max(0.0, deadline - now))
-        else:
-            coarse = deadline - self.early_s - now
-            if coarse > 0:
-                await asyncio.sleep(coarse)
-            fine = deadline - self.spin_s - time.monotonic()
-            if fine > 0:
-                time.sleep(fine)
-            while time.monotonic() < deadline:
-                pass
-        woke = loop.time()
-        if woke > deadline + self.period_s:  # the loop stalled while it slept: the deadlines
-            # it slept through are missed too, and the tick is the latest one passed (its
-            # SYNC goes out now: a tick on an older deadline would command the drives back
-            # to where they were before they extrapolated through the stall)
-            late = int((woke - deadline) // self.period_s)
-            self._index += late
-            deadline += late * self.period_s
-            if missed == 0:
-                self.overruns += 1
-            missed += late
-            self.missed_total += late
-        lateness = max(0.0, woke - deadline)
+        lateness = max(0.0, now - deadline)
         self._lateness[self._count % self._lateness.size] = lateness
         self._count += 1
         return Tick(self._index, deadline, lateness, missed)
+
+    async def _sleep_until(self, loop: asyncio.AbstractEventLoop, deadline: float) -> None:
+        now = loop.time()
+        if isinstance(loop, LockstepLoop):
+            await asyncio.sleep(max(0.0, deadline - now))
+            return
+        coarse = deadline - self.early_s - now
+        if coarse > 0:
+            await asyncio.sleep(coarse)
+        fine = deadline - self.spin_s - time.monotonic()
+        if fine > 0:
+            time.sleep(fine)
+        while time.monotonic() < deadline:
+            pass
 
     @property
     def count(self) -> int:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from gateway.clock import run_lockstep
+from gateway.clock import SeededOverruns, run_lockstep
 from gateway.profile.canplan import with_rate
 from gateway.profile.loader import load_profile
 from gateway.profile.schema import Robot
@@ -200,31 +200,35 @@ class _Burst:
     """Tick costs: 0.3 of a period, or while ``on`` U(1.5, 4) periods (seeded): every tick
     overruns, one to four deadlines skipped back to back (a core taken by other work)."""
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, seed: int) -> None:
         self.period_s, self.on = period_s, False
-        self._rng = np.random.default_rng(1)
+        self._rng = np.random.default_rng(seed)
 
     def __call__(self, gateway_s: float) -> float:
         return (self._rng.uniform(1.5, 4.0) if self.on else 0.3) * self.period_s
 
 
-@pytest.mark.parametrize("moving", [False, True])
+@pytest.mark.parametrize(
+    ("moving", "seed"), [(False, 1), (True, 1), (True, 2), (True, 5), (True, 7)]
+)
 def test_a_tenth_of_a_second_of_overruns_back_to_back_leaves_the_tensions_alone(
-    moving: bool,
+    moving: bool, seed: int
 ) -> None:
-    """IPAnema at 500 Hz, every tick of 0.1 s overrunning by 1–4 deadlines, at rest and at
-    0.5 m/s mid-move: no verdict, and the load cells stay within 3 N of the distribution
-    at rest (the drives' lines modelled as they run, rounding included:
-    :mod:`gateway.interpolation`) and within the moving tour's band in the move. Resumed
-    from the command that was never sent, and taking the run-on back within a period,
-    each gap set up a larger one: 1.5 → 150 N at rest, a fault within 0.1 s. One seeded
-    pattern: at rest 8 of 8 patterns hold, mid-move 5 of 8 (3 end in a snag: the model's
-    error still grows ×(m − 1) per gap, :mod:`gateway.interpolation`)."""
+    """IPAnema at 500 Hz, every tick of 0.1 s overrunning by 1–4 deadlines (seeded
+    patterns), at rest and at 0.5 m/s mid-move: no verdict, and the load cells stay within
+    3 N of the distribution at rest (the drives' lines modelled as they run, rounding
+    included: :mod:`gateway.interpolation`) and within the band of a move without overruns
+    (5.5 N) mid-move. Resumed from the command that was never sent, and taking the run-on
+    back within a period, each gap set up a larger one: 1.5 → 150 N at rest, a fault
+    within 0.1 s. Mid-move, patterns 2, 5 and 7 then ended in a snag (0.8–2.1 kN) while a
+    tick that started late inside its slot sent its SYNC late (:data:`gateway.ticker.
+    SYNC_SLACK`): the drives' SYNC lock moved their line ~10 µs, which each gap multiplied
+    by m − 1."""
     robot = on_inproc_buses(with_rate(IPANEMA, 500))
 
     async def main() -> tuple[float, list[str], Mode, int]:
         loop = asyncio.get_running_loop()
-        burst = _Burst(1 / 500)
+        burst = _Burst(1 / 500, seed)
         rig = await Rig.start(robot, seed=3, start_up=False)
         try:
             cycle, task = await ready_cycle(rig, charge=burst)
@@ -263,7 +267,7 @@ def test_a_tenth_of_a_second_of_overruns_back_to_back_leaves_the_tensions_alone(
     assert overruns >= 10
     assert verdicts == []
     assert mode is Mode.HOLDING if moving else mode is Mode.READY
-    assert worst < (65.0 if moving else 3.0)
+    assert worst < (8.0 if moving else 3.0)
 
 
 def test_a_jog_stopped_by_the_guard_through_stalls_rests_inside_and_jogs_back() -> None:
@@ -303,3 +307,38 @@ def test_a_jog_stopped_by_the_guard_through_stalls_rests_inside_and_jogs_back() 
     outside, back, moved, verdicts = run_lockstep(main())
     assert outside is None and back and moved > 0.005, (outside, back, moved)
     assert verdicts == []
+
+
+def test_a_machine_skipping_a_deadline_every_tick_enables_and_pretensions() -> None:
+    """IPAnema at 1 kHz with every tick 1.3 periods long from start-up on (half the rate
+    held): while the drives are off nothing runs on, so the command holds where the
+    lengths were read, and enabling starts the drives there. Resumed from the lines of
+    targets that were never followed (the model's zeros), every tick commanded the drums
+    6 mm off as they were enabled (900 N) and pretension never settled."""
+    robot = on_inproc_buses(IPANEMA)
+
+    async def main() -> tuple[Mode, float, list[str], float]:
+        rig = await Rig.start(robot, seed=1, start_up=False)
+        charge = SeededOverruns(IPANEMA_PERIOD_S, 1.0, longest=1, base=0.3)
+        try:
+            cycle, task = await ready_cycle(rig, charge=charge)
+            records = cycle.subscribe(100_000)
+            await asyncio.sleep(0.3)
+            cycle.request_stop()
+            await task
+        finally:
+            rig.close()
+        worst = 0.0
+        while not records.empty():
+            record = records.get_nowait()
+            if isinstance(record, TickRecord):
+                gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
+                worst = max(worst, float(gap))
+        said = [e.message for e in cycle.events if e.verdict is not None]
+        skipped = cycle.overruns / cycle.ticker.count
+        return cycle.mode, worst, [m for m in said if not m.startswith("overrun")], skipped
+
+    mode, worst, verdicts, skipped = run_lockstep(main())
+    assert skipped > 0.99  # every tick
+    assert mode is Mode.READY and verdicts == []
+    assert worst < 5.0

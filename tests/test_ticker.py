@@ -7,7 +7,7 @@ import asyncio
 import pytest
 
 from gateway.clock import run_lockstep
-from gateway.ticker import Ticker
+from gateway.ticker import SYNC_SLACK, Ticker
 
 pytestmark = pytest.mark.realtime  # on a real clock: run alone, not beside other workers
 
@@ -45,9 +45,10 @@ def test_an_overrun_skips_the_missed_deadlines_and_is_counted() -> None:
 
 def test_a_stall_while_waiting_skips_the_deadlines_it_slept_through() -> None:
     """The loop stalls 3.7 ms while the ticker sleeps towards the 2 ms deadline (at 1.2 ms):
-    it wakes at 4.9 ms, and the tick is the 4 ms one, 0.9 ms late, with the 2 and 3 ms
-    deadlines missed — not the 2 ms one 2.9 ms late, whose SYNC (sent now) would command
-    the drives back to where they were before the stall."""
+    it wakes at 4.9 ms, and the tick is the 5 ms one, on time, with the 2, 3 and 4 ms
+    deadlines missed — not the 2 ms one 2.9 ms late, whose SYNC would command the drives
+    back to where they were before the stall, nor the 4 ms one 0.9 ms late, whose SYNC
+    the drives would take as the 4 ms slot's, late."""
 
     async def main():
         loop = asyncio.get_running_loop()
@@ -60,11 +61,32 @@ def test_a_stall_while_waiting_skips_the_deadlines_it_slept_through() -> None:
         return late, woke, after, ticker
 
     late, woke, after, ticker = run_lockstep(main())
-    assert woke == pytest.approx(0.0049)
-    assert late.index == 4 and late.deadline_s == pytest.approx(0.004)
-    assert late.missed == 2 and late.lateness_s == pytest.approx(0.0009)
-    assert after.index == 5 and after.missed == 0
-    assert ticker.overruns == 1 and ticker.missed_total == 2
+    assert woke == pytest.approx(0.005)
+    assert late.index == 5 and late.deadline_s == pytest.approx(0.005)
+    assert late.missed == 3 and late.lateness_s == 0.0
+    assert after.index == 6 and after.missed == 0
+    assert ticker.overruns == 1 and ticker.missed_total == 3
+
+
+@pytest.mark.parametrize(("body_s", "index", "lateness_s"), [(0.00104, 2, 4e-5), (0.0011, 3, 0.0)])
+def test_a_tick_runs_late_on_its_slot_only_within_the_slack(
+    body_s: float, index: int, lateness_s: float
+) -> None:
+    """A tick body of 1.04 periods: the next tick starts 4 % of a period late, within
+    :data:`SYNC_SLACK`, on its own slot; one of 1.1 periods would send the 2 ms SYNC 0.1
+    ms late, so the tick waits for the 3 ms deadline (one missed)."""
+
+    async def main():
+        ticker = Ticker(0.001)
+        await ticker.wait()  # 1 ms
+        await asyncio.sleep(body_s)
+        return await ticker.wait(), ticker
+
+    tick, ticker = run_lockstep(main())
+    assert SYNC_SLACK == 0.05
+    assert tick.index == index and tick.deadline_s == pytest.approx(0.001 * index)
+    assert tick.lateness_s == pytest.approx(lateness_s, abs=1e-12)
+    assert tick.missed == index - 2 and ticker.overruns == index - 2
 
 
 def test_real_time_ticks_complete_and_report_lateness() -> None:

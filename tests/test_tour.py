@@ -229,29 +229,36 @@ def test_a_tour_through_overruns_raises_no_verdict(profile: str, moves: int) -> 
 
 
 def test_a_tick_that_starts_late_still_hears_every_drive() -> None:
-    """Every tick costs 1.2 periods (a machine a little too slow for 1 kHz): each starts
-    later than the last until one is skipped. The wait for the answers runs from the SYNC
-    actually sent, not from the deadline, so no frame goes missing (the level winds' are
-    the last on the wire: a window counted from the deadline lost them tick after tick
-    until feedback_missing)."""
+    """Every tick's work costs 0.37 periods besides the exchange (a machine a little too
+    slow for 1 kHz): ticks start up to :data:`gateway.ticker.SYNC_SLACK` late, and one
+    that would start later waits for the next deadline. The wait for the answers runs from
+    the SYNC actually sent, not from the deadline, so no frame goes missing (the level
+    winds' are the last on the wire: a window counted from the deadline lost them tick
+    after tick until feedback_missing)."""
     robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))
 
-    async def main() -> tuple[int, int, int]:
+    async def main() -> tuple[int, int, int, float]:
         rig = await Rig.start(robot, seed=1, start_up=False)
-        charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.0, base=1.2)
+        charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.0, base=0.37)
         try:
             cycle, task = await ready_cycle(rig, charge=charge)
-            before = cycle.comms.missed_frames, cycle.overruns
+            before = cycle.comms.missed_frames, cycle.overruns, cycle.ticker.count
             await asyncio.sleep(1.0)
             cycle.request_stop()
             await task
             verdicts = [e for e in cycle.events if e.verdict is not None]
-            return cycle.comms.missed_frames - before[0], cycle.overruns - before[1], len(verdicts)
+            late_us = cycle.ticker.lateness_stats_us(since=before[2])["max_us"]
+            return (
+                cycle.comms.missed_frames - before[0],
+                cycle.overruns - before[1],
+                len(verdicts),
+                late_us,
+            )
         finally:
             rig.close()
 
-    missed, overruns, verdicts = run_lockstep(main())
-    assert overruns >= 100  # about one tick in six is skipped
+    missed, overruns, verdicts, late_us = run_lockstep(main())
+    assert overruns >= 100 and late_us > 20.0  # ticks did start late, and some waited
     assert missed == 0 and verdicts == 0
 
 
