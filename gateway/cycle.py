@@ -33,6 +33,7 @@ from gateway.distribution import Distribution
 from gateway.estimate import Estimator
 from gateway.handlers import (
     HANDLERS,
+    check_enabled,
     check_path,
     on_overrun,
     react,
@@ -120,6 +121,7 @@ class Cycle:
         """Reads the profile merged with its calibration record again (reload_calibration);
         None: this cycle was not started from a profile file."""
         self.after_stop = Mode.HOLDING
+        self.enabling: tuple[asyncio.Future[Reply], float] | None = None
         self.payload_check: PayloadCheck | None = None
         """The last ``payload`` declared at rest, until the tensions have told of it."""
         self._stop = asyncio.Event()
@@ -271,6 +273,7 @@ class Cycle:
         while not self._stop.is_set() and (ticks is None or done < ticks):
             tick = await ticker.wait()
             self.lateness_s = tick.lateness_s
+            self.overload.gap(tick.deadline_s, tick.missed)
             if tick.missed:
                 self.overruns += 1
                 on_overrun(self, tick.missed)
@@ -457,6 +460,8 @@ class Cycle:
 
     def _advance(self, t_next: float, views: CableViews) -> None:
         motion, mode = self.motion, self.mode
+        if self.enabling is not None:
+            check_enabled(self)
         if mode is Mode.PLANNING:
             check_path(self)
         if mode is Mode.JOGGING and self.now > motion.jog_until_s:

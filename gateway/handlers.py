@@ -13,6 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from drivers.driver import Feedback, PowerTarget, WinchDriver
+from drivers.protocol.cia402 import PowerState
 from gateway.clock import LockstepLoop
 from gateway.commands import Calibrate, Jog, LoadCells, MoveTo, Reply
 from gateway.commands import Payload as PayloadCommand
@@ -37,13 +38,15 @@ from gateway.safety.verdict import Severity, Verdict
 from gateway.safety.views import CableViews
 from gateway.setpoints import CableSetpoints
 from gateway.state import AT_REST, Mode
-from gateway.supervision import Causes, MonitorSet, reaction
+from gateway.supervision import CONSEQUENCES, Causes, MonitorSet, reaction
 
 
 class Host(Protocol):
     """The part of the cycle a handler works on."""
 
     mode: Mode
+    mode_why: str
+    """Why the state was entered."""
     now: float
     n: int
     model: RobotModel
@@ -71,6 +74,8 @@ class Host(Protocol):
     after_stop: Mode
     """The state a stop (state stopping) ends in."""
     overload: OverloadWatch
+    enabling: tuple[asyncio.Future[Reply], float] | None
+    """An ``enable`` waiting for the drives, and until when (loop time)."""
 
     def distribute(self, views: CableViews) -> None: ...
 
@@ -90,12 +95,53 @@ class Host(Protocol):
 Result = Reply | asyncio.Future[Reply]
 
 
+ENABLE_TIMEOUT_S = 5.0
+"""Longest wait for the winch drives to report operation enabled after ``enable`` (a CiA 402
+drive passes three states, each within the master's state timeout, 0.5 s)."""
+
+
 def enable(host: Host, _: Any) -> Result:
+    """Switch the drives on, holding the lengths as read; the reply comes once every active
+    winch drive reports operation enabled (:func:`check_enabled`), so the next command
+    (pretension) finds them on — answered at once, it was refused while they were still
+    switching on."""
     assert host.feedback is not None
     host.motion.hold_cables(host.as_read(host.feedback))
     host.driver.request(PowerTarget.ENABLED)
     host.set_mode(Mode.ENABLED, "enable: drives switched on, holding the lengths as read")
-    return Reply(True)
+    future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
+    host.enabling = (future, host.now + ENABLE_TIMEOUT_S)
+    return future
+
+
+def check_enabled(host: Host) -> None:
+    """Answer a waiting ``enable``: once the active winch drives report operation enabled,
+    or with the reason when the state left enabled first (a fault, an estop, disable) or
+    the drives did not get there within :data:`ENABLE_TIMEOUT_S`."""
+    assert host.enabling is not None
+    future, until = host.enabling
+    axes = np.flatnonzero(host.active).tolist()
+    if host.driver.reached(PowerTarget.ENABLED, axes):
+        reply = Reply(True)
+    elif host.mode is not Mode.ENABLED:
+        reply = Reply(False, f"enable: the state went to {host.mode.value} ({host.mode_why})")
+    elif host.now > until:
+        fb = host.feedback
+        states = (
+            ""
+            if fb is None
+            else ", ".join(
+                f"{host.limits.names[k]} {PowerState(fb.state[k]).name}"
+                for k in axes
+                if fb.state[k] != PowerState.OPERATION_ENABLED
+            )
+        )
+        reply = Reply(False, f"enable: drives not enabled within {ENABLE_TIMEOUT_S:g} s ({states})")
+    else:
+        return
+    host.enabling = None
+    if not future.done():
+        future.set_result(reply)
 
 
 def disable(host: Host, _: Any) -> Result:
@@ -428,10 +474,18 @@ def react(host: Host, verdicts: list[Verdict]) -> None:
     cables, and stop in fault on the first other fault."""
     if not verdicts:
         return
+    unknown = host.overload.targets_unknown(host.now)
+    if (
+        unknown is not None
+        and host.causes.cause is None
+        and any(_tension_fault(v) for v in verdicts)
+    ):
+        # the drives ran on through back-to-back gaps: the tensions' excursion is its doing
+        verdicts = [Verdict("overload", Severity.FAULT, None, unknown, host.now), *verdicts]
     act = reaction(verdicts, host.causes, host.limits.names)
     for v in act.reported:
         of = f" (consequence of {v.cause})" if v.cause is not None else ""
-        host.event("verdict", f"{v.rule} {v.cable or ''}: {v.message}{of}", v)
+        host.event("verdict", f"{v.subject}: {v.message}{of}", v)
     host.degraded[act.degrade] = True
     for i in act.broken:
         on_break(host, i)
@@ -439,7 +493,12 @@ def react(host: Host, verdicts: list[Verdict]) -> None:
     if fault is not None and host.mode not in (Mode.FAULT, Mode.ESTOP):
         host.causes.open(fault)
         host.monitors.breaks.upset(fault.time_s)
-        fault_stop(host, f"{fault.rule} {fault.cable or ''}: {fault.message}")
+        fault_stop(host, f"{fault.subject}: {fault.message}")
+
+
+def _tension_fault(v: Verdict) -> bool:
+    """A fault of a rule that a run-on of the drives' targets can raise."""
+    return v.severity is Severity.FAULT and v.rule in CONSEQUENCES
 
 
 def on_overrun(host: Host, missed: int) -> None:

@@ -120,7 +120,7 @@ class Causes:
         cause = self.cause
         if cause is None or verdict.rule not in CONSEQUENCES or verdict is cause:
             return verdict
-        return dataclasses.replace(verdict, cause=f"{cause.rule} {cause.cable or ''}".strip())
+        return dataclasses.replace(verdict, cause=cause.subject)
 
 
 @dataclass(slots=True)

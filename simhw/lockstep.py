@@ -129,9 +129,10 @@ async def run_to_ready(
 async def bring_to_ready(cycle: Cycle, timeout_s: float) -> None:
     """Enable and pretension a running cycle; RuntimeError (with the last events) unless it
     is ready within ``timeout_s``."""
-    for name in ("enable", "pretension"):
-        await asyncio.sleep(0.1)
-        reply = await cycle.command(name)
+    await asyncio.sleep(0.1)
+    enabling = asyncio.ensure_future(cycle.command("enable"))  # answered once the drives are on
+    await asyncio.sleep(0.1)
+    for reply in (await enabling, await cycle.command("pretension")):
         if not reply.ok:
             raise RuntimeError(f"{reply.error} (last events: {_last_events(cycle)})")
     waited = 0.0

@@ -573,3 +573,36 @@ def test_enabled_drives_hold_the_load_they_took_without_a_tension_loop() -> None
             rig.close()
 
     run_lockstep(main())
+
+
+@pytest.mark.parametrize("faulted", [False, True])
+def test_enable_answers_once_the_drives_are_on(faulted: bool) -> None:
+    """`enable` replies when every winch drive reports operation enabled, so a pretension
+    sent on its reply is taken (answered at once, it was refused: "the winch drives are not
+    all enabled yet"); a drive that faults on the way makes the reply say so."""
+    robot = on_inproc_buses(ROOM)
+
+    async def main() -> tuple[bool, str, int, bool]:
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
+        await cycle.configure()
+        task = asyncio.create_task(cycle.run())
+        try:
+            await asyncio.sleep(0.1)
+            if faulted:
+                rig.emulator.inject(F.DriveFault(kind="drive_fault", axis="c3"))
+            before = cycle.ticks
+            reply = await cycle.command("enable")
+            waited = cycle.ticks - before
+            then = await cycle.command("pretension") if reply.ok else reply
+            return reply.ok, reply.error, waited, then.ok
+        finally:
+            cycle.request_stop()
+            await task
+            rig.close()
+
+    ok, error, waited, pretensioned = run_lockstep(main())
+    if faulted:
+        assert not ok and error.startswith("enable: the state went to fault (emcy c3"), error
+    else:
+        assert ok and waited >= 2 and pretensioned, (error, waited)

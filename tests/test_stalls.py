@@ -20,7 +20,9 @@ from gateway.profile.canplan import with_rate
 from gateway.profile.loader import load_profile
 from gateway.profile.schema import Robot
 from gateway.records import TickRecord
+from gateway.safety.verdict import Severity, Verdict
 from gateway.state import PROCEDURES, Mode
+from gateway.supervision import CONSEQUENCES
 from simhw.faults import FAULT
 from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
 from simhw.tour import Margins, draw_targets
@@ -208,6 +210,57 @@ class _Burst:
         return (self._rng.uniform(1.5, 4.0) if self.on else 0.3) * self.period_s
 
 
+@dataclass
+class Burst:
+    worst_N: float
+    """The largest |load cell − distribution| from the burst on."""
+    verdicts: list[Verdict]
+    """Every verdict but the overruns."""
+    mode: Mode
+    overruns: int
+
+
+def burst_during(moving: bool, seed: int, burst_s: float) -> Burst:
+    """IPAnema at 500 Hz ready (or cruising at 0.5 m/s mid-move), then every tick of
+    ``burst_s`` 1.5–4 periods long (seeded), then 1 s more."""
+    robot = on_inproc_buses(with_rate(IPANEMA, 500))
+
+    async def main() -> Burst:
+        loop = asyncio.get_running_loop()
+        burst = _Burst(1 / 500, seed)
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        try:
+            cycle, task = await ready_cycle(rig, charge=burst)
+            records = cycle.subscribe(100_000)
+            if moving:
+                target = [0.6, 0.0, 1.0, 0.0, 0.0, 0.0]
+                assert (await cycle.command("move_to", {"pose": target})).ok
+                await asyncio.sleep(0.8)  # cruising at the move limit
+            else:
+                await asyncio.sleep(0.3)
+            before = cycle.overruns
+            start = loop.time()
+            burst.on = True
+            await asyncio.sleep(burst_s)
+            burst.on = False
+            await asyncio.sleep(1.0)
+            cycle.request_stop()
+            await task
+        finally:
+            rig.close()
+        worst = 0.0
+        while not records.empty():
+            record = records.get_nowait()
+            if isinstance(record, TickRecord) and record.time_s > start:
+                gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
+                worst = max(worst, float(gap))
+        said = [e.verdict for e in cycle.events if e.verdict is not None]
+        verdicts = [v for v in said if v.rule != "overrun"]
+        return Burst(worst, verdicts, cycle.mode, cycle.overruns - before)
+
+    return run_lockstep(main())
+
+
 @pytest.mark.parametrize(
     ("moving", "seed"), [(False, 1), (True, 1), (True, 2), (True, 5), (True, 7)]
 )
@@ -224,50 +277,25 @@ def test_a_tenth_of_a_second_of_overruns_back_to_back_leaves_the_tensions_alone(
     tick that started late inside its slot sent its SYNC late (:data:`gateway.ticker.
     SYNC_SLACK`): the drives' SYNC lock moved their line ~10 µs, which each gap multiplied
     by m − 1."""
-    robot = on_inproc_buses(with_rate(IPANEMA, 500))
+    run = burst_during(moving, seed, 0.1)
+    assert run.overruns >= 10
+    assert run.verdicts == []
+    assert run.mode is Mode.HOLDING if moving else run.mode is Mode.READY
+    assert run.worst_N < (8.0 if moving else 3.0)
 
-    async def main() -> tuple[float, list[str], Mode, int]:
-        loop = asyncio.get_running_loop()
-        burst = _Burst(1 / 500, seed)
-        rig = await Rig.start(robot, seed=3, start_up=False)
-        try:
-            cycle, task = await ready_cycle(rig, charge=burst)
-            records = cycle.subscribe(100_000)
-            if moving:
-                target = [0.6, 0.0, 1.0, 0.0, 0.0, 0.0]
-                assert (await cycle.command("move_to", {"pose": target})).ok
-                await asyncio.sleep(0.8)  # cruising at the move limit
-            else:
-                await asyncio.sleep(0.3)
-            before = cycle.overruns
-            start = loop.time()
-            burst.on = True
-            await asyncio.sleep(0.1)
-            burst.on = False
-            await asyncio.sleep(1.0)
-            cycle.request_stop()
-            await task
-        finally:
-            rig.close()
-        worst = 0.0
-        while not records.empty():
-            record = records.get_nowait()
-            if isinstance(record, TickRecord) and record.time_s > start:
-                gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
-                worst = max(worst, float(gap))
-        said = [e.message for e in cycle.events if e.verdict is not None]
-        return (
-            worst,
-            [m for m in said if not m.startswith("overrun")],
-            cycle.mode,
-            (cycle.overruns - before),
-        )
 
-    worst, verdicts, mode, overruns = run_lockstep(main())
-    assert overruns >= 10
-    assert verdicts == []
-    assert mode is Mode.HOLDING if moving else mode is Mode.READY
-    assert worst < (8.0 if moving else 3.0)
+def test_back_to_back_overruns_past_what_the_drives_ride_out_are_named_as_the_cause() -> None:
+    """0.4 s of every tick 1.5–4 periods long mid-move: each gap multiplies where the
+    drives' targets may be by m − 1 (:mod:`gateway.overload`), and the cables ring to kN.
+    The fault is the overload's, with the numbers, and every tension verdict after it is
+    its consequence — not "snag w7: an external load" with a cascade after it."""
+    run = burst_during(True, 1, 0.4)
+    assert run.mode is Mode.FAULT
+    faults = [v for v in run.verdicts if v.severity is Severity.FAULT]
+    cause = faults[0]
+    assert cause.rule == "overload" and "back-to-back missed deadlines" in cause.message
+    assert len(faults) > 1
+    assert all(v.cause == "overload" for v in faults[1:] if v.rule in CONSEQUENCES)
 
 
 def test_a_jog_stopped_by_the_guard_through_stalls_rests_inside_and_jogs_back() -> None:

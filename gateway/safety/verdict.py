@@ -24,3 +24,8 @@ class Verdict:
     values: dict[str, float | list[str]] = field(default_factory=dict)
     cause: str | None = None
     """The fault this verdict is a consequence of (:mod:`gateway.supervision`), else None."""
+
+    @property
+    def subject(self) -> str:
+        """The rule and the cable it is about (``"snag w2"``; the rule alone for the robot)."""
+        return self.rule if self.cable is None else f"{self.rule} {self.cable}"
