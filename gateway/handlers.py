@@ -338,9 +338,17 @@ def move_to(host: Host, cmd: MoveTo) -> Result:
 
 
 def jog(host: Host, cmd: Jog) -> Result:
-    why = _overloaded(host, "jog") or host.motion.jog(cmd, host.now, host.control.jog_timeout_s)
+    """A pose or cable jog; a cable jog from a held pose distributes there while it runs
+    (the reference pose's distribution put IPAnema's torque feed-forwards up to 290 N off
+    the tensions held at y = 0.4 m, pitch −0.066: the drums gave way within 16 ms, a load
+    cell disagreed and w5 went slack)."""
+    motion = host.motion
+    held = motion.pose_cmd.position.copy() if motion.pose_mode else None
+    why = _overloaded(host, "jog") or motion.jog(cmd, host.now, host.control.jog_timeout_s)
     if why is not None:
         return Reply(False, why)
+    if cmd.cable is not None and held is not None:
+        host.procedures.held_pose = held
     host.set_mode(Mode.JOGGING, f"jog {cmd.axis or cmd.cable} at {cmd.velocity:g}")
     return Reply(True, result={"jog_timeout_s": host.control.jog_timeout_s})
 

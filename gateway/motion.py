@@ -15,6 +15,7 @@ import numpy as np
 
 from gateway.commands import Jog, MoveTo, Reply
 from gateway.interpolation import DriveInterpolation
+from gateway.model.heldmode import payout_sensitivity
 from gateway.pathcheck import PathChecker, PathRequest, PathVerdict, Standing
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
@@ -25,6 +26,10 @@ from gateway.trajectory import Limits, Plan, Planner, Sample, hold_plan
 STILL_M_S = 0.005
 """A cable (m/s) or pose axis (m/s, rad/s) commanded slower than this is still (load cell
 vs torque compared)."""
+SENSED_M = 1e-4
+"""Travel of a jogged cable (m) from which the tensions' change per metre so far is taken
+as a second sensitivity beside the elastic model's (0.1 mm: ~20 N on IPAnema's cables,
+well above the load cells' noise)."""
 SETTLE_S = 0.05
 """A cable counts as moving this long after its command last did: the drive's servo
 transient (rotor inertia J·a and the friction's sign on the torque view) outlasts the
@@ -94,6 +99,10 @@ class Motion:
         self.jog_until_s = 0.0
         self._jog_start_N: np.ndarray | None = None
         """(N,) the load cells when the cable jog began (its first check)."""
+        self._jog_sensitivity: np.ndarray | None = None
+        """(N,) ∂t/∂L0 of the jogged cable (N/m) at the pose the cable jog began at."""
+        self._jog_start_m = 0.0
+        """The jogged cable's L0 command when the cable jog began (m)."""
         self._jog_key: tuple[str, int, float] = ("axis", 0, 0.0)
         """(kind "axis" or "cable", index, direction ±1) of the last jog taken."""
         self._jog_from: Standing | None = None
@@ -230,10 +239,16 @@ class Motion:
         """The pose (dof,) a stop would rest at, begun ``ahead_s`` later on the running
         plan (a jog still accelerating moves its rest pose by more than q̇·T a tick: its
         stopping distance grows too)."""
-        state = self.pose_cmd
-        if ahead_s > 0.0 and self.plan is not None:
-            state = self.plan.at(self.cmd_s + ahead_s)
-        stop = self.pose_planner.to_velocity(state, np.zeros(self.dof), self.pose_limits, 0.0)
+        return self._rest(self.pose_planner, self.plan, self.pose_cmd, self.pose_limits, ahead_s)
+
+    def _rest(
+        self, planner: Planner, plan: Plan | None, state: Sample, limits: Limits, ahead_s: float
+    ) -> np.ndarray:
+        """Where ``plan`` (from ``state`` now) comes to rest within ``limits`` if a stop
+        begins ``ahead_s`` later."""
+        if ahead_s > 0.0 and plan is not None:
+            state = plan.at(self.cmd_s + ahead_s)
+        stop = planner.to_velocity(state, np.zeros_like(state.position), limits, 0.0)
         return stop.at(stop.duration_s).position
 
     # ---- commands ---------------------------------------------------------------------
@@ -438,23 +453,52 @@ class Motion:
         """Why the cable jog must stop: an active cable's load cell (N,) near the limit its
         tension moves to. On a redundant robot one cable's length moves every tension (the
         platform settles where the others balance it): room's c8 fell from 21 N to slack
-        while c1 paid out 2 mm. The jogged cable moves towards the limit its velocity says;
-        every other one towards where its tension went since the jog began, once that is
-        more than its monitor margin (noise does not stop a jog)."""
+        while c1 paid out 2 mm. Each tension is taken to where a stop begun as late as the
+        pose jog's guard looks (a tick, or the drives' run-on after a missed deadline)
+        would leave it, by the held platform's payout sensitivity
+        (:func:`gateway.model.heldmode.payout_sensitivity`, at the pose the jog began at):
+        watching only how far the tensions had gone, a 5 cm/s jog stopped with 55 N left
+        on IPAnema's w6 and went on to 15 N, slack. And every cable towards where its
+        tension went since the jog began, once that is more than its monitor margin (what
+        the elastic model lacks; noise does not stop a jog)."""
         i = self.jog_cable
         assert i is not None
+        length_m = self.cable_cmd.position[i]
         if self._jog_start_N is None:
-            self._jog_start_N = tension_N.copy()
+            self._jog_start_N, self._jog_start_m = tension_N.copy(), length_m
+            self._jog_sensitivity = payout_sensitivity(
+                self.model, self.pose_cmd.position, tension_N, active, i, self.payload_kg
+            )
         t_min, t_max, band = self.model.t_min_N, self.model.t_max_N, self.limits.tension_margin_N
         margin = 2 * band + 0.02 * (t_max - t_min)
-        change = tension_N - self._jog_start_N
+        went = tension_N - self._jog_start_N
+        change = went.copy()
         v = self.cable_cmd.velocity[i]
         change[i] = -np.sign(v) * np.inf if v else 0.0  # paid out: its tension falls
         falling = active & (change < -band) & (tension_N < t_min + margin)
         rising = active & (change > band) & (tension_N > t_max - margin)
+        rest = self._rest(
+            self.cable_planner,
+            self.cable_plan,
+            self.cable_cmd,
+            self.cable_limits,
+            self._unchecked_s,
+        )
+        ahead_m, traveled_m = rest[i] - length_m, length_m - self._jog_start_m
+        seen = went / traveled_m if abs(traveled_m) >= SENSED_M else None
+        low, high = tension_N.copy(), tension_N.copy()  # where a stop may leave them
+        for per_m in (self._jog_sensitivity, seen):  # the model's, and as the jog went
+            if per_m is not None:
+                low = np.minimum(low, tension_N + per_m * ahead_m)
+                high = np.maximum(high, tension_N + per_m * ahead_m)
+        falling |= active & (low < t_min + margin)
+        rising |= active & (high > t_max - margin)
         near = np.flatnonzero(falling | rising)
         if near.size == 0:
             return None
         j = int(near[0])
-        which = "" if j == i else f" ({self.limits.names[j]} at {tension_N[j]:.1f} N)"
-        return self._block(f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{which}")
+        at_rest = low[j] if falling[j] else high[j]
+        rest_said = f", {at_rest:.1f} N at rest" if at_rest != tension_N[j] else ""
+        which = f"{self.limits.names[j]} at {tension_N[j]:.1f} N" if j != i else ""
+        said = f" ({which}{rest_said})".replace("(, ", "(") if which or rest_said else ""
+        return self._block(f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{said}")

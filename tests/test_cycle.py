@@ -11,6 +11,7 @@ import pytest
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.kinematics import inverse_kinematics
+from gateway.profile.canplan import with_rate
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
@@ -347,6 +348,73 @@ def test_a_cable_jog_stops_before_another_cable_goes_slack() -> None:
         assert len(stopped) == 1 and "near a limit (c" in stopped[0], states
 
     run_ready(body)
+
+
+def test_a_cable_jog_from_a_held_pose_keeps_its_tensions() -> None:
+    """IPAnema held at y = 0.4 m, pitch −0.066 (w7 at 421 N, w5 at 55 N), then w3 paid
+    out at 5 mm/s until the guard stops it: the distribution stays that of the held pose,
+    so the drums' torque feed-forwards stay on the tensions they hold. Distributed at the
+    reference pose instead (up to 290 N away), the drums gave way within 16 ms: w7's load
+    cell disagreed with its torque view and w5 went slack, a fault. No verdict; the pose is
+    found again where the jog left it."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        held = [0.0, 0.4, 1.0, 0.0, -0.066, 0.0]
+        assert (await cycle.command("move_to", {"pose": held})).ok
+        while cycle.mode in (Mode.PLANNING, Mode.MOVING):
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(0.5)
+        before = cycle.tension_desired_N.copy()
+        jog = {"cable": "w3", "velocity": 0.005}
+        assert (await cycle.command("jog", jog)).ok
+        await asyncio.sleep(cycle.period_s)
+        np.testing.assert_allclose(cycle.tension_desired_N, before, atol=1.0)
+        for _ in range(20):  # renewed until the guard stops it
+            await asyncio.sleep(0.1)
+            if not (await cycle.command("jog", jog)).ok:
+                break
+        await asyncio.sleep(0.5)
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+        assert cycle.mode is Mode.READY and cycle.motion.pose_mode
+        np.testing.assert_allclose(cycle.motion.pose_cmd.position[:3], held[:3], atol=0.002)
+
+    run_ready(body, robot=with_rate(load_profile(PROFILES / "ipanema1.yaml"), 250))
+
+
+@pytest.mark.parametrize(
+    ("name", "cable", "velocity"),
+    [
+        ("ipanema1", "w3", 0.05),
+        ("ipanema1", "w3", -0.05),
+        ("room-4x4x3", "c1", 0.05),
+        ("cogiro", "c1", 0.05),
+        ("cogiro", "c1", -0.05),
+    ],
+)
+def test_a_fast_cable_jog_stops_where_its_stop_leaves_every_cable_in_its_box(
+    name: str, cable: str, velocity: float
+) -> None:
+    """A cable jogged at 5 cm/s from ready (a fortieth of its winch's limit) on stiff
+    cables moves the others by 10–60 N per mm: the guard takes each tension to where a stop
+    begun after the drives' run-on would leave it (the held platform's payout sensitivity,
+    and the change per mm seen so far), so the jog stops with room for its own stop. Going
+    by the tensions' change alone, each of these stopped with 55–80 N left and went slack
+    during the stop (IPAnema's w6 and w7, room's c6, CoGiRo's c8)."""
+    robot = with_rate(load_profile(PROFILES / f"{name}.yaml"), 250 if name == "ipanema1" else 200)
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        jog = {"cable": cable, "velocity": velocity}
+        for _ in range(30):  # renewed until the guard stops it
+            if not (await cycle.command("jog", jog)).ok:
+                break
+            await asyncio.sleep(0.1)
+        await asyncio.sleep(1.0)
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+        stopped = [e.message for e in cycle.events if "cable jog stopped at" in e.message]
+        assert stopped and "N at rest)" in stopped[0], stopped
+        assert cycle.mode is Mode.READY
+
+    run_ready(body, robot=robot)
 
 
 def test_a_cable_jog_ends_with_the_pose_found_again_and_moves_go_on() -> None:

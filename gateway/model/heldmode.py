@@ -62,6 +62,42 @@ def slowest_mode_hz(
     return slowest_mode_at(state.structure_matrix, stiffness, pose, active, whitening)
 
 
+def payout_sensitivity(
+    model: RobotModel,
+    pose: np.ndarray,
+    tension_N: np.ndarray,
+    active: np.ndarray,
+    cable: int,
+    payload_kg: float = 0.0,
+) -> np.ndarray | None:
+    """∂t/∂L0 (N,) (N/m): how every tension at ``pose`` (dof,), carrying ``tension_N``
+    (N,), moves as the unstretched length of ``cable`` grows (paid out) with the others
+    held, the platform settling where the ``active`` cables balance it and the payload
+    again. The equilibrium r(q, L0) = Aᵀ(q)·t + w_ext(q) = 0 with t = K·(l(q) − L0):
+    ∂r/∂q = Aᵀ·K·J + G (J = ∂l/∂q; G = ∂r/∂q at fixed tensions, the moment arms and
+    gravity's moment turning with the platform, :func:`gateway.model.restpose.
+    equilibrium_jacobian`), so δq = (Aᵀ·K·J + G)⁻¹·a_c·k_c·δ and δt = K·J·δq − k_c·e_c·δ.
+    Without G, IPAnema's w5 and w7 were taken to stay put while w3 reeled in, where they
+    move by 9 N/mm (on a platform whose cables meet near its origin the turning arms
+    hold as much as the cables' stretch). None where the active cables leave a motion
+    free."""
+    from gateway.model.restpose import equilibrium_jacobian  # restpose builds on this module
+
+    state = inverse_kinematics(model.geometry, pose)
+    at = np.where(active, state.structure_matrix, 0.0)
+    k = np.where(active, model.axial_stiffness_N / state.lengths_m, 0.0)
+    jac = jacobian_of(state.structure_matrix, pose)
+    held = np.where(active, tension_N, 0.0)
+    tangent = (at * k) @ jac + equilibrium_jacobian(model, pose, held, payload_kg)
+    try:
+        moved = np.linalg.solve(tangent, at[:, cable] * k[cable])
+    except np.linalg.LinAlgError:
+        return None
+    out = k * (jac @ moved)
+    out[cable] -= k[cable]
+    return np.where(active, out, 0.0)
+
+
 def slowest_mode_at(
     structure_matrix: np.ndarray,
     stiffness_N_m: np.ndarray,
