@@ -19,7 +19,7 @@ from gateway.clock import SeededOverruns, run_lockstep
 from gateway.profile.canplan import with_rate
 from gateway.profile.loader import load_profile
 from gateway.profile.schema import Robot
-from gateway.records import TickRecord
+from gateway.records import Event, TickRecord
 from gateway.safety.verdict import Severity, Verdict
 from gateway.state import PROCEDURES, Mode
 from gateway.supervision import CONSEQUENCES
@@ -210,6 +210,18 @@ class _Burst:
         return (self._rng.uniform(1.5, 4.0) if self.on else 0.3) * self.period_s
 
 
+def worst_gap_N(records: asyncio.Queue[TickRecord | Event], after_s: float = -np.inf) -> float:
+    """The largest |load cell − distribution| (N) of the queued tick records after
+    ``after_s``."""
+    worst = 0.0
+    while not records.empty():
+        record = records.get_nowait()
+        if isinstance(record, TickRecord) and record.time_s > after_s:
+            gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
+            worst = max(worst, float(gap))
+    return worst
+
+
 @dataclass
 class Burst:
     worst_N: float
@@ -248,12 +260,7 @@ def burst_during(moving: bool, seed: int, burst_s: float) -> Burst:
             await task
         finally:
             rig.close()
-        worst = 0.0
-        while not records.empty():
-            record = records.get_nowait()
-            if isinstance(record, TickRecord) and record.time_s > start:
-                gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
-                worst = max(worst, float(gap))
+        worst = worst_gap_N(records, start)
         said = [e.verdict for e in cycle.events if e.verdict is not None]
         verdicts = [v for v in said if v.rule != "overrun"]
         return Burst(worst, verdicts, cycle.mode, cycle.overruns - before)
@@ -356,12 +363,7 @@ def test_a_machine_skipping_a_deadline_every_tick_enables_and_pretensions() -> N
             await task
         finally:
             rig.close()
-        worst = 0.0
-        while not records.empty():
-            record = records.get_nowait()
-            if isinstance(record, TickRecord):
-                gap = np.abs(record.tension_measured_N - record.tension_desired_N).max()
-                worst = max(worst, float(gap))
+        worst = worst_gap_N(records)
         said = [e.message for e in cycle.events if e.verdict is not None]
         skipped = cycle.overruns / cycle.ticker.count
         return cycle.mode, worst, [m for m in said if not m.startswith("overrun")], skipped
