@@ -449,15 +449,18 @@ def on_break(host: Host, i: int) -> None:
 def take_pose_over(
     host: Host, views: CableViews, why: str, found: np.ndarray | None = None
 ) -> None:
-    """Cable mode → pose mode at the FK estimate, or at the pose a procedure ``found``
-    (dof,), bumpless: the desired tensions start from the measured ones and ease to the
-    distribution, the length offsets absorb what the estimate got wrong; the encoders are
-    armed."""
+    """Cable mode → pose mode at the estimate (the FK pose moved to the tensions'
+    equilibrium where those hold the platform tighter: after a cable jog at the top of
+    room's workspace the FK alone was 47 mrad off in pitch, where the distribution was
+    infeasible), or at the pose a procedure ``found`` (dof,), bumpless: the desired
+    tensions start from the measured ones and ease to the distribution, the length offsets
+    absorb what the estimate got wrong; the encoders are armed. A distribution that faults
+    there leaves the cycle in fault (it had gone on to ready)."""
     fk = host.estimator.fk
     if found is None and (fk is None or not fk.converged):
         fault_stop(host, f"pose estimate did not converge: {fk.reason if fk else 'none'}")
         return
-    pose = host.estimator.pose.copy() if found is None else found.copy()
+    pose = host.estimator.platform_pose.copy() if found is None else found.copy()
     host.motion.enter_pose(pose)
     host.procedures.pose_known = True
     host.tension.admittance_m = np.zeros(host.n)
@@ -465,6 +468,8 @@ def take_pose_over(
     # and the distribution eases in from there
     host.tension.ramp_in(views.tension_N(host.degraded), host.active)
     host.distribute(views)
+    if host.mode is Mode.FAULT:
+        return
     host.lengths.take_over(host.motion.cable_cmd.position, pose, host.tension.desired_N)
     host.monitors.encoders.arm(views)
     host.set_mode(Mode.PRETENSIONED, why)

@@ -10,6 +10,7 @@ import pytest
 
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
+from gateway.handlers import take_pose_over
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.canplan import with_rate
 from gateway.profile.loader import load_profile
@@ -674,3 +675,19 @@ def test_enable_answers_once_the_drives_are_on(faulted: bool) -> None:
         assert not ok and error.startswith("enable: the state went to fault (emcy c3"), error
     else:
         assert ok and waited >= 2 and pretensioned, (error, waited)
+
+
+def test_a_pose_taken_over_where_the_cables_cannot_hold_it_stays_a_fault() -> None:
+    """Taking the pose over distributes there first: at a pose outside the accepted
+    workspace that faults (wfw_exit), and the cycle stays in fault — the take-over went on
+    to pretensioned and ready over its own fault."""
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        assert cycle.views is not None
+        outside = cycle.model.home_pose.copy()
+        outside[2] += 1.4  # far above room's accepted workspace
+        take_pose_over(cycle, cycle.views, "test", outside)
+        assert cycle.mode is Mode.FAULT
+        assert [v.rule for v in verdicts(cycle, "wfw_exit")] == ["wfw_exit"]
+
+    run_ready(body)
