@@ -498,7 +498,8 @@ class Motion:
             return None
         j = int(near[0])
         at_rest = low[j] if falling[j] else high[j]
-        rest_said = f", {at_rest:.1f} N at rest" if at_rest != tension_N[j] else ""
-        which = f"{self.limits.names[j]} at {tension_N[j]:.1f} N" if j != i else ""
-        said = f" ({which}{rest_said})".replace("(, ", "(") if which or rest_said else ""
+        parts = [f"{self.limits.names[j]} at {tension_N[j]:.1f} N"] if j != i else []
+        if at_rest != tension_N[j]:
+            parts.append(f"{at_rest:.1f} N at rest")
+        said = f" ({', '.join(parts)})" if parts else ""
         return self._block(f"cable jog stopped at {tension_N[i]:.1f} N, near a limit{said}")

@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from gateway.model.kinematics import inverse_kinematics, jacobian_of
+from gateway.model.restpose import equilibrium_jacobian
 from gateway.robot import RobotModel
 
 JACOBI_TOL = 1e-13
@@ -81,8 +82,6 @@ def payout_sensitivity(
     move by 9 N/mm (on a platform whose cables meet near its origin the turning arms
     hold as much as the cables' stretch). None where the active cables leave a motion
     free."""
-    from gateway.model.restpose import equilibrium_jacobian  # restpose builds on this module
-
     state = inverse_kinematics(model.geometry, pose)
     at = np.where(active, state.structure_matrix, 0.0)
     k = np.where(active, model.axial_stiffness_N / state.lengths_m, 0.0)
