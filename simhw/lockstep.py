@@ -99,14 +99,20 @@ class Rig:
             untime_channel(bus.url.removeprefix("inproc:"))
 
 
+async def configured_cycle(rig: Rig) -> Cycle:
+    """A :class:`Cycle` on the rig's driver and buses, configured (drives off, not ticking)."""
+    cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
+    await cycle.configure()
+    return cycle
+
+
 async def ready_cycle(
     rig: Rig, timeout_s: float = 5.0, charge: TickCharge | None = None, payload_kg: float = 0.0
 ) -> tuple[Cycle, asyncio.Task[None]]:
     """A :class:`Cycle` on the rig, configured, told of ``payload_kg`` at the COM, enabled
     and pretensioned (state ready), and its running task (each tick charged ``charge``);
     ``cycle.request_stop()`` then ``await task`` to end it."""
-    cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
-    await cycle.configure()
+    cycle = await configured_cycle(rig)
     cycle.carry(payload_kg)
     return cycle, await run_to_ready(cycle, timeout_s, charge)
 

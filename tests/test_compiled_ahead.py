@@ -14,7 +14,7 @@ from numba.core.registry import CPUDispatcher
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.robot import RobotModel
-from simhw.lockstep import Rig, on_inproc_buses, run_to_ready
+from simhw.lockstep import Rig, configured_cycle, on_inproc_buses, run_to_ready
 from tests.conftest import model_of
 from tools.bench_cycle import shuttle
 
@@ -29,8 +29,7 @@ async def main():
     robot = on_inproc_buses(model_of("ipanema1").profile)
     rig = await Rig.start(robot, 1, start_up=False)
     try:
-        cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
-        await cycle.configure()
+        cycle = await configured_cycle(rig)
         before = signatures()
         task = await run_to_ready(cycle, 5.0)
         await shuttle(cycle, 1.0)

@@ -17,7 +17,7 @@ from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.state import Mode, refusal
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
-from simhw.lockstep import Rig, on_inproc_buses
+from simhw.lockstep import Rig, configured_cycle, on_inproc_buses
 from tests.conftest import PROFILES
 from tests.cycle_rig import ROOM, run_ready, verdicts
 
@@ -616,8 +616,7 @@ def test_enabled_drives_hold_the_load_they_took_without_a_tension_loop() -> None
 
     async def main() -> None:
         rig = await Rig.start(robot, seed=7, start_up=False)
-        cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
-        await cycle.configure()
+        cycle = await configured_cycle(rig)
         task = asyncio.create_task(cycle.run())
         try:
             await asyncio.sleep(0.1)
@@ -653,8 +652,7 @@ def test_enable_answers_once_the_drives_are_on(faulted: bool) -> None:
 
     async def main() -> tuple[bool, str, int, bool]:
         rig = await Rig.start(robot, seed=3, start_up=False)
-        cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
-        await cycle.configure()
+        cycle = await configured_cycle(rig)
         task = asyncio.create_task(cycle.run())
         try:
             await asyncio.sleep(0.1)

@@ -6,13 +6,11 @@ from __future__ import annotations
 import dataclasses
 
 from gateway.clock import run_lockstep
-from gateway.cycle import Cycle
 from gateway.linkcheck import LinkCheck, check_link
 from gateway.profile.loader import load_profile
-from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw import faults as F  # noqa: N812 - the fault types read as F.FrameDrop
-from simhw.lockstep import Rig, on_inproc_buses
+from simhw.lockstep import Rig, configured_cycle, on_inproc_buses
 from tests.conftest import PROFILES
 
 
@@ -22,8 +20,7 @@ def _check(drop: float | None) -> tuple[LinkCheck, Mode]:
     async def main() -> tuple[LinkCheck, Mode]:
         rig = await Rig.start(robot, seed=1, start_up=False)
         try:
-            cycle = Cycle(RobotModel.from_profile(robot), rig.driver, rig.ports)
-            await cycle.configure()
+            cycle = await configured_cycle(rig)
             if drop is not None:
                 rig.emulator.inject(F.FrameDrop(kind="frame_drop", bus="can1", probability=drop))
             return await check_link(cycle, 1.0), cycle.mode
