@@ -34,6 +34,11 @@ SETTLE_S = 0.05
 """A cable counts as moving this long after its command last did: the drive's servo
 transient (rotor inertia J·a and the friction's sign on the torque view) outlasts the
 command's own change by a few time constants of a ~30 Hz CSP loop (ζ 0.9: 4/(ζω) = 24 ms)."""
+JOG_GUARD_PERIOD_S = 0.004
+"""How often the pose jog's guard judges its rest pose (s; every tick at 250 Hz and below):
+the judgement (a ruckig stop, the wrench set's QPs, the held stiffness) cost IPAnema's
+jogging tick 150 µs at 1 kHz on top of a 95 µs tick. Judged every k-th tick, it looks
+k − 1 ticks further ahead, so the stop it calls still begins in time."""
 
 
 def _ahead(at: np.ndarray, sent: Sample, held: bool, period_s: float) -> Sample:
@@ -64,6 +69,10 @@ class Motion:
         self._unchecked_s = period_s + model.profile.can.extrapolation_s
         """How far a jog runs on before a guard's stop begins: the next tick, or after a
         missed deadline as far as the drives run their targets on."""
+        self._guard_ahead_s = (max(1, round(JOG_GUARD_PERIOD_S / period_s)) - 1) * period_s
+        """How much later than on the next tick the pose jog's guard judges again (s)."""
+        self._guard_due_s = -np.inf
+        """The command time from which the guard judges again (a jog taken or renewed: now)."""
         self._pending: _PendingMove | None = None
         self.robot: Robot = model.profile
         self.limits = limits
@@ -275,8 +284,13 @@ class Motion:
         rad/s in real time rested past the contour after a stall, where the jog back was
         stopped at once. A jog that began at a rest outside goes on while its rest poses
         are no worse than that one (:meth:`Standing.no_worse_than`); the pose where it began
-        is judged once, at its first refused rest."""
-        rest = self.rest_pose(self._unchecked_s)
+        is judged once, at its first refused rest. Judged every k-th tick
+        (:data:`JOG_GUARD_PERIOD_S`), a stop it calls begins up to k − 1 ticks later than
+        one called on the next tick could: its rest pose is taken that much further on."""
+        if self.cmd_s < self._guard_due_s - 1e-9:
+            return None
+        self._guard_due_s = self.cmd_s + self.period_s + self._guard_ahead_s
+        rest = self.rest_pose(self._unchecked_s + self._guard_ahead_s)
         here = self.pose_cmd.position
         out = self.outside_bounds(rest)
         if out is None or self._beyond(rest) <= self._beyond(here):
@@ -432,6 +446,7 @@ class Motion:
             self.plan = self.pose_planner.to_velocity(
                 self.pose_cmd, velocity, self.pose_limits, self.cmd_s
             )
+            self._guard_due_s = -np.inf  # a new plan: judged on the next tick
         self.jog_until_s = now_s + timeout_s
         return None
 

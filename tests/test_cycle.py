@@ -537,6 +537,33 @@ def test_a_pose_jog_the_workspace_guard_stops_rests_inside_the_accepted_workspac
     run_ready(body)
 
 
+def test_a_pose_jog_at_1_khz_is_judged_every_fourth_tick_and_still_rests_inside() -> None:
+    """IPAnema at 1 kHz, yaw jogged at 0.3 rad/s with renewals every 0.1 s: the guard
+    judges its rest pose every ``JOG_GUARD_PERIOD_S`` (4 ms: 4 ticks, never further apart;
+    a renewal's new plan is judged on its next tick) and looks 3 ticks further ahead for
+    it, so the platform rests inside the accepted workspace and nothing is raised."""
+    robot = load_profile(PROFILES / "ipanema1.yaml")
+
+    async def body(rig: Rig, cycle: Cycle) -> None:
+        checker, judged = cycle.paths.inline, []
+        standing = checker.standing
+
+        def timed(pose: np.ndarray, active: np.ndarray, payload_kg: float = 0.0):
+            judged.append(cycle.motion.cmd_s)
+            return standing(pose, active, payload_kg)
+
+        checker.standing = timed
+        await jog_until_guarded(cycle, "c", 0.3)
+        gaps = np.round(np.diff(judged) / cycle.period_s).astype(int)
+        assert 100 < len(judged) < 600 and gaps.max() == 4, (len(judged), gaps.max())
+        assert np.count_nonzero(gaps == 4) > 0.9 * gaps.size
+        assert cycle.motion.why_not(cycle.pose_cmd.position, cycle.active) is None
+        assert [e.message for e in cycle.events if e.verdict is not None] == []
+
+    assert robot.can.cycle_rate_hz == 1000.0
+    run_ready(body, seed=5, robot=robot)
+
+
 def test_a_pose_jog_stops_inside_the_angle_bounds_and_jogs_back() -> None:
     """CoGiRo's yaw jogged at 0.5 rad/s with renewals: every pose to 1.49 rad is
     wrench-feasible, so the WFW guard alone never stopped it; the default ±0.5 rad angle

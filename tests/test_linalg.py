@@ -6,7 +6,13 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.model.linalg import cholesky, cholesky_solve, solve_in_place, surely_conditioned
+from gateway.model.linalg import (
+    cholesky,
+    cholesky_solve,
+    pinv_spread,
+    solve_in_place,
+    surely_conditioned,
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -66,3 +72,22 @@ def test_cholesky_refuses_a_matrix_that_is_not_positive_definite() -> None:
     assert not cholesky(a)[1]
     assert not cholesky_solve(a, np.ones(2))[1]
     assert not surely_conditioned(a, 1e12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(dof=st.integers(1, 6), extra=st.integers(0, 6), seed=st.integers(0, 2**32 - 1))
+def test_the_box_spread_is_numpys_pseudo_inverse_times_the_half_widths(
+    dof: int, extra: int, seed: int
+) -> None:
+    """Σⱼ|(Aᵀ)⁺ᵢⱼ|·hⱼ of the WFW's sufficient test against numpy's pinv, on random
+    structure matrices (dof, dof + extra) of full row rank; a rank-deficient one (a row
+    repeated) is refused."""
+    rng = np.random.default_rng(seed)
+    at = rng.standard_normal((dof, dof + extra))
+    half = rng.uniform(0.0, 10.0, dof)
+    spread, ok = pinv_spread(at, half)
+    assert ok
+    np.testing.assert_allclose(spread, np.abs(np.linalg.pinv(at)) @ half, rtol=1e-8, atol=1e-9)
+    if dof > 1:
+        at[1] = at[0]
+        assert not pinv_spread(at, half)[1]

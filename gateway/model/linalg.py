@@ -101,3 +101,44 @@ def solve_in_place(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             total -= a[col, c] * b[c]
         b[col] = total / a[col, col]
     return b
+
+
+@njit(cache=True)
+def pinv_spread(at: np.ndarray, half_widths: np.ndarray) -> tuple[np.ndarray, bool]:
+    """sᵢ = Σⱼ |(Aᵀ)⁺ᵢⱼ|·hⱼ (N,) for a structure matrix ``at`` = Aᵀ (dof, N) of full row
+    rank and half-widths h (dof,): how far the minimum-norm tensions t = (Aᵀ)⁺Δw move per
+    cable over the box |Δwⱼ| ≤ hⱼ. Row i of (Aᵀ)⁺ = A(AᵀA)⁻¹ is (M⁻¹aᵢ)ᵀ with aᵢ the
+    column i of Aᵀ and M = AᵀA symmetric, solved by Cholesky; False when M is singular
+    to rounding (a pivot below 1e-14 of M's largest diagonal entry: Aᵀ rank-deficient,
+    where np.linalg.inv raised LinAlgError or gave rounding noise)."""
+    dof, n = at.shape
+    m = np.zeros((dof, dof))
+    for r in range(dof):
+        for c in range(r + 1):
+            acc = 0.0
+            for i in range(n):
+                acc += at[r, i] * at[c, i]
+            m[r, c] = m[c, r] = acc
+    spread = np.zeros(n)
+    low, ok = cholesky(m)
+    floor = 1e-14 * np.max(np.diag(m))
+    for r in range(dof):
+        ok = ok and low[r, r] * low[r, r] > floor
+    if not ok:
+        return spread, False
+    y = np.empty(dof)
+    for i in range(n):
+        for r in range(dof):  # L·y = aᵢ
+            acc = at[r, i]
+            for k in range(r):
+                acc -= low[r, k] * y[k]
+            y[r] = acc / low[r, r]
+        total = 0.0
+        for r in range(dof - 1, -1, -1):  # Lᵀ·x = y, x in y's place
+            acc = y[r]
+            for k in range(r + 1, dof):
+                acc -= low[k, r] * y[k]
+            y[r] = acc / low[r, r]
+            total += abs(y[r]) * half_widths[r]
+        spread[i] = total
+    return spread, True

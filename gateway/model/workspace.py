@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gateway.model.kinematics import Geometry, inverse_kinematics
+from gateway.model.linalg import pinv_spread
 from gateway.model.tension import QPDistributor
 
 
@@ -89,11 +90,9 @@ def box_feasible(
     if active is not None and not np.all(active):
         at = np.where(np.asarray(active, bool), at, 0.0)
     mid = distributor.mid_N
-    try:
-        pinv = at.T @ np.linalg.inv(at @ at.T)
-    except np.linalg.LinAlgError:
+    spread, full_rank = pinv_spread(at, wrench_set.half_widths)
+    if not full_rank:
         return FeasibilityResult(False, float("nan"), wrench_set.nominal)
-    spread = np.abs(pinv) @ wrench_set.half_widths
     bases = [wrench_set.nominal]
     if np.any(wrench_set.payload):
         bases.append(wrench_set.nominal + wrench_set.payload)
