@@ -37,6 +37,9 @@ import os
 import threading
 from collections.abc import Iterator, Sequence
 
+Scheduling = tuple[list[int] | None, int | None]
+"""CPUs and SCHED_FIFO priority of a thread (None: as they are)."""
+
 #: SCHED_FIFO priority of the cycle's thread by default, when permitted.
 DEFAULT_PRIORITY = 50
 #: SCHED_FIFO priority of an emulator process by default, below the cycle's.

@@ -20,11 +20,13 @@ from gateway.clock import TickCharge, run_lockstep
 from gateway.cycle import Cycle
 from gateway.pathcheck import PoseChecker
 from gateway.profile.schema import Robot
+from gateway.realtime import Scheduling
+from gateway.realtime import realtime as scheduled
 from gateway.records import Event, TickRecord
 from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.faults import Payload
-from simhw.lockstep import Rig, on_inproc_buses, ready_cycle
+from simhw.lockstep import Rig, configured_cycle, on_inproc_buses, run_to_ready
 
 SETTLE_S = 0.3
 """Time held at each target before the truth is read (the tension loop settles)."""
@@ -217,10 +219,12 @@ def run_tour(
     max_angle_rad: float = 0.05,
     realtime: bool = False,
     payload_kg: float = 0.0,
+    scheduling: Scheduling = (None, None),
 ) -> TourResult:
     """Configure, enable, pretension and tour ``robot`` on its emulator: in lockstep, or
     with ``realtime`` on a real clock in this process (the emulator embedded, as in
-    ``make run``); with ``payload_kg`` hung at the COM from the start and declared to the
+    ``make run``, and the cycle's thread scheduled as ``run`` schedules it once configured:
+    ``scheduling``); with ``payload_kg`` hung at the COM from the start and declared to the
     cycle before it pretensions (targets drawn for the robot with or without it)."""
     if realtime and charge is not None:
         raise ValueError("charge: simulated compute time needs the lockstep loop")
@@ -233,16 +237,19 @@ def run_tour(
             if payload_kg > 0.0:  # hung before power-on: the platform settles with it
                 rig.emulator.inject(Payload(kind="payload", mass_kg=payload_kg))
                 await asyncio.sleep(PAYLOAD_SETTLE_S)
-            cycle, task = await ready_cycle(rig, charge=charge, payload_kg=payload_kg)
-            gc.collect()
-            gc.freeze()  # as the daemon does once configured: no full collections in a tick
-            margins = Margins(cycle)
-            margins.verdicts = [e.message for e in cycle.events if e.verdict is not None]
-            try:
-                results = await tour(rig, cycle, targets, margins)
-            finally:
-                cycle.request_stop()
-                await task
+            cycle = await configured_cycle(rig)
+            cycle.carry(payload_kg)
+            with scheduled(*scheduling):  # after the path check's worker started, as `run`
+                task = await run_to_ready(cycle, 5.0, charge)  # ready_cycle's
+                gc.collect()
+                gc.freeze()  # as the daemon does once configured: no full collections in a tick
+                margins = Margins(cycle)
+                margins.verdicts = [e.message for e in cycle.events if e.verdict is not None]
+                try:
+                    results = await tour(rig, cycle, targets, margins)
+                finally:
+                    cycle.request_stop()
+                    await task
             margins.drain()
         finally:
             rig.close()

@@ -381,6 +381,32 @@ def test_the_daemon_rate_fit_confirms_its_rate_on_a_real_clock() -> None:
     assert share <= 60.0
 
 
+@pytest.mark.realtime
+def test_a_real_time_tour_schedules_its_cycle_as_run_does() -> None:
+    """`bench tour --realtime` rehearses and tours with the cycle's thread on the CPUs and
+    at the priority `run` gives it by default (without it, beside two busy processes,
+    CoGiRo's and room's rehearsals overran 43–73 % of their ticks at every rate down to
+    100 Hz, where the daemon held 200 Hz); `--cpus none --rt-priority off` tours
+    unscheduled. Planar-2, 2 moves each: done, no verdict."""
+    from tools.cli.options import cycle_scheduling
+
+    for flags, expected in (
+        ([], cycle_scheduling("auto", "auto")),
+        (["--cpus", "none", "--rt-priority", "off"], (None, None)),
+    ):
+        out = CliRunner().invoke(
+            app,
+            ["bench", "tour", "-p", str(PROFILES / "planar-2.yaml"), "--moves", "2"]
+            + ["--realtime", "--json", *flags],
+        )
+        assert out.exit_code == 0, out.output
+        summary = json.loads(out.output.strip().splitlines()[-1])
+        cpus, priority = expected
+        assert summary["scheduling"] == {"cpus": cpus, "rt_priority": priority}
+        assert summary["moves_done"] == summary["moves_accepted"] > 0
+        assert summary["verdicts"] == []
+
+
 def test_a_rate_asked_for_that_the_tick_cannot_hold_is_refused_with_the_numbers() -> None:
     """On a machine 1000× slower (lockstep charges 1000× the tick), planar-2's 250 Hz, which
     its bus carries, is refused naming the measured p99, the period and the limit."""

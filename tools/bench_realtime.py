@@ -22,15 +22,12 @@ from drivers.bus import open_ports
 from gateway.cycle import Cycle
 from gateway.profile.canplan import bus_list, make_driver, with_rate, with_urls
 from gateway.profile.schema import Robot
-from gateway.realtime import realtime
+from gateway.realtime import Scheduling, realtime
 from gateway.robot import RobotModel
 from simhw.emulator import Emulator
 from simhw.lockstep import bring_to_ready, on_inproc_buses
 from tools.bench_cycle import shuttle, stage_stats
 from tools.sim_cmd import spawn_sim
-
-Scheduling = tuple[list[int] | None, int | None]
-"""CPUs and SCHED_FIFO priority of the cycle's thread (:mod:`gateway.realtime`)."""
 
 
 async def _measure(

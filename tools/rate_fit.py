@@ -31,10 +31,11 @@ from gateway.linkcheck import FREE_SHARE
 from gateway.model.kinematics import inverse_kinematics
 from gateway.profile.sanity import bus_issues
 from gateway.profile.schema import Robot
+from gateway.realtime import Scheduling
 from gateway.robot import RobotModel
 from gateway.safety.limits import MonitorLimits
 from tools.bench_cycle import bench_cycle
-from tools.bench_realtime import Scheduling, measure_embedded
+from tools.bench_realtime import measure_embedded
 
 REHEARSAL_TICKS = 300
 """Ticks rehearsed in lockstep (at least 0.5 s): enough for a p99 that is not the maximum."""

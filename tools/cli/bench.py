@@ -173,17 +173,26 @@ def bench_tour_cmd(
     rate_check: Annotated[
         bool, typer.Option(help="--no-rate-check: run at --rate even if it does not fit here.")
     ] = True,
+    cpus: CpusOpt = "auto",
+    rt_priority: RtPriorityOpt = "auto",
     as_json: JsonOpt = False,
 ) -> None:
-    """Random moves across the accepted workspace (lockstep unless --realtime): moves done,
-    refusals, verdicts (0 on a fault-free robot), true pose error, tension margins to the
-    monitors' thresholds, overruns."""
+    """Random moves across the accepted workspace (lockstep unless --realtime, then with
+    the cycle's thread scheduled as `run` schedules it): moves done, refusals, verdicts (0
+    on a fault-free robot), true pose error, tension margins to the monitors' thresholds,
+    overruns."""
     from gateway.clock import Slowdown
+    from gateway.realtime import RealtimeError, check_realtime
     from simhw.tour import run_tour
     from tools.rate_fit import RateError, choose_rate, with_rate
 
     if realtime and slowdown is not None:
         fail("--slowdown: a real-time tour runs at this machine's own speed", 2)
+    scheduling = cycle_scheduling(cpus, rt_priority) if realtime else (None, None)
+    try:
+        check_realtime(*scheduling)
+    except RealtimeError as error:
+        fail(str(error), 2)
     robot = load_model(profile, calibrated=False).profile
     if payload > robot.workspace.payload_kg:
         fail(
@@ -198,13 +207,16 @@ def bench_tour_cmd(
             rehearse=rate_check,
             slowdown=slowdown or 1.0,
             realtime=realtime,
+            scheduling=scheduling,
         )
     except RateError as error:
         fail(str(error), 2)
     robot = with_rate(robot, choice.rate_hz)
     charge = Slowdown(slowdown) if slowdown is not None else None
     try:
-        summary = run_tour(robot, moves, seed, charge, max_angle, realtime, payload).summary()
+        summary = run_tour(
+            robot, moves, seed, charge, max_angle, realtime, payload, scheduling
+        ).summary()
     except RuntimeError as error:  # never reached ready
         summary = {"profile": robot.name, "moves_done": 0, "verdicts": [str(error)]}
     summary |= {
@@ -212,6 +224,7 @@ def bench_tour_cmd(
         "realtime": realtime,
         "payload_kg": payload,
         "rate_why": choice.why,
+        "scheduling": {"cpus": scheduling[0], "rt_priority": scheduling[1]},
     }
     if as_json:
         typer.echo(json.dumps(summary))
