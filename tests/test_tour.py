@@ -153,6 +153,46 @@ def test_twenty_moves_across_the_workspace_raise_no_verdict(profile: str, case: 
     assert summary["min_slack_margin_N"] > (-0.5 if case == "overruns" else 0.0)
 
 
+@pytest.mark.long
+@pytest.mark.parametrize("profile", TOUR_PROFILES)
+def test_every_pose_axis_jogged_both_ways_at_its_limit_rests_inside(profile: str) -> None:
+    """Each pose axis jogged at its velocity limit, out and back across the workspace, a
+    held key (renewals every 0.1 s, at most 2.5 s a way): each jog ends holding where the
+    guard (or the released key) stopped it, inside the accepted workspace, and nothing is
+    raised — the stop paths of the guard, judged every 4 ms at 1 kHz, swept."""
+    robot = on_inproc_buses(load_profile(PROFILES / f"{profile}.yaml"))
+
+    async def main() -> tuple[list[str], list[str]]:
+        rig = await Rig.start(robot, seed=3, start_up=False)
+        cycle, task = await ready_cycle(rig)
+        outside = []
+        try:
+            limits = cycle.motion.pose_limits.velocity
+            for k, axis in enumerate(cycle.model.pattern.pose_names):
+                for sign in (1.0, -1.0):
+                    jog = {"axis": axis, "velocity": sign * float(limits[k])}
+                    for _ in range(25):
+                        if not (await cycle.command("jog", jog)).ok:
+                            break
+                        await asyncio.sleep(0.1)
+                        if cycle.mode is not Mode.JOGGING:
+                            break
+                    while cycle.mode in (Mode.JOGGING, Mode.STOPPING):
+                        await asyncio.sleep(cycle.period_s)
+                    assert cycle.mode is Mode.HOLDING, (axis, sign, cycle.mode)
+                    why = cycle.motion.why_not(cycle.pose_cmd.position, cycle.active)
+                    if why is not None:
+                        outside.append(f"{axis} {sign:+g}: {why}")
+        finally:
+            cycle.request_stop()
+            await task
+            rig.close()
+        return outside, [e.message for e in cycle.events if e.verdict is not None]
+
+    outside, verdicts = run_lockstep(main())
+    assert outside == [] and verdicts == [], (outside, verdicts)
+
+
 def test_an_undeclared_payload_is_named_when_pretension_cannot_finish() -> None:
     """10 kg hung on room's 5 kg platform before power-on and not declared: no distribution
     for the platform alone matches the tensions, so pretension times out; its reason says
@@ -390,15 +430,12 @@ def test_a_real_time_tour_schedules_its_cycle_as_run_does() -> None:
     unscheduled. Planar-2, 2 moves each: done, no verdict."""
     from tools.cli.options import cycle_scheduling
 
+    tour = ["bench", "tour", "-p", str(PROFILES / "planar-2.yaml"), "--moves", "2"]
     for flags, expected in (
         ([], cycle_scheduling("auto", "auto")),
         (["--cpus", "none", "--rt-priority", "off"], (None, None)),
     ):
-        out = CliRunner().invoke(
-            app,
-            ["bench", "tour", "-p", str(PROFILES / "planar-2.yaml"), "--moves", "2"]
-            + ["--realtime", "--json", *flags],
-        )
+        out = CliRunner().invoke(app, [*tour, "--realtime", "--json", *flags])
         assert out.exit_code == 0, out.output
         summary = json.loads(out.output.strip().splitlines()[-1])
         cpus, priority = expected
