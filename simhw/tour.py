@@ -240,7 +240,9 @@ def run_tour(
             cycle = await configured_cycle(rig)
             cycle.carry(payload_kg)
             with scheduled(*scheduling):  # after the path check's worker started, as `run`
-                task = await run_to_ready(cycle, 5.0, charge)  # ready_cycle's
+                # on a real clock a loaded machine may take longer (its own timeout faults)
+                ready_s = robot.control.pretension_timeout_s + 1.0 if realtime else 5.0
+                task = await run_to_ready(cycle, ready_s, charge)
                 gc.collect()
                 gc.freeze()  # as the daemon does once configured: no full collections in a tick
                 margins = Margins(cycle)
