@@ -36,9 +36,9 @@ transient (rotor inertia J·a and the friction's sign on the torque view) outlas
 command's own change by a few time constants of a ~30 Hz CSP loop (ζ 0.9: 4/(ζω) = 24 ms)."""
 JOG_GUARD_PERIOD_S = 0.004
 """How often the pose jog's guard judges its rest pose (s; every tick at 250 Hz and below):
-the judgement (a ruckig stop, the wrench set's QPs, the held stiffness) cost IPAnema's
-jogging tick 150 µs at 1 kHz on top of a 95 µs tick. Judged every k-th tick, it looks
-k − 1 ticks further ahead, so the stop it calls still begins in time."""
+the judgement (a ruckig stop, the wrench set's QPs, the held stiffness) took IPAnema's
+jogging tick at 1 kHz to 315 µs median, twice a moving one. Judged every k-th tick, it
+looks k − 1 ticks further ahead, so the stop it calls still begins in time."""
 
 
 def _ahead(at: np.ndarray, sent: Sample, held: bool, period_s: float) -> Sample:
