@@ -31,7 +31,7 @@ from gateway.records import Event
 from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.faults import Fault
-from simhw.lockstep import Rig, on_inproc_buses, run_to_ready
+from simhw.lockstep import READY_TIMEOUT_S, Rig, on_inproc_buses, run_to_ready
 from simhw.scenario import WARN_RULES, Case
 
 OPERATING = frozenset({Mode.READY, Mode.HOLDING, Mode.MOVING, Mode.PLANNING})
@@ -124,7 +124,7 @@ def run_case(
                         "/faults", _fault_payload(t, fault, on)
                     )
                 )
-            task = await run_to_ready(cycle, 5.0, charge)
+            task = await run_to_ready(cycle, READY_TIMEOUT_S, charge)
             gc.collect()
             gc.freeze()
             return await _run(rig, cycle, case, seed)

@@ -99,6 +99,10 @@ class Rig:
             untime_channel(bus.url.removeprefix("inproc:"))
 
 
+READY_TIMEOUT_S = 5.0
+"""How long a lockstep rig's cycle may take from enable to ready (simulated seconds)."""
+
+
 async def configured_cycle(rig: Rig) -> Cycle:
     """A :class:`Cycle` on the rig's driver and buses, configured (drives off, not ticking)."""
     cycle = Cycle(RobotModel.from_profile(rig.robot), rig.driver, rig.ports)
@@ -107,7 +111,10 @@ async def configured_cycle(rig: Rig) -> Cycle:
 
 
 async def ready_cycle(
-    rig: Rig, timeout_s: float = 5.0, charge: TickCharge | None = None, payload_kg: float = 0.0
+    rig: Rig,
+    timeout_s: float = READY_TIMEOUT_S,
+    charge: TickCharge | None = None,
+    payload_kg: float = 0.0,
 ) -> tuple[Cycle, asyncio.Task[None]]:
     """A :class:`Cycle` on the rig, configured, told of ``payload_kg`` at the COM, enabled
     and pretensioned (state ready), and its running task (each tick charged ``charge``);

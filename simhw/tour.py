@@ -26,7 +26,13 @@ from gateway.records import Event, TickRecord
 from gateway.robot import RobotModel
 from gateway.state import Mode
 from simhw.faults import Payload
-from simhw.lockstep import Rig, configured_cycle, on_inproc_buses, run_to_ready
+from simhw.lockstep import (
+    READY_TIMEOUT_S,
+    Rig,
+    configured_cycle,
+    on_inproc_buses,
+    run_to_ready,
+)
 
 SETTLE_S = 0.3
 """Time held at each target before the truth is read (the tension loop settles)."""
@@ -241,7 +247,7 @@ def run_tour(
             cycle.carry(payload_kg)
             with scheduled(*scheduling):  # after the path check's worker started, as `run`
                 # on a real clock a loaded machine may take longer (its own timeout faults)
-                ready_s = robot.control.pretension_timeout_s + 1.0 if realtime else 5.0
+                ready_s = robot.control.pretension_timeout_s + 1.0 if realtime else READY_TIMEOUT_S
                 task = await run_to_ready(cycle, ready_s, charge)
                 gc.collect()
                 gc.freeze()  # as the daemon does once configured: no full collections in a tick

@@ -14,7 +14,7 @@ from numba.core.registry import CPUDispatcher
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.robot import RobotModel
-from simhw.lockstep import Rig, configured_cycle, on_inproc_buses, run_to_ready
+from simhw.lockstep import READY_TIMEOUT_S, Rig, configured_cycle, on_inproc_buses, run_to_ready
 from tests.conftest import model_of
 from tools.bench_cycle import shuttle
 
@@ -31,7 +31,7 @@ async def main():
     try:
         cycle = await configured_cycle(rig)
         before = signatures()
-        task = await run_to_ready(cycle, 5.0)
+        task = await run_to_ready(cycle, READY_TIMEOUT_S)
         await shuttle(cycle, 1.0)
         cycle.request_stop()
         await task
