@@ -115,6 +115,10 @@ class Emulator:
             for c in robot.cables
         ]
         self._all_nodes = self.winch_nodes + self.level_wind_nodes
+        self._nodes_due_s = -math.inf
+        """When a node's :meth:`DriveNode.update` may next act (−∞: ask them again)."""
+        for node in self._all_nodes:
+            node.wake = self._wake_nodes
         winches = [c.winch for c in robot.cables]
         self._lw_scale = np.array(
             [w.level_wind_lead_m / (1 << w.level_wind_encoder_bits) for w in winches]
@@ -186,6 +190,9 @@ class Emulator:
         self._advance(self.now())
         self._timer = self._loop.call_at(self._next, self._tick)
 
+    def _wake_nodes(self) -> None:
+        self._nodes_due_s = -math.inf
+
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         """Before the drives answer a SYNC: the physics up to its arrival. A busy process
         runs the physics timer late (a real-time loop shared with the cycle); without this
@@ -201,8 +208,10 @@ class Emulator:
         now = self.now()
         for network in self.networks.values():
             network.fire_due(now)
-        for node in self._all_nodes:
-            node.update(now)
+        if now >= self._nodes_due_s - 1e-9:  # a fault reaction ends, a heartbeat is late
+            for node in self._all_nodes:
+                node.update(now)
+            self._nodes_due_s = min(node.due_s() for node in self._all_nodes)
         if self._next > until:
             return
         if self.steps >= self._thermal_check_at:  # ~600 s thermal time constant

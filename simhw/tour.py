@@ -106,13 +106,18 @@ class TourResult:
         }
 
 
+class TooFewTargetsError(ValueError):
+    """The accepted workspace within the asked angle range is too small to draw from."""
+
+
 def draw_targets(
     robot: Robot, count: int, rng: np.random.Generator, max_angle_rad: float
 ) -> list[np.ndarray]:
     """``count`` poses (dof,) the cycle accepts as targets (its own checker: wrench-feasible
     for the whole wrench set, with the required margin): positions uniform in the workspace
     bounds, angles uniform within ±max_angle_rad of home and the angle bounds; candidates it
-    would refuse are drawn again. Drawn before the cycle runs (thousands of checks would
+    would refuse are drawn again, up to 1000 draws a target (beyond: :class:`TooFewTargetsError`,
+    saying how many were accepted). Drawn before the cycle runs (thousands of checks would
     stall a real-time loop)."""
     model = RobotModel.from_profile(robot)
     checker = PoseChecker(model)
@@ -124,7 +129,8 @@ def draw_targets(
     low = np.maximum(home[dim:] - max_angle_rad, angles[:, 0])
     high = np.minimum(home[dim:] + max_angle_rad, angles[:, 1])
     out: list[np.ndarray] = []
-    for _ in range(1000 * count):
+    draws = 1000 * count
+    for _ in range(draws):
         pose = home.copy()
         pose[:dim] = rng.uniform(bounds[:, 0], bounds[:, 1])
         pose[dim:] = rng.uniform(low, high)
@@ -132,7 +138,12 @@ def draw_targets(
             out.append(pose)
             if len(out) == count:
                 return out
-    raise RuntimeError(f"fewer than {count} feasible targets in 1000 draws each")
+    raise TooFewTargetsError(
+        f"{robot.name}: {len(out)} of {draws} poses drawn in workspace.bounds_m and within "
+        f"±{max_angle_rad:g} rad of home (and workspace.angle_bounds_rad) are accepted "
+        f"targets, fewer than the {count} "
+        "moves asked for (fewer moves or a smaller angle range; `kin wfw --grid` maps it)"
+    )
 
 
 class Margins:

@@ -13,6 +13,7 @@ from gateway.clock import run_lockstep
 from gateway.profile.canplan import drive_specs
 from gateway.profile.loader import load_profile
 from simhw.lockstep import Rig, on_inproc_buses
+from simhw.nodes.drive import FAULT_REACTION_S
 from tests.conftest import PROFILES
 
 
@@ -79,6 +80,43 @@ def test_drives_fault_when_the_gateway_falls_silent() -> None:
     assert codes == [0x8130] * 8
     assert not plant.enabled.any()  # brakes hold the drums
     assert np.max(np.abs(after[:3] - pose[:3])) < 2e-3
+
+
+def test_a_silent_gateway_faults_each_drive_within_a_physics_step_of_its_deadline() -> None:
+    """The drives' time-driven checks run only when one can act (a heartbeat deadline, the
+    end of a fault reaction), and never late: each winch drive starts its fault reaction
+    within one physics step of its last gateway heartbeat + its consumer timeout (0x1016),
+    and is in FAULT ``FAULT_REACTION_S`` (within a step) after that."""
+    robot = on_inproc_buses(load_profile(PROFILES / "ipanema1.yaml"))
+
+    async def main():
+        rig = await Rig.start(robot, seed=4)
+        try:
+            hold = await rig.enable_holding()
+            for _ in range(20):
+                await rig.tick(hold)
+            emulator, loop = rig.emulator, asyncio.get_running_loop()
+            nodes = emulator.winch_nodes
+            deadlines = [n.master_heartbeat_s + n.consumer_timeout_s for n in nodes]
+            reacting: list[float | None] = [None] * len(nodes)
+            faulted: list[float | None] = [None] * len(nodes)
+            end = loop.time() + 0.5  # the gateway stops: no exchange, no heartbeat
+            while loop.time() < end:
+                await asyncio.sleep(emulator.dt / 8)
+                for i, node in enumerate(nodes):
+                    if reacting[i] is None and node.state is PowerState.FAULT_REACTION_ACTIVE:
+                        reacting[i] = node.fault_since
+                    if faulted[i] is None and node.state is PowerState.FAULT:
+                        faulted[i] = loop.time()
+            return deadlines, reacting, faulted, emulator.dt
+        finally:
+            rig.close()
+
+    deadlines, reacting, faulted, dt = run_lockstep(main())
+    for deadline, began, ended in zip(deadlines, reacting, faulted, strict=True):
+        assert began is not None and ended is not None
+        assert deadline < began <= deadline + dt + 1e-9
+        assert FAULT_REACTION_S <= ended - began <= FAULT_REACTION_S + dt + dt / 8 + 1e-9
 
 
 def test_a_profile_whose_frames_do_not_fit_shows_missing_tpdos() -> None:

@@ -444,6 +444,35 @@ def test_a_real_time_tour_schedules_its_cycle_as_run_does() -> None:
         assert summary["verdicts"] == []
 
 
+def test_a_tour_asked_for_more_than_the_accepted_workspace_holds_says_so_and_runs_nothing() -> None:
+    """Room's accepted workspace at ±1 rad about home is empty (its cuboid layout balances
+    little moment: ~2.7 % of its bounds box is accepted level, none at ±0.2 rad): `bench
+    tour` exits 2 naming how many drawn poses were accepted — not a run with one "verdict"
+    that no monitor gave."""
+    out = CliRunner().invoke(
+        app,
+        [
+            "bench",
+            "tour",
+            "-p",
+            str(PROFILES / "room-4x4x3.yaml"),
+            "--moves",
+            "2",
+            "--max-angle",
+            "1.0",
+            "--rate",
+            "200",
+            "--no-rate-check",
+            "--json",
+        ],
+    )
+    assert out.exit_code == 2, out.output
+    assert "room-4x4x3: 0 of 2000 poses drawn in workspace.bounds_m and within ±1 rad" in (
+        " ".join(out.output.split())
+    )
+    assert "fewer than the 2 moves asked for" in " ".join(out.output.split())
+
+
 def test_a_rate_asked_for_that_the_tick_cannot_hold_is_refused_with_the_numbers() -> None:
     """On a machine 1000× slower (lockstep charges 1000× the tick), planar-2's 250 Hz, which
     its bus carries, is refused naming the measured p99, the period and the limit."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import functools
+import math
 import operator
 import struct
 from collections.abc import Callable
@@ -87,6 +88,10 @@ _RPDO_TARGETS = {
     od_key(Obj.TARGET_POSITION): "target",
     od_key(Obj.TORQUE_OFFSET): "torque_offset",
 }
+
+
+def _nothing() -> None:
+    pass
 
 
 @functools.cache  # a pure function of few values, evaluated by every drive on every SYNC
@@ -187,6 +192,9 @@ class DriveNode:
         self.interpolation_period_s: float | None = None
         """0x60C2 as the master wrote it: the CSP target is interpolated over this time."""
         self._watched_producer: int | None = None
+        self.wake: Callable[[], None] = _nothing
+        """Called when :meth:`due_s` may have come earlier (a fault, a power state, the
+        first heartbeat watched): whoever runs :meth:`update` only when due asks again."""
         network.send_message(0x700 + node_id, b"\x00")  # boot-up
         self.node.nmt.state = "PRE-OPERATIONAL"
         self.nmt_state = self.node.nmt.state
@@ -252,6 +260,7 @@ class DriveNode:
         if self.consumer_timeout_s is not None:
             self.network.subscribe(0x700 + producer, self._on_master_heartbeat)
             self._watched_producer = producer
+        self.wake()
 
     # ---- bus handlers -------------------------------------------------------------------
 
@@ -268,7 +277,10 @@ class DriveNode:
             self._pending_rpdo = data  # the received frame's own bytes, not reused
 
     def _on_master_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        first = self.master_heartbeat_s is None  # a later beat only moves the deadline on
         self.master_heartbeat_s = self.network.now()
+        if first:
+            self.wake()
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         nmt = self.nmt_state
@@ -334,8 +346,10 @@ class DriveNode:
             previous, self.controlword = self.controlword, value
             before = self.state
             self.state = next_state(before, value, previous)
-            if before is _FAULT and self.state is not _FAULT:
-                self.reset_fault()
+            if self.state is not before:
+                self.wake()
+                if before is _FAULT:
+                    self.reset_fault()
 
     def _every_nth(self, pdo: _Pdo, counter: int) -> bool:
         """Whether a TPDO of transmission type n (2..240) is due: every n-th SYNC, from
@@ -355,6 +369,18 @@ class DriveNode:
         self.node.emcy.send(code, register, vendor[:5])
         self.state = PowerState.FAULT_REACTION_ACTIVE
         self.fault_since = self.network.now()
+        self.wake()
+
+    def due_s(self) -> float:
+        """The earliest time at which :meth:`update` may act (∞: not until :attr:`wake`
+        is called): the end of a fault reaction, the gateway's heartbeat deadline."""
+        due = math.inf
+        if self.state is _REACTING and self.fault_since is not None:
+            due = self.fault_since + FAULT_REACTION_S
+        timeout = self.consumer_timeout_s
+        if timeout and self.master_heartbeat_s is not None and self.state in POWERED:
+            due = min(due, self.master_heartbeat_s + timeout)
+        return due
 
     def update(self, now: float) -> None:
         """Time-driven behaviour: finish a fault reaction, watch the gateway's heartbeat."""

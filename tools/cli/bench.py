@@ -183,7 +183,7 @@ def bench_tour_cmd(
     overruns."""
     from gateway.clock import Slowdown
     from gateway.realtime import RealtimeError, check_realtime
-    from simhw.tour import run_tour
+    from simhw.tour import TooFewTargetsError, run_tour
     from tools.rate_fit import RateError, choose_rate, with_rate
 
     if realtime and slowdown is not None:
@@ -217,6 +217,8 @@ def bench_tour_cmd(
         summary = run_tour(
             robot, moves, seed, charge, max_angle, realtime, payload, scheduling
         ).summary()
+    except TooFewTargetsError as error:  # nothing ran
+        fail(str(error), 2)
     except RuntimeError as error:  # never reached ready
         summary = {"profile": robot.name, "moves_done": 0, "verdicts": [str(error)]}
     summary |= {
