@@ -18,6 +18,7 @@ import numpy as np
 
 from gateway.clock import TickCharge, run_lockstep
 from gateway.cycle import Cycle
+from gateway.model.pose import pose_angle_error_rad
 from gateway.pathcheck import PoseChecker
 from gateway.profile.schema import Robot
 from gateway.realtime import Scheduling
@@ -189,7 +190,8 @@ async def tour(
     ``timeout_s``)."""
     loop = asyncio.get_running_loop()
     full = float(cycle.motion.pose_limits.velocity[0])
-    dim = cycle.model.pattern.dim
+    pattern = cycle.model.pattern
+    dim = pattern.dim
     results = []
     for k, target in enumerate(targets):
         velocity = full if k % 2 == 0 else full / 2
@@ -214,10 +216,10 @@ async def tour(
         move.true_pose = true.round(7).tolist()
         error = true - target
         move.position_error_m = round(float(np.linalg.norm(error[:dim])), 6)
-        move.angle_error_rad = round(float(np.max(np.abs(error[dim:]), initial=0.0)), 6)
-        seen = cycle.estimator.platform_pose - true
-        move.estimate_position_error_m = round(float(np.linalg.norm(seen[:dim])), 6)
-        move.estimate_angle_error_rad = round(float(np.max(np.abs(seen[dim:]), initial=0.0)), 6)
+        move.angle_error_rad = round(pose_angle_error_rad(pattern, true, target), 6)
+        seen = cycle.estimator.platform_pose
+        move.estimate_position_error_m = round(float(np.linalg.norm((seen - true)[:dim])), 6)
+        move.estimate_angle_error_rad = round(pose_angle_error_rad(pattern, seen, true), 6)
         arrived = np.allclose(cycle.motion.pose_cmd.position, target, atol=1e-6)
         move.done = cycle.mode is Mode.HOLDING and arrived
         move.verdicts = margins.verdicts[first:]

@@ -13,7 +13,13 @@ from scipy.spatial.transform import Rotation
 
 from gateway.model.forward import forward_kinematics
 from gateway.model.kinematics import Geometry, inverse_kinematics, length_jacobian
-from gateway.model.pose import MotionPattern, euler_rate_matrix, rotation_xyz
+from gateway.model.pose import (
+    MotionPattern,
+    euler_rate_matrix,
+    pose_angle_error_rad,
+    rotation_angle_rad,
+    rotation_xyz,
+)
 from gateway.model.statics import gravity_wrench_at, pose_statics
 from tests.conftest import model_of
 
@@ -24,6 +30,34 @@ angles = st.floats(-1.2, 1.2)
 def test_rotation_is_intrinsic_xyz_as_scipy(a: float, b: float, c: float) -> None:
     expected = Rotation.from_euler("XYZ", [a, b, c]).as_matrix()
     np.testing.assert_allclose(rotation_xyz(a, b, c), expected, atol=1e-14)
+
+
+@given(angles, angles, angles, angles, angles, angles)
+def test_the_angle_between_two_orientations_is_scipys_rotation_magnitude(
+    a: float, b: float, c: float, a2: float, b2: float, c2: float
+) -> None:
+    """The rotation between two 6-DoF poses' orientations is the magnitude of R₂ᵀR₁
+    (scipy, an independent quaternion route), not the largest Euler angle's difference."""
+    pose, reference = np.array([0, 0, 0, a, b, c]), np.array([1, 2, 3, a2, b2, c2])
+    oracle = (
+        Rotation.from_euler("XYZ", [a2, b2, c2]).inv() * Rotation.from_euler("XYZ", [a, b, c])
+    ).magnitude()
+    got = pose_angle_error_rad(MotionPattern.P3R3T, pose, reference)
+    assert got == pytest.approx(oracle, abs=1e-9)
+
+
+def test_the_angle_of_a_small_rotation_keeps_its_digits() -> None:
+    """1 µrad about a tilted axis reads as 1 µrad to 1e-8 of it (the trace's arccos is
+    ~1e-4 off there, all of it at 10 nrad); planar poses differ by their angle, point
+    masses by none."""
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    rotation = Rotation.from_rotvec(1e-6 * axis).as_matrix()
+    assert rotation_angle_rad(rotation) == pytest.approx(1e-6, rel=1e-8)
+    planar = MotionPattern.P1R2T
+    assert pose_angle_error_rad(planar, np.array([0, 0, 0.3]), np.array([1, 1, -0.2])) == (
+        pytest.approx(0.5, abs=1e-12)
+    )
+    assert pose_angle_error_rad(MotionPattern.P3T, np.zeros(3), np.ones(3)) == 0.0
 
 
 def test_room_home_lengths_by_hand(room) -> None:

@@ -19,12 +19,11 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from gateway.clock import run_lockstep
 from gateway.cycle import Cycle
 from gateway.model.identify import gauge_basis
-from gateway.model.pose import pose_frame
+from gateway.model.pose import pose_angle_error_rad, pose_frame, rotation_angle_rad
 from gateway.profile.calibration import Calibration, CreepEntry, LoadCell
 from gateway.profile.schema import Robot
 from gateway.robot import RobotModel
@@ -227,7 +226,7 @@ def score(cycle: Cycle, emulator: Emulator) -> dict[str, Any]:
     position, angle = aligned_error(emulator.model, emulator.truth, estimate, true)
     return {
         "position_error_m": float(np.linalg.norm(error[:dim])),
-        "angle_error_rad": float(np.max(np.abs(error[dim:]), initial=0.0)),
+        "angle_error_rad": pose_angle_error_rad(pattern, estimate, true),
         "aligned_position_error_m": position,
         "aligned_angle_error_rad": angle,
     }
@@ -260,11 +259,7 @@ def aligned_error(
     got, want = pose_frame(pattern, estimate), pose_frame(pattern, true)
     position = r_b @ got.position + d_b - want.position - want.rotation @ d_p
     residual = (want.rotation @ r_p).T @ r_b @ got.rotation
-    if dim == 3:
-        angle = float(Rotation.from_matrix(residual).magnitude())
-    else:
-        angle = float(abs(np.arctan2(residual[1, 0], residual[0, 0])))
-    return float(np.linalg.norm(position)), angle
+    return float(np.linalg.norm(position)), rotation_angle_rad(residual)
 
 
 def anchor_errors(report: dict[str, Any], truth: Truth, names: tuple[str, ...]) -> dict:

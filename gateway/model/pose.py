@@ -81,6 +81,24 @@ def rotation_z(c: float) -> np.ndarray:
     return r
 
 
+def rotation_angle_rad(rotation: np.ndarray) -> float:
+    """The angle θ (rad, 0…π) of a rotation matrix (dim, dim; dim 2 or 3):
+    ‖I − R‖_F² = 8·sin²(θ/2) in both, so θ = 2·asin(‖I − R‖_F / 2√2), exact near 0 (the
+    trace's arccos loses half the digits there)."""
+    chord = float(np.linalg.norm(np.eye(rotation.shape[0]) - rotation)) / (2.0 * math.sqrt(2.0))
+    return 2.0 * math.asin(min(1.0, chord))
+
+
+def pose_angle_error_rad(pattern: MotionPattern, pose: np.ndarray, reference: np.ndarray) -> float:
+    """The rotation (rad) between two poses' orientations (dof,): the angle of R_refᵀ·R,
+    not the Euler angles' difference (at CoGiRo's pitch of 0.35 rad one target's 26.5 mrad
+    read as 18 mrad in the largest Euler angle); 0 for a point mass."""
+    if not pattern.rotates:
+        return 0.0
+    a, b = pose_frame(pattern, pose).rotation, pose_frame(pattern, reference).rotation
+    return rotation_angle_rad(b.T @ a)
+
+
 class Frame(NamedTuple):
     """Platform position r (dim,) and orientation R (dim, dim) in world axes."""
 
