@@ -154,6 +154,29 @@ def test_twenty_moves_across_the_workspace_raise_no_verdict(profile: str, case: 
 
 
 @pytest.mark.long
+@pytest.mark.parametrize(
+    ("profile", "max_angle_rad"), [("cogiro", 0.5), ("ipanema1", 0.3), ("room-4x4x3", 0.1)]
+)
+def test_a_tour_turned_to_the_orientation_limits_raises_no_verdict(
+    profile: str, max_angle_rad: float
+) -> None:
+    """Targets turned as far as the accepted workspace reaches: CoGiRo to its angle bounds
+    (±0.5 rad; 73 % of its box accepted there), IPAnema to ±0.3 rad (0.3 %: its moments
+    are weak beyond) and room to ±0.1 rad (1 %), 20 moves with 5 % of the ticks 1–3
+    periods late: every accepted move done, no verdict (the path check refuses the rest,
+    naming why)."""
+    robot = load_profile(PROFILES / f"{profile}.yaml")
+    charge = SeededOverruns(1 / robot.can.cycle_rate_hz, 0.05, longest=3, seed=11)
+    result = run_tour(robot, moves=20, seed=301, charge=charge, max_angle_rad=max_angle_rad)
+    summary = result.summary()
+    assert summary["verdicts"] == []
+    assert summary["moves_done"] == summary["moves_accepted"] >= 12
+    turned = max(float(np.max(np.abs(np.array(m.target[3:])))) for m in result.moves)
+    assert turned > 0.5 * max_angle_rad  # IPAnema: 0.18 rad; what it accepts turns less
+    assert all(m.reason for m in result.moves if not m.accepted)
+
+
+@pytest.mark.long
 @pytest.mark.parametrize("profile", TOUR_PROFILES)
 def test_every_pose_axis_jogged_both_ways_at_its_limit_rests_inside(profile: str) -> None:
     """Each pose axis jogged at its velocity limit, out and back across the workspace, a
