@@ -171,8 +171,9 @@ class PoseChecker:
         required = share * self.required_margin_N
         if result.margin_N < required:
             of = "" if share == 1.0 else f"{100 * share:g} % of "
+            kept = math.floor(result.margin_N * 100.0) / 100.0  # 4.96 N is not "5.0 N below 5 N"
             return (
-                f"tension margin {result.margin_N:.1f} N below the required {required:g} N "
+                f"tension margin {kept:.2f} N, below the required {required:g} N "
                 f"({of}control.wfw_margin_warn_N) at wrench "
                 f"{np.round(result.worst_vertex, 2).tolist()}"
             )

@@ -4,6 +4,8 @@ of the workspace) runs gentler instead of being refused."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -204,6 +206,10 @@ def test_a_path_may_leave_from_below_the_margin_but_not_go_further_below() -> No
     start = checker(np.array(ROOM_PAST_EDGE), every, None)
     required = PATH_MARGIN_SHARE * checker.required_margin_N
     assert start.feasible and start.margin_N < required  # the start is below the margin
+    # as a target it is refused with its margin cut (not rounded up) to 0.01 N
+    kept = math.floor(start.margin_N * 100) / 100
+    said = f"tension margin {kept:.2f} N, below the required {checker.required_margin_N:g} N"
+    assert said in (checker.why_not_target(np.array(ROOM_PAST_EDGE), every) or "")
     home = checker.path(_request(ROOM_PAST_EDGE, [0, 0, 1.5, 0, 0, 0], limits), planner)
     assert home.feasible, home.why
     out = checker.path(_request(ROOM_PAST_EDGE, [0, 0, 1.5, 0, 0, 0.12], limits), planner)
