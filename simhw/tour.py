@@ -117,9 +117,9 @@ def draw_targets(
     """``count`` poses (dof,) the cycle accepts as targets (its own checker: wrench-feasible
     for the whole wrench set, with the required margin): positions uniform in the workspace
     bounds, angles uniform within ±max_angle_rad of home and the angle bounds; candidates it
-    would refuse are drawn again, up to 1000 draws a target (beyond: :class:`TooFewTargetsError`,
-    saying how many were accepted). Drawn before the cycle runs (thousands of checks would
-    stall a real-time loop)."""
+    would refuse are drawn again, up to 1000 draws a target (beyond that,
+    :class:`TooFewTargetsError` says how many were accepted). Drawn before the cycle runs
+    (thousands of checks would stall a real-time loop)."""
     model = RobotModel.from_profile(robot)
     checker = PoseChecker(model)
     everyone = np.ones(model.n_cables, dtype=bool)
@@ -142,8 +142,8 @@ def draw_targets(
     raise TooFewTargetsError(
         f"{robot.name}: {len(out)} of {draws} poses drawn in workspace.bounds_m and within "
         f"±{max_angle_rad:g} rad of home (and workspace.angle_bounds_rad) are accepted "
-        f"targets, fewer than the {count} "
-        "moves asked for (fewer moves or a smaller angle range; `kin wfw --grid` maps it)"
+        f"targets, fewer than the {count} moves asked for (fewer moves or a smaller angle "
+        "range; `kin wfw --grid` maps the accepted workspace)"
     )
 
 
