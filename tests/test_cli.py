@@ -181,3 +181,28 @@ def test_bench_peer_times_a_peer_that_computes_what_the_project_does() -> None:
     assert out["fk_error_m"] < 1e-9
     result = runner.invoke(app, ["bench", "peer", "--profile", PLANAR])
     assert result.exit_code == 2 and "6-DoF" in result.output
+
+
+def test_commissioning_on_the_emulator_commissions_the_robot_make_run_embeds() -> None:
+    """`run` embeds, `sim` serves and every `commission` verb (``--sim``) commissions the
+    same hidden robot unless told ``--seed``: a record `commission calibrate` writes then
+    fits the robot `make run` holds (on seed 1 against run's 0 it had corrected IPAnema's
+    anchors by another robot's survey errors)."""
+    import click
+    import typer
+
+    from tools.cli.options import SITE_SEED
+
+    root = typer.main.get_command(app)
+    context = click.Context(root)
+
+    def seed_default(*path: str) -> object:
+        command = root
+        for name in path:
+            command = command.get_command(context, name)
+        return next(p.default for p in command.params if p.name == "seed")
+
+    verbs = [("run",), ("sim",)] + [
+        ("commission", verb) for verb in ("home", "calibrate", "loadcells", "retension")
+    ]
+    assert {verb: seed_default(*verb) for verb in verbs} == dict.fromkeys(verbs, SITE_SEED)

@@ -12,7 +12,15 @@ import typer
 
 from gateway.profile.calibration import calibration_path, write_calibration
 from gateway.profile.canplan import with_rate
-from tools.cli.options import ConnectOpt, JsonOpt, ProfileOpt, load_calibrated, load_model
+from tools.cli.options import (
+    SITE_SEED,
+    ConnectOpt,
+    EmulatorSeedOpt,
+    JsonOpt,
+    ProfileOpt,
+    load_calibrated,
+    load_model,
+)
 from tools.cli.output import fail
 
 commission_app = typer.Typer(
@@ -26,7 +34,6 @@ SimOpt = Annotated[
         "--sim", help="Against the embedded emulator in lockstep (default unless --connect)."
     ),
 ]
-SeedOpt = Annotated[int, typer.Option(help="Emulator seed (its hidden robot).")]
 CalibrationOpt = Annotated[
     Path | None,
     typer.Option(help="Calibration record (default <profile>.calibration.yaml beside it)."),
@@ -182,7 +189,7 @@ def home_cmd(
     profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
     sim: SimOpt = False,
     connect: ConnectOpt = None,
-    seed: SeedOpt = 1,
+    seed: EmulatorSeedOpt = SITE_SEED,
     rate: RateOpt = None,
     calibration: CalibrationOpt = None,
     report: ReportOpt = Path("runs/commission"),
@@ -197,7 +204,7 @@ def calibrate_cmd(
     profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
     sim: SimOpt = False,
     connect: ConnectOpt = None,
-    seed: SeedOpt = 1,
+    seed: EmulatorSeedOpt = SITE_SEED,
     rate: RateOpt = None,
     poses: Annotated[int | None, typer.Option(min=1, max=500, help="Rest poses.")] = None,
     pose_seed: Annotated[int, typer.Option(help="Seed of the pose choice.")] = 0,
@@ -229,7 +236,7 @@ def loadcells_cmd(
     profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
     sim: SimOpt = False,
     connect: ConnectOpt = None,
-    seed: SeedOpt = 1,
+    seed: EmulatorSeedOpt = SITE_SEED,
     rate: RateOpt = None,
     poses: Annotated[int | None, typer.Option(min=1, max=500, help="Rest poses.")] = None,
     gains: Annotated[bool, typer.Option(help="Identify each cell's gain too.")] = False,
@@ -252,7 +259,7 @@ def retension_cmd(
     profile: ProfileOpt = Path("profiles/ipanema1.yaml"),
     sim: SimOpt = False,
     connect: ConnectOpt = None,
-    seed: SeedOpt = 1,
+    seed: EmulatorSeedOpt = SITE_SEED,
     rate: RateOpt = None,
     creep_mm_per_h: Annotated[
         float, typer.Option(min=0, max=1000, help="--sim: every cable creeps this fast first.")

@@ -11,9 +11,11 @@ import typer
 
 from gateway.profile.schema import Robot
 from tools.cli.options import (
+    SITE_SEED,
     ClientRobotOpt,
     ConnectOpt,
     CpusOpt,
+    EmulatorSeedOpt,
     JsonOpt,
     ProfileOpt,
     RtPriorityOpt,
@@ -53,7 +55,7 @@ def run_cmd(
     ] = None,
     state_every: Annotated[int, typer.Option(min=1, help="Publish state every N ticks.")] = 1,
     cables_every: Annotated[int, typer.Option(min=1, help="Publish cables every N ticks.")] = 10,
-    seed: Annotated[int, typer.Option(help="Embedded emulator seed.")] = 0,
+    seed: EmulatorSeedOpt = SITE_SEED,
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
     record: Annotated[Path, typer.Option(help="Directory for the MCAP recording.")] = Path("runs"),
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not record.")] = False,
@@ -300,7 +302,7 @@ def sim_cmd(
     zenoh_connect: Annotated[
         list[str] | None, typer.Option(help="zenoh endpoint to connect to.")
     ] = None,
-    seed: int = 0,
+    seed: EmulatorSeedOpt = SITE_SEED,
     duration: Annotated[float | None, typer.Option(help="Stop after this many s.")] = None,
     rate: Annotated[
         float | None, typer.Option(min=10, max=5000, help="Cycle rate, Hz (default the profile's).")

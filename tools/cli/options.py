@@ -125,6 +125,14 @@ def pose_arg(model: RobotModel, text: str | None, flag: str = "--pose") -> np.nd
     return kin_cmd.parse_vector(flag, text, model.pattern.pose_names)
 
 
+SITE_SEED = 0
+"""The hidden robot `run` embeds and `sim` serves unless told ``--seed``: `commission
+--sim` commissions the same one by default, so the record it writes fits `make run`'s
+robot (commissioned on seed 1 it moved IPAnema's anchors by another robot's survey errors)."""
+EmulatorSeedOpt = Annotated[
+    int, typer.Option("--seed", help="Emulator seed: its hidden robot (anchors, encoders, noise).")
+]
+
 ZenohConfigOpt = Annotated[
     Path | None,
     typer.Option(
