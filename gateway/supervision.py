@@ -26,7 +26,7 @@ import numpy as np
 from drivers.bus import BusEvent
 from drivers.driver import DriveEvent, Feedback
 from gateway.estimate import Estimator
-from gateway.safety import kernels
+from gateway.safety import kernels, nominal
 from gateway.safety.breaks import BreakMonitor, confirm_ticks
 from gateway.safety.comms import CommsMonitor
 from gateway.safety.creep import CreepEstimator
@@ -173,6 +173,7 @@ class MonitorSet:
         self.estimator = estimator
         self.comms = comms
         kernels.load(len(limits.names))
+        nominal.load(len(limits.names))
         self.bounds = TensionBoundsMonitor(limits)
         self.snags = SnagMonitor(limits)
         self.breaks = BreakMonitor(limits, confirm_ticks=confirm_ticks(period_s))
@@ -182,6 +183,28 @@ class MonitorSet:
         self.residuals = FkResidualMonitor(limits)
         self.wfw = WfwMonitor(limits)
         self.creep = CreepEstimator(limits, creep_window_s)
+        self._staged = (
+            self.encoders,
+            self.breaks,
+            self.level_winds,
+            self.loadcells,
+            self.bounds,
+            self.residuals,
+            self.snags,
+        )
+        """The monitors in :mod:`gateway.safety.nominal`'s stage order."""
+        constants = np.empty((nominal.ROWS, len(limits.names)))
+        constants[nominal.SLIP] = limits.slip_m
+        constants[nominal.LAYERING] = limits.level_wind_error_m
+        constants[nominal.AGREEMENT] = limits.loadcell_torque_N
+        constants[nominal.CAPSTAN] = limits.capstan_fraction
+        constants[nominal.RANGE] = limits.loadcell_range_N
+        constants[nominal.LOW] = self.bounds.low_N
+        constants[nominal.HIGH] = self.bounds.high_N
+        constants[nominal.RESIDUAL] = limits.fk_residual_m
+        constants[nominal.SNAG_MARGIN] = limits.snag_margin_N
+        self._constants = constants
+        self._no_reference = np.zeros(len(limits.names))
 
     def update(
         self,
@@ -195,30 +218,113 @@ class MonitorSet:
         mode = watch.mode
         if mode not in POWERED:
             return out
-        out += self.encoders.update(views)
-        out += self.breaks.update(views, self.encoders.disagreeing, watch.jacobian)
-        ref, w, n = self.estimator.ref, self.estimator.winch, self.estimator.n
-        assert ref is not None
-        groove = (ref.level_wind_m, w.level_wind_per_rad_m, fb.drum_angle_rad[:n], ref.drum_rad)
-        out += self.level_winds.update(fb.time_s, fb.position[n:], groove, fb.fresh[n:])
         if not (mode in TENSIONED or (mode is Mode.FAULT and watch.pose_mode)):
+            end = nominal.LOADCELLS
+        elif watch.pose_mode and not watch.cable_jog:
+            end = nominal.STAGES
+        else:
+            end = nominal.SNAGS
+        stage = self._nominal(fb, views, watch, self._first_busy(end))
+        if stage < end:
+            out += self._judge(stage, fb, views, watch, end)
+        if end <= nominal.LOADCELLS:
             return out
-        # the load cells first: a reading it is judging (or just set aside) is no slack
-        out += self.loadcells.update(views, watch.still)
-        degraded = watch.degraded | self.loadcells.degraded
-        out += self.bounds.update(views, degraded, self.breaks.pending | self.loadcells.judging)
-        out += self.residuals.update(views)
-        if watch.pose_mode and not watch.cable_jog:
-            out += self.snags.update(views, degraded)
         if mode in AT_REST and self.creep.due(views.time_s):
             # creep e: t = k(l − L0_cmd − e), t_d = k(l − L0_cmd + adm) → e = Δt/k − adm
-            k = w.axial_stiffness_N / views.drum_length_m
+            degraded = watch.degraded | self.loadcells.degraded
+            k = self.estimator.winch.axial_stiffness_N / views.drum_length_m
             error = (watch.desired_N - views.tension_N(degraded)) / k - watch.admittance_m
             out += self.creep.update(
                 views.time_s, np.where(watch.active, error, 0.0), watch.parity()
             )
         elif mode not in AT_REST:
             self.creep.restart()
+        return out
+
+    def _first_busy(self, end: int) -> int:
+        """The first stage (:mod:`gateway.safety.nominal`) whose monitor has a count
+        running, a verdict standing or a candidate to judge (``end``: none before it)."""
+        for stage, monitor in enumerate(self._staged[:end]):
+            if monitor.busy:
+                return stage
+        return end
+
+    def _nominal(self, fb: Feedback, views: CableViews, watch: Watch, end: int) -> int:
+        """:func:`~gateway.safety.nominal.nominal_tick` of the stages before ``end``."""
+        ref, n = self.estimator.ref, self.estimator.n
+        assert ref is not None
+        encoders, breaks, loadcells = self.encoders, self.breaks, self.loadcells
+        t = views.tension_loadcell_N
+        raw = views.loadcell_reading_N
+        return nominal.nominal_tick(
+            end,
+            t,
+            views.tension_torque_N,
+            t if raw is None else raw,
+            views.tension_desired_N,
+            views.drum_length_m,
+            views.motor_length_m,
+            views.fk_residual_m,
+            views.fresh,
+            views.active,
+            watch.still,
+            fb.position[n:],
+            fb.fresh[n:],
+            fb.drum_angle_rad[:n],
+            ref.level_wind_m,
+            self.estimator.winch.level_wind_per_rad_m,
+            ref.drum_rad,
+            self._constants,
+            self._no_reference if encoders.reference is None else encoders.reference,
+            encoders.disagreeing,
+            encoders.recent,
+            encoders.head,
+            breaks.floor_N,
+            breaks.alpha,
+            *breaks.baseline,
+            loadcells.noisy,
+            loadcells.count,
+            loadcells.same,
+            loadcells.last,
+            loadcells.degraded,
+            loadcells.persist,
+            loadcells.stuck_ticks,
+            loadcells.judging,
+            loadcells.saturated,
+            watch.degraded,
+            breaks.pending,
+        )
+
+    def _judge(
+        self, stage: int, fb: Feedback, views: CableViews, watch: Watch, end: int
+    ) -> list[Verdict]:
+        """The monitors' own updates from ``stage`` (the first that found something, or
+        the first busy one) to ``end``."""
+        out: list[Verdict] = []
+        ref, w, n = self.estimator.ref, self.estimator.winch, self.estimator.n
+        assert ref is not None
+        if stage <= nominal.ENCODERS:
+            out += self.encoders.update(views)
+        if stage <= nominal.BREAKS:
+            out += self.breaks.update(views, self.encoders.disagreeing, watch.jacobian)
+        if stage <= nominal.LEVEL_WINDS:
+            groove = (ref.level_wind_m, w.level_wind_per_rad_m, fb.drum_angle_rad[:n], ref.drum_rad)
+            out += self.level_winds.update(fb.time_s, fb.position[n:], groove, fb.fresh[n:])
+        if end <= nominal.LOADCELLS:
+            return out
+        # the load cells first: a reading it is judging (or just set aside) is no slack
+        if stage < nominal.LOADCELLS or self.loadcells.busy:
+            out += self.loadcells.update(views, watch.still)
+        elif stage == nominal.LOADCELLS:  # its step ran in the kernel and found something
+            out += self.loadcells.judge(views, True)
+        degraded = watch.degraded | self.loadcells.degraded
+        if stage <= nominal.BOUNDS:
+            pending = self.breaks.pending | self.loadcells.judging
+            out += self.bounds.update(views, degraded, pending)
+        if stage <= nominal.RESIDUALS:
+            out += self.residuals.update(views)
+        if end > nominal.SNAGS:
+            out += self.snags.update(views, degraded)
         return out
 
     def rearm(self, views: CableViews, active: np.ndarray) -> None:

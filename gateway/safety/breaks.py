@@ -91,10 +91,10 @@ class BreakMonitor:
         self.torque_fall_fraction = torque_fall_fraction
         self.torque_fall_min_N = torque_fall_min_N
         self.torque_sigmas = torque_sigmas
-        self._alpha = 2.0 / (baseline_ticks + 1)
+        self.alpha = 2.0 / (baseline_ticks + 1)
         self.reset(np.zeros(len(limits.names), dtype=bool))
         none = np.zeros(0)  # load the kernels now
-        ewma_step(none, none, none, np.zeros(0, dtype=bool), self._alpha)
+        ewma_step(none, none, none, np.zeros(0, dtype=bool), self.alpha)
         quiet_step(none, none, none, 0.0, none, none, np.zeros(0, dtype=bool), 0.1, none, none)
 
     def reset(self, broken: np.ndarray) -> None:
@@ -110,8 +110,9 @@ class BreakMonitor:
         self.broken = broken.copy()
         self._none = np.zeros(broken.size, dtype=bool)
         """No cable pending (shared: never changed)."""
-        self._every = np.ones(broken.size, dtype=bool)
+        self.every = np.ones(broken.size, dtype=bool)
         """Every cable's torque view tracked (shared: never changed)."""
+        self._unset = tuple(np.zeros(broken.size) for _ in range(4))
         self._judged: list[int] = []
         self.unheld = False
         """The cables left after a break cannot hold the platform (it sags to a refuge or
@@ -122,6 +123,21 @@ class BreakMonitor:
         that goes slack within ``settle_s`` is its consequence while it lasts, as after a
         break."""
         self._upset_s = max(self._upset_s, time_s)
+
+    @property
+    def baseline(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(torque view mean, its variance, last load cells, last drum-encoder L0) (N,)
+        of :func:`quiet_step`; zeros before the first update (then :attr:`busy`)."""
+        if self._previous_t is None or self._previous_l0 is None:
+            return self._unset
+        assert self._tq_mean is not None and self._tq_var is not None
+        return self._tq_mean, self._tq_var, self._previous_t, self._previous_l0
+
+    @property
+    def busy(self) -> bool:
+        """No baseline yet, or a candidate is being judged: the next tick is not the
+        nominal one (:func:`quiet_step`) whatever the cells read."""
+        return self._previous_t is None or bool(self._candidates) or bool(self._judged)
 
     @property
     def pending(self) -> np.ndarray:
@@ -188,8 +204,8 @@ class BreakMonitor:
                 self.floor_N,
                 self._tq_mean,
                 self._tq_var,
-                self._every,
-                self._alpha,
+                self.every,
+                self.alpha,
                 self._previous_t,
                 self._previous_l0,
             )
@@ -328,12 +344,12 @@ class BreakMonitor:
             self._tq_mean = np.where(np.isfinite(tq), tq, 0.0)
             self._tq_var = np.zeros_like(self._tq_mean)
             return
-        track = self._every
+        track = self.every
         if self._candidates:
             track = track.copy()
             for i in self._candidates:
                 track[i] = False
-        ewma_step(self._tq_mean, self._tq_var, tq, track, self._alpha)
+        ewma_step(self._tq_mean, self._tq_var, tq, track, self.alpha)
 
 
 @njit(cache=True)

@@ -59,23 +59,25 @@ def loadcell_step(
     persist: int,
     stuck: int,
     judging: np.ndarray,
-) -> tuple[np.ndarray, bool]:
+    saturated: np.ndarray,
+) -> tuple[int, bool]:
     """One tick of the load-cell rules over (N,) arrays, ``count``/``same``/``last``
     updated in place: ticks in a row a fresh, still cable's cell disagrees with its torque
     view beyond :func:`agreement`; fresh readings in a row repeating the last to the count
-    (a noisy cell in range); the last fresh reading; ``judging``, the cells counting either
-    (in place). Returns (N,) saturated (a fresh reading at the cell's range), and whether a
-    cell not yet ``degraded`` has disagreed ``persist`` ticks or repeated ``stuck``
-    readings (a verdict is due)."""
+    (a noisy cell in range); the last fresh reading; ``judging``, the cells counting either,
+    and ``saturated``, a fresh reading at the cell's range (in place). Returns how many are
+    saturated, and whether a cell not yet ``degraded`` has disagreed ``persist`` ticks or
+    repeated ``stuck`` readings (a verdict is due)."""
     n = t.shape[0]
-    saturated = np.zeros(n, dtype=np.bool_)
     due = False
+    full = 0
     for i in range(n):
         gap = abs(t[i] - tq[i])
         if fresh[i] and still[i] and gap > agreement(base_N[i], capstan[i], desired[i]):
             count[i] += 1
         else:
             count[i] = 0
+        saturated[i] = False
         if fresh[i]:
             r = raw[i]
             if noisy[i] and r == last[i] and abs(r) < range_N[i]:
@@ -84,10 +86,11 @@ def loadcell_step(
                 same[i] = 0
             last[i] = r
             saturated[i] = abs(t[i]) >= range_N[i]
+            full += saturated[i]
         if not degraded[i] and (count[i] >= persist or same[i] >= stuck):
             due = True
         judging[i] = count[i] > 0 or same[i] >= 1
-    return saturated, due
+    return full, due
 
 
 @njit(cache=True)
@@ -212,6 +215,15 @@ def encoder_gap(
 
 
 @njit(cache=True)
+def remember(ring: np.ndarray, head: np.ndarray, x: np.ndarray) -> None:
+    """``x`` (N,) into row ``head[0]`` of ``ring`` (K, N), the oldest; ``head`` moves on."""
+    k = head[0]
+    for i in range(x.shape[0]):
+        ring[k, i] = x[i]
+    head[0] = (k + 1) % ring.shape[0]
+
+
+@njit(cache=True)
 def comms_counts(
     fresh: np.ndarray, state: np.ndarray, fault: int, reacting: int
 ) -> tuple[int, int]:
@@ -248,6 +260,7 @@ def load(n: int) -> None:
         3,
         5,
         mask.copy(),
+        mask.copy(),
     )
     trusted, watch = judgeable(zeros, zeros, zeros, mask, mask, mask, zeros, zeros)
     outside(trusted, watch, zeros, zeros, mask, mask.copy(), mask.copy())
@@ -256,3 +269,4 @@ def load(n: int) -> None:
     groove_error(zeros, zeros, zeros, zeros, zeros, mask, zeros, zeros.copy(), mask.copy())
     encoder_gap(zeros, zeros, zeros, mask, mask, zeros, zeros.copy(), mask.copy())
     comms_counts(mask, np.zeros(n, dtype=np.int8), 0, 0)
+    remember(np.zeros((4, n)), np.zeros(1, dtype=np.int64), zeros)

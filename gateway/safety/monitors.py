@@ -8,8 +8,6 @@ comparison, so it never raises a verdict by itself.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from gateway.safety.kernels import (
@@ -19,6 +17,7 @@ from gateway.safety.kernels import (
     groove_error,
     loadcell_step,
     outside,
+    remember,
 )
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.verdict import Severity, Verdict
@@ -36,7 +35,11 @@ class Persistent:
         self._count = np.zeros(n, dtype=int)
         self.raised = np.zeros(n, dtype=bool)
         self._clear = True
+
+    @property
+    def clear(self) -> bool:
         """No count running and nothing raised: a tick without the condition is a no-op."""
+        return self._clear
 
     def update(self, condition: np.ndarray, count: int | None = None) -> np.ndarray:
         """Cables (indices) whose verdict is due this tick; ``count``: of ``condition``'s
@@ -71,6 +74,12 @@ class TensionBoundsMonitor:
         self._none = np.zeros(n, dtype=bool)
         self._slack_now, self._over_now = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
         """This tick's conditions (the kernel's output, read within the tick)."""
+
+    @property
+    def busy(self) -> bool:
+        """A count runs or a verdict stands: a tick without either condition is not a
+        no-op (:mod:`gateway.safety.nominal`)."""
+        return not (self._slack.clear and self._over.clear)
 
     def update(
         self, views: CableViews, degraded: np.ndarray, pending: np.ndarray | None = None
@@ -132,6 +141,11 @@ class SnagMonitor:
         self._above, self._now = np.zeros(n), np.zeros(n, dtype=bool)
         """This tick's excess (N) and cables past the margin (the kernel's output)."""
 
+    @property
+    def busy(self) -> bool:
+        """A snag stands (until it clears, a tick without one is no no-op)."""
+        return not self._over.clear
+
     def update(self, views: CableViews, degraded: np.ndarray) -> list[Verdict]:
         limits, desired = self.limits, views.tension_desired_N
         watch = views.judgeable(degraded, limits)
@@ -173,27 +187,37 @@ class LoadCellMonitor:
     def __init__(self, limits: MonitorLimits, persist: int = 3, stuck_ticks: int = 5) -> None:
         self.limits, self.persist, self.stuck_ticks = limits, persist, stuck_ticks
         n = len(limits.names)
-        self._count = np.zeros(n, dtype=int)
-        self._same = np.zeros(n, dtype=int)
-        self._last = np.full(n, np.nan)
+        self.count = np.zeros(n, dtype=int)
+        """(N,) ticks in a row each cell has disagreed with its torque view."""
+        self.same = np.zeros(n, dtype=int)
+        """(N,) fresh readings in a row each cell repeated its last one."""
+        self.last = np.full(n, np.nan)
+        self.saturated = np.zeros(n, dtype=bool)
+        """(N,) this tick's fresh readings at the cell's range."""
         self._saturated = Persistent(n, 1)
         self.degraded = np.zeros(n, dtype=bool)
-        self._noisy = limits.noise_band_N >= 4 * STUCK_NOISE_FLOOR_N
+        self.noisy = limits.noise_band_N >= 4 * STUCK_NOISE_FLOOR_N
+        """(N,) cells noisy enough to be judged stuck by a repeated reading."""
         self._all_still = np.ones(n, dtype=bool)
         self.judging = np.zeros(n, dtype=bool)
         """(N,) cells disagreeing with their torque view, or repeating their reading, but
         not yet for long enough (as of the last update): their slack is no verdict until
         judged."""
 
+    @property
+    def busy(self) -> bool:
+        """A saturation stands (until it clears, a tick without one is no no-op)."""
+        return not self._saturated.clear
+
     def update(self, views: CableViews, still: np.ndarray | None = None) -> list[Verdict]:
-        t, tq = views.tension_loadcell_N, views.tension_torque_N
         # disagreement only where the cable is still: in motion the torque view carries
         # the drive's friction and servo transients; stuck in motion too, before the
         # repeated reading misleads the tension loop
+        t = views.tension_loadcell_N
         limits = self.limits
-        saturated, due = loadcell_step(
+        _, due = loadcell_step(
             t,
-            tq,
+            views.tension_torque_N,
             t if views.loadcell_reading_N is None else views.loadcell_reading_N,
             views.tension_desired_N,
             views.fresh,
@@ -201,17 +225,24 @@ class LoadCellMonitor:
             limits.loadcell_torque_N,
             limits.capstan_fraction,
             limits.loadcell_range_N,
-            self._noisy,
-            self._count,
-            self._same,
-            self._last,
+            self.noisy,
+            self.count,
+            self.same,
+            self.last,
             self.degraded,
             self.persist,
             self.stuck_ticks,
             self.judging,
+            self.saturated,
         )
+        return self.judge(views, due)
+
+    def judge(self, views: CableViews, due: bool) -> list[Verdict]:
+        """The verdicts of a tick whose :func:`~gateway.safety.kernels.loadcell_step` ran
+        (:attr:`saturated` and the counts are this tick's); ``due``: its second result."""
+        t, tq = views.tension_loadcell_N, views.tension_torque_N
         out = self._verdicts(views, t, tq) if due else []
-        for i in self._saturated.update(saturated):
+        for i in self._saturated.update(self.saturated):
             out.append(
                 Verdict(
                     "loadcell_saturated",
@@ -227,7 +258,7 @@ class LoadCellMonitor:
     def _verdicts(self, views: CableViews, t: np.ndarray, tq: np.ndarray) -> list[Verdict]:
         """The disagreement and stuck verdicts that are due (each swaps to the torque view)."""
         out = []
-        for i in ((self._count >= self.persist) & ~self.degraded).nonzero()[0]:
+        for i in ((self.count >= self.persist) & ~self.degraded).nonzero()[0]:
             out.append(
                 self._swap(
                     i,
@@ -237,14 +268,14 @@ class LoadCellMonitor:
                     {"loadcell_N": float(t[i]), "torque_N": float(tq[i])},
                 )
             )
-        for i in ((self._same >= self.stuck_ticks) & ~self.degraded).nonzero()[0]:
+        for i in ((self.same >= self.stuck_ticks) & ~self.degraded).nonzero()[0]:
             out.append(
                 self._swap(
                     i,
                     views.time_s,
-                    f"load cell stuck at {t[i]:.3f} N for {self._same[i]} fresh readings "
+                    f"load cell stuck at {t[i]:.3f} N for {self.same[i]} fresh readings "
                     f"(its noise is {self.limits.noise_band_N[i] / 4:g} N rms)",
-                    {"loadcell_N": float(t[i]), "stuck_readings": float(self._same[i])},
+                    {"loadcell_N": float(t[i]), "stuck_readings": float(self.same[i])},
                 )
             )
         return out
@@ -274,32 +305,42 @@ class EncoderMonitor:
 
     def __init__(self, limits: MonitorLimits, window: int = 3) -> None:
         self.limits, self.window = limits, window
-        self._reference: np.ndarray | None = None
-        self._recent: deque[np.ndarray] = deque(maxlen=window + 1)
-        self._pending: dict[int, tuple[int, float]] = {}
+        self.reference: np.ndarray | None = None
+        """(N,) drum minus motor encoder length when armed (m); None: not armed yet."""
         n = len(limits.names)
+        self.recent = np.full((window + 1, n), np.nan)
+        """The load cells (N,) of the last ``window`` + 1 ticks, a ring: row ``head[0]``
+        is the oldest (the next written)."""
+        self.head = np.zeros(1, dtype=np.int64)
+        self._pending: dict[int, tuple[int, float]] = {}
         self.disagreeing = np.zeros(n, dtype=bool)
         self.reported = np.zeros(n, dtype=bool)
         self._gap, self._new = np.zeros(n), np.zeros(n, dtype=bool)
         """This tick's encoder gap (m) and newly disagreeing cables (the kernel's output)."""
 
+    @property
+    def busy(self) -> bool:
+        """Not armed, or a disagreement is being judged: a tick without a new one is no
+        no-op."""
+        return self.reference is None or bool(self._pending)
+
     def arm(self, views: CableViews) -> None:
-        self._reference = views.drum_length_m - views.motor_length_m
-        self._recent.clear()
-        self._recent.append(views.tension_loadcell_N.copy())
+        self.reference = views.drum_length_m - views.motor_length_m
+        self.recent[:] = views.tension_loadcell_N
+        self.head[0] = 0
         self._pending.clear()
         self.disagreeing[:] = False
         self.reported[:] = False
 
     def update(self, views: CableViews) -> list[Verdict]:
-        if self._reference is None:
+        if self.reference is None:
             self.arm(views)
             return []
         d, new = self._gap, self._new
         count = encoder_gap(
             views.drum_length_m,
             views.motor_length_m,
-            self._reference,
+            self.reference,
             views.fresh,
             self.disagreeing,
             self.limits.slip_m,
@@ -307,10 +348,11 @@ class EncoderMonitor:
             new,
         )
         t = views.tension_loadcell_N
-        self._recent.append(t.copy())
+        remember(self.recent, self.head, t)
+        oldest = self.recent[self.head[0]]
         for i in new.nonzero()[0] if count else ():  # counts in the window, judged next tick
             self.disagreeing[i] = True
-            self._pending[int(i)] = (1, float(self._recent[0][i]))
+            self._pending[int(i)] = (1, float(oldest[i]))
         out = []
         if not self._pending:  # the nominal tick
             return out
@@ -325,7 +367,7 @@ class EncoderMonitor:
                 del self._pending[i]
                 self.disagreeing[i] = False
                 continue
-            change = float(np.nanmax([abs(past[i] - before) for past in self._recent]))
+            change = float(np.nanmax(np.abs(self.recent[:, i] - before)))
             # a cable that really moved d changes by EA·|d|/L, or goes slack: half of
             # that (at most the load-cell agreement, at least the cell's noise) is a slip
             expected = min(
@@ -366,6 +408,11 @@ class LevelWindMonitor:
         self._error, self._over = np.zeros(n), np.zeros(n, dtype=bool)
         """This tick's groove error (m) and cables past the limit (the kernel's output)."""
 
+    @property
+    def busy(self) -> bool:
+        """A count runs or a verdict stands."""
+        return not self._persist.clear
+
     def update(
         self,
         time_s: float,
@@ -402,6 +449,11 @@ class FkResidualMonitor:
         self._persist = Persistent(len(limits.names), persist)
         self._over = np.zeros(len(limits.names), dtype=bool)
         """This tick's cables past the limit (the kernel's output)."""
+
+    @property
+    def busy(self) -> bool:
+        """A count runs or a verdict stands."""
+        return not self._persist.clear
 
     def update(self, views: CableViews) -> list[Verdict]:
         r, over = views.fk_residual_m, self._over
