@@ -12,10 +12,13 @@ import pytest
 
 from drivers.driver import Feedback
 from gateway.clock import run_lockstep
+from gateway.estimate import Estimator
+from gateway.model.kinematics import inverse_kinematics
 from gateway.poseframe import PoseFrame
 from gateway.profile.loader import load_profile
 from gateway.robot import RobotModel
 from gateway.safety.breaks import BreakMonitor, ewma_step
+from gateway.safety.comms import CommsMonitor
 from gateway.safety.limits import MonitorLimits
 from gateway.safety.monitors import (
     EncoderMonitor,
@@ -25,6 +28,8 @@ from gateway.safety.monitors import (
 )
 from gateway.safety.verdict import Severity
 from gateway.safety.views import CableViews
+from gateway.state import Mode
+from gateway.supervision import MonitorSet, Watch
 from simhw import faults as F  # noqa: N812 - the fault types read as F.CableBreak
 from simhw.lockstep import Rig, on_inproc_buses
 from tests.conftest import PROFILES
@@ -531,3 +536,131 @@ def test_a_cable_slack_after_an_upset_is_a_break_only_if_it_outlasts_the_settle(
             out += monitor.update(views(now, torque=now, time_s=k * 1e-3))
         assert [v.cable for v in out] == said
         assert all(v.time_s >= 0.5 for v in out)
+
+
+def _twin_monitor_sets() -> tuple[MonitorSet, MonitorSet, int]:
+    """Two monitor sets on one referenced estimator's copy each; the second runs every
+    monitor's own update every tick (its nominal stage count forced to 0)."""
+    sets = []
+    for _ in range(2):
+        estimator = Estimator(MODEL)
+        n, m = MODEL.n_cables, 2 * MODEL.n_cables
+        estimator.reference(_feedback(np.full(n, 200.0), np.zeros(m), np.zeros(n)), MODEL.home_pose)
+        comms = CommsMonitor([f"a{k}" for k in range(m)])
+        sets.append(MonitorSet(LIMITS, estimator, comms, 1.0, 0.001))
+    sets[1]._first_busy = lambda end: 0
+    return sets[0], sets[1], MODEL.n_cables
+
+
+def _feedback(cells: np.ndarray, position: np.ndarray, drum: np.ndarray, t: float = 0.0):
+    m = position.size
+    return Feedback(
+        t,
+        0,
+        np.zeros(m, np.int64),
+        np.full(m, 5, np.int8),
+        position,
+        np.zeros(m),
+        np.concatenate([drum, np.full(m - drum.size, np.nan)]),
+        np.concatenate([cells, np.full(m - cells.size, np.nan)]),
+        np.zeros(m),
+        np.zeros(m, np.int64),
+        np.ones(m, bool),
+        np.ones(m, bool),
+        np.zeros(m),
+        0,
+    )
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_monitors_nominal_tick_in_one_call_says_and_keeps_what_their_own_updates_do(seed):
+    """Seeded episodes of 400 ticks at 1 kHz with faults dropped in at random (a cell
+    collapsing with or without its torque view, a dead cell's repeated reading, a torque
+    view apart, a drum slipping, a carriage off its groove, a residual, an extra load, a
+    saturated cell, a mode change): :func:`gateway.safety.nominal.nominal_tick` followed
+    by the monitors' own updates from the stage it stopped at gives the verdicts, tick by
+    tick, and leaves the state that the seven monitors' updates alone do."""
+    rng = np.random.default_rng(seed)
+    fast, oracle, n = _twin_monitor_sets()
+    base = rng.uniform(100.0, 600.0, n)
+    modes = [Mode.HOLDING, Mode.MOVING, Mode.ENABLED, Mode.FAULT, Mode.JOGGING]
+    mode, pose_mode, cable_jog = Mode.MOVING, True, False
+    events: dict[int, tuple[str, int]] = {
+        int(rng.integers(20, 380)): (kind, int(rng.integers(n)))
+        for kind in rng.choice(
+            ["break", "dead", "stuck", "torque", "slip", "groove", "residual", "snag", "full"],
+            size=4,
+        )
+    }
+    cells, torque, slip, groove = base.copy(), base.copy(), np.zeros(n), np.zeros(n)
+    residual, extra, stuck = np.zeros(n), np.zeros(n), np.zeros(n, bool)
+    drum_m = inverse_kinematics(MODEL.geometry, MODEL.home_pose).lengths_m
+    jacobian = PoseFrame(MODEL).jacobian(MODEL.home_pose)
+    said = 0
+    for k in range(400):
+        time_s = k * 0.001
+        if k in events:
+            kind, i = events[k]
+            if kind == "break":
+                cells[i], torque[i] = 0.0, 0.3 * base[i]
+            elif kind == "dead":
+                cells[i] = 0.0
+            elif kind == "stuck":
+                stuck[i] = True
+            elif kind == "torque":
+                torque[i] += 150.0
+            elif kind == "slip":
+                slip[i] = 0.004
+            elif kind == "groove":
+                groove[i] = 0.01
+            elif kind == "residual":
+                residual[i] = 0.02
+            elif kind == "snag":
+                extra[i] = 400.0
+            else:
+                cells[i] = LIMITS.loadcell_range_N[i]
+        if k % 97 == 0:
+            mode = modes[int(rng.integers(len(modes)))]
+            pose_mode, cable_jog = bool(rng.random() < 0.8), bool(rng.random() < 0.2)
+        noise = rng.normal(0.0, 0.3, n)
+        t = np.where(stuck, cells, np.where(cells == 0.0, 0.0, cells + extra + noise))
+        views_now = CableViews(
+            time_s,
+            t,
+            torque + extra + rng.normal(0.0, 2.0, n),
+            base.copy(),
+            drum_m + slip,
+            drum_m.copy(),
+            residual + rng.normal(0.0, 1e-5, n),
+            np.ones(n, bool),
+            np.ones(n, bool),
+        )
+        fb = _feedback(t, np.concatenate([np.zeros(n), groove]), np.zeros(n), time_s)
+        verdicts = []
+        for monitors in (fast, oracle):
+            watch = Watch(
+                mode,
+                pose_mode,
+                cable_jog,
+                np.ones(n, bool),
+                base.copy(),
+                np.zeros(n),
+                np.ones(n, bool),
+                np.zeros(n, bool),
+                lambda: np.eye(n),
+                lambda: jacobian,
+            )
+            verdicts.append(
+                [
+                    (v.rule, v.cable, v.message)
+                    for v in monitors.update(fb, views_now, [], [], watch)
+                ]
+            )
+        assert verdicts[0] == verdicts[1], f"tick {k}"
+        said += len(verdicts[0])
+        for a, b in zip(fast._staged, oracle._staged, strict=True):
+            for name in ("degraded", "disagreeing", "count", "same", "judging", "broken"):
+                if hasattr(a, name):
+                    np.testing.assert_array_equal(getattr(a, name), getattr(b, name), name)
+            assert a.busy == b.busy, (k, type(a).__name__)
+    assert said > 0  # the episodes raise verdicts, not only quiet ticks
