@@ -88,6 +88,8 @@ class Cycle:
         self.overload = OverloadWatch(self.period_s, robot.control.overload_share)
         self.n = n = model.n_cables
         self.dof = model.pattern.dof
+        self._no_acceleration = np.zeros(self.dof)
+        """q̈ (dof,) outside pose mode (shared: never changed)."""
         self.comms = CommsMonitor(
             [s.name for s in driver.specs],
             missing_fault_ticks(robot.can.feedback_timeout_s, self.rate_hz),
@@ -332,20 +334,15 @@ class Cycle:
         t1 = time.perf_counter()
         motion = self.motion
         cable = motion.cable_cmd
-        views = self.views = self.estimator.views(
+        views = self.views = self.estimator.track(
             fb,
-            self.estimator.payout_rate_m_s(fb),
             cable.acceleration,
             self.tension.desired_N,
             self.active,
             self.degraded,
-        )
-        self.estimator.fuse(
-            views.tension_N(self.degraded),
-            self.active,
             self.mode in HANGING,
             self.payload_kg,
-            motion.pose_cmd.acceleration if motion.pose_mode else np.zeros(self.dof),
+            motion.pose_cmd.acceleration if motion.pose_mode else self._no_acceleration,
         )
         if self.payload_check is not None and self.mode in AT_REST:
             self._check_payload(views)

@@ -34,7 +34,17 @@ from gateway.model.cable import (
     capstan_gains,
     unstretched_length_m,
 )
-from gateway.model.forward import ForwardResult, forward_kinematics
+from gateway.model.forward import (
+    CONVERGED,
+    MAX_CONDITION,
+    MAX_ITERATIONS,
+    RESIDUAL_TOL_M,
+    STEP_TOL,
+    ForwardResult,
+    forward_kinematics,
+    forward_result,
+    levenberg_marquardt,
+)
 from gateway.model.fusion import PoseFusion, fuse_into
 from gateway.model.holding import HeldPoseSpread, home_spread
 from gateway.model.kinematics import Geometry, inverse_kinematics
@@ -99,6 +109,110 @@ def payout_rate(
                 rate[i] = r
         last_rad[i] = motor_rad[i]
     return rate
+
+
+@njit(cache=True)
+def track_kernel(
+    cell_N: np.ndarray,
+    torque_Nm: np.ndarray,
+    drum_rad: np.ndarray,
+    motor_rad: np.ndarray,
+    fresh: np.ndarray,
+    fresh_aux: np.ndarray,
+    last_motor_rad: np.ndarray,
+    dt: float,
+    payout_accel_m_s2: np.ndarray,
+    use_torque: np.ndarray,
+    constants: np.ndarray,
+    reference: np.ndarray,
+    base: np.ndarray,
+    platform: np.ndarray,
+    pose: np.ndarray,
+    previous_pose: np.ndarray,
+    fuse: bool,
+    out: np.ndarray,
+    correction: np.ndarray,
+    directions: np.ndarray,
+    bound: np.ndarray,
+    weight: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    gravity_m_s2: np.ndarray,
+    acceleration: np.ndarray,
+    inertia_kg_m2: np.ndarray,
+    jac: np.ndarray,
+    column: int,
+) -> tuple:
+    """A tick of :class:`Estimator` with every cable active, compiled in one call: the
+    pay-out rates (:func:`payout_rate`, ``last_motor_rad`` in place), the views
+    (:func:`view_arrays`), FK warm-started at the constant-velocity prediction 2q − q_prev
+    (:func:`~gateway.model.forward.levenberg_marquardt`), the trusted tension (the torque
+    view where ``use_torque``) and, where ``fuse`` and the FK converged, the fused pose
+    into ``out`` (:func:`~gateway.model.fusion.fuse_into`). Returns the load cell, torque,
+    drum and motor views and fresh (N,), the FK's pose, residuals, iterations, status and
+    figure, and whether it fused."""
+    rate = payout_rate(motor_rad, last_motor_rad, constants[3], dt)
+    cell, torque, drum, motor, measured = view_arrays(
+        cell_N,
+        torque_Nm,
+        drum_rad,
+        motor_rad,
+        rate,
+        payout_accel_m_s2,
+        use_torque,
+        constants,
+        reference,
+    )
+    start = 2.0 * pose - previous_pose
+    fk_pose, f, iterations, status, value = levenberg_marquardt(
+        base,
+        platform,
+        measured,
+        start,
+        RESIDUAL_TOL_M,
+        STEP_TOL,
+        LINEAR_TOL,
+        MAX_ITERATIONS,
+        MAX_CONDITION,
+    )
+    n = cell.shape[0]
+    trusted, both = np.empty(n), np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        trusted[i] = torque[i] if use_torque[i] else cell[i]
+        both[i] = fresh[i] and fresh_aux[i]
+    fused = fuse and status == CONVERGED
+    if fused:  # made or not, its Jacobian's column is made: the next is made next
+        fuse_into(
+            out,
+            correction,
+            base,
+            platform,
+            fk_pose,
+            directions,
+            bound,
+            weight,
+            trusted,
+            mass_kg,
+            com_m,
+            gravity_m_s2,
+            acceleration,
+            inertia_kg_m2,
+            jac,
+            column,
+        )
+    return (
+        cell,
+        torque,
+        drum,
+        motor,
+        both,
+        fk_pose,
+        f,
+        iterations,
+        status,
+        value,
+        fused,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,9 +357,40 @@ class Estimator:
         self._cells = (offset, gain) if calibrated else None
         """The load cells' offsets and gains (None: all 0 and 1, nothing to do)."""
         self._dof = model.pattern.dof
+        self._fuses = self.fusion.fuses
         self._motor_rad = np.full(self.n, np.nan)
         self._motor_s = -np.inf
         """The motor encoders' drum angles (N,) and their time at the last payout rate."""
+        # numba loads the compiled code on its first call: now, not in a tick
+        zeros, mask, g = np.zeros(self.n), np.zeros(self.n, dtype=bool), model.geometry
+        track_kernel(
+            *([zeros] * 4),
+            mask,
+            mask,
+            zeros.copy(),
+            0.0,
+            zeros,
+            mask,
+            self.winch.packed,
+            np.zeros((3, self.n)),
+            g.base_anchors_m,
+            g.platform_anchors_m,
+            self.pose,
+            self.pose,
+            False,
+            self.pose.copy(),
+            self._correction,
+            self.fusion.directions,
+            self.fusion.bound,
+            self.fusion.weight,
+            1.0,
+            self._com_m,
+            model.gravity_m_s2,
+            np.zeros(self._dof),
+            model.inertia_kg_m2,
+            self._jacobian,
+            -1,
+        )
 
     def _geometry_of(self, active: np.ndarray) -> Geometry:
         """The geometry of the active cables (a dropped cable has no length to fit)."""
@@ -379,11 +524,7 @@ class Estimator:
                 start,
                 linear_tol=LINEAR_TOL,
             )
-        if fk.converged:  # a converged pose is finite (NaN fails every LM acceptance test)
-            self._previous_pose, self.pose = self.pose, fk.pose
-        elif np.isfinite(fk.pose).all():
-            self._previous_pose = self.pose = fk.pose
-        self.fk = fk
+        self._took(fk)
         if every:
             residuals = fk.residuals_m
         else:
@@ -402,6 +543,89 @@ class Estimator:
             feedback.tension_N[:n],
         )
 
+    def track(
+        self,
+        feedback: Feedback,
+        payout_accel_m_s2: np.ndarray,
+        tension_desired_N: np.ndarray,
+        active: np.ndarray,
+        use_torque: np.ndarray,
+        hanging: bool,
+        payload_kg: float,
+        acceleration: np.ndarray,
+    ) -> CableViews:
+        """One tick: :meth:`views` with the pay-out rates of :meth:`payout_rate_m_s`, then
+        :meth:`fuse` of the trusted tension — in one compiled call (:func:`track_kernel`)
+        when every cable is active."""
+        n, ref = self.n, self.ref
+        assert ref is not None, "reference() first"
+        if np.count_nonzero(active) < n:
+            rate = self.payout_rate_m_s(feedback)
+            views = self.views(
+                feedback, rate, payout_accel_m_s2, tension_desired_N, active, use_torque
+            )
+            self.fuse(views.tension_N(use_torque), active, hanging, payload_kg, acceleration)
+            return views
+        dt = feedback.time_s - self._motor_s
+        self._motor_s = feedback.time_s
+        g, model, fusion = self.model.geometry, self.model, self.fusion
+        cells = feedback.tension_N[:n]
+        (cell, torque, drum, motor, fresh, pose, f, iterations, status, value, fused) = (
+            track_kernel(
+                cells,
+                feedback.torque_Nm[:n],
+                feedback.drum_angle_rad[:n],
+                feedback.position[:n],
+                feedback.fresh[:n],
+                feedback.fresh_aux[:n],
+                self._motor_rad,
+                dt,
+                payout_accel_m_s2,
+                use_torque,
+                self.winch.packed,
+                ref.packed,
+                g.base_anchors_m,
+                g.platform_anchors_m,
+                self.pose,
+                self._previous_pose,
+                hanging and self._fuses,
+                self.platform_pose,
+                self._correction,
+                fusion.directions,
+                fusion.bound,
+                fusion.weight,
+                self._mass_kg + payload_kg,
+                self._com_m,
+                model.gravity_m_s2,
+                acceleration,
+                model.inertia_kg_m2,
+                self._jacobian,
+                self._column,
+            )
+        )
+        self._took(forward_result(pose, f, iterations, status, value))
+        if fused:
+            self._column = (self._column + 1) % self._correction.size
+        else:
+            self._unfused()
+        return CableViews(
+            feedback.time_s, cell, torque, tension_desired_N, drum, motor, f, fresh, active, cells
+        )
+
+    def _took(self, fk: ForwardResult) -> None:
+        """This tick's FK: a converged pose is the estimate (the last one the previous)."""
+        if fk.converged:  # a converged pose is finite (NaN fails every LM acceptance test)
+            self._previous_pose, self.pose = self.pose, fk.pose
+        elif np.isfinite(fk.pose).all():
+            self._previous_pose = self.pose = fk.pose
+        self.fk = fk
+
+    def _unfused(self) -> None:
+        """The platform pose is the FK pose; the next fusion starts afresh."""
+        self._correction[:] = 0.0
+        self._column = -1
+        self.platform_pose[:] = self.pose
+
     def fuse(
         self,
         tension_N: np.ndarray,
@@ -418,9 +642,7 @@ class Estimator:
         fusion, fk, out = self.fusion, self.fk, self.platform_pose
         every = np.count_nonzero(active) == active.size  # ndarray.all costs 1 µs
         if not (hanging and fusion.fuses and fk is not None and fk.converged and every):
-            self._correction[:] = 0.0
-            self._column = -1
-            out[:] = self.pose
+            self._unfused()
             return out
         g, model = self.model.geometry, self.model
         fuse_into(

@@ -40,16 +40,23 @@ class ForwardResult(NamedTuple):
         return float(np.sqrt(np.mean(self.residuals_m**2)))
 
 
+RESIDUAL_TOL_M = 1e-3
+STEP_TOL = 1e-6
+MAX_ITERATIONS = 50
+MAX_CONDITION = 1e12
+"""The defaults of :func:`forward_kinematics` (m, m or rad, iterations, cond(JᵀJ))."""
+
+
 def forward_kinematics(
     geometry: Geometry,
     lengths_m: np.ndarray,
     initial_pose: np.ndarray,
     *,
-    residual_tol_m: float = 1e-3,
-    step_tol: float = 1e-6,
+    residual_tol_m: float = RESIDUAL_TOL_M,
+    step_tol: float = STEP_TOL,
     linear_tol: float = 1e-5,
-    max_iterations: int = 50,
-    max_condition: float = 1e12,
+    max_iterations: int = MAX_ITERATIONS,
+    max_condition: float = MAX_CONDITION,
 ) -> ForwardResult:
     """Solve l(q) = lengths_m (N,) for q (dof,), starting at ``initial_pose`` (dof,)."""
     if lengths_m.shape != (geometry.n_cables,):
@@ -60,7 +67,7 @@ def forward_kinematics(
         raise ValueError(
             f"forward kinematics needs at least {geometry.dof} cables, have {geometry.n_cables}"
         )
-    pose, f, iteration, status, value = _levenberg_marquardt(
+    pose, f, iteration, status, value = levenberg_marquardt(
         geometry.base_anchors_m,
         geometry.platform_anchors_m,
         np.asarray(lengths_m, dtype=float),
@@ -71,8 +78,21 @@ def forward_kinematics(
         max_iterations,
         max_condition,
     )
+    return forward_result(pose, f, iteration, status, value, residual_tol_m, max_iterations)
+
+
+def forward_result(
+    pose: np.ndarray,
+    residuals_m: np.ndarray,
+    iterations: int,
+    status: int,
+    value: float,
+    residual_tol_m: float = RESIDUAL_TOL_M,
+    max_iterations: int = MAX_ITERATIONS,
+) -> ForwardResult:
+    """What :func:`levenberg_marquardt` returned, as a result with its reason."""
     if status == CONVERGED:
-        return ForwardResult(pose, f, iteration, True, "")
+        return ForwardResult(pose, residuals_m, iterations, True, "")
     reason = {
         NO_CONVERGENCE: f"no convergence in {max_iterations} iterations",
         STALLED: "stalled: no descent step (local minimum or singular pose)",
@@ -80,7 +100,7 @@ def forward_kinematics(
         "(wrong branch or bad data)",
         SINGULAR: f"singular pose: cond(JᵀJ) = {value:.2e}",
     }[status]
-    return ForwardResult(pose, f, iteration, False, reason)
+    return ForwardResult(pose, residuals_m, iterations, False, reason)
 
 
 CONVERGED, NO_CONVERGENCE, STALLED, RESIDUAL, SINGULAR = range(5)
@@ -114,7 +134,7 @@ def _normal_equations(jac: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 @njit(cache=True)
-def _levenberg_marquardt(
+def levenberg_marquardt(
     base: np.ndarray,
     platform: np.ndarray,
     lengths_m: np.ndarray,
