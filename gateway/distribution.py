@@ -20,8 +20,18 @@ from numba import njit
 
 from gateway.model.heldmode import admittance_gain_cap, slowest_mode_at
 from gateway.model.holding import HeldPoseSpread, held_coordinates, held_rows
+from gateway.model.kinematics import CableState, cable_arrays
 from gateway.model.linalg import cholesky_solve
-from gateway.model.tension import TensionResult, closed_form_distribution
+from gateway.model.pose import pose_arrays
+from gateway.model.statics import gravity_arrays, inertial_arrays
+from gateway.model.tension import (
+    WARM_ITERATIONS,
+    TensionResult,
+    box_margin,
+    closed_form_distribution,
+    dual_newton,
+    unconstrained_multipliers,
+)
 from gateway.model.workspace import nearest_feasible_position
 from gateway.pathcheck import PoseChecker
 from gateway.poseframe import PoseFrame
@@ -77,6 +87,51 @@ def stiffness_into(ea_N: np.ndarray, lengths_m: np.ndarray, out: np.ndarray) -> 
         out[i] = ea_N[i] / lengths_m[i]
         largest = max(largest, out[i])
     return largest
+
+
+@njit(cache=True)
+def distribute_at(
+    base: np.ndarray,
+    platform: np.ndarray,
+    pose: np.ndarray,
+    acceleration: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    gravity_m_s2: np.ndarray,
+    inertia_kg_m2: np.ndarray,
+    payload_kg: float,
+    ea_N: np.ndarray,
+    stiffness_N_m: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    ref: np.ndarray,
+    lam: np.ndarray,
+    warm: bool,
+    t_min_N: np.ndarray,
+    t_max_N: np.ndarray,
+    active: np.ndarray,
+) -> tuple:
+    """A tick's distribution in one compiled call: IK and gravity at ``pose``
+    (:func:`gateway.model.statics.pose_statics`), EA/l into ``stiffness_N_m`` (N,), the
+    external wrench w = gravity + the platform's d'Alembert wrench at q̈ + the payload's
+    m_p·(g − a) at the COM (:meth:`gateway.poseframe.PoseFrame.wrench`), and the dual Newton
+    from λ (``lam`` (dof,), in place; filled first unless ``warm``) in the boxes ``lo``,
+    ``hi`` about ``ref`` (:meth:`gateway.model.tension.QPDistributor.solve`). Returns the
+    lengths, unit vectors, lever arms, Aᵀ, gravity wrench, w, t, the Newton steps, the
+    status, the box margin (N) and the largest stiffness (N/m)."""
+    dim, dof = base.shape[1], pose.shape[0]
+    position, rotation = pose_arrays(pose, dim)
+    lengths, unit, lever, at = cable_arrays(base, platform, position, rotation, dof)
+    gravity = gravity_arrays(rotation, mass_kg, com_m, gravity_m_s2, dof)
+    stiffest = stiffness_into(ea_N, lengths, stiffness_N_m)
+    w = gravity + inertial_arrays(pose, acceleration, mass_kg, com_m, inertia_kg_m2, dim)
+    if payload_kg > 0.0:
+        w += gravity_arrays(rotation, payload_kg, com_m, gravity_m_s2 - acceleration[:dim], dof)
+    if not warm:
+        lam[:] = unconstrained_multipliers(at, w, ref)
+    t, iterations, status = dual_newton(at, w, lo, hi, ref, lam, WARM_ITERATIONS)
+    margin = box_margin(t, t_min_N, t_max_N, active) if status != 2 else 0.0
+    return lengths, unit, lever, at, gravity, w, t, iterations, status, margin, stiffest
 
 
 @njit(cache=True)
@@ -185,6 +240,8 @@ class Distribution:
         """Aᵀ (dof, N) at the last distributed pose."""
         self._stiffness_N_m = np.empty(n)
         """EA/l (N,) there (N/m)."""
+        self._scratch_N_m = np.empty(n)
+        """EA/l (N,) of a pose where the projection does not weigh them."""
         self._stiffest_N_m = stiffness_into(self._ea_N, home.lengths_m, self._stiffness_N_m)
         """Its largest."""
         self.held_rows = held_rows(model.pattern.dof, held_coordinates(model, spread))
@@ -201,6 +258,28 @@ class Distribution:
             self._stiffness_N_m,
             self.held_rows,
             1.0,
+        )
+        # numba loads the compiled code on its first call: now, not in a tick
+        g, qp = model.geometry, self.qp
+        distribute_at(
+            g.base_anchors_m,
+            g.platform_anchors_m,
+            model.home_pose.copy(),
+            np.zeros(model.pattern.dof),
+            model.mass_kg,
+            model.com_m,
+            model.gravity_m_s2,
+            model.inertia_kg_m2,
+            0.0,
+            self._ea_N,
+            np.empty(n),
+            *(b.copy() for b in qp.boxes),
+            qp.mid_N.copy(),
+            np.zeros(model.pattern.dof),
+            False,
+            qp.t_min_N,
+            qp.t_max_N,
+            np.ones(n, dtype=bool),
         )
         self._slew_N = (model.t_max_N - model.t_min_N) / TENSION_SLEW_S
         """(N,) the fastest the desired tensions change back from a held distribution."""
@@ -249,15 +328,17 @@ class Distribution:
         ``active`` cables; with ``sample_margin`` (pose mode), a :class:`WfwSample` when the
         margin is due or the distribution is infeasible, and the admittance gain's cap when
         it is due."""
-        state = self.frame.state(pose)
-        at = self._structure = state.structure_matrix
-        if self.held_rows.shape[0]:  # what the projection weighs (full: unused)
-            self._stiffest_N_m = stiffness_into(self._ea_N, state.lengths_m, self._stiffness_N_m)
-        w = self.frame.wrench(pose, acceleration)
         if self.control.distribution == "closed_form":
+            state = self.frame.state(pose)
+            at = self._structure = state.structure_matrix
+            if self.held_rows.shape[0]:  # what the projection weighs (full: unused)
+                self._stiffest_N_m = stiffness_into(
+                    self._ea_N, state.lengths_m, self._stiffness_N_m
+                )
+            w = self.frame.wrench(pose, acceleration)
             td = closed_form_distribution(at, w, self.t_low_N, self.t_high_N, active)
         else:
-            td = self.qp.solve(at, w, t_ref_N=self.t_ref_N, active=active)
+            at, w, td = self._distribute(pose, acceleration, active)
         self.result = td
         sample = None
         if sample_margin and (not td.feasible or now_s >= self._margin_due_s):
@@ -266,7 +347,7 @@ class Distribution:
             sample = WfwSample(td.feasible, margin, td.reason)
         elif sample_margin and now_s >= self._gain_due_s:  # both in one tick: in the p99
             self._gain_due_s = now_s + GAIN_PERIOD_S
-            stiffness = self._ea_N / state.lengths_m
+            stiffness = self._ea_N / self.frame.state(pose).lengths_m
             mode_hz = slowest_mode_at(at, stiffness, pose, active, self._whitening)
             self.gain_m_per_N_s = min(
                 self.control.tension_feedback.gain_m_per_N_s,
@@ -307,6 +388,46 @@ class Distribution:
             )
         self.feedforward_N = self.desired_N
         return sample
+
+    def _distribute(
+        self, pose: np.ndarray, acceleration: np.ndarray, active: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, TensionResult]:
+        """Aᵀ (dof, N), w (dof,) and the QP's distribution at ``pose`` in one compiled call
+        (:func:`distribute_at`); the pose frame takes its IK."""
+        qp, frame, model = self.qp, self.frame, self.frame.model
+        ref, lam, warm = qp.warm_start(self.t_ref_N, active)
+        lo, hi = qp.boxes
+        g = model.geometry
+        held = self.held_rows.shape[0] > 0  # what the projection weighs (full: unused)
+        stiffness = self._stiffness_N_m if held else self._scratch_N_m
+        lengths, unit, lever, at, gravity, w, t, iterations, status, margin, stiffest = (
+            distribute_at(
+                g.base_anchors_m,
+                g.platform_anchors_m,
+                pose,
+                acceleration,
+                model.mass_kg,
+                model.com_m,
+                model.gravity_m_s2,
+                model.inertia_kg_m2,
+                frame.payload_kg,
+                self._ea_N,
+                stiffness,
+                lo,
+                hi,
+                ref,
+                lam,
+                warm,
+                qp.t_min_N,
+                qp.t_max_N,
+                qp.active,
+            )
+        )
+        frame.take(pose, CableState(lengths, unit, lever, at), gravity)
+        self._structure = at
+        if held:
+            self._stiffest_N_m = stiffest
+        return at, w, qp.settle(ref, lam, t, iterations, status, margin, at, w)
 
     def _eased(self, tensions_N: np.ndarray, offset: np.ndarray, active: np.ndarray) -> np.ndarray:
         return np.where(active, np.clip(tensions_N + offset, 0.0, self.t_high_N), 0.0)

@@ -41,6 +41,11 @@ class PoseFrame:
             self._key = key
         return self._state, self._gravity
 
+    def take(self, pose: np.ndarray, state: CableState, gravity: np.ndarray) -> None:
+        """IK and gravity wrench (dof,) at ``pose`` made elsewhere in one compiled call
+        (:func:`gateway.distribution.distribute_at`): the frame of this pose."""
+        self._key, self._state, self._gravity = pose.tobytes(), state, gravity
+
     def state(self, pose: np.ndarray) -> CableState:
         """IK at ``pose`` (dof,): lengths, unit vectors, structure matrix Aᵀ (dof, N)."""
         return self._at(pose)[0]

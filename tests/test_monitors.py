@@ -545,14 +545,16 @@ def _twin_monitor_sets() -> tuple[MonitorSet, MonitorSet, int]:
     for _ in range(2):
         estimator = Estimator(MODEL)
         n, m = MODEL.n_cables, 2 * MODEL.n_cables
-        estimator.reference(_feedback(np.full(n, 200.0), np.zeros(m), np.zeros(n)), MODEL.home_pose)
+        estimator.reference(
+            _tick_feedback(np.full(n, 200.0), np.zeros(m), np.zeros(n)), MODEL.home_pose
+        )
         comms = CommsMonitor([f"a{k}" for k in range(m)])
         sets.append(MonitorSet(LIMITS, estimator, comms, 1.0, 0.001))
     sets[1]._first_busy = lambda end: 0
     return sets[0], sets[1], MODEL.n_cables
 
 
-def _feedback(cells: np.ndarray, position: np.ndarray, drum: np.ndarray, t: float = 0.0):
+def _tick_feedback(cells: np.ndarray, position: np.ndarray, drum: np.ndarray, t: float = 0.0):
     m = position.size
     return Feedback(
         t,
@@ -635,7 +637,7 @@ def test_the_monitors_nominal_tick_in_one_call_says_and_keeps_what_their_own_upd
             np.ones(n, bool),
             np.ones(n, bool),
         )
-        fb = _feedback(t, np.concatenate([np.zeros(n), groove]), np.zeros(n), time_s)
+        fb = _tick_feedback(t, np.concatenate([np.zeros(n), groove]), np.zeros(n), time_s)
         verdicts = []
         for monitors in (fast, oracle):
             watch = Watch(

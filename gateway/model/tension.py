@@ -191,12 +191,9 @@ class QPDistributor:
         The exact dual Newton (:func:`dual_newton`) from the multipliers of the last call
         with this t_ref answers in one or two steps along a trajectory; when it gives no
         certified answer (an infeasible wrench, a jump), OSQP decides (:meth:`osqp`)."""
-        ref = self._masked(t_ref_N, active)
-        act = self._active
-        key = ref.tobytes()
-        lam = self._multipliers.get(key)
-        if lam is None:
-            lam = unconstrained_multipliers(structure_matrix, wrench, ref)
+        ref, lam, warm = self.warm_start(t_ref_N, active)
+        if not warm:
+            lam[:] = unconstrained_multipliers(structure_matrix, wrench, ref)
         dof = self.dof
         t, iterations, status = dual_newton(
             structure_matrix,
@@ -207,13 +204,54 @@ class QPDistributor:
             lam,
             WARM_ITERATIONS,
         )
-        if status != 2:  # certified by the kernel: balanced, and t = clip(...) in the box
+        margin = box_margin(t, self.t_min_N, self.t_max_N, self._active) if status != 2 else 0.0
+        return self.settle(ref, lam, t, iterations, status, margin, structure_matrix, wrench)
+
+    def warm_start(
+        self, t_ref_N: np.ndarray | None, active: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The masked t_ref (N,) of a call (:meth:`_masked`), the dual Newton's λ (dof,)
+        to start from, and whether it is the last certified answer's for this t_ref (else
+        it is to be filled with :func:`unconstrained_multipliers`)."""
+        ref = self._masked(t_ref_N, active)
+        lam = self._multipliers.get(ref.tobytes())
+        if lam is None:
+            return ref, np.empty(self.dof), False
+        return ref, lam, True
+
+    def settle(
+        self,
+        ref: np.ndarray,
+        lam: np.ndarray,
+        t: np.ndarray,
+        iterations: int,
+        status: int,
+        margin_N: float,
+        structure_matrix: np.ndarray,
+        wrench: np.ndarray,
+    ) -> TensionResult:
+        """What the dual Newton from :meth:`warm_start` gave (``t``, its steps, ``status``
+        and :func:`box_margin`): certified (status 0 or 1: balanced, t = clip(...) in the
+        box), λ is kept for the next call; else OSQP decides."""
+        key = ref.tobytes()
+        if status != 2:
             self._multipliers[key] = lam
-            margin = box_margin(t, self.t_min_N, self.t_max_N, act)
-            return TensionResult(t, True, margin, "dual_newton", iterations, "")
+            return TensionResult(t, True, margin_N, "dual_newton", iterations, "")
         self._multipliers.pop(key, None)
-        result = self.osqp(structure_matrix, wrench, t_ref_N, active)
+        result = self.osqp(structure_matrix, wrench, self._t_ref, self._active)
         return result._replace(iterations=result.iterations + iterations)
+
+    @property
+    def active(self) -> np.ndarray:
+        """(N,) the cables the last call distributed over."""
+        return self._active
+
+    @property
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (N,) of the tensions as the last call masked them (0 ≤ t ≤ 0 where
+        excluded)."""
+        dof = self.dof
+        return self._lower[dof:], self._upper[dof:]
 
     def osqp(
         self,
