@@ -23,7 +23,7 @@ from gateway.model.holding import HeldPoseSpread, held_coordinates, held_rows
 from gateway.model.kinematics import CableState, cable_arrays
 from gateway.model.linalg import cholesky_solve
 from gateway.model.pose import pose_arrays
-from gateway.model.statics import gravity_arrays, inertial_arrays
+from gateway.model.statics import external_arrays, gravity_arrays
 from gateway.model.tension import (
     WARM_ITERATIONS,
     TensionResult,
@@ -124,9 +124,9 @@ def distribute_at(
     lengths, unit, lever, at = cable_arrays(base, platform, position, rotation, dof)
     gravity = gravity_arrays(rotation, mass_kg, com_m, gravity_m_s2, dof)
     stiffest = stiffness_into(ea_N, lengths, stiffness_N_m)
-    w = gravity + inertial_arrays(pose, acceleration, mass_kg, com_m, inertia_kg_m2, dim)
-    if payload_kg > 0.0:
-        w += gravity_arrays(rotation, payload_kg, com_m, gravity_m_s2 - acceleration[:dim], dof)
+    w = external_arrays(
+        pose, acceleration, gravity, mass_kg, com_m, gravity_m_s2, inertia_kg_m2, payload_kg
+    )
     if not warm:
         lam[:] = unconstrained_multipliers(at, w, ref)
     t, iterations, status = dual_newton(at, w, lo, hi, ref, lam, WARM_ITERATIONS)

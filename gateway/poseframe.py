@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from gateway.model.kinematics import CableState, length_jacobian
-from gateway.model.statics import pose_statics
+from gateway.model.statics import external_arrays, pose_statics
 from gateway.robot import RobotModel
 
 
@@ -54,10 +54,16 @@ class PoseFrame:
         """w_ext (dof,) = gravity + the platform's d'Alembert wrench at q̈ (no rotor
         terms), and the declared payload's: m_p·(g − a) at the COM."""
         m = self.model
-        w = self._at(pose)[1] + m.inertial_wrench(pose, acceleration)
-        if self.payload_kg > 0.0:
-            w = w + m.point_mass_wrench(pose, self.payload_kg, acceleration)
-        return w
+        return external_arrays(
+            pose,
+            np.asarray(acceleration, dtype=float),
+            self._at(pose)[1],
+            m.mass_kg,
+            m.com_m,
+            m.gravity_m_s2,
+            m.inertia_kg_m2,
+            float(self.payload_kg),
+        )
 
     def jacobian(self, pose: np.ndarray) -> np.ndarray:
         """J = ∂l/∂q (N, dof) at ``pose``."""

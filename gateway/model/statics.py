@@ -138,6 +138,27 @@ def gravity_arrays(
 
 
 @njit(cache=True)
+def external_arrays(
+    pose: np.ndarray,
+    acceleration: np.ndarray,
+    gravity_wrench_N: np.ndarray,
+    mass_kg: float,
+    com_m: np.ndarray,
+    gravity_m_s2: np.ndarray,
+    inertia_kg_m2: np.ndarray,
+    payload_kg: float,
+) -> np.ndarray:
+    """w_ext (dof,): the platform's gravity wrench (given, (dof,)) + its d'Alembert wrench
+    at q̈ (:func:`inertial_arrays`) + a payload's m_p·(g − a) at the COM (0 kg: none)."""
+    dim, dof = gravity_m_s2.shape[0], pose.shape[0]
+    w = gravity_wrench_N + inertial_arrays(pose, acceleration, mass_kg, com_m, inertia_kg_m2, dim)
+    if payload_kg > 0.0:
+        _, rotation = pose_arrays(pose, dim)
+        w += gravity_arrays(rotation, payload_kg, com_m, gravity_m_s2 - acceleration[:dim], dof)
+    return w
+
+
+@njit(cache=True)
 def _pose_statics(
     base: np.ndarray,
     platform: np.ndarray,
